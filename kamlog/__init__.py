@@ -1,0 +1,24 @@
+"""kamlog: a logged experiment recorder and offline analysis workbench for grasp learning by
+kernel adaptive MCMC (Zech, Xiong, Piater, "Active and Transfer Learning of Grasps by Kernel
+Adaptive MCMC").
+
+Public API (importable from notebooks):
+    kamlog.RunConfig            run configuration (Table I defaults)
+    kamlog.sampler.sample       run RW or Kameleon on any log density on R^d
+    kamlog.read(path)           a recording as one polars DataFrame per channel
+"""
+
+__version__ = "0.1.0"
+
+from kamlog.config import RunConfig  # noqa: E402
+from kamlog.errors import KamlogError, RecordingError  # noqa: E402
+
+
+def read(path):
+    """Read a recording into ``{topic: polars.DataFrame}`` (see ``kamlog.recording.read``)."""
+    from kamlog.recording import read as _read
+
+    return _read(path)
+
+
+__all__ = ["RunConfig", "KamlogError", "RecordingError", "read", "__version__"]

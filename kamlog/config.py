@@ -1,0 +1,118 @@
+"""Run configuration with the paper's Table I defaults (see DESIGN.md, "The method").
+
+One frozen dataclass holds everything a run needs; it is written whole to ``/run/config`` so that a
+recording alone explains its run. CLI options and ``--config`` TOML files use the same keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from kamlog.errors import KamlogError
+
+SamplerName = Literal["kameleon", "rw"]
+AnnealingRule = Literal["tempered", "paper"]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A fully resolved run configuration.
+
+    Attributes:
+        target: ``"grasp"`` (MuJoCo SDH) or an analytic target ``"gaussian"`` / ``"banana"``.
+        object: catalogue name or mesh path (grasp target only).
+        sampler: ``"kameleon"`` (MCMC Kameleon) or ``"rw"`` (random-walk MH).
+        iterations: N, the number of MH iterations.
+        burn_in: iterations during which Kameleon adapts z (and optionally ν²); 0 freezes from the start.
+        prior: ``"random"`` (a random initial history) or the path of a recording or seed file.
+        rng_seed: the run's seed; None draws fresh entropy (recorded either way).
+        annealing: ``"tempered"`` (temper the target only) or ``"paper"`` (Eq. 3, whole ratio^T).
+        t0, tn: initial and final temperature of the schedule.
+        gamma: γ of the Kameleon proposal (the covariance carries γ²I).
+        nu: ν of the Kameleon proposal (covariance ν² M H Mᵀ).
+        n_subsample: n, the size of the subsample z.
+        kernel_width: σ of the Gaussian kernel; None = median heuristic on the initial history.
+        adapt_nu: learn ν² towards acceptance 0.234 during burn-in.
+        rw_position_variance: RW position proposal variance (Σ = v·I₃).
+        rw_kappa: RW von Mises–Fisher concentration on S³.
+        initial_history_size: size of the random initial history (Kameleon "np" rows).
+        hold_test: run the gravity-and-disturbance hold test for otherwise feasible grasps.
+        preshape: ``"centric"``, ``"parallel"`` or ``"cylindrical"``.
+        start: ``"random"``, ``"history"`` (a random element of the initial history) or ``"last"``.
+        freeze_subsample: the initial history *is* the frozen z (transfer row [0, z]).
+    """
+
+    target: str = "grasp"
+    object: str = "plate"
+    sampler: SamplerName = "kameleon"
+    iterations: int = 5000
+    burn_in: int = 1000
+    prior: str = "random"
+    rng_seed: int | None = None
+    annealing: AnnealingRule = "tempered"
+    t0: float = 1.0
+    tn: float = 0.05
+    gamma: float = 1e-4
+    nu: float = 2.38 / math.sqrt(6)
+    n_subsample: int = 200
+    kernel_width: float | None = None
+    adapt_nu: bool = False
+    rw_position_variance: float = 0.01
+    rw_kappa: float = 5.0
+    initial_history_size: int = 5000
+    hold_test: bool = True
+    preshape: str = "centric"
+    start: str = "random"
+    freeze_subsample: bool = False
+
+    def __post_init__(self) -> None:
+        problems = []
+        if self.iterations <= 0:
+            problems.append(f"iterations must be positive (got {self.iterations})")
+        if self.burn_in < 0:
+            problems.append(f"burn_in must be ≥ 0 (got {self.burn_in})")
+        elif self.burn_in >= self.iterations:
+            problems.append(f"burn_in ({self.burn_in}) must be smaller than iterations ({self.iterations})")
+        for name in ("gamma", "nu", "t0", "tn", "rw_position_variance", "rw_kappa"):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                problems.append(f"{name} must be a positive number (got {value})")
+        if self.n_subsample <= 0:
+            problems.append(f"n_subsample must be positive (got {self.n_subsample})")
+        if self.initial_history_size <= 0:
+            problems.append(f"initial_history_size must be positive (got {self.initial_history_size})")
+        if self.kernel_width is not None and not self.kernel_width > 0:
+            problems.append(f"kernel_width must be positive (got {self.kernel_width})")
+        if self.sampler not in ("kameleon", "rw"):
+            problems.append(f"sampler must be 'kameleon' or 'rw' (got {self.sampler!r})")
+        if self.annealing not in ("tempered", "paper"):
+            problems.append(f"annealing must be 'tempered' or 'paper' (got {self.annealing!r})")
+        if self.target not in ("grasp", "gaussian", "banana"):
+            problems.append(f"target must be 'grasp', 'gaussian' or 'banana' (got {self.target!r})")
+        if self.preshape not in ("centric", "parallel", "cylindrical"):
+            problems.append(f"preshape must be centric, parallel or cylindrical (got {self.preshape!r})")
+        if self.start not in ("random", "history", "last"):
+            problems.append(f"start must be random, history or last (got {self.start!r})")
+        if problems:
+            raise KamlogError("config: " + "; ".join(problems))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], *, source: str = "config") -> "RunConfig":
+        """Build from a mapping (TOML file, CLI options, a recording's /run/config), rejecting unknown keys."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise KamlogError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        try:
+            return cls(**values)
+        except TypeError as exc:  # wrong types reach comparisons in __post_init__
+            raise KamlogError(f"{source}: {exc}") from None
+
+    def replace(self, **changes: Any) -> "RunConfig":
+        return dataclasses.replace(self, **changes)
