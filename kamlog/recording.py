@@ -1,0 +1,804 @@
+"""MCAP recording: write every step of a run as JSON messages, read a recording back as polars frames.
+
+A recording is one MCAP file per run (DESIGN.md, "Recording (MCAP)"). Every channel has one JSON
+Schema in ``schemas/`` (``x-kamlog-topic`` names the channel, ``x-kamlog-version`` its version). The
+writer registers all of them once at start-up (``jsonschema`` schema encoding, ``json`` message
+encoding, the version in the channel metadata ``schema_version``), writes the run configuration as MCAP
+metadata before any message, and puts messages into zstd-compressed chunks.
+
+Crash safety. The file is written in place, so a killed process leaves a readable prefix. A chunk is
+closed and handed to the operating system whenever ``flush_interval`` seconds (default 1 s) have passed
+since the last flush; the clock is checked on every ``write`` (``time.monotonic``, no timer thread),
+so after a kill every message written more than ``flush_interval`` before the last ``write`` is on disk.
+There is no ``fsync``: the data survive a killed process, not a power cut. ``finish()`` writes the
+summary and footer; call it in ``finally``. The reader uses the indexed (seeking) MCAP reader on a
+finished file and falls back to a linear record-by-record read on a footerless or cut file, returning
+every complete chunk and reporting ``truncated=True``.
+
+Payload encoding. Payloads are dicts of JSON values, numpy arrays and numpy scalars, encoded with
+orjson (``OPT_SERIALIZE_NUMPY``; non-contiguous arrays go through ``tolist``). JSON has no infinities
+or NaN and orjson writes every non-finite float as ``null``. kamlog uses that on purpose for fields
+whose schema carries ``"x-kamlog-null": "-inf"`` (log densities and log acceptance probabilities,
+which are −inf for impossible states): ``null`` there *means* −inf and both readers here (``read``
+and ``iter_messages``) and ``MemorySink`` turn it back into ``-inf``. Only top-level fields carry the
+marker. NaN and +inf have no encoding: written to such a field they would read back as −inf, and
+in any other number field they become ``null`` and fail ``validate``.
+
+Frames. ``read`` returns one polars DataFrame per channel with one column per schema property, in
+schema order: ``integer`` → Int64, ``number`` → Float64, ``boolean`` → Boolean, ``string``/``enum`` →
+String, arrays → List (nested arrays → nested Lists), objects with declared ``properties`` → Struct.
+Values whose schema does not fix one shape (an ``object`` without ``properties`` such as the run
+config, or an array of such objects) are kept as JSON text in a String column (``json.loads`` it).
+Reading never executes code: it parses MCAP records and JSON only.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import io
+import os
+import struct
+import time
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any, Protocol
+
+import mcap
+import orjson
+import polars as pl
+import zstandard
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType
+from mcap.writer import Writer as _McapWriter
+
+from kamlog.errors import KamlogError, RecordingError
+
+PROFILE = "kamlog"
+"""MCAP header profile of every kamlog recording; the reader refuses files without it."""
+
+MAGIC = b"\x89MCAP0\r\n"
+NEG_INF = float("-inf")
+_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
+# What breaks the MCAP reader on a footerless or cut file (reference/mcap-rerun.md, "Truncated files").
+_READ_ERRORS = (McapError, struct.error, zstandard.ZstdError, EOFError)
+
+
+# --------------------------------------------------------------------------------------------------
+# Schemas
+# --------------------------------------------------------------------------------------------------
+
+
+def schema_dir() -> Path:
+    """The folder holding the channel schemas.
+
+    An installed wheel carries them inside the package (``kamlog/schemas``, force-included by the
+    hatch build); an editable install or a source checkout uses the repository's ``schemas/``.
+    """
+    package = Path(__file__).resolve().parent
+    for candidate in (package / "schemas", package.parent / "schemas"):
+        if candidate.is_dir():
+            return candidate
+    raise KamlogError(f"kamlog schemas not found in {package / 'schemas'} or {package.parent / 'schemas'}")
+
+
+@functools.cache
+def _load_schemas_cached(folder: str) -> dict[str, dict[str, Any]]:
+    schemas: dict[str, dict[str, Any]] = {}
+    files = sorted(Path(folder).glob("*.json"))
+    if not files:
+        raise KamlogError(f"{folder}: no channel schemas (*.json) found")
+    for file in files:
+        try:
+            schema = orjson.loads(file.read_bytes())
+        except orjson.JSONDecodeError as exc:
+            raise KamlogError(f"{file}: not valid JSON ({exc})") from None
+        topic, version = schema.get("x-kamlog-topic"), schema.get("x-kamlog-version")
+        if not isinstance(topic, str) or not isinstance(version, int) or not isinstance(schema.get("title"), str):
+            raise KamlogError(f"{file}: a channel schema needs string 'title', 'x-kamlog-topic' and integer 'x-kamlog-version'")
+        if topic in schemas:
+            raise KamlogError(f"{file}: topic {topic} is already defined by another schema file")
+        schemas[topic] = schema
+    return schemas
+
+
+def load_schemas() -> dict[str, dict[str, Any]]:
+    """Every channel schema, keyed by topic (``x-kamlog-topic``), in file-name order.
+
+    Returns:
+        ``{topic: schema}``; the dicts are copies, safe to modify.
+
+    Raises:
+        KamlogError: the schema folder is missing or a schema file is malformed.
+    """
+    return copy.deepcopy(_load_schemas_cached(str(schema_dir())))
+
+
+def _neg_inf_fields(schema: Mapping[str, Any]) -> tuple[str, ...]:
+    """Top-level properties where ``null`` encodes −inf."""
+    return tuple(k for k, v in schema.get("properties", {}).items() if v.get("x-kamlog-null") == "-inf")
+
+
+# --------------------------------------------------------------------------------------------------
+# Encoding
+# --------------------------------------------------------------------------------------------------
+
+
+def _default(value: Any) -> Any:
+    # orjson calls this only for what it cannot encode natively: non-C-contiguous arrays and
+    # numpy types outside OPT_SERIALIZE_NUMPY.
+    tolist = getattr(value, "tolist", None)
+    if tolist is not None:
+        return tolist()
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"cannot encode {type(value).__name__} as JSON")
+
+
+def encode(payload: Mapping[str, Any]) -> bytes:
+    """The JSON bytes of one payload as the recorder writes them (non-finite floats → ``null``)."""
+    return orjson.dumps(payload, default=_default, option=_ORJSON_OPTIONS)
+
+
+def _decoder(neg_inf: tuple[str, ...]):
+    if not neg_inf:
+        return orjson.loads
+
+    def decode(data: bytes) -> dict[str, Any]:
+        payload = orjson.loads(data)
+        for key in neg_inf:
+            if key in payload and payload[key] is None:
+                payload[key] = NEG_INF
+        return payload
+
+    return decode
+
+
+# --------------------------------------------------------------------------------------------------
+# Sinks: MCAP writer and its twins
+# --------------------------------------------------------------------------------------------------
+
+
+class Sink(Protocol):
+    """What the run loop writes to: ``Writer`` (MCAP), ``MemorySink`` or ``NullSink``."""
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None: ...
+    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None: ...
+    def flush(self) -> None: ...
+    def finish(self) -> None: ...
+    def close(self) -> None: ...
+
+
+def _metadata_strings(name: str, data: Mapping[str, Any]) -> dict[str, str]:
+    # MCAP metadata values are strings; anything else is stored as its JSON text.
+    if not isinstance(name, str):
+        raise TypeError(f"metadata name must be a str, got {type(name).__name__}")
+    return {str(k): v if isinstance(v, str) else encode(v).decode() for k, v in data.items()} if data else {}
+
+
+class _SinkBase:
+    """Context-manager plumbing shared by the sinks; ``finish`` runs on exit, also after an error."""
+
+    messages_written: int
+    flushed_messages: int
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.finish()
+
+    def close(self) -> None:
+        """Alias of ``finish``."""
+        self.finish()
+
+
+class Writer(_SinkBase):
+    """Write a kamlog recording to an MCAP file.
+
+    Args:
+        path: output file. It is written in place (a killed run leaves a readable prefix).
+        metadata: MCAP metadata records written right after the header, before any message, as
+            ``{name: {key: value}}``; values that are not ``str`` are stored as JSON text. Put the run
+            configuration here.
+        flush_interval: close the open chunk when this many seconds have passed since the last flush
+            (checked on every ``write``); 0 flushes after every message.
+        overwrite: replace an existing file (otherwise an existing ``path`` is an error).
+        parents: create missing parent folders (otherwise a missing folder is an error).
+        chunk_size: uncompressed bytes after which a chunk is closed regardless of time.
+
+    Attributes:
+        path: the output path.
+        messages_written: messages passed to ``write`` so far.
+        flushed_messages: messages on disk as of the last flush (all of them after ``finish``).
+
+    Raises:
+        KamlogError: ``path`` exists (without ``overwrite``), its folder is missing (without
+            ``parents``) or not writable.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        metadata: Mapping[str, Mapping[str, Any]] | None = None,
+        flush_interval: float = 1.0,
+        overwrite: bool = False,
+        parents: bool = False,
+        chunk_size: int = 1 << 20,
+    ) -> None:
+        if not flush_interval >= 0:
+            raise KamlogError(f"flush_interval must be ≥ 0 seconds (got {flush_interval})")
+        self.path = Path(path)
+        self.flush_interval = float(flush_interval)
+        self.messages_written = 0
+        self.flushed_messages = 0
+        self._finished = False
+        schemas = load_schemas()
+        metadata = {name: _metadata_strings(name, data) for name, data in (metadata or {}).items()}
+        self._file = self._open(overwrite=overwrite, parents=parents)
+        try:
+            self._mcap = _McapWriter(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+            self._mcap.start(profile=PROFILE, library=f"kamlog {_kamlog_version()}; mcap {mcap.__version__}")
+            for name, data in metadata.items():
+                self._mcap.add_metadata(name, data)
+            self._channels: dict[str, int] = {}
+            for topic, schema in schemas.items():
+                schema_id = self._mcap.register_schema(
+                    name=schema["title"], encoding=SchemaEncoding.JSONSchema, data=orjson.dumps(schema)
+                )
+                self._channels[topic] = self._mcap.register_channel(
+                    topic=topic,
+                    message_encoding=MessageEncoding.JSON,
+                    schema_id=schema_id,
+                    metadata={"schema_version": str(schema["x-kamlog-version"])},
+                )
+            # Header and metadata reach the disk now, so even a run killed before its first chunk
+            # leaves a file that says it is kamlog's and carries the config.
+            self._file.flush()
+        except BaseException:
+            self._file.close()
+            raise
+        self._last_flush = time.monotonic()
+
+    def _open(self, *, overwrite: bool, parents: bool):
+        folder = self.path.parent
+        if not folder.is_dir():
+            if not parents:
+                raise KamlogError(f"{self.path}: folder {folder} does not exist")
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise KamlogError(f"{self.path}: cannot create folder {folder} ({exc.strerror})") from None
+        try:
+            return open(self.path, "wb" if overwrite else "xb")
+        except FileExistsError:
+            raise KamlogError(f"{self.path}: already exists; refusing to overwrite it (use --force)") from None
+        except OSError as exc:
+            raise KamlogError(f"{self.path}: cannot write ({exc.strerror})") from None
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        """Write one MCAP metadata record now (the run config belongs in the constructor's ``metadata``)."""
+        self._check_open()
+        self._mcap.add_metadata(name, _metadata_strings(name, data))
+
+    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+        """Append one message; flush the chunk if ``flush_interval`` has passed since the last flush.
+
+        Args:
+            topic: a channel of ``load_schemas()``.
+            payload: the message; it is not validated here (tests do that with ``validate``).
+            log_time_ns: MCAP log (and publish) time; default: now, ``time.time_ns()``.
+            sequence: MCAP sequence number (the run loop passes the iteration).
+
+        Raises:
+            RecordingError: unknown topic, a payload that cannot be encoded, or the writer is finished.
+        """
+        try:
+            channel_id = self._channels[topic]
+            data = orjson.dumps(payload, default=_default, option=_ORJSON_OPTIONS)
+        except (KeyError, TypeError) as exc:
+            self._check_open()
+            if topic not in self._channels:
+                raise RecordingError(f"{self.path}: unknown topic {topic!r}; known: {', '.join(self._channels)}") from None
+            raise RecordingError(f"{self.path}: cannot encode a {topic} message ({exc})") from None
+        if self._finished:
+            self._check_open()
+        if log_time_ns is None:
+            log_time_ns = time.time_ns()
+        self._mcap.add_message(channel_id, log_time=log_time_ns, data=data, publish_time=log_time_ns, sequence=sequence)
+        self.messages_written += 1
+        if time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything to the operating system (no fsync)."""
+        self._check_open()
+        self._mcap.flush()
+        self.flushed_messages = self.messages_written
+        self._last_flush = time.monotonic()
+
+    def finish(self) -> None:
+        """Write the summary and footer and close the file. Idempotent; safe in ``finally``."""
+        if self._finished:
+            return
+        self._finished = True
+        try:
+            self._mcap.finish()
+            self.flushed_messages = self.messages_written
+        finally:
+            self._file.close()
+
+    def _check_open(self) -> None:
+        if self._finished:
+            raise RecordingError(f"{self.path}: the recording is already finished")
+
+
+class MemorySink(_SinkBase):
+    """In-memory twin of ``Writer`` (STYLE.md item 7): same interface, no file.
+
+    Payloads go through the same JSON encoding and decoding as a recording, so ``messages`` equals
+    what ``iter_messages`` reads back from the MCAP file of the same stream.
+
+    Attributes:
+        messages: ``[(topic, payload)]`` in write order, payloads decoded from their JSON bytes.
+        metadata: ``{name: {key: value}}`` as the MCAP file would hold it.
+    """
+
+    def __init__(self, *, metadata: Mapping[str, Mapping[str, Any]] | None = None, **_ignored: Any) -> None:
+        self._schemas = load_schemas()
+        self._decoders = {topic: _decoder(_neg_inf_fields(s)) for topic, s in self._schemas.items()}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.messages: list[tuple[str, dict[str, Any]]] = []
+        self._raw: list[tuple[str, bytes]] = []
+        self.messages_written = 0
+        self.flushed_messages = 0
+        for name, data in (metadata or {}).items():
+            self.add_metadata(name, data)
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        self.metadata[name] = _metadata_strings(name, data)
+
+    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+        decode = self._decoders.get(topic)
+        if decode is None:
+            raise RecordingError(f"memory sink: unknown topic {topic!r}; known: {', '.join(self._schemas)}")
+        try:
+            data = orjson.dumps(payload, default=_default, option=_ORJSON_OPTIONS)
+        except TypeError as exc:
+            raise RecordingError(f"memory sink: cannot encode a {topic} message ({exc})") from None
+        self._raw.append((topic, data))
+        self.messages.append((topic, decode(data)))
+        self.messages_written += 1
+
+    def flush(self) -> None:
+        self.flushed_messages = self.messages_written
+
+    def finish(self) -> None:
+        self.flush()
+
+    def to_recording(self) -> Recording:
+        """The messages as a ``Recording`` (the frames ``read`` would return for the same stream)."""
+        raw: dict[str, list[bytes]] = {topic: [] for topic in self._schemas}
+        for topic, data in self._raw:
+            raw[topic].append(data)
+        return _build_recording(
+            raw,
+            {topic: [s] for topic, s in self._schemas.items()},
+            path=None,
+            metadata=copy.deepcopy(self.metadata),
+            truncated=False,
+            library=f"kamlog {_kamlog_version()} (memory)",
+        )
+
+
+class NullSink(_SinkBase):
+    """Discards everything (for measuring the run loop without recording)."""
+
+    def __init__(self, **_ignored: Any) -> None:
+        self.messages_written = 0
+        self.flushed_messages = 0
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        pass
+
+    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+        self.messages_written += 1
+
+    def flush(self) -> None:
+        self.flushed_messages = self.messages_written
+
+    def finish(self) -> None:
+        self.flush()
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------------------
+
+
+class _Scan:
+    """One pass over an MCAP file: checks it is kamlog's, then yields ``(channel, message)`` in file order.
+
+    ``channels``, ``schemas``, ``metadata`` fill up as the pass proceeds (a linear read meets them on
+    the way); ``truncated`` is final once ``messages`` is exhausted.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        try:
+            self._file = open(self.path, "rb")
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot open ({exc.strerror})") from None
+        try:
+            self._size = os.fstat(self._file.fileno()).st_size
+            if self._file.read(len(MAGIC)) != MAGIC:
+                raise RecordingError(f"{self.path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+        except BaseException:
+            self._file.close()
+            raise
+        self.channels: dict[int, Channel] = {}
+        self.schemas: dict[int, Schema] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.truncated = False
+        self.header: Header | None = None
+
+    def _check_header(self, header: Any) -> None:
+        if not isinstance(header, Header):
+            raise RecordingError(f"{self.path}: an MCAP file without a readable header")
+        if header.profile != PROFILE:
+            raise RecordingError(
+                f"{self.path}: an MCAP file not written by kamlog (profile {header.profile!r}, library {header.library!r})"
+            )
+        self.header = header
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[Channel, Message]]:
+        """Every message of ``topics`` (all when None), in file order."""
+        wanted = None if topics is None else set(topics)
+        try:
+            yielded = 0
+            seeking = self._open_seeking()
+            if seeking is not None:
+                try:
+                    for _, channel, message in seeking.iter_messages(topics=wanted, log_time_order=False):
+                        yield channel, message
+                        yielded += 1
+                    return
+                except _READ_ERRORS:
+                    pass  # a damaged chunk: read the rest linearly below, skipping what was yielded
+            yield from self._linear(wanted, skip=yielded)
+        finally:
+            self._file.close()
+
+    def _open_seeking(self) -> SeekingReader | None:
+        """The indexed reader if the file is finished (footer, summary), else None."""
+        self._file.seek(max(0, self._size - len(MAGIC)))
+        if self._size < 2 * len(MAGIC) or self._file.read(len(MAGIC)) != MAGIC:
+            return None
+        try:
+            self._file.seek(0)
+            reader = SeekingReader(self._file, record_size_limit=self._size)
+            self._check_header(reader.get_header())
+            summary = reader.get_summary()
+            if summary is None:
+                return None
+            self.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        except _READ_ERRORS:
+            return None
+        self.schemas = dict(summary.schemas)
+        self.channels = dict(summary.channels)
+        return reader
+
+    def _linear(self, wanted: set[str] | None, *, skip: int) -> Iterator[tuple[Channel, Message]]:
+        self._file.seek(0)
+        # A record cannot be longer than the file; the limit stops a damaged length field from
+        # making the reader allocate gigabytes.
+        records = StreamReader(self._file, record_size_limit=self._size).records
+        footer = False
+        first = True
+        try:
+            for record in records:
+                if first:
+                    self._check_header(record)
+                    first = False
+                elif isinstance(record, Message):
+                    channel = self.channels.get(record.channel_id)
+                    if channel is None or (wanted is not None and channel.topic not in wanted):
+                        continue
+                    if skip:
+                        skip -= 1
+                        continue
+                    yield channel, record
+                elif isinstance(record, Channel):
+                    self.channels[record.id] = record
+                elif isinstance(record, Schema):
+                    self.schemas[record.id] = record
+                elif isinstance(record, Metadata):
+                    self.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Footer):
+                    footer = True
+        except _READ_ERRORS:
+            if first:
+                raise RecordingError(f"{self.path}: an MCAP file cut before the end of its header") from None
+        self.truncated = not footer
+
+    def topic_schemas(self) -> dict[str, list[dict[str, Any]]]:
+        """``{topic: [schema dict, ...]}`` of the kamlog channels seen, oldest version first."""
+        out: dict[str, list[dict[str, Any]]] = {}
+        for channel in sorted(self.channels.values(), key=lambda c: c.id):
+            schema = self.schemas.get(channel.schema_id)
+            if schema is None or schema.encoding != SchemaEncoding.JSONSchema or channel.message_encoding != MessageEncoding.JSON:
+                continue
+            try:
+                out.setdefault(channel.topic, []).append(orjson.loads(schema.data))
+            except orjson.JSONDecodeError:
+                raise RecordingError(f"{self.path}: the schema of channel {channel.topic} is not valid JSON") from None
+        for versions in out.values():
+            versions.sort(key=lambda s: s.get("x-kamlog-version", 0))
+        return out
+
+
+def iter_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Iterator[tuple[str, dict[str, Any], int]]:
+    """The raw messages of a recording in file order (which is write order).
+
+    Args:
+        path: a kamlog MCAP file, finished or truncated.
+        topics: only these channels (default: all).
+
+    Yields:
+        ``(topic, payload, log_time_ns)``; ``null`` in −inf-encoded fields is returned as ``-inf``.
+
+    Raises:
+        RecordingError: not an MCAP file, or not written by kamlog.
+    """
+    scan = _Scan(path)
+    decoders: dict[int, Any] = {}
+    for channel, message in scan.messages(topics):
+        decode = decoders.get(channel.id)
+        if decode is None:
+            schema = scan.schemas.get(channel.schema_id)
+            decode = decoders[channel.id] = _decoder(_neg_inf_fields(orjson.loads(schema.data)) if schema else ())
+        yield channel.topic, decode(message.data), message.log_time
+
+
+class Recording(Mapping[str, pl.DataFrame]):
+    """A recording read back: ``{topic: polars.DataFrame}`` plus what the file says about itself.
+
+    Attributes:
+        path: the file read (None for ``MemorySink.to_recording()``).
+        metadata: MCAP metadata records, ``{name: {key: value}}`` (values are strings).
+        truncated: True when the file had no footer or ended mid-record (a crashed run); the frames
+            then hold every message of every complete chunk.
+        schema_versions: ``{topic: x-kamlog-version}`` of the schema each channel was written with.
+        schemas: ``{topic: schema dict}`` as embedded in the file.
+        library: the writer's MCAP ``library`` string.
+    """
+
+    def __init__(self, frames, *, path, metadata, truncated, schema_versions, schemas, library) -> None:
+        self._frames: dict[str, pl.DataFrame] = frames
+        self.path: Path | None = path
+        self.metadata: dict[str, dict[str, str]] = metadata
+        self.truncated: bool = truncated
+        self.schema_versions: dict[str, int] = schema_versions
+        self.schemas: dict[str, dict[str, Any]] = schemas
+        self.library: str = library
+
+    def __getitem__(self, topic: str) -> pl.DataFrame:
+        try:
+            return self._frames[topic]
+        except KeyError:
+            raise KeyError(f"{self.path or 'recording'} has no channel {topic!r}; it has {', '.join(self._frames)}") from None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._frames)
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def __repr__(self) -> str:
+        counts = ", ".join(f"{t}: {len(f)}" for t, f in self._frames.items())
+        return f"Recording({str(self.path)!r}, truncated={self.truncated}, {{{counts}}})"
+
+
+def read(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Recording:
+    """Read a kamlog recording into one polars DataFrame per channel.
+
+    Args:
+        path: a kamlog MCAP file; a footerless or cut file is read up to its last complete chunk.
+        topics: only these channels (default: every channel in the file).
+
+    Returns:
+        The ``Recording`` (see the module docstring for the column types).
+
+    Raises:
+        RecordingError: not an MCAP file, an MCAP file not written by kamlog, or a message that does
+            not fit its schema.
+    """
+    scan = _Scan(path)
+    raw: dict[int, list[bytes]] = {}
+    for channel, message in scan.messages(topics):
+        raw.setdefault(channel.id, []).append(message.data)
+    if scan.header is None:  # pragma: no cover - _Scan raises before this
+        raise RecordingError(f"{scan.path}: an MCAP file without a readable header")
+    by_topic = scan.topic_schemas()
+    if not by_topic and not scan.truncated:
+        raise RecordingError(f"{scan.path}: an MCAP file not written by kamlog (it has no kamlog schemas)")
+    if topics is not None:
+        by_topic = {t: s for t, s in by_topic.items() if t in set(topics)}
+    data: dict[str, list[bytes]] = {topic: [] for topic in by_topic}
+    for channel in sorted(scan.channels.values(), key=lambda c: c.id):
+        if channel.topic in data:
+            data[channel.topic].extend(raw.get(channel.id, ()))
+    return _build_recording(data, by_topic, path=scan.path, metadata=scan.metadata, truncated=scan.truncated, library=scan.header.library)
+
+
+def _build_recording(raw: dict[str, list[bytes]], schemas: dict[str, list[dict[str, Any]]], *, path, metadata, truncated, library) -> Recording:
+    frames = {}
+    for topic, versions in schemas.items():
+        newest = versions[-1]
+        frames[topic] = _frame(topic, newest, raw.get(topic, []), path)
+    return Recording(
+        frames,
+        path=path,
+        metadata=metadata,
+        truncated=truncated,
+        schema_versions={t: v[-1].get("x-kamlog-version") for t, v in schemas.items()},
+        schemas={t: v[-1] for t, v in schemas.items()},
+        library=library,
+    )
+
+
+def _frame(topic: str, schema: Mapping[str, Any], messages: list[bytes], path: Path | None) -> pl.DataFrame:
+    columns = {name: _dtype(prop) for name, prop in schema.get("properties", {}).items()}
+    if not messages:
+        return pl.DataFrame(schema=columns)
+    try:
+        # polars' NDJSON reader parses in Rust against the schema: no per-message Python decoding.
+        frame = pl.read_ndjson(io.BytesIO(b"\n".join(messages)), schema=columns)
+    except pl.exceptions.PolarsError as exc:
+        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RecordingError(f"{path or 'recording'}: {topic} messages do not fit their schema ({first_line})") from None
+    neg_inf = _neg_inf_fields(schema)
+    if neg_inf:
+        frame = frame.with_columns(pl.col(name).fill_null(NEG_INF) for name in neg_inf)
+    return frame
+
+
+def _dtype(node: Mapping[str, Any]) -> pl.DataType:
+    """The polars dtype of one JSON Schema node; String (JSON text) when the schema fixes no single shape."""
+    found = _fixed_dtype(node)
+    return pl.String() if found is None else found
+
+
+def _fixed_dtype(node: Mapping[str, Any]) -> pl.DataType | None:
+    if "enum" in node:
+        return pl.String() if all(isinstance(v, str) for v in node["enum"]) else None
+    kinds = node.get("type")
+    kinds = [kinds] if isinstance(kinds, str) else [k for k in (kinds or []) if k != "null"]
+    if len(kinds) != 1:
+        return None
+    kind = kinds[0]
+    if kind == "integer":
+        return pl.Int64()
+    if kind == "number":
+        return pl.Float64()
+    if kind == "boolean":
+        return pl.Boolean()
+    if kind == "string":
+        return pl.String()
+    if kind == "array":
+        items = node.get("items")
+        inner = _fixed_dtype(items) if isinstance(items, Mapping) else None
+        return None if inner is None else pl.List(inner)
+    if kind == "object":
+        props = node.get("properties")
+        if not props:
+            return None
+        return pl.Struct({name: _dtype(prop) for name, prop in props.items()})
+    return None
+
+
+# --------------------------------------------------------------------------------------------------
+# Validation (tests and tools, never the hot loop)
+# --------------------------------------------------------------------------------------------------
+
+
+def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: int = 5) -> int:
+    """Validate every message against its channel's JSON Schema.
+
+    Args:
+        source: a recording path (messages are checked against the schemas embedded in the file), or
+            an iterable of ``(topic, payload, ...)`` tuples such as ``MemorySink.messages`` (checked
+            against ``load_schemas()`` after the recorder's JSON encoding, so −inf is checked as null).
+        max_errors: how many problems to list in the error.
+
+    Returns:
+        The number of messages validated.
+
+    Raises:
+        RecordingError: some message does not fit its schema (the first ``max_errors`` are named).
+        KamlogError: jsonschema is not installed (it comes with the ``test`` extra).
+    """
+    try:
+        import jsonschema
+    except ImportError:  # pragma: no cover - jsonschema is in the test extra
+        raise KamlogError("validate needs jsonschema: pip install 'kamlog[test]'") from None
+
+    label = "messages"
+    if isinstance(source, (str, os.PathLike)):
+        label = str(source)
+        scan = _Scan(source)
+
+        def wire() -> Iterator[tuple[str, Any]]:
+            for channel, message in scan.messages():
+                yield channel.id, message.data
+
+        stream = wire()
+        validators: dict[Any, Any] = {}
+
+        def validator_for(key):
+            if key not in validators:
+                channel = scan.channels[key]
+                validators[key] = (channel.topic, _validator(jsonschema, orjson.loads(scan.schemas[channel.schema_id].data)))
+            return validators[key]
+    else:
+        schemas = load_schemas()
+        stream = ((item[0], encode(item[1])) for item in source)
+        validators = {}
+
+        def validator_for(key):
+            if key not in validators:
+                if key not in schemas:
+                    raise RecordingError(f"{label}: unknown topic {key!r}")
+                validators[key] = (key, _validator(jsonschema, schemas[key]))
+            return validators[key]
+
+    problems: list[str] = []
+    failed = count = 0
+    for index, (key, data) in enumerate(stream):
+        topic, check = validator_for(key)
+        error = jsonschema.exceptions.best_match(check.iter_errors(orjson.loads(data)))
+        count += 1
+        if error is None:
+            continue
+        failed += 1
+        if len(problems) < max_errors:
+            where = "/".join(str(p) for p in error.absolute_path) or "(message)"
+            problems.append(f"message {index} on {topic} at {where}: {error.message}")
+    if failed:
+        more = f"; and {failed - len(problems)} more" if failed > len(problems) else ""
+        raise RecordingError(f"{label}: {failed} of {count} message(s) do not fit their schema: " + "; ".join(problems) + more)
+    return count
+
+
+def _validator(jsonschema, schema: Mapping[str, Any]):
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+@functools.cache
+def _kamlog_version() -> str:
+    from kamlog import __version__
+
+    return __version__
+
+
+__all__ = [
+    "PROFILE",
+    "MemorySink",
+    "NullSink",
+    "Recording",
+    "Sink",
+    "Writer",
+    "encode",
+    "iter_messages",
+    "load_schemas",
+    "read",
+    "schema_dir",
+    "validate",
+]
