@@ -164,7 +164,13 @@ def _decoder(neg_inf: tuple[str, ...]):
 
 
 class Sink(Protocol):
-    """What the run loop writes to: ``Writer`` (MCAP), ``MemorySink`` or ``NullSink``."""
+    """What the run loop writes to: ``Writer`` (MCAP), ``MemorySink`` or ``NullSink``.
+
+    All three are context managers whose exit calls ``finish``; ``close`` is an alias of ``finish``.
+    """
+
+    messages_written: int
+    flushed_messages: int
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None: ...
     def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None: ...
@@ -262,6 +268,7 @@ class Writer(_SinkBase):
             self._file.flush()
         except BaseException:
             self._file.close()
+            self.path.unlink(missing_ok=True)  # no partial output from a writer that never started
             raise
         self._last_flush = time.monotonic()
 
@@ -277,7 +284,7 @@ class Writer(_SinkBase):
         try:
             return open(self.path, "wb" if overwrite else "xb")
         except FileExistsError:
-            raise KamlogError(f"{self.path}: already exists; refusing to overwrite it (use --force)") from None
+            raise KamlogError(f"{self.path}: already exists; not overwriting it without --force (overwrite=True)") from None
         except OSError as exc:
             raise KamlogError(f"{self.path}: cannot write ({exc.strerror})") from None
 
@@ -349,7 +356,7 @@ class MemorySink(_SinkBase):
         metadata: ``{name: {key: value}}`` as the MCAP file would hold it.
     """
 
-    def __init__(self, *, metadata: Mapping[str, Mapping[str, Any]] | None = None, **_ignored: Any) -> None:
+    def __init__(self, *, metadata: Mapping[str, Mapping[str, Any]] | None = None) -> None:
         self._schemas = load_schemas()
         self._decoders = {topic: _decoder(_neg_inf_fields(s)) for topic, s in self._schemas.items()}
         self.metadata: dict[str, dict[str, str]] = {}
@@ -399,7 +406,7 @@ class MemorySink(_SinkBase):
 class NullSink(_SinkBase):
     """Discards everything (for measuring the run loop without recording)."""
 
-    def __init__(self, **_ignored: Any) -> None:
+    def __init__(self) -> None:
         self.messages_written = 0
         self.flushed_messages = 0
 
@@ -458,7 +465,7 @@ class _Scan:
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[Channel, Message]]:
         """Every message of ``topics`` (all when None), in file order."""
-        wanted = None if topics is None else set(topics)
+        wanted = None if topics is None else {topics} if isinstance(topics, str) else set(topics)
         try:
             yielded = 0
             seeking = self._open_seeking()
@@ -618,6 +625,7 @@ def read(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> R
         RecordingError: not an MCAP file, an MCAP file not written by kamlog, or a message that does
             not fit its schema.
     """
+    topics = None if topics is None else [topics] if isinstance(topics, str) else list(topics)
     scan = _Scan(path)
     raw: dict[int, list[bytes]] = {}
     for channel, message in scan.messages(topics):
@@ -628,7 +636,7 @@ def read(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> R
     if not by_topic and not scan.truncated:
         raise RecordingError(f"{scan.path}: an MCAP file not written by kamlog (it has no kamlog schemas)")
     if topics is not None:
-        by_topic = {t: s for t, s in by_topic.items() if t in set(topics)}
+        by_topic = {t: s for t, s in by_topic.items() if t in topics}
     data: dict[str, list[bytes]] = {topic: [] for topic in by_topic}
     for channel in sorted(scan.channels.values(), key=lambda c: c.id):
         if channel.topic in data:

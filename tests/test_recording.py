@@ -226,6 +226,16 @@ def test_round_trip_frames(recorded):
     assert rec["/run/summary"]["best_epsilon"].to_list() == [None]  # null there means "none", not −inf
 
 
+def test_read_selected_topics(recorded):
+    path, written = recorded
+    rec = read(path, topics=["/sampler/temperature", "/run/summary"])
+    assert list(rec) == ["/run/summary", "/sampler/temperature"]
+    assert len(rec["/sampler/temperature"]) == sum(1 for t, _ in written if t == "/sampler/temperature")
+    assert [t for t, _, _ in iter_messages(path, topics="/run/summary")] == ["/run/summary"]
+    with pytest.raises(KeyError, match="no channel '/sim/evaluation'"):
+        rec["/sim/evaluation"]
+
+
 def test_every_message_validates(recorded):
     path, written = recorded
     assert validate(path) == len(written)
