@@ -1,0 +1,249 @@
+"""The samplers of the paper: random-walk MH and MCMC Kameleon, with simulated annealing.
+
+Zech, Xiong, Piater, "Active and Transfer Learning of Grasps by Kernel Adaptive MCMC", Secs. III–IV;
+Sejdinovic et al., "Kernel Adaptive Metropolis-Hastings" (ICML 2014). See DESIGN.md "The method" and
+``shared/reference/kameleon.md``.
+
+Notebook API::
+
+    from kamlog.sampler import sample
+    result = sample(log_density, initial_history, method="kameleon", iterations=5000, burn_in=1000,
+                    seed=0, adapt_nu=True)
+    result.states[result.burn_in:]          # post-burn-in chain
+
+Step-level API (what the recorder drives)::
+
+    rngs = make_rngs(np.random.SeedSequence(seed))
+    state = init(target, initial_history, ChainSettings(...), rngs)
+    for _ in range(settings.iterations):
+        state, info = step(state, target, rngs)   # info: exactly what is recorded
+
+The sampler knows nothing of MuJoCo: a target is any ``log_density(x) -> float`` on R^d or an
+object with ``evaluate(x) -> Evaluation`` (``kamlog.evaluation.Target``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from kamlog.errors import KamlogError
+from kamlog.sampler.annealing import log_accept_ratio, temperature
+from kamlog.sampler.chain import ChainSettings, History, Info, Rngs, State, as_target, init, make_rngs, step
+from kamlog.sampler.diagnostics import effective_sample_size, integrated_autocorr_time
+from kamlog.sampler.kameleon import adaptive_metropolis_nu, build_proposal, median_heuristic
+
+
+@dataclass(frozen=True)
+class SampleResult:
+    """The outcome of :func:`sample`; row j of every per-iteration array is iteration j.
+
+    Attributes:
+        states: the state after each iteration, shape (N, d).
+        log_densities: log π of those states, shape (N,).
+        accepted: whether iteration j accepted its proposal, shape (N,).
+        proposals: x* of each iteration, shape (N, d).
+        proposal_log_densities: log π(x*), shape (N,).
+        log_q_forward: log q(x* | x), shape (N,).
+        log_q_backward: log q(x | x*), shape (N,).
+        log_alpha: the capped log acceptance probabilities, shape (N,).
+        temperatures: T_j, shape (N,).
+        nu2: the ν² used at each iteration (Kameleon), else None.
+        acceptance_rate: {"burn_in": rate or None, "sampling": rate or None, "all": rate}.
+        method: ``"kameleon"`` or ``"rw"``.
+        burn_in: the number of burn-in iterations (states[burn_in:] is the sampling phase).
+        kernel_width: σ (Kameleon), else None.
+        z: the final (frozen) subsample z, shape (|z|, d) (Kameleon), else None.
+        z_indices: its rows in the history (initial history first, then one row per iteration).
+        start: the first state, shape (d,); start_log_density: its log π.
+        seed_entropy: the entropy of the run's SeedSequence (an int, or the int sequence it was given).
+        final_state: the chain's last State (can be stepped further with :func:`step`).
+    """
+
+    states: np.ndarray
+    log_densities: np.ndarray
+    accepted: np.ndarray
+    proposals: np.ndarray
+    proposal_log_densities: np.ndarray
+    log_q_forward: np.ndarray
+    log_q_backward: np.ndarray
+    log_alpha: np.ndarray
+    temperatures: np.ndarray
+    nu2: np.ndarray | None
+    acceptance_rate: dict[str, float | None]
+    method: str
+    burn_in: int
+    kernel_width: float | None
+    z: np.ndarray | None
+    z_indices: np.ndarray | None
+    start: np.ndarray
+    start_log_density: float
+    seed_entropy: Any
+    final_state: State
+
+    @property
+    def sampling_states(self) -> np.ndarray:
+        """The states after burn-in, shape (N − burn_in, d)."""
+        return self.states[self.burn_in :]
+
+
+def sample(
+    log_density_or_target: Callable[[np.ndarray], float] | Any,
+    initial_history: np.ndarray,
+    *,
+    method: str = "kameleon",
+    iterations: int,
+    burn_in: int = 0,
+    seed: int | np.random.SeedSequence | None = None,
+    t0: float = 1.0,
+    tn: float = 1.0,
+    annealing: str = "tempered",
+    gamma: float = 1e-4,
+    nu: float = 2.38 / math.sqrt(6),
+    n_subsample: int = 200,
+    kernel_width: float | None = None,
+    adapt_nu: bool = False,
+    rw_scale: float | None = None,
+    pose: bool = False,
+    rw_position_variance: float = 0.01,
+    rw_kappa: float = 5.0,
+    start: np.ndarray | None = None,
+    freeze_from_start: bool = False,
+    callback: Callable[[Info], None] | None = None,
+) -> SampleResult:
+    """Run random-walk MH or MCMC Kameleon on any log density on R^d.
+
+    Args:
+        log_density_or_target: ``log_density(x) -> float`` (−inf allowed) or a Target with
+            ``evaluate(x) -> Evaluation``.
+        initial_history: the initial chain history, shape (m, d), or one point of shape (d,).
+        method: ``"kameleon"`` or ``"rw"``.
+        iterations: N.
+        burn_in: Kameleon adapts z (and ν²) during iterations j < burn_in, then freezes them.
+        seed: an int, a SeedSequence or None (fresh entropy, see ``seed_entropy``).
+        t0, tn: the annealing schedule T_j = max(T_N, T_0 (T_N/T_0)^(j/N)); 1, 1 = no annealing.
+        annealing: ``"tempered"`` (temper the target only) or ``"paper"`` (Eq. 3: the whole ratio^T).
+        gamma: Kameleon's γ. The default is Table I's literal 1e-4, which suits the grasp space; for
+            other targets pick γ at ~0.1–0.2 of the target's scale.
+        nu: Kameleon's initial ν. The default is Table I's 2.38/√6; it is badly scaled for a Gaussian
+            kernel (see ``adaptive_metropolis_nu``), so set ``adapt_nu`` or rescale it.
+        n_subsample: n, the size of z.
+        kernel_width: σ; None = median heuristic on the initial history (needs ≥ 2 distinct states).
+        adapt_nu: learn ν² towards acceptance 0.234 during burn-in.
+        rw_scale: the Gaussian RW step's standard deviation (default 2.38/√d).
+        pose: RW: use the grasp-pose walk (Gaussian position, vMF quaternion) on 7-D poses.
+        rw_position_variance, rw_kappa: the pose walk's Σ = v·I₃ and κ.
+        start: the first state (default: the last row of ``initial_history``).
+        freeze_from_start: transfer row [0, z]: ``initial_history`` is z, frozen from iteration 0.
+        callback: called with every iteration's :class:`Info`.
+
+    Returns:
+        A :class:`SampleResult`.
+
+    Raises:
+        KamlogError: on bad input (named in the message).
+    """
+    settings = ChainSettings(
+        method=method,
+        iterations=iterations,
+        burn_in=burn_in,
+        t0=t0,
+        tn=tn,
+        annealing=annealing,
+        gamma=gamma,
+        nu=nu,
+        n_subsample=n_subsample,
+        kernel_width=kernel_width,
+        adapt_nu=adapt_nu,
+        freeze_from_start=freeze_from_start,
+        pose=pose,
+        rw_scale=rw_scale,
+        rw_position_variance=rw_position_variance,
+        rw_kappa=rw_kappa,
+    )
+    seed_sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    rngs = make_rngs(seed_sequence)
+    history = np.asarray(initial_history, dtype=float)
+    dim = history.shape[-1] if history.ndim in (1, 2) else 0
+    target = as_target(log_density_or_target, dim)
+    state = init(target, history, settings, rngs, start=start)
+    start_x, start_log_density = state.position, state.log_density
+
+    n, d = iterations, state.position.shape[0]
+    states = np.empty((n, d))
+    proposals = np.empty((n, d))
+    log_densities = np.empty(n)
+    proposal_log_densities = np.empty(n)
+    log_q_forward = np.empty(n)
+    log_q_backward = np.empty(n)
+    log_alpha = np.empty(n)
+    temperatures = np.empty(n)
+    accepted = np.empty(n, dtype=bool)
+    nu2 = np.empty(n) if method == "kameleon" else None
+    for j in range(n):
+        state, info = step(state, target, rngs)
+        states[j] = info.position
+        proposals[j] = info.proposed
+        log_densities[j] = info.log_density
+        proposal_log_densities[j] = info.evaluation.log_density
+        log_q_forward[j] = info.log_q_forward
+        log_q_backward[j] = info.log_q_backward
+        log_alpha[j] = info.log_alpha
+        temperatures[j] = info.temperature
+        accepted[j] = info.accepted
+        if nu2 is not None:
+            nu2[j] = info.nu2
+        if callback is not None:
+            callback(info)
+
+    def rate(flags: np.ndarray) -> float | None:
+        return float(flags.mean()) if flags.size else None
+
+    ad = state.adaptation
+    return SampleResult(
+        states=states,
+        log_densities=log_densities,
+        accepted=accepted,
+        proposals=proposals,
+        proposal_log_densities=proposal_log_densities,
+        log_q_forward=log_q_forward,
+        log_q_backward=log_q_backward,
+        log_alpha=log_alpha,
+        temperatures=temperatures,
+        nu2=nu2,
+        acceptance_rate={"burn_in": rate(accepted[:burn_in]), "sampling": rate(accepted[burn_in:]), "all": rate(accepted)},
+        method=method,
+        burn_in=burn_in,
+        kernel_width=ad.kernel_width if ad is not None else None,
+        z=ad.z if ad is not None else None,
+        z_indices=ad.z_indices if ad is not None else None,
+        start=start_x,
+        start_log_density=start_log_density,
+        seed_entropy=seed_sequence.entropy,
+        final_state=state,
+    )
+
+
+__all__ = [
+    "ChainSettings",
+    "History",
+    "Info",
+    "KamlogError",
+    "Rngs",
+    "SampleResult",
+    "State",
+    "adaptive_metropolis_nu",
+    "build_proposal",
+    "effective_sample_size",
+    "init",
+    "integrated_autocorr_time",
+    "log_accept_ratio",
+    "make_rngs",
+    "median_heuristic",
+    "sample",
+    "step",
+    "temperature",
+]

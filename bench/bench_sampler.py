@@ -1,0 +1,104 @@
+"""Sampler step cost, excluding the target (prints figures; no assertions).
+
+    /work/venv/bin/python bench/bench_sampler.py [--steps 5000]
+
+Goal (issue 2): a Kameleon step at n = 200, d = 7 costs ≤ 100 µs (median), target excluded.
+The target here is a stub whose ``evaluate`` returns a preallocated Evaluation from a fixed list
+of log densities (≈ 0.3 µs), so the timings are the sampler's own work: subsample draw (burn-in),
+proposal build(s), sampling, log q both ways, the MH decision, bookkeeping.
+
+Also times the pieces: one Kameleon proposal build, and one vMF draw on S³ with
+``scipy.stats.vonmises_fisher`` versus the numpy Wood (1994) sampler in ``kamlog.sampler.vmf``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy.stats import vonmises_fisher
+
+from kamlog.evaluation import Evaluation
+from kamlog.sampler import ChainSettings, init, make_rngs, step
+from kamlog.sampler import vmf
+from kamlog.sampler.kameleon import build_proposal
+
+
+class StubTarget:
+    """Returns log densities from a fixed N(0, 1) list: mixed accept/reject at ~no cost."""
+
+    def __init__(self, dim: int, seed: int = 0) -> None:
+        self.dim = dim
+        values = np.random.default_rng(seed).standard_normal(4096)
+        self._evaluations = [Evaluation(log_density=float(v)) for v in values]
+        self._i = 0
+
+    def evaluate(self, x: np.ndarray) -> Evaluation:
+        self._i = (self._i + 1) & 4095
+        return self._evaluations[self._i]
+
+
+def summarize(label: str, samples_ns: list[int] | np.ndarray) -> None:
+    us = np.asarray(samples_ns, dtype=float) / 1e3
+    print(f"{label:<52} median {np.median(us):7.1f} µs   p90 {np.percentile(us, 90):7.1f} µs   (n={us.size})")
+
+
+def time_steps(settings: ChainSettings, history: np.ndarray, steps: int, seed: int = 0) -> np.ndarray:
+    target = StubTarget(history.shape[1])
+    rngs = make_rngs(np.random.SeedSequence(seed))
+    state = init(target, history, settings, rngs)
+    out = np.empty(steps, dtype=np.int64)
+    clock = time.perf_counter_ns
+    for j in range(steps):
+        t = clock()
+        state, _ = step(state, target, rngs)
+        out[j] = clock() - t
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=5000, help="timed steps per configuration")
+    args = parser.parse_args()
+    steps = args.steps
+    d, n = 7, 200
+    rng = np.random.default_rng(0)
+    history = rng.standard_normal((5000, d))  # the paper's random initial history size
+
+    print(f"Kameleon d={d}, n={n}, initial history 5000 states, stub target")
+    burn = time_steps(ChainSettings(method="kameleon", iterations=2 * steps, burn_in=steps, adapt_nu=True, gamma=0.1, nu=1.0, kernel_width=3.0), history, 2 * steps)
+    summarize("kameleon step, burn-in (z redrawn, 2 builds)", burn[:steps])
+    summarize("kameleon step, sampling (z frozen, cached q(.|x))", burn[steps + 1 :])
+
+    pieces_rng = np.random.default_rng(1)
+    z = history[:n]
+    y = pieces_rng.standard_normal(d)
+    build_ns = []
+    for _ in range(steps):
+        t = time.perf_counter_ns()
+        build_proposal(y, z, 3.0, 0.1, 1.0)
+        build_ns.append(time.perf_counter_ns() - t)
+    summarize("  one proposal build (kernel, M_c^T M_c, Cholesky)", build_ns)
+
+    print(f"Random walk, stub target")
+    summarize("gaussian RW step, d=7", time_steps(ChainSettings(method="rw", iterations=steps), history, steps))
+    poses = np.concatenate([rng.standard_normal((10, 3)) * 0.1, np.tile([1.0, 0, 0, 0], (10, 1))], axis=1)
+    summarize("pose RW step (N(pos, 0.01 I3) x vMF(q, 5)), d=7", time_steps(ChainSettings(method="rw", pose=True, iterations=steps), poses, steps))
+
+    print("von Mises-Fisher draw on S^3, kappa = 5")
+    mu = np.array([0.5, 0.5, 0.5, 0.5])
+    scipy_ns, wood_ns = [], []
+    for _ in range(min(steps, 2000)):
+        t = time.perf_counter_ns()
+        vonmises_fisher(mu, 5.0).rvs(random_state=rng)
+        scipy_ns.append(time.perf_counter_ns() - t)
+        t = time.perf_counter_ns()
+        vmf.sample(mu, 5.0, rng)
+        wood_ns.append(time.perf_counter_ns() - t)
+    summarize("  scipy.stats.vonmises_fisher(mu, 5).rvs()", scipy_ns)
+    summarize("  kamlog.sampler.vmf.sample (Wood 1994, numpy)", wood_ns)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,228 @@
+"""The MCMC Kameleon proposal (Sejdinovic et al. 2014; paper Sec. III; reference/kameleon.md).
+
+Given a subsample z = {z_i}ᵢ₌₁ⁿ of the chain history, a Gaussian kernel
+k(x, x') = exp(−‖x − x'‖² / (2σ²)) and the current state y, the proposal is
+
+    q_z(· | y) = N(y, γ²I + ν² M_{z,y} H M_{z,y}ᵀ),
+
+with M_{z,y} = 2η[∇ₓk(x, z₁)|ₓ₌ᵧ, …, ∇ₓk(x, zₙ)|ₓ₌ᵧ] (d × n; η = 1 because η only appears as ην),
+∇ₓk(x, z)|ₓ₌ᵧ = k(y, z)(z − y)/σ², and H = I − 11ᵀ/n the centring matrix. Since H is idempotent,
+M H Mᵀ = M_cᵀM_c with M_c the n × d matrix whose rows are (2/σ²)k(y, z_i)(z_i − y), column-centred.
+The covariance is therefore built in O(n d²) without the n × n matrix H.
+
+The covariance depends on y, so the proposal is not symmetric: the MH ratio needs
+log q(x | x*) − log q(x* | x), both computed with the same z (the chain does that). Densities are
+evaluated in log space from the Cholesky factor L of R = LLᵀ:
+log q(x | y) = −Σ log L_ii − ½‖L⁻¹(x − y)‖² − (d/2) log 2π.
+
+When R is numerically not positive definite (γ tiny and M H Mᵀ of low rank) a growing diagonal
+jitter is added until the factorisation succeeds; the jitter is recorded on the proposal.
+
+Scale of ν: M has units 1/length, so ν² carries length⁴. In the large-σ limit
+ν² M H Mᵀ ≈ (4ν²/σ⁴) n Σ̂_z, so the adaptive-Metropolis factor 2.38/√d corresponds to
+ν ≈ (2.38/√d) σ² / (2√n) (:func:`adaptive_metropolis_nu`); otherwise learn ν² during burn-in
+(:func:`update_nu2`, as the reference ``KameleonWindowLearnScale`` does).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg.lapack import dpotrf, dtrtrs
+from scipy.spatial.distance import pdist
+
+from kamlog.errors import KamlogError
+
+_LOG_2PI = math.log(2.0 * math.pi)
+TARGET_ACCEPTANCE = 0.234
+"""The acceptance rate ν² is learned towards (Roberts, Gelman and Gilks 1997)."""
+
+
+@dataclass(frozen=True, slots=True)
+class GaussianProposal:
+    """N(mean, LLᵀ): the Kameleon proposal at one point.
+
+    Attributes:
+        mean: the point y the proposal is centred on, shape (d,).
+        chol: the lower Cholesky factor L of the covariance, shape (d, d).
+        log_norm: −Σ log L_ii − (d/2) log 2π, the log density at the mean.
+        jitter: the diagonal jitter that was added to make the covariance factorisable (0 if none).
+    """
+
+    mean: np.ndarray
+    chol: np.ndarray
+    log_norm: float
+    jitter: float = 0.0
+
+    def sample(self, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+        """Draw x ~ N(mean, LLᵀ).
+
+        Returns:
+            (x, log q(x | mean)); the density uses x − mean = Lε, so no triangular solve is needed.
+        """
+        eps = rng.standard_normal(self.mean.shape[0])
+        x = self.mean + self.chol @ eps
+        return x, self.log_norm - 0.5 * float(eps @ eps)
+
+    def log_pdf(self, x: np.ndarray) -> float:
+        """log N(x; mean, LLᵀ) via one triangular solve."""
+        w, _ = dtrtrs(self.chol, x - self.mean, lower=1)
+        return self.log_norm - 0.5 * float(w @ w)
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """LLᵀ (including any jitter)."""
+        return self.chol @ self.chol.T
+
+
+def gradient_matrix(y: np.ndarray, z: np.ndarray, kernel_width: float) -> np.ndarray:
+    """Mᵀ of the paper as an n × d array: row i is (2/σ²) k(y, z_i) (z_i − y)."""
+    diff = z - y
+    k = np.exp(np.einsum("ij,ij->i", diff, diff) * (-0.5 / kernel_width**2))
+    return (2.0 / kernel_width**2) * k[:, None] * diff
+
+
+def proposal_covariance(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma: float, nu2: float) -> np.ndarray:
+    """R = γ²I + ν² M_cᵀM_c in O(n d²) (M_c: the column-centred n × d gradient matrix).
+
+    Args:
+        y: the point the proposal is centred on, shape (d,).
+        z: the subsample, shape (n, d); n = 0 is allowed (R = γ²I).
+        kernel_width: σ of the Gaussian kernel.
+        gamma: γ, the isotropic exploration (the covariance carries γ²).
+        nu2: ν².
+    """
+    d = y.shape[0]
+    if z.shape[0] == 0:
+        return np.eye(d) * gamma**2
+    inv_s2 = 1.0 / (kernel_width * kernel_width)
+    diff = z - y
+    k = np.einsum("ij,ij->i", diff, diff)
+    k *= -0.5 * inv_s2
+    np.exp(k, out=k)  # k_i = k(y, z_i)
+    # Column-centre M via its column mean (k @ diff)/n: a BLAS matvec instead of a strided reduction.
+    column_mean = k @ diff
+    column_mean *= 1.0 / z.shape[0]
+    diff *= k[:, None]  # rows k(y, z_i)(z_i − y); M = (2/σ²)·this
+    diff -= column_mean
+    cov = diff.T @ diff
+    cov *= nu2 * 4.0 * inv_s2 * inv_s2
+    cov.flat[:: d + 1] += gamma * gamma
+    return cov
+
+
+def cholesky_with_jitter(cov: np.ndarray, *, max_tries: int = 12) -> tuple[np.ndarray, float]:
+    """The lower Cholesky factor of ``cov``, adding diagonal jitter when the factorisation fails.
+
+    The jitter starts at 1e-12 × mean diagonal and grows tenfold per retry.
+
+    Returns:
+        (L, jitter) with LLᵀ = cov + jitter·I.
+
+    Raises:
+        FloatingPointError: when ``cov`` is not finite or no jitter up to 10 × mean diagonal helps.
+    """
+    chol, info = dpotrf(cov, lower=1, clean=1)
+    if info == 0:
+        return chol, 0.0
+    scale = float(np.trace(cov)) / cov.shape[0]
+    if not (math.isfinite(scale) and scale > 0 and np.isfinite(cov).all()):
+        raise FloatingPointError("Kameleon proposal covariance is not finite/positive")
+    jitter = 1e-12 * scale
+    d = cov.shape[0]
+    for _ in range(max_tries + 1):
+        jittered = cov.copy()
+        jittered.flat[:: d + 1] += jitter
+        chol, info = dpotrf(jittered, lower=1, clean=1)
+        if info == 0:
+            return chol, jitter
+        jitter *= 10.0
+    raise FloatingPointError(f"Kameleon proposal covariance not positive definite even with jitter {jitter / 10:g}")
+
+
+def build_proposal(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma: float, nu2: float) -> GaussianProposal:
+    """The Kameleon proposal q_z(· | y) = N(y, γ²I + ν² M H Mᵀ), factorised."""
+    cov = proposal_covariance(y, z, kernel_width, gamma, nu2)
+    chol, jitter = cholesky_with_jitter(cov)
+    log_norm = -math.fsum(map(math.log, chol.diagonal().tolist())) - 0.5 * y.shape[0] * _LOG_2PI
+    return GaussianProposal(mean=y, chol=chol, log_norm=log_norm, jitter=jitter)
+
+
+def median_heuristic(x: np.ndarray, rng: np.random.Generator, *, max_points: int = 1000) -> float:
+    """σ = median pairwise Euclidean distance / √2 (so that 2σ² = median²), as the reference code does.
+
+    Args:
+        x: states, shape (m, d).
+        rng: used only to subsample ``max_points`` rows without replacement when m > max_points.
+        max_points: the largest number of points whose pairwise distances are computed.
+
+    Raises:
+        KamlogError: fewer than two states, or the median distance is 0 (more than half the pairs
+            coincide), so there is no width to infer; pass ``kernel_width`` instead.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.shape[0] > max_points:
+        x = x[rng.choice(x.shape[0], size=max_points, replace=False)]
+    if x.shape[0] < 2:
+        raise KamlogError(
+            "kernel_width: the median heuristic needs an initial history of at least two states "
+            f"(got {x.shape[0]}); pass kernel_width explicitly"
+        )
+    median = float(np.median(pdist(x)))
+    if not median > 0:
+        raise KamlogError(
+            "kernel_width: the median pairwise distance of the initial history is 0 (mostly repeated "
+            "states); pass kernel_width explicitly"
+        )
+    return median / math.sqrt(2.0)
+
+
+def adaptive_metropolis_nu(kernel_width: float, n_subsample: int, dim: int) -> float:
+    """The ν that matches adaptive Metropolis' (2.38²/d)·Σ̂ in the large-σ limit: (2.38/√d)·σ²/(2√n)."""
+    return (2.38 / math.sqrt(dim)) * kernel_width**2 / (2.0 * math.sqrt(n_subsample))
+
+
+def update_nu2(nu2: float, log_alpha: float, j: int) -> float:
+    """One Robbins–Monro step of log ν² towards acceptance 0.234: log ν² += (α_j − 0.234)/√(j + 1)."""
+    alpha = math.exp(log_alpha) if log_alpha < 0 else 1.0
+    return nu2 * math.exp((alpha - TARGET_ACCEPTANCE) / math.sqrt(j + 1.0))
+
+
+@dataclass(frozen=True)
+class Adaptation:
+    """Kameleon's adaptation state (STYLE.md item 3): updated only during burn-in, then frozen.
+
+    Attributes:
+        z_indices: the rows of the chain history (initial history first, then one row per
+            iteration) that form the subsample z; None before the first draw.
+        z: the subsample states, shape (|z|, d); None before the first draw.
+        kernel_width: σ of the Gaussian kernel (given, or the median heuristic on the initial history).
+        nu2: ν², the current scale of the kernel term (changes during burn-in when adapt_nu is set).
+        frozen: True once burn-in is over (or from the start for a transfer [0, z] run); then z,
+            σ and ν² never change again.
+    """
+
+    z_indices: np.ndarray | None
+    z: np.ndarray | None
+    kernel_width: float
+    nu2: float
+    frozen: bool = False
+
+
+def draw_subsample(history: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Draw z as min(n, len(history)) rows of ``history`` uniformly without replacement.
+
+    Returns:
+        (indices, states); when the history holds at most n rows, z is all of it (indices 0..m−1).
+    """
+    m = history.shape[0]
+    if m <= n:
+        indices = np.arange(m)
+    else:
+        indices = rng.choice(m, size=n, replace=False)
+    z = history[indices]
+    indices.flags.writeable = False
+    z.flags.writeable = False
+    return indices, z

@@ -1,0 +1,101 @@
+"""Random-walk Metropolis–Hastings proposals (paper Sec. IV-C; DESIGN.md "Random-walk MH").
+
+Two symmetric proposals:
+
+* :class:`PoseRandomWalk`, the paper's grasp random walk on g = (x, y, z, qw, qx, qy, qz):
+  position* ~ N(position, v·I₃) with v = 0.01, and quaternion* ~ vMF(q̂, κ = 5) on S³, where q̂ is
+  the current quaternion normalised (a chain may start off the sphere; every proposal lies on it).
+  Its density, with respect to Lebesgue measure on R³ times the surface measure of S³, is
+  N(pos*; pos, vI) · C₄(κ) exp(κ q̂ᵀq*), which is symmetric in (g, g*) once both quaternions are
+  unit vectors; the target must be defined with respect to the same measure.
+* :class:`GaussianRandomWalk` on R^d: x* = x + s·ε, ε ~ N(0, I).
+
+Both return log q(x*|x) and log q(x|x*) (equal) so that the chain treats every proposal alike.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kamlog.errors import KamlogError
+from kamlog.sampler import vmf
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class GaussianRandomWalk:
+    """x* = x + scale·ε with ε ~ N(0, I_d).
+
+    Attributes:
+        scale: the standard deviation s of each coordinate's step (> 0).
+    """
+
+    scale: float
+
+    def __post_init__(self) -> None:
+        if not (self.scale > 0 and math.isfinite(self.scale)):
+            raise KamlogError(f"rw_scale must be a positive number (got {self.scale})")
+
+    def propose(self, x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
+        """Draw x* given x.
+
+        Returns:
+            (x*, log q(x*|x), log q(x|x*)); the two densities are equal.
+        """
+        d = x.shape[0]
+        eps = rng.standard_normal(d)
+        x_new = x + self.scale * eps
+        log_q = -0.5 * float(eps @ eps) - d * math.log(self.scale) - 0.5 * d * _LOG_2PI
+        return x_new, log_q, log_q
+
+
+@dataclass(frozen=True)
+class PoseRandomWalk:
+    """The grasp-pose random walk on R³ × S³ (state layout x, y, z, qw, qx, qy, qz).
+
+    Attributes:
+        position_variance: v, the variance of each position coordinate's step (Σ = v·I₃, m²).
+        kappa: the von Mises–Fisher concentration κ of the orientation step.
+    """
+
+    position_variance: float = 0.01
+    kappa: float = 5.0
+    _log_c: float = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("position_variance", "kappa"):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise KamlogError(f"rw_{name} must be a positive number (got {value})")
+        object.__setattr__(self, "_log_c", vmf.log_normaliser(4, self.kappa))
+
+    def propose(self, x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
+        """Draw g* given g (shape (7,)).
+
+        Returns:
+            (g*, log q(g*|g), log q(g|g*)); equal, since q̂ᵀq* is symmetric.
+        """
+        if x.shape != (7,):
+            raise KamlogError(f"pose random walk needs 7-D states (x, y, z, qw, qx, qy, qz), got shape {x.shape}")
+        q = x[3:]
+        norm = math.sqrt(float(q @ q))
+        if not norm > 0:
+            raise KamlogError(f"pose random walk: the current quaternion {q.tolist()} has zero length")
+        q_hat = q / norm
+        std = math.sqrt(self.position_variance)
+        eps = rng.standard_normal(3)
+        q_new = vmf.sample(q_hat, self.kappa, rng)
+        x_new = np.empty(7)
+        x_new[:3] = x[:3] + std * eps
+        x_new[3:] = q_new
+        log_q = (
+            -0.5 * float(eps @ eps)
+            - 1.5 * math.log(2.0 * math.pi * self.position_variance)
+            + self._log_c
+            + self.kappa * float(q_hat @ q_new)
+        )
+        return x_new, log_q, log_q
