@@ -49,6 +49,69 @@ def user_errors(func):
     return wrapper
 
 
+def _load_toml(path: Path) -> dict:
+    import tomllib
+
+    try:
+        with open(path, "rb") as f:
+            values = tomllib.load(f)
+    except FileNotFoundError:
+        raise KamlogError(f"--config {path}: no such file") from None
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise KamlogError(f"--config {path}: not a readable TOML file ({exc})") from None
+    return {key.replace("-", "_"): value for key, value in values.items()}
+
+
+@app.command()
+@user_errors
+def run(
+    object: Annotated[Optional[str], typer.Option("--object", help="Catalogue name (plate, pan, pitcher, ...) or a mesh path (.stl/.obj/.ply).")] = None,
+    sampler: Annotated[Optional[str], typer.Option(help="kameleon (MCMC Kameleon) or rw (random-walk MH).")] = None,
+    iterations: Annotated[Optional[int], typer.Option(help="N, the number of MH iterations [5000].")] = None,
+    burn_in: Annotated[Optional[int], typer.Option("--burn-in", help="Kameleon burn-in (z adapts, then freezes) [1000].")] = None,
+    prior: Annotated[Optional[str], typer.Option(help="random, an earlier RUN.mcap (its chain is the initial history), or a seed file.")] = None,
+    seed_file: Annotated[Optional[Path], typer.Option("--seed-file", help="A seed file from 'kamlog seed-from' (transfer rows [b, c] and [0, z]).")] = None,
+    rng_seed: Annotated[Optional[int], typer.Option("--rng-seed", help="Seed of the run's random numbers (default: fresh, recorded).")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Recording path or folder [recordings/<name>.mcap].")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing recording.")] = False,
+    annealing: Annotated[Optional[str], typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")] = None,
+    adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in.")] = None,
+    hold_test: Annotated[Optional[bool], typer.Option("--hold-test/--no-hold-test", help="Simulate gravity and a disturbance for feasible grasps.")] = None,
+    preshape: Annotated[Optional[str], typer.Option(help="Hand preshape: centric, parallel or cylindrical.")] = None,
+    gamma: Annotated[Optional[float], typer.Option(help="Kameleon gamma (covariance gamma^2 I) [1e-4].")] = None,
+    nu: Annotated[Optional[float], typer.Option(help="Kameleon nu (covariance nu^2 M H M^T) [2.38/sqrt(6)].")] = None,
+    n_subsample: Annotated[Optional[int], typer.Option("--n-subsample", help="Size n of the subsample z [200].")] = None,
+    kernel_width: Annotated[Optional[float], typer.Option("--kernel-width", help="Gaussian kernel width sigma [median heuristic].")] = None,
+    t0: Annotated[Optional[float], typer.Option("--t0", help="Initial temperature T0 [1.0].")] = None,
+    tn: Annotated[Optional[float], typer.Option("--tn", help="Final temperature TN [0.05].")] = None,
+    start: Annotated[Optional[str], typer.Option(help="auto, random (a random history element) or last.")] = None,
+    target: Annotated[Optional[str], typer.Option(help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.")] = None,
+    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file with the same keys as these options.")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display; print only the summary.")] = False,
+) -> None:
+    """Sample grasp poses for an object and record every step into an MCAP file."""
+    from kamlog.config import RunConfig
+    from kamlog.progress import run_with_progress
+
+    if seed_file is not None and prior is not None:
+        raise KamlogError("--seed-file and --prior both name an initial history; give one")
+    values = _load_toml(config) if config is not None else {}
+    given = {
+        "object": object, "sampler": sampler, "iterations": iterations, "burn_in": burn_in,
+        "prior": str(seed_file) if seed_file is not None else prior, "rng_seed": rng_seed,
+        "annealing": annealing, "adapt_nu": adapt_nu, "hold_test": hold_test, "preshape": preshape,
+        "gamma": gamma, "nu": nu, "n_subsample": n_subsample, "kernel_width": kernel_width,
+        "t0": t0, "tn": tn, "start": start, "target": target,
+    }
+    values.update({key: value for key, value in given.items() if value is not None})
+    if values.get("sampler") == "rw" and "burn_in" not in values:
+        values["burn_in"] = 0  # RW does not adapt; its whole chain is the "sampling" phase
+    run_config = RunConfig.from_dict(values, source=str(config) if config else "options")
+    result = run_with_progress(run_config, out=out, force=force, quiet=quiet)
+    if result.status == "interrupted":
+        raise typer.Exit(130)
+
+
 def main() -> None:  # pragma: no cover - console entry point
     app()
 

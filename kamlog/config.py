@@ -41,8 +41,9 @@ class RunConfig:
         initial_history_size: size of the random initial history (Kameleon "np" rows).
         hold_test: run the gravity-and-disturbance hold test for otherwise feasible grasps.
         preshape: ``"centric"``, ``"parallel"`` or ``"cylindrical"``.
-        start: ``"random"``, ``"history"`` (a random element of the initial history) or ``"last"``.
-        freeze_subsample: the initial history *is* the frozen z (transfer row [0, z]).
+        start: where the chain starts: ``"random"`` (a random element of the initial history), ``"last"``
+            (its last element) or ``"auto"`` (last for a subsample seed — the paper's [0, z] rows —
+            random otherwise).
     """
 
     target: str = "grasp"
@@ -65,8 +66,7 @@ class RunConfig:
     initial_history_size: int = 5000
     hold_test: bool = True
     preshape: str = "centric"
-    start: str = "random"
-    freeze_subsample: bool = False
+    start: str = "auto"
 
     def __post_init__(self) -> None:
         problems = []
@@ -94,8 +94,8 @@ class RunConfig:
             problems.append(f"target must be 'grasp', 'gaussian' or 'banana' (got {self.target!r})")
         if self.preshape not in ("centric", "parallel", "cylindrical"):
             problems.append(f"preshape must be centric, parallel or cylindrical (got {self.preshape!r})")
-        if self.start not in ("random", "history", "last"):
-            problems.append(f"start must be random, history or last (got {self.start!r})")
+        if self.start not in ("auto", "random", "last"):
+            problems.append(f"start must be auto, random or last (got {self.start!r})")
         if problems:
             raise KamlogError("config: " + "; ".join(problems))
 

@@ -216,6 +216,8 @@ class Writer(_SinkBase):
         overwrite: replace an existing file (otherwise an existing ``path`` is an error).
         parents: create missing parent folders (otherwise a missing folder is an error).
         chunk_size: uncompressed bytes after which a chunk is closed regardless of time.
+        topics: register only these channels (default: every schema in ``schemas/``); a run
+            recording and a seed file carry different channels.
 
     Attributes:
         path: the output path.
@@ -236,6 +238,7 @@ class Writer(_SinkBase):
         overwrite: bool = False,
         parents: bool = False,
         chunk_size: int = 1 << 20,
+        topics: Iterable[str] | None = None,
     ) -> None:
         if not flush_interval >= 0:
             raise KamlogError(f"flush_interval must be ≥ 0 seconds (got {flush_interval})")
@@ -245,6 +248,11 @@ class Writer(_SinkBase):
         self.flushed_messages = 0
         self._finished = False
         schemas = load_schemas()
+        if topics is not None:
+            unknown = sorted(set(topics) - set(schemas))
+            if unknown:
+                raise RecordingError(f"{self.path}: unknown topic(s) {', '.join(unknown)}")
+            schemas = {topic: schemas[topic] for topic in topics}
         metadata = {name: _metadata_strings(name, data) for name, data in (metadata or {}).items()}
         self._file = self._open(overwrite=overwrite, parents=parents)
         try:

@@ -1,0 +1,317 @@
+"""Initial chain histories: random ones, the chain of an earlier run, and seed files for transfer.
+
+The paper's rows (DESIGN.md, "Chain histories and priors"):
+
+- ``np``: a random initial history (uniform poses in the reach box, uniform quaternions).
+- ``p``:  the chain of an earlier run on the same object (``--prior RUN.mcap``, e.g. an RW run).
+- ``c``:  transfer: the chain of a Kameleon run on a similar object (a ``chain`` seed file, or
+  ``--prior RUN.mcap`` of another object); the chain starts at a random element of it.
+- ``z``:  transfer: the subsample z of a run's last burn-in iteration (a ``subsample`` seed file);
+  z is frozen from the first iteration (no burn-in) and the chain starts at z's last element.
+
+"The chain" of a run is the state after each of its iterations (``/sampler/acceptance.current``,
+repeats included), i.e. what the run itself sampled, without the initial history it started from.
+
+A seed file is a small MCAP file with one ``/seed/history`` message (``schemas/seed_history.json``)
+holding the states and their provenance (source run, object, burn-in, kernel width).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from kamlog.config import RunConfig
+from kamlog.errors import KamlogError, RecordingError
+from kamlog.recording import Writer, read
+
+SEED_TOPIC = "/seed/history"
+SEED_KINDS = ("chain", "subsample")
+
+
+@dataclass(frozen=True)
+class Seed:
+    """A chain history or a frozen subsample z with its provenance (one ``/seed/history`` message).
+
+    Attributes:
+        kind: ``"chain"`` or ``"subsample"``.
+        states: (m, d) states.
+        source_path: the recording it was extracted from.
+        source_run: the source run's name (file stem).
+        source_config: the source run's resolved config.
+        object: the object (or analytic target) of the source run.
+        sampler, burn_in, iterations: of the source run.
+        kernel_width: the source run's kernel width σ (None for RW).
+        nu2: the source run's ν² when z froze (None unless ``kind == "subsample"``).
+        status: the source run's status; ``truncated`` for a crashed recording.
+    """
+
+    kind: str
+    states: np.ndarray
+    source_path: str
+    source_run: str
+    source_config: dict
+    object: str
+    sampler: str
+    burn_in: int
+    iterations: int
+    kernel_width: float | None
+    nu2: float | None
+    status: str
+
+    def payload(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "states": np.asarray(self.states, float),
+            "source_path": self.source_path,
+            "source_run": self.source_run,
+            "source_config": self.source_config,
+            "object": self.object,
+            "sampler": self.sampler,
+            "burn_in": int(self.burn_in),
+            "iterations": int(self.iterations),
+            "kernel_width": self.kernel_width,
+            "nu2": self.nu2,
+            "status": self.status,
+        }
+
+
+def _json(value: str | None) -> Any:
+    return None if value is None else json.loads(value)
+
+
+def _run_config(recording, path) -> tuple[dict, dict]:
+    frame = recording.get("/run/config") if "/run/config" in recording else None
+    if frame is None or len(frame) == 0:
+        raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
+    row = frame.row(0, named=True)
+    return _json(row["config"]), _json(row["object"]) or {}
+
+
+def _run_status(recording) -> str:
+    if recording.truncated:
+        return "truncated"
+    frame = recording.get("/run/summary") if "/run/summary" in recording else None
+    return frame["status"][-1] if frame is not None and len(frame) else "truncated"
+
+
+def chain_of(recording, path) -> np.ndarray:
+    """The chain states of a run recording (the state after each iteration), shape (iterations, d)."""
+    frame = recording["/sampler/acceptance"] if "/sampler/acceptance" in recording else None
+    if frame is None or len(frame) == 0:
+        raise KamlogError(f"{path}: the recording holds no iterations (no /sampler/acceptance messages)")
+    return np.asarray(frame["current"].to_list(), dtype=float)
+
+
+def extract_seed(path: str | os.PathLike, kind: str) -> Seed:
+    """Extract a seed from a run recording.
+
+    Args:
+        path: a kamlog run recording (a truncated one is used up to its last complete chunk).
+        kind: ``"chain"`` (the run's chain) or ``"subsample"`` (its z at the last burn-in iteration).
+
+    Raises:
+        KamlogError: not a run recording, no iterations, or no final z (an RW run, a run without
+            burn-in, or one stopped before its burn-in ended).
+    """
+    if kind not in SEED_KINDS:
+        raise KamlogError(f"--kind: must be chain or subsample (got {kind!r})")
+    path = Path(path)
+    recording = read(path)
+    config, obj = _run_config(recording, path)
+    object_name = obj.get("name") if obj else config.get("target", "?")
+    kernel_width = nu2 = None
+    if kind == "chain":
+        states = chain_of(recording, path)
+        acceptance = recording["/sampler/proposal"]
+        widths = acceptance["kernel_width"].drop_nulls()
+        kernel_width = float(widths[-1]) if len(widths) else None
+    else:
+        if config.get("sampler") != "kameleon":
+            raise KamlogError(f"{path}: a {config.get('sampler')} run has no subsample z (only Kameleon runs do)")
+        if int(config.get("burn_in", 0)) == 0:
+            raise KamlogError(f"{path}: the run has no burn-in, so it has no z from a last burn-in iteration")
+        sub = recording["/sampler/subsample"] if "/sampler/subsample" in recording else None
+        final = None if sub is None else sub.filter(sub["kind"] == "final")
+        if final is None or len(final) == 0:
+            raise KamlogError(f"{path}: the run stopped before its burn-in ended, so it has no final z")
+        row = final.row(-1, named=True)
+        states = np.asarray(row["states"], dtype=float)
+        kernel_width, nu2 = row["kernel_width"], row["nu2"]
+    return Seed(
+        kind=kind,
+        states=states,
+        source_path=str(path),
+        source_run=path.stem,
+        source_config=config,
+        object=str(object_name),
+        sampler=str(config.get("sampler")),
+        burn_in=int(config.get("burn_in", 0)),
+        iterations=int(config.get("iterations", len(states))),
+        kernel_width=kernel_width,
+        nu2=nu2,
+        status=_run_status(recording),
+    )
+
+
+def write_seed(seed: Seed, out: str | os.PathLike, *, force: bool = False) -> Path:
+    """Write a seed file (MCAP with one ``/seed/history`` message). Refuses to overwrite without ``force``."""
+    out = Path(out)
+    with Writer(out, topics=[SEED_TOPIC], overwrite=force, parents=True) as writer:
+        writer.write(SEED_TOPIC, seed.payload())
+    return out
+
+
+def read_seed(path: str | os.PathLike) -> Seed:
+    """Read a seed file written by :func:`write_seed`."""
+    recording = read(path)
+    frame = recording.get(SEED_TOPIC) if SEED_TOPIC in recording else None
+    if frame is None or len(frame) == 0:
+        raise RecordingError(f"{path}: not a kamlog seed file (no {SEED_TOPIC} message)")
+    row = frame.row(0, named=True)
+    return Seed(
+        kind=row["kind"],
+        states=np.asarray(row["states"], dtype=float),
+        source_path=row["source_path"],
+        source_run=row["source_run"],
+        source_config=_json(row["source_config"]) or {},
+        object=row["object"],
+        sampler=row["sampler"],
+        burn_in=row["burn_in"],
+        iterations=row["iterations"],
+        kernel_width=row["kernel_width"],
+        nu2=row["nu2"],
+        status=row["status"],
+    )
+
+
+@dataclass(frozen=True)
+class InitialHistory:
+    """A run's initial chain history, resolved from ``config.prior``.
+
+    Attributes:
+        kind: ``"random"``, ``"chain"`` or ``"subsample"`` (the ``/chain/initial`` kind).
+        row_kind: the paper's row label: ``np``, ``p``, ``c`` or ``z`` (``rw`` for an RW run).
+        source: ``"random"`` or the prior's path.
+        states: (m, d) initial history (for an RW run with a random prior, just the start).
+        freeze: z is the whole history, frozen from the first iteration (row [0, z]).
+        provenance: what ``/run/config.prior`` records (kind, path, source run, object, warnings).
+    """
+
+    kind: str
+    row_kind: str
+    source: str
+    states: np.ndarray
+    freeze: bool = False
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.states[-1]
+
+    def start_index(self, rng: np.random.Generator, mode: str) -> int:
+        """The index of the start state: random (``c``, ``np``, ``p`` rows) or the last (``z`` rows)."""
+        if mode == "auto":
+            mode = "last" if self.kind == "subsample" else "random"
+        if mode == "last":
+            return len(self.states) - 1
+        return int(rng.integers(len(self.states)))
+
+
+def _warn(message: str) -> None:
+    print(f"kamlog: warning: {message}", file=sys.stderr)
+
+
+def resolve_prior(
+    config: RunConfig, *, object_name: str, dim: int, random_history: Callable[[int], np.ndarray]
+) -> InitialHistory:
+    """Resolve ``config.prior`` into the run's initial history (see the module docstring).
+
+    Args:
+        config: the run's config.
+        object_name: the object (or analytic target) of this run, to check the prior against.
+        dim: the target's dimension.
+        random_history: draws n random states (reach-box poses, or a box for analytic targets).
+
+    Raises:
+        KamlogError: the prior is missing, not MCAP, not kamlog's, of the wrong dimension, or a
+            subsample seed with burn-in > 0.
+    """
+    if config.prior == "random":
+        size = 1 if config.sampler == "rw" else config.initial_history_size
+        return InitialHistory(
+            kind="random",
+            row_kind="rw" if config.sampler == "rw" else "np",
+            source="random",
+            states=random_history(size),
+            provenance={"kind": "random", "size": size},
+        )
+    path = Path(config.prior)
+    if not path.exists():
+        raise KamlogError(f"--prior {path}: no such file")
+    if path.is_dir():
+        raise KamlogError(f"--prior {path}: is a folder, not a recording or seed file")
+    recording = read(path)  # RecordingError for non-MCAP or foreign files
+    warnings: list[str] = []
+    if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
+        seed = read_seed(path)
+        kind, states, source_object = seed.kind, seed.states, seed.object
+        provenance = {
+            "kind": f"seed-{seed.kind}",
+            "path": str(path),
+            "source_run": seed.source_run,
+            "source_path": seed.source_path,
+            "source_object": seed.object,
+            "source_sampler": seed.sampler,
+            "source_burn_in": seed.burn_in,
+            "source_status": seed.status,
+        }
+    else:
+        source_config, source_obj = _run_config(recording, path)
+        states = chain_of(recording, path)
+        kind = "chain"
+        source_object = source_obj.get("name") if source_obj else source_config.get("target", "?")
+        provenance = {
+            "kind": "chain",
+            "path": str(path),
+            "source_run": path.stem,
+            "source_object": source_object,
+            "source_sampler": source_config.get("sampler"),
+            "source_burn_in": source_config.get("burn_in"),
+            "source_status": _run_status(recording),
+        }
+        if recording.truncated:
+            warnings.append(f"{path} is truncated; using its {len(states)} recorded iterations")
+    if states.ndim != 2 or states.shape[1] != dim or len(states) == 0:
+        raise KamlogError(f"--prior {path}: its states have shape {states.shape}, this run needs (m, {dim})")
+    if kind == "subsample" and config.burn_in != 0:
+        raise KamlogError(
+            f"--prior {path}: a subsample seed is a frozen z (row [0, z]); run it with --burn-in 0 (got {config.burn_in})"
+        )
+    if kind == "subsample" and config.sampler != "kameleon":
+        raise KamlogError(f"--prior {path}: a subsample seed needs --sampler kameleon")
+    if source_object != object_name:
+        warnings.append(f"prior {path} was recorded on {source_object!r}, this run samples {object_name!r}")
+    for w in warnings:
+        _warn(w)
+    provenance["warnings"] = warnings
+    if kind == "subsample":
+        row_kind = "z"
+    elif source_object != object_name:
+        row_kind = "c"
+    else:
+        row_kind = "p"
+    return InitialHistory(
+        kind=kind,
+        row_kind=row_kind,
+        source=str(path),
+        states=states,
+        freeze=kind == "subsample",
+        provenance=provenance,
+    )
