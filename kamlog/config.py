@@ -74,7 +74,7 @@ class RunConfig:
             problems.append(f"iterations must be positive (got {self.iterations})")
         if self.burn_in < 0:
             problems.append(f"burn_in must be ≥ 0 (got {self.burn_in})")
-        elif self.burn_in >= self.iterations:
+        elif self.iterations > 0 and self.burn_in >= self.iterations:
             problems.append(f"burn_in ({self.burn_in}) must be smaller than iterations ({self.iterations})")
         for name in ("gamma", "nu", "t0", "tn", "rw_position_variance", "rw_kappa"):
             value = getattr(self, name)

@@ -42,9 +42,10 @@ def run_with_progress(config, *, out=None, force=False, quiet=False) -> RunResul
     return result
 
 
-def _stats(done: int, tally, temperature: float) -> str:
+def _stats(done: int, tally, temperature: float, grasp: bool = True) -> str:
     acc = tally.accepted / done if done else 0.0
-    return f"feasible {tally.feasible}  acc {acc:.2f}  T {temperature:.3f}"
+    feasible = f"feasible {tally.feasible}  " if grasp else ""
+    return f"{feasible}acc {acc:.2f}  T {temperature:.3f}"
 
 
 def _run_rich(config, out, force) -> RunResult:
@@ -69,7 +70,7 @@ def _run_rich(config, out, force) -> RunResult:
                 return  # redrawing every iteration would cost more than a cheap evaluation
             last[0] = now
             speed = f"{done / (now - t_start):.0f}" if now > t_start else "-"
-            bar.update(task, completed=done, speed=speed, stats=_stats(done, tally, temperature))
+            bar.update(task, completed=done, speed=speed, stats=_stats(done, tally, temperature, config.target == "grasp"))
 
         return run(config, out=out, force=force, progress=progress)
 
@@ -82,7 +83,7 @@ def _run_plain(config, out, force) -> RunResult:
         if done % step == 0 or done == config.iterations:
             elapsed = time.perf_counter() - t_start
             print(
-                f"  {done}/{config.iterations} it  {done / elapsed if elapsed else 0:.0f} it/s  {_stats(done, tally, temperature)}",
+                f"  {done}/{config.iterations} it  {done / elapsed if elapsed else 0:.0f} it/s  {_stats(done, tally, temperature, config.target == 'grasp')}",
                 file=sys.stderr,
                 flush=True,
             )

@@ -83,23 +83,39 @@ class RunResult:
 
 
 class _Interrupted(BaseException):
-    """SIGTERM, turned into an exception so the recording is finished like on Ctrl-C."""
+    """A second SIGINT/SIGTERM while the run is winding down."""
+
+
+class _StopFlag:
+    """Set by SIGINT/SIGTERM; the chain loop stops at the next iteration boundary.
+
+    Stopping between iterations (rather than raising wherever the signal lands) keeps every
+    iteration's messages complete. A second signal raises at once, in case an evaluation hangs.
+    """
+
+    def __init__(self) -> None:
+        self.raised = False
+
+    def __call__(self, signum, frame) -> None:
+        if self.raised:
+            raise _Interrupted()
+        self.raised = True
 
 
 @contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    def handler(signum, frame):
-        raise _Interrupted()
-
+def _stop_on_signals() -> Iterator[_StopFlag]:
+    flag = _StopFlag()
+    previous = {}
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, flag)
     except ValueError:  # not the main thread (e.g. a worker thread): leave signals alone
-        yield
-        return
+        pass
     try:
-        yield
+        yield flag
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def default_name(config: RunConfig, prior: InitialHistory) -> str:
@@ -412,7 +428,7 @@ def run(
     status, error = "failed", None
     t_start = time.perf_counter()
     try:
-        with _sigterm_as_interrupt():
+        with _stop_on_signals() as stop:
             writer.write("/run/config", config_payload)
             if obj is not None:
                 writer.write("/object/model", object_payload(obj))
@@ -428,6 +444,8 @@ def run(
             )
             state = chain.init(target, prior.states, settings, rngs, start=start)
             for _ in range(config.iterations):
+                if stop.raised:
+                    break
                 t0 = time.perf_counter()
                 state, info = chain.step(state, target, rngs)
                 seconds = time.perf_counter() - t0
@@ -435,7 +453,7 @@ def run(
                 tally.add(info)
                 if progress is not None:
                     progress(tally.iterations, tally, info.temperature)
-        status = "completed"
+            status = "interrupted" if tally.iterations < config.iterations else "completed"
     except (KeyboardInterrupt, _Interrupted):
         status = "interrupted"
     except KamlogError as exc:

@@ -1,0 +1,5 @@
+"""``python -m kamlog`` is the ``kamlog`` command."""
+
+from kamlog.cli import app
+
+app(prog_name="kamlog")

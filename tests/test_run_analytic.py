@@ -1,0 +1,206 @@
+"""`kamlog run --target gaussian|banana`: the recorded pipeline end to end without the simulator."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import kamlog
+from kamlog.config import RunConfig
+from kamlog.errors import KamlogError
+from kamlog.recording import read, validate
+from kamlog.runner import run
+
+TIMING_FIELDS = {"eval_seconds", "wall_seconds", "started_at"}
+PER_ITERATION = ("/sampler/proposal", "/sim/evaluation", "/sampler/acceptance", "/sampler/temperature")
+
+
+def _config(**changes):
+    base = dict(target="gaussian", iterations=300, burn_in=100, rng_seed=7, initial_history_size=500)
+    base.update(changes)
+    return RunConfig(**base)
+
+
+def _strip_timing(messages):
+    return [(topic, {k: v for k, v in payload.items() if k not in TIMING_FIELDS}) for topic, payload in messages]
+
+
+@pytest.mark.parametrize("target", ["gaussian", "banana"])
+def test_run_writes_every_channel_with_consistent_counts(tmp_path, target):
+    result = run(_config(target=target), tmp_path / "r.mcap")
+    assert result.status == "completed"
+    rec = read(result.path)
+    assert not rec.truncated
+    for topic in PER_ITERATION:
+        assert len(rec[topic]) == 300, topic
+        assert rec[topic]["iteration"].to_list() == list(range(300))
+    assert len(rec["/run/config"]) == len(rec["/run/summary"]) == len(rec["/chain/initial"]) == 1
+    assert len(rec["/sim/contacts"]) == 0  # analytic targets simulate nothing
+    sub = rec["/sampler/subsample"]
+    assert sub.filter(sub["kind"] == "indices")["iteration"].to_list() == list(range(100))
+    assert sub.filter(sub["kind"] == "final")["iteration"].to_list() == [100]
+    # The chain the acceptance channel records is the one the proposals continue from.
+    acc = np.array(rec["/sampler/acceptance"]["current"].to_list())
+    cur = np.array(rec["/sampler/proposal"]["current"].to_list())
+    np.testing.assert_array_equal(cur[1:], acc[:-1])
+    summary = rec["/run/summary"].row(0, named=True)
+    assert summary["accepted"] == int(rec["/sampler/acceptance"]["accepted"].sum()) == result.accepted
+    assert rec.metadata["kamlog.config"]["target"] == target
+    assert validate(result.path) > 1200
+
+
+def test_same_seed_same_payloads_and_other_seed_differs(tmp_path):
+    a = run(_config(), sink="memory").sink.messages
+    b = run(_config(), sink="memory").sink.messages
+    c = run(_config(rng_seed=8), sink="memory").sink.messages
+    assert _strip_timing(a) == _strip_timing(b)
+    assert _strip_timing(a) != _strip_timing(c)
+    # The file sink records the same payloads as the memory twin.
+    path = run(_config(), tmp_path / "a.mcap").path
+    from kamlog.recording import iter_messages
+
+    from_file = [(t, p) for t, p, _ in iter_messages(path)]
+    assert _strip_timing(from_file) == _strip_timing(a)
+
+
+def test_unseeded_run_records_the_seed_that_reproduces_it():
+    first = run(_config(rng_seed=None), sink="memory")
+    again = run(first.config, sink="memory")
+    assert first.config.rng_seed is not None
+    assert _strip_timing(first.sink.messages) == _strip_timing(again.sink.messages)
+
+
+def test_prior_from_a_recording_is_its_chain(tmp_path):
+    source = run(_config(), tmp_path / "src.mcap").path
+    chain = np.array(read(source)["/sampler/acceptance"]["current"].to_list())
+    result = run(_config(prior=str(source), rng_seed=3), tmp_path / "p.mcap")
+    initial = read(result.path)["/chain/initial"].row(0, named=True)
+    assert initial["kind"] == "chain" and initial["source"] == str(source)
+    np.testing.assert_array_equal(np.array(initial["states"]), chain)
+    assert any(np.array_equal(initial["start"], row) for row in chain)
+
+
+def test_prior_from_another_target_warns_and_is_recorded(tmp_path, capsys):
+    source = run(_config(target="banana"), tmp_path / "src.mcap").path
+    result = run(_config(prior=str(source)), tmp_path / "p.mcap")
+    assert "was recorded on 'banana'" in capsys.readouterr().err
+    prior = read(result.path)["/run/config"]["prior"][0]
+    assert "banana" in prior and "warnings" in prior
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--iterations", "100"], "burn_in (1000) must be smaller than iterations (100)"),
+        (["--iterations", "0", "--burn-in", "0"], "iterations must be positive"),
+        (["--iterations", "50", "--burn-in", "-1"], "burn_in must be ≥ 0"),
+        (["--gamma", "-1"], "gamma must be a positive number"),
+        (["--n-subsample", "0"], "n_subsample must be positive"),
+        (["--sampler", "hmc"], "sampler must be 'kameleon' or 'rw'"),
+        (["--prior", "missing.mcap"], "missing.mcap: no such file"),
+        (["--prior", "notmcap.bin"], "not an MCAP file"),
+        (["--config", "missing.toml"], "missing.toml: no such file"),
+        (["--out", "blocker/x.mcap"], "is not a folder"),
+    ],
+)
+def test_bad_input_gets_one_line_and_leaves_nothing(tmp_path, cli, args, message):
+    (tmp_path / "notmcap.bin").write_text("hello")
+    (tmp_path / "blocker").write_text("a file where a folder should be")
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    out = [] if "--out" in args else ["--out", "r.mcap"]
+    proc = cli("run", "--target", "gaussian", *out, *args, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before
+
+
+def test_existing_output_is_not_overwritten_without_force(tmp_path, cli):
+    target = tmp_path / "r.mcap"
+    target.write_bytes(b"precious")
+    proc = cli("run", "--target", "gaussian", "--iterations", "20", "--burn-in", "5", "-o", str(target))
+    assert proc.returncode == 2 and "already exists" in proc.stderr
+    assert target.read_bytes() == b"precious"
+    proc = cli("run", "--target", "gaussian", "--iterations", "20", "--burn-in", "5", "-o", str(target), "--force", "-q")
+    assert proc.returncode == 0, proc.stderr
+    assert len(read(target)["/sampler/proposal"]) == 20
+
+
+def test_config_file_keys_match_options(tmp_path, cli):
+    (tmp_path / "run.toml").write_text('target = "banana"\niterations = 40\nburn-in = 10\nrng_seed = 5\n')
+    proc = cli("run", "--config", "run.toml", "--iterations", "30", "-o", "r.mcap", "-q", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    config = read(tmp_path / "r.mcap").metadata["kamlog.config"]
+    assert (config["target"], config["iterations"], config["burn_in"], config["rng_seed"]) == ("banana", "30", "10", "5")
+    (tmp_path / "bad.toml").write_text("iteratons = 3\n")
+    proc = cli("run", "--config", "bad.toml", "-o", "b.mcap", cwd=tmp_path)
+    assert proc.returncode == 2 and "unknown key(s) iteratons" in proc.stderr
+
+
+def test_default_output_name_is_descriptive(tmp_path, cli):
+    proc = cli("run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "--rng-seed", "3", "-q", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert [p.name for p in (tmp_path / "recordings").iterdir()] == ["banana_kameleon_b5_np_n20_seed3.mcap"]
+
+
+def _start_long_run(path):
+    # An analytic run long enough to be interrupted (about 10^4 iterations/s).
+    return subprocess.Popen(
+        [sys.executable, "-m", "kamlog", "run", "--target", "gaussian", "--iterations", "3000000", "--burn-in", "10",
+         "--rng-seed", "1", "-q", "-o", str(path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_for_iterations(path, proc, minimum=2000, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        if path.exists() and path.stat().st_size > 200_000:
+            try:
+                if len(read(path)["/sampler/acceptance"]) >= minimum:
+                    return
+            except (KamlogError, KeyError):
+                pass
+        time.sleep(0.3)
+    raise AssertionError("the run did not get going")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_interrupt_finishes_the_recording(tmp_path, signum):
+    path = tmp_path / "long.mcap"
+    proc = _start_long_run(path)
+    _wait_for_iterations(path, proc)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    rec = read(path)
+    assert not rec.truncated
+    summary = rec["/run/summary"].row(0, named=True)
+    assert summary["status"] == "interrupted"
+    assert summary["iterations_completed"] == len(rec["/sampler/acceptance"]) >= 2000
+
+
+def test_sigkill_leaves_a_readable_prefix(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = _start_long_run(path)
+    _wait_for_iterations(path, proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    rec = read(path)
+    assert rec.truncated
+    assert len(rec["/run/config"]) == 1 and len(rec["/run/summary"]) == 0
+    n = len(rec["/sampler/acceptance"])
+    assert n >= 2000
+    assert rec["/sampler/acceptance"]["iteration"].to_list() == list(range(n))
+
+
+def test_kamlog_read_is_the_public_reader(tmp_path):
+    path = run(_config(iterations=20, burn_in=5), tmp_path / "r.mcap").path
+    assert len(kamlog.read(path)["/sampler/temperature"]) == 20
