@@ -1,0 +1,80 @@
+"""Grasp poses g = (x, y, z, qw, qx, qy, qz): normalisation and uniform random poses.
+
+The chain of the paper (Zech, Xiong, Piater, Sec. IV) lives in R^7; the simulator uses the pose with
+the normalised quaternion, sign-fixed to w ≥ 0 (q and −q are the same rotation). A quaternion of
+zero length (or any non-finite entry) names no rotation: :func:`normalise_pose` returns None and the
+evaluator reports the pose as infeasible with reason ``"invalid_pose"`` and log π = −inf.
+
+:func:`random_poses` draws the random initial history of Kameleon [burn-in, np] and the random start
+of RW: positions uniform in the object's reach box, orientations uniform on SO(3) (a normalised
+4-D standard normal is uniform on S³), sign-fixed to w ≥ 0.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from kamlog.sim.objects import ObjectModel
+
+QUAT_EPS = 1e-12
+"""Quaternions shorter than this are treated as invalid."""
+
+
+def normalise_pose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Split a 7-vector into a position and a unit quaternion with w ≥ 0.
+
+    Args:
+        x: (x, y, z, qw, qx, qy, qz).
+
+    Returns:
+        ``(pos, quat)`` as float arrays of shape (3,) and (4,), or None when ``x`` is not a pose
+        (wrong length, non-finite entries, or a quaternion of (near) zero length).
+    """
+    x = np.asarray(x, dtype=float)
+    if x.shape != (7,) or not np.all(np.isfinite(x)):
+        return None
+    quat = x[3:]
+    norm = np.linalg.norm(quat)
+    if norm < QUAT_EPS:
+        return None
+    quat = quat / norm
+    if quat[0] < 0:
+        quat = -quat
+    return x[:3].copy(), quat
+
+
+def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = quat
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def random_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` quaternions uniform on SO(3), as (n, 4) with w ≥ 0."""
+    q = rng.standard_normal((n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 0] < 0] *= -1.0
+    return q
+
+
+def random_poses(rng: np.random.Generator, n: int, object_model: "ObjectModel") -> np.ndarray:
+    """``n`` poses: positions uniform in ``object_model.reach_box``, uniform random orientations.
+
+    Args:
+        rng: the generator to draw from.
+        n: number of poses.
+        object_model: supplies ``reach_box = (low, high)``, the bounding box grown by the hand's reach.
+
+    Returns:
+        (n, 7) array of (x, y, z, qw, qx, qy, qz) with unit quaternions, w ≥ 0.
+    """
+    low, high = (np.asarray(b, dtype=float) for b in object_model.reach_box)
+    positions = rng.uniform(low, high, size=(n, 3))
+    return np.concatenate([positions, random_quaternions(rng, n)], axis=1)
