@@ -167,8 +167,9 @@ def sample(
     seed_sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     rngs = make_rngs(seed_sequence)
     history = np.asarray(initial_history, dtype=float)
-    dim = history.shape[-1] if history.ndim in (1, 2) else 0
-    target = as_target(log_density_or_target, dim)
+    if history.ndim not in (1, 2):
+        raise KamlogError(f"initial_history: expected an (m, d) array or one point of shape (d,), got shape {history.shape}")
+    target = as_target(log_density_or_target, history.shape[-1])
     state = init(target, history, settings, rngs, start=start)
     start_x, start_log_density = state.position, state.log_density
 

@@ -125,7 +125,8 @@ def cholesky_with_jitter(cov: np.ndarray, *, max_tries: int = 12) -> tuple[np.nd
         FloatingPointError: when ``cov`` is not finite or no jitter up to 10 × mean diagonal helps.
     """
     chol, info = dpotrf(cov, lower=1, clean=1)
-    if info == 0:
+    # LAPACK does not flag NaN input; a NaN or inf anywhere in cov reaches the last diagonal entry.
+    if info == 0 and math.isfinite(chol[-1, -1]):
         return chol, 0.0
     scale = float(np.trace(cov)) / cov.shape[0]
     if not (math.isfinite(scale) and scale > 0 and np.isfinite(cov).all()):
@@ -136,7 +137,7 @@ def cholesky_with_jitter(cov: np.ndarray, *, max_tries: int = 12) -> tuple[np.nd
         jittered = cov.copy()
         jittered.flat[:: d + 1] += jitter
         chol, info = dpotrf(jittered, lower=1, clean=1)
-        if info == 0:
+        if info == 0 and math.isfinite(chol[-1, -1]):
             return chol, jitter
         jitter *= 10.0
     raise FloatingPointError(f"Kameleon proposal covariance not positive definite even with jitter {jitter / 10:g}")
@@ -147,6 +148,8 @@ def build_proposal(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma: flo
     cov = proposal_covariance(y, z, kernel_width, gamma, nu2)
     chol, jitter = cholesky_with_jitter(cov)
     log_norm = -math.fsum(map(math.log, chol.diagonal().tolist())) - 0.5 * y.shape[0] * _LOG_2PI
+    if not math.isfinite(log_norm):
+        raise FloatingPointError(f"Kameleon proposal at {y.tolist()} has a degenerate covariance")
     return GaussianProposal(mean=y, chol=chol, log_norm=log_norm, jitter=jitter)
 
 

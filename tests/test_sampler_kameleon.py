@@ -1,0 +1,272 @@
+"""The MCMC Kameleon proposal and its adaptation (reference/kameleon.md, DESIGN.md "MCMC Kameleon").
+
+The fast O(n d²) covariance and the Cholesky log density are checked against the paper's formula
+built naively (explicit n × n centring matrix H, scipy's multivariate_normal); the chain's records
+are checked against the same naive densities, with z reconstructed from the recorded indices.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import pdist
+from scipy.stats import multivariate_normal
+
+import kamlog.sampler.chain as chain_module
+from kamlog.errors import KamlogError
+from kamlog.sampler import sample
+from kamlog.sampler.annealing import log_accept_ratio
+from kamlog.sampler.kameleon import (
+    adaptive_metropolis_nu,
+    build_proposal,
+    cholesky_with_jitter,
+    median_heuristic,
+    proposal_covariance,
+    update_nu2,
+)
+from kamlog.sampler.targets import default_gaussian
+
+
+def naive_covariance(y, z, sigma, gamma, nu2):
+    """γ²I + ν² M H Mᵀ with M the d × n matrix of 2∇ₓk(x, z_i)|ₓ₌ᵧ and H = I − 11ᵀ/n, as in the paper."""
+    n, d = z.shape
+    m = np.zeros((d, n))
+    for i in range(n):
+        k = math.exp(-np.sum((y - z[i]) ** 2) / (2 * sigma**2))
+        m[:, i] = 2.0 * k * (z[i] - y) / sigma**2
+    h = np.eye(n) - np.ones((n, n)) / n
+    return gamma**2 * np.eye(d) + nu2 * m @ h @ m.T
+
+
+@pytest.mark.parametrize("n, d", [(1, 3), (2, 2), (50, 4), (200, 7)])
+def test_fast_covariance_equals_the_naive_one(n, d):
+    rng = np.random.default_rng(0)
+    z = rng.standard_normal((n, d))
+    y = rng.standard_normal(d)
+    for sigma in (0.5, 1.5, 20.0):
+        fast = proposal_covariance(y, z, sigma, 0.3, 1.7)
+        np.testing.assert_allclose(fast, naive_covariance(y, z, sigma, 0.3, 1.7), rtol=1e-10, atol=1e-14)
+
+
+def test_single_point_subsample_gives_the_isotropic_walk():
+    y = np.array([0.3, -0.2])
+    cov = proposal_covariance(y, np.array([[1.0, 2.0]]), 1.0, 0.5, 10.0)
+    np.testing.assert_allclose(cov, 0.25 * np.eye(2), atol=1e-15)  # one column, centred, is 0
+
+
+def test_proposal_log_density_equals_scipy_multivariate_normal():
+    rng = np.random.default_rng(1)
+    z = rng.standard_normal((200, 7))
+    y = rng.standard_normal(7)
+    proposal = build_proposal(y, z, 2.0, 1e-2, 3.0)
+    reference = multivariate_normal(mean=y, cov=naive_covariance(y, z, 2.0, 1e-2, 3.0))
+    for _ in range(20):
+        x = y + rng.standard_normal(7) * 0.5
+        assert proposal.log_pdf(x) == pytest.approx(reference.logpdf(x), rel=1e-9, abs=1e-9)
+    for _ in range(20):
+        x, log_q = proposal.sample(rng)
+        assert log_q == pytest.approx(reference.logpdf(x), rel=1e-9, abs=1e-9)
+
+
+def test_proposal_draws_have_the_proposal_covariance():
+    rng = np.random.default_rng(2)
+    z = rng.standard_normal((100, 3))
+    y = np.array([0.2, 0.0, -0.1])
+    proposal = build_proposal(y, z, 1.0, 0.1, 2.0)
+    cov = naive_covariance(y, z, 1.0, 0.1, 2.0)
+    draws = np.stack([proposal.sample(rng)[0] for _ in range(20000)])
+    # Whitened with the naive covariance the draws are standard normal: mean 0, covariance I.
+    white = np.linalg.solve(np.linalg.cholesky(cov), (draws - y).T).T
+    n = white.shape[0]
+    assert np.all(np.abs(white.mean(axis=0)) < 4.5 / math.sqrt(n))
+    emp = white.T @ white / n
+    assert np.all(np.abs(emp - np.eye(3)) < 4.5 * math.sqrt(2.0 / n))
+
+
+def test_cholesky_adds_jitter_only_when_needed():
+    spd = np.array([[2.0, 0.5], [0.5, 1.0]])
+    chol, jitter = cholesky_with_jitter(spd)
+    assert jitter == 0.0
+    np.testing.assert_allclose(chol @ chol.T, spd)
+    singular = np.outer([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])  # rank 1: not factorisable as is
+    chol, jitter = cholesky_with_jitter(singular)
+    assert 0 < jitter < 1e-6
+    np.testing.assert_allclose(chol @ chol.T, singular + jitter * np.eye(3), atol=1e-12)
+    with pytest.raises(FloatingPointError):
+        cholesky_with_jitter(np.array([[np.nan, 0.0], [0.0, 1.0]]))
+
+
+def test_tiny_gamma_and_rank_deficient_kernel_term_still_give_a_density():
+    # Table I's γ = 1e-4 with z on a line in R^3: M H Mᵀ has rank 1, R ≈ 1e-8 I + rank-1.
+    z = np.outer(np.linspace(-1, 1, 30), [1.0, 1.0, 0.0])
+    proposal = build_proposal(np.zeros(3), z, 1.0, 1e-4, 2.38**2 / 6)
+    assert np.isfinite(proposal.log_pdf(np.array([1e-4, -1e-4, 1e-4])))
+
+
+def test_median_heuristic_matches_its_definition_and_subsamples_with_the_rng():
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((300, 4)) * 2.0
+    assert median_heuristic(x, rng) == pytest.approx(np.median(pdist(x)) / math.sqrt(2))
+    big = rng.standard_normal((3000, 4))
+    a = median_heuristic(big, np.random.default_rng(7))
+    b = median_heuristic(big, np.random.default_rng(7))
+    assert a == b
+    # A 1000-point subsample estimates the full median within a few percent (√(2·4)/√2 = 2 for N(0, I₄)).
+    assert a == pytest.approx(np.median(pdist(big[:1500])) / math.sqrt(2), rel=0.05)
+    with pytest.raises(KamlogError, match="kernel_width"):
+        median_heuristic(np.zeros((1, 3)), rng)
+    with pytest.raises(KamlogError, match="kernel_width"):
+        median_heuristic(np.zeros((10, 3)), rng)
+
+
+def test_adaptive_metropolis_nu_matches_am_in_the_large_width_limit():
+    rng = np.random.default_rng(4)
+    z = rng.standard_normal((200, 3)) * np.array([1.0, 2.0, 0.5])
+    sigma = 1e3
+    nu = adaptive_metropolis_nu(sigma, 200, 3)
+    cov = proposal_covariance(np.zeros(3), z, sigma, 0.0, nu**2)
+    np.testing.assert_allclose(cov, (2.38**2 / 3) * np.cov(z.T, bias=True), rtol=2e-3, atol=1e-6)
+
+
+def test_nu2_update_moves_towards_acceptance_0234():
+    assert update_nu2(1.0, math.log(0.9), 0) > 1.0
+    assert update_nu2(1.0, -math.inf, 0) < 1.0
+    assert update_nu2(1.0, math.log(0.234), 5) == pytest.approx(1.0)
+    # The step shrinks as 1/√(j+1).
+    assert abs(math.log(update_nu2(1.0, 0.0, 99))) == pytest.approx((1 - 0.234) / 10)
+
+
+# -- the chain's adaptation -------------------------------------------------------------------------
+
+
+def run_recorded(**kwargs):
+    infos = []
+    result = sample(kwargs.pop("target"), kwargs.pop("initial_history"), method="kameleon", callback=infos.append, **kwargs)
+    return result, infos
+
+
+def test_z_is_redrawn_every_burn_in_iteration_and_frozen_after():
+    target = default_gaussian(2)
+    initial = target.sample(50, np.random.default_rng(5))
+    burn_in, n = 30, 20
+    result, infos = run_recorded(target=target, initial_history=initial, iterations=60, burn_in=burn_in,
+                                 n_subsample=n, seed=0, gamma=0.2, nu=0.5, adapt_nu=True)
+    history = np.concatenate([initial, result.states])
+    previous = None
+    for info in infos[:burn_in]:
+        idx = info.subsample_indices
+        assert idx is not None and len(idx) == n == len(set(idx.tolist()))
+        assert idx.min() >= 0 and idx.max() < 50 + info.iteration  # only rows that existed
+        assert not info.subsample_frozen_now and info.phase == "burn_in"
+        assert previous is None or set(idx.tolist()) != set(previous.tolist())
+        previous = idx
+    freeze = infos[burn_in]
+    assert freeze.subsample_frozen_now and freeze.subsample_indices is None and freeze.phase == "sampling"
+    np.testing.assert_array_equal(freeze.subsample_states, history[infos[burn_in - 1].subsample_indices])
+    for info in infos[burn_in + 1 :]:
+        assert info.subsample_indices is None and not info.subsample_frozen_now and info.subsample_states is None
+    np.testing.assert_array_equal(result.z, freeze.subsample_states)
+    np.testing.assert_array_equal(result.z_indices, infos[burn_in - 1].subsample_indices)
+    assert result.final_state.adaptation.frozen
+    # ν² is learned during burn-in and constant afterwards; σ never changes.
+    assert len(set(result.nu2[:burn_in].tolist())) > 1
+    assert np.all(result.nu2[burn_in:] == result.nu2[burn_in])
+    assert len({info.kernel_width for info in infos}) == 1
+
+
+def test_burn_in_zero_draws_z_once_and_freezes_at_the_first_iteration():
+    target = default_gaussian(2)
+    initial = target.sample(300, np.random.default_rng(6))
+    result, infos = run_recorded(target=target, initial_history=initial, iterations=10, burn_in=0,
+                                 n_subsample=100, seed=1, gamma=0.2, nu=0.5)
+    assert infos[0].subsample_frozen_now and len(infos[0].subsample_indices) == 100
+    assert all(info.subsample_indices is None for info in infos[1:])
+    np.testing.assert_array_equal(result.z, initial[infos[0].subsample_indices])
+
+
+def test_freeze_from_start_uses_the_initial_history_as_z():
+    target = default_gaussian(2)
+    z = target.sample(40, np.random.default_rng(7))
+    result, infos = run_recorded(target=target, initial_history=z, iterations=20, seed=2, gamma=0.2, nu=0.5,
+                                 n_subsample=200, freeze_from_start=True)
+    np.testing.assert_array_equal(result.z, z)
+    np.testing.assert_array_equal(result.z_indices, np.arange(40))
+    assert infos[0].subsample_frozen_now and all(info.phase == "sampling" for info in infos)
+    np.testing.assert_array_equal(result.start, z[-1])  # [0, z] starts at the last element of z
+    with pytest.raises(KamlogError, match="burn_in"):
+        sample(target, z, method="kameleon", iterations=20, burn_in=5, freeze_from_start=True)
+
+
+def test_single_point_history_starts_as_the_isotropic_walk_and_grows_z():
+    target = default_gaussian(2)
+    gamma = 0.3
+    result, infos = run_recorded(target=target, initial_history=np.array([0.0, 0.0]), iterations=40,
+                                 burn_in=30, n_subsample=10, seed=3, gamma=gamma, nu=1.0, kernel_width=1.0)
+    first = infos[0]
+    step = first.proposed - first.current
+    isotropic = -2 * math.log(gamma) - math.log(2 * math.pi) - 0.5 * float(step @ step) / gamma**2
+    assert first.log_q_forward == pytest.approx(isotropic)
+    assert first.log_q_backward == pytest.approx(isotropic)
+    assert [len(info.subsample_indices) for info in infos[:30]] == [min(10, 1 + j) for j in range(30)]
+    assert np.isfinite(result.log_densities).all()
+
+
+def test_median_heuristic_is_the_default_width_and_needs_two_states():
+    target = default_gaussian(2)
+    initial = target.sample(200, np.random.default_rng(8))
+    result = sample(target, initial, method="kameleon", iterations=3, seed=0)
+    assert result.kernel_width == pytest.approx(np.median(pdist(initial)) / math.sqrt(2))
+    with pytest.raises(KamlogError, match="kernel_width"):
+        sample(target, np.zeros(2), method="kameleon", iterations=3, seed=0)
+
+
+def naive_records(infos, result, initial, gamma):
+    """Recompute log q both ways and log α for every iteration from the naive formula and scipy."""
+    history = np.concatenate([initial, result.states])
+    z = None
+    out = []
+    for info in infos:
+        if info.subsample_indices is not None:
+            z = history[info.subsample_indices]
+        sigma, nu2 = info.kernel_width, info.nu2
+        lq_f = multivariate_normal(info.current, naive_covariance(info.current, z, sigma, gamma, nu2)).logpdf(info.proposed)
+        lq_b = multivariate_normal(info.proposed, naive_covariance(info.proposed, z, sigma, gamma, nu2)).logpdf(info.current)
+        out.append((lq_f, lq_b))
+    return out
+
+
+def test_chain_uses_both_log_q_with_the_same_z_in_both_phases():
+    target = default_gaussian(2)
+    initial = target.sample(60, np.random.default_rng(9))
+    gamma, burn_in = 0.2, 25
+    result, infos = run_recorded(target=target, initial_history=initial, iterations=50, burn_in=burn_in,
+                                 n_subsample=30, seed=4, gamma=gamma, nu=0.7, adapt_nu=True)
+    log_pi_current = result.start_log_density
+    for info, (lq_f, lq_b) in zip(infos, naive_records(infos, result, initial, gamma)):
+        assert info.log_q_forward == pytest.approx(lq_f, rel=1e-9, abs=1e-9)
+        assert info.log_q_backward == pytest.approx(lq_b, rel=1e-9, abs=1e-9)
+        # Detailed balance: α(x, x*) = min(1, π(x*) q(x|x*) / (π(x) q(x*|x))) with the naive densities.
+        expected = min(0.0, info.evaluation.log_density - log_pi_current + lq_b - lq_f)
+        assert info.log_alpha == pytest.approx(expected, rel=1e-9, abs=1e-9)
+        log_pi_current = info.log_density
+    # The asymmetry is real: the two directions differ.
+    assert max(abs(i.log_q_forward - i.log_q_backward) for i in infos) > 0.1
+
+
+def test_a_dropped_asymmetric_correction_breaks_the_detailed_balance_check(monkeypatch):
+    # The same check as above must fail when the chain ignores log q(x|x*) − log q(x*|x).
+    monkeypatch.setattr(
+        chain_module, "log_accept_ratio",
+        lambda new, old, q_b, q_f, t, rule: log_accept_ratio(new, old, 0.0, 0.0, t, rule),
+    )
+    target = default_gaussian(2)
+    initial = target.sample(60, np.random.default_rng(9))
+    result, infos = run_recorded(target=target, initial_history=initial, iterations=50, burn_in=25,
+                                 n_subsample=30, seed=4, gamma=0.2, nu=0.7, adapt_nu=True)
+    log_pi_current = result.start_log_density
+    mismatches = 0
+    for info, (lq_f, lq_b) in zip(infos, naive_records(infos, result, initial, 0.2)):
+        expected = min(0.0, info.evaluation.log_density - log_pi_current + lq_b - lq_f)
+        mismatches += not math.isclose(info.log_alpha, expected, rel_tol=1e-9, abs_tol=1e-9)
+        log_pi_current = info.log_density
+    assert mismatches > 10
