@@ -1,0 +1,566 @@
+"""Experiment grids: tasks with dependencies, run in local processes, in-process, or on a Ray cluster.
+
+A grid is a list of :class:`Task`\\ s. A task is one ordinary recording: a run (a ``RunConfig`` and an
+output path) or a seed extraction (``kamlog.seeds.extract_seed`` of an earlier task's recording,
+written with ``write_seed``), plus the names of the tasks it needs first (DESIGN.md, "Scale": one run
+is a sequential chain, the grid is parallel).
+
+:func:`execute` runs a grid:
+
+1. *Resume.* A task is kept, not run, when its output is already complete — a run recording that
+   reads back with a footer, ``status == "completed"`` in ``/run/summary`` and the task's own
+   configuration in ``/run/config``; a seed file with the task's kind and source — and every task it
+   depends on is kept too (a re-run source makes what was derived from it stale). A missing,
+   truncated, failed or interrupted output is (re)run. An output that is complete but holds another
+   configuration is an error before anything runs (never overwritten without ``force``).
+2. *Schedule.* A task is submitted once all its dependencies have succeeded; among ready tasks the
+   one with the longest chain of work below it (in iterations) goes first, so the RW runs that Table
+   II's [b, p] rows and all of Table III wait on start at once. At most ``jobs`` tasks are in flight.
+3. *Failures.* A task that fails is reported (one line: the task and the error) and the tasks that
+   do not depend on it go on; its dependents are skipped and reported with the task that failed.
+4. *No completed-looking partial files.* A task writes ``<path>.partial`` and renames it to
+   ``<path>`` only when the run completed (``os.replace`` is atomic), so a crash, a kill or a failed
+   run never leaves a file at the final name; the ``.partial`` file stays for inspection and is
+   overwritten by the next attempt.
+
+Executors: ``local`` (``concurrent.futures.ProcessPoolExecutor`` with the ``forkserver`` start
+method — a fresh interpreter per worker, never a fork of a process holding MuJoCo state), ``ray``
+(the same task function as a ``ray.remote`` task; ``ray`` is imported only here and only then) and
+``inline`` (in this process, one at a time: for debugging and for measuring overheads).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from kamlog.config import RunConfig
+from kamlog.errors import KamlogError, RecordingError
+
+EXECUTORS = ("local", "ray", "inline")
+PARTIAL_SUFFIX = ".partial"
+RAY_EXTRA_HINT = "the ray executor needs `pip install 'kamlog[ray]'`"
+
+
+@dataclass(frozen=True)
+class Task:
+    """One recording of a grid.
+
+    Attributes:
+        name: unique key, e.g. ``table2/plate/kameleon_b1000_p/seed0``.
+        path: the output file (a run recording or a seed file).
+        config: the run's configuration (a run task), or None (a seed task).
+        seed_source: the recording to extract a seed from (a seed task).
+        seed_kind: ``"chain"`` or ``"subsample"`` (a seed task).
+        deps: names of the tasks that must succeed first (their outputs are this task's inputs).
+        labels: free metadata for the analysis (table, object, configuration, seed index, ...).
+    """
+
+    name: str
+    path: Path
+    config: RunConfig | None = None
+    seed_source: Path | None = None
+    seed_kind: str | None = None
+    deps: tuple[str, ...] = ()
+    labels: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if (self.config is None) == (self.seed_source is None):
+            raise ValueError(f"task {self.name}: give either a config (a run) or a seed_source (a seed)")
+
+    @property
+    def kind(self) -> str:
+        return "run" if self.config is not None else "seed"
+
+    @property
+    def cost(self) -> int:
+        """Work estimate for scheduling: a run's iterations; a seed extraction counts as 1."""
+        return self.config.iterations if self.config is not None else 1
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """What became of one task.
+
+    Attributes:
+        name: the task's name.
+        status: ``ran`` (ran and succeeded), ``kept`` (complete from an earlier invocation),
+            ``failed`` or ``skipped`` (a dependency failed or was skipped).
+        path: the task's output.
+        seconds: wall time of the task (0 for kept and skipped).
+        error: the one-line error (failed), or which dependency failed (skipped).
+        log: what the task wrote to stderr (e.g. the transfer warning of a [b, c] run).
+    """
+
+    name: str
+    status: str
+    path: Path
+    seconds: float = 0.0
+    error: str | None = None
+    log: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status in ("ran", "kept")
+
+    def line(self) -> str:
+        """One line for a terminal."""
+        if self.status == "failed":
+            return f"failed  {self.name}: {self.error}"
+        if self.status == "skipped":
+            return f"skipped {self.name}: {self.error}"
+        if self.status == "kept":
+            return f"kept    {self.name} ({self.path})"
+        return f"ran     {self.name} in {self.seconds:.1f} s"
+
+
+@dataclass(frozen=True)
+class Report:
+    """The outcomes of one :func:`execute` call, in the grid's task order.
+
+    Attributes:
+        outcomes: one per task.
+        wall_seconds: wall time of the whole grid (scheduling included).
+        executor: the executor used.
+    """
+
+    outcomes: tuple[TaskOutcome, ...]
+    wall_seconds: float
+    executor: str
+
+    def count(self, status: str) -> int:
+        return sum(o.status == status for o in self.outcomes)
+
+    @property
+    def ran(self) -> int:
+        return self.count("ran")
+
+    @property
+    def kept(self) -> int:
+        return self.count("kept")
+
+    @property
+    def failed(self) -> tuple[TaskOutcome, ...]:
+        return tuple(o for o in self.outcomes if o.status == "failed")
+
+    @property
+    def skipped(self) -> tuple[TaskOutcome, ...]:
+        return tuple(o for o in self.outcomes if o.status == "skipped")
+
+    @property
+    def ok(self) -> bool:
+        return all(o.ok for o in self.outcomes)
+
+    def __getitem__(self, name: str) -> TaskOutcome:
+        for outcome in self.outcomes:
+            if outcome.name == name:
+                return outcome
+        raise KeyError(name)
+
+    def summary(self) -> str:
+        return (
+            f"{len(self.outcomes)} tasks: {self.ran} ran, {self.kept} kept, {len(self.failed)} failed, "
+            f"{len(self.skipped)} skipped in {self.wall_seconds:.1f} s ({self.executor} executor)"
+        )
+
+
+# --------------------------------------------------------------------------------------------------
+# One task (runs in a worker)
+# --------------------------------------------------------------------------------------------------
+
+
+def partial_path(path: Path) -> Path:
+    return path.with_name(path.name + PARTIAL_SUFFIX)
+
+
+def run_task(task: Task) -> TaskOutcome:
+    """Run one task and return its outcome; never raises for a task's own failure.
+
+    The output is written to ``<path>.partial`` and renamed to ``<path>`` once it is complete.
+    """
+    t0 = time.perf_counter()
+    log = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(log):
+            if task.config is not None:
+                _run(task)
+            else:
+                _seed(task)
+    except (KamlogError, _TaskFailed) as exc:
+        return _failed(task, str(exc), t0, log)
+    except Exception as exc:  # a bug or a simulator crash: report it, let the grid go on
+        return _failed(task, f"{type(exc).__name__}: {exc}", t0, log)
+    return TaskOutcome(task.name, "ran", task.path, time.perf_counter() - t0, log=log.getvalue())
+
+
+class _TaskFailed(Exception):
+    pass
+
+
+def _failed(task: Task, error: str, t0: float, log: io.StringIO) -> TaskOutcome:
+    error = " ".join(error.split())  # one line, whatever the exception said
+    return TaskOutcome(task.name, "failed", task.path, time.perf_counter() - t0, error=error, log=log.getvalue())
+
+
+def _run(task: Task) -> None:
+    from kamlog.runner import run
+
+    partial = partial_path(task.path)
+    result = run(task.config, partial, force=True)
+    if result.status != "completed":
+        raise _TaskFailed(f"the run was {result.status} after {result.iterations_completed} iterations; kept {partial}")
+    os.replace(partial, task.path)
+
+
+def _seed(task: Task) -> None:
+    from kamlog.seeds import extract_seed, write_seed
+
+    partial = partial_path(task.path)
+    seed = extract_seed(task.seed_source, task.seed_kind)
+    write_seed(seed, partial, force=True)
+    os.replace(partial, task.path)
+
+
+# --------------------------------------------------------------------------------------------------
+# Resume: is an output complete?
+# --------------------------------------------------------------------------------------------------
+
+
+def output_state(task: Task) -> str:
+    """``complete``, ``missing``, ``unreadable``, ``truncated``, ``failed``/``interrupted``, or ``different: ...``.
+
+    A run recording is complete when it has a footer, its ``/run/summary`` says completed and its
+    ``/run/config`` is the task's configuration; a seed file when it holds a seed of the task's kind
+    extracted from the task's source.
+    """
+    path = task.path
+    if not path.is_file():
+        return "missing"
+    try:
+        if task.config is None:
+            return _seed_state(task)
+        from kamlog.recording import read
+
+        recording = read(path, topics=["/run/config", "/run/summary"])
+    except RecordingError:
+        return "unreadable"
+    if recording.truncated:
+        return "truncated"
+    summary = recording.get("/run/summary")
+    if summary is None or len(summary) == 0:
+        return "truncated"
+    status = summary["status"][-1]
+    if status != "completed":
+        return str(status)
+    import json
+
+    recorded = json.loads(recording["/run/config"]["config"][0])
+    differences = _config_differences(recorded, task.config)
+    return "complete" if not differences else "different: " + ", ".join(differences)
+
+
+def _seed_state(task: Task) -> str:
+    from kamlog.seeds import read_seed
+
+    seed = read_seed(task.path)
+    if seed.kind != task.seed_kind:
+        return f"different: kind {seed.kind} ≠ {task.seed_kind}"
+    if not _same_path(seed.source_path, task.seed_source):
+        return f"different: source {seed.source_path} ≠ {task.seed_source}"
+    return "complete"
+
+
+def _same_path(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    return Path(a).resolve() == Path(b).resolve()
+
+
+def _config_differences(recorded: Mapping[str, Any], config: RunConfig) -> list[str]:
+    wanted = config.to_dict()
+    out = []
+    for key, value in wanted.items():
+        have = recorded.get(key)
+        if key == "prior" and value != "random" and have not in (None, "random"):
+            same = _same_path(have, value)
+        else:
+            same = have == value
+        if not same:
+            out.append(f"{key} {have!r} ≠ {value!r}")
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Scheduling
+# --------------------------------------------------------------------------------------------------
+
+
+def check_grid(tasks: Sequence[Task]) -> None:
+    """Names unique, dependencies known and listed before their dependents, outputs distinct.
+
+    Raises:
+        KamlogError: the grid is malformed.
+    """
+    seen: set[str] = set()
+    paths: dict[Path, str] = {}
+    for task in tasks:
+        if task.name in seen:
+            raise KamlogError(f"grid: two tasks are named {task.name!r}")
+        for dep in task.deps:
+            if dep not in seen:
+                raise KamlogError(f"grid: task {task.name!r} depends on {dep!r}, which is not an earlier task")
+        key = Path(task.path).absolute()
+        if key in paths:
+            raise KamlogError(f"grid: tasks {paths[key]!r} and {task.name!r} write the same file {task.path}")
+        paths[key] = task.name
+        seen.add(task.name)
+
+
+def _priorities(tasks: Sequence[Task]) -> dict[str, int]:
+    """The longest chain of work (in cost units) from each task to the end of the grid."""
+    cost = {t.name: t.cost for t in tasks}
+    below = dict(cost)
+    for task in reversed(tasks):  # dependents come after their dependencies: final before they are used
+        for dep in task.deps:
+            below[dep] = max(below[dep], cost[dep] + below[task.name])
+    return below
+
+
+def execute(
+    tasks: Sequence[Task],
+    *,
+    executor: str = "local",
+    jobs: int | None = None,
+    ray_address: str | None = None,
+    force: bool = False,
+    on_outcome: Callable[[TaskOutcome, int, int], None] | None = None,
+) -> Report:
+    """Run a grid: keep complete outputs, run the rest in dependency order, report every task.
+
+    Args:
+        tasks: the grid, dependencies before dependents (see :func:`check_grid`).
+        executor: ``local`` (processes), ``ray`` or ``inline`` (this process).
+        jobs: tasks in flight at once (local: worker processes; default the CPUs this process may
+            use; ray: default the cluster's CPUs; inline: always 1).
+        ray_address: the Ray cluster to connect to (``ray`` only); default: a Ray already
+            initialised in this process, else ``ray.init()`` (an existing local cluster or a new one).
+        force: run every task again, overwriting complete outputs.
+        on_outcome: called with (outcome, tasks finished so far, number of tasks) as each task ends.
+
+    Returns:
+        The report (outcomes in task order).
+
+    Raises:
+        KamlogError: a malformed grid, an unknown executor, a complete output that holds another
+            configuration (without ``force``), or ray missing for ``executor="ray"``.
+    """
+    if executor not in EXECUTORS:
+        raise KamlogError(f"--executor: must be one of {', '.join(EXECUTORS)} (got {executor!r})")
+    if jobs is not None and jobs < 1:
+        raise KamlogError(f"--jobs: must be at least 1 (got {jobs})")
+    check_grid(tasks)
+    t_start = time.perf_counter()
+    outcomes: dict[str, TaskOutcome] = {}
+    total = len(tasks)
+
+    def finish(outcome: TaskOutcome) -> None:
+        outcomes[outcome.name] = outcome
+        if on_outcome is not None:
+            on_outcome(outcome, len(outcomes), total)
+
+    # Resume: decide everything before running anything, so a conflict leaves the folder untouched.
+    keep: dict[str, bool] = {}
+    conflicts = []
+    for task in tasks:
+        state = "missing" if force else output_state(task)
+        if state.startswith("different"):
+            conflicts.append(f"{task.path} ({state[len('different: '):]})")
+        keep[task.name] = state == "complete" and all(keep[d] for d in task.deps)
+    if conflicts:
+        more = f" and {len(conflicts) - 1} more" if len(conflicts) > 1 else ""
+        raise KamlogError(
+            f"{conflicts[0]}{more}: a completed recording with another configuration is in the way; "
+            "use another --out, or --force to run everything again"
+        )
+    for task in tasks:
+        if keep[task.name]:
+            finish(TaskOutcome(task.name, "kept", task.path))
+
+    pending = [t for t in tasks if not keep[t.name]]
+    if pending:
+        priority = _priorities(tasks)
+        pending.sort(key=lambda t: -priority[t.name])  # stable: grid order among equals
+        with _backend(executor, jobs, ray_address) as backend:
+            _schedule(pending, outcomes, finish, backend)
+    ordered = tuple(outcomes[t.name] for t in tasks)
+    return Report(ordered, time.perf_counter() - t_start, executor)
+
+
+def _schedule(pending: list[Task], outcomes, finish, backend) -> None:
+    in_flight: dict[Any, Task] = {}
+    while pending or in_flight:
+        still = []
+        for task in pending:
+            bad = next((d for d in task.deps if d in outcomes and not outcomes[d].ok), None)
+            if bad is not None:
+                why = "failed" if outcomes[bad].status == "failed" else "skipped"
+                finish(TaskOutcome(task.name, "skipped", task.path, error=f"needs {bad}, which {why}"))
+            elif len(in_flight) < backend.capacity and all(d in outcomes for d in task.deps):
+                in_flight[backend.submit(task)] = task
+            else:
+                still.append(task)
+        pending = still
+        if not in_flight:
+            if pending:  # pragma: no cover - check_grid makes this unreachable
+                raise RuntimeError("grid: tasks wait on dependencies that never run")
+            break
+        for handle, outcome in backend.wait(list(in_flight)):
+            del in_flight[handle]
+            finish(outcome)
+
+
+# --------------------------------------------------------------------------------------------------
+# Backends: submit(task) -> handle; wait(handles) -> [(handle, outcome)] for at least one finished
+# --------------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _backend(executor: str, jobs: int | None, ray_address: str | None):
+    if executor == "inline":
+        yield _Inline()
+    elif executor == "local":
+        backend = _Local(jobs or _cpus())
+        try:
+            yield backend
+        finally:
+            backend.close()
+    else:
+        backend = _Ray(jobs, ray_address)
+        try:
+            yield backend
+        finally:
+            backend.close()
+
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+class _Inline:
+    capacity = 1
+
+    def __init__(self) -> None:
+        self._done: dict[int, TaskOutcome] = {}
+
+    def submit(self, task: Task) -> int:
+        handle = len(self._done)
+        self._done[handle] = run_task(task)
+        return handle
+
+    def wait(self, handles: list[int]) -> list[tuple[int, TaskOutcome]]:
+        return [(h, self._done.pop(h)) for h in handles]
+
+
+def _warm_worker() -> None:
+    """Import the run loop once per worker process, not once per task."""
+    import kamlog.runner  # noqa: F401
+    import kamlog.seeds  # noqa: F401
+
+
+class _Local:
+    """A process pool; a worker that dies (a segfault in native code) fails the tasks in flight
+    with a clear message, and a fresh pool takes the remaining tasks."""
+
+    def __init__(self, jobs: int) -> None:
+        self.capacity = jobs
+        methods = multiprocessing.get_all_start_methods()
+        self._context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        self._pool = self._new_pool()
+        self._tasks: dict[Any, Task] = {}
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=self.capacity, mp_context=self._context, initializer=_warm_worker)
+
+    def submit(self, task: Task):
+        future = self._pool.submit(run_task, task)
+        self._tasks[future] = task
+        return future
+
+    def wait(self, handles):
+        done, _ = wait(handles, return_when=FIRST_COMPLETED)
+        out, broken = [], False
+        for future in done:
+            task = self._tasks.pop(future)
+            try:
+                out.append((future, future.result()))
+            except BrokenProcessPool:
+                broken = True
+                out.append((future, TaskOutcome(task.name, "failed", task.path, error="its worker process died (killed or crashed in native code)")))
+        if broken:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = self._new_pool()
+        return out
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Ray:
+    """The same task function as a ``ray.remote`` task; the driver schedules by ``ray.wait``.
+
+    The output paths are absolute paths of this machine: on a multi-node cluster the output folder
+    must be on a file system that every node mounts at the same path.
+    """
+
+    def __init__(self, jobs: int | None, address: str | None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise KamlogError(RAY_EXTRA_HINT) from None
+        self._ray = ray
+        self._started = False
+        if not ray.is_initialized():
+            try:
+                if address:
+                    ray.init(address=address, log_to_driver=False)
+                else:
+                    ray.init(log_to_driver=False, include_dashboard=False)
+            except (ConnectionError, ValueError, RuntimeError) as exc:
+                raise KamlogError(f"--ray-address {address or '(local)'}: cannot start or reach Ray ({exc})") from None
+            self._started = True
+        self.capacity = jobs or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        # One CPU per task; no retries: a task that fails is reported, not silently run twice.
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        self._tasks: dict[Any, Task] = {}
+
+    def submit(self, task: Task):
+        ref = self._remote.remote(task)
+        self._tasks[ref] = task
+        return ref
+
+    def wait(self, handles):
+        done, _ = self._ray.wait(handles, num_returns=1)
+        out = []
+        for ref in done:
+            task = self._tasks.pop(ref)
+            try:
+                out.append((ref, self._ray.get(ref)))
+            except Exception as exc:  # the worker died, or Ray lost the task
+                error = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+                out.append((ref, TaskOutcome(task.name, "failed", task.path, error=error)))
+        return out
+
+    def close(self) -> None:
+        if self._started:
+            self._ray.shutdown()
+

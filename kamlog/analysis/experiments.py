@@ -1,0 +1,381 @@
+"""The paper's protocol (Tables II and III) as a grid of tasks; ``kamlog reproduce`` runs and tabulates it.
+
+Protocol (DESIGN.md, "Chain histories and priors" and "Transfer"), for each seed index k:
+
+Table II, per learning object o (pitcher, pan, plate):
+    ``rw``             RW MCMC, 5000 iterations, random start, no burn-in;
+    ``kameleon_b{b}_np``  MCMC Kameleon [b, np], b ∈ {1000, 2000}: a random initial history;
+    ``kameleon_b{b}_p``   MCMC Kameleon [b, p]: the initial history is the chain of o's ``rw`` run.
+Seeds, per learning object o and burn-in b, from o's Kameleon [b, s] run (s = ``transfer_source``,
+default ``p`` as DESIGN.md says; ``np`` selectable): a ``chain`` seed (its chain) and a
+``subsample`` seed (its z at the last burn-in iteration).
+Table III, per transfer object t with similar learning object o = ``SIMILAR[t]``:
+    ``kameleon_b{b}_c_from_{s}``     [b, c]: initial history = the chain seed; random start; 5000 iterations;
+    ``kameleon_b0_z_from_b{b}_{s}``  [0, z]: the subsample seed, frozen from the first iteration, start
+                                   at z's last element; 4000 iterations from b = 1000, 3000 from b = 2000.
+
+Every task writes one file with a deterministic name, ``OUT/table2/<object>/<run>_seed<k>.mcap``,
+``OUT/seeds/<object>/<run>_seed<k>.<kind>.mcap``, ``OUT/table3/<object>/<run>_seed<k>.mcap``.
+
+Seeds. ``rng_seeds = K`` repeats the whole protocol for seed indices k = 0 … K−1; a seed index's
+dependencies stay within it (the [b, p] runs of index k use index k's RW chain, the transfer runs of
+index k index k's [b, s] runs). Each run's own ``rng_seed`` is derived from k and the run's name,
+``SeedSequence([k, crc32(name)])``, so no two runs share random streams (with one seed for all,
+[1000, np] and [2000, np] of one object would draw the same initial history and be the very same
+chain for their first 1000 iterations). It is recorded in every recording and in ``reproduce.json``.
+
+Scale. ``iterations_scale = s`` multiplies every iteration count and burn-in, rounded, keeping at
+least 2 iterations, a burn-in ≥ 1 where the paper has one (the [0, z] rows need a z from a burn-in)
+and burn-in < iterations. The initial-history size (5000 random poses) and every other Table I
+setting are not scaled.
+
+The final tables count, like the paper, the proposals whose evaluation was feasible over the whole
+run (``/run/summary.feasible_proposals``), as mean ± sd over the seed indices, beside the paper's
+single-run numbers (:mod:`kamlog.analysis.paper`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from kamlog.analysis import paper
+from kamlog.analysis.executors import Report, Task, TaskOutcome, execute
+from kamlog.config import RunConfig
+from kamlog.errors import KamlogError
+
+WHICH = ("table2", "table3", "all")
+SOURCES = ("p", "np")
+DEFAULT_OUT = Path("recordings") / "reproduce"
+ITERATIONS = 5000
+BURN_INS = (1000, 2000)
+Z_ITERATIONS = {1000: 4000, 2000: 3000}
+"""[0, z] iterations by the burn-in of the run that produced z (the paper's text, DESIGN.md)."""
+
+
+def scaled_iterations(n: int, scale: float) -> int:
+    return max(2, round(n * scale))
+
+
+def scaled_burn_in(b: int, iterations: int, scale: float) -> int:
+    if b == 0:
+        return 0
+    return min(max(1, round(b * scale)), iterations - 1)
+
+
+def derived_rng_seed(key: str, index: int) -> int:
+    """The ``rng_seed`` of run ``key`` (its name without the seed) for seed index ``index``."""
+    state = np.random.SeedSequence([index, zlib.crc32(key.encode())]).generate_state(1)[0]
+    return int(state >> 1)  # < 2**31, like a drawn seed
+
+
+def _check(which: str, rng_seeds: int, iterations_scale: float, transfer_source: str) -> None:
+    if which not in WHICH:
+        raise KamlogError(f"reproduce: must be table2, table3 or all (got {which!r})")
+    if not isinstance(rng_seeds, int) or rng_seeds < 1:
+        raise KamlogError(f"--rng-seeds: must be a positive integer (got {rng_seeds!r})")
+    if not (isinstance(iterations_scale, (int, float)) and math.isfinite(iterations_scale) and iterations_scale > 0):
+        raise KamlogError(f"--iterations-scale: must be a positive number (got {iterations_scale!r})")
+    if transfer_source not in SOURCES:
+        raise KamlogError(f"--transfer-source: must be p or np (got {transfer_source!r})")
+
+
+def tables_of(which: str) -> tuple[str, ...]:
+    return paper.TABLES if which == "all" else (which,)
+
+
+def protocol(
+    which: str = "all",
+    *,
+    out: str | Path = DEFAULT_OUT,
+    rng_seeds: int = 1,
+    iterations_scale: float = 1.0,
+    transfer_source: str = "p",
+    base: RunConfig | None = None,
+) -> list[Task]:
+    """The protocol as tasks, dependencies first (see the module docstring).
+
+    Args:
+        which: ``table2``, ``table3`` (with the Table II runs it is derived from) or ``all``.
+        out: the output folder.
+        rng_seeds: K, the number of seed indices.
+        iterations_scale: s, multiplies every iteration count and burn-in.
+        transfer_source: the Kameleon row of the learning object that seeds Table III: ``p`` or ``np``.
+        base: every other setting of every run (default: Table I, the grasp target).
+
+    Raises:
+        KamlogError: bad arguments.
+    """
+    _check(which, rng_seeds, iterations_scale, transfer_source)
+    from kamlog.sim.objects import SIMILAR
+
+    base = base or RunConfig()
+    out = Path(out).absolute()  # workers (a process pool, Ray) may run in another folder
+    s = iterations_scale
+    tasks: list[Task] = []
+
+    def run_task(table, obj, stem, configuration, k, *, sampler, iterations, burn_in, prior="random", deps=(), **labels):
+        key = f"{table}/{obj}/{stem}"
+        n = scaled_iterations(iterations, s)
+        config = base.replace(
+            object=obj,
+            sampler=sampler,
+            iterations=n,
+            burn_in=scaled_burn_in(burn_in, n, s),
+            prior=str(prior),
+            rng_seed=derived_rng_seed(key, k),
+        )
+        task = Task(
+            name=f"{key}/seed{k}",
+            path=out / table / obj / f"{stem}_seed{k}.mcap",
+            config=config,
+            deps=tuple(deps),
+            labels={"table": table, "object": obj, "configuration": configuration, "seed_index": k, **labels},
+        )
+        tasks.append(task)
+        return task
+
+    for k in range(rng_seeds):
+        learning: dict[tuple[str, int, str], Task] = {}
+        for obj in paper.COLUMNS["table2"]:
+            rw = run_task("table2", obj, "rw", paper.RW, k, sampler="rw", iterations=ITERATIONS, burn_in=0)
+            for b in BURN_INS:
+                learning[obj, b, "np"] = run_task(
+                    "table2", obj, f"kameleon_b{b}_np", f"MCMC Kameleon [{b},np]", k,
+                    sampler="kameleon", iterations=ITERATIONS, burn_in=b,
+                )
+            for b in BURN_INS:
+                learning[obj, b, "p"] = run_task(
+                    "table2", obj, f"kameleon_b{b}_p", f"MCMC Kameleon [{b},p]", k,
+                    sampler="kameleon", iterations=ITERATIONS, burn_in=b, prior=rw.path, deps=[rw.name],
+                )
+        if "table3" not in tables_of(which):
+            continue
+        seeds: dict[tuple[str, int, str], Task] = {}
+        for obj in paper.COLUMNS["table2"]:
+            for b in BURN_INS:
+                source = learning[obj, b, transfer_source]
+                stem = f"kameleon_b{b}_{transfer_source}"
+                for kind in ("chain", "subsample"):
+                    seed = Task(
+                        name=f"seeds/{obj}/{stem}/seed{k}/{kind}",
+                        path=out / "seeds" / obj / f"{stem}_seed{k}.{kind}.mcap",
+                        seed_source=source.path,
+                        seed_kind=kind,
+                        deps=(source.name,),
+                        labels={"object": obj, "seed_index": k, "source": source.name},
+                    )
+                    tasks.append(seed)
+                    seeds[obj, b, kind] = seed
+        for obj in paper.COLUMNS["table3"]:
+            similar = SIMILAR[obj]
+            for b in BURN_INS:
+                chain_seed, z_seed = seeds[similar, b, "chain"], seeds[similar, b, "subsample"]
+                run_task(
+                    "table3", obj, f"kameleon_b{b}_c_from_{transfer_source}", f"MCMC Kameleon [{b},c]", k,
+                    sampler="kameleon", iterations=ITERATIONS, burn_in=b, prior=chain_seed.path,
+                    deps=[chain_seed.name], source=chain_seed.labels["source"],
+                )
+                run_task(
+                    "table3", obj, f"kameleon_b0_z_from_b{b}_{transfer_source}", f"MCMC Kameleon [0,z from {b}]", k,
+                    sampler="kameleon", iterations=Z_ITERATIONS[b], burn_in=0, prior=z_seed.path,
+                    deps=[z_seed.name], source=z_seed.labels["source"],
+                )
+    if "table2" not in tables_of(which):
+        tasks = _needed_by(tasks, [t for t in tasks if t.labels.get("table") == "table3"])
+    return tasks
+
+
+def _needed_by(tasks: list[Task], wanted: list[Task]) -> list[Task]:
+    """``wanted`` and everything they depend on, in grid order."""
+    by_name = {t.name: t for t in tasks}
+    keep: set[str] = set()
+    stack = [t.name for t in wanted]
+    while stack:
+        name = stack.pop()
+        if name not in keep:
+            keep.add(name)
+            stack.extend(by_name[name].deps)
+    return [t for t in tasks if t.name in keep]
+
+
+# --------------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------------
+
+_FIGURES = {
+    "status": pl.String,
+    "iterations": pl.Int64,
+    "feasible": pl.Int64,
+    "feasible_sampling": pl.Int64,
+    "accepted": pl.Int64,
+    "best_epsilon": pl.Float64,
+    "wall_seconds": pl.Float64,
+}
+
+
+def run_figures(path: str | Path) -> dict:
+    """A run recording's counts from its ``/run/summary``."""
+    from kamlog.recording import read
+
+    summary = read(path, topics=["/run/summary"])["/run/summary"].row(-1, named=True)
+    return {
+        "status": summary["status"],
+        "iterations": summary["iterations_completed"],
+        "feasible": summary["feasible_proposals"],
+        "feasible_sampling": summary["feasible_sampling"],
+        "accepted": summary["accepted"],
+        "best_epsilon": summary["best_epsilon"],
+        "wall_seconds": summary["wall_seconds"],
+    }
+
+
+def run_table(tasks: Sequence[Task], report: Report) -> pl.DataFrame:
+    """One row per result run that succeeded: its labels, config and counts."""
+    rows = []
+    for task in tasks:
+        if task.config is None or "table" not in task.labels or not report[task.name].ok:
+            continue
+        labels = task.labels
+        rows.append(
+            {
+                "table": labels["table"],
+                "object": labels["object"],
+                "configuration": labels["configuration"],
+                "seed_index": labels["seed_index"],
+                "run": task.name,
+                "path": str(task.path),
+                "sampler": task.config.sampler,
+                "burn_in": task.config.burn_in,
+                "rng_seed": task.config.rng_seed,
+                "source": labels.get("source"),
+                **run_figures(task.path),
+            }
+        )
+    schema = {
+        "table": pl.String, "object": pl.String, "configuration": pl.String, "seed_index": pl.Int64,
+        "run": pl.String, "path": pl.String, "sampler": pl.String, "burn_in": pl.Int64,
+        "rng_seed": pl.Int64, "source": pl.String, **_FIGURES,
+    }
+    return pl.DataFrame(rows, schema=schema)
+
+
+def summarise_runs(runs: pl.DataFrame, column: str = "feasible") -> pl.DataFrame:
+    """Mean, sd (n − 1), n and the per-seed values of ``column`` per (object, configuration)."""
+    return (
+        runs.sort("seed_index")
+        .group_by("object", "configuration", maintain_order=True)
+        .agg(
+            pl.col(column).cast(pl.Float64).mean().alias("mean"),
+            pl.col(column).cast(pl.Float64).std(ddof=1).alias("sd"),
+            pl.len().cast(pl.Int64).alias("n"),
+            pl.col(column).alias("values"),
+        )
+    )
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """What :func:`reproduce` did and wrote.
+
+    Attributes:
+        tasks: the grid.
+        report: the executor's report.
+        runs: one row per succeeded result run (labels, config, counts); also ``OUT/runs.csv``.
+        comparisons: per table, ours beside the paper in long form (:func:`paper.compare`).
+        tables: per table, the printed wide table (``OUT/<table>.md``).
+        figures: per table, the comparison figure (``OUT/<table>.png``).
+        out: the output folder.
+    """
+
+    tasks: tuple[Task, ...]
+    report: Report
+    runs: pl.DataFrame
+    comparisons: dict[str, pl.DataFrame]
+    tables: dict[str, pl.DataFrame]
+    figures: dict[str, Path]
+    out: Path
+
+    def text(self) -> str:
+        """The tables and where everything is, for a terminal."""
+        parts = []
+        for table, wide in self.tables.items():
+            parts += [paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)", paper.markdown(wide), ""]
+        parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
+        parts.append(self.report.summary())
+        return "\n".join(parts)
+
+
+def reproduce(
+    which: str = "all",
+    *,
+    out: str | Path = DEFAULT_OUT,
+    rng_seeds: int = 1,
+    iterations_scale: float = 1.0,
+    transfer_source: str = "p",
+    base: RunConfig | None = None,
+    executor: str = "local",
+    jobs: int | None = None,
+    ray_address: str | None = None,
+    force: bool = False,
+    on_outcome: Callable[[TaskOutcome, int, int], None] | None = None,
+) -> Reproduction:
+    """Run the protocol (resuming), then tabulate and plot ours beside the paper's numbers.
+
+    Writes, in ``out``: the recordings, ``reproduce.json`` (the parameters and every task with its
+    rng_seed), ``runs.csv``, and per table ``<table>.md`` and ``<table>.png``.
+
+    Args: as :func:`protocol` and :func:`kamlog.analysis.executors.execute`.
+
+    Raises:
+        KamlogError: bad arguments, a conflicting recording in the way, ray missing.
+    """
+    tasks = protocol(
+        which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale,
+        transfer_source=transfer_source, base=base,
+    )
+    out = Path(out).absolute()
+    report = execute(tasks, executor=executor, jobs=jobs, ray_address=ray_address, force=force, on_outcome=on_outcome)
+    _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report)
+    runs = run_table(tasks, report)
+    runs.write_csv(out / "runs.csv")
+    comparisons, tables, figures = {}, {}, {}
+    subtitle = f"{rng_seeds} seed{'s' if rng_seeds > 1 else ''}, iterations × {iterations_scale:g}"
+    for table in tables_of(which):
+        ours = summarise_runs(runs.filter(pl.col("table") == table))
+        comparisons[table] = paper.compare(ours, table)
+        tables[table] = paper.wide(comparisons[table], table)
+        (out / f"{table}.md").write_text(paper.markdown(tables[table]) + "\n")
+        figures[table] = paper.figure(comparisons[table], table, out / f"{table}.png", subtitle=subtitle)
+    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out)
+
+
+def _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report) -> None:
+    plan = {
+        "which": which,
+        "rng_seeds": rng_seeds,
+        "iterations_scale": iterations_scale,
+        "transfer_source": transfer_source,
+        "report": report.summary(),
+        "tasks": [
+            {
+                "name": t.name,
+                "path": str(t.path),
+                "deps": list(t.deps),
+                "status": report[t.name].status,
+                "error": report[t.name].error,
+                **({"rng_seed": t.config.rng_seed, "iterations": t.config.iterations, "burn_in": t.config.burn_in,
+                    "prior": t.config.prior} if t.config is not None else {"seed_kind": t.seed_kind}),
+            }
+            for t in tasks
+        ],
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "reproduce.json").write_text(json.dumps(plan, indent=1) + "\n")
