@@ -6,40 +6,46 @@ target is π(g) = μ_GWS = ε (Ferrari–Canny L1) when g is a feasible grasp, a
 heuristic π(g) = μ' = min_GWS / (1 + d·(π − θ)), min_GWS = 0.01, where d is the distance from the
 grasp-frame origin p to the nearest rim point r and θ ∈ [0, π] the angle between the approach
 direction a (the grasp frame's z axis) and p − r. Pointing at the nearest rim point (a ∝ r − p) gives
-θ = π and the largest μ' = min_GWS.
+θ = π and the largest μ' = min_GWS at any distance; at a fixed angle off that line, μ' grows as
+the hand comes closer.
 
 One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure with a reason code:
 
-1. ``invalid_pose``: the quaternion has zero length or an entry is not finite (log π = −inf).
-2. ``out_of_reach``: no part of the hand can touch the object along the whole closing motion —
-   the object's nearest surface point lies outside the hand's reach sphere (no physics).
+1. ``invalid_pose``: the quaternion has (near) zero length or an entry is not finite; no rotation,
+   no approach direction, so no μ' either: log π = −inf.
+2. ``out_of_reach``: no part of the hand can touch the object anywhere along the closing motion —
+   the nearest point of the object's surface cloud is outside the hand's reach sphere (a sphere in
+   the palm frame holding every hand geom over the whole closing path, computed once). No physics.
 3. ``collision``: the open preshape penetrates the object (collision detection only, no stepping).
-4. Closing (gravity-free object, palm held by the mocap): the position targets of each finger ramp
-   from the open to the closed preshape; a finger's ramp stops at its first contact with the object
-   and its targets are then held a small overshoot past the contact angles, so that the thumb does
-   not lose to the two opposing fingers and push the object away (reference/sim-measurements.md).
-   The force-limited servos then stall on the object. Settle.
-5. The contact set: hand–object contacts whose normal force is at least ``FORCE_THRESHOLD`` (weaker
-   ones are seam artefacts between convex pieces), positions and normals (hand → object) in the
-   object frame. ``no_contact``: none; ``non_fingertip_contact``: any contact on a palm, knuckle
-   or proximal link; ``too_few_fingers``: distal contacts from fewer than 2 fingers.
-6. ε (:func:`kamlog.sim.quality.epsilon_l1`) over every contact of the set as a unit-normal-force
+4. Closing, with the palm held by the mocap and the object free and weightless: the position
+   targets of each finger ramp from the open to the closed preshape over ``CLOSE_SECONDS``; a
+   finger's ramp stops at its first contact with the object and its targets are then held
+   ``OVERSHOOT`` past the contact angles, so that the force-limited servos press with a bounded
+   torque and the thumb does not lose to the two opposing fingers and push the object away
+   (reference/sim-measurements.md). Then the hand settles until hand and object are at rest.
+5. The contact set: hand–object contacts with a normal force of at least ``FORCE_THRESHOLD``
+   (weaker ones are seam artefacts between convex pieces); contacts of one hand link within
+   ``MERGE_RADIUS`` are one contact (see :meth:`GraspEvaluator._contact_set`); positions and
+   normals (hand → object) in the object frame. ``no_contact``: empty; ``non_fingertip_contact``:
+   any contact on the palm, a knuckle or a proximal link; ``too_few_fingers``: distal contacts
+   from fewer than 2 fingers.
+6. ε = :func:`kamlog.sim.quality.epsilon_l1` over the contact set, every contact a unit-normal-force
    point contact with an 8-edge friction cone of the simulation's μ; ``low_quality``: ε < min_GWS.
-7. Hold test (unless disabled): the object's weight acts on it (gravity along the object's −z) for
-   ``HOLD_SECONDS``, then a disturbance of ``DISTURBANCE_WEIGHTS`` × its weight pushes it along ±x,
-   ±y, ±z in turn for ``DISTURBANCE_SECONDS`` each; ``dropped`` when at any check the object has
-   moved ≥ 2 cm or rotated ≥ 15° relative to the hand since the end of closing.
-   DexGraspBench pushes with 10× the weight and fails every precision pinch that way (a 4 mm rim held
-   by three fingertips cannot take 3 kg-force); 1× the weight moved the best prototype pinch 15 mm,
-   near the 2 cm limit. kamlog uses 0.5× the weight: a real disturbance on top of gravity, sized for
-   fingertip grasps.
-8. ``diverged``: MuJoCo raised a warning (e.g. bad qacc) or the state became non-finite; the
-   evaluation is returned with log π = −inf and ``feasible=False`` (the chain rejects it), so the
-   divergence is recorded with the rest of the evaluation instead of being raised.
+7. Hold test (unless disabled): the object's weight acts on it (gravity along the object's −z, the
+   object frame being upright in the world) for 0.04–0.3 s, then ``DISTURBANCE_WEIGHTS`` × its
+   weight pushes along ±x, ±y, ±z in turn for 0.02–0.1 s each; each phase ends early once the
+   object rests in the hand. ``dropped`` when, at any check, the object point that sat at the grasp
+   frame origin after closing has moved ≥ 2 cm, or the object has turned ≥ 15°, relative to the
+   hand. DexGraspBench pushes with 10× the weight, which no fingertip pinch of a plate survives; 1×
+   moved the best prototype pinch by 15 mm (reference/sim-measurements.md). kamlog pushes with 0.5×
+   the weight on top of gravity: a real disturbance, sized for fingertip grasps.
+8. ``diverged``: MuJoCo raised a warning (e.g. bad qacc) or the state became non-finite. The
+   evaluation is returned (not raised) with log π = −inf and ``feasible=False``, so that the chain
+   rejects the pose and the recorder keeps the pose and the step count with the reason.
 
-Every infeasible evaluation except ``invalid_pose`` and ``diverged`` carries μ' with its d and θ.
-The model is compiled once per evaluator; each evaluation resets the one MjData, so the same pose
-gives the same evaluation.
+Every other infeasible evaluation carries μ' with its d and θ, and log π = log μ'. The model is
+compiled once per evaluator; every evaluation resets the one MjData, so the same pose always gives
+the same evaluation.
 """
 
 from __future__ import annotations
@@ -65,31 +71,37 @@ MIN_GWS = 0.01
 """min_GWS of the paper: the lowest tolerable ε, and the scale of the rim heuristic μ'."""
 FORCE_THRESHOLD = 0.05
 """Contacts with a smaller normal force (N) are not part of the contact set."""
-HOLD_MAX_DISPLACEMENT = 0.02
-HOLD_MAX_ROTATION = math.radians(15.0)
-HOLD_STEPS = (10, 75)
-"""(least, most) steps of the gravity phase: 0.04–0.3 s at dt = 0.004."""
-DISTURBANCE_WEIGHTS = 0.5
-DISTURBANCE_STEPS = (5, 25)
-"""(least, most) steps of each of the 6 disturbance phases: 0.02–0.1 s."""
-HOLD_BLOCK_STEPS = 5
-REST_SPEED = 0.002
-"""Object speed (m/s) below which it rests in the hand (2 cm would take 10 s)."""
-REST_SPIN = 0.02
-"""Object angular speed (rad/s) below which it rests in the hand."""
-GRAVITY = 9.81
+MERGE_RADIUS = 0.005
+"""Contacts of one hand link closer than this (m) to a stronger one are merged into it."""
+REACH_MARGIN = 0.01
+"""Slack (m) of the out-of-reach pre-check for the spacing of the object's surface cloud."""
 
 CLOSE_SECONDS = 0.32
 """Duration of a full closing ramp from the open to the closed preshape."""
 BLOCK_STEPS = 4
 """Physics steps between two contact checks while closing."""
-SETTLE_STEPS = 15
 OVERSHOOT = np.array([[0.1, 0.05], [0.05, 0.025], [0.05, 0.025]])
-"""Target overshoot (rad) past the contact angles, per finger (thumb, finger_1, finger_2) × (proximal, distal)."""
-MERGE_RADIUS = 0.005
-"""Contacts of one link closer than this (m) are one contact (see ``GraspEvaluator._contact_set``)."""
-REACH_MARGIN = 0.01
-"""Slack (m) of the out-of-reach pre-check for the spacing of the object's surface cloud."""
+"""Target overshoot (rad) past the contact angles, (thumb, finger_1, finger_2) × (proximal, distal).
+With kp = 40 N·m/rad the thumb presses at its 2.1 N·m limit and each opposing finger with about half."""
+SETTLE_STEPS = (5, 20)
+"""(least, most) steps of settling after closing; settling ends when hand and object rest."""
+REST_JOINT_SPEED = 0.05
+"""Hinge speed (rad/s) below which the hand rests."""
+
+HOLD_MAX_DISPLACEMENT = 0.02
+HOLD_MAX_ROTATION = math.radians(15.0)
+HOLD_STEPS = (10, 75)
+"""(least, most) steps of the gravity phase of the hold test: 0.04–0.3 s at dt = 0.004."""
+DISTURBANCE_WEIGHTS = 0.5
+"""Disturbance force in units of the object's weight, applied on top of gravity."""
+DISTURBANCE_STEPS = (5, 25)
+"""(least, most) steps of each of the 6 disturbance phases: 0.02–0.1 s."""
+HOLD_BLOCK_STEPS = 5
+REST_SPEED = 0.002
+"""Object speed (m/s) below which it rests in the hand (a 2 cm slip would take 10 s)."""
+REST_SPIN = 0.02
+"""Object angular speed (rad/s) below which it rests in the hand."""
+GRAVITY = 9.81
 
 
 @dataclass(frozen=True)
@@ -110,20 +122,25 @@ class Preshape:
 
 
 PRESHAPES = {
-    # Schunk's grasp types as the SDH controller of the paper's lab (IIS Innsbruck, kukadu) drives
-    # them: centrical and parallel are fingertip grasps that keep the distal links parallel to the
-    # palm axis (distal = −proximal) while closing; cylindrical wraps both joints.
+    # Schunk's grasp types as the SDH controller of the paper's lab (IIS Innsbruck, kukadu's
+    # RosSchunk) drives them: "centrical" (knuckle 60°) and "parallel" (knuckle 0°, the two coupled
+    # fingers side by side opposing the thumb) are fingertip grasps that keep the distal links
+    # parallel to the palm axis (distal = −proximal) while closing; "cylindrical" (knuckle 0°) wraps
+    # both joints. The open angle here is ±45° (kukadu opens to ±75°, a 0.22 m aperture); closing
+    # ends where the pads would pass each other.
     "centric": Preshape("centric", math.pi / 3, (-math.pi / 4, math.pi / 4), (0.35, -0.35)),
     "parallel": Preshape("parallel", 0.0, (-math.pi / 4, math.pi / 4), (0.35, -0.35)),
     "cylindrical": Preshape("cylindrical", 0.0, (-math.pi / 6, math.pi / 6), (0.6, 1.2)),
 }
 
 
-def _merge_groups(key: np.ndarray, pos: np.ndarray, force: np.ndarray) -> list[np.ndarray]:
-    """Greedy clusters of contacts with the same ``key`` within ``MERGE_RADIUS`` of the strongest one.
+class _Diverged(Exception):
+    """Raised inside a physics phase when MuJoCo warned or the state is not finite."""
 
-    Deterministic: strongest contacts seed clusters first; ties keep MuJoCo's contact order.
-    """
+
+def _merge_groups(key: np.ndarray, pos: np.ndarray, force: np.ndarray) -> list[np.ndarray]:
+    """Greedy clusters: each unclaimed contact, strongest first, claims the unclaimed contacts with
+    the same ``key`` within ``MERGE_RADIUS`` of it. Deterministic (ties keep MuJoCo's order)."""
     order = np.lexsort((np.arange(len(force)), -force))
     free = np.ones(len(force), dtype=bool)
     groups = []
@@ -148,7 +165,12 @@ class GraspEvaluator:
         preshape: ``"centric"`` (default), ``"parallel"`` or ``"cylindrical"`` (:data:`PRESHAPES`).
         hold_test: run the gravity-and-disturbance hold test for otherwise feasible grasps.
         mu: friction coefficient of hand–object contacts, in the simulation and in ε.
-        rng: reserved for simulator noise; the evaluation itself is deterministic and draws nothing.
+        rng: accepted for simulator noise; the evaluation is deterministic and draws nothing from it.
+
+    Attributes:
+        dim: 7, the dimension of a chain state.
+        scene: the compiled scene (one MjModel for the evaluator's lifetime).
+        reach_radius: radius (m) of the hand's reach sphere used by the out-of-reach check.
     """
 
     dim = 7
@@ -164,11 +186,11 @@ class GraspEvaluator:
     ) -> None:
         if preshape not in PRESHAPES:
             raise KamlogError(f"preshape: unknown preshape {preshape!r}; known: {', '.join(PRESHAPES)}")
-        if not (mu > 0 and math.isfinite(mu)):
-            raise KamlogError(f"mu: friction must be a positive number (got {mu})")
+        if not (isinstance(mu, (int, float)) and mu > 0 and math.isfinite(mu)):
+            raise KamlogError(f"mu: friction must be a positive number (got {mu!r})")
         self.object = object_model
         self.preshape = PRESHAPES[preshape]
-        self.hold_test = hold_test
+        self.hold_test = bool(hold_test)
         self.mu = float(mu)
         self.rng = rng
         self.scene: Scene = build_scene(object_model, mu=self.mu)
@@ -179,29 +201,30 @@ class GraspEvaluator:
         # Without rim points the heuristic falls back on the nearest surface point.
         self._rim = cKDTree(rim) if len(rim) else self._surface
         self._com = np.asarray(object_model.com, float)
+        self._max_radius = float(object_model.max_radius)
         self._weight = self.scene.object_mass * GRAVITY
         self._close_blocks = max(1, round(CLOSE_SECONDS / (BLOCK_STEPS * self.model.opt.timestep)))
-        self._reach_centre, self._reach_radius = self._reach_sphere()
+        self._open = np.array(self.preshape.open)
+        self._closed = np.array(self.preshape.closed)
+        self._steps = 0
+        self._reach_centre, self.reach_radius = self._reach_sphere()
 
-    # ------------------------------------------------------------------ set-up helpers
+    # ------------------------------------------------------------------ hand state
 
-    def _finger_targets(self, s: np.ndarray) -> np.ndarray:
-        """(3, 2) proximal/distal targets at ramp progress ``s`` (3,) per finger."""
-        start, stop = np.array(self.preshape.open), np.array(self.preshape.closed)
-        return start + s[:, None] * (stop - start)
+    def _finger_targets(self, progress: np.ndarray) -> np.ndarray:
+        """(3, 2) proximal/distal targets at ramp progress (3,) ∈ [0, 1] per finger."""
+        return self._open + progress[:, None] * (self._closed - self._open)
 
     def _set_hand(self, targets: np.ndarray, *, qpos: bool) -> None:
-        """Write finger targets (3, 2) and the knuckle to ctrl (and qpos when ``qpos``)."""
-        ctrl = np.empty(7)
-        ctrl[0] = self.preshape.knuckle
-        # actuator order: knuckle, finger_12, finger_13, finger_22, finger_23, thumb_2, thumb_3
-        ctrl[1:3], ctrl[3:5], ctrl[5:7] = targets[1], targets[2], targets[0]
-        self.data.ctrl[self.scene.actuator] = ctrl
+        """Write finger targets (3, 2), fingers in :data:`FINGERS` order, and the knuckle to ctrl
+        (and to the joints when ``qpos``)."""
+        sc, d = self.scene, self.data
+        # ACTUATORS order: knuckle, finger_12, finger_13, finger_22, finger_23, thumb_2, thumb_3
+        ctrl = np.concatenate([[self.preshape.knuckle], targets[1], targets[2], targets[0]])
+        d.ctrl[sc.actuator] = ctrl
         if qpos:
-            q = self.data.qpos
-            h = self.scene.hinge_qpos
-            q[h[0]] = q[h[1]] = self.preshape.knuckle
-            q[h[2:4]], q[h[4:6]], q[h[6:8]] = targets[1], targets[2], targets[0]
+            # HINGES order: knuckle, finger_21, then the six finger joints in actuator order
+            d.qpos[sc.hinge_qpos] = np.concatenate([[self.preshape.knuckle], ctrl])
 
     def _finger_angles(self) -> np.ndarray:
         """(3, 2) current proximal/distal angles, fingers in :data:`FINGERS` order."""
@@ -210,37 +233,34 @@ class GraspEvaluator:
 
     def _reach_sphere(self) -> tuple[np.ndarray, float]:
         """A sphere in the palm frame that contains every hand geom along the whole closing motion."""
-        m, d = self.model, self.data
+        m, d, g = self.model, self.data, self.scene.hand_geoms
         centre = np.array([0.0, 0.0, 0.12])
         radius = 0.0
-        for s in np.linspace(0.0, 1.0, 21):
+        for s in np.linspace(0.0, 1.0, 41):
             mujoco.mj_resetData(m, d)
             self._set_hand(self._finger_targets(np.full(3, s)), qpos=True)
             mujoco.mj_kinematics(m, d)
-            g = self.scene.hand_geoms
             reach = np.linalg.norm(d.geom_xpos[g] - centre, axis=1) + m.geom_rbound[g]
             radius = max(radius, float(reach.max()))
         mujoco.mj_resetData(m, d)
         return centre, radius
 
-    # ------------------------------------------------------------------ the heuristic
+    # ------------------------------------------------------------------ the rim heuristic
 
     def rim_heuristic(self, pos: np.ndarray, rot: np.ndarray) -> tuple[float, float, float]:
-        """μ', d and θ for the grasp frame at ``pos`` with rotation matrix ``rot``."""
+        """μ', d and θ for the grasp frame at ``pos`` with rotation matrix ``rot`` (object frame)."""
         d, i = self._rim.query(pos)
-        r = self._rim.data[i]
-        approach = rot[:, 2]
-        offset = pos - r
+        offset = pos - self._rim.data[i]
         if d < 1e-12:
-            theta = math.pi  # at the rim point: treat as pointing at it
+            theta = math.pi  # on the rim point: as good as pointing at it
         else:
-            theta = math.acos(max(-1.0, min(1.0, float(np.dot(approach, offset)) / d)))
+            theta = math.acos(max(-1.0, min(1.0, float(np.dot(rot[:, 2], offset)) / d)))
         return MIN_GWS / (1.0 + d * (math.pi - theta)), float(d), theta
 
     # ------------------------------------------------------------------ evaluation
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
-        """Execute the grasp at pose ``x`` and score it (see the module docstring)."""
+        """Execute the grasp at pose ``x`` (object frame) and score it (see the module docstring)."""
         pose = normalise_pose(x)
         if pose is None:
             return Evaluation(log_density=-math.inf, feasible=False, reason="invalid_pose")
@@ -256,66 +276,66 @@ class GraspEvaluator:
             )
 
         palm_pos = pos - GRASP_FRAME_OFFSET * rot[:, 2]
-        centre = palm_pos + rot @ self._reach_centre
-        if self._surface.query(centre)[0] > self._reach_radius + REACH_MARGIN:
+        if self._surface.query(palm_pos + rot @ self._reach_centre)[0] > self.reach_radius + REACH_MARGIN:
             return infeasible("out_of_reach")
 
         m, d, sc = self.model, self.data, self.scene
         mujoco.mj_resetData(m, d)
         d.mocap_pos[sc.mocap] = palm_pos
         d.mocap_quat[sc.mocap] = quat
-        d.qpos[sc.object_qpos + 3] = 1.0
-        progress = np.zeros(3)
-        self._set_hand(self._finger_targets(progress), qpos=True)
+        d.qpos[sc.object_qpos + 3] = 1.0  # object at the identity: world frame = object frame
+        self._set_hand(self._finger_targets(np.zeros(3)), qpos=True)
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
-        if self._touching_fingers(any_depth=True).size or self._palm_touching():
+        if self._hand_object_pairs()[0].size:
             return infeasible("collision")
 
-        steps = self._close(progress)
-        if steps < 0:
-            return self._diverged(pose_tuple, -steps)
-        joints = tuple(float(v) for v in d.qpos[sc.hinge_qpos])
-        contacts, fingers_with_distal, non_tip = self._contact_set()
-        common = dict(joint_angles=joints, sim_steps=steps, simulated=True, contacts=contacts)
-        if not contacts:
-            return infeasible("no_contact", **common)
-        if non_tip:
-            return infeasible("non_fingertip_contact", **common)
-        if fingers_with_distal < 2:
-            return infeasible("too_few_fingers", **common)
-        epsilon = quality.epsilon_l1(
-            np.array([c.position for c in contacts]), np.array([c.normal for c in contacts]),
-            self._com, float(self.object.max_radius), self.mu,
-        )
-        if not epsilon >= MIN_GWS:
-            return infeasible("low_quality", epsilon=float(epsilon), **common)
-        displacement = rotation = None
-        if self.hold_test:
-            held, displacement, rotation, hold_steps = self._hold()
-            common["sim_steps"] = steps = steps + abs(hold_steps)
-            if hold_steps < 0:
-                return self._diverged(pose_tuple, steps)
-            if not held:
-                return infeasible("dropped", epsilon=float(epsilon), hold_displacement=displacement,
-                                  hold_rotation=rotation, **common)
+        self._steps = 0
+        try:
+            touched = self._close()
+            if touched:
+                self._settle()
+            joints = tuple(float(v) for v in d.qpos[sc.hinge_qpos])
+            contacts, tip_fingers, non_tip = self._contact_set()
+            common = dict(joint_angles=joints, simulated=True, contacts=contacts)
+            if not contacts:
+                return infeasible("no_contact", sim_steps=self._steps, **common)
+            if non_tip:
+                return infeasible("non_fingertip_contact", sim_steps=self._steps, **common)
+            if tip_fingers < 2:
+                return infeasible("too_few_fingers", sim_steps=self._steps, **common)
+            epsilon = float(quality.epsilon_l1(
+                np.array([c.position for c in contacts]), np.array([c.normal for c in contacts]),
+                self._com, self._max_radius, self.mu,
+            ))
+            if not epsilon >= MIN_GWS:
+                return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
+            held = displacement = rotation = None
+            if self.hold_test:
+                held, displacement, rotation = self._hold()
+            if held is False:
+                return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps,
+                                  hold_displacement=displacement, hold_rotation=rotation, **common)
+        except _Diverged:
+            return Evaluation(log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple,
+                              sim_steps=self._steps)
         return Evaluation(
-            log_density=math.log(epsilon), feasible=True, reason="feasible", epsilon=float(epsilon),
-            pose=pose_tuple, hold_displacement=displacement, hold_rotation=rotation, **common,
+            log_density=math.log(epsilon), feasible=True, reason="feasible", epsilon=epsilon,
+            pose=pose_tuple, sim_steps=self._steps, hold_displacement=displacement,
+            hold_rotation=rotation, **common,
         )
 
     # ------------------------------------------------------------------ physics phases
 
-    def _diverged(self, pose: tuple[float, ...], steps: int) -> Evaluation:
-        return Evaluation(log_density=-math.inf, feasible=False, reason="diverged", pose=pose,
-                          sim_steps=steps, simulated=False)
-
-    def _unstable(self) -> bool:
+    def _step(self, n: int) -> None:
+        mujoco.mj_step(self.model, self.data, nstep=n)
+        self._steps += n
         d = self.data
-        return bool(d.warning.number.any()) or not np.all(np.isfinite(d.qpos))
+        if d.warning.number.any() or not np.isfinite(d.qpos).all():
+            raise _Diverged
 
     def _hand_object_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Indices of hand–object contacts, their hand geom and whether geom[0] is the hand."""
+        """Indices of the hand–object contacts, their hand geom, and whether geom[0] is the hand."""
         d, sc = self.data, self.scene
         if d.ncon == 0:
             empty = np.zeros(0, dtype=np.int64)
@@ -323,70 +343,64 @@ class GraspEvaluator:
         geom = d.contact.geom
         f0, f1 = sc.geom_finger[geom[:, 0]], sc.geom_finger[geom[:, 1]]
         first = (f0 >= -1) & (f1 == -2)
-        second = (f1 >= -1) & (f0 == -2)
-        idx = np.flatnonzero(first | second)
-        hand_geom = np.where(first[idx], geom[idx, 0], geom[idx, 1])
-        return idx, hand_geom, first[idx]
+        idx = np.flatnonzero(first | ((f1 >= -1) & (f0 == -2)))
+        return idx, np.where(first[idx], geom[idx, 0], geom[idx, 1]), first[idx]
 
-    def _touching_fingers(self, *, any_depth: bool = False) -> np.ndarray:
-        """Finger ids (0..2) with at least one penetrating contact on the object."""
+    def _touching(self) -> np.ndarray:
+        """(3,) whether each finger (FINGERS order) penetrates the object."""
         idx, hand_geom, _ = self._hand_object_pairs()
-        if not any_depth and idx.size:
-            hand_geom = hand_geom[self.data.contact.dist[idx] < 0]
-        finger = self.scene.geom_finger[hand_geom]
-        return np.unique(finger[finger >= 0])
+        finger = self.scene.geom_finger[hand_geom[self.data.contact.dist[idx] < 0]]
+        touching = np.zeros(3, dtype=bool)
+        touching[finger[finger >= 0]] = True
+        return touching
 
-    def _palm_touching(self) -> bool:
-        _, hand_geom, _ = self._hand_object_pairs()
-        return bool(np.any(self.scene.geom_finger[hand_geom] == -1))
-
-    def _close(self, progress: np.ndarray) -> int:
-        """Ramp the fingers closed, stopping each at its first contact; returns steps (−steps if unstable)."""
-        m, d = self.model, self.data
-        ds = 1.0 / self._close_blocks
-        self._held_targets = np.zeros((3, 2))
+    def _close(self) -> bool:
+        """Ramp the fingers closed, each stopping at its first contact; whether any finger touched."""
+        progress = np.zeros(3)
         closing = np.ones(3, dtype=bool)
-        steps = 0
+        held = np.zeros((3, 2))
+        step = 1.0 / self._close_blocks
         for _ in range(self._close_blocks):
-            progress[closing] = np.minimum(1.0, progress[closing] + ds)
+            progress[closing] = np.minimum(1.0, progress[closing] + step)
             targets = self._finger_targets(progress)
-            held = ~closing
-            if held.any():
-                targets[held] = self._held_targets[held]
+            targets[~closing] = held[~closing]
             self._set_hand(targets, qpos=False)
-            mujoco.mj_step(m, d, nstep=BLOCK_STEPS)
-            steps += BLOCK_STEPS
-            touched = self._touching_fingers()
-            newly = np.zeros(3, dtype=bool)
-            newly[touched] = True
-            newly &= closing
+            self._step(BLOCK_STEPS)
+            newly = self._touching() & closing
             if newly.any():
-                self._held_targets[newly] = self._finger_angles()[newly] + OVERSHOOT[newly]
+                held[newly] = self._finger_angles()[newly] + OVERSHOOT[newly]
                 closing &= ~newly
-            if not closing.any():
+                targets[newly] = held[newly]
+                self._set_hand(targets, qpos=False)
+                if not closing.any():
+                    break
+        return not closing.all()
+
+    def _settle(self) -> None:
+        """Step until hand and object rest (between ``SETTLE_STEPS`` bounds)."""
+        least, most = SETTLE_STEPS
+        done = 0
+        dof, hinges = self.scene.object_dof, self.scene.hinge_dof
+        while done < most:
+            self._step(HOLD_BLOCK_STEPS)
+            done += HOLD_BLOCK_STEPS
+            v = self.data.qvel
+            if (done >= least and np.abs(v[hinges]).max() < REST_JOINT_SPEED
+                    and np.linalg.norm(v[dof:dof + 3]) < REST_SPEED and np.linalg.norm(v[dof + 3:dof + 6]) < REST_SPIN):
                 break
-        targets = self._finger_targets(progress)
-        if (~closing).any():
-            targets[~closing] = self._held_targets[~closing]
-        self._set_hand(targets, qpos=False)
-        mujoco.mj_step(m, d, nstep=SETTLE_STEPS)
-        steps += SETTLE_STEPS
-        return -steps if self._unstable() else steps
 
     def _contact_set(self) -> tuple[tuple[Contact, ...], int, bool]:
         """The contact set in the object frame, the number of fingers with distal contacts, and
         whether any contact is off the distal links.
 
-        MuJoCo contacts of one hand link within ``MERGE_RADIUS`` of each other are one physical
-        contact split over neighbouring convex pieces or multi-point (multiccd) duplicates; they are
-        merged into one contact at their force-weighted mean position with the force-weighted mean
-        normal, the sum of the forces and the largest depth. Contacts farther apart on one link
-        (the two ends of a pad lying along a wall) stay separate.
+        MuJoCo contacts of one hand link within ``MERGE_RADIUS`` of a stronger one are one physical
+        contact split over neighbouring convex pieces, or multi-point (multiccd) duplicates: they are
+        merged into one contact at the force-weighted mean position with the force-weighted mean
+        normal, the summed forces and the largest depth. Contacts farther apart on one link (the two
+        ends of a pad lying along a wall) stay separate. This is the rule ε is computed with.
         """
         m, d, sc = self.model, self.data, self.scene
         idx, hand_geom, hand_first = self._hand_object_pairs()
-        if idx.size == 0:
-            return (), 0, False
         force = np.zeros((idx.size, 6))
         for k, i in enumerate(idx):
             mujoco.mj_contactForce(m, d, int(i), force[k])
@@ -398,18 +412,16 @@ class GraspEvaluator:
         pos = (d.contact.pos[idx] - d.xpos[sc.object_body]) @ rot
         normal = (d.contact.frame[idx, :3] * np.where(hand_first, 1.0, -1.0)[:, None]) @ rot
         depth = -d.contact.dist[idx]
-        normal_force = force[:, 0]
-        friction = np.linalg.norm(force[:, 1:3], axis=1)
-        finger = sc.geom_finger[hand_geom]
-        link = sc.geom_link[hand_geom]
+        normal_force, friction = force[:, 0], np.linalg.norm(force[:, 1:3], axis=1)
+        finger, link = sc.geom_finger[hand_geom], sc.geom_link[hand_geom]
         contacts = []
         for group in _merge_groups(finger * len(LINKS) + link, pos, normal_force):
             w = normal_force[group] / normal_force[group].sum()
             n = w @ normal[group]
-            f, k = finger[group[0]], link[group[0]]
+            f = finger[group[0]]
             contacts.append(Contact(
                 finger="palm" if f < 0 else FINGERS[f],
-                link=LINKS[k],
+                link=LINKS[link[group[0]]],
                 position=tuple(float(v) for v in w @ pos[group]),
                 normal=tuple(float(v) for v in n / np.linalg.norm(n)),
                 normal_force=float(normal_force[group].sum()),
@@ -419,53 +431,46 @@ class GraspEvaluator:
         distal = link == LINKS.index("distal")
         return tuple(contacts), int(np.unique(finger[distal]).size), bool((~distal).any())
 
-    def _object_pose(self) -> tuple[np.ndarray, np.ndarray]:
+    def _object_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d, b = self.data, self.scene.object_body
-        return d.xpos[b].copy(), d.xquat[b].copy()
+        return d.xpos[b].copy(), d.xquat[b].copy(), d.xmat[b].reshape(3, 3).copy()
 
-    def _hold(self) -> tuple[bool, float, float, int]:
-        """Weight, then a 6-direction disturbance; returns (held, max displacement, max rotation, steps).
+    def _hold(self) -> tuple[bool, float, float]:
+        """Weight, then the 6-direction disturbance; returns (held, max slip, max rotation).
 
         Each load phase runs in blocks of ``HOLD_BLOCK_STEPS`` and ends early once the object rests
-        in the hand (speed below ``REST_SPEED`` and ``REST_SPIN`` after ``min`` steps): under a
-        constant load a grasp at static equilibrium stays there, so stepping on would only repeat
+        in the hand (speed below ``REST_SPEED`` and ``REST_SPIN`` after its least number of steps):
+        under a constant load a grasp at static equilibrium stays there, so stepping on would repeat
         the same state. A slipping object keeps moving and runs the phase to its full length.
-        Steps are returned negative when the simulation became unstable.
         """
-        m, d, sc = self.model, self.data, self.scene
+        d, sc = self.data, self.scene
         b, dof = sc.object_body, sc.object_dof
-        pos0, quat0 = self._object_pose()
+        pos0, quat0, rot0 = self._object_pose()
         # Slip is measured at the object point that sat at the grasp frame origin after closing: a
-        # small pivot of a long object would move its base-centre origin far without any slip.
+        # small pivot of a long object moves its base-centre origin far without any slip.
         grasp = d.site_xpos[sc.grasp_site].copy()
-        anchor = (grasp - pos0) @ d.xmat[b].reshape(3, 3)
+        anchor = rot0.T @ (grasp - pos0)
         weight = np.array([0.0, 0.0, -self._weight])
-        push = DISTURBANCE_WEIGHTS * self._weight
         phases = [(weight, HOLD_STEPS)]
         for axis in range(3):
             for sign in (1.0, -1.0):
-                f = weight.copy()
-                f[axis] += sign * push
-                phases.append((f, DISTURBANCE_STEPS))
-        steps = 0
-        worst_d = worst_r = 0.0
+                push = weight.copy()
+                push[axis] += sign * DISTURBANCE_WEIGHTS * self._weight
+                phases.append((push, DISTURBANCE_STEPS))
+        worst_slip = worst_turn = 0.0
         for force, (least, most) in phases:
             d.xfrc_applied[b, :3] = force
             done = 0
             while done < most:
                 n = min(HOLD_BLOCK_STEPS, most - done)
-                mujoco.mj_step(m, d, nstep=n)
+                self._step(n)
                 done += n
-                if self._unstable():
-                    return False, worst_d, worst_r, -(steps + done)
-                pos, quat = self._object_pose()
-                moved = pos + d.xmat[b].reshape(3, 3) @ anchor - grasp
-                worst_d = max(worst_d, float(np.linalg.norm(moved)))
-                worst_r = max(worst_r, _rotation_angle(quat, quat0))
-                if worst_d >= HOLD_MAX_DISPLACEMENT or worst_r >= HOLD_MAX_ROTATION:
-                    return False, worst_d, worst_r, steps + done
+                pos, quat, rot = self._object_pose()
+                worst_slip = max(worst_slip, float(np.linalg.norm(pos + rot @ anchor - grasp)))
+                worst_turn = max(worst_turn, _rotation_angle(quat, quat0))
+                if worst_slip >= HOLD_MAX_DISPLACEMENT or worst_turn >= HOLD_MAX_ROTATION:
+                    return False, worst_slip, worst_turn
                 v = d.qvel[dof:dof + 6]
                 if done >= least and np.linalg.norm(v[:3]) < REST_SPEED and np.linalg.norm(v[3:]) < REST_SPIN:
                     break
-            steps += done
-        return True, worst_d, worst_r, steps
+        return True, worst_slip, worst_turn

@@ -63,6 +63,7 @@ class Scene:
         object_qpos: qpos address of the object's free joint (pos 3, quat 4).
         object_dof: dof address of the object's free joint (6).
         hinge_qpos: qpos addresses of :data:`HINGES`.
+        hinge_dof: dof addresses of :data:`HINGES`.
         actuator: actuator ids of :data:`ACTUATORS`, same order.
         geom_finger: per geom id, index into :data:`FINGERS`; −1 palm, −2 object.
         geom_link: per geom id, index into :data:`LINKS`; −1 for object geoms.
@@ -79,6 +80,7 @@ class Scene:
     object_qpos: int
     object_dof: int
     hinge_qpos: np.ndarray
+    hinge_dof: np.ndarray
     actuator: np.ndarray
     geom_finger: np.ndarray
     geom_link: np.ndarray
@@ -225,6 +227,7 @@ def build_scene(obj: "ObjectModel", *, mu: float = 1.0) -> Scene:
         object_qpos=int(model.jnt_qposadr[free]),
         object_dof=int(model.jnt_dofadr[free]),
         hinge_qpos=np.array([model.jnt_qposadr[jid(n)] for n in HINGES]),
+        hinge_dof=np.array([model.jnt_dofadr[jid(n)] for n in HINGES]),
         actuator=np.array([aid(n) for n in ACTUATORS]),
         geom_finger=finger,
         geom_link=link,
