@@ -39,22 +39,30 @@ class StubTarget:
         return self._evaluations[self._i]
 
 
-def summarize(label: str, samples_ns: list[int] | np.ndarray) -> None:
-    us = np.asarray(samples_ns, dtype=float) / 1e3
-    print(f"{label:<52} median {np.median(us):7.1f} µs   p90 {np.percentile(us, 90):7.1f} µs   (n={us.size})")
+def summarize(label: str, wall_ns, cpu_ns=None) -> None:
+    """Median and p90 of wall-clock time (and of this thread's CPU time, immune to other processes)."""
+    wall = np.asarray(wall_ns, dtype=float) / 1e3
+    line = f"{label:<54} wall median {np.median(wall):6.1f} µs  p90 {np.percentile(wall, 90):6.1f} µs"
+    if cpu_ns is not None:
+        cpu = np.asarray(cpu_ns, dtype=float) / 1e3
+        line += f" | cpu median {np.median(cpu):6.1f} µs  p90 {np.percentile(cpu, 90):6.1f} µs"
+    print(line + f"  (n={wall.size})")
 
 
-def time_steps(settings: ChainSettings, history: np.ndarray, steps: int, seed: int = 0) -> np.ndarray:
+def time_steps(settings: ChainSettings, history: np.ndarray, steps: int, seed: int = 0):
+    """Per-step wall and thread-CPU times (ns) of ``steps`` consecutive steps."""
     target = StubTarget(history.shape[1])
     rngs = make_rngs(np.random.SeedSequence(seed))
     state = init(target, history, settings, rngs)
-    out = np.empty(steps, dtype=np.int64)
-    clock = time.perf_counter_ns
+    wall = np.empty(steps, dtype=np.int64)
+    cpu = np.empty(steps, dtype=np.int64)
+    clock, thread_clock = time.perf_counter_ns, time.thread_time_ns
     for j in range(steps):
-        t = clock()
+        t, c = clock(), thread_clock()
         state, _ = step(state, target, rngs)
-        out[j] = clock() - t
-    return out
+        cpu[j] = thread_clock() - c
+        wall[j] = clock() - t
+    return wall, cpu
 
 
 def main() -> None:
@@ -67,24 +75,33 @@ def main() -> None:
     history = rng.standard_normal((5000, d))  # the paper's random initial history size
 
     print(f"Kameleon d={d}, n={n}, initial history 5000 states, stub target")
-    burn = time_steps(ChainSettings(method="kameleon", iterations=2 * steps, burn_in=steps, adapt_nu=True, gamma=0.1, nu=1.0, kernel_width=3.0), history, 2 * steps)
-    summarize("kameleon step, burn-in (z redrawn, 2 builds)", burn[:steps])
-    summarize("kameleon step, sampling (z frozen, cached q(.|x))", burn[steps + 1 :])
+    settings = ChainSettings(method="kameleon", iterations=2 * steps, burn_in=steps, adapt_nu=True, gamma=0.1,
+                             nu=1.0, kernel_width=3.0)
+    wall, cpu = time_steps(settings, history, 2 * steps)
+    summarize("kameleon step, burn-in (z redrawn, 2 builds)", wall[:steps], cpu[:steps])
+    summarize("kameleon step, sampling (z frozen, cached q(.|x))", wall[steps + 1 :], cpu[steps + 1 :])
+    # Table I's literal γ = 1e-4, ν = 2.38/√6 with the median-heuristic width (the grasp run's default).
+    paper = ChainSettings(method="kameleon", iterations=2 * steps, burn_in=steps)
+    wall, cpu = time_steps(paper, history, 2 * steps)
+    summarize("  same, Table I γ, ν and median σ: burn-in", wall[:steps], cpu[:steps])
+    summarize("  same, Table I γ, ν and median σ: sampling", wall[steps + 1 :], cpu[steps + 1 :])
 
     pieces_rng = np.random.default_rng(1)
     z = history[:n]
     y = pieces_rng.standard_normal(d)
-    build_ns = []
+    build_wall, build_cpu = [], []
     for _ in range(steps):
-        t = time.perf_counter_ns()
+        t, c = time.perf_counter_ns(), time.thread_time_ns()
         build_proposal(y, z, 3.0, 0.1, 1.0)
-        build_ns.append(time.perf_counter_ns() - t)
-    summarize("  one proposal build (kernel, M_c^T M_c, Cholesky)", build_ns)
+        build_cpu.append(time.thread_time_ns() - c)
+        build_wall.append(time.perf_counter_ns() - t)
+    summarize("  one proposal build (kernel, M_c^T M_c, Cholesky)", build_wall, build_cpu)
 
-    print(f"Random walk, stub target")
-    summarize("gaussian RW step, d=7", time_steps(ChainSettings(method="rw", iterations=steps), history, steps))
+    print("Random walk, stub target")
+    summarize("gaussian RW step, d=7", *time_steps(ChainSettings(method="rw", iterations=steps), history, steps))
     poses = np.concatenate([rng.standard_normal((10, 3)) * 0.1, np.tile([1.0, 0, 0, 0], (10, 1))], axis=1)
-    summarize("pose RW step (N(pos, 0.01 I3) x vMF(q, 5)), d=7", time_steps(ChainSettings(method="rw", pose=True, iterations=steps), poses, steps))
+    summarize("pose RW step (N(pos, 0.01 I3) x vMF(q, 5)), d=7",
+              *time_steps(ChainSettings(method="rw", pose=True, iterations=steps), poses, steps))
 
     print("von Mises-Fisher draw on S^3, kappa = 5")
     mu = np.array([0.5, 0.5, 0.5, 0.5])

@@ -9,7 +9,7 @@ from scipy.stats import multivariate_normal
 
 from kamlog.errors import KamlogError
 from kamlog.evaluation import Evaluation
-from kamlog.sampler.targets import BananaTarget, GaussianTarget, default_gaussian
+from kamlog.sampler.targets import BananaTarget, GaussianTarget, analytic_target, default_gaussian
 
 Z = 4.5
 
@@ -68,3 +68,10 @@ def test_banana_sampler_matches_its_moments_and_density():
     np.testing.assert_allclose(x.var(axis=0), target.variance, rtol=0.05)
     with pytest.raises(KamlogError, match="dim"):
         BananaTarget(dim=1)
+
+
+def test_analytic_targets_by_name():
+    assert analytic_target("gaussian", 7).dim == 7
+    assert isinstance(analytic_target("banana", 3), BananaTarget)
+    with pytest.raises(KamlogError, match="unknown analytic target"):
+        analytic_target("donut")

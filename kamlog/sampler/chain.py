@@ -28,6 +28,7 @@ of each, so one seed gives one chain.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -175,11 +176,11 @@ class ChainSettings:
             problems.append(f"burn_in must be an integer in [0, iterations) (got {self.burn_in!r})")
         for name in ("t0", "tn", "gamma", "nu", "rw_position_variance", "rw_kappa"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+            if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and value > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number (got {value!r})")
         for name in ("kernel_width", "rw_scale"):
             value = getattr(self, name)
-            if value is not None and not (value > 0 and math.isfinite(value)):
+            if value is not None and not (isinstance(value, numbers.Real) and value > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number or None (got {value!r})")
         if not (isinstance(self.n_subsample, (int, np.integer)) and self.n_subsample > 0):
             problems.append(f"n_subsample must be a positive integer (got {self.n_subsample!r})")

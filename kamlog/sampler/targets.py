@@ -146,3 +146,16 @@ class BananaTarget:
         var[0] = self.v
         var[1] = 1.0 + 2.0 * self.bananicity**2 * self.v**2
         return var
+
+
+ANALYTIC_TARGETS = ("gaussian", "banana")
+
+
+def analytic_target(name: str, dim: int = 2) -> GaussianTarget | BananaTarget:
+    """The built-in target called ``name`` (``"gaussian"``: :func:`default_gaussian`; ``"banana"``:
+    :class:`BananaTarget` with b = 0.1, V = 100) in ``dim`` dimensions."""
+    if name == "gaussian":
+        return default_gaussian(dim)
+    if name == "banana":
+        return BananaTarget(dim=dim)
+    raise KamlogError(f"target: unknown analytic target {name!r}; choose one of {', '.join(ANALYTIC_TARGETS)}")
