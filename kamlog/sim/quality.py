@@ -1,0 +1,198 @@
+"""Grasp quality: the Ferrari–Canny L1 epsilon of the grasp wrench space (the paper's μ_GWS).
+
+The paper scores a feasible grasp by μ_GWS, "the radius of the largest 6D ball centered at the
+origin that is contained in the grasp wrench space" (Zech, Xiong, Piater, Sec. III-B, after
+Ferrari & Canny 1992). ε values are only comparable under one normalisation, so kamlog pins
+GraspIt!'s (``reference/grasp-quality.md``):
+
+* every contact pushes with a **unit normal force**; its Coulomb friction cone is linearised by
+  **8 edges** f_j = n + μ (cos(2πj/8) t₁ + sin(2πj/8) t₂), j = 0…7, with n the unit normal pointing
+  **into** the object (the direction the finger pushes) and (t₁, t₂, n) right-handed;
+* the torque of an edge is τ_j = (p − c) × f_j about the object's centre of mass c, **divided by
+  ρ = the object's max radius** (largest distance from c to a vertex), so the wrench is
+  w_j = [f_j, τ_j / ρ] ∈ R⁶ and forces and torques have the same unit;
+* the grasp wrench space is the convex hull of all contacts' edge wrenches (the "L1" GWS: total
+  normal force ≤ 1); ε = the distance from the origin to the nearest hull facet when the origin
+  lies strictly inside, else 0 (no force closure). Qhull (``scipy.spatial.ConvexHull``, option
+  ``QJ``) gives facets n·x + b ≤ 0 with unit n, so ε = max(0, min_facets(−b)).
+
+Friction: μ = 1.0 by default, the rubber-fingertip value of GraspIt!'s table and the friction
+coefficient of the fingertip geoms in the simulation (``kamlog/sim/assets/sdh.xml``); pass the
+simulation's value if it differs.
+
+Tangent basis: the 8-edge pyramid depends on the choice of t₁. kamlog takes t₁ along the component
+of (p − c) tangent to the contact (falling back to a fixed axis when p − c is parallel to n), which
+makes ε exactly invariant under rigid motions and reflections of the whole contact set with its
+centre of mass, and under permutations of the contacts.
+
+Contacts are taken as given: grouping MuJoCo contacts (per geom pair, per finger) and dropping weak
+ones is the caller's rule (:mod:`kamlog.sim.grasp`). Contacts with a non-finite position or normal,
+or a zero normal, are dropped. Degenerate sets never raise: fewer than 2 contacts, wrenches that do
+not span R⁶ (e.g. 2 point contacts, or frictionless contacts through the centre) or a Qhull failure
+all give ε = 0. Bad parameters (μ < 0, ρ ≤ 0, edges < 3) are programming errors and raise.
+
+Speed: the 6-D hull dominates (≈ 1–2 ms for 3 contacts, 5–15 ms for 6–9); ``bench/bench_quality.py``
+prints the figures. A set whose forces cannot even positively span R³ (all normals in one open
+half-space, e.g. every finger pushing from the same side) is rejected before the hull by an exact
+3-D test that costs ~0.1 ms.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+DEFAULT_MU = 1.0
+DEFAULT_EDGES = 8
+# Relative tolerance below which the centred wrench matrix is considered rank deficient.
+_RANK_TOL = 1e-9
+
+
+def tangent_basis(normals: np.ndarray, lever: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Right-handed tangents (t₁, t₂) per contact: t₁ along the tangential part of ``lever``.
+
+    Args:
+        normals: (N, 3) unit normals.
+        lever: (N, 3) vectors p − c.
+
+    Returns:
+        (t1, t2), each (N, 3), with t2 = n × t1.
+    """
+    t1 = lever - np.einsum("ij,ij->i", lever, normals)[:, None] * normals
+    length = np.linalg.norm(t1, axis=1)
+    scale = np.maximum(np.linalg.norm(lever, axis=1), 1.0)
+    parallel = length <= 1e-9 * scale
+    if parallel.any():
+        # p − c along n (e.g. a sphere's centre): use the coordinate axis least aligned with n.
+        n = normals[parallel]
+        axis = np.eye(3)[np.argmin(np.abs(n), axis=1)]
+        t1[parallel] = np.cross(n, axis)
+        length[parallel] = np.linalg.norm(t1[parallel], axis=1)
+    t1 = t1 / length[:, None]
+    return t1, np.cross(normals, t1)
+
+
+def contact_wrenches(
+    positions: np.ndarray,
+    normals: np.ndarray,
+    com: np.ndarray,
+    max_radius: float,
+    mu: float = DEFAULT_MU,
+    edges: int = DEFAULT_EDGES,
+    normal_forces: np.ndarray | None = None,
+) -> np.ndarray:
+    """The friction-cone edge wrenches [f, τ/ρ] of every valid contact, (N_valid · edges, 6).
+
+    Args:
+        positions: (N, 3) contact points (object frame).
+        normals: (N, 3) normals pointing into the object (need not be unit; zero ones are dropped).
+        com: (3,) centre of mass.
+        max_radius: ρ, the torque scale.
+        mu: friction coefficient.
+        edges: number of cone edges.
+        normal_forces: optional (N,) measured normal forces. None (the pinned metric) gives every
+            contact unit normal force; otherwise each cone is scaled by its force over the largest
+            force and contacts with a non-positive force are dropped.
+
+    Returns:
+        The wrench rows, contact by contact, edge j = 0 … edges − 1.
+    """
+    if not (np.isfinite(mu) and mu >= 0):
+        raise ValueError(f"mu must be a finite number ≥ 0 (got {mu})")
+    if not (np.isfinite(max_radius) and max_radius > 0):
+        raise ValueError(f"max_radius must be positive (got {max_radius})")
+    if edges < 3:
+        raise ValueError(f"edges must be ≥ 3 (got {edges})")
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    c = np.asarray(com, dtype=np.float64).reshape(3)
+    if len(p) != len(n):
+        raise ValueError(f"{len(p)} positions but {len(n)} normals")
+    norm = np.linalg.norm(n, axis=1)
+    valid = np.isfinite(p).all(axis=1) & np.isfinite(norm) & (norm > 1e-12)
+    weights = np.ones(len(p))
+    if normal_forces is not None:
+        forces = np.asarray(normal_forces, dtype=np.float64).reshape(-1)
+        if len(forces) != len(p):
+            raise ValueError(f"{len(p)} contacts but {len(forces)} normal forces")
+        valid &= np.isfinite(forces) & (forces > 0)
+        if valid.any():
+            weights = forces / forces[valid].max()
+    p, n, weights = p[valid], n[valid] / norm[valid, None], weights[valid]
+    if len(p) == 0:
+        return np.zeros((0, 6))
+    lever = p - c
+    t1, t2 = tangent_basis(n, lever)
+    angle = 2 * np.pi * np.arange(edges) / edges
+    # f[i, j] = w_i (n_i + μ (cos θ_j t1_i + sin θ_j t2_i))
+    f = n[:, None, :] + mu * (np.cos(angle)[None, :, None] * t1[:, None, :] + np.sin(angle)[None, :, None] * t2[:, None, :])
+    f *= weights[:, None, None]
+    tau = np.cross(lever[:, None, :], f) / max_radius
+    return np.concatenate((f, tau), axis=2).reshape(-1, 6)
+
+
+def _forces_positively_span(forces: np.ndarray) -> bool:
+    """Whether the 3-D force parts positively span R³ (a necessary condition for force closure).
+
+    They do iff the origin is strictly inside their convex hull.
+    """
+    try:
+        hull = ConvexHull(forces, qhull_options="QJ")
+    except (QhullError, ValueError):
+        return False
+    return bool(np.all(hull.equations[:, -1] < 0))
+
+
+def epsilon_from_wrenches(wrenches: np.ndarray) -> float:
+    """Distance from the origin to the boundary of conv(wrenches) if it lies inside, else 0.
+
+    Args:
+        wrenches: (M, d) points (d = 6 for grasp wrenches).
+
+    Returns:
+        ε ≥ 0; 0 for fewer than d + 1 points, a hull that is not full-dimensional, an origin on or
+        outside the hull, or a Qhull failure.
+    """
+    w = np.asarray(wrenches, dtype=np.float64)
+    if w.ndim != 2 or len(w) <= w.shape[1] or not np.isfinite(w).all():
+        return 0.0
+    centred = w - w.mean(axis=0)
+    singular = np.linalg.svd(centred, compute_uv=False)
+    if singular[-1] <= _RANK_TOL * max(singular[0], 1e-300):
+        return 0.0  # flat hull: the origin cannot be strictly inside
+    try:
+        hull = ConvexHull(w, qhull_options="QJ")
+    except (QhullError, ValueError):
+        return 0.0
+    return float(max(0.0, np.min(-hull.equations[:, -1])))
+
+
+def epsilon_l1(
+    positions: np.ndarray,
+    normals: np.ndarray,
+    com: np.ndarray,
+    max_radius: float,
+    mu: float = DEFAULT_MU,
+    edges: int = DEFAULT_EDGES,
+    normal_forces: np.ndarray | None = None,
+) -> float:
+    """Ferrari–Canny L1 ε of a contact set (GraspIt! normalisation, see the module docstring).
+
+    Args:
+        positions: (N, 3) contact points in the object frame.
+        normals: (N, 3) contact normals pointing into the object.
+        com: (3,) the object's centre of mass.
+        max_radius: ρ, the object's max distance from com to a vertex.
+        mu: friction coefficient (default 1.0, the simulation's fingertip friction).
+        edges: friction cone edges (default 8).
+        normal_forces: None for unit normal forces (the pinned metric); see :func:`contact_wrenches`.
+
+    Returns:
+        ε ≥ 0; 0 when the contacts are not in force closure or the set is degenerate.
+    """
+    w = contact_wrenches(positions, normals, com, max_radius, mu, edges, normal_forces)
+    if len(w) < 2 * edges:  # fewer than 2 valid contacts
+        return 0.0
+    if not _forces_positively_span(w[:, :3]):
+        return 0.0
+    return epsilon_from_wrenches(w)
