@@ -54,10 +54,22 @@ from kamlog.errors import KamlogError
 WHICH = ("table2", "table3", "all")
 SOURCES = ("p", "np")
 DEFAULT_OUT = Path("recordings") / "reproduce"
+"""The output folder of the paper's full protocol; see :func:`default_out` for shortened ones."""
 ITERATIONS = 5000
 BURN_INS = (1000, 2000)
 Z_ITERATIONS = {1000: 4000, 2000: 3000}
 """[0, z] iterations by the burn-in of the run that produced z (the paper's text, DESIGN.md)."""
+
+
+def default_out(iterations_scale: float = 1.0, target: str = "grasp") -> Path:
+    """``recordings/reproduce``, or e.g. ``recordings/reproduce-x0.02`` for a shortened protocol (so a
+    quick look never collides with the full recordings)."""
+    name = DEFAULT_OUT.name
+    if target != "grasp":
+        name += f"-{target}"
+    if iterations_scale != 1:
+        name += f"-x{iterations_scale:g}"
+    return DEFAULT_OUT.with_name(name)
 
 
 def scaled_iterations(n: int, scale: float) -> int:
@@ -78,7 +90,7 @@ def derived_rng_seed(key: str, index: int) -> int:
 
 def _check(which: str, rng_seeds: int, iterations_scale: float, transfer_source: str) -> None:
     if which not in WHICH:
-        raise KamlogError(f"reproduce: must be table2, table3 or all (got {which!r})")
+        raise KamlogError(f"reproduce: the table must be table2, table3 or all (got {which!r})")
     if not isinstance(rng_seeds, int) or rng_seeds < 1:
         raise KamlogError(f"--rng-seeds: must be a positive integer (got {rng_seeds!r})")
     if not (isinstance(iterations_scale, (int, float)) and math.isfinite(iterations_scale) and iterations_scale > 0):
@@ -316,7 +328,7 @@ class Reproduction:
 def reproduce(
     which: str = "all",
     *,
-    out: str | Path = DEFAULT_OUT,
+    out: str | Path | None = None,
     rng_seeds: int = 1,
     iterations_scale: float = 1.0,
     transfer_source: str = "p",
@@ -329,7 +341,7 @@ def reproduce(
 ) -> Reproduction:
     """Run the protocol (resuming), then tabulate and plot ours beside the paper's numbers.
 
-    Writes, in ``out``: the recordings, ``reproduce.json`` (the parameters and every task with its
+    Writes, in ``out`` (default :func:`default_out`): the recordings, ``reproduce.json`` (the parameters and every task with its
     rng_seed), ``runs.csv``, and per table ``<table>.md`` and ``<table>.png``.
 
     Args: as :func:`protocol` and :func:`kamlog.analysis.executors.execute`.
@@ -337,6 +349,9 @@ def reproduce(
     Raises:
         KamlogError: bad arguments, a conflicting recording in the way, ray missing.
     """
+    _check(which, rng_seeds, iterations_scale, transfer_source)
+    if out is None:
+        out = default_out(iterations_scale, (base or RunConfig()).target)
     tasks = protocol(
         which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale,
         transfer_source=transfer_source, base=base,
