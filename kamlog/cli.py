@@ -112,6 +112,39 @@ def run(
         raise typer.Exit(130)
 
 
+@app.command()
+@user_errors
+def reproduce(
+    which: Annotated[str, typer.Argument(help="table2, table3 or all.")] = "all",
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder [recordings/reproduce; recordings/reproduce-x<scale> when scaled].")] = None,
+    rng_seeds: Annotated[int, typer.Option("--rng-seeds", help="K: repeat every configuration over seed indices 0..K-1.")] = 1,
+    iterations_scale: Annotated[float, typer.Option("--iterations-scale", help="Multiply every iteration count and burn-in (e.g. 0.02 for a quick look).")] = 1.0,
+    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Tasks at once [local: the CPUs; ray: the cluster's CPUs].")] = None,
+    executor: Annotated[str, typer.Option(help="local (processes), ray, or inline (this process, for debugging).")] = "local",
+    ray_address: Annotated[Optional[str], typer.Option("--ray-address", help="Ray cluster address [an existing local cluster, or a new one].")] = None,
+    transfer_source: Annotated[str, typer.Option("--transfer-source", help="Table III seeds from the learning object's Kameleon [b,p] (p) or [b,np] (np) run.")] = "p",
+    target: Annotated[str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")] = "grasp",
+    force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
+) -> None:
+    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both."""
+    from kamlog.analysis.experiments import reproduce as run_protocol
+    from kamlog.config import RunConfig
+
+    def show(outcome, done, total):
+        if not quiet or not outcome.ok:
+            typer.echo(f"[{done}/{total}] {outcome.line()}", err=True)
+
+    result = run_protocol(
+        which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale, transfer_source=transfer_source,
+        base=RunConfig(target=target), executor=executor, jobs=jobs, ray_address=ray_address, force=force,
+        on_outcome=show,
+    )
+    typer.echo(result.text())
+    if not result.report.ok:
+        raise typer.Exit(1)
+
+
 def main() -> None:  # pragma: no cover - console entry point
     app()
 
