@@ -513,8 +513,7 @@ def _finish(
     *, name, source, sha, mesh, pieces, extra_geoms, mass, com, inertia, points, normals,
     rim_radius, rim_zeta, watertight, densities,
 ) -> ObjectModel:
-    r = rims.default_radius(points) if rim_radius is None else float(rim_radius)
-    zeta = rims.default_zeta(r) if rim_zeta is None else float(rim_zeta)
+    r, zeta = rims.rim_parameters(points, rim_radius, rim_zeta)
     mask = rims.detect_rims(points, r, zeta)
     vertices = np.asarray(mesh.vertices, float)
     low, high = vertices.min(axis=0) - REACH, vertices.max(axis=0) + REACH

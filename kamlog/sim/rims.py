@@ -16,9 +16,10 @@ cloud itself so that they follow its scale and density:
 * ``r``: the median, over all points, of the distance to the k-th nearest neighbour with
   k = ``DEFAULT_NEIGHBOURS`` (= 120). A typical neighbourhood then holds k points whatever the
   density or the object's size (the catalogue's clouds, 5 mm apart, give r ≈ 22 mm).
-* ``ζ = (κ · k · r)²`` with κ = ``DEFAULT_KAPPA`` (= 0.18): o is a rim point when
-  ‖Σ‖ > κ k r, i.e. roughly when its neighbours' centroid is off by more than κ·r. This keeps the
-  paper's test s(o) > ζ literally and only chooses ζ.
+* ``ζ = (κ · k̄ · r)²`` with κ = ``DEFAULT_KAPPA`` (= 0.18) and k̄ the cloud's median
+  neighbourhood size at r (= k for the default r): o is a rim point when ‖Σ‖ > κ k̄ r, i.e. roughly
+  when its neighbours' centroid is off by more than κ·r. This keeps the paper's test s(o) > ζ
+  literally and only chooses ζ; a user-given r gets the ζ that means the same at that r.
 
 What κ = 0.18 selects (continuum limit; k = the count of a typical neighbourhood, which for a cloud
 of a thin-walled object covers both faces of the wall, k/2 on each):
@@ -45,7 +46,12 @@ Noise. Random (i.i.d.) sampling adds a random centroid offset with per-component
 exp(−2 k κ²) = 4·10⁻⁴, but on a thin wall, whose thickness term already uses half the margin, it
 rises to a few per cent. Evenly spaced clouds (what :mod:`kamlog.sim.objects` samples) have a much
 smaller offset. For an i.i.d. or noisy user cloud raise k (the noise falls as 1/√k; r grows as √k)
-or κ. Position noise σ along the normal adds about σ²/r to δ on average. ``tests/test_rims.py``
+or κ. Position noise σ along the normal adds about σ²/r to δ on average.
+
+Density. With k fixed, a denser cloud gets a smaller r, and on a thin wall the thickness term
+t/(2r) grows: the catalogue plate stays clean from 2500 to 6000 points (r = 30 … 19 mm) but at 9000
+points (r = 16 mm, t/2r = 0.13) its underside bend turns rim. For dense clouds of thin-walled
+objects keep r ≳ 5 t by passing ``radius`` (ζ then follows from the neighbourhood size at that r). ``tests/test_rims.py``
 checks the boundary, density and noise statements numerically.
 """
 
@@ -65,6 +71,21 @@ def _as_cloud(points: np.ndarray) -> np.ndarray:
     return points
 
 
+def _pair_sums(points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Σ_{i∈N(o)} (p_i − o) and |N(o)| (o itself excluded) for every point o."""
+    n = len(points)
+    # Each unordered pair (i, j) within r adds p_j − p_i to o = p_i and p_i − p_j to o = p_j; the
+    # point itself contributes 0. Summing over pairs with bincount keeps this in C.
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    diff = points[j] - points[i]
+    sums = np.empty((n, 3))
+    for axis in range(3):
+        sums[:, axis] = np.bincount(i, diff[:, axis], minlength=n) - np.bincount(j, diff[:, axis], minlength=n)
+    counts = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+    return sums, counts
+
+
 def rim_scores(points: np.ndarray, radius: float) -> np.ndarray:
     """The paper's rim score s(o) = ‖Σ_{i∈N(o)} (p_i − o)‖² for every point.
 
@@ -76,17 +97,9 @@ def rim_scores(points: np.ndarray, radius: float) -> np.ndarray:
         (n,) scores, in squared point units.
     """
     points = _as_cloud(points)
-    n = len(points)
-    if n == 0:
+    if len(points) == 0:
         return np.zeros(0)
-    # Each unordered pair (i, j) within r adds p_j − p_i to o = p_i and p_i − p_j to o = p_j; the
-    # point itself contributes 0. Summing over pairs with bincount keeps this in C.
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    diff = points[j] - points[i]
-    sums = np.empty((n, 3))
-    for axis in range(3):
-        sums[:, axis] = np.bincount(i, diff[:, axis], minlength=n) - np.bincount(j, diff[:, axis], minlength=n)
+    sums, _ = _pair_sums(points, float(radius))
     return np.einsum("ij,ij->i", sums, sums)
 
 
@@ -100,9 +113,21 @@ def default_radius(points: np.ndarray, neighbours: int = DEFAULT_NEIGHBOURS) -> 
     return float(np.median(distances[:, k]))
 
 
-def default_zeta(radius: float, neighbours: int = DEFAULT_NEIGHBOURS, kappa: float = DEFAULT_KAPPA) -> float:
-    """Default ζ = (κ · k · r)²: rim when ‖Σ (p_i − o)‖ exceeds κ·k·r (the centroid is off by ≈ κ·r)."""
+def default_zeta(radius: float, neighbours: float = DEFAULT_NEIGHBOURS, kappa: float = DEFAULT_KAPPA) -> float:
+    """ζ = (κ · k · r)² for a typical neighbourhood of k points: rim when ‖Σ (p_i − o)‖ > κ k r."""
     return float((kappa * neighbours * radius) ** 2)
+
+
+def rim_parameters(points: np.ndarray, radius: float | None = None, zeta: float | None = None) -> tuple[float, float]:
+    """Resolve (r, ζ): r defaults to :func:`default_radius`; ζ to :func:`default_zeta` with k the
+    cloud's median neighbourhood size at that r (≈ ``DEFAULT_NEIGHBOURS`` when r is the default),
+    so a given r, whatever the density, gets a consistent threshold."""
+    points = _as_cloud(points)
+    r = default_radius(points) if radius is None else float(radius)
+    if zeta is None:
+        _, counts = _pair_sums(points, r)
+        zeta = default_zeta(r, float(np.median(counts)))
+    return r, float(zeta)
 
 
 def detect_rims(points: np.ndarray, radius: float | None = None, zeta: float | None = None) -> np.ndarray:
@@ -111,7 +136,7 @@ def detect_rims(points: np.ndarray, radius: float | None = None, zeta: float | N
     Args:
         points: (n, 3) surface points.
         radius: r; None = :func:`default_radius`.
-        zeta: ζ; None = :func:`default_zeta` for that r.
+        zeta: ζ; None = the default for that r (see :func:`rim_parameters`).
 
     Returns:
         (n,) bool mask, True for rim points.
@@ -119,6 +144,5 @@ def detect_rims(points: np.ndarray, radius: float | None = None, zeta: float | N
     points = _as_cloud(points)
     if len(points) < 2:
         return np.zeros(len(points), dtype=bool)
-    r = default_radius(points) if radius is None else float(radius)
-    z = default_zeta(r) if zeta is None else float(zeta)
+    r, z = rim_parameters(points, radius, zeta)
     return rim_scores(points, r) > z
