@@ -114,6 +114,71 @@ def run(
 
 @app.command()
 @user_errors
+def stats(
+    paths: Annotated[Optional[list[Path]], typer.Argument(help="Run recordings or folders (searched recursively for *.mcap) [recordings/].")] = None,
+    by: Annotated[Optional[list[str]], typer.Option("--by", help="Group runs by this column (repeatable); shows mean ± sd over the rest (seeds).")] = None,
+    layout: Annotated[Optional[str], typer.Option("--layout", help="table2 or table3: the paper's layout, rows configurations, columns objects.")] = None,
+    value: Annotated[str, typer.Option("--value", help="The column a --layout shows.")] = "feasible",
+    fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
+) -> None:
+    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, or as Table II/III."""
+    from kamlog.analysis import stats as st
+
+    st.check_output(out, force=force)
+    shown, runs = st.report(paths or [Path("recordings")], by=by, layout_kind=layout, value=value)
+    text = st.format_table(st.display_frame(shown) if fmt == "table" else shown, fmt, out, force=force)
+    if text is not None:
+        typer.echo(text, nl=False)
+    if runs["truncated"].any():
+        typer.echo(f"kamlog: note: {int(runs['truncated'].sum())} truncated recording(s) counted up to their last complete chunk "
+                   "(status truncated; † in layouts)", err=True)
+
+
+@app.command("seed-from")
+@user_errors
+def seed_from(
+    run_path: Annotated[Path, typer.Argument(metavar="RUN.mcap", help="The source run recording.")],
+    kind: Annotated[str, typer.Option("--kind", help="chain (the run's chain: transfer rows [b, c]) or subsample (its final z: rows [0, z]).")] = "chain",
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="The seed file [<run>_<kind>.seed.mcap next to the run].")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing seed file.")] = False,
+) -> None:
+    """Extract a chain history or the final subsample z of a run into a seed file for 'kamlog run --seed-file'."""
+    from kamlog.seeds import describe_seed, seed_from as make_seed
+
+    seed, path = make_seed(run_path, kind, out, force=force)
+    typer.echo(describe_seed(seed, path))
+
+
+@app.command()
+@user_errors
+def replay(
+    run_path: Annotated[Path, typer.Argument(metavar="RUN.mcap", help="The run recording to replay.")],
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="The .rrd file [RUN.rrd next to the recording].")] = None,
+    spawn: Annotated[bool, typer.Option("--spawn", help="Open a native Rerun viewer instead of writing a file.")] = False,
+    serve: Annotated[bool, typer.Option("--serve", help="Serve a web viewer (until Ctrl-C) instead of writing a file.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing .rrd file.")] = False,
+) -> None:
+    """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
+    import time
+
+    from kamlog.analysis.replay import replay as do_replay
+
+    result = do_replay(run_path, out, spawn=spawn, serve=serve, force=force)
+    if serve:
+        typer.echo(f"serving {run_path} at {result} (web viewer opened); Ctrl-C to stop", err=True)
+        try:
+            while True:
+                time.sleep(1)
+        except KeyboardInterrupt:
+            pass
+    elif not spawn:
+        typer.echo(f"wrote {result}")
+
+
+@app.command()
+@user_errors
 def reproduce(
     which: Annotated[str, typer.Argument(help="table2, table3 or all.")] = "all",
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder [recordings/reproduce; recordings/reproduce-x<scale> when scaled].")] = None,

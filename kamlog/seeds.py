@@ -89,6 +89,10 @@ def _json(value: str | None) -> Any:
 def _run_config(recording, path) -> tuple[dict, dict]:
     frame = recording.get("/run/config") if "/run/config" in recording else None
     if frame is None or len(frame) == 0:
+        if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
+            raise RecordingError(f"{path}: a kamlog seed file, not a run recording")
+        if recording.truncated:
+            raise RecordingError(f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to use")
         raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
     row = frame.row(0, named=True)
     return _json(row["config"]), _json(row["object"]) or {}
@@ -140,6 +144,10 @@ def extract_seed(path: str | os.PathLike, kind: str) -> Seed:
         sub = recording["/sampler/subsample"] if "/sampler/subsample" in recording else None
         final = None if sub is None else sub.filter(sub["kind"] == "final")
         if final is None or len(final) == 0:
+            if recording.truncated:
+                raise KamlogError(
+                    f"{path}: the recording is truncated before its burn-in ({config.get('burn_in')} iterations) ended, so it holds no final z"
+                )
             raise KamlogError(f"{path}: the run stopped before its burn-in ended, so it has no final z")
         row = final.row(-1, named=True)
         states = np.asarray(row["states"], dtype=float)
@@ -166,6 +174,56 @@ def write_seed(seed: Seed, out: str | os.PathLike, *, force: bool = False) -> Pa
     with Writer(out, topics=[SEED_TOPIC], overwrite=force, parents=True) as writer:
         writer.write(SEED_TOPIC, seed.payload())
     return out
+
+
+def default_seed_path(run: str | os.PathLike, kind: str) -> Path:
+    """``<run>_<kind>.seed.mcap`` next to the run recording."""
+    run = Path(run)
+    return run.with_name(f"{run.stem}_{kind}.seed.mcap")
+
+
+def seed_from(run: str | os.PathLike, kind: str, out: str | os.PathLike | None = None, *, force: bool = False) -> tuple[Seed, Path]:
+    """Extract a seed from a run recording and write it (``kamlog seed-from``).
+
+    Args:
+        run: the source run recording.
+        kind: ``"chain"`` or ``"subsample"``.
+        out: the seed file (default :func:`default_seed_path`).
+        force: overwrite an existing ``out``.
+
+    Returns:
+        ``(seed, path written)``.
+
+    Raises:
+        KamlogError: ``out`` exists (without ``force``) or is the source itself, or :func:`extract_seed` refuses.
+    """
+    if kind not in SEED_KINDS:
+        raise KamlogError(f"--kind: must be chain or subsample (got {kind!r})")
+    out = Path(out) if out is not None else default_seed_path(run, kind)
+    if out.exists() and Path(run).exists() and out.resolve() == Path(run).resolve():
+        raise KamlogError(f"{out}: is the source recording itself; choose another output")
+    if out.exists() and not force:  # before the (slow) extraction, and nothing is overwritten
+        raise KamlogError(f"{out}: already exists; refusing to overwrite it (use --force)")
+    seed = extract_seed(run, kind)
+    return seed, write_seed(seed, out, force=force)
+
+
+def describe_seed(seed: Seed, path: str | os.PathLike) -> str:
+    """What ``kamlog seed-from`` prints about a seed it wrote."""
+    m, d = seed.states.shape
+    lines = [
+        f"wrote {path}: {seed.kind} seed, {m} states of dimension {d}",
+        f"  source {seed.source_path} (run {seed.source_run}): object {seed.object}, {seed.sampler}, "
+        f"burn-in {seed.burn_in}, {seed.iterations} iterations, status {seed.status}",
+    ]
+    if seed.kind == "subsample":
+        width = "?" if seed.kernel_width is None else f"{seed.kernel_width:.4g}"
+        nu2 = "?" if seed.nu2 is None else f"{seed.nu2:.4g}"
+        lines.append(f"  z of the last burn-in iteration; kernel width {width}, nu^2 {nu2}; "
+                     "use it with --burn-in 0 (row [0, z])")
+    if seed.status == "truncated":
+        lines.append(f"  note: the source recording is truncated; the seed holds its {m} recorded states")
+    return "\n".join(lines)
 
 
 def read_seed(path: str | os.PathLike) -> Seed:

@@ -1,0 +1,35 @@
+"""Offline analysis of kamlog recordings: statistics, seeds for transfer runs, Rerun replay, experiment grids.
+
+The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``replay`` commands call)::
+
+    from kamlog.analysis import read, stats_table, summarise, layout, seed_from, replay
+
+    rec = read("recordings/plate_kameleon_b1000_np_n5000_seed1.mcap")   # {topic: polars.DataFrame}
+    rec["/sim/evaluation"].filter("feasible")
+    table = stats_table(["recordings/"])                # one row per run
+    summarise(table, by=["object", "configuration"])     # mean, sd, n over seeds
+    layout(table, "table2")                              # the paper's Table II layout
+    seed, path = seed_from(rec.path, "subsample")        # a [0, z] seed file next to the run
+    replay(rec.path)                                     # run.rrd next to the recording
+"""
+
+from kamlog.analysis.replay import log_recording, replay
+from kamlog.analysis.stats import format_table, layout, run_row, stats_table, summarise
+from kamlog.recording import iter_messages, read
+from kamlog.seeds import extract_seed, read_seed, seed_from, write_seed
+
+__all__ = [
+    "extract_seed",
+    "format_table",
+    "iter_messages",
+    "layout",
+    "log_recording",
+    "read",
+    "read_seed",
+    "replay",
+    "run_row",
+    "seed_from",
+    "stats_table",
+    "summarise",
+    "write_seed",
+]
