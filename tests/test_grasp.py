@@ -1,0 +1,247 @@
+"""Grasp evaluation on the catalogue objects: designed precision grasps are feasible and hold, bad
+poses fail for the right reason, the rim heuristic behaves as the paper defines it, and evaluations
+are deterministic on one compiled model.
+
+How the designed grasps were found (the poses are kept as constants so that the test is exact): a
+pinch across a thin wall puts the wall between the thumb pad and the two finger pads with the pads
+lying flat on it. For a wall point c with unit wall normal n (pointing to the fingers' side) and an
+approach direction a tangent to the wall, the grasp frame is at c − x_mid·n − s·a with palm axes
+(x, y, z) = (n, a × n, a): the parallel preshape's pads meet at palm x = x_mid = −9.5 mm, and s (the
+depth of the wall point beyond the grasp frame) was scanned over 30–65 mm. Such poses were generated
+along the plate's lip, the pitcher's top rim and the pan's handle (there with the handle along the
+palm y axis, so that the two fingers straddle it along its length, the thumb on the other side),
+evaluated, and the feasible ones were ranked by how many of 10 random perturbations (1 mm, 1°) stayed
+feasible. The poses below were feasible under all of them and, rounded to 0.1 mm, stay feasible under
+every ±0.5 mm / ±0.5° single-axis perturbation (checked below).
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import kamlog.sim.grasp as grasp_module
+from kamlog.errors import KamlogError
+from kamlog.sim.grasp import MIN_GWS, GraspEvaluator
+from kamlog.sim.objects import load_object
+from kamlog.sim.poses import normalise_pose, random_poses
+
+# Plate, centric preshape: across the lip at the −x side (wall point at r = 0.118 m on the upper face,
+# approach down the slope towards the centre, thumb under the plate, s = 35 mm).
+PLATE_LIP_CENTRIC = (-0.1553, -0.0001, 0.0243, 0.576, -0.0051, 0.8174, -0.0072)
+# Plate, parallel preshape: the same approach at r = 0.110 m.
+PLATE_LIP_PARALLEL = (-0.1503, -0.0017, 0.0225, 0.576, -0.0051, 0.8174, -0.0072)
+# Pitcher, parallel preshape: across the top rim at +y (15 mm below the rim), approach straight
+# down, thumb inside the pitcher, s = 30 mm.
+PITCHER_RIM = (0.0, 0.0583, 0.255, 0.0, -0.7071, 0.7071, 0.0)
+# Pan, parallel preshape: on the handle 10 % of its length out from the wall, pinched vertically,
+# the hand coming from +y with the handle along the palm y axis, s = 45 mm.
+PAN_HANDLE = (0.1462, 0.045, 0.0284, 0.5417, 0.5417, 0.4545, -0.4545)
+
+DESIGNED = [
+    ("plate", "centric", PLATE_LIP_CENTRIC),
+    ("plate", "parallel", PLATE_LIP_PARALLEL),
+    ("pitcher", "parallel", PITCHER_RIM),
+    ("pan", "parallel", PAN_HANDLE),
+]
+REASONS = {"feasible", "invalid_pose", "out_of_reach", "collision", "no_contact", "non_fingertip_contact",
+           "too_few_fingers", "low_quality", "dropped", "diverged"}
+
+_EVALUATORS: dict[tuple[str, str], GraspEvaluator] = {}
+
+
+def evaluator(name: str, preshape: str = "centric") -> GraspEvaluator:
+    """One evaluator per (object, preshape) for the whole module: compiling is the expensive part."""
+    key = (name, preshape)
+    if key not in _EVALUATORS:
+        _EVALUATORS[key] = GraspEvaluator(load_object(name), preshape=preshape)
+    return _EVALUATORS[key]
+
+
+@pytest.mark.parametrize(("name", "preshape", "pose"), DESIGNED)
+def test_designed_precision_grasp_is_feasible_and_holds(name, preshape, pose):
+    ev = evaluator(name, preshape)
+    result = ev.evaluate(np.array(pose))
+    assert result.reason == "feasible" and result.feasible
+    assert result.epsilon >= MIN_GWS
+    assert result.log_density == pytest.approx(math.log(result.epsilon))
+    assert result.mu_prime is None
+    assert result.hold_displacement < 0.02 and result.hold_rotation < math.radians(15)
+    assert result.simulated and result.sim_steps > 0 and len(result.joint_angles) == 8
+    assert {c.link for c in result.contacts} == {"distal"}
+    assert len({c.finger for c in result.contacts}) >= 2
+    for c in result.contacts:
+        assert np.linalg.norm(c.normal) == pytest.approx(1.0)
+        assert c.normal_force >= grasp_module.FORCE_THRESHOLD
+    assert np.linalg.norm(result.pose[3:]) == pytest.approx(1.0) and result.pose[3] >= 0
+
+
+@pytest.mark.parametrize(("name", "preshape", "pose"), DESIGNED)
+def test_designed_grasps_are_not_knife_edges(name, preshape, pose):
+    ev = evaluator(name, preshape)
+    x = np.array(pose)
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            shifted = x.copy()
+            shifted[axis] += sign * 0.0005
+            assert ev.evaluate(shifted).feasible, ("shift", axis, sign)
+            turn = np.zeros(3)
+            turn[axis] = sign * math.radians(0.5)
+            q = (Rotation.from_rotvec(turn) * Rotation.from_quat(x[3:], scalar_first=True)).as_quat(scalar_first=True)
+            assert ev.evaluate(np.concatenate([x[:3], q])).feasible, ("turn", axis, sign)
+
+
+def test_hold_test_can_be_disabled():
+    ev = GraspEvaluator(load_object("plate"), preshape="centric", hold_test=False)
+    result = ev.evaluate(np.array(PLATE_LIP_CENTRIC))
+    assert result.feasible and result.hold_displacement is None and result.hold_rotation is None
+    held = evaluator("plate", "centric").evaluate(np.array(PLATE_LIP_CENTRIC))
+    assert result.epsilon == held.epsilon and result.contacts == held.contacts
+    assert result.sim_steps < held.sim_steps
+
+
+@pytest.mark.parametrize("name", ["plate", "pan", "pitcher"])
+def test_far_pose_is_out_of_reach_with_a_small_positive_mu_prime(name):
+    ev = evaluator(name)
+    result = ev.evaluate(np.array([1.0, 0.8, 0.6, 1.0, 0.0, 0.0, 0.0]))
+    assert result.reason == "out_of_reach" and not result.feasible
+    assert 0.0 < result.mu_prime < MIN_GWS
+    assert result.log_density == pytest.approx(math.log(result.mu_prime))
+    assert result.rim_distance > 0.9 and 0.0 <= result.rim_angle <= math.pi
+    assert result.sim_steps == 0 and not result.simulated
+
+
+@pytest.mark.parametrize("name", ["plate", "pan", "pitcher"])
+def test_pose_through_the_object_collides(name):
+    obj = load_object(name)
+    ev = evaluator(name)
+    # grasp frame at the centre of mass, approaching straight down: the open fingers reach 7 cm past
+    # the grasp frame and spread wider than the pitcher, so they cut through floor or wall.
+    result = ev.evaluate(np.concatenate([obj.com, [0.0, 1.0, 0.0, 0.0]]))
+    assert result.reason == "collision" and not result.feasible
+    assert result.sim_steps == 0 and 0.0 < result.mu_prime <= MIN_GWS
+
+
+def test_mu_prime_grows_as_the_hand_approaches_a_rim_pointing_at_it():
+    obj = load_object("plate")
+    ev = evaluator("plate")
+    rim = obj.rim_points[np.argmax(obj.rim_points[:, 0])]  # outer lip at +x
+    out = np.array([1.0, 0.0, 0.5]) / math.sqrt(1.25)
+    off_axis = 0.3  # rad between the approach and the line to the rim point
+    approach = Rotation.from_rotvec([0.0, off_axis, 0.0]).apply(-out)
+    quat = Rotation.align_vectors([approach], [[0.0, 0.0, 1.0]])[0].as_quat(scalar_first=True)
+    results = [ev.evaluate(np.concatenate([rim + s * out, quat])) for s in (0.40, 0.32, 0.26, 0.21)]
+    assert all(not r.feasible for r in results)
+    mu = [r.mu_prime for r in results]
+    assert all(a < b for a, b in zip(mu, mu[1:])), mu
+    assert all(a > b for a, b in zip((r.rim_distance for r in results), (r.rim_distance for r in results[1:])))
+    for r, s in zip(results, (0.40, 0.32, 0.26, 0.21)):
+        assert r.rim_distance == pytest.approx(s, abs=1e-3)
+        assert r.rim_angle == pytest.approx(math.pi - off_axis, abs=0.03)  # the cloud's nearest rim point
+        assert r.mu_prime == pytest.approx(MIN_GWS / (1 + r.rim_distance * (math.pi - r.rim_angle)))
+    # pointing straight at the rim point is the best an infeasible pose can score; pointing away the worst
+    p = rim + 0.4 * out
+    nearest = obj.rim_points[np.argmin(np.linalg.norm(obj.rim_points - p, axis=1))]
+    towards = (nearest - p) / np.linalg.norm(nearest - p)
+    at = Rotation.align_vectors([towards], [[0.0, 0.0, 1.0]])[0].as_quat(scalar_first=True)
+    away = Rotation.align_vectors([-towards], [[0.0, 0.0, 1.0]])[0].as_quat(scalar_first=True)
+    pointing = ev.evaluate(np.concatenate([p, at]))
+    turned = ev.evaluate(np.concatenate([p, away]))
+    assert pointing.mu_prime == pytest.approx(MIN_GWS) and pointing.rim_angle == pytest.approx(math.pi)
+    assert turned.rim_angle == pytest.approx(0.0, abs=1e-6)
+    assert turned.mu_prime == pytest.approx(MIN_GWS / (1 + turned.rim_distance * math.pi))
+
+
+def test_same_pose_twice_gives_identical_evaluations():
+    ev = evaluator("plate", "centric")
+    first = ev.evaluate(np.array(PLATE_LIP_CENTRIC))
+    ev.evaluate(np.array(PLATE_LIP_PARALLEL))  # a different grasp in between must leave no trace
+    again = ev.evaluate(np.array(PLATE_LIP_CENTRIC))
+    fresh = GraspEvaluator(load_object("plate"), preshape="centric").evaluate(np.array(PLATE_LIP_CENTRIC))
+    assert first == again == fresh
+
+
+def test_model_is_compiled_once_per_evaluator(monkeypatch):
+    calls = []
+    real = grasp_module.build_scene
+    monkeypatch.setattr(grasp_module, "build_scene", lambda *a, **k: calls.append(1) or real(*a, **k))
+    obj = load_object("plate")
+    ev = GraspEvaluator(obj)
+    model = ev.model
+    poses = random_poses(np.random.default_rng(3), 40, obj)
+    reasons = {ev.evaluate(x).reason for x in poses} | {ev.evaluate(np.array(PLATE_LIP_CENTRIC)).reason}
+    assert len(calls) == 1 and ev.model is model and ev.scene.model is model
+    assert reasons <= REASONS
+
+
+def test_random_poses_in_the_reach_box_give_known_reasons_and_valid_mu_prime():
+    obj = load_object("pitcher")
+    ev = evaluator("pitcher")
+    for x in random_poses(np.random.default_rng(11), 60, obj):
+        r = ev.evaluate(x)
+        assert r.reason in REASONS
+        if not r.feasible:
+            assert 0.0 < r.mu_prime <= MIN_GWS and r.log_density == pytest.approx(math.log(r.mu_prime))
+
+
+@pytest.mark.parametrize("x", [
+    [0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.3, 1e-14, 0.0, 0.0, 0.0],
+    [np.nan, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.3, np.inf, 0.0, 0.0, 0.0],
+])
+def test_invalid_pose_has_minus_infinite_log_density(x):
+    r = evaluator("plate").evaluate(np.array(x))
+    assert r.reason == "invalid_pose" and not r.feasible and r.log_density == -math.inf
+    assert r.mu_prime is None and r.sim_steps == 0
+
+
+def test_divergence_is_returned_as_a_reason(monkeypatch):
+    ev = GraspEvaluator(load_object("plate"), preshape="centric")
+    real = mujoco.mj_step
+
+    def poisoned(m, d, nstep=1):
+        real(m, d, nstep=nstep)
+        d.qvel[:] = np.nan
+
+    monkeypatch.setattr(grasp_module.mujoco, "mj_step", poisoned)
+    r = ev.evaluate(np.array(PLATE_LIP_CENTRIC))
+    assert r.reason == "diverged" and not r.feasible and r.log_density == -math.inf
+    assert r.sim_steps > 0
+    monkeypatch.undo()
+    assert ev.evaluate(np.array(PLATE_LIP_CENTRIC)).feasible  # the next evaluation starts clean
+
+
+def test_bad_arguments_are_user_errors():
+    obj = load_object("plate")
+    with pytest.raises(KamlogError, match="preshape"):
+        GraspEvaluator(obj, preshape="spherical")
+    with pytest.raises(KamlogError, match="mu"):
+        GraspEvaluator(obj, mu=0.0)
+
+
+def test_normalise_pose_gives_unit_quaternion_with_non_negative_w():
+    pos, quat = normalise_pose(np.array([0.1, 0.2, 0.3, -2.0, 0.0, 2.0, 0.0]))
+    assert np.allclose(pos, [0.1, 0.2, 0.3])
+    assert np.allclose(quat, [1.0, 0.0, -1.0, 0.0] / np.sqrt(2.0))
+    assert normalise_pose(np.zeros(7)) is None
+    assert normalise_pose(np.zeros(6)) is None
+
+
+def test_random_poses_are_uniform_in_the_reach_box_and_reproducible():
+    obj = load_object("plate")
+    poses = random_poses(np.random.default_rng(5), 4000, obj)
+    low, high = obj.reach_box
+    assert poses.shape == (4000, 7)
+    assert np.all(poses[:, :3] >= low) and np.all(poses[:, :3] <= high)
+    assert np.allclose(np.linalg.norm(poses[:, 3:], axis=1), 1.0) and np.all(poses[:, 3] >= 0)
+    # uniform on SO(3): E[w²] = E[x²] = 1/4 for a uniform unit quaternion (sd of the mean ≈ 0.003)
+    assert np.allclose((poses[:, 3:] ** 2).mean(axis=0), 0.25, atol=0.015)
+    # uniform positions: each coordinate's mean is the box centre (sd of the mean = width/√(12·n))
+    width = high - low
+    assert np.all(np.abs(poses[:, :3].mean(axis=0) - (low + high) / 2) < 4 * width / math.sqrt(12 * 4000))
+    assert np.array_equal(poses, random_poses(np.random.default_rng(5), 4000, obj))
