@@ -17,6 +17,20 @@ wall thickness to both sides. That gives
   in ``extra_geoms``; the bend's miter leaves a sliver ≤ h·tan(α/2) < 1 mm uncovered under it;
 * handles as chains of capsules (``extra_geoms`` for collision, capsule meshes for the visual).
 
+Shapes (wall thickness; what the profile looks like):
+
+* plates (4 mm): a flat floor, then one gently curved slope (≤ 20° turns on 8–12 cm fillets) up
+  to a square lip at the outer radius; ``soup_plate`` has a small floor, a steep filleted well and
+  a narrow flat marli;
+* pans (5 mm): a flat floor, a 3 cm bottom fillet, a wall flared about 60° up to the rim, and a
+  straight capsule handle (radius 11 mm) rising 10° along +x from 0.7 × the height;
+* pitchers (3 mm): a flat floor, a 2 cm bottom fillet, a body widest at 0.3 × the height narrowing
+  to 0.92 × the radius at the open top (no spout), and a loop handle of five capsules (radius 9 mm)
+  on +x from 0.35 to 0.85 × the height, 5.8 cm out from the wall.
+
+Handle capsules end where their spherical cap touches the wall's inner face from outside, so they
+fill the wall without poking into the object's interior.
+
 Sizes follow DESIGN.md exactly: after offsetting, the wall polygon is scaled in r and z separately
 so that its outer radius and its height are the catalogue's numbers (a < 2 % change of the wall
 thickness). Masses come from material densities and the exact polyhedral volume of the revolved
@@ -212,7 +226,7 @@ class _Design:
     height: float  # target height of the wall
     density: float
     handle_density: float = 0.0
-    # Each handle: (z of the upper attachment or None, path builder) resolved after the wall exists.
+    # Handles are placed on the finished wall by _handles: "pan" (one capsule) or "pitcher" (a loop).
     handle_kind: str | None = None
     handle_length: float = 0.0
 
@@ -277,7 +291,6 @@ def _offset(centreline: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray
 
 def _polygon_contains(poly: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Even–odd point-in-polygon test for (n, 2) queries against a closed (m, 2) polygon."""
-    inside = np.zeros(len(q), dtype=bool)
     x, y = q[:, 0:1], q[:, 1:2]
     a, b = poly, np.roll(poly, -1, axis=0)
     crosses = (a[:, 1] > y) != (b[:, 1] > y)
@@ -698,7 +711,7 @@ def load_object(
         spec: a ``CATALOGUE`` name or a path to a ``.stl``/``.obj``/``.ply`` mesh in metres.
         cache_dir: where CoACD pieces of user meshes are cached; None = :func:`default_cache_dir`.
         rim_radius: rim neighbourhood radius r; None = :func:`kamlog.sim.rims.default_radius`.
-        rim_zeta: rim threshold ζ; None = :func:`kamlog.sim.rims.default_zeta`.
+        rim_zeta: rim threshold ζ; None = the default for that r (:func:`kamlog.sim.rims.rim_parameters`).
         n_points: size of the surface point cloud; None = surface area / ``POINT_SPACING``²
             (clipped to [1000, 30000]).
         density: kg/m³ for user meshes (catalogue objects use their materials).
