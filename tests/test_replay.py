@@ -1,0 +1,210 @@
+"""`kamlog replay`: the .rrd read back with rerun.chunk.RrdReader holds the expected entities, timeline and rows."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from scipy.spatial.transform import Rotation
+from typer.testing import CliRunner
+
+from grasp_like import cut, write_grasp_like
+from kamlog.analysis.replay import HandModel, _palm_transforms, replay
+from kamlog.cli import app
+from kamlog.config import RunConfig
+from kamlog.errors import KamlogError
+from kamlog.recording import iter_messages
+from kamlog.runner import run
+
+PER_ITERATION = {
+    "/sampler/proposal", "/sampler/acceptance/chain", "/sampler/acceptance/current", "/sampler/temperature",
+    "/sampler/acceptance/log_density", "/sim/evaluation/log_density", "/sampler/acceptance/rate",
+}
+GRASP_PER_ITERATION = {"/sim/evaluation/feasible_count", "/sim/evaluation/hand", "/sim/evaluation/hand/fingers",
+                       "/sim/contacts/points", "/sim/contacts/forces"}
+STATIC = {"/", "/run/config"}
+GRASP_STATIC = {"/object/model/mesh", "/object/model/rim_points", "/sim/evaluation/hand/palm"}
+
+
+class Rrd:
+    """An .rrd file read back: its chunks per entity, as arrow tables of the temporal and static rows."""
+
+    def __init__(self, path: Path) -> None:
+        from rerun.chunk import RrdReader
+
+        reader = RrdReader(str(path))
+        self.recordings = reader.recordings()
+        self.store = reader.stream().collect()
+        self.chunks: dict[str, list] = {}
+        for chunk in self.store.stream():
+            self.chunks.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+
+    def entities(self) -> set[str]:
+        return {e for e in self.chunks if not e.startswith("/__")}
+
+    def temporal(self, entity: str) -> pa.Table:
+        batches = [b for b in self.chunks[entity] if "iteration" in b.schema.names]
+        return pa.Table.from_batches(batches).sort_by("iteration")
+
+    def static(self, entity: str) -> list[pa.RecordBatch]:
+        return [b for b in self.chunks[entity] if "iteration" not in b.schema.names]
+
+
+def _raw(path, topic):
+    return [payload for _, payload, _ in iter_messages(path, [topic])]
+
+
+@pytest.fixture(scope="module")
+def grasp_rrd(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("replay")
+    path = write_grasp_like(folder / "run.mcap", iterations=300, burn_in=60, seed=8)
+    return path, replay(path)
+
+
+def test_grasp_replay_holds_every_entity_on_the_iteration_timeline(grasp_rrd):
+    path, rrd_path = grasp_rrd
+    assert rrd_path == path.with_suffix(".rrd")
+    rrd = Rrd(rrd_path)
+    assert [(r.application_id, r.recording_id) for r in rrd.recordings] == [("kamlog", "run")]
+    assert PER_ITERATION | GRASP_PER_ITERATION | STATIC | GRASP_STATIC | {"/sampler/subsample", "/sampler/subsample/z"} == rrd.entities()
+    for entity in PER_ITERATION | GRASP_PER_ITERATION:
+        table = rrd.temporal(entity)
+        assert table.column("iteration").to_pylist() == list(range(300)), entity
+    for entity in GRASP_STATIC | STATIC:
+        assert rrd.static(entity), entity
+
+
+def test_grasp_replay_values_match_the_recording(grasp_rrd):
+    path, rrd_path = grasp_rrd
+    rrd = Rrd(rrd_path)
+    temperature = [p["temperature"] for p in _raw(path, "/sampler/temperature")]
+    scalars = rrd.temporal("/sampler/temperature").column("Scalars:scalars").to_pylist()
+    np.testing.assert_allclose([s[0] for s in scalars], temperature)
+
+    proposals = _raw(path, "/sampler/proposal")
+    positions = rrd.temporal("/sampler/proposal").column("Points3D:positions").to_pylist()
+    np.testing.assert_allclose(np.array([p[0] for p in positions]), np.array([p["proposed_pose"][:3] for p in proposals]), rtol=1e-6)
+
+    evaluations = _raw(path, "/sim/evaluation")
+    feasible = np.cumsum([e["feasible"] for e in evaluations])
+    counts = rrd.temporal("/sim/evaluation/feasible_count").column("Scalars:scalars").to_pylist()
+    np.testing.assert_array_equal([c[0] for c in counts], feasible)
+    # −inf log densities become gaps (NaN), everything else is the recorded value.
+    logged = np.array([s[0] for s in rrd.temporal("/sim/evaluation/log_density").column("Scalars:scalars").to_pylist()])
+    recorded = np.array([e["log_density"] for e in evaluations])
+    assert np.isneginf(recorded).any()
+    np.testing.assert_array_equal(np.isnan(logged), np.isneginf(recorded))
+    np.testing.assert_allclose(logged[np.isfinite(recorded)], recorded[np.isfinite(recorded)])
+
+    accepted = [p["accepted"] for p in _raw(path, "/sampler/acceptance")]
+    strips = rrd.temporal("/sampler/acceptance/chain").column("LineStrips3D:strips").to_pylist()
+    assert [len(s or []) for s in strips] == [int(a) for a in accepted]  # one segment per accepted move
+
+    contacts = {p["iteration"]: p["contacts"] for p in _raw(path, "/sim/contacts")}
+    points = rrd.temporal("/sim/contacts/points").column("Points3D:positions").to_pylist()
+    assert [len(p or []) for p in points] == [len(contacts.get(j, [])) for j in range(300)]
+    assert sum(len(c) for c in contacts.values()) > 100
+    j = next(j for j, c in contacts.items() if len(c) >= 2)
+    np.testing.assert_allclose(np.array(points[j]), np.array([c["position"] for c in contacts[j]]), rtol=1e-6)
+    arrows = rrd.temporal("/sim/contacts/forces").column("Arrows3D:vectors").to_pylist()
+    directions = np.array(arrows[j]) / np.linalg.norm(arrows[j], axis=1, keepdims=True)
+    np.testing.assert_allclose(directions, np.array([c["normal"] for c in contacts[j]]), atol=1e-6)
+
+    fingers = rrd.temporal("/sim/evaluation/hand/fingers").column("LineStrips3D:strips").to_pylist()
+    assert {len(f) for f in fingers} == {3}
+    model = _raw(path, "/object/model")[0]
+    mesh = rrd.static("/object/model/mesh")[0]
+    assert len(mesh.column("Mesh3D:vertex_positions").to_pylist()[0]) == len(model["vertices"])
+
+
+def test_hand_transform_puts_the_grasp_frame_at_the_pose(grasp_rrd):
+    path, rrd_path = grasp_rrd
+    rrd = Rrd(rrd_path)
+    table = rrd.temporal("/sim/evaluation/hand")
+    translation = np.array([t[0] for t in table.column("Transform3D:translation").to_pylist()])
+    quaternion = np.array([q[0] for q in table.column("Transform3D:quaternion").to_pylist()])
+    poses = np.array([p["proposed_pose"] for p in _raw(path, "/sampler/proposal")])
+    # Independently: the grasp frame is the palm frame's point (0, 0, 0.15).
+    rotation = Rotation.from_quat(quaternion)  # scipy and rerun both use xyzw
+    np.testing.assert_allclose(translation + rotation.apply([0, 0, 0.15]), poses[:, :3], atol=1e-6)
+    np.testing.assert_allclose(np.abs(np.sum(rotation.as_quat() * poses[:, [4, 5, 6, 3]], axis=1)), 1.0, atol=1e-6)
+
+
+def test_hand_kinematics_matches_the_sdh_numbers():
+    hand = HandModel()
+    straight = hand.finger_points(np.zeros((1, 8)))[0]
+    # reference/sdh.md: finger bases on a 38.1 mm circle, proximal joints at z = 0.091, open tips at z = 0.246.
+    np.testing.assert_allclose(straight[:, 1, 2], 0.091, atol=1e-6)
+    np.testing.assert_allclose(straight[:, 3, 2], 0.246, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(straight[:, 0, :2], axis=1), 0.0381, atol=5e-4)
+    # Closing the proximal joints of all fingers by 0.5 rad brings the tips towards the palm axis.
+    bent = hand.finger_points(np.array([[np.pi / 3, np.pi / 3, 0.5, 0, 0.5, 0, 0.5, 0]]))[0]
+    assert np.all(np.linalg.norm(bent[:, 3, :2], axis=1) < np.linalg.norm(straight[:, 3, :2], axis=1))
+    translation, _ = _palm_transforms(np.array([[0.1, 0.2, 0.3, 1, 0, 0, 0.0]]), hand.grasp_offset)
+    np.testing.assert_allclose(translation[0], [0.1, 0.2, 0.15])
+
+
+def test_analytic_replay_has_no_object_and_uses_the_first_three_coordinates(tmp_path):
+    result = run(RunConfig(target="banana", iterations=120, burn_in=30, rng_seed=2, initial_history_size=200), tmp_path / "b.mcap")
+    rrd = Rrd(replay(result.path, tmp_path / "out.rrd"))
+    assert rrd.entities() == PER_ITERATION | STATIC | {"/sampler/subsample", "/sampler/subsample/z"}
+    positions = rrd.temporal("/sampler/proposal").column("Points3D:positions").to_pylist()
+    proposed = np.array([p["proposed"] for p in _raw(result.path, "/sampler/proposal")])
+    np.testing.assert_allclose(np.array([p[0] for p in positions]), proposed[:, :3], rtol=1e-6)
+    rate = [s[0] for s in rrd.temporal("/sampler/acceptance/rate").column("Scalars:scalars").to_pylist()]
+    assert rate[-1] == pytest.approx(result.accepted / 120)
+
+
+def test_truncated_recording_replays_its_complete_iterations(tmp_path):
+    full = write_grasp_like(tmp_path / "full.mcap", iterations=300, burn_in=50, seed=1, flush_interval=0.0)
+    part = cut(full, tmp_path / "part.mcap", 0.5)
+    done = len(_raw(part, "/sampler/proposal"))
+    assert 0 < done < 300
+    rrd = Rrd(replay(part))
+    assert rrd.temporal("/sampler/temperature").num_rows == done
+    assert rrd.temporal("/sim/evaluation/hand").num_rows == done
+
+
+def test_replay_never_overwrites_and_refuses_non_runs(tmp_path, grasp_rrd):
+    path = write_grasp_like(tmp_path / "r.mcap", iterations=50, burn_in=10)
+    out = replay(path)
+    before = out.read_bytes()
+    with pytest.raises(KamlogError, match="already exists"):
+        replay(path)
+    assert out.read_bytes() == before
+    assert replay(path, force=True) == out
+    (tmp_path / "x.mcap").write_text("text")
+    with pytest.raises(KamlogError, match="not an MCAP file"):
+        replay(tmp_path / "x.mcap")
+    from kamlog.seeds import seed_from
+
+    _, seed = seed_from(path, "chain", tmp_path / "s.seed.mcap")
+    with pytest.raises(KamlogError, match="seed file"):
+        replay(seed)
+    with pytest.raises(KamlogError, match="choose one"):
+        replay(path, spawn=True, serve=True)
+    assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "s.seed.rrd").exists()
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_rerun_verifies_the_file(grasp_rrd):
+    rerun = Path(sys.executable).with_name("rerun")
+    if not rerun.exists():
+        pytest.skip("the rerun CLI is not installed next to this Python")
+    proc = subprocess.run([str(rerun), "rrd", "verify", str(grasp_rrd[1])], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_cli_replay(tmp_path):
+    path = write_grasp_like(tmp_path / "c.mcap", iterations=40, burn_in=10)
+    runner = CliRunner()
+    result = runner.invoke(app, ["replay", str(path), "-o", str(tmp_path / "c2.rrd")])
+    assert result.exit_code == 0 and result.stdout.strip() == f"wrote {tmp_path / 'c2.rrd'}"
+    result = runner.invoke(app, ["replay", str(path), "-o", str(tmp_path / "c2.rrd")])
+    assert result.exit_code == 2 and "already exists" in result.stderr
+    result = runner.invoke(app, ["replay", str(tmp_path / "nothing.mcap")])
+    assert result.exit_code == 2 and "cannot open" in result.stderr
