@@ -222,61 +222,41 @@ def _needed_by(tasks: list[Task], wanted: list[Task]) -> list[Task]:
 # Results
 # --------------------------------------------------------------------------------------------------
 
-_FIGURES = {
-    "status": pl.String,
-    "iterations": pl.Int64,
-    "feasible": pl.Int64,
-    "feasible_sampling": pl.Int64,
-    "accepted": pl.Int64,
-    "best_epsilon": pl.Float64,
-    "wall_seconds": pl.Float64,
+_LABELS = {
+    "table": pl.String, "object": pl.String, "configuration": pl.String, "seed_index": pl.Int64,
+    "run": pl.String, "path": pl.String, "source": pl.String,
 }
-
-
-def run_figures(path: str | Path) -> dict:
-    """A run recording's counts from its ``/run/summary``."""
-    from kamlog.recording import read
-
-    summary = read(path, topics=["/run/summary"])["/run/summary"].row(-1, named=True)
-    return {
-        "status": summary["status"],
-        "iterations": summary["iterations_completed"],
-        "feasible": summary["feasible_proposals"],
-        "feasible_sampling": summary["feasible_sampling"],
-        "accepted": summary["accepted"],
-        "best_epsilon": summary["best_epsilon"],
-        "wall_seconds": summary["wall_seconds"],
-    }
+_FIGURES = {
+    "sampler": pl.String, "burn_in": pl.Int64, "iterations": pl.Int64, "rng_seed": pl.Int64, "status": pl.String,
+    "feasible": pl.Int64, "feasible_sampling": pl.Int64, "distinct_feasible_accepted": pl.Int64,
+    "best_epsilon": pl.Float64, "acceptance_burn_in": pl.Float64, "acceptance_sampling": pl.Float64,
+    "ess_log_density": pl.Float64, "wall_seconds": pl.Float64,
+}
+"""The columns of :func:`kamlog.analysis.stats.stats_table` that :func:`run_table` keeps."""
 
 
 def run_table(tasks: Sequence[Task], report: Report) -> pl.DataFrame:
-    """One row per result run that succeeded: its labels, config and counts."""
-    rows = []
-    for task in tasks:
-        if task.config is None or "table" not in task.labels or not report[task.name].ok:
-            continue
-        labels = task.labels
-        rows.append(
-            {
-                "table": labels["table"],
-                "object": labels["object"],
-                "configuration": labels["configuration"],
-                "seed_index": labels["seed_index"],
-                "run": task.name,
-                "path": str(task.path),
-                "sampler": task.config.sampler,
-                "burn_in": task.config.burn_in,
-                "rng_seed": task.config.rng_seed,
-                "source": labels.get("source"),
-                **run_figures(task.path),
-            }
-        )
-    schema = {
-        "table": pl.String, "object": pl.String, "configuration": pl.String, "seed_index": pl.Int64,
-        "run": pl.String, "path": pl.String, "sampler": pl.String, "burn_in": pl.Int64,
-        "rng_seed": pl.Int64, "source": pl.String, **_FIGURES,
-    }
-    return pl.DataFrame(rows, schema=schema)
+    """One row per result run that succeeded: the grid's labels beside the run's statistics.
+
+    The counts come from :func:`kamlog.analysis.stats.stats_table` (counted from ``/sim/evaluation``);
+    object and configuration are the grid's labels, which stay the paper's cells also on an analytic
+    target, where every run's "object" is the target and a transfer prior counts as ``p``.
+    """
+    from kamlog.analysis.stats import stats_table
+
+    done = [t for t in tasks if t.config is not None and "table" in t.labels and report[t.name].ok]
+    labels = pl.DataFrame(
+        [
+            {"table": t.labels["table"], "object": t.labels["object"], "configuration": t.labels["configuration"],
+             "seed_index": t.labels["seed_index"], "run": t.name, "path": str(t.path), "source": t.labels.get("source")}
+            for t in done
+        ],
+        schema=_LABELS,
+    )
+    if not done:
+        return labels.with_columns(pl.lit(None, dtype=dtype).alias(c) for c, dtype in _FIGURES.items())
+    figures = stats_table([t.path for t in done]).select("path", *(pl.col(c).cast(d) for c, d in _FIGURES.items()))
+    return labels.join(figures, on="path", how="left", maintain_order="left")
 
 
 def summarise_runs(runs: pl.DataFrame, column: str = "feasible") -> pl.DataFrame:

@@ -1,0 +1,118 @@
+"""Benchmark the experiment-grid executors (prints figures, asserts nothing).
+
+1. Speed-up of ``--jobs 2`` against ``--jobs 1`` of the local executor on a grid of independent,
+   CPU-bound grasp runs (RW runs on plate, pan and pitcher: the random walk reaches the object and
+   simulates grasps), each grid in a fresh folder so nothing is kept. Goal ≥ 1.8× on 2 cores. Both
+   timings include the worker start-up (a fresh interpreter per worker) and the first object load.
+2. Optionally (``--protocol-scale s``) the same for the paper's whole protocol at iteration scale s,
+   whose dependencies (RW → [b, p] → seeds → transfer) limit the parallelism.
+3. Per-task overhead of the Ray executor and of the local executor: N trivial tasks (2-iteration
+   runs on the analytic Gaussian) through each, against running them inline in this process;
+   overhead = (wall − inline wall) / N. Ray's start-up (``ray.init``) is reported separately.
+
+Run: ``python bench/bench_grid.py [--runs 8] [--iterations 20000] [--target grasp|gaussian]
+[--protocol-scale 0.1] [--tasks 40]``. The machine is shared: the load average is printed first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from kamlog.analysis.executors import Task, execute
+from kamlog.analysis.experiments import protocol
+from kamlog.config import RunConfig
+
+OBJECTS = ("plate", "pan", "pitcher")
+
+
+def independent_grid(out: Path, runs: int, iterations: int, target: str) -> list[Task]:
+    tasks = []
+    for i in range(runs):
+        obj = OBJECTS[i % len(OBJECTS)]
+        sampler = "rw" if target == "grasp" else "kameleon"
+        config = RunConfig(target=target, object=obj, sampler=sampler, iterations=iterations,
+                           burn_in=0 if sampler == "rw" else iterations // 5, rng_seed=i)
+        tasks.append(Task(f"{obj}/{sampler}/{i}", out / f"{obj}_{sampler}_{i}.mcap", config))
+    return tasks
+
+
+def timed(make_tasks, **kwargs) -> tuple[float, object]:
+    with tempfile.TemporaryDirectory() as folder:
+        tasks = make_tasks(Path(folder))
+        t0 = time.perf_counter()
+        report = execute(tasks, **kwargs)
+        wall = time.perf_counter() - t0
+    bad = [o.line() for o in report.outcomes if not o.ok]
+    if bad:
+        print("  (failures: " + "; ".join(bad[:3]) + ")")
+    return wall, report
+
+
+def speed_up(label: str, make_tasks) -> None:
+    t1, r1 = timed(make_tasks, executor="local", jobs=1)
+    t2, r2 = timed(make_tasks, executor="local", jobs=2)
+    busy1, busy2 = (sum(o.seconds for o in r.outcomes) for r in (r1, r2))
+    print(f"{label}: {len(r1.outcomes)} tasks")
+    print(f"  jobs=1 {t1:6.2f} s   jobs=2 {t2:6.2f} s   speed-up {t1 / t2:.2f}x (goal >= 1.8x)")
+    # Task time summed over tasks grows under jobs=2 when the two workers do not get two whole cores
+    # (other processes on a shared machine, memory bandwidth): that part of a shortfall is not ours.
+    print(f"  summed task time: jobs=1 {busy1:.1f} s, jobs=2 {busy2:.1f} s ({busy2 / busy1:.2f}x)")
+
+
+def overhead(tasks_n: int) -> None:
+    def trivial(folder: Path) -> list[Task]:
+        config = RunConfig(target="gaussian", sampler="rw", iterations=2, burn_in=0)
+        return [Task(f"t{i}", folder / f"t{i}.mcap", config.replace(rng_seed=i)) for i in range(tasks_n)]
+
+    inline, _ = timed(trivial, executor="inline")
+    local, _ = timed(trivial, executor="local", jobs=1)
+    print(f"per-task overhead, {tasks_n} trivial tasks (2-iteration analytic runs): inline {inline:.2f} s "
+          f"({1000 * inline / tasks_n:.1f} ms/task)")
+    print(f"  local jobs=1 {local:.2f} s: {1000 * (local - inline) / tasks_n:+.1f} ms/task over inline "
+          "(worker start-up included)")
+    try:
+        import ray
+    except ImportError:
+        print("  ray: not installed (pip install 'kamlog[ray]')")
+        return
+    t0 = time.perf_counter()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    started = time.perf_counter() - t0
+    try:
+        timed(trivial, executor="ray")  # warm the Ray workers (they import kamlog once)
+        warm, _ = timed(trivial, executor="ray")
+    finally:
+        ray.shutdown()
+    print(f"  ray (warm workers) {warm:.2f} s: {1000 * (warm - inline) / tasks_n:+.1f} ms/task over inline; "
+          f"ray.init took {started:.1f} s")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=8)
+    parser.add_argument("--iterations", type=int, default=20000)
+    parser.add_argument("--target", default="grasp", choices=("grasp", "gaussian"))
+    parser.add_argument("--protocol-scale", type=float, default=None)
+    parser.add_argument("--tasks", type=int, default=40)
+    args = parser.parse_args()
+    print(f"cpus available {len(os.sched_getaffinity(0))}, load average {os.getloadavg()[0]:.2f}")
+    speed_up(
+        f"independent {args.target} runs ({'RW' if args.target == 'grasp' else 'Kameleon'}, "
+        f"{args.iterations} iterations)",
+        lambda folder: independent_grid(folder, args.runs, args.iterations, args.target),
+    )
+    if args.protocol_scale:
+        speed_up(
+            f"the paper's protocol (all, 1 seed, iterations x {args.protocol_scale:g}, {args.target})",
+            lambda folder: protocol("all", out=folder, iterations_scale=args.protocol_scale,
+                                    base=RunConfig(target=args.target)),
+        )
+    overhead(args.tasks)
+
+
+if __name__ == "__main__":
+    main()
