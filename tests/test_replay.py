@@ -208,3 +208,18 @@ def test_cli_replay(tmp_path):
     assert result.exit_code == 2 and "already exists" in result.stderr
     result = runner.invoke(app, ["replay", str(tmp_path / "nothing.mcap")])
     assert result.exit_code == 2 and "cannot open" in result.stderr
+
+
+def test_a_real_grasp_run_replays_with_hand_and_contacts(tmp_path):
+    pytest.importorskip("kamlog.sim.grasp")
+    result = run(RunConfig(object="plate", iterations=150, burn_in=30, rng_seed=4, initial_history_size=300), tmp_path / "plate.mcap")
+    rrd = Rrd(replay(result.path))
+    per_iteration = PER_ITERATION | {"/sim/evaluation/hand", "/sim/evaluation/hand/fingers", "/sim/evaluation/feasible_count"}
+    assert per_iteration | STATIC | GRASP_STATIC <= rrd.entities()
+    for entity in per_iteration:
+        assert rrd.temporal(entity).num_rows == 150, entity
+    simulated = _raw(result.path, "/sim/contacts")
+    if simulated:  # contacts are logged for every iteration (empty where nothing was simulated)
+        assert rrd.temporal("/sim/contacts/points").num_rows == 150
+        points = rrd.temporal("/sim/contacts/points").column("Points3D:positions").to_pylist()
+        assert sum(len(p or []) for p in points) == sum(len(c["contacts"]) for c in simulated)

@@ -240,3 +240,14 @@ def test_cli_stats(tmp_path):
     result = runner.invoke(app, ["stats", str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert "pan_crashed" in result.stdout and "truncated" in result.stdout and "1 truncated recording" in result.stderr
+
+
+def test_a_real_grasp_run_counts_like_its_raw_messages(tmp_path):
+    pytest.importorskip("kamlog.sim.grasp")
+    result = run(RunConfig(object="pan", iterations=150, burn_in=30, rng_seed=2, initial_history_size=300), tmp_path / "pan.mcap")
+    row = run_row(result.path)
+    expected = raw_counts(result.path, 30)
+    for key, value in expected.items():
+        assert row[key] == pytest.approx(value), key
+    assert (row["feasible"], row["feasible_sampling"]) == (result.feasible_proposals, result.feasible_sampling)
+    assert (row["object"], row["target"], row["configuration"]) == ("pan", "grasp", "MCMC Kameleon [30,np]")
