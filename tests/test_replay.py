@@ -223,3 +223,20 @@ def test_a_real_grasp_run_replays_with_hand_and_contacts(tmp_path):
         assert rrd.temporal("/sim/contacts/points").num_rows == 150
         points = rrd.temporal("/sim/contacts/points").column("Points3D:positions").to_pylist()
         assert sum(len(p or []) for p in points) == sum(len(c["contacts"]) for c in simulated)
+
+
+def test_the_rrd_carries_the_blueprint(grasp_rrd):
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(grasp_rrd[1]))
+    (entry,) = reader.blueprints()
+    store = reader.stream(store=entry).collect()
+    classes, paths = [], set()
+    for chunk in store.stream():
+        paths.add(chunk.entity_path)
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:class_identifier" in batch.schema.names:
+            classes += [v[0] for v in batch.column("ViewBlueprint:class_identifier").to_pylist()]
+    assert sorted(classes) == ["3D", "TextDocument", "TextLog"] + ["TimeSeries"] * 4
+    # Proposals and the chain accumulate up to the time cursor.
+    assert {p.split("/overrides")[1] for p in paths if "/overrides/" in p} == {"/sampler/proposal/visualizers", "/sampler/acceptance/chain/visualizers"}
