@@ -161,7 +161,12 @@ def recorded(tmp_path):
 def test_schemas_one_per_channel_and_valid():
     schemas = load_schemas()
     files = sorted((Path(kamlog.__file__).parents[1] / "schemas").glob("*.json"))
-    assert len(schemas) == len(files) == 10
+    # The ten run channels of DESIGN.md plus the seed file's channel.
+    assert len(schemas) == len(files) == 11
+    assert set(schemas) == {
+        "/run/config", "/object/model", "/chain/initial", "/sampler/proposal", "/sim/evaluation", "/sim/contacts",
+        "/sampler/acceptance", "/sampler/temperature", "/sampler/subsample", "/run/summary", "/seed/history",
+    }
     for topic, schema in schemas.items():
         jsonschema.Draft202012Validator.check_schema(schema)
         assert topic.startswith("/") and schema["title"].startswith("kamlog.")
