@@ -181,13 +181,13 @@ def replay(
 @user_errors
 def reproduce(
     which: Annotated[str, typer.Argument(help="table2, table3 or all.")] = "all",
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder [recordings/reproduce; recordings/reproduce-x<scale> when scaled].")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder (default recordings/reproduce, or recordings/reproduce-x<scale> when scaled).")] = None,
     rng_seeds: Annotated[int, typer.Option("--rng-seeds", help="K: repeat every configuration over seed indices 0..K-1.")] = 1,
     iterations_scale: Annotated[float, typer.Option("--iterations-scale", help="Multiply every iteration count and burn-in (e.g. 0.02 for a quick look).")] = 1.0,
-    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Tasks at once [local: the CPUs; ray: the cluster's CPUs].")] = None,
+    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Tasks at once (default: the CPUs; with ray, the cluster's CPUs).")] = None,
     executor: Annotated[str, typer.Option(help="local (processes), ray, or inline (this process, for debugging).")] = "local",
-    ray_address: Annotated[Optional[str], typer.Option("--ray-address", help="Ray cluster address [an existing local cluster, or a new one].")] = None,
-    transfer_source: Annotated[str, typer.Option("--transfer-source", help="Table III seeds from the learning object's Kameleon [b,p] (p) or [b,np] (np) run.")] = "p",
+    ray_address: Annotated[Optional[str], typer.Option("--ray-address", help="Ray cluster address (default: an existing local cluster, or a new one).")] = None,
+    transfer_source: Annotated[str, typer.Option("--transfer-source", help="Seed Table III from the similar learning object's Kameleon p runs (p) or np runs (np).")] = "p",
     target: Annotated[str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")] = "grasp",
     force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,

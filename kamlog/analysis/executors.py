@@ -32,6 +32,7 @@ method — a fresh interpreter per worker, never a fork of a process holding MuJ
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import multiprocessing
 import os
@@ -160,11 +161,12 @@ class Report:
     def ok(self) -> bool:
         return all(o.ok for o in self.outcomes)
 
+    @functools.cached_property
+    def _by_name(self) -> dict[str, TaskOutcome]:
+        return {o.name: o for o in self.outcomes}
+
     def __getitem__(self, name: str) -> TaskOutcome:
-        for outcome in self.outcomes:
-            if outcome.name == name:
-                return outcome
-        raise KeyError(name)
+        return self._by_name[name]
 
     def summary(self) -> str:
         return (
