@@ -30,16 +30,17 @@ from kamlog.sim.grasp import MIN_GWS, GraspEvaluator
 from kamlog.sim.objects import load_object
 from kamlog.sim.poses import normalise_pose, random_poses
 
-# Plate, centric preshape: across the lip at the −x side (wall point at r = 0.118 m on the upper face,
-# approach down the slope towards the centre, thumb under the plate, s = 35 mm).
-PLATE_LIP_CENTRIC = (-0.1553, -0.0001, 0.0243, 0.576, -0.0051, 0.8174, -0.0072)
-# Plate, parallel preshape: the same approach at r = 0.110 m.
-PLATE_LIP_PARALLEL = (-0.1503, -0.0017, 0.0225, 0.576, -0.0051, 0.8174, -0.0072)
-# Pitcher, parallel preshape: across the top rim at +y (15 mm below the rim), approach straight
-# down, thumb inside the pitcher, s = 30 mm.
-PITCHER_RIM = (0.0, 0.0583, 0.255, 0.0, -0.7071, 0.7071, 0.0)
-# Pan, parallel preshape: on the handle 10 % of its length out from the wall, pinched vertically,
-# the hand coming from +y with the handle along the palm y axis, s = 45 mm.
+# Plate, centric preshape: across the lip at the −x side (wall point on the upper face at r = 0.110 m,
+# approach down the slope towards the centre, fingers under the plate, thumb on top, s = 50 mm).
+PLATE_LIP_CENTRIC = (-0.1644, -0.0016, 0.0276, 0.576, -0.0051, 0.8174, -0.0072)
+# Plate, parallel preshape: the same construction at the +y side.
+PLATE_LIP_PARALLEL = (-0.0001, 0.1654, 0.0279, 0.4022, 0.5744, 0.5815, -0.4124)
+# Pitcher, parallel preshape: across the wall 25 mm below the top rim at 135°, approach straight
+# down, fingers outside, thumb inside, s = 30 mm.
+PITCHER_RIM = (-0.0547, 0.0547, 0.245, 0.0, 0.3827, 0.9239, 0.0)
+# Pan, parallel preshape: on the handle 10 % of its length out from the wall, pinched vertically
+# (fingers under the handle, thumb on top), the hand coming from +y with the handle along the palm
+# y axis, s = 45 mm.
 PAN_HANDLE = (0.1462, 0.045, 0.0284, 0.5417, 0.5417, 0.4545, -0.4545)
 
 DESIGNED = [
@@ -245,3 +246,25 @@ def test_random_poses_are_uniform_in_the_reach_box_and_reproducible():
     width = high - low
     assert np.all(np.abs(poses[:, :3].mean(axis=0) - (low + high) / 2) < 4 * width / math.sqrt(12 * 4000))
     assert np.array_equal(poses, random_poses(np.random.default_rng(5), 4000, obj))
+
+
+def test_closing_on_air_is_decided_without_stepping_and_agrees_with_full_dynamics(monkeypatch):
+    """The kinematic sweep calls no_contact only where closing from the open preshape touches nothing."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from bench_sim import near_rim_poses
+
+    obj = load_object("plate")
+    ev = evaluator("plate")
+    poses = near_rim_poses(np.random.default_rng(2), 200, obj.rim_points)
+    swept = [ev.evaluate(x) for x in poses]
+    on_air = [x for x, r in zip(poses, swept) if r.reason == "no_contact" and r.sim_steps == 0]
+    assert len(on_air) >= 5
+    assert all(not r.simulated and not r.contacts for r in swept if r.reason == "no_contact" and r.sim_steps == 0)
+    full = GraspEvaluator(obj, preshape="centric")
+    monkeypatch.setattr(full, "_free_progress", lambda: 0.0)  # dynamics from the open preshape
+    for x in on_air:
+        r = full.evaluate(x)
+        assert r.reason == "no_contact" and r.sim_steps > 0

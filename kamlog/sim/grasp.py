@@ -17,12 +17,15 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
    the nearest point of the object's surface cloud is outside the hand's reach sphere (a sphere in
    the palm frame holding every hand geom over the whole closing path, computed once). No physics.
 3. ``collision``: the open preshape penetrates the object (collision detection only, no stepping).
-4. Closing, with the palm held by the mocap and the object free and weightless: the position
-   targets of each finger ramp from the open to the closed preshape over ``CLOSE_SECONDS``; a
-   finger's ramp stops at its first contact with the object and its targets are then held
-   ``OVERSHOOT`` past the contact angles, so that the force-limited servos press with a bounded
-   torque and the thumb does not lose to the two opposing fingers and push the object away
-   (reference/sim-measurements.md). Then the hand settles until hand and object are at rest.
+4. Closing, with the palm held by the mocap and the object free and weightless. A kinematic sweep
+   of the closing motion against the resting object (no stepping) finds where the first finger
+   would touch; ``no_contact`` (with 0 steps) if none ever does. From just before that point, the
+   hand at rest, the position targets of each finger ramp towards the closed preshape (a full ramp
+   from the open preshape takes ``CLOSE_SECONDS``); a finger's ramp stops at its first contact with
+   the object and its targets are then held ``OVERSHOOT`` past the contact angles, so that the
+   force-limited servos press with a bounded torque and the thumb does not lose to the two opposing
+   fingers and push the object away (reference/sim-measurements.md). Then the hand settles until
+   hand and object rest.
 5. The contact set: hand–object contacts with a normal force of at least ``FORCE_THRESHOLD``
    (weaker ones are seam artefacts between convex pieces); contacts of one hand link within
    ``MERGE_RADIUS`` are one contact (see :meth:`GraspEvaluator._contact_set`); positions and
@@ -83,6 +86,8 @@ BLOCK_STEPS = 4
 OVERSHOOT = np.array([[0.1, 0.05], [0.05, 0.025], [0.05, 0.025]])
 """Target overshoot (rad) past the contact angles, (thumb, finger_1, finger_2) × (proximal, distal).
 With kp = 40 N·m/rad the thumb presses at its 2.1 N·m limit and each opposing finger with about half."""
+SWEEP_PROBES = 12
+"""Kinematic probes of the closing ramp before any stepping (see ``GraspEvaluator._free_progress``)."""
 SETTLE_STEPS = (5, 20)
 """(least, most) steps of settling after closing; settling ends when hand and object rest."""
 REST_JOINT_SPEED = 0.05
@@ -292,9 +297,12 @@ class GraspEvaluator:
 
         self._steps = 0
         try:
-            touched = self._close()
-            if touched:
-                self._settle()
+            if not self._close():
+                # no finger ever touched: the hand closed on air (found by the sweep, without steps)
+                joints = tuple(float(v) for v in d.qpos[sc.hinge_qpos])
+                return infeasible("no_contact", joint_angles=joints, sim_steps=self._steps,
+                                  simulated=self._steps > 0)
+            self._settle()
             joints = tuple(float(v) for v in d.qpos[sc.hinge_qpos])
             contacts, tip_fingers, non_tip = self._contact_set()
             common = dict(joint_angles=joints, simulated=True, contacts=contacts)
@@ -354,13 +362,40 @@ class GraspEvaluator:
         touching[finger[finger >= 0]] = True
         return touching
 
+    def _free_progress(self) -> float | None:
+        """Kinematic sweep of the closing ramp against the resting object.
+
+        Until the first finger touches, nothing moves the object (it is weightless) and the fingers
+        follow the ramp in step, so the dynamics can start at the last probe before any contact. The
+        probes are 1/``SWEEP_PROBES`` of the ramp apart (≤ 15 mm at the fingertip), less than the
+        26 mm thickness of a finger link, so consecutive probe volumes overlap and no surface between
+        them is missed. Returns that progress, or None when no probe touches the object.
+        """
+        m, d = self.model, self.data
+        free = 0.0
+        for s in np.linspace(0.0, 1.0, SWEEP_PROBES + 1)[1:]:
+            self._set_hand(self._finger_targets(np.full(3, s)), qpos=True)
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            if self._touching().any():
+                return free
+            free = s
+        return None
+
     def _close(self) -> bool:
         """Ramp the fingers closed, each stopping at its first contact; whether any finger touched."""
-        progress = np.zeros(3)
+        start = self._free_progress()
+        if start is None:
+            return False
+        # Start the ramp at the block just before the last contact-free probe, hand at rest there.
+        first = int(start * self._close_blocks)
+        progress = np.full(3, first / self._close_blocks)
+        self._set_hand(self._finger_targets(progress), qpos=True)
+        self.data.qvel[:] = 0.0
         closing = np.ones(3, dtype=bool)
         held = np.zeros((3, 2))
         step = 1.0 / self._close_blocks
-        for _ in range(self._close_blocks):
+        for _ in range(first, self._close_blocks):
             progress[closing] = np.minimum(1.0, progress[closing] + step)
             targets = self._finger_targets(progress)
             targets[~closing] = held[~closing]

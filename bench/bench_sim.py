@@ -1,0 +1,136 @@
+"""Print the cost of grasp evaluation on the MuJoCo SDH: a realistic mix, raw stepping, one feasible grasp.
+
+    /work/venv/bin/python bench/bench_sim.py [--object plate] [--preshape centric] [--n 400] [--seed 0]
+
+* the mix: half the poses uniform in the object's reach box (the random initial history of
+  Kameleon [burn-in, np]), half near rims (a rim point, the grasp frame 2–12 cm away in a random
+  direction, approach aimed at the rim point give or take 20°, random roll) — where a sampler
+  spends its time once the rim heuristic has pulled it in;
+* the raw ``mj_step(m, d, nstep=1000)`` throughput of the same compiled scene in a grasped state
+  (a designed pinch after closing, the object's weight applied);
+* efficiency = (evaluations/s × mean steps per evaluation) / raw steps/s: the share of the
+  evaluation time that goes to physics at the raw rate (goal ≥ 0.85). Time spent in checks without
+  steps (out-of-reach, open-preshape collision) and in ε counts against it;
+* the time of one full feasible evaluation (goal ≤ 15 ms), median of repeated runs.
+
+Timings come from a shared 2-core machine; repeat a run before trusting a difference under ~30 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import time
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from kamlog.sim.grasp import GraspEvaluator
+from kamlog.sim.objects import load_object
+from kamlog.sim.poses import random_poses
+
+# Designed feasible grasps (the constants of tests/test_grasp.py) for the one-feasible timing.
+DESIGNED = {
+    ("plate", "centric"): (-0.1644, -0.0016, 0.0276, 0.576, -0.0051, 0.8174, -0.0072),
+    ("plate", "parallel"): (-0.0001, 0.1654, 0.0279, 0.4022, 0.5744, 0.5815, -0.4124),
+    ("pitcher", "parallel"): (-0.0547, 0.0547, 0.245, 0.0, 0.3827, 0.9239, 0.0),
+    ("pan", "parallel"): (0.1462, 0.045, 0.0284, 0.5417, 0.5417, 0.4545, -0.4545),
+}
+
+
+def near_rim_poses(rng: np.random.Generator, n: int, rim_points: np.ndarray) -> np.ndarray:
+    """Grasp frames 2–12 cm from a random rim point, approach aimed at it within ~20°, random roll."""
+    r = rim_points[rng.integers(len(rim_points), size=n)]
+    direction = rng.standard_normal((n, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    p = r + rng.uniform(0.02, 0.12, (n, 1)) * direction
+    aim = Rotation.from_rotvec(rng.normal(0.0, np.radians(20.0) / np.sqrt(2), (n, 3))).apply(-direction)
+    rot = Rotation.align_vectors  # one pair at a time: z axis onto the approach
+    quats = []
+    for a, roll in zip(aim, rng.uniform(0, 2 * np.pi, n)):
+        base = rot([a], [[0.0, 0.0, 1.0]])[0] * Rotation.from_rotvec([0.0, 0.0, roll])
+        quats.append(base.as_quat(scalar_first=True))
+    return np.concatenate([p, np.array(quats)], axis=1)
+
+
+def raw_steps_per_second(ev: GraspEvaluator, grasp: np.ndarray, repeats: int = 5, nstep: int = 1000) -> tuple[float, int]:
+    """Median raw mj_step rate from the grasped state after closing, with the object's weight on."""
+    ev_free = GraspEvaluator(ev.object, preshape=ev.preshape.name, hold_test=False)
+    result = ev_free.evaluate(grasp)
+    m, d = ev_free.model, ev_free.data
+    d.xfrc_applied[ev_free.scene.object_body, 2] = -ev_free.scene.object_mass * 9.81
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, state, spec)
+    rates = []
+    for _ in range(repeats):
+        mujoco.mj_setState(m, d, state, spec)
+        t = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=nstep)
+        rates.append(nstep / (time.perf_counter() - t))
+    return float(np.median(rates)), len(result.contacts)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--object", default="plate")
+    parser.add_argument("--preshape", default="centric")
+    parser.add_argument("--n", type=int, default=400, help="poses in the mix")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    obj = load_object(args.object)
+    t = time.perf_counter()
+    ev = GraspEvaluator(obj, preshape=args.preshape)
+    build = time.perf_counter() - t
+    print(f"object {args.object} ({len(obj.pieces)} convex pieces, {len(obj.extra_geoms)} primitives), "
+          f"preshape {args.preshape}, evaluator built in {build * 1e3:.0f} ms, reach radius {ev.reach_radius:.3f} m")
+
+    rng = np.random.default_rng(args.seed)
+    half = args.n // 2
+    mix = np.concatenate([random_poses(rng, half, obj), near_rim_poses(rng, args.n - half, obj.rim_points)])
+    reasons = collections.Counter()
+    steps = 0
+    per_reason_time = collections.defaultdict(float)
+    t0 = time.perf_counter()
+    for x in mix:
+        t = time.perf_counter()
+        e = ev.evaluate(x)
+        reason = e.reason + (" (swept)" if e.reason == "no_contact" and e.sim_steps == 0 else "")
+        per_reason_time[reason] += time.perf_counter() - t
+        reasons[reason] += 1
+        steps += e.sim_steps
+    wall = time.perf_counter() - t0
+    rate = len(mix) / wall
+    mean_steps = steps / len(mix)
+
+    grasp = np.array(DESIGNED.get((args.object, args.preshape), DESIGNED[("plate", "centric")]))
+    if (args.object, args.preshape) not in DESIGNED:
+        grasp = None
+    raw, ncontacts = raw_steps_per_second(ev, grasp) if grasp is not None else (float("nan"), 0)
+
+    print(f"\nmix of {len(mix)} poses (50 % uniform in the reach box, 50 % near rims)")
+    print(f"  evaluations/s              {rate:10.1f}   ({wall * 1e3 / len(mix):.2f} ms mean)")
+    print(f"  mean steps per evaluation  {mean_steps:10.1f}")
+    print(f"  raw mj_step, grasped state {raw:10.0f} steps/s ({ncontacts} contacts after merging)")
+    print(f"  efficiency                 {rate * mean_steps / raw:10.2f}   (goal ≥ 0.85)")
+    print("  reason                  count   share   mean ms")
+    for reason, count in reasons.most_common():
+        print(f"    {reason:22s} {count:5d}   {count / len(mix):5.1%}   {per_reason_time[reason] * 1e3 / count:7.2f}")
+
+    if grasp is not None:
+        times, result = [], None
+        for _ in range(15):
+            t = time.perf_counter()
+            result = ev.evaluate(grasp)
+            times.append(time.perf_counter() - t)
+        print(f"\none full feasible evaluation ({result.reason}, ε = {result.epsilon:.4f}, {result.sim_steps} steps, "
+              f"{len(result.contacts)} contacts): median {np.median(times) * 1e3:.1f} ms (goal ≤ 15 ms), "
+              f"physics at the raw rate would be {result.sim_steps / raw * 1e3:.1f} ms")
+    else:
+        print(f"\nno designed grasp for ({args.object}, {args.preshape}); known: {sorted(DESIGNED)}")
+
+
+if __name__ == "__main__":
+    main()
