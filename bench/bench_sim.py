@@ -36,6 +36,9 @@ DESIGNED = {
     ("plate", "parallel"): (-0.0001, 0.1654, 0.0279, 0.4022, 0.5744, 0.5815, -0.4124),
     ("pitcher", "parallel"): (-0.0547, 0.0547, 0.245, 0.0, 0.3827, 0.9239, 0.0),
     ("pan", "parallel"): (0.1462, 0.045, 0.0284, 0.5417, 0.5417, 0.4545, -0.4545),
+    ("pan", "centric"): (0.2279, 0.0, 0.0525, 0.0, 0.766, 0.0, -0.6428),
+    # feasible, but not robust to ±0.5 mm (ε ≈ 0.024 is close to min_GWS), hence not a test constant
+    ("pitcher", "centric"): (-0.0547, 0.0547, 0.255, 0.0, 0.3827, 0.9239, 0.0),
 }
 
 
@@ -92,6 +95,7 @@ def main() -> None:
     mix = np.concatenate([random_poses(rng, half, obj), near_rim_poses(rng, args.n - half, obj.rim_points)])
     reasons = collections.Counter()
     steps = 0
+    stepped_time = 0.0
     per_reason_time = collections.defaultdict(float)
     t0 = time.perf_counter()
     for x in mix:
@@ -101,6 +105,8 @@ def main() -> None:
         per_reason_time[reason] += time.perf_counter() - t
         reasons[reason] += 1
         steps += e.sim_steps
+        if e.sim_steps:
+            stepped_time += time.perf_counter() - t
     wall = time.perf_counter() - t0
     rate = len(mix) / wall
     mean_steps = steps / len(mix)
@@ -115,6 +121,8 @@ def main() -> None:
     print(f"  mean steps per evaluation  {mean_steps:10.1f}")
     print(f"  raw mj_step, grasped state {raw:10.0f} steps/s ({ncontacts} contacts after merging)")
     print(f"  efficiency                 {rate * mean_steps / raw:10.2f}   (goal ≥ 0.85)")
+    print(f"  efficiency of the evaluations that step  {steps / stepped_time / raw:5.2f}   "
+          f"(their time {stepped_time / wall:.0%} of the total; the rest are checks without physics)")
     print("  reason                  count   share   mean ms")
     for reason, count in reasons.most_common():
         print(f"    {reason:22s} {count:5d}   {count / len(mix):5.1%}   {per_reason_time[reason] * 1e3 / count:7.2f}")

@@ -9,8 +9,8 @@ approach direction a tangent to the wall, the grasp frame is at c − x_mid·n �
 (x, y, z) = (n, a × n, a): the parallel preshape's pads meet at palm x = x_mid = −9.5 mm, and s (the
 depth of the wall point beyond the grasp frame) was scanned over 30–65 mm. Such poses were generated
 along the plate's lip, the pitcher's top rim and the pan's handle (there with the handle along the
-palm y axis, so that the two fingers straddle it along its length, the thumb on the other side),
-evaluated, and the feasible ones were ranked by how many of 10 random perturbations (1 mm, 1°) stayed
+palm y axis, so that the two fingers straddle it along its length, the thumb on the other side; for
+the centric tripod, with the palm axis along the handle), evaluated, and the feasible ones were ranked by how many of 10 random perturbations (1 mm, 1°) stayed
 feasible. The poses below were feasible under all of them and, rounded to 0.1 mm, stay feasible under
 every ±0.5 mm / ±0.5° single-axis perturbation (checked below).
 """
@@ -42,12 +42,16 @@ PITCHER_RIM = (-0.0547, 0.0547, 0.245, 0.0, 0.3827, 0.9239, 0.0)
 # (fingers under the handle, thumb on top), the hand coming from +y with the handle along the palm
 # y axis, s = 45 mm.
 PAN_HANDLE = (0.1462, 0.045, 0.0284, 0.5417, 0.5417, 0.4545, -0.4545)
+# Pan, centric preshape: a tripod around the middle of the handle, approaching along the handle from
+# its free end (palm axis = handle axis), so that all three pads lie along the handle, s = 20 mm.
+PAN_HANDLE_TRIPOD = (0.2279, 0.0, 0.0525, 0.0, 0.766, 0.0, -0.6428)
 
 DESIGNED = [
     ("plate", "centric", PLATE_LIP_CENTRIC),
     ("plate", "parallel", PLATE_LIP_PARALLEL),
     ("pitcher", "parallel", PITCHER_RIM),
     ("pan", "parallel", PAN_HANDLE),
+    ("pan", "centric", PAN_HANDLE_TRIPOD),
 ]
 REASONS = {"feasible", "invalid_pose", "out_of_reach", "collision", "no_contact", "non_fingertip_contact",
            "too_few_fingers", "low_quality", "dropped", "diverged"}

@@ -143,6 +143,10 @@ class _Diverged(Exception):
     """Raised inside a physics phase when MuJoCo warned or the state is not finite."""
 
 
+_ACTUATOR_FINGERS = np.array([1, 2, 0])
+"""Rows of a (3, 2) FINGERS-ordered target array in actuator order (finger_1, finger_2, thumb)."""
+
+
 def _merge_groups(key: np.ndarray, pos: np.ndarray, force: np.ndarray) -> list[np.ndarray]:
     """Greedy clusters: each unclaimed contact, strongest first, claims the unclaimed contacts with
     the same ``key`` within ``MERGE_RADIUS`` of it. Deterministic (ties keep MuJoCo's order)."""
@@ -212,6 +216,15 @@ class GraspEvaluator:
         self._open = np.array(self.preshape.open)
         self._closed = np.array(self.preshape.closed)
         self._steps = 0
+        sc = self.scene
+        self._ctrl = sc.actuator[1:]
+        self._finger_qpos = sc.hinge_qpos[2:]
+        self._knuckle_qpos = sc.hinge_qpos[:2]
+        self._knuckle_ctrl = sc.actuator[0]
+        # the sweep's probe postures, one row per probe
+        self._probes = np.linspace(0.0, 1.0, SWEEP_PROBES + 1)[1:]
+        self._probe_qpos = np.array([self._finger_targets(np.full(3, s))[_ACTUATOR_FINGERS].ravel()
+                                     for s in self._probes])
         self._reach_centre, self.reach_radius = self._reach_sphere()
 
     # ------------------------------------------------------------------ hand state
@@ -221,15 +234,20 @@ class GraspEvaluator:
         return self._open + progress[:, None] * (self._closed - self._open)
 
     def _set_hand(self, targets: np.ndarray, *, qpos: bool) -> None:
-        """Write finger targets (3, 2), fingers in :data:`FINGERS` order, and the knuckle to ctrl
-        (and to the joints when ``qpos``)."""
-        sc, d = self.scene, self.data
+        """Write finger targets (3, 2), fingers in :data:`FINGERS` order, to ctrl (and to the joints
+        when ``qpos``); the knuckle is set once per evaluation (:meth:`_set_knuckle`)."""
+        d = self.data
         # ACTUATORS order: knuckle, finger_12, finger_13, finger_22, finger_23, thumb_2, thumb_3
-        ctrl = np.concatenate([[self.preshape.knuckle], targets[1], targets[2], targets[0]])
-        d.ctrl[sc.actuator] = ctrl
+        fingers = targets[_ACTUATOR_FINGERS].ravel()
+        d.ctrl[self._ctrl] = fingers
         if qpos:
             # HINGES order: knuckle, finger_21, then the six finger joints in actuator order
-            d.qpos[sc.hinge_qpos] = np.concatenate([[self.preshape.knuckle], ctrl])
+            d.qpos[self._finger_qpos] = fingers
+
+    def _set_knuckle(self) -> None:
+        """Knuckle target and both coupled knuckle joints at the preshape's angle."""
+        self.data.ctrl[self._knuckle_ctrl] = self.preshape.knuckle
+        self.data.qpos[self._knuckle_qpos] = self.preshape.knuckle
 
     def _finger_angles(self) -> np.ndarray:
         """(3, 2) current proximal/distal angles, fingers in :data:`FINGERS` order."""
@@ -243,6 +261,7 @@ class GraspEvaluator:
         radius = 0.0
         for s in np.linspace(0.0, 1.0, 41):
             mujoco.mj_resetData(m, d)
+            self._set_knuckle()
             self._set_hand(self._finger_targets(np.full(3, s)), qpos=True)
             mujoco.mj_kinematics(m, d)
             reach = np.linalg.norm(d.geom_xpos[g] - centre, axis=1) + m.geom_rbound[g]
@@ -289,6 +308,7 @@ class GraspEvaluator:
         d.mocap_pos[sc.mocap] = palm_pos
         d.mocap_quat[sc.mocap] = quat
         d.qpos[sc.object_qpos + 3] = 1.0  # object at the identity: world frame = object frame
+        self._set_knuckle()
         self._set_hand(self._finger_targets(np.zeros(3)), qpos=True)
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
@@ -373,8 +393,8 @@ class GraspEvaluator:
         """
         m, d = self.model, self.data
         free = 0.0
-        for s in np.linspace(0.0, 1.0, SWEEP_PROBES + 1)[1:]:
-            self._set_hand(self._finger_targets(np.full(3, s)), qpos=True)
+        for s, posture in zip(self._probes, self._probe_qpos):
+            d.qpos[self._finger_qpos] = posture
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
             if self._touching().any():
