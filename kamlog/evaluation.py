@@ -43,8 +43,9 @@ class Evaluation:
         log_density: log π(x) as the sampler sees it (−inf allowed).
         feasible: whether the grasp is feasible (analytic targets: always True).
         reason: a reason code: ``"feasible"``, ``"analytic"`` or why the grasp failed
-            (e.g. ``"collision"``, ``"no_contact"``, ``"non_fingertip_contact"``, ``"too_few_fingers"``,
-            ``"low_quality"``, ``"dropped"``, ``"diverged"``, ``"out_of_reach"``).
+            (``"invalid_pose"``, ``"outside_reach_box"``, ``"out_of_reach"``, ``"collision"``,
+            ``"no_contact"``, ``"non_fingertip_contact"``, ``"too_few_fingers"``, ``"low_quality"``,
+            ``"dropped"``, ``"diverged"``; see :mod:`kamlog.sim.grasp`).
         epsilon: Ferrari–Canny L1 ε (0 when not computed or no force closure).
         mu_prime: μ' of the rim heuristic for infeasible grasps, else None.
         rim_distance: d, distance from the grasp-frame origin to the nearest rim point (m), or None.

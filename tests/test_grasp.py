@@ -53,7 +53,7 @@ DESIGNED = [
     ("pan", "parallel", PAN_HANDLE),
     ("pan", "centric", PAN_HANDLE_TRIPOD),
 ]
-REASONS = {"feasible", "invalid_pose", "out_of_reach", "collision", "no_contact", "non_fingertip_contact",
+REASONS = {"feasible", "invalid_pose", "outside_reach_box", "out_of_reach", "collision", "no_contact", "non_fingertip_contact",
            "too_few_fingers", "low_quality", "dropped", "diverged"}
 
 _EVALUATORS: dict[tuple[str, str], GraspEvaluator] = {}
@@ -112,12 +112,47 @@ def test_hold_test_can_be_disabled():
 @pytest.mark.parametrize("name", ["plate", "pan", "pitcher"])
 def test_far_pose_is_out_of_reach_with_a_small_positive_mu_prime(name):
     ev = evaluator(name)
-    result = ev.evaluate(np.array([1.0, 0.8, 0.6, 1.0, 0.0, 0.0, 0.0]))
+    # Just inside the far corner of the reach box, approaching along +x, away from the object.
+    corner = np.asarray(load_object(name).reach_box[1]) - 0.005
+    result = ev.evaluate(np.concatenate([corner, [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]]))
     assert result.reason == "out_of_reach" and not result.feasible
     assert 0.0 < result.mu_prime < MIN_GWS
     assert result.log_density == pytest.approx(math.log(result.mu_prime))
-    assert result.rim_distance > 0.9 and 0.0 <= result.rim_angle <= math.pi
+    assert result.rim_distance > 0.2 and 0.0 <= result.rim_angle <= math.pi
     assert result.sim_steps == 0 and not result.simulated
+
+
+@pytest.mark.parametrize("name", ["plate", "pitcher"])
+def test_outside_the_reach_box_the_target_is_zero(name):
+    ev = evaluator(name)
+    low, high = (np.asarray(b) for b in load_object(name).reach_box)
+    for position in (high + 0.001, low - 0.001, [0.0, 0.0, high[2] + 0.5]):
+        result = ev.evaluate(np.concatenate([position, [1.0, 0.0, 0.0, 0.0]]))
+        assert result.reason == "outside_reach_box" and result.log_density == -math.inf
+        assert not result.feasible and result.mu_prime is None and result.sim_steps == 0
+
+
+@pytest.mark.parametrize("preshape", ["centric", "parallel", "cylindrical"])
+def test_reach_box_margin_covers_every_fingertip_position(preshape):
+    """No fingertip (distal link) point gets farther from the grasp frame than REACH while closing,
+    so a grasp frame outside the reach box cannot make a fingertip contact: the box loses no
+    feasible grasp. The margin is also not much larger than needed (it is the target's support)."""
+    from kamlog.sim.objects import REACH
+
+    ev = evaluator("plate", preshape)
+    m, d = ev.model, ev.data
+    distal = [i for i in ev.scene.hand_geoms
+              if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[i]).endswith("3")]
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "grasp_frame")
+    reach = 0.0
+    for s in np.linspace(0.0, 1.0, 41):
+        mujoco.mj_resetData(m, d)
+        ev._set_knuckle()
+        ev._set_hand(ev._finger_targets(np.full(3, s)), qpos=True)
+        mujoco.mj_kinematics(m, d)
+        reach = max(reach, float(np.max(np.linalg.norm(d.geom_xpos[distal] - d.site_xpos[site], axis=1) + m.geom_rbound[distal])))
+    assert len(distal) >= 3
+    assert reach <= REACH < reach + 0.03
 
 
 @pytest.mark.parametrize("name", ["plate", "pan", "pitcher"])
@@ -139,17 +174,17 @@ def test_mu_prime_grows_as_the_hand_approaches_a_rim_pointing_at_it():
     off_axis = 0.3  # rad between the approach and the line to the rim point
     approach = Rotation.from_rotvec([0.0, off_axis, 0.0]).apply(-out)
     quat = Rotation.align_vectors([approach], [[0.0, 0.0, 1.0]])[0].as_quat(scalar_first=True)
-    results = [ev.evaluate(np.concatenate([rim + s * out, quat])) for s in (0.40, 0.32, 0.26, 0.21)]
+    results = [ev.evaluate(np.concatenate([rim + s * out, quat])) for s in (0.15, 0.12, 0.09, 0.06)]
     assert all(not r.feasible for r in results)
     mu = [r.mu_prime for r in results]
     assert all(a < b for a, b in zip(mu, mu[1:])), mu
     assert all(a > b for a, b in zip((r.rim_distance for r in results), (r.rim_distance for r in results[1:])))
-    for r, s in zip(results, (0.40, 0.32, 0.26, 0.21)):
+    for r, s in zip(results, (0.15, 0.12, 0.09, 0.06)):
         assert r.rim_distance == pytest.approx(s, abs=1e-3)
         assert r.rim_angle == pytest.approx(math.pi - off_axis, abs=0.03)  # the cloud's nearest rim point
         assert r.mu_prime == pytest.approx(MIN_GWS / (1 + r.rim_distance * (math.pi - r.rim_angle)))
     # pointing straight at the rim point is the best an infeasible pose can score; pointing away the worst
-    p = rim + 0.4 * out
+    p = rim + 0.14 * out
     nearest = obj.rim_points[np.argmin(np.linalg.norm(obj.rim_points - p, axis=1))]
     towards = (nearest - p) / np.linalg.norm(nearest - p)
     at = Rotation.align_vectors([towards], [[0.0, 0.0, 1.0]])[0].as_quat(scalar_first=True)

@@ -13,6 +13,11 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
 
 1. ``invalid_pose``: the quaternion has (near) zero length or an entry is not finite; no rotation,
    no approach direction, so no μ' either: log π = −inf.
+   ``outside_reach_box``: the grasp-frame origin lies outside the object's reach box (its bounding
+   box grown by the fingertips' reach from the grasp frame, ``kamlog.sim.objects.REACH``): π = 0,
+   log π = −inf. The box is the target's support. Without it π would be improper: μ' is
+   min_GWS for a hand pointing at a rim point from *any* distance, and chains drifted metres
+   away (measured: an RW chain ended 3.4 m from the plate, a ν-adapting Kameleon chain 21 m).
 2. ``out_of_reach``: no part of the hand can touch the object anywhere along the closing motion —
    the nearest point of the object's surface cloud is outside the hand's reach sphere (a sphere in
    the palm frame holding every hand geom over the whole closing path, computed once). No physics.
@@ -226,6 +231,7 @@ class GraspEvaluator:
         self._probe_qpos = np.array([self._finger_targets(np.full(3, s))[_ACTUATOR_FINGERS].ravel()
                                      for s in self._probes])
         self._reach_centre, self.reach_radius = self._reach_sphere()
+        self._box_low, self._box_high = (np.asarray(b, float) for b in object_model.reach_box)
 
     # ------------------------------------------------------------------ hand state
 
@@ -289,6 +295,9 @@ class GraspEvaluator:
         if pose is None:
             return Evaluation(log_density=-math.inf, feasible=False, reason="invalid_pose")
         pos, quat = pose
+        if np.any(pos < self._box_low) or np.any(pos > self._box_high):
+            return Evaluation(log_density=-math.inf, feasible=False, reason="outside_reach_box",
+                              pose=tuple(float(v) for v in np.concatenate([pos, quat])))
         rot = quat_to_matrix(quat)
         mu_prime, rim_d, theta = self.rim_heuristic(pos, rot)
         pose_tuple = tuple(float(v) for v in np.concatenate([pos, quat]))

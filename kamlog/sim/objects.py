@@ -61,9 +61,14 @@ leaves at least n points, and the first n kept. Normals are the
 outward normals of the sampled faces. Rim points are found on this cloud by
 :mod:`kamlog.sim.rims` (the paper's s(o) > ζ), with its defaults unless r and ζ are given.
 
-The reach box, where random initial histories draw positions, is the mesh's bounding box grown by
-``REACH`` = 0.25 m on every side: the SDH grasp frame is 0.15 m from the palm base and the open
-fingertips reach 0.246 m from it, so a grasp frame farther out cannot touch the object.
+The reach box is the mesh's bounding box grown by ``REACH`` = 0.15 m on every side. It is the
+support of the grasp target (a grasp frame outside it has π = 0, see :mod:`kamlog.sim.grasp`) and
+where random initial histories draw positions. 0.15 m is the hand's reach *from the grasp frame*
+for fingertip grasps: over the closing motion of every preshape no point of a distal link gets
+farther than 0.144 m from the grasp frame (bounding spheres of the link geoms; a test in
+``tests/test_grasp.py`` recomputes it from the model), so a grasp frame farther than that from the
+object cannot make a fingertip contact and no feasible grasp lies outside the box. (The open
+fingertips are 0.246 m from the palm base, but the chain's pose is the grasp frame's, 0.15 m out.)
 """
 
 from __future__ import annotations
@@ -86,7 +91,7 @@ from kamlog.sim import rims
 
 SECTORS = 32
 VISUAL_SECTIONS = 64
-REACH = 0.25
+REACH = 0.15
 POINT_SEED = 20240607
 # Surface point spacing (m) of the default cloud: n = area / spacing², so r and ζ mean the same on every object.
 POINT_SPACING = 0.005
