@@ -75,7 +75,7 @@ def run(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Recording path or folder [recordings/<name>.mcap].")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing recording.")] = False,
     annealing: Annotated[Optional[str], typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")] = None,
-    adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in.")] = None,
+    adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in [on]; --no-adapt-nu is the paper's literal fixed nu.")] = None,
     hold_test: Annotated[Optional[bool], typer.Option("--hold-test/--no-hold-test", help="Simulate gravity and a disturbance for feasible grasps.")] = None,
     preshape: Annotated[Optional[str], typer.Option(help="Hand preshape: centric, parallel or cylindrical.")] = None,
     gamma: Annotated[Optional[float], typer.Option(help="Kameleon gamma (covariance gamma^2 I) [1e-4].")] = None,

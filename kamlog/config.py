@@ -35,7 +35,12 @@ class RunConfig:
         nu: ν of the Kameleon proposal (covariance ν² M H Mᵀ).
         n_subsample: n, the size of the subsample z.
         kernel_width: σ of the Gaussian kernel; None = median heuristic on the initial history.
-        adapt_nu: learn ν² towards acceptance 0.234 during burn-in.
+        adapt_nu: learn ν² towards acceptance 0.234 during burn-in, starting from ν (on by default;
+            ``False`` is the paper's literal fixed ν). With Table I's fixed ν and the median-heuristic
+            kernel width the proposal's steps are metres long (ν² M H Mᵀ ≈ (4ν²n/σ⁴)·Σ̂_z, about
+            900 Σ̂_z on the plate): every proposal leaves the reach box and the chain accepts nothing
+            (measured: 0 of 5000 on plate, pan and pitcher, seeds 0 and 1). The reference
+            implementation learns ν² for the same reason (reference/kameleon.md §1, §3).
         rw_position_variance: RW position proposal variance (Σ = v·I₃).
         rw_kappa: RW von Mises–Fisher concentration on S³.
         initial_history_size: size of the random initial history (Kameleon "np" rows).
@@ -60,7 +65,7 @@ class RunConfig:
     nu: float = 2.38 / math.sqrt(6)
     n_subsample: int = 200
     kernel_width: float | None = None
-    adapt_nu: bool = False
+    adapt_nu: bool = True
     rw_position_variance: float = 0.01
     rw_kappa: float = 5.0
     initial_history_size: int = 5000
