@@ -160,7 +160,7 @@ def recorded(tmp_path):
 
 def test_schemas_one_per_channel_and_valid():
     schemas = load_schemas()
-    files = sorted((Path(kamlog.__file__).parents[1] / "schemas").glob("*.json"))
+    files = sorted((Path(__file__).resolve().parents[1] / "schemas").glob("*.json"))  # the repository's
     # The ten run channels of DESIGN.md plus the seed file's channel.
     assert len(schemas) == len(files) == 11
     assert set(schemas) == {
