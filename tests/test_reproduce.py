@@ -329,3 +329,13 @@ def test_quick_grid_through_a_local_ray_cluster(tmp_path):
         assert ray.is_initialized()  # the executor leaves a Ray it did not start running
     finally:
         ray.shutdown()
+
+
+@pytest.mark.ray
+def test_unreachable_ray_address_fails_fast(tmp_path):
+    ray = pytest.importorskip("ray")
+    assert not ray.is_initialized()
+    task = Task("t", tmp_path / "run.mcap", BASE.replace(iterations=5, burn_in=1, rng_seed=1))
+    with pytest.raises(KamlogError, match=r"--ray-address 127\.0\.0\.1:1: nothing answers"):
+        execute([task], executor="ray", ray_address="127.0.0.1:1")
+    assert not ray.is_initialized() and not task.path.exists()

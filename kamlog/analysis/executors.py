@@ -517,6 +517,19 @@ class _Local:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail fast on an address nothing listens on (``ray.init`` retries such an address for minutes)."""
+    import socket
+
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto", "local" and the like: Ray resolves those itself
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise KamlogError(f"--ray-address {address}: nothing answers at {host}:{port} ({exc.strerror or exc})") from None
+
+
 class _Ray:
     """The same task function as a ``ray.remote`` task; the driver schedules by ``ray.wait``.
 
@@ -532,6 +545,8 @@ class _Ray:
         self._ray = ray
         self._started = False
         if not ray.is_initialized():
+            if address:
+                _check_reachable(address)
             try:
                 if address:
                     ray.init(address=address, log_to_driver=False)
