@@ -307,3 +307,26 @@ def test_closing_on_air_is_decided_without_stepping_and_agrees_with_full_dynamic
     for x in on_air:
         r = full.evaluate(x)
         assert r.reason == "no_contact" and r.sim_steps > 0
+
+
+def test_quaternion_length_changes_only_the_radial_factor():
+    """The pose is (x, q/‖q‖); the chain's log density adds log h(‖q‖), h peaked at ‖q‖ = 1, so a
+    Gaussian-proposal chain cannot drift along ‖q‖ (where π is flat) while the pose marginal stays π."""
+    from kamlog.sim.grasp import QUAT_NORM_SD
+
+    ev = evaluator("plate", "centric")
+    unit = np.array(PLATE_LIP_CENTRIC)
+    unit[3:] /= np.linalg.norm(unit[3:])
+    base = ev.evaluate(unit)
+    for scale in (0.8, 1.3, -1.0):
+        x = unit.copy()
+        x[3:] *= scale
+        r = ev.evaluate(x)
+        # (normalising q·s differs from q in the last bits, which the contact dynamics may amplify a little)
+        assert r.reason == base.reason and r.pose == pytest.approx(base.pose, abs=1e-12)
+        assert r.epsilon == pytest.approx(base.epsilon, rel=1e-3)
+        radial = -0.5 * ((abs(scale) - 1.0) / QUAT_NORM_SD) ** 2
+        assert r.log_density - math.log(r.epsilon) == pytest.approx(radial, abs=1e-9)
+    far = unit.copy()
+    far[:3] = np.asarray(load_object("plate").reach_box[1]) - 0.005
+    assert ev.evaluate(far).log_density == pytest.approx(math.log(ev.evaluate(far).mu_prime))

@@ -51,7 +51,17 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
    evaluation is returned (not raised) with log π = −inf and ``feasible=False``, so that the chain
    rejects the pose and the recorder keeps the pose and the step count with the reason.
 
-Every other infeasible evaluation carries μ' with its d and θ, and log π = log μ'. The model is
+Every other infeasible evaluation carries μ' with its d and θ, and log π = log μ'.
+
+The chain's target on R⁷. The chain moves in R⁷ and the pose is (x, q/‖q‖); π depends on the
+direction of q only, so along ‖q‖ the target is flat and a Gaussian-proposal chain (Kameleon)
+drifts there without bound. Measured: ‖q‖ reached ~10, every kernel value k(x, z_i) of the unit
+quaternions in z fell below 0.01, the proposal shrank to γ²I (0.1 mm steps) and the chain froze.
+``Evaluation.log_density`` is therefore log π(pose) + log h(‖q‖) with the radial factor
+h(r) = exp(−(r − 1)² / (2 · ``QUAT_NORM_SD``²)). A factor of ‖q‖ alone leaves the distribution of
+the pose exactly π (in polar coordinates of q the density factorises into π(direction) and
+h(r)·r³), so the chain still samples the paper's target, tempered or not, while ‖q‖ stays near 1.
+For the RW sampler, whose von Mises–Fisher step keeps ‖q‖ = 1, h is 1. The model is
 compiled once per evaluator; every evaluation resets the one MjData, so the same pose always gives
 the same evaluation.
 """
@@ -112,6 +122,8 @@ REST_SPEED = 0.002
 REST_SPIN = 0.02
 """Object angular speed (rad/s) below which it rests in the hand."""
 GRAVITY = 9.81
+QUAT_NORM_SD = 0.1
+"""Scale of the radial factor h(‖q‖) that keeps the chain's quaternion near unit length."""
 
 
 @dataclass(frozen=True)
@@ -301,10 +313,11 @@ class GraspEvaluator:
         rot = quat_to_matrix(quat)
         mu_prime, rim_d, theta = self.rim_heuristic(pos, rot)
         pose_tuple = tuple(float(v) for v in np.concatenate([pos, quat]))
+        log_radial = -0.5 * ((math.sqrt(float(np.dot(x[3:], x[3:]))) - 1.0) / QUAT_NORM_SD) ** 2
 
         def infeasible(reason: str, **fields) -> Evaluation:
             return Evaluation(
-                log_density=math.log(mu_prime), feasible=False, reason=reason, mu_prime=mu_prime,
+                log_density=math.log(mu_prime) + log_radial, feasible=False, reason=reason, mu_prime=mu_prime,
                 rim_distance=rim_d, rim_angle=theta, pose=pose_tuple, **fields,
             )
 
@@ -357,7 +370,7 @@ class GraspEvaluator:
             return Evaluation(log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple,
                               sim_steps=self._steps)
         return Evaluation(
-            log_density=math.log(epsilon), feasible=True, reason="feasible", epsilon=epsilon,
+            log_density=math.log(epsilon) + log_radial, feasible=True, reason="feasible", epsilon=epsilon,
             pose=pose_tuple, sim_steps=self._steps, hold_displacement=displacement,
             hold_rotation=rotation, **common,
         )
