@@ -508,6 +508,9 @@ class _Local:
             except BrokenProcessPool:
                 broken = True
                 out.append((future, TaskOutcome(task.name, "failed", task.path, error="its worker process died (killed or crashed in native code)")))
+            except Exception as exc:  # e.g. a task or outcome that does not pickle
+                error = " ".join(f"{type(exc).__name__}: {exc}".split())
+                out.append((future, TaskOutcome(task.name, "failed", task.path, error=error)))
         if broken:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = self._new_pool()
