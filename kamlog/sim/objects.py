@@ -73,6 +73,7 @@ fingertips are 0.246 m from the palm base, but the chain's pose is the grasp fra
 
 from __future__ import annotations
 
+import difflib
 import functools
 import hashlib
 import os
@@ -735,8 +736,11 @@ def load_object(
         return _catalogue_object(name, rim_radius, rim_zeta, n_points)
     path = Path(name).expanduser()
     if path.suffix.lower() not in MESH_SUFFIXES and not path.exists():
+        close = difflib.get_close_matches(name, list(CATALOGUE), n=3, cutoff=0.5)
+        hint = f"did you mean {' or '.join(close)}? " if close else ""
         raise KamlogError(
-            f"object {name!r}: not a catalogue name ({', '.join(CATALOGUE)}) nor a .stl/.obj/.ply mesh file"
+            f"object {name!r}: not a catalogue name nor a .stl/.obj/.ply mesh file; {hint}"
+            f"(catalogue: {', '.join(CATALOGUE)})"
         )
     if not density > 0:
         raise KamlogError(f"object density must be positive (got {density})")
