@@ -15,6 +15,19 @@ summary and footer; call it in ``finally``. The reader uses the indexed (seeking
 finished file and falls back to a linear record-by-record read on a footerless or cut file, returning
 every complete chunk and reporting ``truncated=True``.
 
+Write path. The run loop writes ~4.5 messages per iteration, so the per-message cost is the
+recorder's cost. ``Writer`` therefore builds MCAP message records itself instead of going through
+mcap's pure-Python writer (a dataclass, a ``BytesIO`` and five ``struct`` calls per message): one
+orjson encoding, one precompiled ``struct`` pack of the 31-byte record head appended with the data to
+a ``bytearray`` holding the open chunk, and the (log time, offset) pair appended to the channel's
+``array('Q')`` message index. Once per chunk (on flush, after ``flush_interval``, or past
+``chunk_size``) it computes the chunk's times, its CRC-32, compresses it (zstd level 1) and writes the
+Chunk and MessageIndex records; ``finish`` writes DataEnd (with the data-section CRC), the summary
+(schemas, channels, statistics, chunk and metadata indexes, summary offsets), the footer (with the
+summary CRC) and the closing magic. Every record but the message is serialised by mcap's own record
+classes, in the layout and order of mcap's ``Writer``: with the same zstd level the file is that
+writer's file byte for byte (``tests/test_recording_mcap.py``).
+
 Payload encoding. Payloads are dicts of JSON values, numpy arrays and numpy scalars, encoded with
 orjson (``OPT_SERIALIZE_NUMPY``; non-contiguous arrays go through ``tolist``). JSON has no infinities
 or NaN and orjson writes every non-finite float as ``null``. kamlog uses that on purpose for fields
@@ -39,7 +52,10 @@ import functools
 import io
 import os
 import struct
+import sys
 import time
+import zlib
+from array import array
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Protocol
@@ -48,13 +64,26 @@ import mcap
 import orjson
 import polars as pl
 import zstandard
+from mcap.data_stream import RecordBuilder
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType
-from mcap.writer import Writer as _McapWriter
 
 from kamlog.errors import KamlogError, RecordingError
 
@@ -64,6 +93,15 @@ PROFILE = "kamlog"
 MAGIC = b"\x89MCAP0\r\n"
 NEG_INF = float("-inf")
 _ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
+# Message record up to its data: opcode, record length, channel id, sequence, log time, publish time.
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIXED = _MESSAGE_HEAD.size - 9  # the record length counts everything after opcode and length
+_OP_MESSAGE = int(Opcode.MESSAGE)
+# MessageIndex record up to its (log time, offset) pairs: opcode, record length, channel id, pairs length.
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
+_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
+# zstd level 1: on kamlog's JSON chunks it is 2–3× faster than the library default (3) and no larger.
+_ZSTD_LEVEL = 1
 # What breaks the MCAP reader on a footerless or cut file (reference/mcap-rerun.md, "Truncated files").
 _READ_ERRORS = (McapError, struct.error, zstandard.ZstdError, EOFError)
 
@@ -254,23 +292,42 @@ class Writer(_SinkBase):
                 raise RecordingError(f"{self.path}: unknown topic(s) {', '.join(unknown)}")
             schemas = {topic: schemas[topic] for topic in topics}
         metadata = {name: _metadata_strings(name, data) for name, data in (metadata or {}).items()}
+        self._chunk_size = chunk_size
+        self._compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
+        self._offset = 0  # bytes written to the file so far
+        self._data_crc = 0  # CRC-32 of the data section so far (magic included, as the spec says)
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._chunk_count = 0
+        self._message_count = 0  # messages in closed chunks
+        self._message_start_time = self._message_end_time = 0
+        self._channel_message_counts: dict[int, int] = {}  # in order of each channel's first message
         self._file = self._open(overwrite=overwrite, parents=parents)
         try:
-            self._mcap = _McapWriter(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-            self._mcap.start(profile=PROFILE, library=f"kamlog {_kamlog_version()}; mcap {mcap.__version__}")
+            self._emit(MAGIC + _record_bytes(Header(PROFILE, f"kamlog {_kamlog_version()}; mcap {mcap.__version__}")))
             for name, data in metadata.items():
-                self._mcap.add_metadata(name, data)
-            self._channels: dict[str, int] = {}
+                self._add_metadata(name, data)
+            # Schemas and channels open the first chunk, as mcap's own writer puts them: a file cut
+            # before its first chunk has no channels, one cut after it has them all.
+            self._schemas: list[Schema] = []
+            self._channel_records: list[Channel] = []
+            self._channels: dict[str, tuple[int, array]] = {}
             for topic, schema in schemas.items():
-                schema_id = self._mcap.register_schema(
-                    name=schema["title"], encoding=SchemaEncoding.JSONSchema, data=orjson.dumps(schema)
-                )
-                self._channels[topic] = self._mcap.register_channel(
+                record = Schema(id=len(self._schemas) + 1, data=orjson.dumps(schema), encoding=SchemaEncoding.JSONSchema, name=schema["title"])
+                self._schemas.append(record)
+                channel = Channel(
+                    id=len(self._channel_records) + 1,
                     topic=topic,
                     message_encoding=MessageEncoding.JSON,
-                    schema_id=schema_id,
                     metadata={"schema_version": str(schema["x-kamlog-version"])},
+                    schema_id=record.id,
                 )
+                self._channel_records.append(channel)
+                # Per channel, the open chunk's message index as flat (log time, offset) u64 pairs.
+                self._channels[topic] = (channel.id, array("Q"))
+            # Each schema followed by its channel, the order of mcap's register_schema/register_channel.
+            self._chunk = bytearray(b"".join(_record_bytes(r) for pair in zip(self._schemas, self._channel_records) for r in pair))
+            self._chunk_messages = 0
             # Header and metadata reach the disk now, so even a run killed before its first chunk
             # leaves a file that says it is kamlog's and carries the config.
             self._file.flush()
@@ -278,7 +335,7 @@ class Writer(_SinkBase):
             self._file.close()
             self.path.unlink(missing_ok=True)  # no partial output from a writer that never started
             raise
-        self._last_flush = time.monotonic()
+        self._flush_due = time.monotonic() + self.flush_interval
 
     def _open(self, *, overwrite: bool, parents: bool):
         folder = self.path.parent
@@ -296,10 +353,21 @@ class Writer(_SinkBase):
         except OSError as exc:
             raise KamlogError(f"{self.path}: cannot write ({exc.strerror})") from None
 
+    def _emit(self, data: bytes) -> None:
+        """Append bytes of the data section to the file (no flush)."""
+        self._file.write(data)
+        self._offset += len(data)
+        self._data_crc = zlib.crc32(data, self._data_crc)
+
+    def _add_metadata(self, name: str, data: dict[str, str]) -> None:
+        record = _record_bytes(Metadata(name=name, metadata=data))
+        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(record), name=name))
+        self._emit(record)
+
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """Write one MCAP metadata record now (the run config belongs in the constructor's ``metadata``)."""
         self._check_open()
-        self._mcap.add_metadata(name, _metadata_strings(name, data))
+        self._add_metadata(name, _metadata_strings(name, data))
 
     def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
         """Append one message; flush the chunk if ``flush_interval`` has passed since the last flush.
@@ -311,31 +379,98 @@ class Writer(_SinkBase):
             sequence: MCAP sequence number (the run loop passes the iteration).
 
         Raises:
-            RecordingError: unknown topic, a payload that cannot be encoded, or the writer is finished.
+            RecordingError: unknown topic, a payload that cannot be encoded, a time or sequence that
+                does not fit its MCAP field (u64, u32), or the writer is finished.
         """
+        # The hot path: one JSON encoding and one struct pack appended to the open chunk, and the
+        # message's (log time, offset) appended to its channel's index. Everything else a chunk
+        # needs (times, counts, compression, CRC) is computed once per chunk in ``flush``.
         try:
-            channel_id = self._channels[topic]
+            channel_id, index = self._channels[topic]
             data = orjson.dumps(payload, default=_default, option=_ORJSON_OPTIONS)
-        except (KeyError, TypeError) as exc:
+            if log_time_ns is None:
+                log_time_ns = time.time_ns()
+            head = _MESSAGE_HEAD.pack(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time_ns, log_time_ns)
+        except (KeyError, TypeError, struct.error) as exc:
             self._check_open()
             if topic not in self._channels:
                 raise RecordingError(f"{self.path}: unknown topic {topic!r}; known: {', '.join(self._channels)}") from None
+            if isinstance(exc, struct.error):
+                field, value, kind = ("sequence", sequence, "u32") if log_time_ns is not None and 0 <= log_time_ns < 1 << 64 else ("log_time_ns", log_time_ns, "u64")
+                raise RecordingError(f"{self.path}: cannot write a {topic} message: {field} {value!r} does not fit in {kind}") from None
             raise RecordingError(f"{self.path}: cannot encode a {topic} message ({exc})") from None
         if self._finished:
             self._check_open()
-        if log_time_ns is None:
-            log_time_ns = time.time_ns()
-        self._mcap.add_message(channel_id, log_time=log_time_ns, data=data, publish_time=log_time_ns, sequence=sequence)
+        chunk = self._chunk
+        index.append(log_time_ns)
+        index.append(len(chunk))
+        chunk += head
+        chunk += data
+        self._chunk_messages += 1
         self.messages_written += 1
-        if time.monotonic() - self._last_flush >= self.flush_interval:
+        if len(chunk) > self._chunk_size or time.monotonic() >= self._flush_due:
             self.flush()
 
     def flush(self) -> None:
         """Close the open chunk and hand everything to the operating system (no fsync)."""
         self._check_open()
-        self._mcap.flush()
+        self._close_chunk()
+        self._file.flush()
         self.flushed_messages = self.messages_written
-        self._last_flush = time.monotonic()
+        self._flush_due = time.monotonic() + self.flush_interval
+
+    def _close_chunk(self) -> None:
+        """Write the open chunk (Chunk record, then one MessageIndex per channel in it) and index it."""
+        if not self._chunk_messages:
+            return
+        chunk = self._chunk
+        # Channels in the order of their first message in the chunk, as mcap's writer orders them.
+        present = sorted((index[1], channel_id, index) for channel_id, index in self._channels.values() if index)
+        start = min(min(index[0::2]) for _, _, index in present)
+        end = max(max(index[0::2]) for _, _, index in present)
+        compressed = self._compressor.compress(chunk)
+        record = _record_bytes(
+            Chunk(
+                compression="zstd",
+                data=compressed,
+                message_start_time=start,
+                message_end_time=end,
+                uncompressed_crc=zlib.crc32(chunk),
+                uncompressed_size=len(chunk),
+            )
+        )
+        chunk_start = self._offset
+        offsets: dict[int, int] = {}
+        parts = [record]
+        position = chunk_start + len(record)
+        for _, channel_id, index in present:
+            pairs = index if sys.byteorder == "little" else _byteswapped(index)
+            offsets[channel_id] = position
+            parts.append(_MESSAGE_INDEX_HEAD.pack(_OP_MESSAGE_INDEX, 6 + 8 * len(index), channel_id, 8 * len(index)))
+            parts.append(pairs.tobytes())
+            position += _MESSAGE_INDEX_HEAD.size + 8 * len(index)
+            self._channel_message_counts[channel_id] = self._channel_message_counts.get(channel_id, 0) + len(index) // 2
+            del index[:]
+        self._emit(b"".join(parts))
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=start,
+                message_end_time=end,
+                chunk_start_offset=chunk_start,
+                chunk_length=len(record),
+                message_index_offsets=offsets,
+                message_index_length=position - chunk_start - len(record),
+                compression="zstd",
+                compressed_size=len(compressed),
+                uncompressed_size=len(chunk),
+            )
+        )
+        self._message_start_time = start if not self._message_count else min(start, self._message_start_time)
+        self._message_end_time = max(end, self._message_end_time)
+        self._message_count += self._chunk_messages
+        self._chunk_count += 1
+        self._chunk = bytearray()
+        self._chunk_messages = 0
 
     def finish(self) -> None:
         """Write the summary and footer and close the file. Idempotent; safe in ``finally``."""
@@ -343,14 +478,67 @@ class Writer(_SinkBase):
             return
         self._finished = True
         try:
-            self._mcap.finish()
+            self._close_chunk()
+            self._emit(_record_bytes(DataEnd(self._data_crc)))
+            self._file.write(self._summary_and_footer())
             self.flushed_messages = self.messages_written
         finally:
             self._file.close()
 
+    def _summary_and_footer(self) -> bytes:
+        """Summary section (the groups of mcap's writer, in its order), footer and closing magic."""
+        summary_start = self._offset
+        statistics = Statistics(
+            attachment_count=0,
+            channel_count=len(self._channel_records),
+            channel_message_counts=self._channel_message_counts,
+            chunk_count=self._chunk_count,
+            message_count=self._message_count,
+            message_end_time=self._message_end_time,
+            message_start_time=self._message_start_time,
+            metadata_count=len(self._metadata_indexes),
+            schema_count=len(self._schemas),
+        )
+        groups = [
+            (Opcode.SCHEMA, self._schemas),
+            (Opcode.CHANNEL, self._channel_records),
+            (Opcode.STATISTICS, [statistics]),
+            (Opcode.CHUNK_INDEX, self._chunk_indexes),
+            (Opcode.ATTACHMENT_INDEX, []),
+            (Opcode.METADATA_INDEX, self._metadata_indexes),
+        ]
+        parts: list[bytes] = []
+        group_offsets: list[bytes] = []
+        position = summary_start
+        for opcode, records in groups:
+            data = b"".join(_record_bytes(r) for r in records)
+            group_offsets.append(_record_bytes(SummaryOffset(group_opcode=opcode, group_start=position, group_length=len(data))))
+            parts.append(data)
+            position += len(data)
+        summary_offset_start = position
+        summary = b"".join(parts + group_offsets)
+        # The footer's CRC covers the summary and the footer's own fields up to the CRC.
+        footer_fields = struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start)
+        summary_crc = zlib.crc32(footer_fields, zlib.crc32(summary))
+        footer = Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=summary_crc)
+        return summary + _record_bytes(footer) + MAGIC
+
     def _check_open(self) -> None:
         if self._finished:
             raise RecordingError(f"{self.path}: the recording is already finished")
+
+
+def _record_bytes(record) -> bytes:
+    """One MCAP record as bytes, through mcap's own record serialisation."""
+    builder = RecordBuilder()
+    record.write(builder)
+    return builder.end()
+
+
+def _byteswapped(index: array) -> array:  # pragma: no cover - big-endian hosts only
+    swapped = array(index.typecode, index)
+    swapped.byteswap()
+    return swapped
 
 
 class MemorySink(_SinkBase):

@@ -1,0 +1,307 @@
+"""kamlog's own MCAP write path, checked by independent readers and against mcap's own writer.
+
+``recording.Writer`` builds message records itself (one ``struct`` pack per message) and closes
+chunks, message indexes, statistics and the summary with mcap's record classes. These tests read its
+files with mcap's indexed reader (messages and ``get_summary``), mcap's stream reader with CRC
+validation, Rerun's Rust reader (``rerun mcap info`` / ``check``), and compare its bytes with the file
+mcap's ``Writer`` writes for the same stream.
+"""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+import sys
+import zlib
+from collections import Counter
+from io import BytesIO
+from pathlib import Path
+
+import mcap
+import numpy as np
+import orjson
+import pytest
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, MessageIndex, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+
+import kamlog
+from kamlog import recording
+from kamlog.errors import RecordingError
+from kamlog.recording import PROFILE, Writer, encode, load_schemas, read
+from test_recording import METADATA, message_stream
+
+LATE_METADATA = {"note": {"written": "after messages"}}
+
+
+def scripted(seed: int = 3, iterations: int = 80):
+    """``(topic, payload, log_time, sequence, action)``: a run stream with explicit flushes and late metadata.
+
+    Log times are not monotonic on purpose (a message index keeps write order; chunk and file times
+    are minima and maxima), and one message is larger than the small chunk size used below.
+    """
+    rng = np.random.default_rng(seed)
+    out = []
+    for k, (topic, payload) in enumerate(message_stream(rng, iterations=iterations, burn_in=iterations // 3)):
+        action = "flush" if k % 97 == 96 else "metadata" if k == 150 else None
+        out.append((topic, payload, 10_000 + 7 * k - (k % 5) * 3, k // 5, action))
+    return out
+
+
+def write_kamlog(path: Path, stream, **kwargs) -> None:
+    with Writer(path, metadata=METADATA, flush_interval=3600, **kwargs) as writer:
+        for topic, payload, log_time, sequence, action in stream:
+            writer.write(topic, payload, log_time_ns=log_time, sequence=sequence)
+            if action == "flush":
+                writer.flush()
+            elif action == "metadata":
+                for name, data in LATE_METADATA.items():
+                    writer.add_metadata(name, data)
+
+
+def write_with_mcap_library(path: Path, stream, *, chunk_size: int) -> None:
+    """The same stream through mcap's own Writer, driven the way kamlog's Writer behaves."""
+    with open(path, "wb") as f:
+        writer = McapWriter(f, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_data_crcs=True)
+        writer.start(profile=PROFILE, library=f"kamlog {kamlog.__version__}; mcap {mcap.__version__}")
+        for name, data in METADATA.items():
+            writer.add_metadata(name, data)
+        channels = {}
+        for topic, schema in load_schemas().items():
+            schema_id = writer.register_schema(name=schema["title"], encoding="jsonschema", data=orjson.dumps(schema))
+            channels[topic] = writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id, metadata={"schema_version": str(schema["x-kamlog-version"])}
+            )
+        for topic, payload, log_time, sequence, action in stream:
+            writer.add_message(channels[topic], log_time=log_time, data=encode(payload), publish_time=log_time, sequence=sequence)
+            if action == "flush":
+                writer.flush()
+            elif action == "metadata":
+                for name, data in LATE_METADATA.items():
+                    writer.add_metadata(name, data)
+        writer.finish()
+
+
+@pytest.fixture(scope="module")
+def stream():
+    return scripted()
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory, stream):
+    path = tmp_path_factory.mktemp("mcap") / "run.mcap"
+    write_kamlog(path, stream, chunk_size=4096)
+    return path
+
+
+def test_bytes_equal_mcaps_own_writer(tmp_path, stream, monkeypatch):
+    """With mcap's compression level (zstd 3), the file is mcap's writer's file, byte for byte.
+
+    Same records in the same order: schemas and channels opening the first chunk, chunks closed at
+    the same sizes and flushes, message indexes in first-message order, metadata where it was added,
+    the same summary groups; kamlog also fills the data-section CRC (mcap's enable_data_crcs).
+    """
+    monkeypatch.setattr(recording, "_ZSTD_LEVEL", 3)
+    ours, theirs = tmp_path / "ours.mcap", tmp_path / "theirs.mcap"
+    for chunk_size in (4096, 1 << 20):
+        write_kamlog(ours, stream, chunk_size=chunk_size, overwrite=True)
+        write_with_mcap_library(theirs, stream, chunk_size=chunk_size)
+        a, b = ours.read_bytes(), theirs.read_bytes()
+        assert len(a) == len(b) and a == b, chunk_size
+
+
+def test_mcap_indexed_reader_reads_every_message(written, stream):
+    with open(written, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        assert reader.get_header() == Header(PROFILE, f"kamlog {kamlog.__version__}; mcap {mcap.__version__}")
+        back = [(c.topic, m.data, m.log_time, m.publish_time, m.sequence) for _, c, m in reader.iter_messages(log_time_order=False)]
+        assert back == [(t, encode(p), lt, lt, s) for t, p, lt, s, _ in stream]
+        by_time = [m.log_time for _, _, m in reader.iter_messages()]
+        assert by_time == sorted(lt for _, _, lt, _, _ in stream)
+        assert [(m.name, m.metadata) for m in reader.iter_metadata()] == list({**METADATA, **LATE_METADATA}.items())
+
+
+def test_mcap_summary_matches_what_was_written(written, stream):
+    flushes = sum(1 for *_, action in stream if action == "flush")
+    with open(written, "rb") as f:
+        summary = make_reader(f).get_summary()
+    schemas = load_schemas()
+    stats = summary.statistics
+    counts = Counter(topic for topic, *_ in stream)
+    topic_of = {cid: ch.topic for cid, ch in summary.channels.items()}
+    assert [ch.topic for ch in summary.channels.values()] == list(schemas)
+    assert [s.name for s in summary.schemas.values()] == [s["title"] for s in schemas.values()]
+    assert all(orjson.loads(summary.schemas[ch.schema_id].data) == schemas[ch.topic] for ch in summary.channels.values())
+    assert stats.message_count == len(stream)
+    assert (stats.schema_count, stats.channel_count, stats.metadata_count, stats.attachment_count) == (len(schemas), len(schemas), 3, 0)
+    assert stats.message_start_time == min(lt for _, _, lt, _, _ in stream)
+    assert stats.message_end_time == max(lt for _, _, lt, _, _ in stream)
+    assert {topic_of[cid]: n for cid, n in stats.channel_message_counts.items()} == dict(counts)
+    assert stats.chunk_count == len(summary.chunk_indexes)
+    assert stats.chunk_count > flushes + 1  # the 4 kB chunk size closes chunks between the flushes
+    assert [m.name for m in summary.metadata_indexes] == ["run_config", "kamlog", "note"]
+
+    data = written.read_bytes()
+    seen: list[tuple[str, int]] = []
+    for index in summary.chunk_indexes:
+        # The chunk record where the index says, with the sizes it says.
+        opcode, length = struct.unpack_from("<BQ", data, index.chunk_start_offset)
+        assert opcode == 0x06 and 9 + length == index.chunk_length
+        chunk = Chunk.read(_stream(data[index.chunk_start_offset + 9 : index.chunk_start_offset + index.chunk_length]))
+        assert (chunk.compression, len(chunk.data), chunk.uncompressed_size) == (index.compression, index.compressed_size, index.uncompressed_size)
+        records = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        assert zlib.crc32(records) == chunk.uncompressed_crc
+        times = []
+        for channel_id, offset in index.message_index_offsets.items():
+            assert data[offset] == 0x07
+            (length,) = struct.unpack_from("<Q", data, offset + 1)
+            message_index = MessageIndex.read(_stream(data[offset + 9 : offset + 9 + length]))
+            assert message_index.channel_id == channel_id and message_index.records
+            for log_time, position in message_index.records:
+                (record_length,) = struct.unpack_from("<Q", records, position + 1)
+                message = Message.read(_stream(records[position + 9 :]), record_length)
+                assert records[position] == 0x05 and (message.channel_id, message.log_time) == (channel_id, log_time)
+                seen.append((position, index.chunk_start_offset, topic_of[channel_id], message.data))
+                times.append(log_time)
+        assert (index.message_start_time, index.message_end_time) == (min(times), max(times))
+        last = max(index.message_index_offsets.values())
+        assert index.message_index_length == last + 9 + struct.unpack_from("<Q", data, last + 1)[0] - (index.chunk_start_offset + index.chunk_length)
+    # Every message is indexed exactly once; in file order the indexes give back the stream.
+    seen.sort(key=lambda s: (s[1], s[0]))
+    assert [(t, d) for _, _, t, d in seen] == [(t, encode(p)) for t, p, *_ in stream]
+
+
+def _stream(data: bytes) -> ReadDataStream:
+    return ReadDataStream(BytesIO(data))
+
+
+def test_stream_reader_with_crc_validation(written, stream):
+    """mcap's linear reader checks each chunk's CRC and the data-section CRC (kamlog fills both)."""
+    with open(written, "rb") as f:
+        records = list(StreamReader(f, validate_crcs=True, emit_chunks=True).records)
+    chunks = [r for r in records if isinstance(r, Chunk)]
+    assert chunks and all(c.uncompressed_crc != 0 for c in chunks)
+    (data_end,) = [r for r in records if isinstance(r, DataEnd)]
+    assert data_end.data_section_crc != 0
+    with open(written, "rb") as f:
+        expanded = list(StreamReader(f, validate_crcs=True).records)
+    messages = [r for r in expanded if isinstance(r, Message)]
+    topic_of = {r.id: r.topic for r in expanded if isinstance(r, Channel)}
+    assert [(topic_of[m.channel_id], m.data, m.sequence) for m in messages] == [(t, encode(p), s) for t, p, _, s, _ in stream]
+    # Schemas and channels (each schema, then its channel) open the first chunk; the summary repeats them.
+    first = breakup_chunk(chunks[0], validate_crc=True)
+    n = len(load_schemas())
+    assert all(isinstance(r, Schema) for r in first[: 2 * n : 2]) and all(isinstance(r, Channel) for r in first[1 : 2 * n : 2])
+    assert isinstance(first[2 * n], Message)
+    # The late metadata record sits between chunks, where it was added.
+    assert [r.name for r in records if isinstance(r, Metadata)] == ["run_config", "kamlog", "note"]
+    # The footer's CRC covers the summary section and the footer fields before the CRC.
+    data = written.read_bytes()
+    footer = next(r for r in records if isinstance(r, Footer))
+    footer_at = len(data) - 8 - (1 + 8 + 8 + 8 + 4)
+    assert footer.summary_crc == zlib.crc32(data[footer.summary_start : footer_at + 1 + 8 + 8 + 8]) != 0
+    # The readers do check: a wrong chunk CRC and a wrong data-section CRC are both caught.
+    with open(written, "rb") as f:
+        chunk_start = make_reader(f).get_summary().chunk_indexes[1].chunk_start_offset
+    data_end_at = footer.summary_start - (1 + 8 + 4)
+    assert data[data_end_at] == 0x0F
+    for at in (chunk_start + 9 + 8 + 8 + 8, data_end_at + 9):  # the u32 CRC fields
+        broken = bytearray(data)
+        broken[at] ^= 0xFF
+        with pytest.raises(CRCValidationError):
+            list(StreamReader(BytesIO(bytes(broken)), validate_crcs=True).records)
+
+
+def _rerun() -> str:
+    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    assert rerun, "the rerun CLI ships with rerun-sdk, a kamlog dependency"
+    return rerun
+
+
+def test_rerun_info_and_check(written, stream):
+    counts = Counter(topic for topic, *_ in stream)
+    with open(written, "rb") as f:
+        summary = make_reader(f).get_summary()
+    info = subprocess.run([_rerun(), "mcap", "info", str(written)], capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0, info.stderr
+    assert f"Messages                 {len(stream)}" in info.stdout
+    assert f"Chunks\n  Count                    {len(summary.chunk_indexes)}\n" in info.stdout
+    for topic in load_schemas():
+        line = next(line for line in info.stdout.splitlines() if f" {topic} " in line)
+        assert line.split()[2] == str(counts[topic]), line
+    check = subprocess.run([_rerun(), "mcap", "check", str(written)], capture_output=True, text=True, timeout=60)
+    assert check.returncode == 0, check.stderr
+    chunks_with = Counter(cid for index in summary.chunk_indexes for cid in index.message_index_offsets)
+    for cid, channel in summary.channels.items():
+        if counts[channel.topic]:
+            line = next(line for line in check.stdout.splitlines() if f" {channel.topic}" in line)
+            status, channel_id, chunks = line.split()[:3]
+            assert (status, int(channel_id), int(chunks)) == ("ok", cid, chunks_with[cid]), line
+
+
+def test_recording_without_messages(tmp_path):
+    path = tmp_path / "empty.mcap"
+    Writer(path, metadata=METADATA, topics=["/run/config", "/run/summary"]).finish()
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert list(reader.iter_messages()) == []
+    assert [c.topic for c in summary.channels.values()] == ["/run/config", "/run/summary"]
+    assert summary.statistics.message_count == summary.statistics.chunk_count == 0 and not summary.chunk_indexes
+    with open(path, "rb") as f:
+        assert any(isinstance(r, DataEnd) for r in StreamReader(f, validate_crcs=True).records)
+    rec = read(path)
+    assert rec.truncated is False and list(rec) == ["/run/config", "/run/summary"] and rec.metadata == METADATA
+
+
+def test_flush_without_open_messages_writes_no_chunk(tmp_path):
+    path = tmp_path / "a.mcap"
+    with Writer(path, flush_interval=3600) as writer:
+        writer.flush()
+        writer.write("/sampler/temperature", {"iteration": 0, "temperature": 1.0}, log_time_ns=5)
+        writer.flush()
+        writer.flush()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert len(summary.chunk_indexes) == 1 and summary.statistics.message_count == 1
+
+
+def test_out_of_range_fields_are_refused_without_damage(tmp_path):
+    path = tmp_path / "a.mcap"
+    with Writer(path) as writer:
+        writer.write("/sampler/temperature", {"iteration": 0, "temperature": 1.0}, log_time_ns=np.int64(3), sequence=np.int64(0))
+        with pytest.raises(RecordingError, match="cannot write a /sampler/temperature message: log_time_ns -1 does not fit in u64"):
+            writer.write("/sampler/temperature", {"iteration": 1, "temperature": 1.0}, log_time_ns=-1)
+        with pytest.raises(RecordingError, match="cannot write a /sampler/temperature message: sequence 4294967296 does not fit in u32"):
+            writer.write("/sampler/temperature", {"iteration": 1, "temperature": 1.0}, sequence=2**32)
+        writer.write("/sampler/temperature", {"iteration": 2, "temperature": 0.5}, log_time_ns=4, sequence=2)
+    with open(path, "rb") as f:
+        back = [(m.log_time, m.sequence, m.data) for _, _, m in make_reader(f, validate_crcs=True).iter_messages()]
+    assert back == [(3, 0, b'{"iteration":0,"temperature":1.0}'), (4, 2, b'{"iteration":2,"temperature":0.5}')]
+
+
+def test_chunk_size_closes_chunks_and_oversized_messages_get_their_own(tmp_path):
+    path = tmp_path / "a.mcap"
+    big = {"iteration": 0, "kind": "final", "indices": None, "states": np.ones((300, 7)), "kernel_width": 0.5, "nu2": 0.9}
+    with Writer(path, chunk_size=2000, flush_interval=3600) as writer:
+        writer.write("/sampler/subsample", big, log_time_ns=1)  # opens the first chunk with the schemas
+        for j in range(100):
+            writer.write("/sampler/temperature", {"iteration": j, "temperature": 1.0}, log_time_ns=2 + j)
+        writer.write("/sampler/subsample", big, log_time_ns=200)
+        writer.write("/sampler/temperature", {"iteration": 100, "temperature": 1.0}, log_time_ns=201)
+        flushed_before_finish = writer.flushed_messages
+    assert 0 < flushed_before_finish < 103
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert len(list(reader.iter_messages())) == 103
+    sizes = [c.uncompressed_size for c in summary.chunk_indexes]
+    assert sizes[0] > 2000 and all(s <= 2000 + 100 for s in sizes[1:-2])
+    assert sum(summary.statistics.channel_message_counts.values()) == 103
+    big_chunk = [c for c in summary.chunk_indexes if c.message_start_time <= 200 <= c.message_end_time]
+    assert len(big_chunk) == 1 and big_chunk[0].uncompressed_size > 300 * 7 * 3
