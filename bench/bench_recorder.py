@@ -4,7 +4,18 @@ Every iteration writes the four per-iteration messages of a 7-D Kameleon run: /s
 /sim/evaluation, /sampler/acceptance and /sampler/temperature, with numpy arrays and scalars as the
 run loop produces them. Goal (issue 2): ≥ 50 k messages/s through ``recording.Writer``.
 
-    /work/venv/bin/python bench/bench_recorder.py [--iterations 20000] [--repeats 3]
+"before" is ``LibraryWriter`` below: the write path kamlog had until it built message records itself,
+every message through mcap's pure-Python ``Writer.add_message`` (same encoding, flush rule, chunks).
+
+Recorder cost of a real run (issue 4, goal ≤ 3 %): the default run (plate, Kameleon [1000, np],
+5000 iterations) is run once with a sink that keeps every ``(topic, payload, sequence)`` it is given
+(the payload objects themselves, numpy arrays included); then that exact message stream is written
+through each writer, constructor to ``finish``, and its CPU time is set against the run loop's CPU
+time. CPU time, because on a shared machine wall time differs by more from run to run than the
+recorder costs; this figure leaves out what the recorder does to the simulation's caches, which the
+subprocess comparison of ``bench/bench_run.py`` includes (but cannot resolve on a loaded machine).
+
+    /work/venv/bin/python bench/bench_recorder.py [--iterations 20000] [--repeats 3] [--run-iterations 5000]
 """
 
 from __future__ import annotations
@@ -17,9 +28,79 @@ from pathlib import Path
 
 import numpy as np
 
-from kamlog.recording import MemorySink, NullSink, Writer, iter_messages, read
+import mcap
+import orjson
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+
+from kamlog import __version__, runner
+from kamlog.config import RunConfig
+from kamlog.recording import PROFILE, MemorySink, NullSink, Writer, encode, iter_messages, load_schemas, read
 
 D = 7
+
+
+class LibraryWriter:
+    """The former ``recording.Writer`` hot path: orjson, then mcap's ``Writer.add_message`` per message."""
+
+    def __init__(self, path, *, flush_interval: float = 1.0, chunk_size: int = 1 << 20, topics=None) -> None:
+        self.flush_interval = flush_interval
+        self.messages_written = self.flushed_messages = 0
+        self._file = open(path, "xb")
+        self._mcap = McapWriter(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._mcap.start(profile=PROFILE, library=f"kamlog {__version__}; mcap {mcap.__version__}")
+        self._channels = {}
+        for topic, schema in load_schemas().items():
+            if topics is not None and topic not in topics:
+                continue
+            schema_id = self._mcap.register_schema(name=schema["title"], encoding="jsonschema", data=orjson.dumps(schema))
+            self._channels[topic] = self._mcap.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id, metadata={"schema_version": str(schema["x-kamlog-version"])}
+            )
+        self._file.flush()
+        self._last_flush = time.monotonic()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.finish()
+
+    def write(self, topic, payload, *, log_time_ns=None, sequence=0) -> None:
+        channel_id = self._channels[topic]
+        data = encode(payload)
+        if log_time_ns is None:
+            log_time_ns = time.time_ns()
+        self._mcap.add_message(channel_id, log_time=log_time_ns, data=data, publish_time=log_time_ns, sequence=sequence)
+        self.messages_written += 1
+        if time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def flush(self) -> None:
+        self._mcap.flush()
+        self.flushed_messages = self.messages_written
+        self._last_flush = time.monotonic()
+
+    def finish(self) -> None:
+        if self._file.closed:
+            return
+        self._mcap.finish()
+        self._file.close()
+
+
+class CaptureSink(NullSink):
+    """Discards nothing: keeps each ``(topic, payload, sequence)`` as given (for replaying a run's stream)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.captured: list[tuple[str, dict, int]] = []
+        self.cpu: dict[str, float] = {}  # process CPU time at the first message of each topic
+
+    def write(self, topic, payload, *, log_time_ns=None, sequence=0) -> None:
+        if topic not in self.cpu:
+            self.cpu[topic] = time.process_time()
+        self.captured.append((topic, payload, sequence))
+        self.messages_written += 1
 
 
 def iteration_payloads(rng: np.random.Generator, iterations: int, burn_in: int):
@@ -61,10 +142,48 @@ def timed(fn) -> float:
     return time.perf_counter() - start
 
 
+def cpu_timed(fn) -> float:
+    start = time.process_time()
+    fn()
+    return time.process_time() - start
+
+
+def real_run(iterations: int, repeats: int, folder: Path) -> None:
+    """The recorder's CPU cost on the message stream of a real default run, both write paths."""
+    config = RunConfig(iterations=iterations, burn_in=min(1000, iterations // 5), rng_seed=0)
+    sink = CaptureSink()
+    runner.NullSink = lambda: sink  # run(..., sink="null") builds its discarding sink by this name
+    result = runner.run(config, None, sink="null")
+    # The run writes /run/config just before its loop and /run/summary right after it.
+    cpu = sink.cpu["/run/summary"] - sink.cpu["/run/config"]
+    stream = sink.captured
+    print(f"real run: plate, Kameleon [{config.burn_in}, np], {iterations} iterations: loop {result.wall_seconds:.2f} s wall, "
+          f"{cpu:.2f} s CPU; {len(stream)} messages ({len(stream) / iterations:.2f} per iteration), "
+          f"{sum(len(encode(p)) for _, p, _ in stream) / 1e6:.1f} MB of JSON")
+
+    def write_stream(factory) -> None:
+        with factory() as writer:
+            for topic, payload, sequence in stream:
+                writer.write(topic, payload, sequence=sequence)
+
+    topics = [t for t in load_schemas() if t != "/seed/history"]
+    paths = iter(range(10**6))
+    seconds: dict[str, list[float]] = {"before: mcap library path": [], "after: kamlog write path": []}
+    for _ in range(repeats):  # alternate, so that load on the machine hits both alike
+        seconds["before: mcap library path"].append(cpu_timed(lambda: write_stream(lambda: LibraryWriter(folder / f"lib{next(paths)}.mcap", topics=topics))))
+        seconds["after: kamlog write path"].append(cpu_timed(lambda: write_stream(lambda: Writer(folder / f"new{next(paths)}.mcap", topics=topics))))
+    for label, values in seconds.items():
+        values.sort()
+        median = statistics.median(values)
+        print(f"  {label:<28} {median:6.3f} s CPU per run [{values[0]:.3f}–{values[-1]:.3f}] = {100 * median / cpu:5.2f} % of the loop's CPU time"
+              f"  ({len(stream) / median / 1e3:.0f} k msg/s, {1e6 * median / len(stream):.1f} µs/msg)  (goal ≤ 3 %)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=20_000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--run-iterations", type=int, default=5000, help="iterations of the real run (0: skip it)")
     args = parser.parse_args()
     messages = list(iteration_payloads(np.random.default_rng(0), args.iterations, args.iterations // 5))
     n = len(messages)
@@ -89,7 +208,12 @@ def main() -> None:
 
         print("write (payloads prebuilt):")
         paths = [folder / f"w{r}.mcap" for r in range(args.repeats)]
-        rate("Writer -> MCAP (zstd, flush_interval=1 s)", [timed(lambda p=p: write_all(Writer(p))) for p in paths])
+        before, after = [], []
+        for r in range(args.repeats):  # alternating
+            before.append(timed(lambda r=r: write_all(LibraryWriter(folder / f"l{r}.mcap"))))
+            after.append(timed(lambda r=r: write_all(Writer(paths[r]))))
+        rate("before: mcap library path (flush_interval=1 s)", before)
+        rate("Writer -> MCAP (zstd, flush_interval=1 s)", after)
         rate("Writer -> MCAP, flush_interval=0.05 s", [timed(lambda r=r: write_all(Writer(folder / f"f{r}.mcap", flush_interval=0.05))) for r in range(args.repeats)])
         rate("MemorySink (encode + decode)", [timed(lambda: write_all(MemorySink())) for _ in range(args.repeats)])
         rate("NullSink", [timed(lambda: write_all(NullSink())) for _ in range(args.repeats)])
@@ -107,6 +231,10 @@ def main() -> None:
         cut = folder / "cut.mcap"
         cut.write_bytes(paths[0].read_bytes()[:-100])
         rate("kamlog.read on a footerless file (linear reader)", [timed(lambda: read(cut)) for _ in range(args.repeats)])
+        before_size = (folder / "l0.mcap").stat().st_size
+        print(f"file size before (zstd 3): {before_size / 1e6:.2f} MB, after (zstd 1): {size / 1e6:.2f} MB")
+        if args.run_iterations:
+            real_run(args.run_iterations, args.repeats, folder)
 
 
 if __name__ == "__main__":

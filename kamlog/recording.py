@@ -50,6 +50,7 @@ from __future__ import annotations
 import copy
 import functools
 import io
+import operator
 import os
 import struct
 import sys
@@ -327,7 +328,6 @@ class Writer(_SinkBase):
                 self._channels[topic] = (channel.id, array("Q"))
             # Each schema followed by its channel, the order of mcap's register_schema/register_channel.
             self._chunk = bytearray(b"".join(_record_bytes(r) for pair in zip(self._schemas, self._channel_records) for r in pair))
-            self._chunk_messages = 0
             # Header and metadata reach the disk now, so even a run killed before its first chunk
             # leaves a file that says it is kamlog's and carries the config.
             self._file.flush()
@@ -396,8 +396,8 @@ class Writer(_SinkBase):
             if topic not in self._channels:
                 raise RecordingError(f"{self.path}: unknown topic {topic!r}; known: {', '.join(self._channels)}") from None
             if isinstance(exc, struct.error):
-                field, value, kind = ("sequence", sequence, "u32") if log_time_ns is not None and 0 <= log_time_ns < 1 << 64 else ("log_time_ns", log_time_ns, "u64")
-                raise RecordingError(f"{self.path}: cannot write a {topic} message: {field} {value!r} does not fit in {kind}") from None
+                field, value, bits = ("log_time_ns", log_time_ns, 64) if not _fits(log_time_ns, 64) else ("sequence", sequence, 32)
+                raise RecordingError(f"{self.path}: cannot write a {topic} message: {field} must be an integer in [0, 2**{bits}) (got {value!r})") from None
             raise RecordingError(f"{self.path}: cannot encode a {topic} message ({exc})") from None
         if self._finished:
             self._check_open()
@@ -406,7 +406,6 @@ class Writer(_SinkBase):
         index.append(len(chunk))
         chunk += head
         chunk += data
-        self._chunk_messages += 1
         self.messages_written += 1
         if len(chunk) > self._chunk_size or time.monotonic() >= self._flush_due:
             self.flush()
@@ -421,11 +420,12 @@ class Writer(_SinkBase):
 
     def _close_chunk(self) -> None:
         """Write the open chunk (Chunk record, then one MessageIndex per channel in it) and index it."""
-        if not self._chunk_messages:
-            return
-        chunk = self._chunk
         # Channels in the order of their first message in the chunk, as mcap's writer orders them.
         present = sorted((index[1], channel_id, index) for channel_id, index in self._channels.values() if index)
+        if not present:
+            return  # no empty chunks (mcap's writer does not write them either)
+        chunk = self._chunk
+        messages = sum(len(index) for _, _, index in present) // 2
         start = min(min(index[0::2]) for _, _, index in present)
         end = max(max(index[0::2]) for _, _, index in present)
         compressed = self._compressor.compress(chunk)
@@ -467,10 +467,9 @@ class Writer(_SinkBase):
         )
         self._message_start_time = start if not self._message_count else min(start, self._message_start_time)
         self._message_end_time = max(end, self._message_end_time)
-        self._message_count += self._chunk_messages
+        self._message_count += messages
         self._chunk_count += 1
         self._chunk = bytearray()
-        self._chunk_messages = 0
 
     def finish(self) -> None:
         """Write the summary and footer and close the file. Idempotent; safe in ``finally``."""
@@ -526,6 +525,14 @@ class Writer(_SinkBase):
     def _check_open(self) -> None:
         if self._finished:
             raise RecordingError(f"{self.path}: the recording is already finished")
+
+
+def _fits(value: Any, bits: int) -> bool:
+    """Whether ``value`` is an integer that an unsigned ``bits``-bit MCAP field holds."""
+    try:
+        return 0 <= operator.index(value) < 1 << bits
+    except TypeError:
+        return False
 
 
 def _record_bytes(record) -> bytes:

@@ -275,10 +275,15 @@ def test_out_of_range_fields_are_refused_without_damage(tmp_path):
     path = tmp_path / "a.mcap"
     with Writer(path) as writer:
         writer.write("/sampler/temperature", {"iteration": 0, "temperature": 1.0}, log_time_ns=np.int64(3), sequence=np.int64(0))
-        with pytest.raises(RecordingError, match="cannot write a /sampler/temperature message: log_time_ns -1 does not fit in u64"):
-            writer.write("/sampler/temperature", {"iteration": 1, "temperature": 1.0}, log_time_ns=-1)
-        with pytest.raises(RecordingError, match="cannot write a /sampler/temperature message: sequence 4294967296 does not fit in u32"):
-            writer.write("/sampler/temperature", {"iteration": 1, "temperature": 1.0}, sequence=2**32)
+        message = r"cannot write a /sampler/temperature message: {} must be an integer in \[0, 2\*\*{}\) \(got {}\)"
+        for log_time_ns, sequence, expected in [
+            (-1, 0, ("log_time_ns", 64, "-1")),
+            (1.5, 0, ("log_time_ns", 64, "1.5")),
+            (None, 2**32, ("sequence", 32, "4294967296")),
+            (7, -1, ("sequence", 32, "-1")),
+        ]:
+            with pytest.raises(RecordingError, match=message.format(*expected)):
+                writer.write("/sampler/temperature", {"iteration": 1, "temperature": 1.0}, log_time_ns=log_time_ns, sequence=sequence)
         writer.write("/sampler/temperature", {"iteration": 2, "temperature": 0.5}, log_time_ns=4, sequence=2)
     with open(path, "rb") as f:
         back = [(m.log_time, m.sequence, m.data) for _, _, m in make_reader(f, validate_crcs=True).iter_messages()]
