@@ -11,7 +11,7 @@
    overhead = (wall − inline wall) / N. Ray's start-up (``ray.init``) is reported separately.
 
 Run: ``python bench/bench_grid.py [--runs 8] [--iterations 20000] [--target grasp|gaussian]
-[--protocol-scale 0.1] [--tasks 40]``. The machine is shared: the load average is printed first.
+[--protocol-scale 0.1] [--tasks 40] [--repeat 2]``. The machine is shared: the load average is printed first.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ def independent_grid(out: Path, runs: int, iterations: int, target: str) -> list
 
 
 def timed(make_tasks, **kwargs) -> tuple[float, object]:
+    """(wall seconds, report) of one grid in a fresh folder."""
     with tempfile.TemporaryDirectory() as folder:
         tasks = make_tasks(Path(folder))
         t0 = time.perf_counter()
@@ -52,15 +53,24 @@ def timed(make_tasks, **kwargs) -> tuple[float, object]:
     return wall, report
 
 
-def speed_up(label: str, make_tasks) -> None:
-    t1, r1 = timed(make_tasks, executor="local", jobs=1)
-    t2, r2 = timed(make_tasks, executor="local", jobs=2)
-    busy1, busy2 = (sum(o.seconds for o in r.outcomes) for r in (r1, r2))
-    print(f"{label}: {len(r1.outcomes)} tasks")
+def speed_up(label: str, make_tasks, repeat: int) -> None:
+    """Alternate jobs=1 and jobs=2 ``repeat`` times; the best wall time of each counts (least disturbed)."""
+    best: dict[int, tuple[float, object]] = {}
+    for _ in range(repeat):
+        for jobs in (1, 2):
+            result = timed(make_tasks, executor="local", jobs=jobs)
+            if jobs not in best or result[0] < best[jobs][0]:
+                best[jobs] = result
+    (t1, r1), (t2, r2) = best[1], best[2]
+    print(f"{label}: {len(r1.outcomes)} tasks, best of {repeat}")
     print(f"  jobs=1 {t1:6.2f} s   jobs=2 {t2:6.2f} s   speed-up {t1 / t2:.2f}x (goal >= 1.8x)")
-    # Task time summed over tasks grows under jobs=2 when the two workers do not get two whole cores
-    # (other processes on a shared machine, memory bandwidth): that part of a shortfall is not ours.
-    print(f"  summed task time: jobs=1 {busy1:.1f} s, jobs=2 {busy2:.1f} s ({busy2 / busy1:.2f}x)")
+    # Under jobs=2 the summed task time grows, and the tasks' CPU share of their wall time falls below
+    # 100 %, when the two workers do not get two whole cores (other processes on a shared machine):
+    # that part of a shortfall is the machine's, not the executor's.
+    busy1, busy2 = (sum(o.seconds for o in r.outcomes) for r in (r1, r2))
+    cpu1, cpu2 = (sum(o.cpu_seconds for o in r.outcomes) for r in (r1, r2))
+    print(f"  summed task time: jobs=1 {busy1:.1f} s, jobs=2 {busy2:.1f} s ({busy2 / busy1:.2f}x); "
+          f"tasks' CPU / wall: jobs=1 {cpu1 / busy1:.0%}, jobs=2 {cpu2 / busy2:.0%}")
 
 
 def overhead(tasks_n: int) -> None:
@@ -68,8 +78,8 @@ def overhead(tasks_n: int) -> None:
         config = RunConfig(target="gaussian", sampler="rw", iterations=2, burn_in=0)
         return [Task(f"t{i}", folder / f"t{i}.mcap", config.replace(rng_seed=i)) for i in range(tasks_n)]
 
-    inline, _ = timed(trivial, executor="inline")
-    local, _ = timed(trivial, executor="local", jobs=1)
+    inline = timed(trivial, executor="inline")[0]
+    local = timed(trivial, executor="local", jobs=1)[0]
     print(f"per-task overhead, {tasks_n} trivial tasks (2-iteration analytic runs): inline {inline:.2f} s "
           f"({1000 * inline / tasks_n:.1f} ms/task)")
     print(f"  local jobs=1 {local:.2f} s: {1000 * (local - inline) / tasks_n:+.1f} ms/task over inline "
@@ -84,7 +94,7 @@ def overhead(tasks_n: int) -> None:
     started = time.perf_counter() - t0
     try:
         timed(trivial, executor="ray")  # warm the Ray workers (they import kamlog once)
-        warm, _ = timed(trivial, executor="ray")
+        warm = timed(trivial, executor="ray")[0]
     finally:
         ray.shutdown()
     print(f"  ray (warm workers) {warm:.2f} s: {1000 * (warm - inline) / tasks_n:+.1f} ms/task over inline; "
@@ -98,20 +108,24 @@ def main() -> None:
     parser.add_argument("--target", default="grasp", choices=("grasp", "gaussian"))
     parser.add_argument("--protocol-scale", type=float, default=None)
     parser.add_argument("--tasks", type=int, default=40)
+    parser.add_argument("--repeat", type=int, default=2, help="alternating repetitions; the best counts")
     args = parser.parse_args()
     print(f"cpus available {len(os.sched_getaffinity(0))}, load average {os.getloadavg()[0]:.2f}")
     speed_up(
         f"independent {args.target} runs ({'RW' if args.target == 'grasp' else 'Kameleon'}, "
         f"{args.iterations} iterations)",
         lambda folder: independent_grid(folder, args.runs, args.iterations, args.target),
+        args.repeat,
     )
     if args.protocol_scale:
         speed_up(
             f"the paper's protocol (all, 1 seed, iterations x {args.protocol_scale:g}, {args.target})",
             lambda folder: protocol("all", out=folder, iterations_scale=args.protocol_scale,
                                     base=RunConfig(target=args.target)),
+            args.repeat,
         )
     overhead(args.tasks)
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -98,6 +98,8 @@ class TaskOutcome:
             ``failed`` or ``skipped`` (a dependency failed or was skipped).
         path: the task's output.
         seconds: wall time of the task (0 for kept and skipped).
+        cpu_seconds: CPU time of the worker process during the task (below ``seconds`` when the
+            task waited for a CPU).
         error: the one-line error (failed), or which dependency failed (skipped).
         log: what the task wrote to stderr (e.g. the transfer warning of a [b, c] run).
     """
@@ -108,6 +110,7 @@ class TaskOutcome:
     seconds: float = 0.0
     error: str | None = None
     log: str = ""
+    cpu_seconds: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -189,8 +192,9 @@ def run_task(task: Task) -> TaskOutcome:
 
     The output is written to ``<path>.partial`` and renamed to ``<path>`` once it is complete.
     """
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     log = io.StringIO()
+    status, error = "ran", None
     try:
         with contextlib.redirect_stderr(log):
             if task.config is not None:
@@ -198,19 +202,22 @@ def run_task(task: Task) -> TaskOutcome:
             else:
                 _seed(task)
     except (KamlogError, _TaskFailed) as exc:
-        return _failed(task, str(exc), t0, log)
+        status, error = "failed", str(exc)
     except Exception as exc:  # a bug or a simulator crash: report it, let the grid go on
-        return _failed(task, f"{type(exc).__name__}: {exc}", t0, log)
-    return TaskOutcome(task.name, "ran", task.path, time.perf_counter() - t0, log=log.getvalue())
+        status, error = "failed", f"{type(exc).__name__}: {exc}"
+    return TaskOutcome(
+        task.name,
+        status,
+        task.path,
+        time.perf_counter() - t0,
+        error=None if error is None else " ".join(error.split()),  # one line, whatever the exception said
+        log=log.getvalue(),
+        cpu_seconds=time.process_time() - cpu0,
+    )
 
 
 class _TaskFailed(Exception):
     pass
-
-
-def _failed(task: Task, error: str, t0: float, log: io.StringIO) -> TaskOutcome:
-    error = " ".join(error.split())  # one line, whatever the exception said
-    return TaskOutcome(task.name, "failed", task.path, time.perf_counter() - t0, error=error, log=log.getvalue())
 
 
 def _run(task: Task) -> None:
