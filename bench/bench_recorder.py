@@ -12,8 +12,10 @@ Recorder cost of a real run (issue 4, goal ≤ 3 %): the default run (plate, Kam
 (the payload objects themselves, numpy arrays included); then that exact message stream is written
 through each writer, constructor to ``finish``, and its CPU time is set against the run loop's CPU
 time. CPU time, because on a shared machine wall time differs by more from run to run than the
-recorder costs; this figure leaves out what the recorder does to the simulation's caches, which the
-subprocess comparison of ``bench/bench_run.py`` includes (but cannot resolve on a loaded machine).
+recorder costs. That figure leaves out what the recorder does to the simulation's caches, so the run is
+then also repeated end to end through each sink in turn (NullSink, before, after), CPU time from
+the sink's construction to its ``finish`` (``bench/bench_run.py`` compares wall times of separate
+processes, which on a loaded 2-core machine vary by more than the 3 % to be resolved).
 
     /work/venv/bin/python bench/bench_recorder.py [--iterations 20000] [--repeats 3] [--run-iterations 5000]
 """
@@ -43,12 +45,15 @@ D = 7
 class LibraryWriter:
     """The former ``recording.Writer`` hot path: orjson, then mcap's ``Writer.add_message`` per message."""
 
-    def __init__(self, path, *, flush_interval: float = 1.0, chunk_size: int = 1 << 20, topics=None) -> None:
+    def __init__(self, path, *, metadata=None, flush_interval: float = 1.0, overwrite: bool = False, parents: bool = False,
+                 chunk_size: int = 1 << 20, topics=None) -> None:
         self.flush_interval = flush_interval
         self.messages_written = self.flushed_messages = 0
-        self._file = open(path, "xb")
+        self._file = open(path, "wb" if overwrite else "xb")
         self._mcap = McapWriter(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._mcap.start(profile=PROFILE, library=f"kamlog {__version__}; mcap {mcap.__version__}")
+        for name, data in (metadata or {}).items():
+            self._mcap.add_metadata(name, dict(data))
         self._channels = {}
         for topic, schema in load_schemas().items():
             if topics is not None and topic not in topics:
@@ -148,18 +153,42 @@ def cpu_timed(fn) -> float:
     return time.process_time() - start
 
 
+def cpu_bracketed(sink_class):
+    """``sink_class`` that notes the process CPU time at its construction and at the end of ``finish``.
+
+    The run loop builds its sink right before the loop and finishes it right after, so the bracket is
+    the loop plus everything the recorder does (opening the file, every write, the summary).
+    """
+
+    class Bracketed(sink_class):
+        made: list = []
+
+        def __init__(self, *args, **kwargs) -> None:
+            self.cpu_start = time.process_time()
+            super().__init__(*args, **kwargs)
+            Bracketed.made.append(self)
+
+        def finish(self) -> None:
+            super().finish()
+            self.cpu_seconds = time.process_time() - self.cpu_start
+
+    return Bracketed
+
+
 def real_run(iterations: int, repeats: int, folder: Path) -> None:
-    """The recorder's CPU cost on the message stream of a real default run, both write paths."""
+    """The recorder's cost on a real default run: its message stream alone, and the run end to end."""
     config = RunConfig(iterations=iterations, burn_in=min(1000, iterations // 5), rng_seed=0)
+    null_sink, writer_class = runner.NullSink, runner.Writer
     sink = CaptureSink()
     runner.NullSink = lambda: sink  # run(..., sink="null") builds its discarding sink by this name
     result = runner.run(config, None, sink="null")
+    runner.NullSink = null_sink
     # The run writes /run/config just before its loop and /run/summary right after it.
     cpu = sink.cpu["/run/summary"] - sink.cpu["/run/config"]
     stream = sink.captured
     print(f"real run: plate, Kameleon [{config.burn_in}, np], {iterations} iterations: loop {result.wall_seconds:.2f} s wall, "
           f"{cpu:.2f} s CPU; {len(stream)} messages ({len(stream) / iterations:.2f} per iteration), "
-          f"{sum(len(encode(p)) for _, p, _ in stream) / 1e6:.1f} MB of JSON")
+          f"{sum(len(encode(p)) for _, p, _ in stream) / 1e6:.1f} MB of JSON, feasible proposals {result.feasible_proposals}")
 
     def write_stream(factory) -> None:
         with factory() as writer:
@@ -172,11 +201,37 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
     for _ in range(repeats):  # alternate, so that load on the machine hits both alike
         seconds["before: mcap library path"].append(cpu_timed(lambda: write_stream(lambda: LibraryWriter(folder / f"lib{next(paths)}.mcap", topics=topics))))
         seconds["after: kamlog write path"].append(cpu_timed(lambda: write_stream(lambda: Writer(folder / f"new{next(paths)}.mcap", topics=topics))))
+    print("  its message stream written alone (CPU time, constructor to finish):")
     for label, values in seconds.items():
         values.sort()
         median = statistics.median(values)
-        print(f"  {label:<28} {median:6.3f} s CPU per run [{values[0]:.3f}–{values[-1]:.3f}] = {100 * median / cpu:5.2f} % of the loop's CPU time"
+        print(f"    {label:<28} {median:6.3f} s per run [{values[0]:.3f}–{values[-1]:.3f}] = {100 * median / cpu:5.2f} % of the loop's CPU time"
               f"  ({len(stream) / median / 1e3:.0f} k msg/s, {1e6 * median / len(stream):.1f} µs/msg)  (goal ≤ 3 %)")
+
+    # End to end: the same run through each sink in turn, CPU time from sink construction to finish.
+    sinks = {"NullSink (discards)": ("null", cpu_bracketed(NullSink)), "before: mcap library path": ("mcap", cpu_bracketed(LibraryWriter)),
+             "after: kamlog write path": ("mcap", cpu_bracketed(Writer))}
+    cpu_runs: dict[str, list[float]] = {label: [] for label in sinks}
+    wall_runs: dict[str, list[float]] = {label: [] for label in sinks}
+    try:
+        for _ in range(repeats):
+            for label, (kind, cls) in sinks.items():
+                runner.NullSink, runner.Writer = (cls, writer_class) if kind == "null" else (null_sink, cls)
+                done = runner.run(config, folder / f"run{next(paths)}.mcap", sink=kind, force=True)
+                cpu_runs[label].append(cls.made[-1].cpu_seconds)
+                wall_runs[label].append(done.wall_seconds)
+    finally:
+        runner.NullSink, runner.Writer = null_sink, writer_class
+    print(f"  end to end, {repeats} runs per sink in turn in this process (CPU from sink construction to finish, wall of the loop;")
+    print("  overhead vs NullSink of the medians and of the minima — load on the machine only ever adds time):")
+    for label in sinks:
+        row = []
+        for name, runs in (("CPU", cpu_runs), ("wall", wall_runs)):
+            med, low = statistics.median(runs[label]), min(runs[label])
+            null_med, null_low = statistics.median(runs["NullSink (discards)"]), min(runs["NullSink (discards)"])
+            row.append(f"{name} {med:5.2f} s median ({100 * (med / null_med - 1):+5.1f} %), {low:5.2f} s min ({100 * (low / null_low - 1):+5.1f} %)"
+                       f" [{', '.join(f'{v:.2f}' for v in runs[label])}]")
+        print(f"    {label:<28} " + "   ".join(row))
 
 
 def main() -> None:

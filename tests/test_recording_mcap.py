@@ -147,7 +147,7 @@ def test_mcap_summary_matches_what_was_written(written, stream):
     assert [m.name for m in summary.metadata_indexes] == ["run_config", "kamlog", "note"]
 
     data = written.read_bytes()
-    seen: list[tuple[str, int]] = []
+    seen: list[tuple[int, int, str, bytes]] = []  # (offset in chunk, chunk offset, topic, data)
     for index in summary.chunk_indexes:
         # The chunk record where the index says, with the sizes it says.
         opcode, length = struct.unpack_from("<BQ", data, index.chunk_start_offset)
@@ -198,8 +198,10 @@ def test_stream_reader_with_crc_validation(written, stream):
     n = len(load_schemas())
     assert all(isinstance(r, Schema) for r in first[: 2 * n : 2]) and all(isinstance(r, Channel) for r in first[1 : 2 * n : 2])
     assert isinstance(first[2 * n], Message)
-    # The late metadata record sits between chunks, where it was added.
-    assert [r.name for r in records if isinstance(r, Metadata)] == ["run_config", "kamlog", "note"]
+    # The late metadata record sits between chunks, where it was added; the config before them all.
+    kinds = [r.name if isinstance(r, Metadata) else type(r).__name__ for r in records]
+    assert kinds[:3] == ["Header", "run_config", "kamlog"] and "note" in kinds
+    assert "Chunk" in kinds[: kinds.index("note")] and "Chunk" in kinds[kinds.index("note") :]
     # The footer's CRC covers the summary section and the footer fields before the CRC.
     data = written.read_bytes()
     footer = next(r for r in records if isinstance(r, Footer))
