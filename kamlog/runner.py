@@ -20,11 +20,9 @@ acceptance, subsample), the initial-history draw, the start-point draw and the s
 
 from __future__ import annotations
 
-import math
 import os
 import secrets
 import signal
-import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
