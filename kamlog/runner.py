@@ -118,19 +118,12 @@ def _stop_on_signals() -> Iterator[_StopFlag]:
 
 def default_name(config: RunConfig, prior: InitialHistory) -> str:
     """A descriptive file name: object, sampler, burn-in, prior kind, iterations and seed."""
-    what = config.object if config.target == "grasp" else config.target
-    what = Path(what).stem if config.target == "grasp" and what not in _catalogue() else what
+    what = Path(config.object).stem if config.target == "grasp" else config.target
     parts = [what, config.sampler]
     if config.sampler == "kameleon":
         parts += [f"b{config.burn_in}", prior.row_kind]
     parts += [f"n{config.iterations}", f"seed{config.rng_seed}"]
     return "_".join(parts) + ".mcap"
-
-
-def _catalogue() -> set[str]:
-    from kamlog.sim.objects import CATALOGUE
-
-    return set(CATALOGUE)
 
 
 def resolve_output(out: str | os.PathLike | None, config: RunConfig, prior: InitialHistory, *, force: bool) -> Path:
@@ -171,11 +164,9 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence):
             obj, preshape=config.preshape, hold_test=config.hold_test, rng=np.random.default_rng(seeds)
         )
         return evaluator, obj
-    from kamlog.sampler.targets import BananaTarget, default_gaussian
+    from kamlog.sampler.targets import analytic_target
 
-    if config.target == "gaussian":
-        return default_gaussian(ANALYTIC_DIM), None
-    return BananaTarget(dim=ANALYTIC_DIM), None
+    return analytic_target(config.target, ANALYTIC_DIM), None
 
 
 def _random_history(config: RunConfig, obj, rng: np.random.Generator, size: int) -> np.ndarray:
