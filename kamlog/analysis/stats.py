@@ -520,7 +520,7 @@ def summarise(table: pl.DataFrame, by: Sequence[str] = ("object", "configuration
 def _cell(mean: float | None, sd: float | None, n: int, truncated: int, integer: bool) -> str:
     if mean is None or (isinstance(mean, float) and math.isnan(mean)):
         text = "–"
-    elif n == 1:
+    elif n == 1 or sd is None:  # sd is None when only one run has a value (e.g. best ε of one run)
         text = f"{int(round(mean))}" if integer else f"{mean:.4g}"
     elif integer:
         text = f"{mean:.1f} ± {sd:.1f}"
