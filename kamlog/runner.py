@@ -20,6 +20,8 @@ acceptance, subsample), the initial-history draw, the start-point draw and the s
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 import secrets
 import signal
@@ -387,6 +389,10 @@ def run(
     """
     config, target, obj, prior, path, (chain_seq, start_seq) = prepare(config, out, force=force, sink=sink)
     settings = chain_settings(config, freeze_from_start=prior.freeze)
+    if prior.kernel_width is not None and config.kernel_width is None:
+        settings = dataclasses.replace(settings, kernel_width=prior.kernel_width)
+    if prior.nu2 is not None:
+        settings = dataclasses.replace(settings, nu=math.sqrt(prior.nu2))
     rngs = chain.make_rngs(chain_seq)
     start_index = prior.start_index(np.random.default_rng(start_seq), config.start)
     start = prior.states[start_index] if start_index is not None else prior.start

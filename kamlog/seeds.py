@@ -260,6 +260,10 @@ class InitialHistory:
         states: (m, d) initial history (for an RW run with a random prior, just the start).
         freeze: z is the whole history, frozen from the first iteration (row [0, z]).
         provenance: what ``/run/config.prior`` records (kind, path, source run, object, warnings).
+        kernel_width, nu2: for a subsample seed, the σ and ν² the source run had when z froze. A
+            [0, z] run has no burn-in to learn them in, and z, σ and ν² together are the frozen
+            proposal the source learned (the paper's "precast covariance operator"), so the run
+            uses them (an explicit ``kernel_width`` in the config still wins).
     """
 
     kind: str
@@ -268,6 +272,8 @@ class InitialHistory:
     states: np.ndarray
     freeze: bool = False
     provenance: dict = field(default_factory=dict)
+    kernel_width: float | None = None
+    nu2: float | None = None
 
     @property
     def start(self) -> np.ndarray:
@@ -317,9 +323,11 @@ def resolve_prior(
         raise KamlogError(f"--prior {path}: is a folder, not a recording or seed file")
     recording = read(path)  # RecordingError for non-MCAP or foreign files
     warnings: list[str] = []
+    seed_kernel_width = seed_nu2 = None
     if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
         seed = read_seed(path)
         kind, states, source_object = seed.kind, seed.states, seed.object
+        seed_kernel_width, seed_nu2 = seed.kernel_width, seed.nu2
         provenance = {
             "kind": f"seed-{seed.kind}",
             "path": str(path),
@@ -329,6 +337,8 @@ def resolve_prior(
             "source_sampler": seed.sampler,
             "source_burn_in": seed.burn_in,
             "source_status": seed.status,
+            "source_kernel_width": seed.kernel_width,
+            "source_nu2": seed.nu2,
         }
     else:
         source_config, source_obj = _run_config(recording, path)
@@ -372,4 +382,6 @@ def resolve_prior(
         states=states,
         freeze=kind == "subsample",
         provenance=provenance,
+        kernel_width=seed_kernel_width,
+        nu2=seed_nu2,
     )

@@ -83,6 +83,9 @@ def test_z_transfer_run_freezes_the_source_z_from_iteration_0_and_starts_at_its_
     assert proposals[0]["current"] == z[-1].tolist()
     assert {p["phase"] for p in proposals} == {"sampling"}
     assert len({(p["kernel_width"], p["nu2"]) for p in proposals}) == 1  # the proposal never adapts
+    # ... and it is the source's: z with the σ and ν² it froze with (the run has no burn-in to learn them)
+    assert proposals[0]["kernel_width"] == finals[0]["kernel_width"]
+    assert proposals[0]["nu2"] == pytest.approx(finals[0]["nu2"], rel=1e-12)  # ν² → ν → ν² round trip
     row = run_row(result.path)
     assert (row["prior_kind"], row["configuration"], row["source_burn_in"]) == ("z", "MCMC Kameleon [0,z from 100]", 100)
 
