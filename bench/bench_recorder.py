@@ -7,15 +7,21 @@ run loop produces them. Goal (issue 2): ≥ 50 k messages/s through ``recording.
 "before" is ``LibraryWriter`` below: the write path kamlog had until it built message records itself,
 every message through mcap's pure-Python ``Writer.add_message`` (same encoding, flush rule, chunks).
 
-Recorder cost of a real run (issue 4, goal ≤ 3 %): the default run (plate, Kameleon [1000, np],
-5000 iterations) is run once with a sink that keeps every ``(topic, payload, sequence)`` it is given
-(the payload objects themselves, numpy arrays included); then that exact message stream is written
-through each writer, constructor to ``finish``, and its CPU time is set against the run loop's CPU
-time. CPU time, because on a shared machine wall time differs by more from run to run than the
-recorder costs. That figure leaves out what the recorder does to the simulation's caches, so the run is
-then also repeated end to end through each sink in turn (NullSink, before, after), CPU time from
-the sink's construction to its ``finish`` (``bench/bench_run.py`` compares wall times of separate
-processes, which on a loaded 2-core machine vary by more than the 3 % to be resolved).
+Recorder cost of a real run (issue 4, goal ≤ 3 %), three ways:
+
+1. Stream alone. The default run (plate, Kameleon [1000, np], 5000 iterations) is run once with a
+   sink that keeps every ``(topic, payload, sequence)`` it is given (the payload objects themselves,
+   numpy arrays included); that exact stream is then written through each writer, constructor to
+   ``finish``, and its CPU time is set against the run loop's CPU time. Stable under load, but the
+   writes run back to back with warm caches.
+2. Inside the live run. The run is repeated through each sink in turn (NullSink, before, after), each
+   wrapped to sum the wall time spent inside its constructor, ``write`` and ``finish``; the wrapper's
+   own cost is what it sums around NullSink. This is the recorder's cost as the run pays it, with the
+   caches as the simulation leaves them between writes (in practice about twice figure 1).
+3. End to end, from the same runs: CPU time from the sink's construction to its ``finish`` and the
+   loop's wall time against NullSink's. Like ``bench/bench_run.py`` (separate processes, wall time),
+   this is the issue's definition, but on a loaded 2-core machine run-to-run differences exceed the
+   3 % to be resolved; read it only when the machine is otherwise idle.
 
     /work/venv/bin/python bench/bench_recorder.py [--iterations 20000] [--repeats 3] [--run-iterations 5000]
 """
@@ -153,26 +159,38 @@ def cpu_timed(fn) -> float:
     return time.process_time() - start
 
 
-def cpu_bracketed(sink_class):
-    """``sink_class`` that notes the process CPU time at its construction and at the end of ``finish``.
+def instrumented(sink_class):
+    """``sink_class`` that measures itself inside a run.
 
-    The run loop builds its sink right before the loop and finishes it right after, so the bracket is
-    the loop plus everything the recorder does (opening the file, every write, the summary).
+    It notes the process CPU time from its construction to the end of ``finish`` (the run loop builds
+    its sink right before the loop and finishes it right after, so this is the loop plus everything
+    the recorder does) and the wall time spent inside its ``write`` and ``finish`` calls, which is the
+    recorder's own cost in the live run, caches as the simulation leaves them (the wrapper's own
+    cost is what it measures around ``NullSink``).
     """
 
-    class Bracketed(sink_class):
+    class Instrumented(sink_class):
         made: list = []
 
         def __init__(self, *args, **kwargs) -> None:
             self.cpu_start = time.process_time()
+            start = time.perf_counter()
             super().__init__(*args, **kwargs)
-            Bracketed.made.append(self)
+            self.inside = time.perf_counter() - start
+            Instrumented.made.append(self)
+
+        def write(self, topic, payload, **kwargs) -> None:
+            start = time.perf_counter()
+            super().write(topic, payload, **kwargs)
+            self.inside += time.perf_counter() - start
 
         def finish(self) -> None:
+            start = time.perf_counter()
             super().finish()
+            self.inside += time.perf_counter() - start
             self.cpu_seconds = time.process_time() - self.cpu_start
 
-    return Bracketed
+    return Instrumented
 
 
 def real_run(iterations: int, repeats: int, folder: Path) -> None:
@@ -209,10 +227,11 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
               f"  ({len(stream) / median / 1e3:.0f} k msg/s, {1e6 * median / len(stream):.1f} µs/msg)  (goal ≤ 3 %)")
 
     # End to end: the same run through each sink in turn, CPU time from sink construction to finish.
-    sinks = {"NullSink (discards)": ("null", cpu_bracketed(NullSink)), "before: mcap library path": ("mcap", cpu_bracketed(LibraryWriter)),
-             "after: kamlog write path": ("mcap", cpu_bracketed(Writer))}
+    sinks = {"NullSink (discards)": ("null", instrumented(NullSink)), "before: mcap library path": ("mcap", instrumented(LibraryWriter)),
+             "after: kamlog write path": ("mcap", instrumented(Writer))}
     cpu_runs: dict[str, list[float]] = {label: [] for label in sinks}
     wall_runs: dict[str, list[float]] = {label: [] for label in sinks}
+    inside_runs: dict[str, list[float]] = {label: [] for label in sinks}
     try:
         for _ in range(repeats):
             for label, (kind, cls) in sinks.items():
@@ -220,8 +239,15 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
                 done = runner.run(config, folder / f"run{next(paths)}.mcap", sink=kind, force=True)
                 cpu_runs[label].append(cls.made[-1].cpu_seconds)
                 wall_runs[label].append(done.wall_seconds)
+                inside_runs[label].append(cls.made[-1].inside / done.wall_seconds)
     finally:
         runner.NullSink, runner.Writer = null_sink, writer_class
+    wrapper = statistics.median(inside_runs["NullSink (discards)"])
+    print("  inside the sink during each live run (wall time in its constructor, write and finish, less the same wrapper")
+    print(f"  around NullSink ({100 * wrapper:.2f} % of the loop), as a share of that run's loop wall time; median [min–max]):")
+    for label in list(sinks)[1:]:
+        shares = sorted(100 * (v - wrapper) for v in inside_runs[label])
+        print(f"    {label:<28} {statistics.median(shares):5.2f} % [{shares[0]:.2f}–{shares[-1]:.2f}]  (goal ≤ 3 %)")
     print(f"  end to end, {repeats} runs per sink in turn in this process (CPU from sink construction to finish, wall of the loop;")
     print("  overhead vs NullSink of the medians and of the minima — load on the machine only ever adds time):")
     for label in sinks:
