@@ -106,7 +106,7 @@ def tables_of(which: str) -> tuple[str, ...]:
 def protocol(
     which: str = "all",
     *,
-    out: str | Path = DEFAULT_OUT,
+    out: str | Path | None = None,
     rng_seeds: int = 1,
     iterations_scale: float = 1.0,
     transfer_source: str = "p",
@@ -116,7 +116,7 @@ def protocol(
 
     Args:
         which: ``table2``, ``table3`` (with the Table II runs it is derived from) or ``all``.
-        out: the output folder.
+        out: the output folder (default :func:`default_out`).
         rng_seeds: K, the number of seed indices.
         iterations_scale: s, multiplies every iteration count and burn-in.
         transfer_source: the Kameleon row of the learning object that seeds Table III: ``p`` or ``np``.
@@ -129,11 +129,11 @@ def protocol(
     from kamlog.sim.objects import SIMILAR
 
     base = base or RunConfig()
-    out = Path(out).absolute()  # workers (a process pool, Ray) may run in another folder
+    out = Path(out if out is not None else default_out(iterations_scale, base.target)).absolute()  # workers (a process pool, Ray) may run in another folder
     s = iterations_scale
     tasks: list[Task] = []
 
-    def run_task(table, obj, stem, configuration, k, *, sampler, iterations, burn_in, prior="random", deps=(), **labels):
+    def add_run(table, obj, stem, configuration, k, *, sampler, iterations, burn_in, prior="random", deps=(), **labels):
         key = f"{table}/{obj}/{stem}"
         n = scaled_iterations(iterations, s)
         config = base.replace(
@@ -157,14 +157,14 @@ def protocol(
     for k in range(rng_seeds):
         learning: dict[tuple[str, int, str], Task] = {}
         for obj in paper.COLUMNS["table2"]:
-            rw = run_task("table2", obj, "rw", paper.RW, k, sampler="rw", iterations=ITERATIONS, burn_in=0)
+            rw = add_run("table2", obj, "rw", paper.RW, k, sampler="rw", iterations=ITERATIONS, burn_in=0)
             for b in BURN_INS:
-                learning[obj, b, "np"] = run_task(
+                learning[obj, b, "np"] = add_run(
                     "table2", obj, f"kameleon_b{b}_np", f"MCMC Kameleon [{b},np]", k,
                     sampler="kameleon", iterations=ITERATIONS, burn_in=b,
                 )
             for b in BURN_INS:
-                learning[obj, b, "p"] = run_task(
+                learning[obj, b, "p"] = add_run(
                     "table2", obj, f"kameleon_b{b}_p", f"MCMC Kameleon [{b},p]", k,
                     sampler="kameleon", iterations=ITERATIONS, burn_in=b, prior=rw.path, deps=[rw.name],
                 )
@@ -190,12 +190,12 @@ def protocol(
             similar = SIMILAR[obj]
             for b in BURN_INS:
                 chain_seed, z_seed = seeds[similar, b, "chain"], seeds[similar, b, "subsample"]
-                run_task(
+                add_run(
                     "table3", obj, f"kameleon_b{b}_c_from_{transfer_source}", f"MCMC Kameleon [{b},c]", k,
                     sampler="kameleon", iterations=ITERATIONS, burn_in=b, prior=chain_seed.path,
                     deps=[chain_seed.name], source=chain_seed.labels["source"],
                 )
-                run_task(
+                add_run(
                     "table3", obj, f"kameleon_b0_z_from_b{b}_{transfer_source}", f"MCMC Kameleon [0,z from {b}]", k,
                     sampler="kameleon", iterations=Z_ITERATIONS[b], burn_in=0, prior=z_seed.path,
                     deps=[z_seed.name], source=z_seed.labels["source"],
