@@ -270,6 +270,16 @@ class _Tally:
         self.accepted = 0
         self.best_epsilon = 0.0
 
+    def counts(self) -> dict[str, Any]:
+        """The figures ``/run/summary`` and ``RunResult`` share."""
+        return {
+            "iterations_completed": self.iterations,
+            "feasible_proposals": self.feasible,
+            "feasible_sampling": self.feasible_sampling,
+            "accepted": self.accepted,
+            "best_epsilon": self.best_epsilon,
+        }
+
     def add(self, info: chain.Info) -> None:
         self.iterations += 1
         self.accepted += bool(info.accepted)
@@ -462,29 +472,15 @@ def run(
         try:
             writer.write(
                 "/run/summary",
-                {
-                    "status": status,
-                    "iterations_completed": tally.iterations,
-                    "feasible_proposals": tally.feasible,
-                    "feasible_sampling": tally.feasible_sampling,
-                    "accepted": tally.accepted,
-                    "best_epsilon": tally.best_epsilon,
-                    "wall_seconds": wall,
-                    "error": error,
-                },
+                {"status": status, **tally.counts(), "wall_seconds": wall, "error": error},
             )
         finally:
             writer.finish()
-    result = RunResult(
+    return RunResult(
         path=path,
         config=config,
         status=status,
-        iterations_completed=tally.iterations,
-        feasible_proposals=tally.feasible,
-        feasible_sampling=tally.feasible_sampling,
-        accepted=tally.accepted,
-        best_epsilon=tally.best_epsilon,
+        **tally.counts(),
         wall_seconds=wall,
         sink=writer if sink == "memory" else None,
     )
-    return result

@@ -21,22 +21,11 @@ from pathlib import Path
 
 import polars as pl
 
+from kamlog.analysis.stats import TABLE2_ROWS, TABLE3_ROWS  # one source for the row labels
+
 TABLES = ("table2", "table3")
 
-RW = "RW MCMC"
-TABLE2_ROWS = (
-    RW,
-    "MCMC Kameleon [1000,np]",
-    "MCMC Kameleon [1000,p]",
-    "MCMC Kameleon [2000,np]",
-    "MCMC Kameleon [2000,p]",
-)
-TABLE3_ROWS = (
-    "MCMC Kameleon [1000,c]",
-    "MCMC Kameleon [0,z from 1000]",
-    "MCMC Kameleon [2000,c]",
-    "MCMC Kameleon [0,z from 2000]",
-)
+RW = TABLE2_ROWS[0]
 ROWS = {"table2": TABLE2_ROWS, "table3": TABLE3_ROWS}
 COLUMNS = {
     "table2": ("pitcher", "pan", "plate"),
