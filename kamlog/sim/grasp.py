@@ -244,6 +244,20 @@ class GraspEvaluator:
                                      for s in self._probes])
         self._reach_centre, self.reach_radius = self._reach_sphere()
         self._box_low, self._box_high = (np.asarray(b, float) for b in object_model.reach_box)
+        # Per geom pair: the hand geom of a hand–object pair (else −1), and its finger when that is
+        # a finger (else −1, also for the palm). One table lookup per contact instead of a chain of
+        # masks: the contact scan runs after every block of steps and every sweep probe.
+        finger = sc.geom_finger
+        hand, obj = finger >= -1, finger == -2
+        ng = len(finger)
+        self._pair_hand = np.full((ng, ng), -1, dtype=np.int64)
+        hg, og = np.meshgrid(np.flatnonzero(hand), np.flatnonzero(obj), indexing="ij")
+        self._pair_hand[hg, og] = hg
+        self._pair_hand[og, hg] = hg
+        self._pair_finger = np.where(self._pair_hand >= 0, finger[self._pair_hand], -1)
+        # live views into the one MjData (its arrays never move)
+        self._qpos, self._qvel, self._warnings = self.data.qpos, self.data.qvel, self.data.warning.number
+        self._open_fingers = self._finger_targets(np.zeros(3))[_ACTUATOR_FINGERS].ravel()
 
     # ------------------------------------------------------------------ hand state
 
@@ -307,12 +321,11 @@ class GraspEvaluator:
         if pose is None:
             return Evaluation(log_density=-math.inf, feasible=False, reason="invalid_pose")
         pos, quat = pose
-        if np.any(pos < self._box_low) or np.any(pos > self._box_high):
-            return Evaluation(log_density=-math.inf, feasible=False, reason="outside_reach_box",
-                              pose=tuple(float(v) for v in np.concatenate([pos, quat])))
+        pose_tuple = tuple(np.concatenate([pos, quat]).tolist())
+        if (pos < self._box_low).any() or (pos > self._box_high).any():
+            return Evaluation(log_density=-math.inf, feasible=False, reason="outside_reach_box", pose=pose_tuple)
         rot = quat_to_matrix(quat)
         mu_prime, rim_d, theta = self.rim_heuristic(pos, rot)
-        pose_tuple = tuple(float(v) for v in np.concatenate([pos, quat]))
         log_radial = -0.5 * ((math.sqrt(float(np.dot(x[3:], x[3:]))) - 1.0) / QUAT_NORM_SD) ** 2
 
         def infeasible(reason: str, **fields) -> Evaluation:
@@ -329,23 +342,25 @@ class GraspEvaluator:
         mujoco.mj_resetData(m, d)
         d.mocap_pos[sc.mocap] = palm_pos
         d.mocap_quat[sc.mocap] = quat
-        d.qpos[sc.object_qpos + 3] = 1.0  # object at the identity: world frame = object frame
+        qpos = self._qpos
+        qpos[sc.object_qpos + 3] = 1.0  # object at the identity: world frame = object frame
         self._set_knuckle()
-        self._set_hand(self._finger_targets(np.zeros(3)), qpos=True)
+        d.ctrl[self._ctrl] = self._open_fingers
+        qpos[self._finger_qpos] = self._open_fingers
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
-        if self._hand_object_pairs()[0].size:
+        if d.ncon and self._hand_object_pairs()[0].size:
             return infeasible("collision")
 
         self._steps = 0
         try:
             if not self._close():
                 # no finger ever touched: the hand closed on air (found by the sweep, without steps)
-                joints = tuple(float(v) for v in d.qpos[sc.hinge_qpos])
+                joints = tuple(qpos[sc.hinge_qpos].tolist())
                 return infeasible("no_contact", joint_angles=joints, sim_steps=self._steps,
                                   simulated=self._steps > 0)
             self._settle()
-            joints = tuple(float(v) for v in d.qpos[sc.hinge_qpos])
+            joints = tuple(qpos[sc.hinge_qpos].tolist())
             contacts, tip_fingers, non_tip = self._contact_set()
             common = dict(joint_angles=joints, simulated=True, contacts=contacts)
             if not contacts:
@@ -380,27 +395,30 @@ class GraspEvaluator:
     def _step(self, n: int) -> None:
         mujoco.mj_step(self.model, self.data, nstep=n)
         self._steps += n
-        d = self.data
-        if d.warning.number.any() or not np.isfinite(d.qpos).all():
+        if self._warnings.any() or not np.isfinite(self._qpos).all():
             raise _Diverged
 
     def _hand_object_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Indices of the hand–object contacts, their hand geom, and whether geom[0] is the hand."""
-        d, sc = self.data, self.scene
+        d = self.data
         if d.ncon == 0:
             empty = np.zeros(0, dtype=np.int64)
             return empty, empty, np.zeros(0, dtype=bool)
         geom = d.contact.geom
-        f0, f1 = sc.geom_finger[geom[:, 0]], sc.geom_finger[geom[:, 1]]
-        first = (f0 >= -1) & (f1 == -2)
-        idx = np.flatnonzero(first | ((f1 >= -1) & (f0 == -2)))
-        return idx, np.where(first[idx], geom[idx, 0], geom[idx, 1]), first[idx]
+        hand = self._pair_hand[geom[:, 0], geom[:, 1]]
+        idx = np.flatnonzero(hand >= 0)
+        hand = hand[idx]
+        return idx, hand, geom[idx, 0] == hand
 
     def _touching(self) -> np.ndarray:
         """(3,) whether each finger (FINGERS order) penetrates the object."""
-        idx, hand_geom, _ = self._hand_object_pairs()
-        finger = self.scene.geom_finger[hand_geom[self.data.contact.dist[idx] < 0]]
+        d = self.data
         touching = np.zeros(3, dtype=bool)
+        if d.ncon == 0:
+            return touching
+        contact = d.contact
+        geom = contact.geom[contact.dist < 0]
+        finger = self._pair_finger[geom[:, 0], geom[:, 1]]
         touching[finger[finger >= 0]] = True
         return touching
 
@@ -413,10 +431,10 @@ class GraspEvaluator:
         26 mm thickness of a finger link, so consecutive probe volumes overlap and no surface between
         them is missed. Returns that progress, or None when no probe touches the object.
         """
-        m, d = self.model, self.data
+        m, d, qpos, joints = self.model, self.data, self._qpos, self._finger_qpos
         free = 0.0
         for s, posture in zip(self._probes, self._probe_qpos):
-            d.qpos[self._finger_qpos] = posture
+            qpos[joints] = posture
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
             if self._touching().any():
