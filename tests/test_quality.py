@@ -251,3 +251,30 @@ def test_monotone_in_friction():
     positions, normals = cube_face_contacts(0.3)
     values = [epsilon_l1(positions, normals, np.zeros(3), 1.0, mu=mu) for mu in (0.0, 0.5, 1.0)]
     assert values[0] == pytest.approx(0.3 / np.sqrt(3), abs=1e-6) and values[2] > values[0]
+
+
+def test_hull_offsets_are_convexhulls_bit_for_bit():
+    """The direct Qhull run gives ConvexHull's facet offsets exactly (ε of the recorded runs must
+    not move by a bit), and fails where ConvexHull fails."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    from kamlog.sim.quality import _hull_offsets
+
+    rng = np.random.default_rng(17)
+    for k in (2, 3, 6, 9):
+        p, n = _random_grasp(rng, k)
+        w = contact_wrenches(p, n, np.zeros(3), 0.05)
+        for points in (w, w[:, :3]):
+            assert np.array_equal(_hull_offsets(points), ConvexHull(points, qhull_options="QJ").equations[:, -1])
+    flat = np.column_stack((rng.normal(size=(20, 2)), np.zeros(20)))
+    for points in (flat[:3], np.zeros((10, 3))):
+        outcomes = []
+        for fn in (_hull_offsets, lambda x: ConvexHull(x, qhull_options="QJ").equations[:, -1]):
+            try:
+                outcomes.append(fn(points))
+            except (QhullError, ValueError) as error:
+                outcomes.append(type(error))
+        if isinstance(outcomes[0], type):
+            assert outcomes[1] is outcomes[0]
+        else:
+            assert np.array_equal(*outcomes)

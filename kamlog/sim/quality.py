@@ -42,6 +42,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+try:  # the Qhull run behind ConvexHull, without the volume and area ConvexHull computes on top
+    from scipy.spatial._qhull import _Qhull
+except ImportError:  # pragma: no cover - a SciPy that moved its private Qhull wrapper
+    _Qhull = None
+
 DEFAULT_MU = 1.0
 DEFAULT_EDGES = 8
 # Relative tolerance below which the centred wrench matrix is considered rank deficient.
@@ -131,16 +136,33 @@ def contact_wrenches(
     return np.concatenate((f, tau), axis=2).reshape(-1, 6)
 
 
+def _hull_offsets(points: np.ndarray) -> np.ndarray:
+    """Offsets b of the facets n·x + b ≤ 0 of ``ConvexHull(points, qhull_options="QJ")``.
+
+    The same Qhull run as ConvexHull (mode "i", options QJ plus the Qt ConvexHull requires, then
+    triangulated), hence the same facets bit for bit; it skips ConvexHull's volume and area, about
+    10 % of the time of a 6-D hull. Raises QhullError or ValueError as ConvexHull does.
+    """
+    if _Qhull is None:  # pragma: no cover
+        return ConvexHull(points, qhull_options="QJ").equations[:, -1]
+    qhull = _Qhull(b"i", np.ascontiguousarray(points, dtype=np.float64), b"QJ", required_options=b"Qt")
+    try:
+        qhull.triangulate()
+        return qhull.get_simplex_facet_array()[2][:, -1]
+    finally:
+        qhull.close()
+
+
 def _forces_positively_span(forces: np.ndarray) -> bool:
     """Whether the 3-D force parts positively span R³ (a necessary condition for force closure).
 
     They do iff the origin is strictly inside their convex hull.
     """
     try:
-        hull = ConvexHull(forces, qhull_options="QJ")
+        offsets = _hull_offsets(forces)
     except (QhullError, ValueError):
         return False
-    return bool(np.all(hull.equations[:, -1] < 0))
+    return bool(np.all(offsets < 0))
 
 
 def epsilon_from_wrenches(wrenches: np.ndarray) -> float:
@@ -161,10 +183,10 @@ def epsilon_from_wrenches(wrenches: np.ndarray) -> float:
     if singular[-1] <= _RANK_TOL * max(singular[0], 1e-300):
         return 0.0  # flat hull: the origin cannot be strictly inside
     try:
-        hull = ConvexHull(w, qhull_options="QJ")
+        offsets = _hull_offsets(w)
     except (QhullError, ValueError):
         return 0.0
-    return float(max(0.0, np.min(-hull.equations[:, -1])))
+    return float(max(0.0, np.min(-offsets)))
 
 
 def epsilon_l1(
