@@ -1,6 +1,7 @@
 """Print the cost of grasp evaluation on the MuJoCo SDH: a realistic mix, raw stepping, one feasible grasp.
 
     /work/venv/bin/python bench/bench_sim.py [--object plate] [--preshape centric] [--n 400] [--seed 0]
+        [--overlap-quality] [--repeats 1]
 
 * the mix: half the poses uniform in the object's reach box (the random initial history of
   Kameleon [burn-in, np]), half near rims (a rim point, the grasp frame 2–12 cm away in a random
@@ -11,7 +12,11 @@
 * efficiency = (evaluations/s × mean steps per evaluation) / raw steps/s: the share of the
   evaluation time that goes to physics at the raw rate (goal ≥ 0.85). Time spent in checks without
   steps (out-of-reach, open-preshape collision) and in ε counts against it;
-* the time of one full feasible evaluation (goal ≤ 15 ms), median of repeated runs.
+* the time of one full feasible evaluation (goal ≤ 15 ms), median of repeated runs, sequential and
+  with ``overlap_quality`` (the 6-D ε hull on a worker thread during the hold test; same results).
+
+``--overlap-quality`` runs the mix with ``overlap_quality=True``; ``--repeats`` repeats the mix and
+the raw-rate measurement and prints the median efficiency.
 
 Timings come from a shared 2-core machine; repeat a run before trusting a difference under ~30 %.
 """
@@ -81,11 +86,13 @@ def main() -> None:
     parser.add_argument("--preshape", default="centric")
     parser.add_argument("--n", type=int, default=400, help="poses in the mix")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--overlap-quality", action="store_true", help="ε hull on a worker thread during the hold test")
+    parser.add_argument("--repeats", type=int, default=1, help="repeat the mix, print the median efficiency")
     args = parser.parse_args()
 
     obj = load_object(args.object)
     t = time.perf_counter()
-    ev = GraspEvaluator(obj, preshape=args.preshape)
+    ev = GraspEvaluator(obj, preshape=args.preshape, overlap_quality=args.overlap_quality)
     build = time.perf_counter() - t
     print(f"object {args.object} ({len(obj.pieces)} convex pieces, {len(obj.extra_geoms)} primitives), "
           f"preshape {args.preshape}, evaluator built in {build * 1e3:.0f} ms, reach radius {ev.reach_radius:.3f} m")
@@ -93,34 +100,39 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     half = args.n // 2
     mix = np.concatenate([random_poses(rng, half, obj), near_rim_poses(rng, args.n - half, obj.rim_points)])
-    reasons = collections.Counter()
-    steps = 0
-    stepped_time = 0.0
-    per_reason_time = collections.defaultdict(float)
-    t0 = time.perf_counter()
-    for x in mix:
-        t = time.perf_counter()
-        e = ev.evaluate(x)
-        reason = e.reason + (" (swept)" if e.reason == "no_contact" and e.sim_steps == 0 else "")
-        per_reason_time[reason] += time.perf_counter() - t
-        reasons[reason] += 1
-        steps += e.sim_steps
-        if e.sim_steps:
-            stepped_time += time.perf_counter() - t
-    wall = time.perf_counter() - t0
-    rate = len(mix) / wall
-    mean_steps = steps / len(mix)
-
     grasp = np.array(DESIGNED.get((args.object, args.preshape), DESIGNED[("plate", "centric")]))
     if (args.object, args.preshape) not in DESIGNED:
         grasp = None
-    raw, ncontacts = raw_steps_per_second(ev, grasp) if grasp is not None else (float("nan"), 0)
+    efficiencies = []
+    for _ in range(max(1, args.repeats)):
+        reasons = collections.Counter()
+        steps = 0
+        stepped_time = 0.0
+        per_reason_time = collections.defaultdict(float)
+        t0 = time.perf_counter()
+        for x in mix:
+            t = time.perf_counter()
+            e = ev.evaluate(x)
+            reason = e.reason + (" (swept)" if e.reason == "no_contact" and e.sim_steps == 0 else "")
+            per_reason_time[reason] += time.perf_counter() - t
+            reasons[reason] += 1
+            steps += e.sim_steps
+            if e.sim_steps:
+                stepped_time += time.perf_counter() - t
+        wall = time.perf_counter() - t0
+        rate = len(mix) / wall
+        mean_steps = steps / len(mix)
+        raw, ncontacts = raw_steps_per_second(ev, grasp) if grasp is not None else (float("nan"), 0)
+        efficiencies.append(rate * mean_steps / raw)
 
     print(f"\nmix of {len(mix)} poses (50 % uniform in the reach box, 50 % near rims)")
     print(f"  evaluations/s              {rate:10.1f}   ({wall * 1e3 / len(mix):.2f} ms mean)")
     print(f"  mean steps per evaluation  {mean_steps:10.1f}")
     print(f"  raw mj_step, grasped state {raw:10.0f} steps/s ({ncontacts} contacts after merging)")
     print(f"  efficiency                 {rate * mean_steps / raw:10.2f}   (goal ≥ 0.85)")
+    if len(efficiencies) > 1:
+        print(f"  median efficiency of {len(efficiencies)} repeats  {np.median(efficiencies):5.2f}   "
+              f"(each: {', '.join(f'{v:.2f}' for v in efficiencies)}; the figures above are the last)")
     print(f"  efficiency of the evaluations that step  {steps / stepped_time / raw:5.2f}   "
           f"(their time {stepped_time / wall:.0%} of the total; the rest are checks without physics)")
     print("  reason                  count   share   mean ms")
@@ -128,13 +140,17 @@ def main() -> None:
         print(f"    {reason:22s} {count:5d}   {count / len(mix):5.1%}   {per_reason_time[reason] * 1e3 / count:7.2f}")
 
     if grasp is not None:
-        times, result = [], None
-        for _ in range(15):
-            t = time.perf_counter()
-            result = ev.evaluate(grasp)
-            times.append(time.perf_counter() - t)
+        evaluators = {overlap: GraspEvaluator(obj, preshape=args.preshape, overlap_quality=overlap) for overlap in (False, True)}
+        times = {False: [], True: []}
+        result = None
+        for _ in range(15):  # interleaved, so that both modes see the same load
+            for overlap, evaluator in evaluators.items():
+                t = time.perf_counter()
+                result = evaluator.evaluate(grasp)
+                times[overlap].append(time.perf_counter() - t)
         print(f"\none full feasible evaluation ({result.reason}, ε = {result.epsilon:.4f}, {result.sim_steps} steps, "
-              f"{len(result.contacts)} contacts): median {np.median(times) * 1e3:.1f} ms (goal ≤ 15 ms), "
+              f"{len(result.contacts)} contacts): median {np.median(times[False]) * 1e3:.1f} ms sequential, "
+              f"{np.median(times[True]) * 1e3:.1f} ms with overlap_quality (goal ≤ 15 ms); "
               f"physics at the raw rate would be {result.sim_steps / raw * 1e3:.1f} ms")
     else:
         print(f"\nno designed grasp for ({args.object}, {args.preshape}); known: {sorted(DESIGNED)}")

@@ -330,3 +330,22 @@ def test_quaternion_length_changes_only_the_radial_factor():
     far = unit.copy()
     far[:3] = np.asarray(load_object("plate").reach_box[1]) - 0.005
     assert ev.evaluate(far).log_density == pytest.approx(math.log(ev.evaluate(far).mu_prime))
+
+
+def test_overlapped_quality_gives_the_sequential_evaluations():
+    """overlap_quality moves the ε hull to a thread and runs the hold test speculatively; every field
+    of every evaluation must stay the sequential one, including low-quality grasps whose
+    speculative hold test is abandoned."""
+    rng = np.random.default_rng(11)
+    base = np.array(PLATE_LIP_CENTRIC)
+    poses = [base]
+    for _ in range(30):
+        x = base.copy()
+        x[:3] += rng.normal(0.0, 0.003, 3)
+        x[3:] = (Rotation.from_rotvec(rng.normal(0.0, 0.05, 3)) * Rotation.from_quat(base[3:], scalar_first=True)).as_quat(scalar_first=True)
+        poses.append(x)
+    sequential = evaluator("plate")
+    overlapped = GraspEvaluator(load_object("plate"), overlap_quality=True)
+    expected = [sequential.evaluate(x) for x in poses]
+    assert {"feasible", "low_quality"} <= {e.reason for e in expected}
+    assert [overlapped.evaluate(x) for x in poses] == expected

@@ -69,6 +69,8 @@ the same evaluation.
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -179,6 +181,17 @@ def _merge_groups(key: np.ndarray, pos: np.ndarray, force: np.ndarray) -> list[n
     return groups
 
 
+_HULL_WORKERS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _hull_worker() -> ThreadPoolExecutor:
+    """One worker thread per process for the ε hulls of ``overlap_quality`` (a fork gets its own)."""
+    pid = os.getpid()
+    if pid not in _HULL_WORKERS:
+        _HULL_WORKERS[pid] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kamlog-epsilon")
+    return _HULL_WORKERS[pid]
+
+
 def _rotation_angle(q1: np.ndarray, q2: np.ndarray) -> float:
     return 2.0 * math.acos(min(1.0, abs(float(np.dot(q1, q2)))))
 
@@ -192,6 +205,10 @@ class GraspEvaluator:
         hold_test: run the gravity-and-disturbance hold test for otherwise feasible grasps.
         mu: friction coefficient of hand–object contacts, in the simulation and in ε.
         rng: accepted for simulator noise; the evaluation is deterministic and draws nothing from it.
+        overlap_quality: compute the 6-D ε hull on a worker thread while the hold test runs
+            speculatively (see :meth:`_quality_during_hold`): the same evaluations, less wall time
+            when a second core is free; off by default, since with every core busy (parallel
+            chains) it only adds the abandoned hold steps of low-quality grasps.
 
     Attributes:
         dim: 7, the dimension of a chain state.
@@ -209,6 +226,7 @@ class GraspEvaluator:
         hold_test: bool = True,
         mu: float = 1.0,
         rng: np.random.Generator | None = None,
+        overlap_quality: bool = False,
     ) -> None:
         if preshape not in PRESHAPES:
             raise KamlogError(f"preshape: unknown preshape {preshape!r}; known: {', '.join(PRESHAPES)}")
@@ -217,6 +235,7 @@ class GraspEvaluator:
         self.object = object_model
         self.preshape = PRESHAPES[preshape]
         self.hold_test = bool(hold_test)
+        self.overlap_quality = bool(overlap_quality)
         self.mu = float(mu)
         self.rng = rng
         self.scene: Scene = build_scene(object_model, mu=self.mu)
@@ -369,15 +388,20 @@ class GraspEvaluator:
                 return infeasible("non_fingertip_contact", sim_steps=self._steps, **common)
             if tip_fingers < 2:
                 return infeasible("too_few_fingers", sim_steps=self._steps, **common)
-            epsilon = float(quality.epsilon_l1(
-                np.array([c.position for c in contacts]), np.array([c.normal for c in contacts]),
-                self._com, self._max_radius, self.mu,
-            ))
-            if not epsilon >= MIN_GWS:
-                return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
+            positions = np.array([c.position for c in contacts])
+            normals = np.array([c.normal for c in contacts])
             held = displacement = rotation = None
-            if self.hold_test:
-                held, displacement, rotation = self._hold()
+            if self.hold_test and self.overlap_quality:
+                epsilon, hold = self._quality_during_hold(positions, normals)
+                if not epsilon >= MIN_GWS:
+                    return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
+                held, displacement, rotation = hold()
+            else:
+                epsilon = float(quality.epsilon_l1(positions, normals, self._com, self._max_radius, self.mu))
+                if not epsilon >= MIN_GWS:
+                    return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
+                if self.hold_test:
+                    held, displacement, rotation = self._hold()
             if held is False:
                 return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps,
                                   hold_displacement=displacement, hold_rotation=rotation, **common)
@@ -389,6 +413,37 @@ class GraspEvaluator:
             pose=pose_tuple, sim_steps=self._steps, hold_displacement=displacement,
             hold_rotation=rotation, **common,
         )
+
+    def _quality_during_hold(self, positions: np.ndarray, normals: np.ndarray):
+        """ε, with its 6-D hull on a worker thread while the hold test runs (``overlap_quality``).
+
+        Qhull and ``mj_step`` both release the GIL, so on a second core the hull costs no wall time
+        next to the hold test. The hold test runs speculatively: when ε turns out below min_GWS it
+        is stopped at its next block and forgotten (its steps are not counted), so the evaluation is
+        the sequential one bit for bit. Returns ε and a function that yields the hold test's result
+        or raises :class:`_Diverged` as the sequential hold test would have.
+        """
+        wrenches = quality.closure_candidate(positions, normals, self._com, self._max_radius, self.mu)
+        if wrenches is None:
+            return 0.0, None
+        future = _hull_worker().submit(quality.epsilon_from_wrenches, wrenches)
+        steps = self._steps
+        try:
+            outcome = self._hold(stop=lambda: future.done() and not future.result() >= MIN_GWS)
+            diverged = False
+        except _Diverged:
+            outcome, diverged = None, True
+        epsilon = float(future.result())
+        if not epsilon >= MIN_GWS:
+            self._steps = steps
+            return epsilon, None
+
+        def hold() -> tuple[bool, float, float]:
+            if diverged:
+                raise _Diverged
+            return outcome
+
+        return epsilon, hold
 
     # ------------------------------------------------------------------ physics phases
 
@@ -530,13 +585,14 @@ class GraspEvaluator:
         d, b = self.data, self.scene.object_body
         return d.xpos[b].copy(), d.xquat[b].copy(), d.xmat[b].reshape(3, 3).copy()
 
-    def _hold(self) -> tuple[bool, float, float]:
+    def _hold(self, stop=None) -> tuple[bool, float, float] | None:
         """Weight, then the 6-direction disturbance; returns (held, max slip, max rotation).
 
         Each load phase runs in blocks of ``HOLD_BLOCK_STEPS`` and ends early once the object rests
         in the hand (speed below ``REST_SPEED`` and ``REST_SPIN`` after its least number of steps):
         under a constant load a grasp at static equilibrium stays there, so stepping on would repeat
         the same state. A slipping object keeps moving and runs the phase to its full length.
+        ``stop``, when given, is asked after every block whether to abandon the test (returns None).
         """
         d, sc = self.data, self.scene
         b, dof = sc.object_body, sc.object_dof
@@ -565,6 +621,8 @@ class GraspEvaluator:
                 worst_turn = max(worst_turn, _rotation_angle(quat, quat0))
                 if worst_slip >= HOLD_MAX_DISPLACEMENT or worst_turn >= HOLD_MAX_ROTATION:
                     return False, worst_slip, worst_turn
+                if stop is not None and stop():
+                    return None
                 v = d.qvel[dof:dof + 6]
                 if done >= least and np.linalg.norm(v[:3]) < REST_SPEED and np.linalg.norm(v[3:]) < REST_SPIN:
                     break

@@ -212,9 +212,29 @@ def epsilon_l1(
     Returns:
         ε ≥ 0; 0 when the contacts are not in force closure or the set is degenerate.
     """
+    w = closure_candidate(positions, normals, com, max_radius, mu, edges, normal_forces)
+    return 0.0 if w is None else epsilon_from_wrenches(w)
+
+
+def closure_candidate(
+    positions: np.ndarray,
+    normals: np.ndarray,
+    com: np.ndarray,
+    max_radius: float,
+    mu: float = DEFAULT_MU,
+    edges: int = DEFAULT_EDGES,
+    normal_forces: np.ndarray | None = None,
+) -> np.ndarray | None:
+    """The cheap first part of :func:`epsilon_l1`: the edge wrenches, or None when ε is 0 already.
+
+    None for fewer than 2 valid contacts or forces that do not positively span R³; otherwise
+    ``epsilon_from_wrenches`` of the returned wrenches is :func:`epsilon_l1` (arguments as there).
+    Split off so that a caller can run the 6-D hull elsewhere (``kamlog.sim.grasp`` overlaps it
+    with the hold test).
+    """
     w = contact_wrenches(positions, normals, com, max_radius, mu, edges, normal_forces)
     if len(w) < 2 * edges:  # fewer than 2 valid contacts
-        return 0.0
+        return None
     if not _forces_positively_span(w[:, :3]):
-        return 0.0
-    return epsilon_from_wrenches(w)
+        return None
+    return w
