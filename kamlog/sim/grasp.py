@@ -368,7 +368,7 @@ class GraspEvaluator:
         qpos[self._finger_qpos] = self._open_fingers
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
-        if d.ncon and self._hand_object_pairs()[0].size:
+        if d.ncon and (self._pair_hand[d.contact.geom[:, 0], d.contact.geom[:, 1]] >= 0).any():
             return infeasible("collision")
 
         self._steps = 0
@@ -511,9 +511,13 @@ class GraspEvaluator:
         held = np.zeros((3, 2))
         step = 1.0 / self._close_blocks
         for _ in range(first, self._close_blocks):
-            progress[closing] = np.minimum(1.0, progress[closing] + step)
-            targets = self._finger_targets(progress)
-            targets[~closing] = held[~closing]
+            if closing.all():  # until the first contact: no masks needed
+                progress = np.minimum(1.0, progress + step)
+                targets = self._finger_targets(progress)
+            else:
+                progress[closing] = np.minimum(1.0, progress[closing] + step)
+                targets = self._finger_targets(progress)
+                targets[~closing] = held[~closing]
             self._set_hand(targets, qpos=False)
             self._step(BLOCK_STEPS)
             newly = self._touching() & closing
@@ -616,7 +620,8 @@ class GraspEvaluator:
                 n = min(HOLD_BLOCK_STEPS, most - done)
                 self._step(n)
                 done += n
-                pos, quat, rot = self._object_pose()
+                # views, not copies: read before the next step
+                pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
                 worst_slip = max(worst_slip, float(np.linalg.norm(pos + rot @ anchor - grasp)))
                 worst_turn = max(worst_turn, _rotation_angle(quat, quat0))
                 if worst_slip >= HOLD_MAX_DISPLACEMENT or worst_turn >= HOLD_MAX_ROTATION:
