@@ -64,6 +64,11 @@ h(r)·r³), so the chain still samples the paper's target, tempered or not, whil
 For the RW sampler, whose von Mises–Fisher step keeps ‖q‖ = 1, h is 1. The model is
 compiled once per evaluator; every evaluation resets the one MjData, so the same pose always gives
 the same evaluation.
+
+Speed (``bench/bench_sim.py``): a feasible evaluation is mostly physics and the 6-D ε hull (5–10 ms
+for 6–8 contacts). With ``overlap_quality=True`` the hull runs on a worker thread while the hold
+test runs speculatively (abandoned, uncounted, when ε < min_GWS), which gives the same evaluations
+in less wall time when a second core is free.
 """
 
 from __future__ import annotations
@@ -275,7 +280,7 @@ class GraspEvaluator:
         self._pair_hand[og, hg] = hg
         self._pair_finger = np.where(self._pair_hand >= 0, finger[self._pair_hand], -1)
         # live views into the one MjData (its arrays never move)
-        self._qpos, self._qvel, self._warnings = self.data.qpos, self.data.qvel, self.data.warning.number
+        self._qpos, self._warnings = self.data.qpos, self.data.warning.number
         self._open_fingers = self._finger_targets(np.zeros(3))[_ACTUATOR_FINGERS].ravel()
 
     # ------------------------------------------------------------------ hand state
@@ -492,7 +497,7 @@ class GraspEvaluator:
             qpos[joints] = posture
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            if self._touching().any():
+            if d.ncon and self._touching().any():
                 return free
             free = s
         return None
