@@ -281,7 +281,13 @@ class GraspEvaluator:
         self._pair_finger = np.where(self._pair_hand >= 0, finger[self._pair_hand], -1)
         # live views into the one MjData (its arrays never move)
         self._qpos, self._warnings = self.data.qpos, self.data.warning.number
-        self._open_fingers = self._finger_targets(np.zeros(3))[_ACTUATOR_FINGERS].ravel()
+        # qpos and ctrl of the open preshape after a reset, written whole in every evaluation
+        mujoco.mj_resetData(self.model, self.data)
+        self._qpos[sc.object_qpos + 3] = 1.0  # object at the identity: world frame = object frame
+        self._set_knuckle()
+        self._set_hand(self._finger_targets(np.zeros(3)), qpos=True)
+        self._open_qpos, self._open_ctrl = self.data.qpos.copy(), self.data.ctrl.copy()
+        mujoco.mj_resetData(self.model, self.data)
 
     # ------------------------------------------------------------------ hand state
 
@@ -367,10 +373,8 @@ class GraspEvaluator:
         d.mocap_pos[sc.mocap] = palm_pos
         d.mocap_quat[sc.mocap] = quat
         qpos = self._qpos
-        qpos[sc.object_qpos + 3] = 1.0  # object at the identity: world frame = object frame
-        self._set_knuckle()
-        d.ctrl[self._ctrl] = self._open_fingers
-        qpos[self._finger_qpos] = self._open_fingers
+        qpos[:] = self._open_qpos  # the open preshape, object at the identity (see __init__)
+        d.ctrl[:] = self._open_ctrl
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
         if d.ncon and (self._pair_hand[d.contact.geom[:, 0], d.contact.geom[:, 1]] >= 0).any():
