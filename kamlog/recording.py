@@ -7,9 +7,12 @@ encoding, the version in the channel metadata ``schema_version``), writes the ru
 metadata before any message, and puts messages into zstd-compressed chunks.
 
 Crash safety. The file is written in place, so a killed process leaves a readable prefix. A chunk is
-closed and handed to the operating system whenever ``flush_interval`` seconds (default 1 s) have passed
-since the last flush; the clock is checked on every ``write`` (``time.monotonic``, no timer thread),
-so after a kill every message written more than ``flush_interval`` before the last ``write`` is on disk.
+closed whenever ``flush_interval`` seconds (default 1 s) have passed since the last flush; the clock
+is checked on every ``write`` (``time.monotonic``, no timer thread). Such a timed flush compresses and
+writes the chunk on one worker thread (zstd, crc32 and the write release the GIL, so this overlaps
+the run's physics), one chunk in flight at a time; ``flush()`` and ``finish()`` are synchronous. So
+after a kill every message written more than ``flush_interval`` (plus the milliseconds a chunk takes
+to compress) before the last ``write`` is on disk, and ``flushed_messages`` says how many are.
 There is no ``fsync``: the data survive a killed process, not a power cut. ``finish()`` writes the
 summary and footer; call it in ``finally``. The reader uses the indexed (seeking) MCAP reader on a
 finished file and falls back to a linear record-by-record read on a footerless or cut file, returning
@@ -57,6 +60,7 @@ import sys
 import time
 import zlib
 from array import array
+from concurrent.futures import Future, ThreadPoolExecutor
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Protocol
@@ -294,6 +298,8 @@ class Writer(_SinkBase):
             schemas = {topic: schemas[topic] for topic in topics}
         metadata = {name: _metadata_strings(name, data) for name, data in (metadata or {}).items()}
         self._chunk_size = chunk_size
+        self._worker: ThreadPoolExecutor | None = None  # compresses and writes timed flushes
+        self._pending: Future | None = None  # the chunk in flight, if any
         self._compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
         self._offset = 0  # bytes written to the file so far
         self._data_crc = 0  # CRC-32 of the data section so far (magic included, as the spec says)
@@ -367,6 +373,7 @@ class Writer(_SinkBase):
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """Write one MCAP metadata record now (the run config belongs in the constructor's ``metadata``)."""
         self._check_open()
+        self._drain()
         self._add_metadata(name, _metadata_strings(name, data))
 
     def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
@@ -408,26 +415,70 @@ class Writer(_SinkBase):
         chunk += data
         self.messages_written += 1
         if len(chunk) > self._chunk_size or time.monotonic() >= self._flush_due:
-            self.flush()
+            if self.flush_interval > 0:
+                self._flush_in_background()
+            else:
+                self.flush()  # flush_interval=0 asks for every message on disk before write returns
 
     def flush(self) -> None:
-        """Close the open chunk and hand everything to the operating system (no fsync)."""
+        """Close the open chunk and hand everything to the operating system (no fsync); on return
+        every message written so far is in the file."""
         self._check_open()
-        self._close_chunk()
+        self._drain()
+        job = self._detach_chunk()
+        if job is not None:
+            self._write_chunk(job)
         self._file.flush()
         self.flushed_messages = self.messages_written
         self._flush_due = time.monotonic() + self.flush_interval
 
-    def _close_chunk(self) -> None:
-        """Write the open chunk (Chunk record, then one MessageIndex per channel in it) and index it."""
+    def _flush_in_background(self) -> None:
+        """The timed flush: close the open chunk now, compress and write it on a worker thread.
+
+        zstd, crc32 and the file write release the GIL, so on a multi-core machine they overlap
+        the run's physics (``mj_step`` releases it too). One chunk is in flight at a time, so
+        memory stays bounded and chunks reach the file in order; ``flushed_messages`` counts a
+        chunk only once it is in the file.
+        """
+        self._drain()
+        job = self._detach_chunk()
+        if job is not None:
+            if self._worker is None:
+                self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kamlog-writer")
+            count = self.messages_written
+            self._pending = self._worker.submit(self._write_chunk_and_flush, job, count)
+        self._flush_due = time.monotonic() + self.flush_interval
+
+    def _write_chunk_and_flush(self, job: tuple, count: int) -> None:
+        self._write_chunk(job)
+        self._file.flush()
+        self.flushed_messages = count
+
+    def _drain(self) -> None:
+        """Wait for the chunk in flight (re-raising its error): the file is then the writer's alone."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
+
+    def _detach_chunk(self) -> tuple | None:
+        """Take the open chunk and its message indexes out of the writer (None when empty)."""
         # Channels in the order of their first message in the chunk, as mcap's writer orders them.
         present = sorted((index[1], channel_id, index) for channel_id, index in self._channels.values() if index)
         if not present:
-            return  # no empty chunks (mcap's writer does not write them either)
-        chunk = self._chunk
-        messages = sum(len(index) for _, _, index in present) // 2
-        start = min(min(index[0::2]) for _, _, index in present)
-        end = max(max(index[0::2]) for _, _, index in present)
+            return None  # no empty chunks (mcap's writer does not write them either)
+        chunk, self._chunk = self._chunk, bytearray()
+        indexes = []
+        for _, channel_id, index in present:
+            indexes.append((channel_id, array("Q", index)))
+            del index[:]
+        return chunk, indexes
+
+    def _write_chunk(self, job: tuple) -> None:
+        """Write one chunk (Chunk record, then one MessageIndex per channel in it) and index it."""
+        chunk, indexes = job
+        messages = sum(len(index) for _, index in indexes) // 2
+        start = min(min(index[0::2]) for _, index in indexes)
+        end = max(max(index[0::2]) for _, index in indexes)
         compressed = self._compressor.compress(chunk)
         record = _record_bytes(
             Chunk(
@@ -443,14 +494,13 @@ class Writer(_SinkBase):
         offsets: dict[int, int] = {}
         parts = [record]
         position = chunk_start + len(record)
-        for _, channel_id, index in present:
+        for channel_id, index in indexes:
             pairs = index if sys.byteorder == "little" else _byteswapped(index)
             offsets[channel_id] = position
             parts.append(_MESSAGE_INDEX_HEAD.pack(_OP_MESSAGE_INDEX, 6 + 8 * len(index), channel_id, 8 * len(index)))
             parts.append(pairs.tobytes())
             position += _MESSAGE_INDEX_HEAD.size + 8 * len(index)
             self._channel_message_counts[channel_id] = self._channel_message_counts.get(channel_id, 0) + len(index) // 2
-            del index[:]
         self._emit(b"".join(parts))
         self._chunk_indexes.append(
             ChunkIndex(
@@ -469,7 +519,6 @@ class Writer(_SinkBase):
         self._message_end_time = max(end, self._message_end_time)
         self._message_count += messages
         self._chunk_count += 1
-        self._chunk = bytearray()
 
     def finish(self) -> None:
         """Write the summary and footer and close the file. Idempotent; safe in ``finally``."""
@@ -477,7 +526,14 @@ class Writer(_SinkBase):
             return
         self._finished = True
         try:
-            self._close_chunk()
+            try:
+                self._drain()
+            finally:
+                if self._worker is not None:
+                    self._worker.shutdown(wait=True)
+            job = self._detach_chunk()
+            if job is not None:
+                self._write_chunk(job)
             self._emit(_record_bytes(DataEnd(self._data_crc)))
             self._file.write(self._summary_and_footer())
             self.flushed_messages = self.messages_written
