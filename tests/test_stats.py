@@ -251,3 +251,14 @@ def test_a_real_grasp_run_counts_like_its_raw_messages(tmp_path):
         assert row[key] == pytest.approx(value), key
     assert (row["feasible"], row["feasible_sampling"]) == (result.feasible_proposals, result.feasible_sampling)
     assert (row["object"], row["target"], row["configuration"]) == ("pan", "grasp", "MCMC Kameleon [30,np]")
+
+
+def test_a_layout_cell_with_one_value_among_several_seeds_shows_that_value(tmp_path):
+    """best ε is null for seeds that found nothing; a cell where one seed found grasps shows its ε."""
+    found = write_grasp_like(tmp_path / "a.mcap", iterations=200, burn_in=50, seed=1, feasible_rate=0.2)
+    for seed in (2, 3):
+        write_grasp_like(tmp_path / f"none{seed}.mcap", iterations=200, burn_in=50, seed=seed, feasible_rate=0.0)
+    table = stats_table([tmp_path])
+    assert table["best_epsilon"].null_count() == 2
+    cell = layout(table, "table2", value="best_epsilon")["plate"].item()
+    assert cell == f"{run_row(found)['best_epsilon']:.4g}"
