@@ -7,7 +7,8 @@ Usage:
 
 Each configuration runs in its own subprocess (so peak RSS is that run's alone), alternating the
 MCAP sink and a sink that discards (``NullSink``), ``--repeats`` times each; the overhead is the
-ratio of median wall times measured in this one invocation. Prints figures, asserts nothing.
+ratio of the fastest (least disturbed) and of the median loop times measured in this one
+invocation. Prints figures, asserts nothing.
 """
 
 from __future__ import annotations
@@ -74,7 +75,11 @@ def main() -> None:
     r0 = results["mcap"][0]
     print(f"default run wall time (chain loop + recording): {mcap_loop:.2f} s  (goal <= 90 s, stretch 45 s)")
     print(f"iterations/s: {args.iterations / mcap_loop:.0f}")
-    print(f"recorder overhead: {100 * (mcap_loop / null_loop - 1):+.1f} %  (goal <= 3 %)")
+    mcap_min = min(r["loop"] for r in results["mcap"])
+    null_min = min(r["loop"] for r in results["null"])
+    # The minimum is the run least disturbed by the shared machine; medians show the spread's effect.
+    print(f"recorder overhead: {100 * (mcap_min / null_min - 1):+.1f} % on the fastest runs, "
+          f"{100 * (mcap_loop / null_loop - 1):+.1f} % on medians  (goal <= 3 %)")
     print(f"peak memory: {max(r['maxrss_mib'] for r in results['mcap']):.0f} MiB  (goal <= 1024 MiB)")
     print(f"recording size: {size / 1e6:.1f} MB")
     print(f"feasible proposals: {r0['feasible']}, accepted {r0['accepted']}, best epsilon {r0['best_epsilon']:.4f}")
