@@ -145,11 +145,7 @@ def test_reach_box_margin_covers_every_fingertip_position(preshape):
               if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[i]).endswith("3")]
     site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "grasp_frame")
     reach = 0.0
-    for s in np.linspace(0.0, 1.0, 41):
-        mujoco.mj_resetData(m, d)
-        ev._set_knuckle()
-        ev._set_hand(ev._finger_targets(np.full(3, s)), qpos=True)
-        mujoco.mj_kinematics(m, d)
+    for _ in ev.closing_postures():
         reach = max(reach, float(np.max(np.linalg.norm(d.geom_xpos[distal] - d.site_xpos[site], axis=1) + m.geom_rbound[distal])))
     assert len(distal) >= 3
     assert reach <= REACH < reach + 0.03

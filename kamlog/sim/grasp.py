@@ -77,7 +77,7 @@ import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Iterator
 
 import mujoco
 import numpy as np
@@ -316,19 +316,26 @@ class GraspEvaluator:
         q = self.data.qpos[self.scene.hinge_qpos]
         return np.array([q[6:8], q[2:4], q[4:6]])
 
+    def closing_postures(self, samples: int = 41) -> Iterator[float]:
+        """Put the hand (kinematics only) at ``samples`` evenly spaced points of the closing motion,
+        yielding the ramp progress of each; the data is reset afterwards."""
+        m, d = self.model, self.data
+        for s in np.linspace(0.0, 1.0, samples):
+            mujoco.mj_resetData(m, d)
+            self._set_knuckle()
+            self._set_hand(self._finger_targets(np.full(3, s)), qpos=True)
+            mujoco.mj_kinematics(m, d)
+            yield float(s)
+        mujoco.mj_resetData(m, d)
+
     def _reach_sphere(self) -> tuple[np.ndarray, float]:
         """A sphere in the palm frame that contains every hand geom along the whole closing motion."""
         m, d, g = self.model, self.data, self.scene.hand_geoms
         centre = np.array([0.0, 0.0, 0.12])
         radius = 0.0
-        for s in np.linspace(0.0, 1.0, 41):
-            mujoco.mj_resetData(m, d)
-            self._set_knuckle()
-            self._set_hand(self._finger_targets(np.full(3, s)), qpos=True)
-            mujoco.mj_kinematics(m, d)
+        for _ in self.closing_postures():
             reach = np.linalg.norm(d.geom_xpos[g] - centre, axis=1) + m.geom_rbound[g]
             radius = max(radius, float(reach.max()))
-        mujoco.mj_resetData(m, d)
         return centre, radius
 
     # ------------------------------------------------------------------ the rim heuristic
