@@ -2,13 +2,24 @@
 
 Usage:
     python bench/bench_run.py                      # the default run (plate, Kameleon [1000, np], 5000 it.)
+    python bench/bench_run.py --pairs 10           # more pairs: a tighter overhead estimate
     python bench/bench_run.py --iterations 1000    # shorter
     python bench/bench_run.py --target gaussian    # the pipeline without the simulator
 
-Each configuration runs in its own subprocess (so peak RSS is that run's alone), alternating the
-MCAP sink and a sink that discards (``NullSink``), ``--repeats`` times each; the overhead is the
-ratio of the fastest (least disturbed) and of the median loop times measured in this one
-invocation. Prints figures, asserts nothing.
+1. Wall time and peak RSS: one default run with the MCAP sink in a fresh subprocess (its peak RSS is
+   that run's alone).
+2. Recorder overhead, directly: the time spent inside the ``Writer``'s calls during one run, on the
+   run's thread (where it delays the chain) and on the writer's worker thread (chunks are compressed
+   and written there, on the second core).
+3. Recorder overhead, end to end: ``--pairs`` pairs of the same run, one writing MCAP and one with a sink that
+   discards (``NullSink``), in one warmed-up subprocess, the order inside a pair alternating (ABBA)
+   so that a drift of the machine's load cancels. The whole ``run()`` call is timed (writer set-up
+   and ``finish`` included), as wall time and as process CPU time (all threads: the chunk
+   compression on the writer's worker thread counts). The overhead is the median and the mean of
+   the per-pair ratios, the mean with ± 2 standard errors; a pair's two runs are seconds apart and
+   see the same load, which the spread between pairs (±5–10 % on a shared machine) does not cancel.
+
+Prints figures, asserts nothing.
 """
 
 from __future__ import annotations
@@ -21,29 +32,75 @@ import sys
 import tempfile
 from pathlib import Path
 
-CHILD = r"""
+SINGLE = r"""
 import json, resource, sys, time
 from kamlog.config import RunConfig
 from kamlog.runner import run
 args = json.loads(sys.argv[1])
-config = RunConfig(**args["config"])
 t = time.perf_counter()
-result = run(config, args["out"], sink=args["sink"], force=True)
-wall = time.perf_counter() - t
+result = run(RunConfig(**args["config"]), args["out"], force=True)
 print(json.dumps({
-    "wall": wall, "loop": result.wall_seconds, "feasible": result.feasible_proposals,
+    "wall": time.perf_counter() - t, "loop": result.wall_seconds, "feasible": result.feasible_proposals,
     "accepted": result.accepted, "best_epsilon": result.best_epsilon,
     "maxrss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
 }))
 """
 
+PAIRS = r"""
+import gc, json, sys, time
+from kamlog import recording, runner
+from kamlog.config import RunConfig
+from kamlog.runner import run
+args = json.loads(sys.argv[1])
+config = RunConfig(**args["config"])
+run(config, args["out"], sink="null", force=True)  # warm-up: imports, object build, caches
 
-def one(config: dict, sink: str, out: Path) -> dict:
-    proc = subprocess.run(
-        [sys.executable, "-c", CHILD, json.dumps({"config": config, "sink": sink, "out": str(out)})],
-        capture_output=True, text=True, check=True,
-    )
+# The direct measure: the time spent inside the Writer, on the run's thread and on its worker.
+spent = {"main": 0, "worker": 0}
+class TimedWriter(recording.Writer):
+    pass
+def timed(name, where):
+    method = getattr(recording.Writer, name)
+    def wrapper(self, *a, **k):
+        t = time.perf_counter_ns()
+        try:
+            return method(self, *a, **k)
+        finally:
+            spent[where] += time.perf_counter_ns() - t
+    setattr(TimedWriter, name, wrapper)
+for name in ("__init__", "write", "write_many", "flush", "finish"):
+    timed(name, "main")
+timed("_write_chunk_and_flush", "worker")
+runner.Writer = TimedWriter
+gc.collect()
+t = time.perf_counter()
+run(config, args["out"], force=True)
+instrumented = {"run": time.perf_counter() - t, **{k: v / 1e9 for k, v in spent.items()}}
+runner.Writer = recording.Writer
+
+rows = []
+for i in range(args["pairs"]):
+    pair = {}
+    for sink in (("mcap", "null") if i % 2 == 0 else ("null", "mcap")):
+        gc.collect()
+        wall, cpu = time.perf_counter(), time.process_time()
+        run(config, args["out"], sink=sink, force=True)
+        pair[sink] = {"wall": time.perf_counter() - wall, "cpu": time.process_time() - cpu}
+    rows.append(pair)
+print(json.dumps({"pairs": rows, "instrumented": instrumented}))
+"""
+
+
+def child(script: str, payload: dict) -> object:
+    proc = subprocess.run([sys.executable, "-c", script, json.dumps(payload)], capture_output=True, text=True, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def ratio_summary(ratios: list[float]) -> str:
+    mean = statistics.fmean(ratios)
+    se = statistics.stdev(ratios) / len(ratios) ** 0.5 if len(ratios) > 1 else float("nan")
+    return (f"median {100 * (statistics.median(ratios) - 1):+.1f} %, mean {100 * (mean - 1):+.1f} % "
+            f"± {200 * se:.1f} %  (pairs: {', '.join(f'{100 * (r - 1):+.1f}' for r in ratios)})")
 
 
 def main() -> None:
@@ -53,36 +110,33 @@ def main() -> None:
     parser.add_argument("--sampler", default="kameleon")
     parser.add_argument("--iterations", type=int, default=5000)
     parser.add_argument("--burn-in", type=int, default=1000)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--pairs", type=int, default=6, help="MCAP/NullSink pairs for the overhead")
     parser.add_argument("--rng-seed", type=int, default=0)
     args = parser.parse_args()
     config = dict(target=args.target, object=args.object, sampler=args.sampler, iterations=args.iterations,
                   burn_in=args.burn_in, rng_seed=args.rng_seed)
-    results: dict[str, list[dict]] = {"mcap": [], "null": []}
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(args.repeats):
-            for sink in ("mcap", "null"):
-                results[sink].append(one(config, sink, Path(tmp) / f"run{i}.mcap"))
-        size = (Path(tmp) / "run0.mcap").stat().st_size
-    mcap_loop = statistics.median(r["loop"] for r in results["mcap"])
-    null_loop = statistics.median(r["loop"] for r in results["null"])
+        out = str(Path(tmp) / "run.mcap")
+        single = child(SINGLE, {"config": config, "out": out})
+        size = Path(out).stat().st_size
+        measured = child(PAIRS, {"config": config, "out": out, "pairs": args.pairs})
+    pairs, inst = measured["pairs"], measured["instrumented"]
     print(f"config: {config}")
-    print(f"runs: {args.repeats} per sink, alternating; figures are medians of the chain-loop wall time")
-    for sink, rows in results.items():
-        loops = ", ".join(f"{r['loop']:.2f}" for r in rows)
-        procs = ", ".join(f"{r['wall']:.2f}" for r in rows)
-        print(f"  {sink:5s} loop s [{loops}]  whole run() s [{procs}]  peak RSS MiB {max(r['maxrss_mib'] for r in rows):.0f}")
-    r0 = results["mcap"][0]
-    print(f"default run wall time (chain loop + recording): {mcap_loop:.2f} s  (goal <= 90 s, stretch 45 s)")
-    print(f"iterations/s: {args.iterations / mcap_loop:.0f}")
-    mcap_min = min(r["loop"] for r in results["mcap"])
-    null_min = min(r["loop"] for r in results["null"])
-    # The minimum is the run least disturbed by the shared machine; medians show the spread's effect.
-    print(f"recorder overhead: {100 * (mcap_min / null_min - 1):+.1f} % on the fastest runs, "
-          f"{100 * (mcap_loop / null_loop - 1):+.1f} % on medians  (goal <= 3 %)")
-    print(f"peak memory: {max(r['maxrss_mib'] for r in results['mcap']):.0f} MiB  (goal <= 1024 MiB)")
+    print(f"default run, fresh process: chain loop {single['loop']:.2f} s, whole run() {single['wall']:.2f} s  "
+          f"(goal <= 90 s, stretch 45 s); {args.iterations / single['loop']:.0f} iterations/s")
+    print(f"peak memory: {single['maxrss_mib']:.0f} MiB  (goal <= 1024 MiB)")
     print(f"recording size: {size / 1e6:.1f} MB")
-    print(f"feasible proposals: {r0['feasible']}, accepted {r0['accepted']}, best epsilon {r0['best_epsilon']:.4f}")
+    print(f"feasible proposals: {single['feasible']}, accepted {single['accepted']}, best epsilon {single['best_epsilon']:.4f}")
+    print("\nrecorder overhead (goal <= 3 %)")
+    print(f"  direct: time inside the Writer's calls on the run's thread {1e3 * inst['main']:.0f} ms = "
+          f"{100 * inst['main'] / inst['run']:.1f} % of the run() call ({inst['run']:.2f} s); its worker thread "
+          f"(zstd, CRC, file writes, on the other core) {1e3 * inst['worker']:.0f} ms")
+    print(f"  end to end, {len(pairs)} MCAP/NullSink pairs in one process:")
+    for key, label in (("wall", "wall time"), ("cpu", "CPU time ")):
+        mcap = [p["mcap"][key] for p in pairs]
+        null = [p["null"][key] for p in pairs]
+        print(f"    {label}: MCAP {statistics.median(mcap):.2f} s, NullSink {statistics.median(null):.2f} s (medians); "
+              f"{ratio_summary([m / n for m, n in zip(mcap, null)])}")
 
 
 if __name__ == "__main__":

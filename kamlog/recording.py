@@ -61,7 +61,7 @@ import time
 import zlib
 from array import array
 from concurrent.futures import Future, ThreadPoolExecutor
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -217,6 +217,7 @@ class Sink(Protocol):
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None: ...
     def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None: ...
+    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None: ...
     def flush(self) -> None: ...
     def finish(self) -> None: ...
     def close(self) -> None: ...
@@ -389,31 +390,45 @@ class Writer(_SinkBase):
             RecordingError: unknown topic, a payload that cannot be encoded, a time or sequence that
                 does not fit its MCAP field (u64, u32), or the writer is finished.
         """
-        # The hot path: one JSON encoding and one struct pack appended to the open chunk, and the
-        # message's (log time, offset) appended to its channel's index. Everything else a chunk
-        # needs (times, counts, compression, CRC) is computed once per chunk in ``flush``.
-        try:
-            channel_id, index = self._channels[topic]
-            data = orjson.dumps(payload, default=_default, option=_ORJSON_OPTIONS)
-            if log_time_ns is None:
-                log_time_ns = time.time_ns()
-            head = _MESSAGE_HEAD.pack(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time_ns, log_time_ns)
-        except (KeyError, TypeError, struct.error) as exc:
+        self.write_many(((topic, payload),), log_time_ns=log_time_ns, sequence=sequence)
+
+    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+        """Append several messages with one log time and sequence (a run writes one call per iteration).
+
+        All or nothing: when one message fails, none of the call's messages is kept. Arguments and
+        errors as in :meth:`write`, ``messages`` being ``(topic, payload)`` pairs in write order.
+        """
+        # The hot path: per message one JSON encoding and one struct pack appended to the open
+        # chunk, and the message's (log time, offset) appended to its channel's index; one call per
+        # iteration rather than per message saves a fifth of the recorder's time in a run
+        # (bench/bench_run.py). Times, counts, compression and CRC are computed per chunk.
+        if self._finished:
             self._check_open()
-            if topic not in self._channels:
-                raise RecordingError(f"{self.path}: unknown topic {topic!r}; known: {', '.join(self._channels)}") from None
+        if log_time_ns is None:
+            log_time_ns = time.time_ns()
+        chunk, channels = self._chunk, self._channels
+        start = len(chunk)
+        topic = None
+        try:
+            for topic, payload in messages:
+                channel_id, index = channels[topic]
+                data = orjson.dumps(payload, _default, _ORJSON_OPTIONS)
+                head = _MESSAGE_HEAD.pack(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time_ns, log_time_ns)
+                index.extend((log_time_ns, len(chunk)))
+                chunk += head
+                chunk += data
+        except (KeyError, TypeError, struct.error) as exc:
+            del chunk[start:]  # all or nothing: drop the call's messages and their index entries
+            for _, index in channels.values():
+                while index and index[-1] >= start:
+                    del index[-2:]
+            if topic not in channels:
+                raise RecordingError(f"{self.path}: unknown topic {topic!r}; known: {', '.join(channels)}") from None
             if isinstance(exc, struct.error):
                 field, value, bits = ("log_time_ns", log_time_ns, 64) if not _fits(log_time_ns, 64) else ("sequence", sequence, 32)
                 raise RecordingError(f"{self.path}: cannot write a {topic} message: {field} must be an integer in [0, 2**{bits}) (got {value!r})") from None
             raise RecordingError(f"{self.path}: cannot encode a {topic} message ({exc})") from None
-        if self._finished:
-            self._check_open()
-        chunk = self._chunk
-        index.append(log_time_ns)
-        index.append(len(chunk))
-        chunk += head
-        chunk += data
-        self.messages_written += 1
+        self.messages_written += len(messages)
         if len(chunk) > self._chunk_size or time.monotonic() >= self._flush_due:
             if self.flush_interval > 0:
                 self._flush_in_background()
@@ -641,6 +656,16 @@ class MemorySink(_SinkBase):
         self.messages.append((topic, decode(data)))
         self.messages_written += 1
 
+    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+        start = len(self.messages)
+        try:
+            for topic, payload in messages:
+                self.write(topic, payload)
+        except RecordingError:
+            del self.messages[start:], self._raw[start:]  # all or nothing, as the Writer
+            self.messages_written = len(self.messages)
+            raise
+
     def flush(self) -> None:
         self.flushed_messages = self.messages_written
 
@@ -674,6 +699,9 @@ class NullSink(_SinkBase):
 
     def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
         self.messages_written += 1
+
+    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+        self.messages_written += len(messages)
 
     def flush(self) -> None:
         self.flushed_messages = self.messages_written

@@ -290,12 +290,11 @@ class _Tally:
 
 
 def _write_iteration(sink, info: chain.Info, seconds: float) -> None:
+    """One iteration's messages in one call: they share a log time (the iteration's instant)."""
     j = info.iteration
     ev = info.evaluation
-    write = sink.write
-    write(
-        "/sampler/proposal",
-        {
+    messages = [
+        ("/sampler/proposal", {
             "iteration": j,
             "phase": info.phase,
             "current": info.current,
@@ -305,51 +304,39 @@ def _write_iteration(sink, info: chain.Info, seconds: float) -> None:
             "log_q_backward": info.log_q_backward,
             "kernel_width": info.kernel_width,
             "nu2": info.nu2,
-        },
-        sequence=j,
-    )
-    write("/sim/evaluation", evaluation_payload(j, ev, seconds), sequence=j)
+        }),
+        ("/sim/evaluation", evaluation_payload(j, ev, seconds)),
+    ]
     if ev.simulated:
-        write("/sim/contacts", contacts_payload(j, ev), sequence=j)
-    write(
-        "/sampler/acceptance",
-        {
-            "iteration": j,
-            "log_alpha": info.log_alpha,
-            "u": info.u,
-            "accepted": bool(info.accepted),
-            "current": info.position,
-            "log_density": info.log_density,
-        },
-        sequence=j,
-    )
-    write("/sampler/temperature", {"iteration": j, "temperature": info.temperature}, sequence=j)
+        messages.append(("/sim/contacts", contacts_payload(j, ev)))
+    messages.append(("/sampler/acceptance", {
+        "iteration": j,
+        "log_alpha": info.log_alpha,
+        "u": info.u,
+        "accepted": bool(info.accepted),
+        "current": info.position,
+        "log_density": info.log_density,
+    }))
+    messages.append(("/sampler/temperature", {"iteration": j, "temperature": info.temperature}))
     if info.subsample_indices is not None:
-        write(
-            "/sampler/subsample",
-            {
-                "iteration": j,
-                "kind": "indices",
-                "indices": np.asarray(info.subsample_indices, np.int64),
-                "states": None,
-                "kernel_width": info.kernel_width,
-                "nu2": info.nu2,
-            },
-            sequence=j,
-        )
+        messages.append(("/sampler/subsample", {
+            "iteration": j,
+            "kind": "indices",
+            "indices": np.asarray(info.subsample_indices, np.int64),
+            "states": None,
+            "kernel_width": info.kernel_width,
+            "nu2": info.nu2,
+        }))
     if info.subsample_frozen_now:
-        write(
-            "/sampler/subsample",
-            {
-                "iteration": j,
-                "kind": "final",
-                "indices": None,
-                "states": np.asarray(info.subsample_states, float),
-                "kernel_width": info.kernel_width,
-                "nu2": info.nu2,
-            },
-            sequence=j,
-        )
+        messages.append(("/sampler/subsample", {
+            "iteration": j,
+            "kind": "final",
+            "indices": None,
+            "states": np.asarray(info.subsample_states, float),
+            "kernel_width": info.kernel_width,
+            "nu2": info.nu2,
+        }))
+    sink.write_many(messages, sequence=j)
 
 
 def prepare(config: RunConfig, out=None, *, force: bool = False, sink: str = "mcap"):

@@ -17,6 +17,7 @@ import jsonschema
 import numpy as np
 import polars as pl
 import pytest
+from mcap.reader import make_reader
 from mcap.writer import Writer as PlainMcapWriter
 
 import kamlog
@@ -393,3 +394,34 @@ def test_rerun_accepts_the_file(recorded):
         count = sum(1 for t, _ in written if t == topic)
         line = next(line for line in done.stdout.splitlines() if f" {topic} " in line)
         assert line.split()[2] == str(count) and schema["title"] in line and "jsonschema / json" in line
+
+
+@pytest.mark.parametrize("sink_factory", [lambda p: Writer(p), lambda p: MemorySink()])
+def test_write_many_is_all_or_nothing(tmp_path, sink_factory):
+    path = tmp_path / "a.mcap"
+    with sink_factory(path) as sink:
+        sink.write_many([("/sampler/temperature", {"iteration": 0, "temperature": 1.0})], sequence=0)
+        with pytest.raises(RecordingError, match="cannot encode a /sampler/acceptance message"):
+            sink.write_many([
+                ("/sampler/temperature", {"iteration": 1, "temperature": 0.5}),
+                ("/sampler/acceptance", {"iteration": 1, "u": object()}),
+            ], sequence=1)
+        with pytest.raises(RecordingError, match="unknown topic '/nope'"):
+            sink.write_many([("/sampler/temperature", {"iteration": 1, "temperature": 0.5}), ("/nope", {})], sequence=1)
+        sink.write_many([("/sampler/temperature", {"iteration": 2, "temperature": 0.25})], sequence=2)
+        assert sink.messages_written == 2
+    rec = read(path) if isinstance(sink, Writer) else sink.to_recording()
+    assert rec["/sampler/temperature"]["iteration"].to_list() == [0, 2]
+    assert rec["/sampler/acceptance"].is_empty()
+
+
+def test_write_many_shares_one_log_time_and_sequence(tmp_path):
+    path = tmp_path / "a.mcap"
+    with Writer(path) as writer:
+        writer.write_many([("/sampler/temperature", {"iteration": 7, "temperature": 1.0}),
+                           ("/sampler/acceptance", {"iteration": 7, "log_alpha": 0.0, "u": 0.5, "accepted": True,
+                                                    "current": [0.0], "log_density": 0.0})], sequence=7)
+    with open(path, "rb") as f:
+        messages = [m for _, _, m in make_reader(f).iter_messages()]
+    assert len(messages) == 2
+    assert len({m.log_time for m in messages}) == 1 and {m.sequence for m in messages} == {7}
