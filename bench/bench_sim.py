@@ -12,8 +12,14 @@
 * efficiency = (evaluations/s × mean steps per evaluation) / raw steps/s: the share of the
   evaluation time that goes to physics at the raw rate (goal ≥ 0.85). Time spent in checks without
   steps (out-of-reach, open-preshape collision) and in ε counts against it;
+* the same ratio with the raw rate of the mix's own physics: every ``mj_step`` call of the mix is
+  replayed from its recorded state with nothing around it, so the ratio is the share of the mix's
+  time spent inside ``mj_step`` (no choice of a reference state);
 * the time of one full feasible evaluation (goal ≤ 15 ms), median of repeated runs, sequential and
-  with ``overlap_quality`` (the 6-D ε hull on a worker thread during the hold test; same results).
+  with ``overlap_quality`` (the 6-D ε hull on a worker thread during the hold test; same results;
+  ``kamlog run`` turns it on when the process may use two cores): for a designed grasp, and for
+  the feasible grasps that 5000-iteration runs found (``bench/feasible_poses.json``, taken from
+  the 10-seed reproduction's recordings).
 
 ``--overlap-quality`` runs the mix with ``overlap_quality=True``; ``--repeats`` repeats the mix and
 the raw-rate measurement and prints the median efficiency.
@@ -25,7 +31,9 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -80,6 +88,69 @@ def raw_steps_per_second(ev: GraspEvaluator, grasp: np.ndarray, repeats: int = 5
     return float(np.median(rates)), len(result.contacts)
 
 
+def replayed_physics_seconds(ev: GraspEvaluator, mix: np.ndarray) -> float:
+    """The time ``mj_step`` alone takes for exactly the steps the evaluations of ``mix`` take.
+
+    Every ``mj_step`` call of the evaluations is recorded with the full integration state it
+    started from (physics, controls, applied forces, mocap, warm start), then replayed from that
+    state with nothing around it: the raw rate of the same physics, contact by contact.
+    """
+    m, d = ev.model, ev.data
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    calls = []
+    step = ev._step
+
+    def recording_step(n: int) -> None:
+        state = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, state, spec)
+        calls.append((state, n))
+        step(n)
+
+    ev._step = recording_step
+    try:
+        for x in mix:
+            ev.evaluate(x)
+    finally:
+        del ev._step
+    seconds = 0.0
+    for state, n in calls:
+        mujoco.mj_setState(m, d, state, spec)
+        t = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=n)
+        seconds += time.perf_counter() - t
+    mujoco.mj_resetData(m, d)
+    return seconds
+
+
+def feasible_found_by_runs(obj, preshape: str) -> None:
+    """Time the full evaluation of feasible grasps that runs found (``bench/feasible_poses.json``)."""
+    poses = json.loads((Path(__file__).with_name("feasible_poses.json")).read_text()).get(obj.name)
+    if not poses or preshape != "centric":
+        return
+    evaluators = {overlap: GraspEvaluator(obj, preshape=preshape, overlap_quality=overlap) for overlap in (False, True)}
+    times = {False: [], True: []}
+    steps, contacts, feasible = [], [], 0
+    for pose in poses:
+        x = np.array(pose)
+        result = evaluators[False].evaluate(x)
+        feasible += result.feasible
+        steps.append(result.sim_steps)
+        contacts.append(len(result.contacts))
+        for overlap, evaluator in evaluators.items():  # interleaved, medians of 5
+            runs = []
+            for _ in range(5):
+                t = time.perf_counter()
+                evaluator.evaluate(x)
+                runs.append(time.perf_counter() - t)
+            times[overlap].append(np.median(runs))
+    seq, ovl = (np.array(times[k]) * 1e3 for k in (False, True))
+    print(f"\nfeasible grasps found by 5000-iteration runs ({len(poses)}, {feasible} still feasible): "
+          f"{np.mean(contacts):.1f} contacts, {np.median(steps):.0f} steps (median; max {max(steps)})")
+    print(f"  full evaluation, ms: sequential median {np.median(seq):.1f} (max {seq.max():.1f}), "
+          f"overlap_quality median {np.median(ovl):.1f} (max {ovl.max():.1f}); "
+          f"goal ≤ 15 ms met by {np.mean(seq <= 15):.0%} sequential, {np.mean(ovl <= 15):.0%} overlapped")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--object", default="plate")
@@ -124,6 +195,7 @@ def main() -> None:
         mean_steps = steps / len(mix)
         raw, ncontacts = raw_steps_per_second(ev, grasp) if grasp is not None else (float("nan"), 0)
         efficiencies.append(rate * mean_steps / raw)
+    physics = replayed_physics_seconds(ev, mix)
 
     print(f"\nmix of {len(mix)} poses (50 % uniform in the reach box, 50 % near rims)")
     print(f"  evaluations/s              {rate:10.1f}   ({wall * 1e3 / len(mix):.2f} ms mean)")
@@ -135,6 +207,9 @@ def main() -> None:
               f"(each: {', '.join(f'{v:.2f}' for v in efficiencies)}; the figures above are the last)")
     print(f"  efficiency of the evaluations that step  {steps / stepped_time / raw:5.2f}   "
           f"(their time {stepped_time / wall:.0%} of the total; the rest are checks without physics)")
+    print(f"  raw mj_step over the mix's own steps, replayed from their states: {steps / physics:.0f} steps/s; "
+          f"efficiency with it {physics / wall:.2f} (= the share of the mix's time inside mj_step), "
+          f"{physics / stepped_time:.2f} for the evaluations that step")
     print("  reason                  count   share   mean ms")
     for reason, count in reasons.most_common():
         print(f"    {reason:22s} {count:5d}   {count / len(mix):5.1%}   {per_reason_time[reason] * 1e3 / count:7.2f}")
@@ -154,6 +229,7 @@ def main() -> None:
               f"physics at the raw rate would be {result.sim_steps / raw * 1e3:.1f} ms")
     else:
         print(f"\nno designed grasp for ({args.object}, {args.preshape}); known: {sorted(DESIGNED)}")
+    feasible_found_by_runs(obj, args.preshape)
 
 
 if __name__ == "__main__":

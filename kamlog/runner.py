@@ -155,15 +155,28 @@ def resolve_output(out: str | os.PathLike | None, config: RunConfig, prior: Init
     return path
 
 
-def make_target(config: RunConfig, seeds: np.random.SeedSequence):
-    """The target of a run and the object model (None for analytic targets)."""
+def spare_core() -> bool:
+    """Whether this process may use at least two cores (then a run overlaps ε with the hold test)."""
+    try:
+        return len(os.sched_getaffinity(0)) >= 2
+    except AttributeError:  # pragma: no cover - no sched_getaffinity (macOS)
+        return (os.cpu_count() or 1) >= 2
+
+
+def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_quality: bool | None = None):
+    """The target of a run and the object model (None for analytic targets).
+
+    ``overlap_quality`` (default: :func:`spare_core`) computes a feasible grasp's ε hull on a
+    second thread during its hold test: the same evaluations, less wall time per grasp.
+    """
     if config.target == "grasp":
         from kamlog.sim.grasp import GraspEvaluator
         from kamlog.sim.objects import load_object
 
         obj = load_object(config.object)
         evaluator = GraspEvaluator(
-            obj, preshape=config.preshape, hold_test=config.hold_test, rng=np.random.default_rng(seeds)
+            obj, preshape=config.preshape, hold_test=config.hold_test, rng=np.random.default_rng(seeds),
+            overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
         return evaluator, obj
     from kamlog.sampler.targets import analytic_target
@@ -339,7 +352,7 @@ def _write_iteration(sink, info: chain.Info, seconds: float) -> None:
     sink.write_many(messages, sequence=j)
 
 
-def prepare(config: RunConfig, out=None, *, force: bool = False, sink: str = "mcap"):
+def prepare(config: RunConfig, out=None, *, force: bool = False, sink: str = "mcap", overlap_quality: bool | None = None):
     """Resolve a run's inputs without writing anything (bad input fails here).
 
     Returns:
@@ -349,7 +362,7 @@ def prepare(config: RunConfig, out=None, *, force: bool = False, sink: str = "mc
         config = config.replace(rng_seed=secrets.randbelow(2**31))
     root = np.random.SeedSequence(config.rng_seed)
     chain_seq, history_seq, start_seq, sim_seq = root.spawn(4)
-    target, obj = make_target(config, sim_seq)
+    target, obj = make_target(config, sim_seq, overlap_quality=overlap_quality)
     history_rng = np.random.default_rng(history_seq)
     prior = resolve_prior(
         config,
@@ -368,6 +381,7 @@ def run(
     force: bool = False,
     sink: str = "mcap",
     progress: Callable[[int, _Tally, float], None] | None = None,
+    overlap_quality: bool | None = None,
 ) -> RunResult:
     """Run one chain and record it.
 
@@ -377,6 +391,9 @@ def run(
         force: overwrite an existing recording.
         sink: ``"mcap"`` (a file), ``"memory"`` or ``"null"`` (discard: for overhead benchmarks).
         progress: called after every iteration with (iterations done, running tally, temperature).
+        overlap_quality: compute ε on a second thread during the hold test (same recording, less
+            wall time per feasible grasp); default: when the process may use two cores. Parallel
+            grid workers pass False: there every core is busy.
 
     Returns:
         The run's result; ``status`` is ``interrupted`` after SIGINT/SIGTERM (the file is finished).
@@ -384,7 +401,7 @@ def run(
     Raises:
         KamlogError: bad input (nothing is written then).
     """
-    config, target, obj, prior, path, (chain_seq, start_seq) = prepare(config, out, force=force, sink=sink)
+    config, target, obj, prior, path, (chain_seq, start_seq) = prepare(config, out, force=force, sink=sink, overlap_quality=overlap_quality)
     settings = chain_settings(config, freeze_from_start=prior.freeze)
     if prior.kernel_width is not None and config.kernel_width is None:
         settings = dataclasses.replace(settings, kernel_width=prior.kernel_width)

@@ -52,8 +52,9 @@ def test_same_seed_gives_identical_payloads(tmp_path):
     def payloads(path):
         return [(t, {k: v for k, v in p.items() if k not in TIMING_FIELDS}) for t, p, _ in iter_messages(path)]
 
-    a = run(_config(), tmp_path / "a.mcap").path
-    b = run(_config(), tmp_path / "b.mcap").path
+    # the ε hull on a second thread (the default on a multi-core machine) changes no payload
+    a = run(_config(), tmp_path / "a.mcap", overlap_quality=True).path
+    b = run(_config(), tmp_path / "b.mcap", overlap_quality=False).path
     c = run(_config(rng_seed=12), tmp_path / "c.mcap").path
     assert payloads(a) == payloads(b)
     assert payloads(a) != payloads(c)

@@ -224,7 +224,8 @@ def _run(task: Task) -> None:
     from kamlog.runner import run
 
     partial = partial_path(task.path)
-    result = run(task.config, partial, force=True)
+    # Grid tasks run side by side on every core: no second thread for ε (it only helps latency).
+    result = run(task.config, partial, force=True, overlap_quality=False)
     if result.status != "completed":
         raise _TaskFailed(f"the run was {result.status} after {result.iterations_completed} iterations; kept {partial}")
     os.replace(partial, task.path)
