@@ -312,3 +312,25 @@ def test_chunk_size_closes_chunks_and_oversized_messages_get_their_own(tmp_path)
     assert sum(summary.statistics.channel_message_counts.values()) == 103
     big_chunk = [c for c in summary.chunk_indexes if c.message_start_time <= 200 <= c.message_end_time]
     assert len(big_chunk) == 1 and big_chunk[0].uncompressed_size > 300 * 7 * 3
+
+
+@pytest.mark.parametrize("writer", ["kamlog", "mcap"])
+def test_read_through_the_index_equals_the_record_by_record_read(tmp_path, stream, monkeypatch, writer):
+    """``read`` slices messages out of the chunks by the summary's index; it must give what the
+    record-by-record path gives, on kamlog's file and on mcap's writer's file of the same stream."""
+    path = tmp_path / "run.mcap"
+    if writer == "kamlog":
+        write_kamlog(path, stream, chunk_size=4096)
+    else:
+        write_with_mcap_library(path, stream, chunk_size=4096)
+    assert recording.read_indexed(path) is not None
+    fast = read(path)
+    only = read(path, topics=["/sampler/temperature", "/sim/contacts"])
+    monkeypatch.setattr(recording, "read_indexed", lambda *args, **kwargs: None)
+    slow = read(path)
+    assert set(fast) == set(slow) and fast.metadata == slow.metadata and fast.library == slow.library
+    assert fast.truncated is slow.truncated is False
+    for topic in slow:
+        assert fast[topic].equals(slow[topic]), topic
+        assert len(fast[topic]) == sum(t == topic for t, *_ in stream), topic
+    assert set(only) == {"/sampler/temperature", "/sim/contacts"} and only["/sim/contacts"].equals(slow["/sim/contacts"])

@@ -32,7 +32,6 @@ import io
 import math
 import os
 import re
-import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,12 +40,9 @@ from typing import Any
 import numpy as np
 import orjson
 import polars as pl
-import zstandard
-from mcap.exceptions import McapError
-from mcap.reader import SeekingReader
 
 from kamlog.errors import KamlogError, RecordingError
-from kamlog.recording import MAGIC, PROFILE, iter_messages
+from kamlog.recording import iter_messages, read_indexed
 from kamlog.sampler.diagnostics import ChainTooShortError, effective_sample_size
 
 SEED_TOPIC = "/seed/history"
@@ -137,70 +133,20 @@ class _RunMessages:
     seed_file: bool
 
 
-_CHUNK_HEADER = struct.Struct("<BQQQQI")  # opcode, length, start time, end time, uncompressed size, crc
-_MESSAGE_PREFIX = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel id, sequence, log time, publish time
-
-
 def _indexed(path: Path, topics: Sequence[str]) -> _RunMessages | None:
     """The wanted messages of a finished, indexed recording; None when the file needs a linear read.
 
     Raises:
         RecordingError: not an MCAP file, or not written by kamlog.
     """
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise RecordingError(f"{path}: cannot open ({exc.strerror})") from None
-    if not data.startswith(MAGIC):
-        raise RecordingError(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
-    if not data.endswith(MAGIC) or len(data) < 2 * len(MAGIC):
+    found = read_indexed(path, topics)
+    if found is None or not any(found.channels):
         return None
-    try:
-        reader = SeekingReader(io.BytesIO(data), record_size_limit=len(data))
-        header = reader.get_header()
-        if header.profile != PROFILE:
-            raise RecordingError(f"{path}: an MCAP file not written by kamlog (profile {header.profile!r}, library {header.library!r})")
-        summary = reader.get_summary()
-    except (McapError, struct.error, EOFError, ValueError):
-        return None
-    if summary is None or not summary.chunk_indexes:
-        return None
-    all_topics = {channel.topic for channel in summary.channels.values()}
-    wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
-    messages: dict[str, list[Any]] = {topic: [] for topic in topics}
-    decompressor = zstandard.ZstdDecompressor()
-    first = last = None
-    try:
-        for index in summary.chunk_indexes:
-            if index.compression not in ("zstd", "") or (index.message_end_time and not index.message_index_offsets):
-                return None
-            first = index.message_start_time if first is None else min(first, index.message_start_time)
-            last = index.message_end_time if last is None else max(last, index.message_end_time)
-            # Chunk record: header, then compression (u32 length + text), then records (u64 length + bytes).
-            pos = index.chunk_start_offset + _CHUNK_HEADER.size
-            (name_length,) = struct.unpack_from("<I", data, pos)
-            pos += 4 + name_length
-            (records_length,) = struct.unpack_from("<Q", data, pos)
-            pos += 8
-            records = data[pos : pos + records_length]
-            if index.compression == "zstd":
-                records = decompressor.decompress(records, max_output_size=index.uncompressed_size)
-            as_bytes = np.frombuffer(records, np.uint8)
-            for channel_id, offset in index.message_index_offsets.items():
-                topic = wanted.get(channel_id)
-                if topic is None:
-                    continue
-                # MessageIndex record: opcode, length, channel id, then (log time, offset) u64 pairs.
-                (pairs_length,) = struct.unpack_from("<I", data, offset + 11)
-                pairs = np.frombuffer(data, "<u8", count=pairs_length // 8, offset=offset + 15).reshape(-1, 2)
-                starts = pairs[:, 1].astype(np.int64)
-                # Each message record's u64 length sits right after its opcode: gather the 8 bytes.
-                lengths = as_bytes[(starts + 1)[:, None] + np.arange(8)].copy().view("<u8").ravel().astype(np.int64)
-                ends = starts + 9 + lengths
-                messages[topic].extend(records[a:b] for a, b in zip((starts + _MESSAGE_PREFIX).tolist(), ends.tolist()))
-    except (zstandard.ZstdError, struct.error, IndexError, ValueError):
-        return None
-    return _RunMessages(messages, False, first, last, seed_file=SEED_TOPIC in all_topics and "/run/config" not in all_topics)
+    by_topic = {ch.topic: found.messages.get(cid, []) for cid, ch in found.channels.items() if ch.topic in topics}
+    messages: dict[str, list[Any]] = {topic: by_topic.get(topic, []) for topic in topics}
+    all_topics = {ch.topic for ch in found.channels.values()}
+    return _RunMessages(messages, False, found.first_ns, found.last_ns,
+                        seed_file=SEED_TOPIC in all_topics and "/run/config" not in all_topics)
 
 
 def _linear(path: Path, topics: Sequence[str]) -> _RunMessages:
