@@ -72,10 +72,13 @@ for name in ("__init__", "write", "write_many", "flush", "finish"):
     timed(name, "main")
 timed("_write_chunk_and_flush", "worker")
 runner.Writer = TimedWriter
-gc.collect()
-t = time.perf_counter()
-run(config, args["out"], force=True)
-instrumented = {"run": time.perf_counter() - t, **{k: v / 1e9 for k, v in spent.items()}}
+instrumented = []
+for seed in args["direct_seeds"]:
+    spent.update(main=0, worker=0)
+    gc.collect()
+    t = time.perf_counter()
+    run(config.replace(rng_seed=seed), args["out"], force=True)
+    instrumented.append({"seed": seed, "run": time.perf_counter() - t, **{k: v / 1e9 for k, v in spent.items()}})
 runner.Writer = recording.Writer
 
 rows = []
@@ -112,6 +115,8 @@ def main() -> None:
     parser.add_argument("--burn-in", type=int, default=1000)
     parser.add_argument("--pairs", type=int, default=6, help="MCAP/NullSink pairs for the overhead")
     parser.add_argument("--rng-seed", type=int, default=0)
+    parser.add_argument("--direct-seeds", type=lambda v: [int(x) for x in v.split(",")], default=[0, 1, 2, 3, 4],
+                        help="seeds of the instrumented runs, comma-separated")
     args = parser.parse_args()
     config = dict(target=args.target, object=args.object, sampler=args.sampler, iterations=args.iterations,
                   burn_in=args.burn_in, rng_seed=args.rng_seed)
@@ -119,7 +124,7 @@ def main() -> None:
         out = str(Path(tmp) / "run.mcap")
         single = child(SINGLE, {"config": config, "out": out})
         size = Path(out).stat().st_size
-        measured = child(PAIRS, {"config": config, "out": out, "pairs": args.pairs})
+        measured = child(PAIRS, {"config": config, "out": out, "pairs": args.pairs, "direct_seeds": args.direct_seeds})
     pairs, inst = measured["pairs"], measured["instrumented"]
     print(f"config: {config}")
     print(f"default run, fresh process: chain loop {single['loop']:.2f} s, whole run() {single['wall']:.2f} s  "
@@ -128,9 +133,13 @@ def main() -> None:
     print(f"recording size: {size / 1e6:.1f} MB")
     print(f"feasible proposals: {single['feasible']}, accepted {single['accepted']}, best epsilon {single['best_epsilon']:.4f}")
     print("\nrecorder overhead (goal <= 3 %)")
-    print(f"  direct: time inside the Writer's calls on the run's thread {1e3 * inst['main']:.0f} ms = "
-          f"{100 * inst['main'] / inst['run']:.1f} % of the run() call ({inst['run']:.2f} s); its worker thread "
-          f"(zstd, CRC, file writes, on the other core) {1e3 * inst['worker']:.0f} ms")
+    print("  direct: time inside the Writer's calls on the run's thread (share of the run() call), and on its "
+          "worker thread (zstd, CRC, file writes, on the other core)")
+    for row in inst:
+        print(f"    seed {row['seed']}: {1e3 * row['main']:.0f} ms of {row['run']:.2f} s = {100 * row['main'] / row['run']:.1f} %; "
+              f"worker {1e3 * row['worker']:.0f} ms")
+    shares = [row["main"] / row["run"] for row in inst]
+    print(f"    mean {100 * statistics.fmean(shares):.1f} %, max {100 * max(shares):.1f} % over {len(shares)} seeds")
     print(f"  end to end, {len(pairs)} MCAP/NullSink pairs in one process:")
     for key, label in (("wall", "wall time"), ("cpu", "CPU time ")):
         mcap = [p["mcap"][key] for p in pairs]
