@@ -167,14 +167,22 @@ class _Diverged(Exception):
     """Raised inside a physics phase when MuJoCo warned or the state is not finite."""
 
 
-_ACTUATOR_FINGERS = np.array([1, 2, 0])
-"""Rows of a (3, 2) FINGERS-ordered target array in actuator order (finger_1, finger_2, thumb)."""
+_ACTUATOR_ROWS = np.array([2, 0, 1])
+"""Row of each finger (:data:`FINGERS` order) in the (3, 2) blocks of finger actuators and finger joints,
+which ACTUATORS and HINGES list as finger_1, finger_2, thumb."""
+
+
+def _norm(v: np.ndarray) -> float:
+    """``float(np.linalg.norm(v))`` of a contiguous 1-D float vector without the argument handling:
+    numpy computes exactly ``sqrt(v.dot(v))`` there (``numpy/linalg/_linalg.py``), so the value is
+    the same bit for bit. The hold test and the settling take three norms per block of steps."""
+    return math.sqrt(v.dot(v))
 
 
 def _merge_groups(key: np.ndarray, pos: np.ndarray, force: np.ndarray) -> list[np.ndarray]:
     """Greedy clusters: each unclaimed contact, strongest first, claims the unclaimed contacts with
     the same ``key`` within ``MERGE_RADIUS`` of it. Deterministic (ties keep MuJoCo's order)."""
-    order = np.lexsort((np.arange(len(force)), -force))
+    order = np.argsort(-force, kind="stable")
     free = np.ones(len(force), dtype=bool)
     groups = []
     for i in order:
@@ -255,17 +263,17 @@ class GraspEvaluator:
         self._weight = self.scene.object_mass * GRAVITY
         self._close_blocks = max(1, round(CLOSE_SECONDS / (BLOCK_STEPS * self.model.opt.timestep)))
         self._open = np.array(self.preshape.open)
-        self._closed = np.array(self.preshape.closed)
+        self._span = np.array(self.preshape.closed) - self._open
         self._steps = 0
         sc = self.scene
-        self._ctrl = sc.actuator[1:]
-        self._finger_qpos = sc.hinge_qpos[2:]
+        # (3, 2) ctrl and qpos addresses of each finger's (proximal, distal) joints, FINGERS order
+        self._finger_ctrl = sc.actuator[1:].reshape(3, 2)[_ACTUATOR_ROWS]
+        self._finger_joints = sc.hinge_qpos[2:].reshape(3, 2)[_ACTUATOR_ROWS]
         self._knuckle_qpos = sc.hinge_qpos[:2]
         self._knuckle_ctrl = sc.actuator[0]
-        # the sweep's probe postures, one row per probe
+        # the sweep's probes: ramp progress and the (proximal, distal) angles there
         self._probes = np.linspace(0.0, 1.0, SWEEP_PROBES + 1)[1:]
-        self._probe_qpos = np.array([self._finger_targets(np.full(3, s))[_ACTUATOR_FINGERS].ravel()
-                                     for s in self._probes])
+        self._probe_angles = [self._ramp(s) for s in self._probes]
         self._reach_centre, self.reach_radius = self._reach_sphere()
         self._box_low, self._box_high = (np.asarray(b, float) for b in object_model.reach_box)
         # Per geom pair: the hand geom of a hand–object pair (else −1), and its finger when that is
@@ -285,36 +293,29 @@ class GraspEvaluator:
         mujoco.mj_resetData(self.model, self.data)
         self._qpos[sc.object_qpos + 3] = 1.0  # object at the identity: world frame = object frame
         self._set_knuckle()
-        self._set_hand(self._finger_targets(np.zeros(3)), qpos=True)
+        self._set_hand(self._ramp(0.0), qpos=True)
         self._open_qpos, self._open_ctrl = self.data.qpos.copy(), self.data.ctrl.copy()
         mujoco.mj_resetData(self.model, self.data)
 
     # ------------------------------------------------------------------ hand state
 
-    def _finger_targets(self, progress: np.ndarray) -> np.ndarray:
-        """(3, 2) proximal/distal targets at ramp progress (3,) ∈ [0, 1] per finger."""
-        return self._open + progress[:, None] * (self._closed - self._open)
+    def _ramp(self, progress: float) -> np.ndarray:
+        """(proximal, distal) targets of a finger at closing-ramp progress ∈ [0, 1]; every finger of
+        a preshape follows the same ramp."""
+        return self._open + progress * self._span
 
     def _set_hand(self, targets: np.ndarray, *, qpos: bool) -> None:
-        """Write finger targets (3, 2), fingers in :data:`FINGERS` order, to ctrl (and to the joints
-        when ``qpos``); the knuckle is set once per evaluation (:meth:`_set_knuckle`)."""
-        d = self.data
-        # ACTUATORS order: knuckle, finger_12, finger_13, finger_22, finger_23, thumb_2, thumb_3
-        fingers = targets[_ACTUATOR_FINGERS].ravel()
-        d.ctrl[self._ctrl] = fingers
+        """Write the (proximal, distal) targets of every finger — (3, 2) in :data:`FINGERS` order, or
+        one (2,) pair for all — to ctrl (and to the joints when ``qpos``); the knuckle is set once
+        per evaluation (:meth:`_set_knuckle`)."""
+        self.data.ctrl[self._finger_ctrl] = targets
         if qpos:
-            # HINGES order: knuckle, finger_21, then the six finger joints in actuator order
-            d.qpos[self._finger_qpos] = fingers
+            self.data.qpos[self._finger_joints] = targets
 
     def _set_knuckle(self) -> None:
         """Knuckle target and both coupled knuckle joints at the preshape's angle."""
         self.data.ctrl[self._knuckle_ctrl] = self.preshape.knuckle
         self.data.qpos[self._knuckle_qpos] = self.preshape.knuckle
-
-    def _finger_angles(self) -> np.ndarray:
-        """(3, 2) current proximal/distal angles, fingers in :data:`FINGERS` order."""
-        q = self.data.qpos[self.scene.hinge_qpos]
-        return np.array([q[6:8], q[2:4], q[4:6]])
 
     def closing_postures(self, samples: int = 41) -> Iterator[float]:
         """Put the hand (kinematics only) at ``samples`` evenly spaced points of the closing motion,
@@ -323,7 +324,7 @@ class GraspEvaluator:
         for s in np.linspace(0.0, 1.0, samples):
             mujoco.mj_resetData(m, d)
             self._set_knuckle()
-            self._set_hand(self._finger_targets(np.full(3, s)), qpos=True)
+            self._set_hand(self._ramp(s), qpos=True)
             mujoco.mj_kinematics(m, d)
             yield float(s)
         mujoco.mj_resetData(m, d)
@@ -466,7 +467,8 @@ class GraspEvaluator:
     def _step(self, n: int) -> None:
         mujoco.mj_step(self.model, self.data, nstep=n)
         self._steps += n
-        if self._warnings.any() or not np.isfinite(self._qpos).all():
+        # count_nonzero: the cheapest "any warning" test (a third of ndarray.any), run every block
+        if np.count_nonzero(self._warnings) or not np.isfinite(self._qpos).all():
             raise _Diverged
 
     def _hand_object_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -481,16 +483,15 @@ class GraspEvaluator:
         hand = hand[idx]
         return idx, hand, geom[idx, 0] == hand
 
-    def _touching(self) -> np.ndarray:
-        """(3,) whether each finger (FINGERS order) penetrates the object."""
+    def _touching(self) -> set[int]:
+        """The fingers (indices into :data:`FINGERS`) that penetrate the object."""
         d = self.data
-        touching = np.zeros(3, dtype=bool)
         if d.ncon == 0:
-            return touching
+            return set()
         contact = d.contact
         geom = contact.geom[contact.dist < 0]
-        finger = self._pair_finger[geom[:, 0], geom[:, 1]]
-        touching[finger[finger >= 0]] = True
+        touching = set(self._pair_finger[geom[:, 0], geom[:, 1]].tolist())
+        touching.discard(-1)  # palm contacts and pairs that are not hand–object
         return touching
 
     def _free_progress(self) -> float | None:
@@ -502,13 +503,13 @@ class GraspEvaluator:
         26 mm thickness of a finger link, so consecutive probe volumes overlap and no surface between
         them is missed. Returns that progress, or None when no probe touches the object.
         """
-        m, d, qpos, joints = self.model, self.data, self._qpos, self._finger_qpos
+        m, d, qpos, joints = self.model, self.data, self._qpos, self._finger_joints
         free = 0.0
-        for s, posture in zip(self._probes, self._probe_qpos):
-            qpos[joints] = posture
+        for s, angles in zip(self._probes, self._probe_angles):
+            qpos[joints] = angles
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            if d.ncon and self._touching().any():
+            if d.ncon and self._touching():
                 return free
             free = s
         return None
@@ -518,45 +519,42 @@ class GraspEvaluator:
         start = self._free_progress()
         if start is None:
             return False
+        d = self.data
         # Start the ramp at the block just before the last contact-free probe, hand at rest there.
         first = int(start * self._close_blocks)
-        progress = np.full(3, first / self._close_blocks)
-        self._set_hand(self._finger_targets(progress), qpos=True)
-        self.data.qvel[:] = 0.0
-        closing = np.ones(3, dtype=bool)
-        held = np.zeros((3, 2))
+        progress = first / self._close_blocks
+        self._set_hand(self._ramp(progress), qpos=True)
+        d.qvel[:] = 0.0
+        # All fingers start together and advance by the same step, so the fingers still closing share
+        # one progress and one target pair; a stopped finger's held target stays in ctrl untouched.
+        closing = list(range(len(FINGERS)))
+        closing_ctrl = self._finger_ctrl
         step = 1.0 / self._close_blocks
         for _ in range(first, self._close_blocks):
-            if closing.all():  # until the first contact: no masks needed
-                progress = np.minimum(1.0, progress + step)
-                targets = self._finger_targets(progress)
-            else:
-                progress[closing] = np.minimum(1.0, progress[closing] + step)
-                targets = self._finger_targets(progress)
-                targets[~closing] = held[~closing]
-            self._set_hand(targets, qpos=False)
+            progress = min(1.0, progress + step)
+            d.ctrl[closing_ctrl] = self._ramp(progress)
             self._step(BLOCK_STEPS)
-            newly = self._touching() & closing
-            if newly.any():
-                held[newly] = self._finger_angles()[newly] + OVERSHOOT[newly]
-                closing &= ~newly
-                targets[newly] = held[newly]
-                self._set_hand(targets, qpos=False)
-                if not closing.any():
+            touching = self._touching()
+            newly = [f for f in closing if f in touching]
+            if newly:  # hold them OVERSHOOT past their contact angles
+                d.ctrl[self._finger_ctrl[newly]] = d.qpos[self._finger_joints[newly]] + OVERSHOOT[newly]
+                closing = [f for f in closing if f not in touching]
+                if not closing:
                     break
-        return not closing.all()
+                closing_ctrl = self._finger_ctrl[closing]
+        return len(closing) < len(FINGERS)
 
     def _settle(self) -> None:
         """Step until hand and object rest (between ``SETTLE_STEPS`` bounds)."""
         least, most = SETTLE_STEPS
         done = 0
-        dof, hinges = self.scene.object_dof, self.scene.hinge_dof
+        v, dof, hinges = self.data.qvel, self.scene.object_dof, self.scene.hinge_dof
+        speed, spin = v[dof:dof + 3], v[dof + 3:dof + 6]  # live views of the object's velocity
         while done < most:
             self._step(HOLD_BLOCK_STEPS)
             done += HOLD_BLOCK_STEPS
-            v = self.data.qvel
             if (done >= least and np.abs(v[hinges]).max() < REST_JOINT_SPEED
-                    and np.linalg.norm(v[dof:dof + 3]) < REST_SPEED and np.linalg.norm(v[dof + 3:dof + 6]) < REST_SPIN):
+                    and _norm(speed) < REST_SPEED and _norm(spin) < REST_SPIN):
                 break
 
     def _contact_set(self) -> tuple[tuple[Contact, ...], int, bool]:
@@ -572,8 +570,8 @@ class GraspEvaluator:
         m, d, sc = self.model, self.data, self.scene
         idx, hand_geom, hand_first = self._hand_object_pairs()
         force = np.zeros((idx.size, 6))
-        for k, i in enumerate(idx):
-            mujoco.mj_contactForce(m, d, int(i), force[k])
+        for k, i in enumerate(idx.tolist()):
+            mujoco.mj_contactForce(m, d, i, force[k])
         keep = force[:, 0] >= FORCE_THRESHOLD
         if not keep.any():
             return (), 0, False
@@ -592,14 +590,14 @@ class GraspEvaluator:
             contacts.append(Contact(
                 finger="palm" if f < 0 else FINGERS[f],
                 link=LINKS[link[group[0]]],
-                position=tuple(float(v) for v in w @ pos[group]),
-                normal=tuple(float(v) for v in n / np.linalg.norm(n)),
+                position=tuple((w @ pos[group]).tolist()),
+                normal=tuple((n / np.linalg.norm(n)).tolist()),
                 normal_force=float(normal_force[group].sum()),
                 friction_force=float(friction[group].sum()),
                 depth=float(depth[group].max()),
             ))
         distal = link == LINKS.index("distal")
-        return tuple(contacts), int(np.unique(finger[distal]).size), bool((~distal).any())
+        return tuple(contacts), len(set(finger[distal].tolist())), bool((~distal).any())
 
     def _object_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d, b = self.data, self.scene.object_body
@@ -628,6 +626,9 @@ class GraspEvaluator:
                 push = weight.copy()
                 push[axis] += sign * DISTURBANCE_WEIGHTS * self._weight
                 phases.append((push, DISTURBANCE_STEPS))
+        # live views into the one MjData, taken once: each step updates them in place
+        pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
+        speed, spin = d.qvel[dof:dof + 3], d.qvel[dof + 3:dof + 6]
         worst_slip = worst_turn = 0.0
         for force, (least, most) in phases:
             d.xfrc_applied[b, :3] = force
@@ -636,15 +637,12 @@ class GraspEvaluator:
                 n = min(HOLD_BLOCK_STEPS, most - done)
                 self._step(n)
                 done += n
-                # views, not copies: read before the next step
-                pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
-                worst_slip = max(worst_slip, float(np.linalg.norm(pos + rot @ anchor - grasp)))
+                worst_slip = max(worst_slip, _norm(pos + rot @ anchor - grasp))
                 worst_turn = max(worst_turn, _rotation_angle(quat, quat0))
                 if worst_slip >= HOLD_MAX_DISPLACEMENT or worst_turn >= HOLD_MAX_ROTATION:
                     return False, worst_slip, worst_turn
                 if stop is not None and stop():
                     return None
-                v = d.qvel[dof:dof + 6]
-                if done >= least and np.linalg.norm(v[:3]) < REST_SPEED and np.linalg.norm(v[3:]) < REST_SPIN:
+                if done >= least and _norm(speed) < REST_SPEED and _norm(spin) < REST_SPIN:
                     break
         return True, worst_slip, worst_turn
