@@ -419,11 +419,13 @@ class Writer(_SinkBase):
                 index.extend((log_time_ns, len(chunk)))
                 chunk += head
                 chunk += data
-        except (KeyError, TypeError, struct.error) as exc:
+        except BaseException as exc:
             del chunk[start:]  # all or nothing: drop the call's messages and their index entries
             for _, index in channels.values():
                 while index and index[-1] >= start:
                     del index[-2:]
+            if not isinstance(exc, (KeyError, TypeError, struct.error)):
+                raise  # e.g. KeyboardInterrupt: the chunk holds whole calls only
             if topic not in channels:
                 raise RecordingError(f"{self.path}: unknown topic {topic!r}; known: {', '.join(channels)}") from None
             if isinstance(exc, struct.error):

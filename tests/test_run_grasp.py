@@ -5,6 +5,7 @@ import pytest
 
 from kamlog.config import RunConfig
 from kamlog.recording import iter_messages, read, validate
+from kamlog import runner
 from kamlog.runner import run
 
 TIMING_FIELDS = {"eval_seconds", "wall_seconds", "started_at"}
@@ -58,6 +59,25 @@ def test_same_seed_gives_identical_payloads(tmp_path):
     c = run(_config(rng_seed=12), tmp_path / "c.mcap").path
     assert payloads(a) == payloads(b)
     assert payloads(a) != payloads(c)
+
+
+def test_iterations_handed_over_in_batches_record_the_same_payloads(tmp_path, monkeypatch):
+    """The run holds up to 32 iterations' payloads before encoding them: holding must change no
+    payload (nothing in them is mutated later), and each iteration keeps its own log time."""
+    def messages(path):
+        return [(t, {k: v for k, v in p.items() if k not in TIMING_FIELDS}, log_time) for t, p, log_time in iter_messages(path)]
+
+    batched = messages(run(_config(), tmp_path / "batched.mcap").path)
+    monkeypatch.setattr(runner._IterationBuffer, "BATCH_ITERATIONS", 1)
+    one_by_one = messages(run(_config(), tmp_path / "single.mcap").path)
+    assert [m[:2] for m in batched] == [m[:2] for m in one_by_one]
+    times: dict[int, set[int]] = {}
+    for topic, payload, log_time in batched:
+        if "iteration" in payload and topic != "/chain/initial":
+            times.setdefault(payload["iteration"], set()).add(log_time)
+    assert all(len(t) == 1 for t in times.values())
+    ordered = [next(iter(times[j])) for j in sorted(times)]
+    assert ordered == sorted(ordered)
 
 
 def test_rw_prior_gives_a_p_row_and_another_object_warns(tmp_path, capsys):
