@@ -19,13 +19,17 @@ def _summary(result: RunResult) -> str:
     lines = [
         f"{where}",
         f"  status {result.status}: {result.iterations_completed}/{result.config.iterations} iterations "
-        f"in {result.wall_seconds:.1f} s ({rate:.0f} it/s)",
+        f"in {result.wall_seconds:.1f} s ({rate:.0f} it/s), --rng-seed {result.config.rng_seed}",
     ]
     if result.config.target == "grasp":
         lines.append(
             f"  feasible grasps {result.feasible_proposals} (sampling phase {result.feasible_sampling}), "
             f"best epsilon {result.best_epsilon:.4f}"
         )
+        if result.feasible_proposals == 0 and result.status == "completed":
+            # Measured: 24 of 40 default plate runs found one (README); the first is the hard part.
+            lines.append("  no feasible grasp this time (16 of 40 default runs on plate found none, "
+                         "see the README); try another --rng-seed")
     lines.append(f"  acceptance rate {result.acceptance_rate:.3f}")
     return "\n".join(lines)
 

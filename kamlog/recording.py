@@ -293,7 +293,7 @@ class Writer(_SinkBase):
         self.messages_written = 0
         self.flushed_messages = 0
         self._finished = False
-        schemas = load_schemas()
+        schemas = _load_schemas_cached(str(schema_dir()))  # read only here: no defensive copy
         if topics is not None:
             unknown = sorted(set(topics) - set(schemas))
             if unknown:

@@ -307,8 +307,9 @@ class _IterationBuffer:
     """Hands the sink a few iterations' messages at a time, each iteration in one ``write_many``.
 
     Encoding 32 iterations back to back keeps the encoder in the CPU caches; encoding each right
-    after its physics step paid for cache misses: the time inside the Writer fell from 3.2–4.2 %
-    to 2.0–2.7 % of a default run (seeds 1–3, ``bench/bench_run.py``). An iteration waits here at most
+    after its physics step paid for cache misses: the time inside the Writer fell from 68–90 ms
+    (3.0–4.3 % of a default run, seeds 0–4) to 54–63 ms (1.7–3.2 %) in ``bench/bench_run.py``. An
+    iteration waits here at most
     ``BATCH_SECONDS``, and every iteration is handed over before the run's summary, also after a
     signal or an error; a SIGKILL loses these as it loses the writer's open chunk. The payloads are
     fresh objects per iteration, so holding them changes nothing (a test compares batch sizes 1 and

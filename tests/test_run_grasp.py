@@ -116,3 +116,16 @@ def test_cli_default_job_prints_path_and_summary(tmp_path, cli):
     path = tmp_path / "recordings" / "plate_kameleon_b10_np_n30_seed4.mcap"
     assert path.exists() and str(path.relative_to(tmp_path)) in proc.stdout
     assert "feasible grasps" in proc.stdout and "acceptance rate" in proc.stdout
+
+
+def test_summary_names_the_seed_and_says_what_to_do_without_a_feasible_grasp():
+    from dataclasses import replace
+
+    from kamlog.progress import _summary
+
+    result = run(_config(iterations=30, burn_in=10), sink="null")
+    assert "--rng-seed 11" in _summary(result)
+    none_found = replace(result, feasible_proposals=0)
+    found = replace(result, feasible_proposals=2, best_epsilon=0.03)
+    assert "no feasible grasp this time" in _summary(none_found) and "try another --rng-seed" in _summary(none_found)
+    assert "no feasible grasp" not in _summary(found)
