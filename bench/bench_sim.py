@@ -15,6 +15,8 @@
 * the same ratio with the raw rate of the mix's own physics: every ``mj_step`` call of the mix is
   replayed from its recorded state with nothing around it, so the ratio is the share of the mix's
   time spent inside ``mj_step`` (no choice of a reference state);
+* where the mix's time goes: ``mj_step``, the other MuJoCo calls (collision checks, kinematics,
+  resets, contact forces), the ε hulls, the KD-tree queries, and the rest;
 * the time of one full feasible evaluation (goal ≤ 15 ms), median of repeated runs, sequential and
   with ``overlap_quality`` (the 6-D ε hull on a worker thread during the hold test; same results;
   ``kamlog run`` turns it on when the process may use two cores): for a designed grasp, and for
@@ -122,6 +124,49 @@ def replayed_physics_seconds(ev: GraspEvaluator, mix: np.ndarray) -> float:
     return seconds
 
 
+def time_breakdown(ev: GraspEvaluator, mix: np.ndarray) -> dict[str, float]:
+    """Where the mix's time goes: seconds in ``mj_step``, in the other MuJoCo calls, in the ε hull,
+    in the KD-tree queries (μ' and the out-of-reach check), and the rest (Python, numpy).
+
+    Timing wrappers go around the module-level names the evaluator calls (``grasp.mujoco``, the
+    hull behind ``quality.epsilon_l1``, the evaluator's two KD trees) and are removed afterwards.
+    """
+    from kamlog.sim import grasp, quality
+
+    spent = collections.Counter()
+
+    def timed(fn, key):
+        def wrapper(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - t
+        return wrapper
+
+    class MujocoProxy:
+        def __getattr__(self, name):
+            value = getattr(mujoco, name)
+            return timed(value, "mj_step" if name == "mj_step" else "other MuJoCo calls") if name.startswith("mj_") else value
+
+    class TreeProxy:
+        def __init__(self, tree):
+            self.data, self.query = tree.data, timed(tree.query, "KD-tree queries")
+
+    saved = grasp.mujoco, quality._hull_offsets, ev._surface, ev._rim
+    grasp.mujoco, quality._hull_offsets = MujocoProxy(), timed(quality._hull_offsets, "ε hulls")
+    ev._surface, ev._rim = TreeProxy(ev._surface), TreeProxy(ev._rim)
+    try:
+        t = time.perf_counter()
+        for x in mix:
+            ev.evaluate(x)
+        total = time.perf_counter() - t
+    finally:
+        grasp.mujoco, quality._hull_offsets, ev._surface, ev._rim = saved
+    spent["the rest (Python, numpy)"] = total - sum(spent.values())
+    return {key: value / total for key, value in spent.items()}
+
+
 def feasible_found_by_runs(obj, preshape: str) -> None:
     """Time the full evaluation of feasible grasps that runs found (``bench/feasible_poses.json``)."""
     poses = json.loads((Path(__file__).with_name("feasible_poses.json")).read_text()).get(obj.name)
@@ -210,6 +255,9 @@ def main() -> None:
     print(f"  raw mj_step over the mix's own steps, replayed from their states: {steps / physics:.0f} steps/s; "
           f"efficiency with it {physics / wall:.2f} (= the share of the mix's time inside mj_step), "
           f"{physics / stepped_time:.2f} for the evaluations that step")
+    shares = time_breakdown(ev, mix)
+    print("  where the time goes (wrapped calls; the wrappers add a little to the rest): "
+          + ", ".join(f"{key} {share:.0%}" for key, share in sorted(shares.items(), key=lambda kv: -kv[1])))
     print("  reason                  count   share   mean ms")
     for reason, count in reasons.most_common():
         print(f"    {reason:22s} {count:5d}   {count / len(mix):5.1%}   {per_reason_time[reason] * 1e3 / count:7.2f}")
