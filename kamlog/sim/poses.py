@@ -12,6 +12,7 @@ of RW: positions uniform in the object's reach box, orientations uniform on SO(3
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,10 +35,12 @@ def normalise_pose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         (wrong length, non-finite entries, or a quaternion of (near) zero length).
     """
     x = np.asarray(x, dtype=float)
-    if x.shape != (7,) or not np.all(np.isfinite(x)):
+    if x.shape != (7,) or not np.isfinite(x).all():
         return None
     quat = x[3:]
-    norm = np.linalg.norm(quat)
+    # what np.linalg.norm computes for a 1-D float vector, without its argument handling: every
+    # evaluation starts here, most of them end a few checks later
+    norm = math.sqrt(quat.dot(quat))
     if norm < QUAT_EPS:
         return None
     quat = quat / norm
@@ -48,7 +51,7 @@ def normalise_pose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = quat
+    w, x, y, z = quat.tolist()  # Python floats: the same IEEE arithmetic, without numpy scalar overhead
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
