@@ -204,3 +204,26 @@ def test_sigkill_leaves_a_readable_prefix(tmp_path):
 def test_kamlog_read_is_the_public_reader(tmp_path):
     path = run(_config(iterations=20, burn_in=5), tmp_path / "r.mcap").path
     assert len(kamlog.read(path)["/sampler/temperature"]) == 20
+
+
+def test_a_crash_mid_run_leaves_a_finished_recording_of_every_iteration_before_it(tmp_path, monkeypatch):
+    """An exception inside the chain: the iterations before it (also those still held for a batched
+    hand-over to the writer) are in the file, with a summary that says failed and why."""
+    from kamlog import runner
+
+    step, calls = runner.chain.step, []
+
+    def failing_step(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 77:
+            raise RuntimeError("boom")
+        return step(*args, **kwargs)
+
+    monkeypatch.setattr(runner.chain, "step", failing_step)
+    with pytest.raises(RuntimeError, match="boom"):
+        run(RunConfig(target="gaussian", iterations=500, burn_in=100, rng_seed=1), tmp_path / "crash.mcap")
+    rec = read(tmp_path / "crash.mcap")
+    assert rec.truncated is False
+    assert rec["/sampler/acceptance"]["iteration"].to_list() == list(range(76))
+    summary = rec["/run/summary"].row(0, named=True)
+    assert (summary["status"], summary["iterations_completed"], summary["error"]) == ("failed", 76, "RuntimeError: boom")
