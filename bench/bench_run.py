@@ -17,7 +17,7 @@ Usage:
    and ``finish`` included), as wall time and as process CPU time (all threads: the chunk
    compression on the writer's worker thread counts). The overhead is the median and the mean of
    the per-pair ratios, the mean with ± 2 standard errors; a pair's two runs are seconds apart and
-   see the same load, which the spread between pairs (±5–10 % on a shared machine) does not cancel.
+   see the same load, which the spread between pairs (±10–30 % on this shared machine) does not cancel.
 
 Prints figures, asserts nothing.
 """

@@ -846,7 +846,6 @@ def _topic_schemas(channels: Mapping[int, Channel], schemas: Mapping[int, Schema
 
 
 _CHUNK_HEADER = struct.Struct("<BQQQQI")  # opcode, length, start time, end time, uncompressed size, crc
-_MESSAGE_PREFIX = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel id, sequence, log time, publish time
 
 
 @dataclasses.dataclass
@@ -910,7 +909,7 @@ def read_indexed(path: str | os.PathLike[str], topics: Iterable[str] | None = No
     except _READ_ERRORS + (ValueError,):
         return None
     wanted = None if topics is None else {topics} if isinstance(topics, str) else set(topics)
-    channels = {cid: ch for cid, ch in summary.channels.items()}
+    channels = dict(summary.channels)
     messages: dict[int, list[bytes]] = {cid: [] for cid, ch in channels.items() if wanted is None or ch.topic in wanted}
     decompressor = zstandard.ZstdDecompressor()
     first = last = None
@@ -943,7 +942,7 @@ def read_indexed(path: str | os.PathLike[str], topics: Iterable[str] | None = No
                 ends = starts + 9 + lengths
                 if len(ends) and ends[-1] > len(records):
                     return None
-                out.extend(records[a:b] for a, b in zip((starts + _MESSAGE_PREFIX).tolist(), ends.tolist()))
+                out.extend(records[a:b] for a, b in zip((starts + _MESSAGE_HEAD.size).tolist(), ends.tolist()))
     except (zstandard.ZstdError, struct.error, IndexError, ValueError):
         return None
     return Indexed(header, channels, dict(summary.schemas), metadata, messages, first, last)

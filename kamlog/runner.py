@@ -339,7 +339,7 @@ class _IterationBuffer:
             pending.popleft()
 
 
-def _write_iteration(sink: _IterationBuffer, info: chain.Info, seconds: float) -> None:
+def _write_iteration(buffer: _IterationBuffer, info: chain.Info, seconds: float) -> None:
     """One iteration's messages, to be written in one call: they share a log time (the iteration's instant)."""
     j = info.iteration
     ev = info.evaluation
@@ -386,7 +386,7 @@ def _write_iteration(sink: _IterationBuffer, info: chain.Info, seconds: float) -
             "kernel_width": info.kernel_width,
             "nu2": info.nu2,
         }))
-    sink.add(messages, j)
+    buffer.add(messages, j)
 
 
 def prepare(config: RunConfig, out=None, *, force: bool = False, sink: str = "mcap", overlap_quality: bool | None = None):
