@@ -19,6 +19,7 @@ app = typer.Typer(
     name="kamlog",
     help="Record grasp-learning runs of kernel adaptive MCMC into MCAP, and analyse them offline.",
     no_args_is_help=True,
+    rich_markup_mode=None,  # help texts show defaults as [..], which rich markup would swallow
     add_completion=False,
     pretty_exceptions_enable=False,
 )
