@@ -408,15 +408,16 @@ class Writer(_SinkBase):
             self._check_open()
         if log_time_ns is None:
             log_time_ns = time.time_ns()
-        chunk, channels = self._chunk, self._channels
+        chunk, channels, dumps, pack = self._chunk, self._channels, orjson.dumps, _MESSAGE_HEAD.pack
         start = len(chunk)
         topic = None
         try:
             for topic, payload in messages:
                 channel_id, index = channels[topic]
-                data = orjson.dumps(payload, _default, _ORJSON_OPTIONS)
-                head = _MESSAGE_HEAD.pack(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time_ns, log_time_ns)
-                index.extend((log_time_ns, len(chunk)))
+                data = dumps(payload, _default, _ORJSON_OPTIONS)
+                head = pack(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time_ns, log_time_ns)
+                index.append(log_time_ns)  # two appends: cheaper than extending by a tuple
+                index.append(len(chunk))
                 chunk += head
                 chunk += data
         except BaseException as exc:
