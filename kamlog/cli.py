@@ -35,7 +35,7 @@ def _main(
 
 
 def user_errors(func):
-    """Turn KamlogError into one clear stderr line and a non-zero exit, unless --debug."""
+    """Turn KamlogError into one clear stderr line and a non-zero exit, Ctrl-C into exit 130, unless --debug."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
@@ -46,6 +46,13 @@ def user_errors(func):
                 raise
             typer.echo(f"kamlog: error: {exc}", err=True)
             raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            # Ctrl-C outside a run's chain loop (which finishes its recording itself), e.g. while a
+            # mesh is decomposed: a line, not a traceback.
+            if _state["debug"]:
+                raise
+            typer.echo("kamlog: interrupted", err=True)
+            raise typer.Exit(130) from None
 
     return wrapper
 

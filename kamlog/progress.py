@@ -28,8 +28,8 @@ def _summary(result: RunResult) -> str:
         )
         if result.feasible_proposals == 0 and result.status == "completed":
             # Measured: 24 of 40 default plate runs found one (README); the first is the hard part.
-            lines.append("  no feasible grasp this time (16 of 40 default runs on plate found none, "
-                         "see the README); try another --rng-seed")
+            lines.append("  no feasible grasp this time: they are rare (16 of 40 default 5000-iteration "
+                         "plate runs found none, see the README); try another --rng-seed")
     lines.append(f"  acceptance rate {result.acceptance_rate:.3f}")
     return "\n".join(lines)
 

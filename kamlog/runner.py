@@ -447,6 +447,12 @@ def run(
     rngs = chain.make_rngs(chain_seq)
     start_index = prior.start_index(np.random.default_rng(start_seq), config.start)
     start = prior.states[start_index] if start_index is not None else prior.start
+    # Before the writer opens: an initial history that gives no kernel width (or any other refusal of
+    # the sampler's) is bad input and must leave no file, nor replace one under --force.
+    try:
+        state = chain.init(target, prior.states, settings, rngs, start=start)
+    except KamlogError as exc:
+        raise KamlogError(f"initial history ({prior.source}): {exc}") from None
 
     config_payload = {
         "kamlog_version": __version__,
@@ -489,7 +495,6 @@ def run(
                     "start": np.asarray(start, float),
                 },
             )
-            state = chain.init(target, prior.states, settings, rngs, start=start)
             for _ in range(config.iterations):
                 if stop.raised:
                     break

@@ -130,6 +130,25 @@ def test_existing_output_is_not_overwritten_without_force(tmp_path, cli):
     assert len(read(target)["/sampler/proposal"]) == 20
 
 
+def test_a_history_without_a_kernel_width_is_refused_before_any_file_is_touched(tmp_path, cli):
+    # A chain that never moved has median pairwise distance 0: no median-heuristic width. The refusal
+    # must come before the writer opens, so that even --force leaves the existing recording alone.
+    import dataclasses
+
+    from kamlog.seeds import extract_seed, write_seed
+
+    source = run(_config(sampler="rw", burn_in=0, iterations=20), tmp_path / "rw.mcap").path
+    seed = extract_seed(source, "chain")
+    write_seed(dataclasses.replace(seed, states=np.repeat(seed.states[:1], 50, axis=0)), tmp_path / "still.seed.mcap")
+    target = tmp_path / "r.mcap"
+    target.write_bytes(b"precious")
+    proc = cli("run", "--target", "gaussian", "--seed-file", "still.seed.mcap", "-o", "r.mcap", "--force", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "still.seed.mcap" in lines[0] and "--kernel-width" in lines[0], proc.stderr
+    assert target.read_bytes() == b"precious"
+
+
 def test_config_file_keys_match_options(tmp_path, cli):
     (tmp_path / "run.toml").write_text('target = "banana"\niterations = 40\nburn-in = 10\nrng_seed = 5\n')
     proc = cli("run", "--config", "run.toml", "--iterations", "30", "-o", "r.mcap", "-q", cwd=tmp_path)
@@ -227,3 +246,19 @@ def test_a_crash_mid_run_leaves_a_finished_recording_of_every_iteration_before_i
     assert rec["/sampler/acceptance"]["iteration"].to_list() == list(range(76))
     summary = rec["/run/summary"].row(0, named=True)
     assert (summary["status"], summary["iterations_completed"], summary["error"]) == ("failed", 76, "RuntimeError: boom")
+
+
+def test_ctrl_c_before_the_chain_loop_is_one_line_and_exit_130(monkeypatch):
+    # E.g. during a long mesh decomposition, before any recording exists: no traceback.
+    from typer.testing import CliRunner
+
+    from kamlog import cli as kamlog_cli_module
+    from kamlog import progress
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(progress, "run_with_progress", interrupted)
+    result = CliRunner().invoke(kamlog_cli_module.app, ["run", "--target", "gaussian"])
+    assert result.exit_code == 130
+    assert result.stderr.strip() == "kamlog: interrupted" and "Traceback" not in result.output

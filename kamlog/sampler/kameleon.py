@@ -171,13 +171,13 @@ def median_heuristic(x: np.ndarray, rng: np.random.Generator, *, max_points: int
     if x.shape[0] < 2:
         raise KamlogError(
             "kernel_width: the median heuristic needs an initial history of at least two states "
-            f"(got {x.shape[0]}); pass kernel_width explicitly"
+            f"(got {x.shape[0]}); pass kernel_width (--kernel-width) explicitly"
         )
     median = float(np.median(pdist(x)))
     if not median > 0:
         raise KamlogError(
             "kernel_width: the median pairwise distance of the initial history is 0 (mostly repeated "
-            "states); pass kernel_width explicitly"
+            "states); pass kernel_width (--kernel-width) explicitly"
         )
     return median / math.sqrt(2.0)
 
