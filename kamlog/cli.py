@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import warnings
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -32,6 +33,10 @@ def _main(
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks for errors.")] = False,
 ) -> None:
     _state["debug"] = debug
+    # Library warnings (e.g. a mesh that is not watertight) as one line each, like our errors.
+    warnings.showwarning = lambda message, category, filename, lineno, file=None, line=None: typer.echo(
+        f"kamlog: warning: {message}", err=True
+    )
 
 
 def user_errors(func):

@@ -85,6 +85,8 @@ class RunConfig:
             value = getattr(self, name)
             if not (value > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number (got {value})")
+        if self.t0 > 0 and self.tn > self.t0:
+            problems.append(f"tn ({self.tn}) must not exceed t0 ({self.t0}): annealing lowers the temperature from t0 to tn")
         if self.n_subsample <= 0:
             problems.append(f"n_subsample must be positive (got {self.n_subsample})")
         if self.initial_history_size <= 0:
@@ -114,10 +116,29 @@ class RunConfig:
         unknown = sorted(set(values) - known)
         if unknown:
             raise KamlogError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        try:
-            return cls(**values)
-        except TypeError as exc:  # wrong types reach comparisons in __post_init__
-            raise KamlogError(f"{source}: {exc}") from None
+        wrong = [problem for key, value in values.items() if (problem := _type_problem(key, value))]
+        if wrong:
+            raise KamlogError(f"{source}: " + "; ".join(wrong))
+        return cls(**values)
 
     def replace(self, **changes: Any) -> "RunConfig":
         return dataclasses.replace(self, **changes)
+
+
+# The type each key takes (TOML and JSON give ints for whole floats, which are fine as floats).
+_OPTIONAL_TYPES = {"rng_seed": int, "kernel_width": float}
+_TYPE_NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+
+
+def _type_problem(key: str, value: Any) -> str | None:
+    field = next(f for f in dataclasses.fields(RunConfig) if f.name == key)
+    want = _OPTIONAL_TYPES.get(key) or type(field.default)
+    if value is None and key in _OPTIONAL_TYPES:
+        return None
+    if isinstance(value, bool) != (want is bool):  # bool is an int in Python; not here
+        ok = False
+    elif want is float:
+        ok = isinstance(value, (int, float))
+    else:
+        ok = isinstance(value, want)
+    return None if ok else f"{key} must be {_TYPE_NAMES[want]} (got {value!r})"

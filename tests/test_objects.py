@@ -256,6 +256,18 @@ def test_unusable_meshes_name_path_and_problem(tmp_path, make, message):
     assert str(path) in str(info.value)
 
 
+def test_cli_prints_a_library_warning_as_one_line(tmp_path, cli):
+    path = tmp_path / "flat.stl"
+    trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]]).export(path)
+    proc = cli("run", "--object", str(path), "-o", str(tmp_path / "r.mcap"))
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == [
+        f"kamlog: warning: object mesh {path}: not watertight; mass and inertia from its convex hull",
+        f"kamlog: error: object mesh {path}: degenerate (flat or a line, no volume)",
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flat.stl"]
+
+
 def test_wrong_suffix_is_a_user_error(tmp_path):
     path = tmp_path / "cup.txt"
     path.write_text("hello")

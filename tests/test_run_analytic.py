@@ -104,11 +104,14 @@ def test_prior_from_another_target_warns_and_is_recorded(tmp_path, capsys):
         (["--prior", "missing.mcap"], "missing.mcap: no such file"),
         (["--prior", "notmcap.bin"], "not an MCAP file"),
         (["--config", "missing.toml"], "missing.toml: no such file"),
+        (["--config", "typo.toml"], "typo.toml: iterations must be an integer (got '300')"),
+        (["--tn", "2"], "tn (2.0) must not exceed t0 (1.0)"),
         (["--out", "blocker/x.mcap"], "is not a folder"),
     ],
 )
 def test_bad_input_gets_one_line_and_leaves_nothing(tmp_path, cli, args, message):
     (tmp_path / "notmcap.bin").write_text("hello")
+    (tmp_path / "typo.toml").write_text('iterations = "300"\n')
     (tmp_path / "blocker").write_text("a file where a folder should be")
     before = sorted(p.name for p in tmp_path.rglob("*"))
     out = [] if "--out" in args else ["--out", "r.mcap"]
