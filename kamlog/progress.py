@@ -27,8 +27,8 @@ def _summary(result: RunResult) -> str:
             f"best epsilon {result.best_epsilon:.4f}"
         )
         if result.feasible_proposals == 0 and result.status == "completed":
-            # Measured: 24 of 40 default plate runs found one (README); the first is the hard part.
-            lines.append("  no feasible grasp this time: they are rare (16 of 40 default 5000-iteration "
+            # Measured: 32 of 50 default plate runs found one (README); the first is the hard part.
+            lines.append("  no feasible grasp this time: they are rare (18 of 50 default 5000-iteration "
                          "plate runs found none, see the README); try another --rng-seed")
     lines.append(f"  acceptance rate {result.acceptance_rate:.3f}")
     return "\n".join(lines)
