@@ -51,6 +51,12 @@ def user_errors(func):
                 raise
             typer.echo(f"kamlog: error: {exc}", err=True)
             raise typer.Exit(exc.exit_code) from None
+        except OSError as exc:  # an I/O failure kamlog did not word itself (e.g. a full disk under stats -o)
+            if _state["debug"]:
+                raise
+            where = f"{exc.filename}: " if exc.filename else ""
+            typer.echo(f"kamlog: error: {where}{exc.strerror or exc}", err=True)
+            raise typer.Exit(1) from None
         except KeyboardInterrupt:
             # Ctrl-C outside a run's chain loop (which finishes its recording itself), e.g. while a
             # mesh is decomposed: a line, not a traceback.
@@ -184,6 +190,12 @@ def replay(
         try:
             while True:
                 time.sleep(1)
+        except OSError as exc:  # an I/O failure kamlog did not word itself (e.g. a full disk under stats -o)
+            if _state["debug"]:
+                raise
+            where = f"{exc.filename}: " if exc.filename else ""
+            typer.echo(f"kamlog: error: {where}{exc.strerror or exc}", err=True)
+            raise typer.Exit(1) from None
         except KeyboardInterrupt:
             pass
     elif not spawn:

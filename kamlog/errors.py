@@ -11,5 +11,11 @@ class RecordingError(KamlogError):
     """A file is not a readable kamlog recording (not MCAP, not kamlog's, or unreadable)."""
 
 
+class RecordingWriteError(KamlogError):
+    """A recording could not be written (disk full, I/O error): not bad input, so exit code 1."""
+
+    exit_code = 1
+
+
 class TargetDivergence(Exception):
     """The simulator diverged on one evaluation; the chain maps it to log π = −inf and records it."""

@@ -92,7 +92,7 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
-from kamlog.errors import KamlogError, RecordingError
+from kamlog.errors import KamlogError, RecordingError, RecordingWriteError
 
 PROFILE = "kamlog"
 """MCAP header profile of every kamlog recording; the reader refuses files without it."""
@@ -293,6 +293,8 @@ class Writer(_SinkBase):
         self.messages_written = 0
         self.flushed_messages = 0
         self._finished = False
+        self._broken: RecordingWriteError | None = None  # set by the first failed file write
+        self._started = False  # the constructor succeeded (until then a failure leaves no file)
         schemas = _load_schemas_cached(str(schema_dir()))  # read only here: no defensive copy
         if topics is not None:
             unknown = sorted(set(topics) - set(schemas))
@@ -339,11 +341,16 @@ class Writer(_SinkBase):
             self._chunk = bytearray(b"".join(_record_bytes(r) for pair in zip(self._schemas, self._channel_records) for r in pair))
             # Header and metadata reach the disk now, so even a run killed before its first chunk
             # leaves a file that says it is kamlog's and carries the config.
-            self._file.flush()
+            self._flush_file()
         except BaseException:
-            self._file.close()
-            self.path.unlink(missing_ok=True)  # no partial output from a writer that never started
+            try:
+                self._file.close()
+            except OSError:
+                pass  # the error that brought us here says more
+            if self.path.is_file():  # never unlink what is not a file of ours (e.g. -o /dev/full --force)
+                self.path.unlink(missing_ok=True)  # no partial output from a writer that never started
             raise
+        self._started = True
         self._flush_due = time.monotonic() + self.flush_interval
 
     def _open(self, *, overwrite: bool, parents: bool):
@@ -364,9 +371,30 @@ class Writer(_SinkBase):
 
     def _emit(self, data: bytes) -> None:
         """Append bytes of the data section to the file (no flush)."""
-        self._file.write(data)
+        try:
+            self._file.write(data)
+        except OSError as exc:
+            raise self._write_failed(exc) from None
         self._offset += len(data)
         self._data_crc = zlib.crc32(data, self._data_crc)
+
+    def _flush_file(self) -> None:
+        try:
+            self._file.flush()
+        except OSError as exc:
+            raise self._write_failed(exc) from None
+
+    def _write_failed(self, exc: OSError) -> RecordingWriteError:
+        """Remember the first failed write (disk full, I/O error): the writer is broken from then on.
+
+        What was flushed before stays readable (a cut file reads as truncated); nothing more is
+        written, also not the summary, whose offsets would point past the cut.
+        """
+        if self._broken is None:
+            kept = (f"; the file keeps the {self.flushed_messages} messages flushed before it, readable as a "
+                    "truncated recording") if self._started else ""
+            self._broken = RecordingWriteError(f"{self.path}: cannot write ({exc.strerror or exc}){kept}")
+        return self._broken
 
     def _add_metadata(self, name: str, data: dict[str, str]) -> None:
         record = _record_bytes(Metadata(name=name, metadata=data))
@@ -404,7 +432,7 @@ class Writer(_SinkBase):
         # chunk, and the message's (log time, offset) appended to its channel's index; one call per
         # iteration rather than per message saves a fifth of the recorder's time in a run
         # (bench/bench_run.py). Times, counts, compression and CRC are computed per chunk.
-        if self._finished:
+        if self._finished or self._broken is not None:
             self._check_open()
         if log_time_ns is None:
             log_time_ns = time.time_ns()
@@ -448,7 +476,7 @@ class Writer(_SinkBase):
         job = self._detach_chunk()
         if job is not None:
             self._write_chunk(job)
-        self._file.flush()
+        self._flush_file()
         self.flushed_messages = self.messages_written
         self._flush_due = time.monotonic() + self.flush_interval
 
@@ -471,7 +499,7 @@ class Writer(_SinkBase):
 
     def _write_chunk_and_flush(self, job: tuple, count: int) -> None:
         self._write_chunk(job)
-        self._file.flush()
+        self._flush_file()
         self.flushed_messages = count
 
     def _drain(self) -> None:
@@ -551,14 +579,23 @@ class Writer(_SinkBase):
             finally:
                 if self._worker is not None:
                     self._worker.shutdown(wait=True)
+            if self._broken is not None:
+                return  # already reported; the file ends where the failed write cut it
             job = self._detach_chunk()
             if job is not None:
                 self._write_chunk(job)
             self._emit(_record_bytes(DataEnd(self._data_crc)))
-            self._file.write(self._summary_and_footer())
+            try:
+                self._file.write(self._summary_and_footer())
+            except OSError as exc:
+                raise self._write_failed(exc) from None
             self.flushed_messages = self.messages_written
         finally:
-            self._file.close()
+            try:
+                self._file.close()  # flushes: the last write can fail here
+            except OSError as exc:
+                if self._broken is None:
+                    raise self._write_failed(exc) from None
 
     def _summary_and_footer(self) -> bytes:
         """Summary section (the groups of mcap's writer, in its order), footer and closing magic."""
@@ -599,6 +636,8 @@ class Writer(_SinkBase):
         return summary + _record_bytes(footer) + MAGIC
 
     def _check_open(self) -> None:
+        if self._broken is not None:
+            raise RecordingWriteError(str(self._broken))
         if self._finished:
             raise RecordingError(f"{self.path}: the recording is already finished")
 

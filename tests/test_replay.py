@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -240,3 +241,36 @@ def test_the_rrd_carries_the_blueprint(grasp_rrd):
     assert sorted(classes) == ["3D", "TextDocument", "TextLog"] + ["TimeSeries"] * 4
     # Proposals and the chain accumulate up to the time cursor.
     assert {p.split("/overrides")[1] for p in paths if "/overrides/" in p} == {"/sampler/proposal/visualizers", "/sampler/acceptance/chain/visualizers"}
+
+
+def test_a_full_disk_is_one_error_and_leaves_no_file(tmp_path, monkeypatch):
+    import errno
+
+    from kamlog.errors import RecordingWriteError
+
+    path = write_grasp_like(tmp_path / "r.mcap", iterations=30, burn_in=10)
+
+    def full(self, data):
+        with open(self, "wb") as f:
+            f.write(data[:100])  # a partial write, then the disk is full
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(Path, "write_bytes", full)
+    with pytest.raises(RecordingWriteError, match=r"r\.rrd: cannot write \(No space left on device\)"):
+        replay(path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.mcap"]
+
+
+@pytest.mark.skipif(not Path("/dev/null").exists(), reason="needs /dev/null")
+def test_outputs_that_are_not_regular_files_are_refused_even_with_force(tmp_path):
+    # The write-then-rename would replace the device itself (and kamlog may run as root).
+    import stat
+
+    from kamlog.analysis.stats import format_table, stats_table
+
+    path = write_grasp_like(tmp_path / "r.mcap", iterations=30, burn_in=10)
+    with pytest.raises(KamlogError, match="/dev/null: is not a regular file"):
+        replay(path, "/dev/null", force=True)
+    with pytest.raises(KamlogError, match="/dev/null: is not a regular file"):
+        format_table(stats_table([path]), "csv", "/dev/null", force=True)
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)

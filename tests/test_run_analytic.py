@@ -265,3 +265,54 @@ def test_ctrl_c_before_the_chain_loop_is_one_line_and_exit_130(monkeypatch):
     result = CliRunner().invoke(kamlog_cli_module.app, ["run", "--target", "gaussian"])
     assert result.exit_code == 130
     assert result.stderr.strip() == "kamlog: interrupted" and "Traceback" not in result.output
+
+
+class _DiskFillsUp:
+    """A file that accepts ``capacity`` bytes, then fails every write as a full disk does (ENOSPC)."""
+
+    def __init__(self, file, capacity: int) -> None:
+        self.file, self.left = file, capacity
+
+    def write(self, data) -> int:
+        if len(data) > self.left:
+            self.file.write(bytes(data[: self.left]))  # a short write, as the kernel does
+            self.left = 0
+            self.file.flush()
+            raise OSError(28, os.strerror(28))
+        self.left -= len(data)
+        return self.file.write(data)
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def test_a_full_disk_mid_run_is_one_error_and_leaves_the_flushed_iterations_readable(tmp_path, monkeypatch):
+    import functools
+
+    from kamlog import runner
+    from kamlog.errors import RecordingWriteError
+    from kamlog.recording import Writer
+
+    opened = Writer._open
+    monkeypatch.setattr(Writer, "_open", lambda self, **kw: _DiskFillsUp(opened(self, **kw), capacity=150_000))
+    monkeypatch.setattr(runner, "Writer", functools.partial(Writer, chunk_size=1 << 16))  # a chunk every ~100 iterations
+    path = tmp_path / "r.mcap"
+    with pytest.raises(RecordingWriteError, match="r.mcap: cannot write .No space left on device.; the file keeps the"):
+        run(_config(iterations=3000, burn_in=100), path)
+    recording = read(path)
+    assert recording.truncated and len(recording["/run/summary"]) == 0
+    done = len(recording["/sampler/proposal"])
+    assert 0 < done < 3000
+    assert all(len(recording[topic]) == done for topic in PER_ITERATION)  # chunks hold whole iterations
+    assert recording["/sampler/proposal"]["iteration"].to_list() == list(range(done))
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux's /dev/full")
+def test_cli_on_a_device_that_is_full_says_so_in_one_line_and_removes_nothing(cli):
+    proc = cli("run", "--target", "gaussian", "--iterations", "20", "--burn-in", "5", "-o", "/dev/full", "--force")
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == ["kamlog: error: /dev/full: cannot write (No space left on device)"]
+    assert os.path.exists("/dev/full")

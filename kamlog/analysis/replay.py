@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError
 from kamlog.recording import Recording, read
 
@@ -463,7 +464,7 @@ def replay(
 
     Raises:
         KamlogError: not a kamlog run recording, no iterations, ``out`` exists without ``force``, or
-            both ``spawn`` and ``serve``.
+            both ``spawn`` and ``serve``; ``RecordingWriteError`` when ``out`` cannot be written.
     """
     import rerun as rr
 
@@ -477,12 +478,7 @@ def replay(
     if to_file:
         if target.resolve() == path.resolve():
             raise KamlogError(f"{target}: is the recording itself; choose another output")
-        if target.exists() and not force:
-            raise KamlogError(f"{target}: already exists; refusing to overwrite it (use --force)")
-        if target.is_dir():
-            raise KamlogError(f"{target}: is a folder, not a file")
-        if not target.parent.is_dir():
-            raise KamlogError(f"{target}: folder {target.parent} does not exist")
+        check_output(target, force=force)
     recording = read(path)
     config, _, _ = _run_config(recording)
     grasp = config.get("target", "grasp") == "grasp"
@@ -491,7 +487,6 @@ def replay(
     # Only the iteration timeline: no wall-clock stamps, so one recording always replays the same.
     stream.set_log_time_enabled(False)
     stream.set_log_tick_enabled(False)
-    tmp = target.with_name(f".{target.name}.tmp")
     url = None
     if spawn:
         stream.spawn(default_blueprint=bp)
@@ -499,20 +494,18 @@ def replay(
         url = stream.serve_grpc(default_blueprint=bp)
         rr.serve_web_viewer(connect_to=url)
     else:
-        stream.save(tmp, default_blueprint=bp)  # written whole, then renamed: no partial .rrd
-    try:
-        log_recording(stream, recording)
-        stream.flush()
-    except BaseException:
-        if not (spawn or serve):
-            stream.disconnect()
-            tmp.unlink(missing_ok=True)
-        raise
-    if not (spawn or serve):
-        stream.disconnect()
-        os.replace(tmp, target)
-        return target
-    return url
+        # The .rrd is built in memory and written by us, not by rr.save: on a full disk rerun's file
+        # sink logs the error and its flush hangs; a Python write raises an error we can word.
+        rrd = stream.binary_stream()
+        stream.send_blueprint(bp, make_active=False, make_default=True)  # what save(default_blueprint=) does
+    log_recording(stream, recording)
+    stream.flush()
+    if spawn or serve:
+        return url
+    data = rrd.read(flush=True)
+    stream.disconnect()
+    write_whole(target, lambda tmp: tmp.write_bytes(data))  # no partial .rrd, also on a full disk
+    return target
 
 
 __all__ = ["HandModel", "blueprint", "default_output", "log_recording", "replay"]

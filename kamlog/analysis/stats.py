@@ -41,6 +41,7 @@ import numpy as np
 import orjson
 import polars as pl
 
+from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording import iter_messages, read_indexed
 from kamlog.sampler.diagnostics import ChainTooShortError, effective_sample_size
@@ -523,24 +524,6 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
 # --------------------------------------------------------------------------------------------------
 
 
-def check_output(out: str | os.PathLike | None, *, force: bool = False) -> Path | None:
-    """Refuse an output file that exists (without ``force``), is a folder, or has no folder.
-
-    Raises:
-        KamlogError: naming the file and the problem.
-    """
-    if out is None:
-        return None
-    out = Path(out)
-    if out.is_dir():
-        raise KamlogError(f"{out}: is a folder, not a file")
-    if out.exists() and not force:
-        raise KamlogError(f"{out}: already exists; refusing to overwrite it (use --force)")
-    if not out.parent.is_dir():
-        raise KamlogError(f"{out}: folder {out.parent} does not exist")
-    return out
-
-
 def report(
     paths: Iterable[str | os.PathLike], *, by: Sequence[str] | None = None, layout_kind: str | None = None, value: str = "feasible"
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
@@ -609,7 +592,8 @@ def format_table(df: pl.DataFrame, fmt: str = "table", out: str | os.PathLike | 
         The text when ``out`` is None, else None.
 
     Raises:
-        KamlogError: unknown format, parquet without a file, or ``out`` exists without ``force``.
+        KamlogError: unknown format, parquet without a file, or ``out`` exists without ``force``;
+            ``RecordingWriteError`` when ``out`` cannot be written.
     """
     if fmt not in FORMATS:
         raise KamlogError(f"--format: must be one of {', '.join(FORMATS)} (got {fmt!r})")
@@ -617,9 +601,7 @@ def format_table(df: pl.DataFrame, fmt: str = "table", out: str | os.PathLike | 
     if fmt == "parquet":
         if out is None:
             raise KamlogError("--format parquet: writes a binary file; give -o FILE")
-        tmp = out.with_name(f".{out.name}.tmp")
-        df.write_parquet(tmp)
-        os.replace(tmp, out)
+        write_whole(out, df.write_parquet)
         return None
     if fmt == "csv":
         text = df.write_csv()
@@ -633,9 +615,7 @@ def format_table(df: pl.DataFrame, fmt: str = "table", out: str | os.PathLike | 
             text = str(df) + "\n"
     if out is None:
         return text
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    write_whole(out, lambda tmp: tmp.write_text(text))
     return None
 
 
