@@ -192,7 +192,10 @@ def test_outputs_round_trip_and_never_overwrite(tmp_path, fmt):
 def test_bad_input_is_one_clear_error(tmp_path):
     (tmp_path / "notes.mcap").write_text("not a recording")
     with pytest.raises(KamlogError, match="notes.mcap: not an MCAP file"):
-        stats_table([tmp_path])
+        stats_table([tmp_path / "notes.mcap"])  # named: refused
+    with pytest.warns(UserWarning, match="notes.mcap: not an MCAP file.*; skipped"):
+        with pytest.raises(KamlogError, match="no run recordings"):
+            stats_table([tmp_path])  # found in a folder: skipped, and then there is nothing to count
     with pytest.raises(KamlogError, match="no such file or folder"):
         stats_table([tmp_path / "missing"])
     empty = tmp_path / "empty"
@@ -209,10 +212,13 @@ def test_bad_input_is_one_clear_error(tmp_path):
     assert stats_table([good])["run"].to_list() == ["run"]
     with pytest.raises(KamlogError, match="seed file"):
         stats_table([good / "run_chain.seed.mcap"])
-    bare = tmp_path / "bare.mcap"
+    bare = good / "bare.mcap"
     cut(src, bare, 0.02)
     with pytest.raises(KamlogError, match="truncated before its first complete chunk"):
         run_row(bare)
+    # A run killed in its first second, beside a good one: the good one is still counted.
+    with pytest.warns(UserWarning, match="bare.mcap: a recording truncated before its first complete chunk.*; skipped"):
+        assert stats_table([good])["run"].to_list() == ["run"]
 
 
 def test_cli_stats(tmp_path):

@@ -32,6 +32,7 @@ import io
 import math
 import os
 import re
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -359,7 +360,8 @@ def stats_table(paths: Iterable[str | os.PathLike]) -> pl.DataFrame:
         A polars DataFrame with the columns of :func:`run_row`, in path order.
 
     Raises:
-        KamlogError: a path is missing, a file is not a kamlog run recording, or no run recording was found.
+        KamlogError: a path is missing, a file named in ``paths`` is not a kamlog run recording, or no
+            run recording was found. An unusable file found in a folder is skipped with a warning.
     """
     paths = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
     named = {Path(p).resolve() for p in paths if Path(p).is_file()}
@@ -371,6 +373,12 @@ def stats_table(paths: Iterable[str | os.PathLike]) -> pl.DataFrame:
             if path.resolve() in named:
                 raise
             continue  # seed files live next to the recordings they came from
+        except RecordingError as exc:
+            if path.resolve() in named:
+                raise
+            # Found in a folder: one unusable file (e.g. a run killed in its first second) must not
+            # hide the others' counts; say so and go on.
+            warnings.warn(f"{exc}; skipped", stacklevel=2)
     if not rows:
         raise KamlogError(f"{', '.join(map(str, paths)) or '(no paths)'}: no run recordings (*.mcap) found")
     return pl.DataFrame(rows, schema=_ROW_SCHEMA, orient="row")
