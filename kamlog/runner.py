@@ -3,8 +3,8 @@
 ``run(config)`` is what ``kamlog run`` calls and what a notebook or an experiment grid calls the same
 way. Order of work, so that bad input leaves nothing behind (DESIGN.md, "Errors"):
 
-1. resolve everything that can fail on user input — the object, the prior, the output path — and
-   only then create the recording;
+1. resolve everything that can fail on user input — the object, the prior, the output path, the
+   chain's initial state (a history may give no kernel width) — and only then create the recording;
 2. write ``/run/config`` (also as MCAP metadata), ``/object/model`` and ``/chain/initial``;
 3. step the chain (``kamlog.sampler.chain``), writing per iteration one ``/sampler/proposal``,
    ``/sim/evaluation``, ``/sampler/acceptance`` and ``/sampler/temperature`` message, a
