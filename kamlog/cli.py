@@ -190,12 +190,6 @@ def replay(
         try:
             while True:
                 time.sleep(1)
-        except OSError as exc:  # an I/O failure kamlog did not word itself (e.g. a full disk under stats -o)
-            if _state["debug"]:
-                raise
-            where = f"{exc.filename}: " if exc.filename else ""
-            typer.echo(f"kamlog: error: {where}{exc.strerror or exc}", err=True)
-            raise typer.Exit(1) from None
         except KeyboardInterrupt:
             pass
     elif not spawn:

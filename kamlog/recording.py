@@ -589,13 +589,13 @@ class Writer(_SinkBase):
                 self._file.write(self._summary_and_footer())
             except OSError as exc:
                 raise self._write_failed(exc) from None
-            self.flushed_messages = self.messages_written
         finally:
             try:
                 self._file.close()  # flushes: the last write can fail here
             except OSError as exc:
                 if self._broken is None:
                     raise self._write_failed(exc) from None
+        self.flushed_messages = self.messages_written
 
     def _summary_and_footer(self) -> bytes:
         """Summary section (the groups of mcap's writer, in its order), footer and closing magic."""
