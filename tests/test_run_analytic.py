@@ -311,8 +311,11 @@ def test_a_full_disk_mid_run_is_one_error_and_leaves_the_flushed_iterations_read
 
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux's /dev/full")
-def test_cli_on_a_device_that_is_full_says_so_in_one_line_and_removes_nothing(cli):
-    proc = cli("run", "--target", "gaussian", "--iterations", "20", "--burn-in", "5", "-o", "/dev/full", "--force")
+def test_cli_on_a_device_that_is_full_says_so_in_one_line_and_removes_nothing(tmp_path, cli):
+    # Through a link, so that a regression unlinks the link, not the device.
+    out = tmp_path / "full.mcap"
+    out.symlink_to("/dev/full")
+    proc = cli("run", "--target", "gaussian", "--iterations", "20", "--burn-in", "5", "-o", str(out), "--force")
     assert proc.returncode == 1
-    assert proc.stderr.strip().splitlines() == ["kamlog: error: /dev/full: cannot write (No space left on device)"]
-    assert os.path.exists("/dev/full")
+    assert proc.stderr.strip().splitlines() == [f"kamlog: error: {out}: cannot write (No space left on device)"]
+    assert out.is_symlink() and os.path.exists("/dev/full")
