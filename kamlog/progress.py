@@ -28,9 +28,8 @@ def _summary(result: RunResult) -> str:
         )
         if result.feasible_proposals == 0 and result.status == "completed":
             # Measured (README): 32 of 50 default plate runs found one; with 20000 iterations 20 of 20.
-            lines.append("  no feasible grasp this time: they are rare (18 of 50 default 5000-iteration "
-                         "plate runs found none, see the README); try another --rng-seed, or --iterations 20000 "
-                         "(each of 20 seeds tried found some)")
+            lines.append("  no feasible grasp this time: they are rare (18 of 50 default 5000-iteration plate runs found none);")
+            lines.append("  try another --rng-seed, or --iterations 20000 (each of 20 seeds tried found some; see the README)")
     lines.append(f"  acceptance rate {result.acceptance_rate:.3f}")
     return "\n".join(lines)
 
