@@ -319,3 +319,11 @@ def test_cli_on_a_device_that_is_full_says_so_in_one_line_and_removes_nothing(tm
     assert proc.returncode == 1
     assert proc.stderr.strip().splitlines() == [f"kamlog: error: {out}: cannot write (No space left on device)"]
     assert out.is_symlink() and os.path.exists("/dev/full")
+
+
+def test_help_shows_the_default_hints(cli):
+    # Rich markup took "[median heuristic]" and the like for style tags and dropped them.
+    proc = cli("run", "--help")
+    text = " ".join(proc.stdout.split())
+    for hint in ("[recordings/<name>.mcap]", "[median heuristic]", "burn-in [on]", "[5000]"):
+        assert hint in text, hint
