@@ -106,7 +106,7 @@ def test_bytes_equal_mcaps_own_writer(tmp_path, stream, monkeypatch):
     the same sizes and flushes, message indexes in first-message order, metadata where it was added,
     the same summary groups; kamlog also fills the data-section CRC (mcap's enable_data_crcs).
     """
-    monkeypatch.setattr(recording, "_ZSTD_LEVEL", 3)
+    monkeypatch.setattr(recording.writer, "_ZSTD_LEVEL", 3)
     ours, theirs = tmp_path / "ours.mcap", tmp_path / "theirs.mcap"
     for chunk_size in (4096, 1 << 20):
         write_kamlog(ours, stream, chunk_size=chunk_size, overwrite=True)
@@ -326,7 +326,7 @@ def test_read_through_the_index_equals_the_record_by_record_read(tmp_path, strea
     assert recording.read_indexed(path) is not None
     fast = read(path)
     only = read(path, topics=["/sampler/temperature", "/sim/contacts"])
-    monkeypatch.setattr(recording, "read_indexed", lambda *args, **kwargs: None)
+    monkeypatch.setattr(recording.reader, "read_indexed", lambda *args, **kwargs: None)
     slow = read(path)
     assert set(fast) == set(slow) and fast.metadata == slow.metadata and fast.library == slow.library
     assert fast.truncated is slow.truncated is False
