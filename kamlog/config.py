@@ -44,7 +44,20 @@ class RunConfig:
         rw_position_variance: RW position proposal variance (Σ = v·I₃).
         rw_kappa: RW von Mises–Fisher concentration on S³.
         initial_history_size: size of the random initial history (Kameleon "np" rows).
-        hold_test: run the gravity-and-disturbance hold test for otherwise feasible grasps.
+        hold_test: run the hold stage for otherwise feasible grasps.
+        hold_profile: which hold test decides feasibility: ``"lift"`` (RobWork's GraspTaskSimulator,
+            the paper's simulator: lift 10 cm, outcome success / slipped / dropped) or ``"strict"``
+            (gravity and six pushes of half the weight, < 2 cm and < 15°). Both are recorded.
+        feasible_outcomes: the lift outcomes that are feasible: ``"success+slipped"`` (RobWork's
+            documentation counts ObjectSlipped as a success) or ``"success"``.
+        rim_angle: θ of μ' between the approach direction and p − r (``"from_rim"``) or r − p
+            (``"to_rim"``): the two readings of the paper's Fig. 2.
+        contact_model: ε with ``"point"`` contacts or ``"soft"`` fingers (torsional friction).
+        np_history: the random initial history of np rows: ``"uniform"`` (positions uniform in the reach
+            box, uniform quaternions) or ``"walk"`` (a random-walk chain with the RW sampler's steps,
+            every step accepted, from a uniform start).
+        mu: friction coefficient of hand–object contacts (simulation and ε).
+        mass_scale: factor on the catalogue object's mass and inertia.
         preshape: ``"centric"``, ``"parallel"`` or ``"cylindrical"``.
         start: where the chain starts: ``"random"`` (a random element of the initial history), ``"last"``
             (its last element) or ``"auto"`` (last for a subsample seed — the paper's [0, z] rows —
@@ -70,6 +83,13 @@ class RunConfig:
     rw_kappa: float = 5.0
     initial_history_size: int = 5000
     hold_test: bool = True
+    hold_profile: str = "lift"
+    feasible_outcomes: str = "success+slipped"
+    rim_angle: str = "from_rim"
+    contact_model: str = "point"
+    np_history: str = "uniform"
+    mu: float = 1.0
+    mass_scale: float = 1.0
     preshape: str = "centric"
     start: str = "auto"
 
@@ -81,7 +101,7 @@ class RunConfig:
             problems.append(f"burn_in must be ≥ 0 (got {self.burn_in})")
         elif self.iterations > 0 and self.burn_in >= self.iterations:
             problems.append(f"burn_in ({self.burn_in}) must be smaller than iterations ({self.iterations})")
-        for name in ("gamma", "nu", "t0", "tn", "rw_position_variance", "rw_kappa"):
+        for name in ("gamma", "nu", "t0", "tn", "rw_position_variance", "rw_kappa", "mu", "mass_scale"):
             value = getattr(self, name)
             if not (value > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number (got {value})")
@@ -101,6 +121,11 @@ class RunConfig:
             problems.append(f"target must be 'grasp', 'gaussian' or 'banana' (got {self.target!r})")
         if self.preshape not in ("centric", "parallel", "cylindrical"):
             problems.append(f"preshape must be centric, parallel or cylindrical (got {self.preshape!r})")
+        for name, known in (("hold_profile", ("lift", "strict")), ("feasible_outcomes", ("success+slipped", "success")),
+                            ("rim_angle", ("from_rim", "to_rim")), ("contact_model", ("point", "soft")),
+                            ("np_history", ("uniform", "walk"))):
+            if getattr(self, name) not in known:
+                problems.append(f"{name} must be {' or '.join(known)} (got {getattr(self, name)!r})")
         if self.start not in ("auto", "random", "last"):
             problems.append(f"start must be auto, random or last (got {self.start!r})")
         if problems:

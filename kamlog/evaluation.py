@@ -45,18 +45,25 @@ class Evaluation:
         reason: a reason code: ``"feasible"``, ``"analytic"`` or why the grasp failed
             (``"invalid_pose"``, ``"outside_reach_box"``, ``"out_of_reach"``, ``"collision"``,
             ``"no_contact"``, ``"non_fingertip_contact"``, ``"too_few_fingers"``, ``"low_quality"``,
-            ``"dropped"``, ``"diverged"``; see :mod:`kamlog.sim.grasp`).
+            ``"dropped"``, ``"slipped"``, ``"diverged"``; see :mod:`kamlog.sim.grasp`).
         epsilon: Ferrari–Canny L1 ε (0 when not computed or no force closure).
         mu_prime: μ' of the rim heuristic for infeasible grasps, else None.
         rim_distance: d, distance from the grasp-frame origin to the nearest rim point (m), or None.
-        rim_angle: θ in [0, π] between the approach direction and (p − r), or None.
+        rim_angle: θ in [0, π] between the approach direction and p − r (or r − p, by the run's
+            ``rim_angle`` reading), or None.
         pose: the normalised pose (x, y, z, qw, qx, qy, qz) with qw ≥ 0 that was simulated, or None.
         joint_angles: final hinge angles of the hand (rad), empty for analytic targets.
         sim_steps: number of physics steps taken.
         simulated: whether physics ran far enough to produce a contact set (→ a /sim/contacts message).
         contacts: the contact set after closing.
-        hold_displacement: object displacement in the hand during the hold test (m), or None.
-        hold_rotation: object rotation in the hand during the hold test (rad), or None.
+        hold_displacement: object displacement in the hand during the strict hold test (m), or None.
+        hold_rotation: object rotation in the hand during the strict hold test (rad), or None.
+        lift_outcome: RobWork's lift outcome, ``"success"``, ``"slipped"`` or ``"dropped"``, or None
+            when the grasp was not lifted.
+        lift_slip: slip of the hand in the object frame during the lift (m), or None.
+        lift_rotation: rotation of the object relative to the hand during the lift (rad), or None.
+        strict_outcome: ``"held"`` or ``"dropped"`` under the strict push test, or None when it did
+            not run.
     """
 
     log_density: float
@@ -73,6 +80,10 @@ class Evaluation:
     contacts: tuple[Contact, ...] = field(default_factory=tuple)
     hold_displacement: float | None = None
     hold_rotation: float | None = None
+    lift_outcome: str | None = None
+    lift_slip: float | None = None
+    lift_rotation: float | None = None
+    strict_outcome: str | None = None
 
 
 class Target(Protocol):

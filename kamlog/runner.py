@@ -175,8 +175,14 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
         from kamlog.sim.objects import load_object
 
         obj = load_object(config.object)
+        if config.mass_scale != 1.0:  # a lighter or heavier object of the same shape and material layout
+            k = config.mass_scale
+            obj = dataclasses.replace(obj, mass=obj.mass * k, inertia=None if obj.inertia is None else np.asarray(obj.inertia) * k,
+                                      densities={part: rho * k for part, rho in obj.densities.items()})
         evaluator = GraspEvaluator(
-            obj, preshape=config.preshape, hold_test=config.hold_test, rng=np.random.default_rng(seeds),
+            obj, preshape=config.preshape, hold_test=config.hold_test, hold_profile=config.hold_profile,
+            feasible_outcomes=config.feasible_outcomes, rim_angle=config.rim_angle,
+            contact_model=config.contact_model, mu=config.mu, rng=np.random.default_rng(seeds),
             overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
         return evaluator, obj
@@ -251,6 +257,10 @@ def evaluation_payload(j: int, ev: Evaluation, seconds: float) -> dict[str, Any]
         "sim_steps": int(ev.sim_steps),
         "hold_displacement": ev.hold_displacement,
         "hold_rotation": ev.hold_rotation,
+        "lift_outcome": ev.lift_outcome,
+        "lift_slip": ev.lift_slip,
+        "lift_rotation": ev.lift_rotation,
+        "strict_outcome": ev.strict_outcome,
         "eval_seconds": seconds,
     }
 

@@ -129,6 +129,29 @@ REST_SPEED = 0.002
 REST_SPIN = 0.02
 """Object angular speed (rad/s) below which it rests in the hand."""
 GRAVITY = 9.81
+
+HOLD_PROFILES = ("lift", "strict")
+"""Hold stages: RobWork's lift (the paper's simulator) and kamlog's strict push test."""
+FEASIBLE_OUTCOMES = {"success": ("success",), "success+slipped": ("success", "slipped")}
+"""Which lift outcomes count as feasible: RobWork's ``Success`` alone, or with ``ObjectSlipped``
+(RobWork's documentation counts both as successes)."""
+RIM_ANGLES = ("from_rim", "to_rim")
+"""The two readings of θ in μ' (the paper's Fig. 2): the angle between the approach direction and
+p − r (``from_rim``) or r − p (``to_rim``)."""
+CONTACT_MODELS = ("point", "soft")
+"""ε's contact model: point contacts, or soft fingers that also resist torsion (``TORSION``)."""
+TORSION = 0.005
+"""Torsional friction (m) of a soft-finger contact: the fingertip geoms' own (``assets/sdh.xml``)."""
+LIFT_HEIGHT = 0.10
+LIFT_SPEED = 0.5
+LIFT_ACCELERATION = 1.0
+"""RobWork's retract for the SDH (+10 cm along world z) on its default base ramp (0.5 m/s, 1 m/s²)."""
+LIFT_SETTLE_STEPS = 6
+"""Steps after the lift before the outcome is read: RobWork's 5 steps of 0.005 s."""
+LIFT_SUCCESS_SLIP = 0.01
+"""RobWork's ``(0.02 − slippage)·50 > 0.5``: success below 1 cm of slip."""
+LIFT_LOST_SLIP = 0.05
+"""Slip (m) past which a lift that has lost every contact ends early as dropped."""
 QUAT_NORM_SD = 0.1
 """Scale of the radial factor h(‖q‖) that keeps the chain's quaternion near unit length."""
 
@@ -215,7 +238,14 @@ class GraspEvaluator:
     Args:
         object_model: the object (see :mod:`kamlog.sim.objects`).
         preshape: ``"centric"`` (default), ``"parallel"`` or ``"cylindrical"`` (:data:`PRESHAPES`).
-        hold_test: run the gravity-and-disturbance hold test for otherwise feasible grasps.
+        hold_test: run the hold stage for otherwise feasible grasps.
+        hold_profile: ``"lift"`` (RobWork's lift, see :meth:`_lift`) or ``"strict"`` (gravity and a
+            6-direction push, :meth:`_strict`): which one decides feasibility.
+        feasible_outcomes: the lift outcomes that count as feasible (:data:`FEASIBLE_OUTCOMES`).
+        record_both: also run the other profile's test from the same post-closing state, so that
+            one recording can be counted under either rule (it never changes π).
+        rim_angle: the reading of θ in μ' (:data:`RIM_ANGLES`).
+        contact_model: ``"point"`` or ``"soft"`` contacts in ε (:data:`CONTACT_MODELS`).
         mu: friction coefficient of hand–object contacts, in the simulation and in ε.
         rng: accepted for simulator noise; the evaluation is deterministic and draws nothing from it.
         overlap_quality: compute the 6-D ε hull on a worker thread while the hold test runs
@@ -237,6 +267,11 @@ class GraspEvaluator:
         *,
         preshape: str = "centric",
         hold_test: bool = True,
+        hold_profile: str = "lift",
+        feasible_outcomes: str = "success+slipped",
+        record_both: bool = True,
+        rim_angle: str = "from_rim",
+        contact_model: str = "point",
         mu: float = 1.0,
         rng: np.random.Generator | None = None,
         overlap_quality: bool = False,
@@ -245,6 +280,17 @@ class GraspEvaluator:
             raise KamlogError(f"preshape: unknown preshape {preshape!r}; known: {', '.join(PRESHAPES)}")
         if not (isinstance(mu, (int, float)) and mu > 0 and math.isfinite(mu)):
             raise KamlogError(f"mu: friction must be a positive number (got {mu!r})")
+        for name, value, known in (("hold_profile", hold_profile, HOLD_PROFILES),
+                                   ("feasible_outcomes", feasible_outcomes, tuple(FEASIBLE_OUTCOMES)),
+                                   ("rim_angle", rim_angle, RIM_ANGLES),
+                                   ("contact_model", contact_model, CONTACT_MODELS)):
+            if value not in known:
+                raise KamlogError(f"{name}: unknown value {value!r}; known: {', '.join(known)}")
+        self.hold_profile = hold_profile
+        self.feasible_outcomes = FEASIBLE_OUTCOMES[feasible_outcomes]
+        self.record_both = bool(record_both)
+        self._theta_sign = 1.0 if rim_angle == "from_rim" else -1.0
+        self.torsion = TORSION if contact_model == "soft" else 0.0
         self.object = object_model
         self.preshape = PRESHAPES[preshape]
         self.hold_test = bool(hold_test)
@@ -296,6 +342,9 @@ class GraspEvaluator:
         self._set_hand(self._ramp(0.0), qpos=True)
         self._open_qpos, self._open_ctrl = self.data.qpos.copy(), self.data.ctrl.copy()
         mujoco.mj_resetData(self.model, self.data)
+        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION | mujoco.mjtState.mjSTATE_WARMSTART
+        self._saved = np.empty(mujoco.mj_stateSize(self.model, self._state_spec))
+        self._anchor_body = sc.object_body
 
     # ------------------------------------------------------------------ hand state
 
@@ -342,9 +391,15 @@ class GraspEvaluator:
     # ------------------------------------------------------------------ the rim heuristic
 
     def rim_heuristic(self, pos: np.ndarray, rot: np.ndarray) -> tuple[float, float, float]:
-        """μ', d and θ for the grasp frame at ``pos`` with rotation matrix ``rot`` (object frame)."""
+        """μ', d and θ for the grasp frame at ``pos`` with rotation matrix ``rot`` (object frame).
+
+        θ is the angle between the approach direction and p − r (``rim_angle="from_rim"``) or r − p
+        (``"to_rim"``). ``from_rim`` makes μ' = min_GWS on the whole ray in front of a rim point
+        (the hand aims at it from any distance); ``to_rim`` on the ray behind it (the rim point lies
+        between the grasp frame and the palm, i.e. between the fingers when d < 0.15 m).
+        """
         d, i = self._rim.query(pos)
-        offset = pos - self._rim.data[i]
+        offset = self._theta_sign * (pos - self._rim.data[i])
         if d < 1e-12:
             theta = math.pi  # on the rim point: as good as pointing at it
         else:
@@ -407,28 +462,36 @@ class GraspEvaluator:
                 return infeasible("too_few_fingers", sim_steps=self._steps, **common)
             positions = np.array([c.position for c in contacts])
             normals = np.array([c.normal for c in contacts])
-            held = displacement = rotation = None
+            holds: dict[str, tuple] = {}
             if self.hold_test and self.overlap_quality:
                 epsilon, hold = self._quality_during_hold(positions, normals)
                 if not epsilon >= MIN_GWS:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
-                held, displacement, rotation = hold()
+                holds = hold()
             else:
-                epsilon = float(quality.epsilon_l1(positions, normals, self._com, self._max_radius, self.mu))
+                epsilon = float(quality.epsilon_l1(positions, normals, self._com, self._max_radius, self.mu,
+                                                   torsion=self.torsion))
                 if not epsilon >= MIN_GWS:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 if self.hold_test:
-                    held, displacement, rotation = self._hold()
-            if held is False:
-                return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps,
-                                  hold_displacement=displacement, hold_rotation=rotation, **common)
+                    holds = self._holds()
+            lift, strict = holds.get("lift"), holds.get("strict")
+            if lift is not None:
+                common.update(lift_outcome=lift[0], lift_slip=lift[1], lift_rotation=lift[2])
+            if strict is not None:
+                common.update(strict_outcome="held" if strict[0] else "dropped",
+                              hold_displacement=strict[1], hold_rotation=strict[2])
+            if self.hold_test:
+                if self.hold_profile == "lift" and lift[0] not in self.feasible_outcomes:
+                    return infeasible(lift[0], epsilon=epsilon, sim_steps=self._steps, **common)
+                if self.hold_profile == "strict" and not strict[0]:
+                    return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
         except _Diverged:
             return Evaluation(log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple,
                               sim_steps=self._steps)
         return Evaluation(
             log_density=math.log(epsilon) + log_radial, feasible=True, reason="feasible", epsilon=epsilon,
-            pose=pose_tuple, sim_steps=self._steps, hold_displacement=displacement,
-            hold_rotation=rotation, **common,
+            pose=pose_tuple, sim_steps=self._steps, **common,
         )
 
     def _quality_during_hold(self, positions: np.ndarray, normals: np.ndarray):
@@ -440,13 +503,14 @@ class GraspEvaluator:
         the sequential one bit for bit. Returns ε and a function that yields the hold test's result
         or raises :class:`_Diverged` as the sequential hold test would have.
         """
-        wrenches = quality.closure_candidate(positions, normals, self._com, self._max_radius, self.mu)
+        wrenches = quality.closure_candidate(positions, normals, self._com, self._max_radius, self.mu,
+                                             torsion=self.torsion)
         if wrenches is None:
             return 0.0, None
         future = _hull_worker().submit(quality.epsilon_from_wrenches, wrenches)
         steps = self._steps
         try:
-            outcome = self._hold(stop=lambda: future.done() and not future.result() >= MIN_GWS)
+            outcome = self._holds(stop=lambda: future.done() and not future.result() >= MIN_GWS)
             diverged = False
         except _Diverged:
             outcome, diverged = None, True
@@ -455,7 +519,7 @@ class GraspEvaluator:
             self._steps = steps
             return epsilon, None
 
-        def hold() -> tuple[bool, float, float]:
+        def hold() -> dict[str, tuple]:
             if diverged:
                 raise _Diverged
             return outcome
@@ -582,6 +646,8 @@ class GraspEvaluator:
         depth = -d.contact.dist[idx]
         normal_force, friction = force[:, 0], np.linalg.norm(force[:, 1:3], axis=1)
         finger, link = sc.geom_finger[hand_geom], sc.geom_link[hand_geom]
+        # the lift measures slip at the hand link that presses hardest (RobWork: a contacting link)
+        self._anchor_body = int(m.geom_bodyid[hand_geom[int(np.argmax(normal_force))]])
         contacts = []
         for group in _merge_groups(finger * len(LINKS) + link, pos, normal_force):
             w = normal_force[group] / normal_force[group].sum()
@@ -603,7 +669,86 @@ class GraspEvaluator:
         d, b = self.data, self.scene.object_body
         return d.xpos[b].copy(), d.xquat[b].copy(), d.xmat[b].reshape(3, 3).copy()
 
-    def _hold(self, stop=None) -> tuple[bool, float, float] | None:
+    def _holds(self, stop=None) -> dict[str, tuple] | None:
+        """The profile's hold test, then (``record_both``) the other one from the same post-closing
+        state; ``{"lift": (outcome, slip, rotation), "strict": (held, slip, rotation)}``.
+
+        ``stop`` as in :meth:`_strict`; None when it abandoned a test. A divergence of the second test
+        only leaves its entry out (the first decided the evaluation already).
+        """
+        m, d = self.model, self.data
+        tests = {"lift": self._lift, "strict": self._strict}
+        first = self.hold_profile
+        if self.record_both:
+            mujoco.mj_getState(m, d, self._saved, self._state_spec)
+        result = tests[first](stop)
+        if result is None:
+            return None
+        results = {first: result}
+        if self.record_both:
+            mujoco.mj_setState(m, d, self._saved, self._state_spec)
+            mujoco.mj_forward(m, d)  # positions (xpos, site_xpos) are derived, not part of the state
+            second = "strict" if first == "lift" else "lift"
+            try:
+                other = tests[second](stop)
+            except _Diverged:
+                other = None
+            if other is None and stop is not None and stop():
+                return None
+            if other is not None:
+                results[second] = other
+        return results
+
+    def _lift(self, stop=None) -> tuple[str, float, float] | None:
+        """RobWork's lift (``GraspTaskSimulator``'s LIFTING stage): ``(outcome, slip, rotation)``.
+
+        The hand base rises ``LIFT_HEIGHT`` along world z on RobWork's ramp (accelerate at
+        ``LIFT_ACCELERATION``, capped at ``LIFT_SPEED``, decelerate), the object under gravity, then
+        ``LIFT_SETTLE_STEPS`` more steps. The hand only translates, so in the hand's frame the lift is
+        exactly a change of the object's apparent weight, m (g + a(t)): kamlog applies that force
+        and keeps the mocap still, which steps in blocks without moving a kinematic body every step
+        (the fingers' own inertial load, ≤ 0.17 kg × 1 m/s², is left out: they are servo-held and
+        gravity-free in this model). Outcome as RobWork: no hand–object contact at the end →
+        ``dropped``; otherwise slip — how far the hand link of the strongest contact moved in the
+        object frame — below ``LIFT_SUCCESS_SLIP`` → ``success``, else ``slipped``. Rotation (of the
+        object relative to the hand) is recorded; RobWork sets no limit on it. A lift that has lost
+        every contact with a slip past ``LIFT_LOST_SLIP`` ends early as dropped (the object falls
+        freely; nothing can catch it again).
+        """
+        d, sc = self.data, self.scene
+        b = sc.object_body
+        dt = self.model.opt.timestep
+        pos0, quat0, rot0 = self._object_pose()
+        link = d.xpos[self._anchor_body].copy()
+        anchor = rot0.T @ (link - pos0)
+        t_acc = min(LIFT_SPEED / LIFT_ACCELERATION, math.sqrt(LIFT_HEIGHT / LIFT_ACCELERATION))
+        t_cruise = max(0.0, (LIFT_HEIGHT - LIFT_ACCELERATION * t_acc**2) / LIFT_SPEED)
+        n_acc, n_cruise = round(t_acc / dt), round(t_cruise / dt)
+        weight = self._weight
+        mass = weight / GRAVITY
+        phases = [(-(weight + mass * LIFT_ACCELERATION), n_acc), (-weight, n_cruise),
+                  (-(weight - mass * LIFT_ACCELERATION), n_acc), (-weight, LIFT_SETTLE_STEPS)]
+        pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
+        anchor_now = d.xpos[self._anchor_body]
+        slip = 0.0
+        for force, steps in phases:
+            d.xfrc_applied[b, :3] = (0.0, 0.0, force)
+            done = 0
+            while done < steps:
+                n = min(HOLD_BLOCK_STEPS, steps - done)
+                self._step(n)
+                done += n
+                slip = _norm(rot.T @ (anchor_now - pos) - anchor)
+                if slip > LIFT_LOST_SLIP and not self._hand_object_pairs()[0].size:
+                    return "dropped", slip, _rotation_angle(quat, quat0)
+                if stop is not None and stop():
+                    return None
+        turn = _rotation_angle(quat, quat0)
+        if not self._hand_object_pairs()[0].size:
+            return "dropped", slip, turn
+        return ("success" if slip < LIFT_SUCCESS_SLIP else "slipped"), slip, turn
+
+    def _strict(self, stop=None) -> tuple[bool, float, float] | None:
         """Weight, then the 6-direction disturbance; returns (held, max slip, max rotation).
 
         Each load phase runs in blocks of ``HOLD_BLOCK_STEPS`` and ends early once the object rests

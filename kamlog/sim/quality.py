@@ -85,8 +85,16 @@ def contact_wrenches(
     mu: float = DEFAULT_MU,
     edges: int = DEFAULT_EDGES,
     normal_forces: np.ndarray | None = None,
+    torsion: float = 0.0,
 ) -> np.ndarray:
     """The friction-cone edge wrenches [f, τ/ρ] of every valid contact, (N_valid · edges, 6).
+
+    With ``torsion`` > 0 each contact is a soft finger (GraspIt!'s ``SoftContact``, Dex-Net's
+    soft-finger wrenches): it also resists torque about its normal up to ``torsion`` × its normal
+    force (MuJoCo's torsional friction, a length), and contributes two more wrenches, [n, (lever × n
+    ± torsion·n)/ρ], after its edges ((N_valid · (edges + 2), 6) rows). These are the two pure-torsion
+    vertices of the soft contact's limit surface; with the 8 pure-friction edges they span an inner
+    approximation of it, so the ε they give is conservative.
 
     Args:
         positions: (N, 3) contact points (object frame).
@@ -108,6 +116,8 @@ def contact_wrenches(
         raise ValueError(f"max_radius must be positive (got {max_radius})")
     if edges < 3:
         raise ValueError(f"edges must be ≥ 3 (got {edges})")
+    if not (np.isfinite(torsion) and torsion >= 0):
+        raise ValueError(f"torsion must be a finite number ≥ 0 (got {torsion})")
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
     c = np.asarray(com, dtype=np.float64).reshape(3)
@@ -133,6 +143,12 @@ def contact_wrenches(
     f = n[:, None, :] + mu * (np.cos(angle)[None, :, None] * t1[:, None, :] + np.sin(angle)[None, :, None] * t2[:, None, :])
     f *= weights[:, None, None]
     tau = np.cross(lever[:, None, :], f) / max_radius
+    if torsion > 0:
+        # f = n (unit normal force); τ = lever × n ± torsion·n, appended after the edges
+        fn = np.repeat(n[:, None, :] * weights[:, None, None], 2, axis=1)
+        spin = np.array([1.0, -1.0])[None, :, None] * (torsion * n)[:, None, :] * weights[:, None, None]
+        tau_n = (np.cross(lever[:, None, :], fn) + spin) / max_radius
+        f, tau = np.concatenate((f, fn), axis=1), np.concatenate((tau, tau_n), axis=1)
     return np.concatenate((f, tau), axis=2).reshape(-1, 6)
 
 
@@ -197,6 +213,7 @@ def epsilon_l1(
     mu: float = DEFAULT_MU,
     edges: int = DEFAULT_EDGES,
     normal_forces: np.ndarray | None = None,
+    torsion: float = 0.0,
 ) -> float:
     """Ferrari–Canny L1 ε of a contact set (GraspIt! normalisation, see the module docstring).
 
@@ -208,11 +225,12 @@ def epsilon_l1(
         mu: friction coefficient (default 1.0, the simulation's fingertip friction).
         edges: friction cone edges (default 8).
         normal_forces: None for unit normal forces (the pinned metric); see :func:`contact_wrenches`.
+        torsion: soft-finger torsional friction (m); 0 for point contacts (see :func:`contact_wrenches`).
 
     Returns:
         ε ≥ 0; 0 when the contacts are not in force closure or the set is degenerate.
     """
-    w = closure_candidate(positions, normals, com, max_radius, mu, edges, normal_forces)
+    w = closure_candidate(positions, normals, com, max_radius, mu, edges, normal_forces, torsion)
     return 0.0 if w is None else epsilon_from_wrenches(w)
 
 
@@ -224,6 +242,7 @@ def closure_candidate(
     mu: float = DEFAULT_MU,
     edges: int = DEFAULT_EDGES,
     normal_forces: np.ndarray | None = None,
+    torsion: float = 0.0,
 ) -> np.ndarray | None:
     """The cheap first part of :func:`epsilon_l1`: the edge wrenches, or None when ε is 0 already.
 
@@ -232,7 +251,7 @@ def closure_candidate(
     Split off so that a caller can run the 6-D hull elsewhere (``kamlog.sim.grasp`` overlaps it
     with the hold test).
     """
-    w = contact_wrenches(positions, normals, com, max_radius, mu, edges, normal_forces)
+    w = contact_wrenches(positions, normals, com, max_radius, mu, edges, normal_forces, torsion)
     if len(w) < 2 * edges:  # fewer than 2 valid contacts
         return None
     if not _forces_positively_span(w[:, :3]):
