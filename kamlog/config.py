@@ -53,6 +53,8 @@ class RunConfig:
         rim_angle: θ of μ' between the approach direction and p − r (``"from_rim"``) or r − p
             (``"to_rim"``): the two readings of the paper's Fig. 2.
         contact_model: ε with ``"point"`` contacts or ``"soft"`` fingers (torsional friction).
+        grasp_contacts: ``"fingertip"`` (only distal links may touch: precision grasps) or ``"any"``
+            (any link, at least two fingers touching, as RobWork's simulator judges a grasp).
         np_history: the random initial history of np rows: ``"uniform"`` (positions uniform in the reach
             box, uniform quaternions) or ``"walk"`` (a random-walk chain with the RW sampler's steps,
             every step accepted, from a uniform start).
@@ -87,6 +89,7 @@ class RunConfig:
     feasible_outcomes: str = "success+slipped"
     rim_angle: str = "from_rim"
     contact_model: str = "point"
+    grasp_contacts: str = "fingertip"
     np_history: str = "uniform"
     mu: float = 1.0
     mass_scale: float = 1.0
@@ -123,6 +126,7 @@ class RunConfig:
             problems.append(f"preshape must be centric, parallel or cylindrical (got {self.preshape!r})")
         for name, known in (("hold_profile", ("lift", "strict")), ("feasible_outcomes", ("success+slipped", "success")),
                             ("rim_angle", ("from_rim", "to_rim")), ("contact_model", ("point", "soft")),
+                            ("grasp_contacts", ("fingertip", "any")),
                             ("np_history", ("uniform", "walk"))):
             if getattr(self, name) not in known:
                 problems.append(f"{name} must be {' or '.join(known)} (got {getattr(self, name)!r})")

@@ -182,7 +182,7 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
         evaluator = GraspEvaluator(
             obj, preshape=config.preshape, hold_test=config.hold_test, hold_profile=config.hold_profile,
             feasible_outcomes=config.feasible_outcomes, rim_angle=config.rim_angle,
-            contact_model=config.contact_model, mu=config.mu, rng=np.random.default_rng(seeds),
+            contact_model=config.contact_model, grasp_contacts=config.grasp_contacts, mu=config.mu, rng=np.random.default_rng(seeds),
             overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
         return evaluator, obj

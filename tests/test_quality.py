@@ -278,3 +278,35 @@ def test_hull_offsets_are_convexhulls_bit_for_bit():
             assert outcomes[1] is outcomes[0]
         else:
             assert np.array_equal(*outcomes)
+
+
+def test_soft_finger_contacts_resist_torsion_about_a_pinch_axis():
+    # two antipodal point contacts cannot resist torque about the line through them: ε = 0;
+    # soft fingers (torsional friction) can, and ε grows with the torsion coefficient
+    p = np.array([[0.0, 0.0, 0.02], [0.0, 0.0, -0.02]])
+    n = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
+    c, rho = np.zeros(3), 0.1
+    assert epsilon_l1(p, n, c, rho, mu=1.0) == 0.0
+    soft = [epsilon_l1(p, n, c, rho, mu=1.0, torsion=t) for t in (0.002, 0.005, 0.01)]
+    assert 0.0 < soft[0] < soft[1] < soft[2]
+
+
+def test_soft_finger_hull_contains_the_point_contact_hull():
+    # the soft wrenches are the point wrenches plus two per contact: the hull can only grow
+    rng = np.random.default_rng(11)
+    grew = 0
+    for _ in range(40):
+        k = rng.integers(2, 6)
+        p = rng.normal(size=(k, 3)) * 0.05
+        n = -p / np.linalg.norm(p, axis=1, keepdims=True) + rng.normal(size=(k, 3)) * 0.2
+        point = epsilon_l1(p, n, np.zeros(3), 0.1, mu=0.8)
+        soft = epsilon_l1(p, n, np.zeros(3), 0.1, mu=0.8, torsion=0.005)
+        assert soft >= point - 1e-8  # Qhull's joggle (QJ) moves facets by ~1e-10
+        grew += soft > point + 1e-6
+        w_point = contact_wrenches(p, n, np.zeros(3), 0.1, 0.8)
+        w_soft = contact_wrenches(p, n, np.zeros(3), 0.1, 0.8, torsion=0.005)
+        assert len(w_soft) == len(w_point) // 8 * 10
+        assert np.array_equal(w_soft.reshape(k, 10, 6)[:, :8], w_point.reshape(k, 8, 6))
+    assert grew > 0  # not a no-op
+    with pytest.raises(ValueError, match="torsion"):
+        contact_wrenches(p, n, np.zeros(3), 0.1, torsion=-1.0)

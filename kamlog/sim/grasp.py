@@ -138,6 +138,10 @@ FEASIBLE_OUTCOMES = {"success": ("success",), "success+slipped": ("success", "sl
 RIM_ANGLES = ("from_rim", "to_rim")
 """The two readings of θ in μ' (the paper's Fig. 2): the angle between the approach direction and
 p − r (``from_rim``) or r − p (``to_rim``)."""
+GRASP_CONTACTS = ("fingertip", "any")
+"""Which hand links may touch a feasible grasp: the distal links only (precision grasps, kamlog's
+reading of the paper's "we only focus on precision grasps"), or any link with at least two fingers
+touching (RobWork's GraspTaskSimulator does not look at which links touch)."""
 CONTACT_MODELS = ("point", "soft")
 """ε's contact model: point contacts, or soft fingers that also resist torsion (``TORSION``)."""
 TORSION = 0.005
@@ -246,6 +250,7 @@ class GraspEvaluator:
             one recording can be counted under either rule (it never changes π).
         rim_angle: the reading of θ in μ' (:data:`RIM_ANGLES`).
         contact_model: ``"point"`` or ``"soft"`` contacts in ε (:data:`CONTACT_MODELS`).
+        grasp_contacts: ``"fingertip"`` or ``"any"`` (:data:`GRASP_CONTACTS`).
         mu: friction coefficient of hand–object contacts, in the simulation and in ε.
         rng: accepted for simulator noise; the evaluation is deterministic and draws nothing from it.
         overlap_quality: compute the 6-D ε hull on a worker thread while the hold test runs
@@ -272,6 +277,7 @@ class GraspEvaluator:
         record_both: bool = True,
         rim_angle: str = "from_rim",
         contact_model: str = "point",
+        grasp_contacts: str = "fingertip",
         mu: float = 1.0,
         rng: np.random.Generator | None = None,
         overlap_quality: bool = False,
@@ -283,7 +289,8 @@ class GraspEvaluator:
         for name, value, known in (("hold_profile", hold_profile, HOLD_PROFILES),
                                    ("feasible_outcomes", feasible_outcomes, tuple(FEASIBLE_OUTCOMES)),
                                    ("rim_angle", rim_angle, RIM_ANGLES),
-                                   ("contact_model", contact_model, CONTACT_MODELS)):
+                                   ("contact_model", contact_model, CONTACT_MODELS),
+                                   ("grasp_contacts", grasp_contacts, GRASP_CONTACTS)):
             if value not in known:
                 raise KamlogError(f"{name}: unknown value {value!r}; known: {', '.join(known)}")
         self.hold_profile = hold_profile
@@ -291,6 +298,7 @@ class GraspEvaluator:
         self.record_both = bool(record_both)
         self._theta_sign = 1.0 if rim_angle == "from_rim" else -1.0
         self.torsion = TORSION if contact_model == "soft" else 0.0
+        self.fingertips_only = grasp_contacts == "fingertip"
         self.object = object_model
         self.preshape = PRESHAPES[preshape]
         self.hold_test = bool(hold_test)
@@ -456,8 +464,10 @@ class GraspEvaluator:
             common = dict(joint_angles=joints, simulated=True, contacts=contacts)
             if not contacts:
                 return infeasible("no_contact", sim_steps=self._steps, **common)
-            if non_tip:
+            if self.fingertips_only and non_tip:
                 return infeasible("non_fingertip_contact", sim_steps=self._steps, **common)
+            if not self.fingertips_only:
+                tip_fingers = len({c.finger for c in contacts} - {"palm"})
             if tip_fingers < 2:
                 return infeasible("too_few_fingers", sim_steps=self._steps, **common)
             positions = np.array([c.position for c in contacts])
@@ -681,13 +691,16 @@ class GraspEvaluator:
         first = self.hold_profile
         if self.record_both:
             mujoco.mj_getState(m, d, self._saved, self._state_spec)
+        # Positions (xpos, site_xpos) lag the state by one step after mj_step; both tests start from
+        # positions computed from the state itself, so that either gives the same result run first.
+        mujoco.mj_forward(m, d)
         result = tests[first](stop)
         if result is None:
             return None
         results = {first: result}
         if self.record_both:
             mujoco.mj_setState(m, d, self._saved, self._state_spec)
-            mujoco.mj_forward(m, d)  # positions (xpos, site_xpos) are derived, not part of the state
+            mujoco.mj_forward(m, d)
             second = "strict" if first == "lift" else "lift"
             try:
                 other = tests[second](stop)
