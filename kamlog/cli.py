@@ -105,6 +105,15 @@ def run(
     tn: Annotated[Optional[float], typer.Option("--tn", help="Final temperature TN [0.05].")] = None,
     start: Annotated[Optional[str], typer.Option(help="auto, random (a random history element) or last.")] = None,
     target: Annotated[Optional[str], typer.Option(help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.")] = None,
+    hold_profile: Annotated[Optional[str], typer.Option("--hold-profile", help="lift (RobWork's 10 cm lift, the paper's simulator) or strict (gravity and six pushes) [lift].")] = None,
+    feasible_outcomes: Annotated[Optional[str], typer.Option("--feasible-outcomes", help="Lift outcomes that are feasible: success+slipped or success [success+slipped].")] = None,
+    rim_angle: Annotated[Optional[str], typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim].")] = None,
+    contact_model: Annotated[Optional[str], typer.Option("--contact-model", help="Contacts in epsilon: point or soft (torsional friction) [point].")] = None,
+    grasp_contacts: Annotated[Optional[str], typer.Option("--grasp-contacts", help="Links that may touch a feasible grasp: fingertip or any [fingertip].")] = None,
+    np_history: Annotated[Optional[str], typer.Option("--np-history", help="Random initial history: uniform (poses in the reach box) or walk (a random-walk chain) [uniform].")] = None,
+    mu: Annotated[Optional[float], typer.Option("--mu", help="Hand-object friction coefficient [1.0].")] = None,
+    mass_scale: Annotated[Optional[float], typer.Option("--mass-scale", help="Factor on the object's mass [1.0].")] = None,
+    local_moves: Annotated[Optional[float], typer.Option("--local-moves", help="Probability of a local move from a feasible state (beyond the paper) [0].")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", help="TOML file with the same keys as these options.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display; print only the summary.")] = False,
 ) -> None:
@@ -121,6 +130,9 @@ def run(
         "annealing": annealing, "adapt_nu": adapt_nu, "hold_test": hold_test, "preshape": preshape,
         "gamma": gamma, "nu": nu, "n_subsample": n_subsample, "kernel_width": kernel_width,
         "t0": t0, "tn": tn, "start": start, "target": target,
+        "hold_profile": hold_profile, "feasible_outcomes": feasible_outcomes, "rim_angle": rim_angle,
+        "contact_model": contact_model, "grasp_contacts": grasp_contacts, "np_history": np_history,
+        "mu": mu, "mass_scale": mass_scale, "local_moves": local_moves,
     }
     values.update({key: value for key, value in given.items() if value is not None})
     if values.get("sampler") == "rw" and "burn_in" not in values:

@@ -58,6 +58,8 @@ class RunConfig:
         np_history: the random initial history of np rows: ``"uniform"`` (positions uniform in the reach
             box, uniform quaternions) or ``"walk"`` (a random-walk chain with the RW sampler's steps,
             every step accepted, from a uniform start).
+        local_moves: probability of a local move from a feasible state (kamlog's method beyond the
+            paper, see :mod:`kamlog.sampler.chain`); 0 is the paper's sampler.
         mu: friction coefficient of hand–object contacts (simulation and ε).
         mass_scale: factor on the catalogue object's mass and inertia.
         preshape: ``"centric"``, ``"parallel"`` or ``"cylindrical"``.
@@ -91,6 +93,7 @@ class RunConfig:
     contact_model: str = "point"
     grasp_contacts: str = "fingertip"
     np_history: str = "uniform"
+    local_moves: float = 0.0
     mu: float = 1.0
     mass_scale: float = 1.0
     preshape: str = "centric"
@@ -110,6 +113,8 @@ class RunConfig:
                 problems.append(f"{name} must be a positive number (got {value})")
         if self.t0 > 0 and self.tn > self.t0:
             problems.append(f"tn ({self.tn}) must not exceed t0 ({self.t0}): annealing lowers the temperature from t0 to tn")
+        if not 0.0 <= self.local_moves < 1.0:
+            problems.append(f"local_moves must be a probability in [0, 1) (got {self.local_moves})")
         if self.n_subsample <= 0:
             problems.append(f"n_subsample must be positive (got {self.n_subsample})")
         if self.initial_history_size <= 0:

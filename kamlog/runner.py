@@ -193,8 +193,11 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
 
 def _random_history(config: RunConfig, obj, rng: np.random.Generator, size: int) -> np.ndarray:
     if obj is not None:
-        from kamlog.sim.poses import random_poses
+        from kamlog.sim.poses import random_poses, random_walk_poses
 
+        if config.np_history == "walk":
+            return random_walk_poses(rng, size, obj, position_variance=config.rw_position_variance,
+                                     kappa=config.rw_kappa)
         return random_poses(rng, size, obj)
     return rng.uniform(-ANALYTIC_BOX, ANALYTIC_BOX, size=(size, ANALYTIC_DIM))
 
@@ -216,6 +219,7 @@ def chain_settings(config: RunConfig, *, freeze_from_start: bool) -> chain.Chain
         pose=config.sampler == "rw" and config.target == "grasp",
         rw_position_variance=config.rw_position_variance,
         rw_kappa=config.rw_kappa,
+        local_moves=config.local_moves,
     )
 
 
@@ -364,6 +368,7 @@ def _write_iteration(buffer: _IterationBuffer, info: chain.Info, seconds: float)
             "log_q_backward": info.log_q_backward,
             "kernel_width": info.kernel_width,
             "nu2": info.nu2,
+            "move": info.move,
         }),
         ("/sim/evaluation", evaluation_payload(j, ev, seconds)),
     ]

@@ -13,6 +13,17 @@ One iteration j of N (paper Sec. IV-C, "Complete learning method"; DESIGN.md "Th
 5. Kameleon with ``adapt_nu``, burn-in only: log ν² += (α_j − 0.234)/√(j + 1).
 6. Append the new state to the history.
 
+Local moves (``local_moves`` = p > 0; kamlog's method beyond the paper, off by default): from a
+*feasible* state x the step is, with probability p, a small symmetric Gaussian move
+N(x, diag(s_x² I₃, s_q² I₄)) instead of the sampler's own proposal (probability 1 − p). From an
+infeasible state the sampler's proposal is always used. The choice depends on the state, so the MH
+ratio carries the choice probabilities: a local move x → x* is accepted with
+log α = min(0, Δlog π/T + log p(x*) − log p(x)), where p(x*) = 0 for an infeasible x* (a local move
+never leaves the feasible set), and a sampler move carries log(1 − p(x*)) − log(1 − p(x)). With these
+factors every component satisfies detailed balance with π^(1/T), so the chain keeps its target. Once
+a chain has found a feasible grasp it explores that grasp's neighbourhood at the scale of a
+fingertip, where the frozen Kameleon proposal (median position step ≈ 12 cm) cannot.
+
 ``step`` does not mutate its input state; the only shared mutable object is the append-only
 :class:`History` buffer, and a state records how many of its rows belong to it, so stepping an old
 state again is detected instead of silently corrupting the history.
@@ -145,6 +156,9 @@ class ChainSettings:
         rw_scale: the Gaussian RW step's standard deviation; None = 2.38/√d.
         rw_position_variance: the pose RW's position step variance v (Σ = v·I₃).
         rw_kappa: the pose RW's von Mises–Fisher concentration κ.
+        local_moves: p, the probability of a local move from a feasible state (0: the paper's sampler).
+        local_position_sd: s_x (m) of a local move.
+        local_quaternion_sd: s_q of a local move, on the raw quaternion coordinates (≈ 2·s_q rad).
     """
 
     method: str = "kameleon"
@@ -163,9 +177,18 @@ class ChainSettings:
     rw_scale: float | None = None
     rw_position_variance: float = 0.01
     rw_kappa: float = 5.0
+    local_moves: float = 0.0
+    local_position_sd: float = 0.005
+    local_quaternion_sd: float = 0.01
 
     def __post_init__(self) -> None:
         problems = []
+        if not (isinstance(self.local_moves, numbers.Real) and 0.0 <= self.local_moves < 1.0):
+            problems.append(f"local_moves must be a probability in [0, 1) (got {self.local_moves!r})")
+        for name in ("local_position_sd", "local_quaternion_sd"):
+            value = getattr(self, name)
+            if not (isinstance(value, numbers.Real) and value > 0 and math.isfinite(value)):
+                problems.append(f"{name} must be a positive number (got {value!r})")
         if self.method not in METHODS:
             problems.append(f"method must be 'kameleon' or 'rw' (got {self.method!r})")
         if self.annealing not in ANNEALING_RULES:
@@ -244,6 +267,7 @@ class Info:
         subsample_indices: the history rows drawn as z at this iteration, else None.
         subsample_frozen_now: True at the iteration where z became frozen.
         subsample_states: the frozen z states (|z|, d) when ``subsample_frozen_now``, else None.
+        move: ``"sampler"`` (the chain's own proposal) or ``"local"`` (a local move).
     """
 
     iteration: int
@@ -264,6 +288,7 @@ class Info:
     subsample_indices: np.ndarray | None
     subsample_frozen_now: bool
     subsample_states: np.ndarray | None
+    move: str = "sampler"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -415,6 +440,23 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         if not ad.frozen and j >= s.burn_in:
             ad = Adaptation(ad.z_indices, ad.z, ad.kernel_width, ad.nu2, True)
             frozen_now = True
+    # a local move only from a feasible state, and only drawn for when local moves are on, so that
+    # the proposal stream of the paper's sampler is untouched
+    p_here = s.local_moves if state.evaluation.feasible else 0.0
+    local = p_here > 0.0 and float(rngs.proposal.random()) < p_here
+    forward = None
+    if local:
+        scale = np.empty_like(x)
+        scale[:3], scale[3:] = s.local_position_sd, s.local_quaternion_sd
+        proposed = x + scale * rngs.proposal.standard_normal(x.shape[0])
+        _readonly(proposed)
+        evaluation = _evaluate(target, proposed)
+        log_q = -0.5 * float(np.sum(((proposed - x) / scale) ** 2)) - float(np.sum(np.log(scale))) \
+            - 0.5 * x.shape[0] * math.log(2 * math.pi)
+        p_there = s.local_moves if evaluation.feasible else 0.0
+        log_q_forward = math.log(p_here) + log_q
+        log_q_backward = (math.log(p_there) if p_there > 0 else -math.inf) + log_q
+    elif s.method == "kameleon":
         forward = state.proposal_cache
         if forward is None:
             forward = build_proposal(x, ad.z, ad.kernel_width, s.gamma, ad.nu2)
@@ -427,6 +469,10 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         proposed, log_q_forward, log_q_backward = state.walk.propose(x, rngs.proposal)
         _readonly(proposed)
         evaluation = _evaluate(target, proposed)
+    if not local and s.local_moves > 0.0:  # the choice probabilities of a sampler move
+        p_there = s.local_moves if evaluation.feasible else 0.0
+        log_q_forward += math.log1p(-p_here)
+        log_q_backward += math.log1p(-p_there)
 
     log_pi_new = float(evaluation.log_density)
     log_alpha = log_accept_ratio(log_pi_new, state.log_density, log_q_backward, log_q_forward, t_j, s.annealing)
@@ -437,10 +483,13 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
     cache = None
     if s.method == "kameleon":
         nu2_used = ad.nu2
-        if s.adapt_nu and not ad.frozen:
+        if s.adapt_nu and not ad.frozen and not local:
             ad = Adaptation(ad.z_indices, ad.z, ad.kernel_width, update_nu2(ad.nu2, log_alpha, j), False)
         if ad.frozen:
-            cache = backward if accepted else forward
+            if local:  # the cached proposal is built at x: still valid while the chain stays at x
+                cache = None if accepted else state.proposal_cache
+            else:
+                cache = backward if accepted else forward
 
     if accepted:
         new_x, new_log_density, new_evaluation = proposed, log_pi_new, evaluation
@@ -479,5 +528,6 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         subsample_indices=subsample_indices,
         subsample_frozen_now=frozen_now,
         subsample_states=ad.z if frozen_now else None,
+        move="local" if local else "sampler",
     )
     return new_state, info

@@ -81,3 +81,28 @@ def random_poses(rng: np.random.Generator, n: int, object_model: "ObjectModel") 
     low, high = (np.asarray(b, dtype=float) for b in object_model.reach_box)
     positions = rng.uniform(low, high, size=(n, 3))
     return np.concatenate([positions, random_quaternions(rng, n)], axis=1)
+
+
+def random_walk_poses(rng: np.random.Generator, n: int, object_model: "ObjectModel", *,
+                      position_variance: float = 0.01, kappa: float = 5.0) -> np.ndarray:
+    """A "randomly generated chain" of ``n`` poses: a random walk with the RW sampler's steps.
+
+    It starts at a uniform pose in the reach box (:func:`random_poses`) and takes the RW MCMC
+    sampler's steps (Gaussian position step Σ = ``position_variance``·I₃, von Mises–Fisher orientation
+    step of concentration ``kappa``), every step accepted; positions are reflected at the reach box
+    so that the chain stays where the target has support.
+    """
+    from kamlog.sampler.rw import PoseRandomWalk
+
+    low, high = (np.asarray(b, dtype=float) for b in object_model.reach_box)
+    walk = PoseRandomWalk(position_variance=position_variance, kappa=kappa)
+    out = np.empty((n, 7))
+    x = random_poses(rng, 1, object_model)[0]
+    for i in range(n):
+        out[i] = x
+        x = walk.propose(x, rng)[0]
+        span = high - low
+        # reflect into [low, high]: fold the offset with period 2·span
+        t = np.mod(x[:3] - low, 2 * span)
+        x[:3] = low + np.where(t > span, 2 * span - t, t)
+    return out
