@@ -222,6 +222,7 @@ def reproduce(
     target: Annotated[str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")] = "grasp",
     force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
+    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of method options for every run (e.g. local_moves = 0.5); the protocol sets object, sampler, iterations, burn-in, prior and seeds.")] = None,
 ) -> None:
     """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both."""
     from kamlog.analysis.experiments import reproduce as run_protocol
@@ -231,9 +232,14 @@ def reproduce(
         if not quiet or not outcome.ok:
             typer.echo(f"[{done}/{total}] {outcome.line()}", err=True)
 
+    values = _load_toml(config) if config is not None else {}
+    fixed = sorted(set(values) & {"object", "sampler", "iterations", "burn_in", "prior", "rng_seed", "start", "target"})
+    if fixed:
+        raise KamlogError(f"--config {config}: the protocol sets {', '.join(fixed)} itself; remove them")
+    base = RunConfig.from_dict({**values, "target": target}, source=str(config) if config else "options")
     result = run_protocol(
         which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale, transfer_source=transfer_source,
-        base=RunConfig(target=target), executor=executor, jobs=jobs, ray_address=ray_address, force=force,
+        base=base, executor=executor, jobs=jobs, ray_address=ray_address, force=force,
         on_outcome=show,
     )
     typer.echo(result.text())
