@@ -73,9 +73,30 @@ TABLE3_ROWS = (
 of a burn-in-1000 run (4000 iterations), the second that of a burn-in-2000 run (3000 iterations)."""
 TABLE2_OBJECTS_FALLBACK = ("pitcher", "pan", "plate")
 
+RULE_COUNTS = (
+    "feasible_strict",
+    "feasible_strict_sampling",
+    "feasible_lift_success",
+    "feasible_lift_success_sampling",
+    "feasible_lift_any",
+    "feasible_lift_any_sampling",
+)
+"""Feasible proposals counted under each hold rule from one recording (:func:`rule_counts`)."""
+CONFIG_COLUMNS = {
+    "hold_profile": pl.String,
+    "feasible_outcomes": pl.String,
+    "rim_angle": pl.String,
+    "contact_model": pl.String,
+    "np_history": pl.String,
+    "mu": pl.Float64,
+    "mass_scale": pl.Float64,
+}
+"""Settings of ``/run/config`` shown as plain columns (null when a recording predates them)."""
+
 NUMERIC = (
     "feasible",
     "feasible_sampling",
+    *RULE_COUNTS,
     "distinct_feasible_accepted",
     "best_epsilon",
     "acceptance_burn_in",
@@ -107,8 +128,10 @@ _ROW_SCHEMA = {
     "rng_seed": pl.Int64,
     "status": pl.String,
     "truncated": pl.Boolean,
+    **CONFIG_COLUMNS,
     "feasible": pl.Int64,
     "feasible_sampling": pl.Int64,
+    **{name: pl.Int64 for name in RULE_COUNTS},
     "distinct_feasible_accepted": pl.Int64,
     "best_epsilon": pl.Float64,
     "acceptance_burn_in": pl.Float64,
@@ -307,8 +330,10 @@ def run_row(path: str | os.PathLike) -> dict[str, Any]:
         "rng_seed": _as_int(config.get("rng_seed")),
         "status": status,
         "truncated": loaded.truncated,
+        **config_columns(config),
         "feasible": n_feasible,
         "feasible_sampling": n_feasible_sampling,
+        **rule_counts(loaded.messages["/sim/evaluation"], burn_in),
         "distinct_feasible_accepted": distinct,
         "best_epsilon": None if best is None else float(best),
         "acceptance_burn_in": rate_burn,
@@ -317,6 +342,68 @@ def run_row(path: str | os.PathLike) -> dict[str, Any]:
         "evals_per_second": len(ev) / wall if wall else None,
         "wall_seconds": None if wall is None else float(wall),
     }
+
+
+# The fields of /sim/evaluation that say how a candidate grasp fared in each hold test (newer recordings).
+_OUTCOMES = {"iteration": pl.Int64, "lift_outcome": pl.String, "strict_outcome": pl.String}
+_RULES = {  # column -> (the outcome field, the outcomes that count as feasible under that rule)
+    "feasible_strict": ("strict_outcome", ("held",)),
+    "feasible_lift_success": ("lift_outcome", ("success",)),
+    "feasible_lift_any": ("lift_outcome", ("success", "slipped")),
+}
+
+
+def _has_field(messages: list[Any], name: str) -> bool:
+    """Whether the recording's evaluations carry ``name`` at all (a null value still counts as carried)."""
+    if not messages:
+        return False
+    first = messages[0]
+    if isinstance(first, (bytes, bytearray, memoryview)):
+        return b'"' + name.encode() + b'":' in bytes(first)
+    return name in first
+
+
+def rule_counts(evaluations: list[Any], burn_in: int) -> dict[str, int | None]:
+    """Feasible proposals under each hold rule, for the whole run and for the sampling phase.
+
+    ``feasible_strict`` counts ``strict_outcome == "held"`` (the six-push test), ``feasible_lift_success``
+    ``lift_outcome == "success"`` (RobWork's lift, slip under 1 cm) and ``feasible_lift_any`` success or
+    slipped (RobWork's documentation merges slipped into the successes). A proposal that failed before
+    the hold stage has null outcomes and counts under no rule; ``feasible`` stays the run's own rule.
+
+    Args:
+        evaluations: the ``/sim/evaluation`` messages (raw JSON or decoded dicts).
+        burn_in: iterations j < burn_in are the burn-in phase.
+
+    Returns:
+        The :data:`RULE_COUNTS` columns; a rule's two columns are null (not 0) when the recording's
+        evaluations lack its field (recordings made before the field existed).
+    """
+    frame = _frame(evaluations, _OUTCOMES)
+    sampling = frame["iteration"] >= burn_in
+    counts: dict[str, int | None] = {}
+    for column, (field, outcomes) in _RULES.items():
+        if not _has_field(evaluations, field):
+            counts[column] = counts[f"{column}_sampling"] = None
+            continue
+        hit = frame[field].is_in(outcomes).fill_null(False)
+        counts[column] = int(hit.sum())
+        counts[f"{column}_sampling"] = int((hit & sampling).sum())
+    return counts
+
+
+def config_columns(config: dict[str, Any]) -> dict[str, Any]:
+    """The :data:`CONFIG_COLUMNS` settings of a run's config (null where the config lacks them)."""
+    out: dict[str, Any] = {}
+    for key, dtype in CONFIG_COLUMNS.items():
+        value = config.get(key)
+        if dtype == pl.Float64:
+            try:
+                value = None if value is None else float(value)
+            except (TypeError, ValueError):
+                value = None
+        out[key] = None if value is None else value if dtype == pl.Float64 else str(value)
+    return out
 
 
 def _ess(log_density: np.ndarray) -> float | None:
@@ -633,6 +720,10 @@ __all__ = [
     "report",
     "LAYOUTS",
     "NUMERIC",
+    "RULE_COUNTS",
+    "CONFIG_COLUMNS",
+    "config_columns",
+    "rule_counts",
     "TABLE2_ROWS",
     "TABLE3_ROWS",
     "configuration_label",
