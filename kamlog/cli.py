@@ -150,6 +150,8 @@ def stats(
     by: Annotated[Optional[list[str]], typer.Option("--by", help="Group runs by this column (repeatable); shows mean ± sd over the rest (seeds).")] = None,
     layout: Annotated[Optional[str], typer.Option("--layout", help="table2 or table3: the paper's layout, rows configurations, columns objects.")] = None,
     value: Annotated[str, typer.Option("--value", help="The column a --layout shows.")] = "feasible",
+    view: Annotated[str, typer.Option("--view", help="runs (counts), reasons (why proposals failed, per phase) or rim (rim-distance quantiles, per phase).")] = "runs",
+    figure: Annotated[Optional[Path], typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")] = None,
     fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
@@ -158,6 +160,18 @@ def stats(
     from kamlog.analysis import stats as st
 
     st.check_output(out, force=force)
+    if view != "runs" or figure is not None:
+        from kamlog.analysis import breakdown
+
+        if view == "runs" or layout:
+            raise KamlogError("--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one")
+        table = breakdown.view_report(paths or [Path("recordings")], view, by=by, figure=figure, force=force)
+        text = st.format_table(breakdown.display(view, table) if fmt == "table" else table, fmt, out, force=force)
+        if text is not None:
+            typer.echo(text, nl=False)
+        if figure is not None:
+            typer.echo(f"wrote {figure}", err=True)
+        return
     shown, runs = st.report(paths or [Path("recordings")], by=by, layout_kind=layout, value=value)
     text = st.format_table(st.display_frame(shown) if fmt == "table" else shown, fmt, out, force=force)
     if text is not None:

@@ -9,16 +9,21 @@ The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``r
     table = stats_table(["recordings/"])                # one row per run
     summarise(table, by=["object", "configuration"])     # mean, sd, n over seeds
     layout(table, "table2")                              # the paper's Table II layout
+    reasons_table(["recordings/"], by="object")          # why proposals failed, per phase (reasons_figure)
+    rim_table(["recordings/"], by="object")              # rim-distance quantiles per phase (rim_figure)
+    claims(table)                                        # the paper's claims tested over seeds
     seed, path = seed_from(rec.path, "subsample")        # a [0, z] seed file next to the run
     replay(rec.path)                                     # run.rrd next to the recording
 """
 
+from kamlog.analysis.breakdown import evaluation_frame, reasons_figure, reasons_table, rim_figure, rim_table
 from kamlog.analysis.replay import log_recording, replay
 from kamlog.analysis.stats import format_table, layout, run_row, stats_table, summarise
 from kamlog.recording import iter_messages, read
 from kamlog.seeds import extract_seed, read_seed, seed_from, write_seed
 
 __all__ = [
+    "evaluation_frame",
     "extract_seed",
     "format_table",
     "iter_messages",
@@ -26,7 +31,11 @@ __all__ = [
     "log_recording",
     "read",
     "read_seed",
+    "reasons_figure",
+    "reasons_table",
     "replay",
+    "rim_figure",
+    "rim_table",
     "run_row",
     "seed_from",
     "stats_table",

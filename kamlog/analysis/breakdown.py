@@ -1,0 +1,494 @@
+"""Where proposals fail: the reason breakdown and the rim-distance distribution, per phase, run or group.
+
+Two workbench views of ``kamlog stats --view``, each a polars table and a matplotlib figure:
+
+``reasons``
+    For every run (or group of runs, ``by``) and phase (``burn_in``: iterations j < burn-in;
+    ``sampling``: the rest), how many proposals ended with each ``/sim/evaluation.reason`` (the reason
+    under the run's own hold profile: ``feasible``, ``collision``, ``no_contact``, ``low_quality``,
+    ``dropped``, ``slipped`` ...), and that count's share of the phase's proposals.
+
+``rim``
+    Quantiles (10, 25, 50, 75, 90 %) of d, the distance from the grasp-frame origin to the nearest
+    rim point (the d of the paper's heuristic μ' = min_GWS / (1 + d·(π − θ))), for three sets per
+    phase: every ``proposal`` g*, the ``accepted`` proposals (each once), and the chain's ``state``
+    after every iteration (what the chain samples: an accepted pose counts once per iteration it is
+    kept). d is computed from the recorded poses (``/sampler/proposal.proposed`` and
+    ``/sampler/acceptance.current``, positions in the object frame) and the recorded rim points
+    (``/object/model.rim_points``), because ``/sim/evaluation.rim_distance`` is null for the
+    proposals the simulator never scored by μ' (outside the reach box, feasible, diverged); where it
+    is recorded the two agree. Chain states before the first acceptance are the start pose and are
+    included. Analytic targets have no rims: their distances are null and the table says n = 0.
+
+Counts come from ``/sim/evaluation`` like :func:`kamlog.analysis.stats.stats_table` (a truncated
+recording is counted up to its last complete chunk). Pure functions over recordings or polars frames.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from kamlog.analysis.outputs import check_output, write_whole
+from kamlog.errors import KamlogError
+
+PHASES = ("burn_in", "sampling")
+KINDS = ("proposal", "accepted", "state")
+QUANTILES = (10, 25, 50, 75, 90)
+"""The rim-distance quantiles (per cent) of :func:`rim_table`."""
+REASON_ORDER = (
+    "invalid_pose", "outside_reach_box", "out_of_reach", "collision", "no_contact", "non_fingertip_contact",
+    "too_few_fingers", "low_quality", "dropped", "slipped", "diverged", "feasible", "analytic",
+)
+"""Reasons in the order the simulator's checks reach them (unknown reasons follow, alphabetically)."""
+RUN_GROUP = ("run", "path")
+"""The grouping of a per-run view: the run's name, and its path (two folders may hold equal names)."""
+
+_EVALUATION_FRAME = {
+    "path": pl.String, "iteration": pl.Int64, "phase": pl.String, "reason": pl.String, "accepted": pl.Boolean,
+    "proposal_rim_distance": pl.Float64, "state_rim_distance": pl.Float64,
+}
+
+
+# --------------------------------------------------------------------------------------------------
+# One row per evaluation
+# --------------------------------------------------------------------------------------------------
+
+
+def _rim_distances(rim_points: np.ndarray | None, poses: Sequence | pl.Series) -> np.ndarray:
+    """d for each pose (its first three entries, a position), NaN when there are no rims or no pose."""
+    out = np.full(len(poses), np.nan)
+    if rim_points is None or len(rim_points) == 0 or len(poses) == 0:
+        return out
+    from scipy.spatial import cKDTree
+
+    valid = np.array([p is not None and len(p) >= 3 for p in poses])
+    if valid.any():
+        positions = np.array([p[:3] for p, ok in zip(poses, valid) if ok], dtype=float)
+        out[valid] = cKDTree(np.asarray(rim_points, dtype=float)).query(positions)[0]
+    return out
+
+
+def _run_evaluations(path: str, burn_in: int) -> pl.DataFrame:
+    """The per-evaluation rows of one recording (see :func:`evaluation_frame`)."""
+    from kamlog.recording import read
+
+    rec = read(path, topics=["/object/model", "/sim/evaluation", "/sampler/proposal", "/sampler/acceptance"])
+    model = rec.get("/object/model")
+    rims = None
+    if model is not None and model.height and "rim_points" in model.columns and model["rim_points"][0] is not None:
+        rims = np.array(model["rim_points"][0].to_list(), dtype=float).reshape(-1, 3)
+    ev = rec.get("/sim/evaluation")
+    if ev is None or ev.is_empty():
+        return pl.DataFrame(schema=_EVALUATION_FRAME)
+    ev = ev.select("iteration", "reason")
+    proposals = rec.get("/sampler/proposal")
+    acceptance = rec.get("/sampler/acceptance")
+    proposal = pl.DataFrame(schema={"iteration": pl.Int64, "proposal_rim_distance": pl.Float64})
+    if proposals is not None and proposals.height:
+        proposal = pl.DataFrame({
+            "iteration": proposals["iteration"],
+            "proposal_rim_distance": _rim_distances(rims, proposals["proposed"].to_list()),
+        })
+    state = pl.DataFrame(schema={"iteration": pl.Int64, "accepted": pl.Boolean, "state_rim_distance": pl.Float64})
+    if acceptance is not None and acceptance.height:
+        state = pl.DataFrame({
+            "iteration": acceptance["iteration"],
+            "accepted": acceptance["accepted"],
+            "state_rim_distance": _rim_distances(rims, acceptance["current"].to_list()),
+        })
+    return (
+        ev.join(proposal, on="iteration", how="left")
+        .join(state, on="iteration", how="left")
+        .with_columns(
+            pl.lit(str(path)).alias("path"),
+            pl.when(pl.col("iteration") < burn_in).then(pl.lit("burn_in")).otherwise(pl.lit("sampling")).alias("phase"),
+            pl.col("proposal_rim_distance").fill_nan(None),
+            pl.col("state_rim_distance").fill_nan(None),
+        )
+        .select(list(_EVALUATION_FRAME))
+        .cast(_EVALUATION_FRAME)
+    )
+
+
+def evaluation_frame(paths: Iterable[str | os.PathLike] | str | os.PathLike, by: Sequence[str] | None = None) -> pl.DataFrame:
+    """One row per evaluation of every run recording under ``paths``, with the run's grouping columns.
+
+    Args:
+        paths: recordings and/or folders, as :func:`kamlog.analysis.stats.stats_table` takes them.
+        by: columns of the stats table to carry (default: ``run`` and ``path``).
+
+    Returns:
+        Columns: the ``by`` columns (and ``run``, ``path``), ``iteration``, ``phase`` (``burn_in`` or
+        ``sampling``), ``reason``, ``accepted``, ``proposal_rim_distance`` and ``state_rim_distance``
+        (m; null without rims).
+
+    Raises:
+        KamlogError: as :func:`stats_table`, or an unknown ``by`` column.
+    """
+    from kamlog.analysis.stats import stats_table
+
+    runs = stats_table(paths)
+    by = _group(by)
+    unknown = [c for c in by if c not in runs.columns]
+    if unknown:
+        raise KamlogError(f"--by: unknown column(s) {', '.join(unknown)}; known: {', '.join(runs.columns)}")
+    labels = runs.select(list(dict.fromkeys([*RUN_GROUP, *by])))
+    frames = [_run_evaluations(row["path"], row["burn_in"] or 0) for row in runs.iter_rows(named=True)]
+    rows = pl.concat(frames) if frames else pl.DataFrame(schema=_EVALUATION_FRAME)
+    return labels.join(rows, on="path", how="inner", maintain_order="left")
+
+
+def _group(by: Sequence[str] | str | None) -> list[str]:
+    if by is None:
+        return list(RUN_GROUP)
+    return [by] if isinstance(by, str) else list(by)
+
+
+def _frame_for(source, by: list[str]) -> pl.DataFrame:
+    if isinstance(source, pl.DataFrame):
+        missing = [c for c in by if c not in source.columns]
+        if missing:
+            raise KamlogError(f"--by: column(s) {', '.join(missing)} not in the evaluation frame")
+        return source
+    return evaluation_frame(source, by)
+
+
+def _ordered(table: pl.DataFrame, frame: pl.DataFrame, by: list[str], then: list[pl.Expr]) -> pl.DataFrame:
+    """Sort the groups of ``table`` like :func:`kamlog.analysis.stats.summarise` (the paper's objects and
+    rows first; otherwise, and for runs, in the order they first appear in ``frame``)."""
+    from kamlog.analysis.stats import _configuration_key, _object_order
+
+    objects = {name: i for i, name in enumerate(_object_order("table2") + _object_order("table3"))}
+    groups = frame.select(by).unique(maintain_order=True)
+
+    def key(row: dict) -> tuple:
+        parts = []
+        for column in by:
+            value = row[column]
+            if column == "object":
+                parts.append((objects.get(value, len(objects)), str(value)))
+            elif column == "configuration":
+                parts.append(_configuration_key(str(value)))
+            elif column in RUN_GROUP:
+                parts.append((0, 0))  # runs keep the stats table's (path) order
+            else:
+                parts.append((value is None, value if value is not None else 0))
+        return tuple(parts)
+
+    order = sorted(range(groups.height), key=lambda i: key(groups.row(i, named=True)))
+    ranks = groups[order].with_row_index("_group")
+    return table.join(ranks, on=by, how="left", nulls_equal=True).sort(["_group", *then]).drop("_group")
+
+
+def _phase_rank() -> pl.Expr:
+    return pl.col("phase").replace_strict({p: i for i, p in enumerate(PHASES)}, return_dtype=pl.Int64)
+
+
+# --------------------------------------------------------------------------------------------------
+# The two views
+# --------------------------------------------------------------------------------------------------
+
+
+def reasons_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame:
+    """Why proposals ended as they did, per run or group and phase.
+
+    Args:
+        source: recordings/folders, or a frame from :func:`evaluation_frame`.
+        by: grouping columns of the stats table (default: per run).
+
+    Returns:
+        Columns: the group columns, ``phase``, ``reason``, ``runs`` (runs in the group), ``count``
+        (proposals, summed over the runs), ``share`` (of the group's proposals in that phase) and
+        ``per_run`` (count / runs). Groups in the paper's order, phases burn-in first, reasons by
+        count, largest first.
+
+    Raises:
+        KamlogError: as :func:`evaluation_frame`.
+    """
+    by = _group(by)
+    frame = _frame_for(source, by)
+    runs = frame.group_by(by).agg(pl.col("path").n_unique().alias("runs"))
+    counts = frame.group_by([*by, "phase", "reason"]).agg(pl.len().cast(pl.Int64).alias("count"))
+    table = (
+        counts.join(runs, on=by, how="left", nulls_equal=True)
+        .with_columns(
+            (pl.col("count") / pl.col("count").sum().over([*by, "phase"])).alias("share"),
+            (pl.col("count") / pl.col("runs")).alias("per_run"),
+        )
+        .select(*by, "phase", "reason", pl.col("runs").cast(pl.Int64), "count", "share", "per_run")
+    )
+    return _ordered(table, frame, by, [_phase_rank(), pl.col("count").neg(), pl.col("reason")])
+
+
+def rim_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame:
+    """Quantiles of the rim distance d (cm) of proposals, accepted proposals and chain states, per phase.
+
+    Args:
+        source: recordings/folders, or a frame from :func:`evaluation_frame`.
+        by: grouping columns of the stats table (default: per run).
+
+    Returns:
+        Columns: the group columns, ``phase``, ``kind`` (``proposal``, ``accepted``, ``state``; see the
+        module docstring), ``runs``, ``n`` (values with a distance) and ``q10_cm`` … ``q90_cm`` (linear
+        interpolation; null when n = 0).
+
+    Raises:
+        KamlogError: as :func:`evaluation_frame`.
+    """
+    by = _group(by)
+    frame = _frame_for(source, by)
+    columns = {"proposal": "proposal_rim_distance", "state": "state_rim_distance"}
+    parts = []
+    for kind in KINDS:
+        column = columns.get(kind, "proposal_rim_distance")
+        subset = frame.filter(pl.col("accepted").fill_null(False)) if kind == "accepted" else frame
+        # Every (group, phase) gets a row for every kind, also when the subset is empty there.
+        keys = frame.select(*by, "phase").unique()
+        stats = subset.group_by([*by, "phase"]).agg(
+            pl.col("path").n_unique().alias("runs_with"),
+            pl.col(column).count().cast(pl.Int64).alias("n"),
+            *(pl.col(column).quantile(q / 100, "linear").mul(100).alias(f"q{q}_cm") for q in QUANTILES),
+        )
+        parts.append(keys.join(stats, on=[*by, "phase"], how="left", nulls_equal=True).with_columns(
+            pl.lit(kind).alias("kind"), pl.col("n").fill_null(0)))
+    runs = frame.group_by(by).agg(pl.col("path").n_unique().cast(pl.Int64).alias("runs"))
+    table = (
+        pl.concat(parts, how="diagonal_relaxed")
+        .join(runs, on=by, how="left", nulls_equal=True)
+        .select(*by, "phase", "kind", "runs", "n", *(f"q{q}_cm" for q in QUANTILES))
+    )
+    kind_rank = pl.col("kind").replace_strict({k: i for i, k in enumerate(KINDS)}, return_dtype=pl.Int64)
+    return _ordered(table, frame, by, [_phase_rank(), kind_rank])
+
+
+VIEWS = {"reasons": reasons_table, "rim": rim_table}
+
+
+# --------------------------------------------------------------------------------------------------
+# For a terminal, and as figures
+# --------------------------------------------------------------------------------------------------
+
+
+def _label_columns(table: pl.DataFrame) -> list[str]:
+    """The group columns to show: ``path`` only when two runs share a name."""
+    by = [c for c in table.columns if c not in ("phase", "reason", "kind", "runs", "count", "share", "per_run", "n")
+          and not c.startswith("q")]
+    if "path" in by and "run" in by and table.select("run", "path").unique().height == table["run"].n_unique():
+        by.remove("path")
+    return by
+
+
+def reasons_wide(table: pl.DataFrame) -> pl.DataFrame:
+    """A terminal view of :func:`reasons_table`: one row per group and phase, a ``count (share)`` cell per reason."""
+    by = [c for c in table.columns if c not in ("phase", "reason", "runs", "count", "share", "per_run")]
+    shown = _label_columns(table)
+    reasons = _reason_order(table["reason"].unique().to_list())
+    rows = []
+    for key, part in table.group_by([*by, "phase"], maintain_order=True):
+        row = dict(zip([*by, "phase"], key))
+        row = {c: row[c] for c in [*shown, "phase"]}
+        row["runs"] = part["runs"][0]
+        row["proposals"] = int(part["count"].sum())
+        cells = {r: (c, s) for r, c, s in part.select("reason", "count", "share").iter_rows()}
+        for reason in reasons:
+            count, share = cells.get(reason, (0, 0.0))
+            row[reason] = f"{count} ({100 * share:.1f}%)" if count else "–"
+        rows.append(row)
+    return pl.DataFrame(rows)
+
+
+def rim_display(table: pl.DataFrame) -> pl.DataFrame:
+    """A terminal view of :func:`rim_table` (``path`` dropped when run names are unique, one decimal)."""
+    shown = _label_columns(table)
+    quantiles = [
+        pl.col(f"q{q}_cm").map_elements(lambda v: f"{v:.1f}", return_dtype=pl.String).fill_null("–").alias(f"q{q}_cm")
+        for q in QUANTILES
+    ]
+    return table.select(*shown, "phase", "kind", "runs", "n", *quantiles)
+
+
+def display(view: str, table: pl.DataFrame) -> pl.DataFrame:
+    return reasons_wide(table) if view == "reasons" else rim_display(table)
+
+
+def _reason_order(reasons: Iterable[str]) -> list[str]:
+    reasons = set(reasons)
+    return [r for r in REASON_ORDER if r in reasons] + sorted(reasons - set(REASON_ORDER))
+
+
+def _group_names(table: pl.DataFrame, shown: list[str]) -> list[tuple[tuple, str]]:
+    keys = table.select(shown).unique(maintain_order=True).rows()
+    return [(k, " · ".join("–" if v is None else str(v) for v in k)) for k in keys]
+
+
+def _save(fig, out: str | os.PathLike, force: bool) -> Path:
+    target = check_output(out, force=force)
+    if target is None:
+        raise KamlogError("--figure: give a file name (OUT.png)")
+    write_whole(target, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    return target
+
+
+# Distinct colours per reason, from failure kinds (geometry: greys/blues; hold: oranges) to feasible (green).
+_REASON_COLOURS = {
+    "invalid_pose": "#dddddd", "outside_reach_box": "#bdbdbd", "out_of_reach": "#8c8c8c", "collision": "#6baed6",
+    "no_contact": "#2171b5", "non_fingertip_contact": "#9e9ac8", "too_few_fingers": "#6a51a3",
+    "low_quality": "#fdae6b", "dropped": "#e6550d", "slipped": "#a63603", "diverged": "#000000",
+    "feasible": "#31a354", "analytic": "#f0f0f0",
+}
+
+
+def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool = False, title: str = "") -> Path:
+    """Stacked horizontal bars: each reason's share of the proposals, one bar per group and phase.
+
+    Shares below 2 % get no label; the count of every ``feasible`` segment is written at the bar's end
+    (feasible proposals are rare, and the count is what the paper reports).
+
+    Raises:
+        KamlogError: ``out`` exists without ``force``, or is unusable.
+    """
+    from matplotlib.figure import Figure
+
+    shown = _label_columns(table)
+    reasons = _reason_order(table["reason"].unique().to_list())
+    groups = _group_names(table, shown)
+    bars = [(key, name, phase) for key, name in groups for phase in PHASES
+            if table.filter(_match(shown, key) & (pl.col("phase") == phase)).height]
+    fig = Figure(figsize=(11, 1.2 + 0.36 * len(bars)), layout="constrained")
+    ax = fig.subplots()
+    for y, (key, name, phase) in enumerate(bars):
+        part = table.filter(_match(shown, key) & (pl.col("phase") == phase))
+        cells = {r: (c, s) for r, c, s in part.select("reason", "count", "share").iter_rows()}
+        left = 0.0
+        for reason in reasons:
+            count, share = cells.get(reason, (0, 0.0))
+            if not count:
+                continue
+            ax.barh(y, share, left=left, color=_REASON_COLOURS.get(reason, "#e7298a"), edgecolor="white", linewidth=0.5,
+                    label=reason if reason not in ax.get_legend_handles_labels()[1] else None)
+            if share >= 0.02:
+                ax.text(left + share / 2, y, f"{100 * share:.0f}", ha="center", va="center", fontsize=7,
+                        color="white" if reason in ("no_contact", "too_few_fingers", "dropped", "slipped", "diverged", "feasible") else "black")
+            left += share
+        feasible = cells.get("feasible", (0, 0.0))[0]
+        ax.text(1.01, y, f"{int(part['count'].sum())} proposals, {feasible} feasible", va="center", fontsize=7)
+    ax.set_yticks(range(len(bars)), [f"{name}  [{phase.replace('_', '-')}]" for _, name, phase in bars], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1.28)
+    ax.set_xticks([0, 0.25, 0.5, 0.75, 1.0], ["0", "25", "50", "75", "100 %"])
+    ax.set_xlabel("share of the phase's proposals, by reason (labels: per cent)")
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=min(7, len(reasons)), fontsize=7, frameon=False)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, out, force)
+
+
+def _match(columns: list[str], key: tuple) -> pl.Expr:
+    expr = pl.lit(True)
+    for column, value in zip(columns, key):
+        expr = expr & (pl.col(column).is_null() if value is None else pl.col(column) == value)
+    return expr
+
+
+_KIND_COLOURS = {"proposal": "#7f7f7f", "accepted": "#ff7f0e", "state": "#1f77b4"}
+
+
+def rim_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool = False, title: str = "") -> Path:
+    """Per group and phase, the rim-distance quantiles of each kind as a box (25–75 %), whiskers (10–90 %)
+    and a median tick, on a common logarithmic centimetre axis.
+
+    Raises:
+        KamlogError: ``out`` exists without ``force``, or is unusable.
+    """
+    from matplotlib.figure import Figure
+
+    shown = _label_columns(table)
+    groups = _group_names(table, shown)
+    fig = Figure(figsize=(10, 1.4 + 0.75 * len(groups) * len(PHASES)), layout="constrained")
+    ax = fig.subplots()
+    y = 0.0
+    ticks, labels = [], []
+    height = 0.22
+    for key, name in groups:
+        for phase in PHASES:
+            part = table.filter(_match(shown, key) & (pl.col("phase") == phase))
+            if part.is_empty():
+                continue
+            for i, kind in enumerate(KINDS):
+                row = part.filter(pl.col("kind") == kind)
+                yy = y + (i - 1) * (height + 0.04)
+                if row.is_empty() or not row["n"][0]:
+                    continue
+                q = {p: row[f"q{p}_cm"][0] for p in QUANTILES}
+                colour = _KIND_COLOURS[kind]
+                ax.plot([q[10], q[90]], [yy, yy], color=colour, linewidth=1)
+                ax.barh(yy, q[75] - q[25], left=q[25], height=height, color=colour, alpha=0.45, edgecolor=colour,
+                        label=kind if kind not in ax.get_legend_handles_labels()[1] else None)
+                ax.plot([q[50], q[50]], [yy - height / 2, yy + height / 2], color="black", linewidth=1.5)
+                ax.text(q[90], yy, f"  n={row['n'][0]}", va="center", fontsize=6, color="#444444")
+            ticks.append(y)
+            labels.append(f"{name}  [{phase.replace('_', '-')}]")
+            y += 1.0
+    ax.set_yticks(ticks, labels, fontsize=8)
+    ax.invert_yaxis()
+    # Log scale: the chains sit within centimetres of a rim while stray proposals land metres away.
+    ax.set_xscale("log")
+    lowest, highest = table["q10_cm"].drop_nulls().min(), table["q90_cm"].drop_nulls().max()
+    left = max(0.05, 0.7 * lowest) if lowest is not None else 0.1
+    right = 2.0 * highest if highest is not None else 100.0  # room for the n labels
+    ticks_cm = [t for t in (0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000) if left <= t <= right]
+    ax.set_xticks(ticks_cm, [f"{t:g}" for t in ticks_cm])
+    ax.set_xlim(left, right)
+    ax.minorticks_off()
+    ax.set_xlabel("distance from the grasp frame to the nearest rim point (cm, log scale): "
+                  "box 25–75 %, whiskers 10–90 %, tick median")
+    ax.grid(axis="x", color="#dddddd", linewidth=0.5)
+    ax.set_axisbelow(True)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3, fontsize=8, frameon=False)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, out, force)
+
+
+FIGURES = {"reasons": reasons_figure, "rim": rim_figure}
+
+
+def view_report(
+    paths, view: str, *, by: Sequence[str] | None = None, figure: str | os.PathLike | None = None, force: bool = False
+) -> pl.DataFrame:
+    """What ``kamlog stats --view reasons|rim`` shows: the view's table, and its figure when ``figure`` is given.
+
+    Raises:
+        KamlogError: an unknown view, ``figure`` in the way (without ``force``), or as :func:`evaluation_frame`.
+    """
+    if view not in VIEWS:
+        raise KamlogError(f"--view: must be runs, {' or '.join(VIEWS)} (got {view!r})")
+    check_output(figure, force=force)  # before reading anything
+    table = VIEWS[view](paths, by or None)
+    if figure is not None:
+        title = {"reasons": "Why proposals ended as they did, per phase", "rim": "Rim distance d per phase"}[view]
+        FIGURES[view](table, figure, force=force, title=title)
+    return table
+
+
+__all__ = [
+    "FIGURES",
+    "KINDS",
+    "PHASES",
+    "QUANTILES",
+    "VIEWS",
+    "display",
+    "evaluation_frame",
+    "reasons_figure",
+    "reasons_table",
+    "reasons_wide",
+    "rim_display",
+    "rim_figure",
+    "rim_table",
+    "view_report",
+]
