@@ -227,7 +227,8 @@ def replay(
 def reproduce(
     which: Annotated[str, typer.Argument(help="table2, table3 or all.")] = "all",
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder (default recordings/reproduce, or recordings/reproduce-x<scale> when scaled).")] = None,
-    rng_seeds: Annotated[int, typer.Option("--rng-seeds", help="K: repeat every configuration over seed indices 0..K-1.")] = 1,
+    rng_seeds: Annotated[int, typer.Option("--rng-seeds", help="K: repeat every configuration over seed indices F..F+K-1.")] = 1,
+    first_seed: Annotated[int, typer.Option("--first-seed", help="F, the first seed index (e.g. 100 for development seeds; default output folder gets -from<F>).")] = 0,
     iterations_scale: Annotated[float, typer.Option("--iterations-scale", help="Multiply every iteration count and burn-in (e.g. 0.02 for a quick look).")] = 1.0,
     jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Tasks at once (default: the CPUs; with ray, the cluster's CPUs).")] = None,
     executor: Annotated[str, typer.Option(help="local (processes), ray, or inline (this process, for debugging).")] = "local",
@@ -237,7 +238,7 @@ def reproduce(
     force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
 ) -> None:
-    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both."""
+    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
     from kamlog.config import RunConfig
 
@@ -248,7 +249,7 @@ def reproduce(
     result = run_protocol(
         which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale, transfer_source=transfer_source,
         base=RunConfig(target=target), executor=executor, jobs=jobs, ray_address=ray_address, force=force,
-        on_outcome=show,
+        on_outcome=show, first_seed=first_seed,
     )
     typer.echo(result.text())
     if not result.report.ok:

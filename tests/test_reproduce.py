@@ -176,7 +176,8 @@ def check_grid_outputs(result, out: Path, seeds: int) -> None:
     """Every expected recording, completed with its task's config; no partial files; tables, figures."""
     tasks = result.tasks
     assert result.report.ok, [o.line() for o in result.report.outcomes if not o.ok]
-    expected = {t.path for t in tasks} | {out / n for n in ("reproduce.json", "runs.csv", "table2.md", "table3.md", "table2.png", "table3.png")}
+    expected = {t.path for t in tasks} | {out / n for n in (
+        "reproduce.json", "runs.csv", "table2.md", "table3.md", "table2.png", "table3.png", "claims.md", "claims.csv")}
     assert set(files_under(out)) == expected  # nothing else: no .partial leftovers
     assert not any(p.name.endswith(PARTIAL_SUFFIX) for p in out.rglob("*"))
     by_name = {t.name: t for t in tasks}

@@ -17,7 +17,8 @@ Table III, per transfer object t with similar learning object o = ``SIMILAR[t]``
 Every task writes one file with a deterministic name, ``OUT/table2/<object>/<run>_seed<k>.mcap``,
 ``OUT/seeds/<object>/<run>_seed<k>.<kind>.mcap``, ``OUT/table3/<object>/<run>_seed<k>.mcap``.
 
-Seeds. ``rng_seeds = K`` repeats the whole protocol for seed indices k = 0 … K−1; a seed index's
+Seeds. ``rng_seeds = K`` repeats the whole protocol for seed indices k = F … F+K−1 (``first_seed = F``,
+default 0; development seeds ≥ 100 never meet the reported 0–9, and file names carry k); a seed index's
 dependencies stay within it (the [b, p] runs of index k use index k's RW chain, the transfer runs of
 index k index k's [b, s] runs). Each run's own ``rng_seed`` is derived from k and the run's name,
 ``SeedSequence([k, crc32(name)])``, so no two runs share random streams (with one seed for all,
@@ -31,7 +32,8 @@ setting are not scaled.
 
 The final tables count, like the paper, the proposals whose evaluation was feasible over the whole
 run (``/run/summary.feasible_proposals``), as mean ± sd over the seed indices, beside the paper's
-single-run numbers (:mod:`kamlog.analysis.paper`).
+single-run numbers (:mod:`kamlog.analysis.paper`), and test the paper's claims over the seed indices
+(:mod:`kamlog.analysis.claims`, ``claims.md`` and ``claims.csv``).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ import polars as pl
 
 from kamlog.analysis import paper
 from kamlog.analysis.executors import Report, Task, TaskOutcome, execute
+from kamlog.analysis.stats import RULE_COUNTS
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 
@@ -61,14 +64,17 @@ Z_ITERATIONS = {1000: 4000, 2000: 3000}
 """[0, z] iterations by the burn-in of the run that produced z (the paper's text, DESIGN.md)."""
 
 
-def default_out(iterations_scale: float = 1.0, target: str = "grasp") -> Path:
-    """``recordings/reproduce``, or e.g. ``recordings/reproduce-x0.02`` for a shortened protocol (so a
-    quick look never collides with the full recordings)."""
+def default_out(iterations_scale: float = 1.0, target: str = "grasp", first_seed: int = 0) -> Path:
+    """``recordings/reproduce``, or e.g. ``recordings/reproduce-x0.02`` for a shortened protocol and
+    ``recordings/reproduce-from100`` for seed indices from 100 (so that a quick look or development
+    seeds never overwrite the reported tables)."""
     name = DEFAULT_OUT.name
     if target != "grasp":
         name += f"-{target}"
     if iterations_scale != 1:
         name += f"-x{iterations_scale:g}"
+    if first_seed:
+        name += f"-from{first_seed}"
     return DEFAULT_OUT.with_name(name)
 
 
@@ -88,7 +94,9 @@ def derived_rng_seed(key: str, index: int) -> int:
     return int(state >> 1)  # < 2**31, like a drawn seed
 
 
-def _check(which: str, rng_seeds: int, iterations_scale: float, transfer_source: str) -> None:
+def _check(which: str, rng_seeds: int, iterations_scale: float, transfer_source: str, first_seed: int = 0) -> None:
+    if not isinstance(first_seed, int) or isinstance(first_seed, bool) or first_seed < 0:
+        raise KamlogError(f"--first-seed: must be a non-negative integer (got {first_seed!r})")
     if which not in WHICH:
         raise KamlogError(f"reproduce: the table must be table2, table3 or all (got {which!r})")
     if not isinstance(rng_seeds, int) or rng_seeds < 1:
@@ -111,6 +119,7 @@ def protocol(
     iterations_scale: float = 1.0,
     transfer_source: str = "p",
     base: RunConfig | None = None,
+    first_seed: int = 0,
 ) -> list[Task]:
     """The protocol as tasks, dependencies first (see the module docstring).
 
@@ -121,15 +130,17 @@ def protocol(
         iterations_scale: s, multiplies every iteration count and burn-in.
         transfer_source: the Kameleon row of the learning object that seeds Table III: ``p`` or ``np``.
         base: every other setting of every run (default: Table I, the grasp target).
+        first_seed: the first seed index (indices ``first_seed … first_seed + rng_seeds − 1``; e.g. 100
+            for development seeds that the reported indices 0–9 never meet).
 
     Raises:
         KamlogError: bad arguments.
     """
-    _check(which, rng_seeds, iterations_scale, transfer_source)
+    _check(which, rng_seeds, iterations_scale, transfer_source, first_seed)
     from kamlog.sim.objects import SIMILAR
 
     base = base or RunConfig()
-    out = Path(out if out is not None else default_out(iterations_scale, base.target)).absolute()  # workers (a process pool, Ray) may run in another folder
+    out = Path(out if out is not None else default_out(iterations_scale, base.target, first_seed)).absolute()  # workers (a process pool, Ray) may run in another folder
     s = iterations_scale
     tasks: list[Task] = []
 
@@ -154,7 +165,7 @@ def protocol(
         tasks.append(task)
         return task
 
-    for k in range(rng_seeds):
+    for k in range(first_seed, first_seed + rng_seeds):
         learning: dict[tuple[str, int, str], Task] = {}
         for obj in paper.COLUMNS["table2"]:
             rw = add_run("table2", obj, "rw", paper.RW, k, sampler="rw", iterations=ITERATIONS, burn_in=0)
@@ -229,6 +240,7 @@ _LABELS = {
 _FIGURES = {
     "sampler": pl.String, "burn_in": pl.Int64, "iterations": pl.Int64, "rng_seed": pl.Int64, "status": pl.String,
     "feasible": pl.Int64, "feasible_sampling": pl.Int64, "distinct_feasible_accepted": pl.Int64,
+    **{name: pl.Int64 for name in RULE_COUNTS},
     "best_epsilon": pl.Float64, "acceptance_burn_in": pl.Float64, "acceptance_sampling": pl.Float64,
     "ess_log_density": pl.Float64, "wall_seconds": pl.Float64,
 }
@@ -285,6 +297,8 @@ class Reproduction:
         tables: per table, the printed wide table (``OUT/<table>.md``).
         figures: per table, the comparison figure (``OUT/<table>.png``).
         out: the output folder.
+        claims: the paper's claims tested over the seeds (:func:`kamlog.analysis.claims.claims`;
+            ``OUT/claims.md`` and ``OUT/claims.csv``).
     """
 
     tasks: tuple[Task, ...]
@@ -294,6 +308,7 @@ class Reproduction:
     tables: dict[str, pl.DataFrame]
     figures: dict[str, Path]
     out: Path
+    claims: pl.DataFrame | None = None
 
     def text(self) -> str:
         """The tables and where everything is, for a terminal."""
@@ -301,6 +316,10 @@ class Reproduction:
         for table, wide in self.tables.items():
             parts += [paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)", paper.markdown(wide), ""]
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
+        if self.claims is not None:
+            verdicts = self.claims.filter(pl.col("object") == "pooled")["verdict"].to_list()
+            parts.append(f"claims: {self.out / 'claims.md'} (pooled over objects: {verdicts.count('supported')} of "
+                         f"{len(verdicts)} comparisons supported at p < 0.05)")
         parts.append(self.report.summary())
         return "\n".join(parts)
 
@@ -318,6 +337,7 @@ def reproduce(
     ray_address: str | None = None,
     force: bool = False,
     on_outcome: Callable[[TaskOutcome, int, int], None] | None = None,
+    first_seed: int = 0,
 ) -> Reproduction:
     """Run the protocol (resuming), then tabulate and plot ours beside the paper's numbers.
 
@@ -329,33 +349,47 @@ def reproduce(
     Raises:
         KamlogError: bad arguments, a conflicting recording in the way, ray missing.
     """
-    _check(which, rng_seeds, iterations_scale, transfer_source)
+    _check(which, rng_seeds, iterations_scale, transfer_source, first_seed)
     if out is None:
-        out = default_out(iterations_scale, (base or RunConfig()).target)
+        out = default_out(iterations_scale, (base or RunConfig()).target, first_seed)
     tasks = protocol(
         which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale,
-        transfer_source=transfer_source, base=base,
+        transfer_source=transfer_source, base=base, first_seed=first_seed,
     )
     out = Path(out).absolute()
     report = execute(tasks, executor=executor, jobs=jobs, ray_address=ray_address, force=force, on_outcome=on_outcome)
-    _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report)
+    _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report, first_seed)
     runs = run_table(tasks, report)
     runs.write_csv(out / "runs.csv")
     comparisons, tables, figures = {}, {}, {}
     subtitle = f"{rng_seeds} seed{'s' if rng_seeds > 1 else ''}, iterations × {iterations_scale:g}"
+    if first_seed:
+        subtitle += f", seed indices {first_seed}–{first_seed + rng_seeds - 1}"
     for table in tables_of(which):
         ours = summarise_runs(runs.filter(pl.col("table") == table))
         comparisons[table] = paper.compare(ours, table)
         tables[table] = paper.wide(comparisons[table], table)
         (out / f"{table}.md").write_text(paper.markdown(tables[table]) + "\n")
         figures[table] = paper.figure(comparisons[table], table, out / f"{table}.png", subtitle=subtitle)
-    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out)
+    tested = _write_claims(runs, out)
+    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested)
 
 
-def _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report) -> None:
+def _write_claims(runs: pl.DataFrame, out: Path) -> pl.DataFrame:
+    """claims.md and claims.csv: the paper's claims tested over the seed indices (feasible proposals per run)."""
+    from kamlog.analysis import claims
+
+    tested = claims.claims(runs, "feasible")
+    tested.write_csv(out / "claims.csv")
+    (out / "claims.md").write_text(claims.markdown(tested))
+    return tested
+
+
+def _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report, first_seed=0) -> None:
     plan = {
         "which": which,
         "rng_seeds": rng_seeds,
+        "first_seed": first_seed,
         "iterations_scale": iterations_scale,
         "transfer_source": transfer_source,
         "report": report.summary(),

@@ -121,41 +121,62 @@ def markdown(frame: pl.DataFrame) -> str:
 
 
 def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: str = "") -> Path:
-    """Grouped bars per object: the paper's count beside our mean with ±sd bars and per-seed dots.
+    """Per object, per row: our single runs as dots, their mean with a 95 % bootstrap interval, the paper's count.
 
-    Uses matplotlib's object API (``Figure`` + Agg canvas): no pyplot, no global backend state.
+    Intervals suit counts: a percentile bootstrap of the mean (:func:`kamlog.analysis.claims.mean_ci`,
+    seeded by the cell) never leaves [min, max] of the runs, so it never dips below zero as ± sd did.
+    The y axis is symmetric-logarithmic (linear below 1) so that means of 0.2 and the paper's 115
+    are both readable. Uses matplotlib's object API (``Figure`` + Agg canvas): no pyplot, no global
+    backend state.
     """
     from matplotlib.figure import Figure
+    from matplotlib.ticker import FixedLocator, NullFormatter
+
+    from kamlog.analysis.claims import mean_ci
 
     objects = COLUMNS[table]
     rows = ROWS[table]
     ncols = 3
     nrows = math.ceil(len(objects) / ncols)
-    fig = Figure(figsize=(4.2 * ncols, 3.6 * nrows + 0.6), layout="constrained")
-    axes = fig.subplots(nrows, ncols, squeeze=False, sharey=False)
-    width = 0.38
+    fig = Figure(figsize=(4.4 * ncols, 3.8 * nrows + 0.7), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
     short = [r.replace("MCMC Kameleon ", "") for r in rows]
+    top = max([1.0] + [float(v) for v in comparison["paper"].to_list()]
+              + [float(v) for vs in comparison["values"].to_list() if vs for v in vs if v is not None])
     for ax, obj in zip(axes.flat, objects):
         part = comparison.filter(pl.col("object") == obj)
         by_row = {r["configuration"]: r for r in part.iter_rows(named=True)}
-        xs = range(len(rows))
-        paper = [by_row[r]["paper"] for r in rows]
-        mean = [by_row[r]["mean"] if by_row[r]["n"] else 0.0 for r in rows]
-        sd = [
-            by_row[r]["sd"] if by_row[r]["n"] > 1 and by_row[r]["sd"] is not None else 0.0 for r in rows
-        ]
-        ax.bar([x - width / 2 for x in xs], paper, width, label="paper (1 run)", color="#bbbbbb", edgecolor="#555555")
-        ax.bar([x + width / 2 for x in xs], mean, width, yerr=sd, capsize=3, label="kamlog (mean ± sd)", color="#3a76af")
-        for x, r in zip(xs, rows):
-            values = by_row[r]["values"] or []
-            ax.scatter([x + width / 2] * len(values), values, s=10, color="black", zorder=3)
+        for x, r in enumerate(rows):
+            item = by_row[r]
+            values = [v for v in (item["values"] or []) if v is not None]
+            if values:
+                jitter = [0.0] if len(values) == 1 else [-0.18 + 0.36 * i / (len(values) - 1) for i in range(len(values))]
+                ax.scatter([x + j for j in jitter], values, s=9, color="black", alpha=0.55, zorder=3, linewidths=0,
+                           label="kamlog: one run per seed" if x == 0 else None)
+                ci = mean_ci(values, key=f"{table}|{obj}|{r}")
+                mean = item["mean"]
+                ax.errorbar([x + 0.28], [mean], yerr=[[mean - ci[0]], [ci[1] - mean]], fmt="D", color="#3a76af",
+                            markersize=5, capsize=3, zorder=4, label="kamlog: mean, 95 % bootstrap CI" if x == 0 else None)
+            ax.scatter([x - 0.28], [item["paper"]], marker="_", s=220, linewidths=2.5, color="#d62728", zorder=4,
+                       label="paper: one run" if x == 0 else None)
         ax.set_title(obj)
-        ax.set_xticks(list(xs), short, rotation=30, ha="right", fontsize=8)
-        ax.set_ylabel("feasible grasps")
+        ax.set_yscale("symlog", linthresh=1.0, linscale=0.6)
+        ticks = [t for t in (0, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= 1.5 * top]
+        ax.yaxis.set_major_locator(FixedLocator(ticks))
+        ax.yaxis.set_major_formatter(lambda v, _: f"{v:g}")
+        ax.yaxis.set_minor_formatter(NullFormatter())
+        ax.set_ylim(-0.3, 1.5 * top)
+        ax.grid(axis="y", color="#e5e5e5", linewidth=0.6)
+        ax.set_axisbelow(True)
+        ax.set_xticks(list(range(len(rows))), short, rotation=30, ha="right", fontsize=8)
+        ax.set_xlim(-0.6, len(rows) - 0.4)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("feasible grasps per run")
     for ax in list(axes.flat)[len(objects):]:
         ax.set_visible(False)
-    axes.flat[0].legend(fontsize=8)
     fig.suptitle(TITLES[table] + (f" — {subtitle}" if subtitle else ""))
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper center", ncol=3, fontsize=8, frameon=False)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
