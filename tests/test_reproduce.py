@@ -24,6 +24,7 @@ from kamlog.analysis.experiments import (
     DEFAULT_OUT,
     Z_ITERATIONS,
     default_out,
+    derived_rng_seed,
     protocol,
     reproduce,
     summarise_runs,
@@ -117,6 +118,44 @@ def test_protocol_table3_alone_source_np_and_scale(tmp_path):
     assert half["table2/pan/kameleon_b2000_np/seed0"].burn_in == 1000
     assert half["table3/pan_large/kameleon_b0_z_from_b1000_p/seed0"].iterations == 2000
     assert default_out() == DEFAULT_OUT and default_out(0.02) == Path("recordings/reproduce-x0.02")
+
+
+def test_first_seed_shifts_the_seed_indices_and_keeps_each_index_s_runs(tmp_path):
+    reported = {t.name: t for t in protocol("all", out=tmp_path, rng_seeds=3, base=BASE)}
+    shifted = protocol("all", out=tmp_path, rng_seeds=2, first_seed=1, base=BASE)
+    assert {t.labels["seed_index"] for t in shifted} == {1, 2}
+    for t in shifted:  # index k's run is the same task (name, path, rng_seed) whatever the first index
+        assert reported[t.name].path == t.path and reported[t.name].config == t.config
+    development = protocol("all", out=tmp_path, rng_seeds=2, first_seed=100, base=BASE)
+    assert {t.labels["seed_index"] for t in development} == {100, 101}
+    assert not {t.path for t in development} & {t.path for t in reported.values()}  # never collide with 0..K-1
+    for t in development:
+        assert all(d.endswith(f"seed{t.labels['seed_index']}") or f"/seed{t.labels['seed_index']}/" in d for d in t.deps)
+        if t.config is not None:
+            key = t.name.rsplit("/", 1)[0]
+            assert t.config.rng_seed == derived_rng_seed(key, t.labels["seed_index"])
+    assert default_out(first_seed=100) == Path("recordings/reproduce-from100")
+
+
+def test_first_seed_grid_runs_beside_index_0_and_writes_claims(tmp_path):
+    out = tmp_path / "grid"
+    cli = __import__("kamlog.cli", fromlist=["app"]).app
+    args = ["reproduce", "table2", "--target", "gaussian", "--iterations-scale", str(QUICK), "-o", str(out), "--executor", "inline", "-q"]
+    first = CliRunner().invoke(cli, [*args, "--first-seed", "100"])
+    assert first.exit_code == 0, first.output
+    config, _, _ = recorded(out / "table2/plate/rw_seed100.mcap")
+    assert config["rng_seed"] == derived_rng_seed("table2/plate/rw", 100)
+    assert json.loads((out / "reproduce.json").read_text())["first_seed"] == 100
+    claims_md = (out / "claims.md").read_text()
+    assert "### (a) Kameleon beats RW" in claims_md and "claims.md" in first.stdout
+    assert pl.read_csv(out / "claims.csv")["verdict"].is_in(["supported", "unsupported", "untested"]).all()
+    before = files_under(out / "table2")
+    second = CliRunner().invoke(cli, args)  # seed index 0 into the same folder: new files, none replaced
+    assert second.exit_code == 0, second.output
+    after = files_under(out / "table2")
+    assert all(after[p] == m for p, m in before.items()) and len(after) == 2 * len(before)
+    bad = CliRunner().invoke(cli, [*args, "--first-seed", "-1"])
+    assert bad.exit_code == 2 and "--first-seed" in bad.stderr
 
 
 @pytest.mark.parametrize(

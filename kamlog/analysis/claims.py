@@ -27,7 +27,7 @@ index depend on a common run (:mod:`kamlog.analysis.experiments`): a [b, p] run 
 chain is its history ((a) for p rows), [1000, p] and [2000, p] (both from that RW chain, (b) for
 p), and [b, c] and [0, z from b] (the chain and the z of one source run, (e)). Their differences
 cancel the common run's luck, so they are tested with the Wilcoxon signed-rank test on the
-differences (``zero_method="wilcox"``: zero differences are dropped; p = 1 when all are zero). All
+differences (exact, :func:`signed_rank_p`: zero differences dropped, p = 1 when all are zero). All
 other rows share only the seed index's number: every run's random streams are derived from the index
 *and* the run's name, so e.g. [b, p] and [b, np] of one index are independent draws, and pairing
 them would only pretend to a link. Those are tested with the Mann–Whitney U test (``method="auto"``,
@@ -146,6 +146,30 @@ def mean_ci(values: Sequence[float], key: str = "", *, level: float = 0.95, resa
     return float(np.percentile(means, tail)), float(np.percentile(means, 100 - tail))
 
 
+def signed_rank_p(d: Sequence[float]) -> float:
+    """One-sided ("greater") exact p-value of the Wilcoxon signed-rank test on differences ``d``.
+
+    Zero differences are dropped (``zero_method="wilcox"``), ties get mid-ranks, and the null
+    distribution of T+ is counted exactly over all 2^n sign flips by a dynamic programme on the
+    (doubled, hence integer) ranks. This is the value of ``scipy.stats.wilcoxon(d,
+    alternative="greater")`` (its ``method="auto"`` reaches it for tied counts by a permutation test
+    that is a hundred times slower). 1.0 when no difference is non-zero.
+    """
+    from scipy.stats import rankdata
+
+    d = np.asarray(d, dtype=float)
+    d = d[d != 0]
+    if len(d) == 0:
+        return 1.0
+    ranks = np.rint(2 * rankdata(np.abs(d))).astype(np.int64)
+    observed = int(ranks[d > 0].sum())
+    counts = np.zeros(int(ranks.sum()) + 1)
+    counts[0] = 1.0
+    for r in ranks:
+        counts[r:] = counts[r:] + counts[:-r].copy()
+    return float(min(1.0, counts[observed:].sum() / counts.sum()))
+
+
 def cliffs_delta(a: np.ndarray, b: np.ndarray) -> float:
     """P(A > B) − P(A < B) over all pairs of one value from each side."""
     return float(np.sign(a[:, None] - b[None, :]).mean())
@@ -167,7 +191,7 @@ def compare(
     Returns:
         n_a, n_b, mean_a, mean_b, diff, ratio, delta, ci_low, ci_high, test, p, verdict.
     """
-    from scipy.stats import mannwhitneyu, wilcoxon
+    from scipy.stats import mannwhitneyu
 
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -185,7 +209,7 @@ def compare(
         d = a - b
         boot = _boot_means(d, strata_a, rng, resamples)
         delta = float(np.sign(d).mean())
-        p = 1.0 if not np.any(d) else float(wilcoxon(d, alternative="greater", zero_method="wilcox").pvalue)
+        p = signed_rank_p(d)
     else:
         boot = _boot_means(a, strata_a, rng, resamples) - _boot_means(b, strata_b, rng, resamples)
         delta = cliffs_delta(a, b)
@@ -305,4 +329,7 @@ def markdown(result: pl.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["ALPHA", "RESAMPLES", "STATEMENTS", "claims", "cliffs_delta", "compare", "markdown", "mean_ci", "pairings"]
+__all__ = [
+    "ALPHA", "RESAMPLES", "STATEMENTS", "claims", "cliffs_delta", "compare", "markdown", "mean_ci", "pairings",
+    "signed_rank_p",
+]
