@@ -2,7 +2,7 @@
 
 The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``replay`` commands call)::
 
-    from kamlog.analysis import read, stats_table, summarise, layout, seed_from, replay
+    from kamlog.analysis import read, stats_table, summarise, layout, seed_from, replay, claims
 
     rec = read("recordings/plate_kameleon_b1000_np_n5000_seed1.mcap")   # {topic: polars.DataFrame}
     rec["/sim/evaluation"].filter("feasible")
@@ -11,7 +11,7 @@ The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``r
     layout(table, "table2")                              # the paper's Table II layout
     reasons_table(["recordings/"], by="object")          # why proposals failed, per phase (reasons_figure)
     rim_table(["recordings/"], by="object")              # rim-distance quantiles per phase (rim_figure)
-    claims(table)                                        # the paper's claims tested over seeds
+    claims.claims(table)                                 # the paper's claims over seeds (module kamlog.analysis.claims)
     seed, path = seed_from(rec.path, "subsample")        # a [0, z] seed file next to the run
     replay(rec.path)                                     # run.rrd next to the recording
 """
