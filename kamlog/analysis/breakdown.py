@@ -369,8 +369,7 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
             count, share = cells.get(reason, (0, 0.0))
             if not count:
                 continue
-            ax.barh(y, share, left=left, color=_REASON_COLOURS.get(reason, "#e7298a"), edgecolor="white", linewidth=0.5,
-                    label=reason if reason not in ax.get_legend_handles_labels()[1] else None)
+            ax.barh(y, share, left=left, color=_REASON_COLOURS.get(reason, "#e7298a"), edgecolor="white", linewidth=0.5)
             if share >= 0.02:
                 ax.text(left + share / 2, y, f"{100 * share:.0f}", ha="center", va="center", fontsize=7,
                         color="white" if reason in ("no_contact", "too_few_fingers", "dropped", "slipped", "diverged", "feasible") else "black")
@@ -382,7 +381,11 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
     ax.set_xlim(0, 1.28)
     ax.set_xticks([0, 0.25, 0.5, 0.75, 1.0], ["0", "25", "50", "75", "100 %"])
     ax.set_xlabel("share of the phase's proposals, by reason (labels: per cent)")
-    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=min(7, len(reasons)), fontsize=7, frameon=False)
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color=_REASON_COLOURS.get(r, "#e7298a"), label=r) for r in reasons]  # in the checks' order
+    ax.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=min(7, len(reasons)), fontsize=7,
+              frameon=False)
     if title:
         fig.suptitle(title)
     return _save(fig, out, force)
