@@ -176,7 +176,7 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
         ax.set_visible(False)
     fig.suptitle(TITLES[table] + (f" — {subtitle}" if subtitle else ""))
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside upper center", ncol=3, fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
