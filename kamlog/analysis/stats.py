@@ -87,7 +87,9 @@ CONFIG_COLUMNS = {
     "feasible_outcomes": pl.String,
     "rim_angle": pl.String,
     "contact_model": pl.String,
+    "grasp_contacts": pl.String,
     "np_history": pl.String,
+    "local_moves": pl.Float64,
     "mu": pl.Float64,
     "mass_scale": pl.Float64,
 }
