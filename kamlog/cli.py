@@ -156,7 +156,7 @@ def stats(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
 ) -> None:
-    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, or as Table II/III."""
+    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where proposals fail (--view)."""
     from kamlog.analysis import stats as st
 
     st.check_output(out, force=force)

@@ -250,7 +250,6 @@ def rim_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame:
         # Every (group, phase) gets a row for every kind, also when the subset is empty there.
         keys = frame.select(*by, "phase").unique()
         stats = subset.group_by([*by, "phase"]).agg(
-            pl.col("path").n_unique().alias("runs_with"),
             pl.col(column).count().cast(pl.Int64).alias("n"),
             *(pl.col(column).quantile(q / 100, "linear").mul(100).alias(f"q{q}_cm") for q in QUANTILES),
         )
