@@ -109,7 +109,7 @@ def run(
     feasible_outcomes: Annotated[Optional[str], typer.Option("--feasible-outcomes", help="Lift outcomes that are feasible: success+slipped or success [success+slipped].")] = None,
     rim_angle: Annotated[Optional[str], typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim].")] = None,
     contact_model: Annotated[Optional[str], typer.Option("--contact-model", help="Contacts in epsilon: point or soft (torsional friction) [point].")] = None,
-    grasp_contacts: Annotated[Optional[str], typer.Option("--grasp-contacts", help="Links that may touch a feasible grasp: fingertip or any [fingertip].")] = None,
+    grasp_contacts: Annotated[Optional[str], typer.Option("--grasp-contacts", help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].")] = None,
     np_history: Annotated[Optional[str], typer.Option("--np-history", help="Random initial history: uniform (poses in the reach box) or walk (a random-walk chain) [uniform].")] = None,
     mu: Annotated[Optional[float], typer.Option("--mu", help="Hand-object friction coefficient [1.0].")] = None,
     mass_scale: Annotated[Optional[float], typer.Option("--mass-scale", help="Factor on the object's mass [1.0].")] = None,

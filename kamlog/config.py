@@ -91,7 +91,7 @@ class RunConfig:
     feasible_outcomes: str = "success+slipped"
     rim_angle: str = "from_rim"
     contact_model: str = "point"
-    grasp_contacts: str = "fingertip"
+    grasp_contacts: str = "any"
     np_history: str = "uniform"
     local_moves: float = 0.0
     mu: float = 1.0

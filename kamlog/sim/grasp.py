@@ -277,7 +277,7 @@ class GraspEvaluator:
         record_both: bool = True,
         rim_angle: str = "from_rim",
         contact_model: str = "point",
-        grasp_contacts: str = "fingertip",
+        grasp_contacts: str = "any",
         mu: float = 1.0,
         rng: np.random.Generator | None = None,
         overlap_quality: bool = False,
