@@ -5,9 +5,10 @@ a grasp g = (x, y, z, qw, qx, qy, qz) is the pose of the hand's grasp frame in t
 target is π(g) = μ_GWS = ε (Ferrari–Canny L1) when g is a feasible grasp, and otherwise the rim
 heuristic π(g) = μ' = min_GWS / (1 + d·(π − θ)), min_GWS = 0.01, where d is the distance from the
 grasp-frame origin p to the nearest rim point r and θ ∈ [0, π] the angle between the approach
-direction a (the grasp frame's z axis) and p − r. Pointing at the nearest rim point (a ∝ r − p) gives
-θ = π and the largest μ' = min_GWS at any distance; at a fixed angle off that line, μ' grows as
-the hand comes closer.
+direction a (the grasp frame's z axis) and p − r (``rim_angle="from_rim"``, the default) or r − p
+(``"to_rim"``): the paper's Fig. 2 admits both. Under ``from_rim`` pointing at the nearest rim point
+(a ∝ r − p) gives θ = π and the largest μ' = min_GWS at any distance; at a fixed angle off that line,
+μ' grows as the hand comes closer.
 
 One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure with a reason code:
 
@@ -34,19 +35,30 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
 5. The contact set: hand–object contacts with a normal force of at least ``FORCE_THRESHOLD``
    (weaker ones are seam artefacts between convex pieces); contacts of one hand link within
    ``MERGE_RADIUS`` are one contact (see :meth:`GraspEvaluator._contact_set`); positions and
-   normals (hand → object) in the object frame. ``no_contact``: empty; ``non_fingertip_contact``:
-   any contact on the palm, a knuckle or a proximal link; ``too_few_fingers``: distal contacts
-   from fewer than 2 fingers.
+   normals (hand → object) in the object frame. ``no_contact``: empty. With ``grasp_contacts="any"``
+   (the default: RobWork's GraspTaskSimulator, the paper's simulator, does not look at which links
+   touch) ``too_few_fingers``: fewer than 2 fingers touch. With ``"fingertip"`` (precision grasps
+   only) ``non_fingertip_contact``: any contact on the palm, a knuckle or a proximal link, and
+   ``too_few_fingers``: distal contacts from fewer than 2 fingers.
 6. ε = :func:`kamlog.sim.quality.epsilon_l1` over the contact set, every contact a unit-normal-force
-   point contact with an 8-edge friction cone of the simulation's μ; ``low_quality``: ε < min_GWS.
-7. Hold test (unless disabled): the object's weight acts on it (gravity along the object's −z, the
-   object frame being upright in the world) for 0.04–0.3 s, then ``DISTURBANCE_WEIGHTS`` × its
-   weight pushes along ±x, ±y, ±z in turn for 0.02–0.1 s each; each phase ends early once the
-   object rests in the hand. ``dropped`` when, at any check, the object point that sat at the grasp
-   frame origin after closing has moved ≥ 2 cm, or the object has turned ≥ 15°, relative to the
-   hand. DexGraspBench pushes with 10× the weight, which no fingertip pinch of a plate survives; 1×
-   moved the best prototype pinch by 15 mm (reference/sim-measurements.md). kamlog pushes with 0.5×
-   the weight on top of gravity: a real disturbance, sized for fingertip grasps.
+   point contact with an 8-edge friction cone of the simulation's μ (``contact_model="soft"`` adds
+   the fingertips' torsional friction, ``TORSION``); ``low_quality``: ε < min_GWS.
+7. Hold stage (unless disabled), by ``hold_profile``; with ``record_both`` (default) the other
+   profile's test also runs from the same post-closing state (MuJoCo's integration state and
+   warm start are saved and restored), so that one recording counts under either rule:
+   - ``lift`` (default; RobWork's GraspTaskSimulator, ``reference/robwork.md``): the hand rises
+     10 cm on RobWork's ramp with the object under gravity (:meth:`GraspEvaluator._lift`); the
+     outcome is ``success`` (slip < 1 cm), ``slipped`` (still touching) or ``dropped`` (no contact).
+     ``feasible_outcomes`` says which are feasible (default success and slipped, as RobWork's
+     documentation counts them); an infeasible outcome is the reason (``slipped``, ``dropped``).
+   - ``strict``: the object's weight acts on it (gravity along the object's −z, the
+     object frame being upright in the world) for 0.04–0.3 s, then ``DISTURBANCE_WEIGHTS`` × its
+     weight pushes along ±x, ±y, ±z in turn for 0.02–0.1 s each; each phase ends early once the
+     object rests in the hand. ``dropped`` when, at any check, the object point that sat at the grasp
+     frame origin after closing has moved ≥ 2 cm, or the object has turned ≥ 15°, relative to the
+     hand. DexGraspBench pushes with 10× the weight, which no fingertip pinch of a plate survives; 1×
+     moved the best prototype pinch by 15 mm (reference/sim-measurements.md). kamlog pushes with 0.5×
+     the weight on top of gravity: a real disturbance, sized for fingertip grasps.
 8. ``diverged``: MuJoCo raised a warning (e.g. bad qacc) or the state became non-finite. The
    evaluation is returned (not raised) with log π = −inf and ``feasible=False``, so that the chain
    rejects the pose and the recorder keeps the pose and the step count with the reason.
