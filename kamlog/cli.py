@@ -105,6 +105,15 @@ def run(
     tn: Annotated[Optional[float], typer.Option("--tn", help="Final temperature TN [0.05].")] = None,
     start: Annotated[Optional[str], typer.Option(help="auto, random (a random history element) or last.")] = None,
     target: Annotated[Optional[str], typer.Option(help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.")] = None,
+    hold_profile: Annotated[Optional[str], typer.Option("--hold-profile", help="lift (RobWork's 10 cm lift, the paper's simulator) or strict (gravity and six pushes) [lift].")] = None,
+    feasible_outcomes: Annotated[Optional[str], typer.Option("--feasible-outcomes", help="Lift outcomes that are feasible: success+slipped or success [success+slipped].")] = None,
+    rim_angle: Annotated[Optional[str], typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim].")] = None,
+    contact_model: Annotated[Optional[str], typer.Option("--contact-model", help="Contacts in epsilon: point or soft (torsional friction) [point].")] = None,
+    grasp_contacts: Annotated[Optional[str], typer.Option("--grasp-contacts", help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].")] = None,
+    np_history: Annotated[Optional[str], typer.Option("--np-history", help="Random initial history: uniform (poses in the reach box) or walk (a random-walk chain) [uniform].")] = None,
+    mu: Annotated[Optional[float], typer.Option("--mu", help="Hand-object friction coefficient [1.0].")] = None,
+    mass_scale: Annotated[Optional[float], typer.Option("--mass-scale", help="Factor on the object's mass [1.0].")] = None,
+    local_moves: Annotated[Optional[float], typer.Option("--local-moves", help="Probability of a local move from a feasible state (beyond the paper) [0].")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", help="TOML file with the same keys as these options.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display; print only the summary.")] = False,
 ) -> None:
@@ -121,6 +130,9 @@ def run(
         "annealing": annealing, "adapt_nu": adapt_nu, "hold_test": hold_test, "preshape": preshape,
         "gamma": gamma, "nu": nu, "n_subsample": n_subsample, "kernel_width": kernel_width,
         "t0": t0, "tn": tn, "start": start, "target": target,
+        "hold_profile": hold_profile, "feasible_outcomes": feasible_outcomes, "rim_angle": rim_angle,
+        "contact_model": contact_model, "grasp_contacts": grasp_contacts, "np_history": np_history,
+        "mu": mu, "mass_scale": mass_scale, "local_moves": local_moves,
     }
     values.update({key: value for key, value in given.items() if value is not None})
     if values.get("sampler") == "rw" and "burn_in" not in values:
@@ -138,14 +150,28 @@ def stats(
     by: Annotated[Optional[list[str]], typer.Option("--by", help="Group runs by this column (repeatable); shows mean ± sd over the rest (seeds).")] = None,
     layout: Annotated[Optional[str], typer.Option("--layout", help="table2 or table3: the paper's layout, rows configurations, columns objects.")] = None,
     value: Annotated[str, typer.Option("--value", help="The column a --layout shows.")] = "feasible",
+    view: Annotated[str, typer.Option("--view", help="runs (counts), reasons (why proposals failed, per phase) or rim (rim-distance quantiles, per phase).")] = "runs",
+    figure: Annotated[Optional[Path], typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")] = None,
     fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
 ) -> None:
-    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, or as Table II/III."""
+    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where proposals fail (--view)."""
     from kamlog.analysis import stats as st
 
     st.check_output(out, force=force)
+    if view != "runs" or figure is not None:
+        from kamlog.analysis import breakdown
+
+        if view == "runs" or layout:
+            raise KamlogError("--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one")
+        table = breakdown.view_report(paths or [Path("recordings")], view, by=by, figure=figure, force=force)
+        text = st.format_table(breakdown.display(view, table) if fmt == "table" else table, fmt, out, force=force)
+        if text is not None:
+            typer.echo(text, nl=False)
+        if figure is not None:
+            typer.echo(f"wrote {figure}", err=True)
+        return
     shown, runs = st.report(paths or [Path("recordings")], by=by, layout_kind=layout, value=value)
     text = st.format_table(st.display_frame(shown) if fmt == "table" else shown, fmt, out, force=force)
     if text is not None:
@@ -201,7 +227,8 @@ def replay(
 def reproduce(
     which: Annotated[str, typer.Argument(help="table2, table3 or all.")] = "all",
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder (default recordings/reproduce, or recordings/reproduce-x<scale> when scaled).")] = None,
-    rng_seeds: Annotated[int, typer.Option("--rng-seeds", help="K: repeat every configuration over seed indices 0..K-1.")] = 1,
+    rng_seeds: Annotated[int, typer.Option("--rng-seeds", help="K: repeat every configuration over seed indices F..F+K-1.")] = 1,
+    first_seed: Annotated[int, typer.Option("--first-seed", help="F, the first seed index (e.g. 100 for development seeds; default output folder gets -from<F>).")] = 0,
     iterations_scale: Annotated[float, typer.Option("--iterations-scale", help="Multiply every iteration count and burn-in (e.g. 0.02 for a quick look).")] = 1.0,
     jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Tasks at once (default: the CPUs; with ray, the cluster's CPUs).")] = None,
     executor: Annotated[str, typer.Option(help="local (processes), ray, or inline (this process, for debugging).")] = "local",
@@ -210,8 +237,9 @@ def reproduce(
     target: Annotated[str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")] = "grasp",
     force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
+    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of method options for every run (e.g. local_moves = 0.5); the protocol sets object, sampler, iterations, burn-in, prior and seeds.")] = None,
 ) -> None:
-    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both."""
+    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
     from kamlog.config import RunConfig
 
@@ -219,10 +247,15 @@ def reproduce(
         if not quiet or not outcome.ok:
             typer.echo(f"[{done}/{total}] {outcome.line()}", err=True)
 
+    values = _load_toml(config) if config is not None else {}
+    fixed = sorted(set(values) & {"object", "sampler", "iterations", "burn_in", "prior", "rng_seed", "start", "target"})
+    if fixed:
+        raise KamlogError(f"--config {config}: the protocol sets {', '.join(fixed)} itself; remove them")
+    base = RunConfig.from_dict({**values, "target": target}, source=str(config) if config else "options")
     result = run_protocol(
         which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale, transfer_source=transfer_source,
-        base=RunConfig(target=target), executor=executor, jobs=jobs, ray_address=ray_address, force=force,
-        on_outcome=show,
+        base=base, executor=executor, jobs=jobs, ray_address=ray_address, force=force,
+        on_outcome=show, first_seed=first_seed,
     )
     typer.echo(result.text())
     if not result.report.ok:

@@ -175,8 +175,14 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
         from kamlog.sim.objects import load_object
 
         obj = load_object(config.object)
+        if config.mass_scale != 1.0:  # a lighter or heavier object of the same shape and material layout
+            k = config.mass_scale
+            obj = dataclasses.replace(obj, mass=obj.mass * k, inertia=None if obj.inertia is None else np.asarray(obj.inertia) * k,
+                                      densities={part: rho * k for part, rho in obj.densities.items()})
         evaluator = GraspEvaluator(
-            obj, preshape=config.preshape, hold_test=config.hold_test, rng=np.random.default_rng(seeds),
+            obj, preshape=config.preshape, hold_test=config.hold_test, hold_profile=config.hold_profile,
+            feasible_outcomes=config.feasible_outcomes, rim_angle=config.rim_angle,
+            contact_model=config.contact_model, grasp_contacts=config.grasp_contacts, mu=config.mu, rng=np.random.default_rng(seeds),
             overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
         return evaluator, obj
@@ -187,8 +193,11 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
 
 def _random_history(config: RunConfig, obj, rng: np.random.Generator, size: int) -> np.ndarray:
     if obj is not None:
-        from kamlog.sim.poses import random_poses
+        from kamlog.sim.poses import random_poses, random_walk_poses
 
+        if config.np_history == "walk":
+            return random_walk_poses(rng, size, obj, position_variance=config.rw_position_variance,
+                                     kappa=config.rw_kappa)
         return random_poses(rng, size, obj)
     return rng.uniform(-ANALYTIC_BOX, ANALYTIC_BOX, size=(size, ANALYTIC_DIM))
 
@@ -210,6 +219,7 @@ def chain_settings(config: RunConfig, *, freeze_from_start: bool) -> chain.Chain
         pose=config.sampler == "rw" and config.target == "grasp",
         rw_position_variance=config.rw_position_variance,
         rw_kappa=config.rw_kappa,
+        local_moves=config.local_moves,
     )
 
 
@@ -251,6 +261,10 @@ def evaluation_payload(j: int, ev: Evaluation, seconds: float) -> dict[str, Any]
         "sim_steps": int(ev.sim_steps),
         "hold_displacement": ev.hold_displacement,
         "hold_rotation": ev.hold_rotation,
+        "lift_outcome": ev.lift_outcome,
+        "lift_slip": ev.lift_slip,
+        "lift_rotation": ev.lift_rotation,
+        "strict_outcome": ev.strict_outcome,
         "eval_seconds": seconds,
     }
 
@@ -354,6 +368,7 @@ def _write_iteration(buffer: _IterationBuffer, info: chain.Info, seconds: float)
             "log_q_backward": info.log_q_backward,
             "kernel_width": info.kernel_width,
             "nu2": info.nu2,
+            "move": info.move,
         }),
         ("/sim/evaluation", evaluation_payload(j, ev, seconds)),
     ]
