@@ -675,6 +675,22 @@ def _coacd_pieces(mesh: trimesh.Trimesh, path: Path, sha: str, cache_dir: Path) 
     return pieces
 
 
+def _convex_hull(mesh: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
+    """The mesh's convex hull, or a KamlogError when its vertices span no volume.
+
+    The flatness test comes first: trimesh 4 raised on a flat hull, trimesh 5 returns one of zero
+    volume after a numpy division warning, and neither is an answer for a user."""
+    vertices = np.asarray(mesh.vertices, float)
+    spread = np.linalg.svd(vertices - vertices.mean(axis=0), compute_uv=False) if len(vertices) >= 4 else np.zeros(1)
+    if len(spread) < 3 or not spread[2] > 1e-9 * max(float(spread[0]), 1e-300):
+        raise KamlogError(f"object mesh {path}: degenerate (flat or a line, no volume)")
+    try:
+        with np.errstate(all="ignore"):
+            return mesh.convex_hull
+    except Exception:
+        raise KamlogError(f"object mesh {path}: degenerate (flat or a line, no volume)") from None
+
+
 def _mesh_object(path: Path, cache_dir: Path, rim_radius, rim_zeta, n_points: int | None, density: float) -> ObjectModel:
     mesh, sha = _read_mesh(path)
     watertight = bool(mesh.is_watertight)
@@ -684,10 +700,7 @@ def _mesh_object(path: Path, cache_dir: Path, rim_radius, rim_zeta, n_points: in
         solid = mesh
     else:
         warnings.warn(f"object mesh {path}: not watertight; mass and inertia from its convex hull", stacklevel=3)
-        try:
-            solid = mesh.convex_hull
-        except Exception:
-            raise KamlogError(f"object mesh {path}: degenerate (flat or a line, no volume)") from None
+        solid = _convex_hull(mesh, path)
     volume = float(solid.volume)
     if not (np.isfinite(volume) and volume > 1e-9):
         raise KamlogError(f"object mesh {path}: degenerate (volume {volume:g} m³)")
