@@ -27,9 +27,9 @@ def _summary(result: RunResult) -> str:
             f"best epsilon {result.best_epsilon:.4f}"
         )
         if result.feasible_proposals == 0 and result.status == "completed":
-            # Measured (README): 32 of 50 default plate runs found one; with 20000 iterations 20 of 20.
-            lines.append("  no feasible grasp this time: they are rare (18 of 50 default 5000-iteration plate runs found none);")
-            lines.append("  try another --rng-seed, or --iterations 20000 (each of 20 seeds tried found some; see the README)")
+            # Measured (README): 19 of 20 default plate runs on fresh seeds found one.
+            lines.append("  no feasible grasp this time (1 of 20 default plate runs on fresh seeds found none);")
+            lines.append("  try another --rng-seed, or more --iterations (see the README)")
     lines.append(f"  acceptance rate {result.acceptance_rate:.3f}")
     return "\n".join(lines)
 
