@@ -472,15 +472,15 @@ class GraspEvaluator:
                                   simulated=self._steps > 0)
             self._settle()
             joints = tuple(qpos[sc.hinge_qpos].tolist())
-            contacts, tip_fingers, non_tip = self._contact_set()
+            contacts, fingers, non_tip = self._contact_set()  # fingers with distal contacts
             common = dict(joint_angles=joints, simulated=True, contacts=contacts)
             if not contacts:
                 return infeasible("no_contact", sim_steps=self._steps, **common)
             if self.fingertips_only and non_tip:
                 return infeasible("non_fingertip_contact", sim_steps=self._steps, **common)
-            if not self.fingertips_only:
-                tip_fingers = len({c.finger for c in contacts} - {"palm"})
-            if tip_fingers < 2:
+            if not self.fingertips_only:  # any link counts: the fingers touching anywhere
+                fingers = len({c.finger for c in contacts} - {"palm"})
+            if fingers < 2:
                 return infeasible("too_few_fingers", sim_steps=self._steps, **common)
             positions = np.array([c.position for c in contacts])
             normals = np.array([c.normal for c in contacts])
