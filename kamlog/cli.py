@@ -233,6 +233,8 @@ def reproduce(
     jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Tasks at once (default: the CPUs; with ray, the cluster's CPUs).")] = None,
     executor: Annotated[str, typer.Option(help="local (processes), ray, or inline (this process, for debugging).")] = "local",
     ray_address: Annotated[Optional[str], typer.Option("--ray-address", help="Ray cluster address (default: an existing local cluster, or a new one).")] = None,
+    ray_shared_fs: Annotated[bool, typer.Option("--ray-shared-fs", help="Every Ray node mounts --out at the same path: tasks write there themselves (default: recordings come home as bytes).")] = False,
+    ray_resources: Annotated[Optional[str], typer.Option("--ray-resources", help='Custom Ray resources per task, JSON as for ray start --resources, e.g. \'{"kamlog": 1}\'.')] = None,
     transfer_source: Annotated[str, typer.Option("--transfer-source", help="Seed Table III from the similar learning object's Kameleon p runs (p) or np runs (np).")] = "p",
     target: Annotated[str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")] = "grasp",
     force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
@@ -242,10 +244,7 @@ def reproduce(
     """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
     from kamlog.config import RunConfig
-
-    def show(outcome, done, total):
-        if not quiet or not outcome.ok:
-            typer.echo(f"[{done}/{total}] {outcome.line()}", err=True)
+    from kamlog.progress import GridProgress
 
     values = _load_toml(config) if config is not None else {}
     fixed = sorted(set(values) & {"object", "sampler", "iterations", "burn_in", "prior", "rng_seed", "start", "target"})
@@ -254,12 +253,26 @@ def reproduce(
     base = RunConfig.from_dict({**values, "target": target}, source=str(config) if config else "options")
     result = run_protocol(
         which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale, transfer_source=transfer_source,
-        base=base, executor=executor, jobs=jobs, ray_address=ray_address, force=force,
-        on_outcome=show, first_seed=first_seed,
+        base=base, executor=executor, jobs=jobs, ray_address=ray_address, force=force, first_seed=first_seed,
+        ray_shared_fs=ray_shared_fs, ray_resources=_ray_resources(ray_resources), progress=GridProgress(quiet=quiet),
     )
     typer.echo(result.text())
     if not result.report.ok:
         raise typer.Exit(1)
+
+
+def _ray_resources(text: str | None) -> dict[str, float] | None:
+    import json
+
+    if text is None:
+        return None
+    try:
+        resources = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise KamlogError(f"--ray-resources {text}: not JSON ({exc.msg})") from None
+    if not isinstance(resources, dict) or not all(isinstance(v, (int, float)) and v > 0 for v in resources.values()):
+        raise KamlogError(f"--ray-resources {text}: must map resource names to positive amounts, e.g. '{{\"kamlog\": 1}}'")
+    return resources
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -1,16 +1,24 @@
-"""Progress display for ``kamlog run``: a rich bar on a terminal, plain lines otherwise.
+"""Progress displays: a rich bar on a terminal, plain lines otherwise.
 
-The bar shows iterations/s, feasible grasps so far, the acceptance rate and the temperature. Off a
-terminal (a pipe, a log file, CI) it prints a plain line every 10 % instead; ``--quiet`` prints only
-the summary.
+``kamlog run``: the bar shows iterations/s, feasible grasps so far, the acceptance rate and the
+temperature. Off a terminal (a pipe, a log file, CI) it prints a plain line every 10 % instead;
+``--quiet`` prints only the summary.
+
+``kamlog reproduce`` (any executor): :class:`GridProgress` shows the grid's tasks done / running /
+failed with an ETA; off a terminal one line per finished task with the same counts.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from kamlog.runner import RunResult, run
+
+if TYPE_CHECKING:
+    from kamlog.analysis.executors import Task, TaskOutcome
 
 
 def _summary(result: RunResult) -> str:
@@ -93,3 +101,100 @@ def _run_plain(config, out, force) -> RunResult:
             )
 
     return run(config, out=out, force=force, progress=progress)
+
+
+class GridProgress:
+    """The progress of a grid: ``progress=`` of :func:`kamlog.analysis.executors.execute`, which calls
+    :meth:`begin`, :meth:`started` and :meth:`finished` as the grid runs and :meth:`end` after it.
+
+    The ETA weighs tasks by their iterations (a seed extraction counts as 1) and extrapolates the
+    time the finished ones took since the first one started; kept tasks count as done and take no
+    time. Failed and skipped tasks get their one line above the bar (or among the plain lines) also
+    when ``quiet``, which hides everything else.
+
+    Args:
+        quiet: only failed and skipped tasks, no bar.
+        terminal: draw a rich bar (default: when ``stream`` is a terminal); else one plain line per
+            finished task with the counts.
+        stream: where to write (default stderr).
+    """
+
+    def __init__(self, *, quiet: bool = False, terminal: bool | None = None, stream=None) -> None:
+        self._stream = stream if stream is not None else sys.stderr
+        self._quiet = quiet
+        self._rich = (self._stream.isatty() if terminal is None else terminal) and not quiet
+        self._cost: dict[str, int] = {}
+        self._work = self._work_done = self._work_kept = 0
+        self.running = self.done = self.failed = 0
+        self._t_first: float | None = None
+        self._bar = None
+
+    def begin(self, tasks: Sequence[Task]) -> None:
+        self._cost = {t.name: t.cost for t in tasks}
+        self._work = sum(self._cost.values())
+        if self._rich:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._bar = Progress(
+                TextColumn("[bold]grid"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("done  {task.fields[running]} running  {task.fields[failed]} failed  ETA {task.fields[eta]}"),
+                TimeElapsedColumn(),
+                console=Console(file=self._stream),
+            )
+            self._bar.start()
+            self._bar_task = self._bar.add_task("grid", total=len(tasks), running=0, failed=0, eta="-")
+
+    def started(self, task: Task) -> None:
+        if self._t_first is None:
+            self._t_first = time.perf_counter()
+        self.running += 1
+        self._update()
+
+    def finished(self, outcome: TaskOutcome, done: int, total: int) -> None:
+        self.done = done
+        cost = self._cost.get(outcome.name, 1)
+        if outcome.status == "kept":
+            self._work_kept += cost
+        else:
+            self._work_done += cost
+        if outcome.status in ("ran", "failed"):
+            self.running -= 1
+        self.failed += outcome.status == "failed"
+        line = f"[{done}/{total}] {outcome.line()}"
+        if self._bar is not None:
+            if not outcome.ok:
+                self._bar.console.print(line, markup=False, highlight=False)
+            self._update()
+        elif not self._quiet:
+            print(f"{line}  ({self.counts()})", file=self._stream, flush=True)
+        elif not outcome.ok:
+            print(line, file=self._stream, flush=True)
+
+    def end(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
+
+    def eta(self) -> float | None:
+        """Seconds left, or None before the first task finished."""
+        if self._t_first is None or self._work_done == 0:
+            return None
+        left = self._work - self._work_kept - self._work_done
+        return (time.perf_counter() - self._t_first) * left / self._work_done
+
+    def counts(self) -> str:
+        return f"{self.running} running, {self.failed} failed, ETA {_clock(self.eta())}"
+
+    def _update(self) -> None:
+        if self._bar is not None:
+            self._bar.update(self._bar_task, completed=self.done, running=self.running, failed=self.failed, eta=_clock(self.eta()))
+
+
+def _clock(seconds: float | None) -> str:
+    if seconds is None:
+        return "-"
+    seconds = round(seconds)
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else f"{seconds // 60}:{seconds % 60:02d}"

@@ -18,9 +18,12 @@ holding the states and their provenance (source run, object, burn-in, kernel wid
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import json
 import os
 import sys
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -33,6 +36,28 @@ from kamlog.recording import Writer, read
 
 SEED_TOPIC = "/seed/history"
 SEED_KINDS = ("chain", "subsample")
+
+_local_copies: contextvars.ContextVar[Mapping[str, Path]] = contextvars.ContextVar("kamlog_local_copies", default={})
+
+
+@contextlib.contextmanager
+def local_copies(copies: Mapping[str, Path]) -> Iterator[None]:
+    """Read these input recordings (priors, seed sources) from local copies, keyed by the path as given.
+
+    A grid task on a cluster node that does not see the driver's files receives its inputs as bytes
+    (``kamlog.analysis.executors``); the recordings it writes still name the original paths, so they
+    hold what the same run on the driver would record.
+    """
+    token = _local_copies.set({str(Path(k)): Path(v) for k, v in copies.items()})
+    try:
+        yield
+    finally:
+        _local_copies.reset(token)
+
+
+def _where(path: str | os.PathLike) -> Path:
+    """The file to open for the input ``path``: its local copy, if there is one."""
+    return _local_copies.get().get(str(Path(path)), Path(path))
 
 
 @dataclass(frozen=True)
@@ -127,7 +152,7 @@ def extract_seed(path: str | os.PathLike, kind: str) -> Seed:
     if kind not in SEED_KINDS:
         raise KamlogError(f"--kind: must be chain or subsample (got {kind!r})")
     path = Path(path)
-    recording = read(path)
+    recording = read(_where(path))
     config, obj = _run_config(recording, path)
     object_name = obj.get("name") if obj else config.get("target", "?")
     kernel_width = nu2 = None
@@ -228,7 +253,7 @@ def describe_seed(seed: Seed, path: str | os.PathLike) -> str:
 
 def read_seed(path: str | os.PathLike) -> Seed:
     """Read a seed file written by :func:`write_seed`."""
-    recording = read(path)
+    recording = read(_where(path))
     frame = recording.get(SEED_TOPIC) if SEED_TOPIC in recording else None
     if frame is None or len(frame) == 0:
         raise RecordingError(f"{path}: not a kamlog seed file (no {SEED_TOPIC} message)")
@@ -317,11 +342,11 @@ def resolve_prior(
             provenance={"kind": "random", "size": size},
         )
     path = Path(config.prior)
-    if not path.exists():
+    if not _where(path).exists():
         raise KamlogError(f"--prior {path}: no such file")
-    if path.is_dir():
+    if _where(path).is_dir():
         raise KamlogError(f"--prior {path}: is a folder, not a recording or seed file")
-    recording = read(path)  # RecordingError for non-MCAP or foreign files
+    recording = read(_where(path))  # RecordingError for non-MCAP or foreign files
     warnings: list[str] = []
     seed_kernel_width = seed_nu2 = None
     if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):

@@ -21,17 +21,20 @@ is a sequential chain, the grid is parallel).
 4. *No completed-looking partial files.* A task writes ``<path>.partial`` and renames it to
    ``<path>`` only when the run completed (``os.replace`` is atomic), so a crash, a kill or a failed
    run never leaves a file at the final name; the ``.partial`` file stays for inspection and is
-   overwritten by the next attempt.
+   overwritten by the next attempt. On Ray without a shared file system the task records on its
+   own node and this process writes the finished bytes the same way.
 
 Executors: ``local`` (``concurrent.futures.ProcessPoolExecutor`` with the ``forkserver`` start
 method — a fresh interpreter per worker, never a fork of a process holding MuJoCo state), ``ray``
-(the same task function as a ``ray.remote`` task; ``ray`` is imported only here and only then) and
-``inline`` (in this process, one at a time: for debugging and for measuring overheads).
+(the same task function as a ``ray.remote`` task on a Ray cluster; ``ray`` is imported only here and
+only then; :class:`_Ray` says what travels where and what is retried) and ``inline`` (in this
+process, one at a time: for debugging and for measuring overheads).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import io
 import multiprocessing
@@ -50,6 +53,8 @@ from kamlog.errors import KamlogError, RecordingError
 EXECUTORS = ("local", "ray", "inline")
 PARTIAL_SUFFIX = ".partial"
 RAY_EXTRA_HINT = "the ray executor needs `pip install 'kamlog[ray]'`"
+RAY_MAX_RETRIES = 3
+"""Retries of a Ray task whose worker process or node died (application errors are not retried)."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +107,7 @@ class TaskOutcome:
             task waited for a CPU).
         error: the one-line error (failed), or which dependency failed (skipped).
         log: what the task wrote to stderr (e.g. the transfer warning of a [b, c] run).
+        node: the Ray node that ran it, last (its node id; empty for the local executors).
     """
 
     name: str
@@ -111,6 +117,7 @@ class TaskOutcome:
     error: str | None = None
     log: str = ""
     cpu_seconds: float = 0.0
+    node: str = ""
 
     @property
     def ok(self) -> bool:
@@ -187,20 +194,25 @@ def partial_path(path: Path) -> Path:
     return path.with_name(path.name + PARTIAL_SUFFIX)
 
 
-def run_task(task: Task) -> TaskOutcome:
+def run_task(task: Task, *, scratch: Path | None = None) -> TaskOutcome:
     """Run one task and return its outcome; never raises for a task's own failure.
 
-    The output is written to ``<path>.partial`` and renamed to ``<path>`` once it is complete.
+    The output is written to ``<path>.partial`` and renamed to ``<path>`` once it is complete. With
+    ``scratch`` (a node-local folder: the Ray executor without a shared file system) it is written
+    to ``scratch/<name>.partial`` and left there for the caller to send home; messages still name
+    ``<path>``, where the driver puts it.
     """
     t0, cpu0 = time.perf_counter(), time.process_time()
     log = io.StringIO()
     status, error = "ran", None
+    partial = partial_path(task.path if scratch is None else scratch / task.path.name)
+    final = task.path if scratch is None else None
     try:
         with contextlib.redirect_stderr(log):
             if task.config is not None:
-                _run(task)
+                _run(task, partial, final)
             else:
-                _seed(task)
+                _seed(task, partial, final)
     except (KamlogError, _TaskFailed) as exc:
         status, error = "failed", str(exc)
     except Exception as exc:  # a bug or a simulator crash: report it, let the grid go on
@@ -220,24 +232,72 @@ class _TaskFailed(Exception):
     pass
 
 
-def _run(task: Task) -> None:
+def _run(task: Task, partial: Path, final: Path | None) -> None:
     from kamlog.runner import run
 
-    partial = partial_path(task.path)
     # Grid tasks run side by side on every core: no second thread for ε (it only helps latency).
     result = run(task.config, partial, force=True, overlap_quality=False)
     if result.status != "completed":
-        raise _TaskFailed(f"the run was {result.status} after {result.iterations_completed} iterations; kept {partial}")
-    os.replace(partial, task.path)
+        kept = partial_path(task.path)
+        raise _TaskFailed(f"the run was {result.status} after {result.iterations_completed} iterations; kept {kept}")
+    if final is not None:
+        os.replace(partial, final)
 
 
-def _seed(task: Task) -> None:
+def _seed(task: Task, partial: Path, final: Path | None) -> None:
     from kamlog.seeds import extract_seed, write_seed
 
-    partial = partial_path(task.path)
     seed = extract_seed(task.seed_source, task.seed_kind)
     write_seed(seed, partial, force=True)
-    os.replace(partial, task.path)
+    if final is not None:
+        os.replace(partial, final)
+
+
+def task_inputs(task: Task) -> tuple[Path, ...]:
+    """The files a task reads: a run's prior (unless random), a seed task's source recording."""
+    if task.config is None:
+        return (Path(task.seed_source),)
+    return () if task.config.prior == "random" else (Path(task.config.prior),)
+
+
+def run_task_elsewhere(task: Task, scratch: Path, inputs: Mapping[str, bytes]) -> tuple[TaskOutcome, bytes | None]:
+    """Run a task on a node that does not see the driver's files.
+
+    Its inputs arrive as bytes, keyed by the path the task names them by, and are read from copies
+    in ``scratch``; the output is recorded in ``scratch`` and returned as bytes (a failed run's
+    partial recording too, for inspection), and the driver writes it at the task's path. The
+    recordings name the original paths, so they hold what the same task run locally records.
+
+    Returns:
+        ``(outcome, bytes)``: the finished output when ``outcome.status == "ran"``, a failed run's
+        partial recording, or None (nothing was written).
+    """
+    from kamlog.seeds import local_copies
+
+    copies = {}
+    for i, (path, data) in enumerate(inputs.items()):
+        copy = scratch / "inputs" / f"{i}-{Path(path).name}"
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        copy.write_bytes(data)
+        copies[path] = copy
+    with local_copies(copies):
+        outcome = run_task(task, scratch=scratch)
+    if outcome.error is not None:  # name the driver's files, not this node's copies
+        error = outcome.error
+        for path, copy in copies.items():
+            error = error.replace(str(copy), path)
+        outcome = dataclasses.replace(outcome, error=error)
+    written = partial_path(scratch / task.path.name)
+    return outcome, written.read_bytes() if written.is_file() else None
+
+
+def write_home(path: Path, data: bytes) -> None:
+    """Write a task's output on the driver as the local executor does: ``<path>.partial``, then an
+    atomic rename, so no file at ``path`` is ever half-written."""
+    partial = partial_path(path)
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    partial.write_bytes(data)
+    os.replace(partial, path)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -349,8 +409,11 @@ def execute(
     executor: str = "local",
     jobs: int | None = None,
     ray_address: str | None = None,
+    ray_shared_fs: bool = False,
+    ray_resources: Mapping[str, float] | None = None,
     force: bool = False,
     on_outcome: Callable[[TaskOutcome, int, int], None] | None = None,
+    progress: Any = None,
 ) -> Report:
     """Run a grid: keep complete outputs, run the rest in dependency order, report every task.
 
@@ -358,23 +421,34 @@ def execute(
         tasks: the grid, dependencies before dependents (see :func:`check_grid`).
         executor: ``local`` (processes), ``ray`` or ``inline`` (this process).
         jobs: tasks in flight at once (local: worker processes; default the CPUs this process may
-            use; ray: default the cluster's CPUs; inline: always 1).
+            use; ray: default the cluster's CPUs, or fewer when ``ray_resources`` allow fewer tasks;
+            inline: always 1).
         ray_address: the Ray cluster to connect to (``ray`` only); default: a Ray already
             initialised in this process, else ``ray.init()`` (an existing local cluster or a new one).
+        ray_shared_fs: every Ray node mounts the output folder at the same path: tasks read their
+            inputs and write their outputs there themselves. Default: inputs travel to the task and
+            outputs back to this process as bytes, through Ray's object store.
+        ray_resources: custom Ray resources each task requests besides one CPU (as ``ray start
+            --resources``), e.g. to keep tasks on the nodes started with them.
         force: run every task again, overwriting complete outputs.
         on_outcome: called with (outcome, tasks finished so far, number of tasks) as each task ends.
+        progress: a display such as :class:`kamlog.progress.GridProgress`: its ``begin(tasks)`` is
+            called once the grid is checked, ``started(task)`` as a task is handed to a worker,
+            ``finished(outcome, done, total)`` as it ends, ``end()`` when the grid is over.
 
     Returns:
         The report (outcomes in task order).
 
     Raises:
         KamlogError: a malformed grid, an unknown executor, a complete output that holds another
-            configuration (without ``force``), or ray missing for ``executor="ray"``.
+            configuration (without ``force``), ray missing or unreachable for ``executor="ray"``.
     """
     if executor not in EXECUTORS:
         raise KamlogError(f"--executor: must be one of {', '.join(EXECUTORS)} (got {executor!r})")
     if jobs is not None and jobs < 1:
         raise KamlogError(f"--jobs: must be at least 1 (got {jobs})")
+    if executor != "ray" and (ray_shared_fs or ray_resources):
+        raise KamlogError(f"--ray-shared-fs and --ray-resources need --executor ray (got {executor})")
     check_grid(tasks)
     t_start = time.perf_counter()
     outcomes: dict[str, TaskOutcome] = {}
@@ -382,6 +456,8 @@ def execute(
 
     def finish(outcome: TaskOutcome) -> None:
         outcomes[outcome.name] = outcome
+        if progress is not None:
+            progress.finished(outcome, len(outcomes), total)
         if on_outcome is not None:
             on_outcome(outcome, len(outcomes), total)
 
@@ -399,21 +475,26 @@ def execute(
             f"{conflicts[0]}{more}: a completed recording with another configuration is in the way; "
             "use another --out, or --force to run everything again"
         )
-    for task in tasks:
-        if keep[task.name]:
-            finish(TaskOutcome(task.name, "kept", task.path))
-
-    pending = [t for t in tasks if not keep[t.name]]
-    if pending:
-        priority = _priorities(tasks)
-        pending.sort(key=lambda t: -priority[t.name])  # stable: grid order among equals
-        with _backend(executor, jobs, ray_address) as backend:
-            _schedule(pending, outcomes, finish, backend)
+    if progress is not None:
+        progress.begin(tasks)
+    try:
+        for task in tasks:
+            if keep[task.name]:
+                finish(TaskOutcome(task.name, "kept", task.path))
+        pending = [t for t in tasks if not keep[t.name]]
+        if pending:
+            priority = _priorities(tasks)
+            pending.sort(key=lambda t: -priority[t.name])  # stable: grid order among equals
+            with _backend(executor, jobs, ray_address, ray_shared_fs, ray_resources) as backend:
+                _schedule(pending, outcomes, finish, backend, progress.started if progress is not None else None)
+    finally:
+        if progress is not None:
+            progress.end()
     ordered = tuple(outcomes[t.name] for t in tasks)
     return Report(ordered, time.perf_counter() - t_start, executor)
 
 
-def _schedule(pending: list[Task], outcomes, finish, backend) -> None:
+def _schedule(pending: list[Task], outcomes, finish, backend, on_start) -> None:
     in_flight: dict[Any, Task] = {}
     while pending or in_flight:
         still = []
@@ -424,6 +505,8 @@ def _schedule(pending: list[Task], outcomes, finish, backend) -> None:
                 finish(TaskOutcome(task.name, "skipped", task.path, error=f"needs {bad}, which {why}"))
             elif len(in_flight) < backend.capacity and all(d in outcomes for d in task.deps):
                 in_flight[backend.submit(task)] = task
+                if on_start is not None:
+                    on_start(task)
             else:
                 still.append(task)
         pending = still
@@ -442,21 +525,15 @@ def _schedule(pending: list[Task], outcomes, finish, backend) -> None:
 
 
 @contextlib.contextmanager
-def _backend(executor: str, jobs: int | None, ray_address: str | None):
+def _backend(executor: str, jobs: int | None, ray_address: str | None, ray_shared_fs: bool, ray_resources):
     if executor == "inline":
         yield _Inline()
-    elif executor == "local":
-        backend = _Local(jobs or _cpus())
-        try:
-            yield backend
-        finally:
-            backend.close()
-    else:
-        backend = _Ray(jobs, ray_address)
-        try:
-            yield backend
-        finally:
-            backend.close()
+        return
+    backend = _Local(jobs or _cpus()) if executor == "local" else _Ray(jobs, ray_address, ray_shared_fs, ray_resources)
+    try:
+        yield backend
+    finally:
+        backend.close()
 
 
 def _cpus() -> int:
@@ -542,19 +619,33 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
 
 
 class _Ray:
-    """The same task function as a ``ray.remote`` task; the driver schedules by ``ray.wait``.
+    """Grid tasks as Ray tasks; the driver (this process) schedules them by ``ray.wait``.
 
-    The output paths are absolute paths of this machine: on a multi-node cluster the output folder
-    must be on a file system that every node mounts at the same path.
+    Without a shared file system (the default) a task gets its inputs (a prior recording, a seed
+    source) as bytes through the object store, records into a folder under its node's Ray temp
+    folder and returns the finished recording as bytes; this process writes it at the task's path
+    (:func:`write_home`). Nothing of a task is written on the driver's file system until it
+    completed, so a task that is retried after its node died leaves no second or half-written
+    file. With ``shared_fs`` the task reads and writes the driver's paths itself (``.partial``,
+    then a rename), which needs the output folder mounted at the same path on every node.
+
+    System failures — the task's worker process or its node dies — are retried up to
+    :data:`RAY_MAX_RETRIES` times, on whichever node has room. Application errors are not:
+    :func:`run_task` turns them into a failed outcome, so Ray never sees them raise. Each task is
+    named after the grid task in Ray's dashboard.
     """
 
-    def __init__(self, jobs: int | None, address: str | None) -> None:
+    def __init__(self, jobs: int | None, address: str | None, shared_fs: bool, resources: Mapping[str, float] | None) -> None:
         try:
             import ray
         except ImportError:
             raise KamlogError(RAY_EXTRA_HINT) from None
         self._ray = ray
         self._started = False
+        self._tasks: dict[Any, Task] = {}
+        self._inputs: dict[Any, list[str]] = {}  # task handle -> the input paths it holds in the object store
+        self._stored: dict[str, tuple[Any, int]] = {}  # input path -> (object ref, tasks in flight using it)
+        resources = dict(resources or {})
         if not ray.is_initialized():
             if address:
                 _check_reachable(address)
@@ -566,29 +657,117 @@ class _Ray:
             except (ConnectionError, ValueError, RuntimeError) as exc:
                 raise KamlogError(f"--ray-address {address or '(local)'}: cannot start or reach Ray ({exc})") from None
             self._started = True
-        self.capacity = jobs or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        # One CPU per task; no retries: a task that fails is reported, not silently run twice.
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
-        self._tasks: dict[Any, Task] = {}
+        try:
+            self.capacity = jobs or _ray_capacity(ray.cluster_resources(), resources)
+        except KamlogError:
+            self.close()
+            raise
+        self._shared_fs = shared_fs
+        options = dict(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False, resources=resources or None)
+        self._remote = ray.remote(**options)(_ray_task_shared_fs if shared_fs else _ray_task)
 
     def submit(self, task: Task):
-        ref = self._remote.remote(task)
+        remote = self._remote.options(name=task.name)  # the name Ray's dashboard shows
+        if self._shared_fs:
+            ref = remote.remote(task)
+        else:
+            paths = [str(p) for p in task_inputs(task) if p.is_file()]  # a missing one: the task says so
+            # Object refs as top-level arguments: Ray hands the task their bytes.
+            ref = remote.remote(task, tuple(paths), *(self._hold(p) for p in paths))
+            self._inputs[ref] = paths
         self._tasks[ref] = task
         return ref
 
+    def _hold(self, path: str):
+        """One copy in the object store per input, shared by the tasks in flight that read it."""
+        ref, users = self._stored.get(path, (None, 0))
+        if ref is None:
+            ref = self._ray.put(Path(path).read_bytes())
+        self._stored[path] = (ref, users + 1)
+        return ref
+
+    def _release(self, handle) -> None:
+        for path in self._inputs.pop(handle, ()):
+            ref, users = self._stored[path]
+            if users > 1:
+                self._stored[path] = (ref, users - 1)
+            else:
+                del self._stored[path]
+
     def wait(self, handles):
-        done, _ = self._ray.wait(handles, num_returns=1)
-        out = []
-        for ref in done:
-            task = self._tasks.pop(ref)
-            try:
-                out.append((ref, self._ray.get(ref)))
-            except Exception as exc:  # the worker died, or Ray lost the task
-                error = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
-                out.append((ref, TaskOutcome(task.name, "failed", task.path, error=error)))
-        return out
+        ray = self._ray
+        done, rest = ray.wait(handles, num_returns=1)
+        if rest:  # whatever else is ready too, without waiting
+            done += ray.wait(rest, num_returns=len(rest), timeout=0)[0]
+        return [(ref, self._collect(ref)) for ref in done]
+
+    def _collect(self, ref) -> TaskOutcome:
+        task = self._tasks.pop(ref)
+        try:
+            result = self._ray.get(ref)
+        except self._ray.exceptions.RayTaskError as exc:  # raised outside run_task: e.g. kamlog missing on the node
+            cause = exc.cause if exc.cause is not None else exc
+            return TaskOutcome(task.name, "failed", task.path, error=_one_line(cause)[:300])
+        except self._ray.exceptions.RayError as exc:  # the worker or node died more often than retried, or Ray lost it
+            why = f"Ray gave up after {RAY_MAX_RETRIES} retries or lost it ({_one_line(exc)})"
+            return TaskOutcome(task.name, "failed", task.path, error=why[:300])
+        finally:
+            self._release(ref)
+        if self._shared_fs:
+            return result
+        outcome, data = result
+        if data is None:
+            return outcome
+        try:
+            if outcome.status == "ran":
+                write_home(task.path, data)
+            else:  # a failed run's partial recording, for inspection, where the local executor keeps it
+                partial_path(task.path).parent.mkdir(parents=True, exist_ok=True)
+                partial_path(task.path).write_bytes(data)
+        except OSError as exc:
+            return dataclasses.replace(outcome, status="failed", error=_one_line(exc))
+        return outcome
 
     def close(self) -> None:
+        self._stored.clear()
         if self._started:
             self._ray.shutdown()
 
+
+def _ray_task(task: Task, input_paths: tuple[str, ...], *input_bytes: bytes) -> tuple[TaskOutcome, bytes | None]:
+    """The Ray task without a shared file system: :func:`run_task_elsewhere` in a scratch folder of
+    this node's Ray temp folder (removed afterwards; a killed attempt's goes with the Ray session)."""
+    import tempfile
+
+    import ray
+
+    context = ray.get_runtime_context()
+    root = Path(context.get_temp_dir()) / "kamlog"
+    root.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f"task-{task.name.replace('/', '_')}-", dir=root) as scratch:
+        outcome, data = run_task_elsewhere(task, Path(scratch), dict(zip(input_paths, input_bytes)))
+    return dataclasses.replace(outcome, node=context.get_node_id()), data
+
+
+def _ray_task_shared_fs(task: Task) -> TaskOutcome:
+    """The Ray task with a shared file system: :func:`run_task` at the task's own paths."""
+    import ray
+
+    return dataclasses.replace(run_task(task), node=ray.get_runtime_context().get_node_id())
+
+
+def _ray_capacity(cluster: Mapping[str, float], resources: Mapping[str, float]) -> int:
+    """How many tasks the cluster runs at once: its CPUs, or fewer when a custom resource allows fewer."""
+    capacity = int(cluster.get("CPU", 1))
+    for name, amount in resources.items():
+        if cluster.get(name, 0) < amount:
+            raise KamlogError(
+                f"--ray-resources: no node of the cluster offers {amount:g} {name!r} "
+                "(start nodes with `ray start --resources`, or give --jobs)"
+            )
+        capacity = min(capacity, int(cluster[name] // amount))
+    return max(1, capacity)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(f"{type(exc).__name__}: {exc}".split())  # Ray's messages span lines

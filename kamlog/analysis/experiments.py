@@ -44,6 +44,7 @@ import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -338,13 +339,15 @@ def reproduce(
     force: bool = False,
     on_outcome: Callable[[TaskOutcome, int, int], None] | None = None,
     first_seed: int = 0,
+    **execute_options: Any,
 ) -> Reproduction:
     """Run the protocol (resuming), then tabulate and plot ours beside the paper's numbers.
 
     Writes, in ``out`` (default :func:`default_out`): the recordings, ``reproduce.json`` (the parameters and every task with its
     rng_seed), ``runs.csv``, and per table ``<table>.md`` and ``<table>.png``.
 
-    Args: as :func:`protocol` and :func:`kamlog.analysis.executors.execute`.
+    Args: as :func:`protocol` and :func:`kamlog.analysis.executors.execute` (``execute_options``: its
+        other keywords, e.g. ``ray_shared_fs``, ``ray_resources``, ``progress``).
 
     Raises:
         KamlogError: bad arguments, a conflicting recording in the way, ray missing.
@@ -357,7 +360,9 @@ def reproduce(
         transfer_source=transfer_source, base=base, first_seed=first_seed,
     )
     out = Path(out).absolute()
-    report = execute(tasks, executor=executor, jobs=jobs, ray_address=ray_address, force=force, on_outcome=on_outcome)
+    report = execute(
+        tasks, executor=executor, jobs=jobs, ray_address=ray_address, force=force, on_outcome=on_outcome, **execute_options
+    )
     _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report, first_seed)
     runs = run_table(tasks, report)
     runs.write_csv(out / "runs.csv")

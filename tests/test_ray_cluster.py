@@ -1,0 +1,267 @@
+"""A grid on a real two-node Ray cluster on this machine: no shared file system, a lost node, a killed driver.
+
+The cluster is two ``ray start`` processes (a head without the tasks' resource, a worker node that
+offers it) with their own temp folders, in a private network namespace that has only a loopback
+interface (so nothing listens beyond this machine, and no port clashes with another Ray here). The
+worker node also gets a private mount namespace in which the driver's folder is hidden under an
+empty tmpfs: like a machine without a shared file system, it can neither read the driver's inputs
+nor write into its output folder. The drivers are ``python -c`` processes in the same network
+namespace (the test process stays outside it).
+
+Scenario: a local-executor run of the grid is the reference. Then on the cluster: a first driver is
+killed once a few recordings are home; a second one resumes; while a task runs on the worker node,
+that node's raylet is killed and a new worker node started; the grid completes. Judged: every task
+once, no ``.partial`` file, recordings equal in payloads to the local run's (byte for byte but for
+the timing fields), and the task that was running on the lost node finished on the new one.
+
+Needs Linux user and network namespaces (``unshare``/``nsenter`` from util-linux); skipped where they
+are not available.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from kamlog.analysis.executors import PARTIAL_SUFFIX, execute, output_state
+
+pytestmark = pytest.mark.ray
+
+RESOURCE = "kamlog_test_worker"
+SLOW = "slow/gaussian/seed0"
+
+# The grid, defined once for the test and the drivers: the paper's protocol on the analytic target at
+# 1/100 of its iterations, plus one independent 12000-iteration run (a few seconds, a 3 MB recording)
+# that is surely still running when the test kills the node it runs on.
+GRID = """
+from kamlog.analysis.executors import Task
+from kamlog.analysis.experiments import protocol
+from kamlog.config import RunConfig
+
+def grid(out):
+    base = RunConfig(target="gaussian", kernel_width=1.0)
+    slow = Task("slow/gaussian/seed0", out / "slow.mcap", base.replace(iterations=12000, burn_in=100, rng_seed=7))
+    return protocol("all", out=out, base=base, iterations_scale=0.01) + [slow]
+"""
+TIMING_FIELDS = {"eval_seconds", "wall_seconds", "started_at"}
+REPO = Path(__file__).resolve().parent.parent
+
+# Sets the loopback interface up (SIOCGIFFLAGS, SIOCSIFFLAGS | IFF_UP) without needing `ip`, then
+# holds the namespaces open until its stdin closes (when the test ends, however it ends).
+HOLDER = """
+import fcntl, socket, struct, sys
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+flags = struct.unpack("16sH14s", fcntl.ioctl(s, 0x8913, struct.pack("16sH14s", b"lo", 0, b"")))[1]
+fcntl.ioctl(s, 0x8914, struct.pack("16sH14s", b"lo", flags | 1, b""))
+print("ready", flush=True)
+sys.stdin.read()
+"""
+
+DRIVER = GRID + """
+import dataclasses, json, os, sys
+from pathlib import Path
+import ray
+from kamlog.analysis.executors import execute
+
+out, address, report, resource = Path(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4]
+ray.init(address=address, log_to_driver=False)
+
+@ray.remote(num_cpus=1, resources={resource: 1})
+def probe(folder):
+    return os.getcwd(), os.path.isdir(folder) and sorted(os.listdir(folder)), ray.get_runtime_context().get_node_id()
+
+seen = ray.get(probe.remote(str(out.parent)))
+result = execute(grid(out), executor="ray", ray_resources={resource: 1})
+with open(report, "w") as f:
+    json.dump({
+        "driver": [os.getcwd(), ray.get_runtime_context().get_node_id()],
+        "worker": seen,
+        "outcomes": [dict(dataclasses.asdict(o), path=str(o.path)) for o in result.outcomes],
+    }, f)
+"""
+
+
+def payloads(path: Path) -> list[tuple[str, bytes | dict]]:
+    """Each message's topic and data, read by the mcap library: the raw bytes, or the decoded payload
+    without its timing fields where it has some."""
+    out = []
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            decoded = json.loads(message.data)
+            if TIMING_FIELDS & decoded.keys():
+                out.append((channel.topic, {k: v for k, v in decoded.items() if k not in TIMING_FIELDS}))
+            else:
+                out.append((channel.topic, message.data))
+    return out
+
+
+class Cluster:
+    """Ray nodes and drivers in a private loopback-only network namespace; everything in it is
+    killed by :meth:`close` (by process id: the processes whose network namespace it is)."""
+
+    def __init__(self, root: Path, hidden: Path) -> None:
+        self.root, self.hidden = root, hidden
+        self.env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
+        # A node is declared dead after 5 missed checks of 1 s (default 30 s of silence).
+        self.env.update(RAY_health_check_period_ms="1000", RAY_health_check_timeout_ms="1000",
+                        RAY_health_check_failure_threshold="5", RAY_health_check_initial_delay_ms="1000")
+        self.holder = subprocess.Popen(
+            ["unshare", "--user", "--map-root-user", "--net", sys.executable, "-c", HOLDER],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        )
+        if self.holder.stdout.readline().strip() != "ready":
+            self.holder.kill()
+            pytest.skip("needs Linux user and network namespaces (unshare --user --net) for a loopback-only cluster")
+        self.netns = os.stat(f"/proc/{self.holder.pid}/ns/net").st_ino
+        self.port = 6379  # the namespace is private: no other Ray can hold it
+
+    def inside(self, *command: str, mount_hidden: bool = False) -> list[str]:
+        enter = ["nsenter", f"--target={self.holder.pid}", "--user", "--net", "--preserve-credentials"]
+        if mount_hidden:  # a private mount namespace where the driver's folder is an empty tmpfs
+            enter += ["unshare", "--mount", "sh", "-c", 'mount -t tmpfs kamlog-hidden "$0" && exec "$@"', str(self.hidden)]
+        return enter + list(command)
+
+    def start_node(self, name: str, *args: str, mount_hidden: bool = False) -> Path:
+        folder = self.root / name
+        (folder / "cwd").mkdir(parents=True)
+        log = open(folder / "log", "w")
+        command = ["ray", "start", "--block", "--temp-dir", str(folder / "t"), "--disable-usage-stats", *args]
+        subprocess.Popen(self.inside(*command, mount_hidden=mount_hidden), cwd=folder / "cwd", env=self.env,
+                         stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 90
+        while "Ray runtime started" not in (folder / "log").read_text():
+            assert time.monotonic() < deadline, f"ray node {name} did not start:\n{(folder / 'log').read_text()[-2000:]}"
+            time.sleep(0.2)
+        return folder / "t"
+
+    def head(self) -> None:
+        self.start_node("head", "--head", f"--port={self.port}", "--num-cpus=1", "--include-dashboard=false")
+
+    def worker(self, name: str) -> Path:
+        return self.start_node(name, f"--address=127.0.0.1:{self.port}", "--num-cpus=2",
+                               f"--resources={json.dumps({RESOURCE: 2})}", mount_hidden=True)
+
+    def driver(self, out: Path, report: Path, cwd: Path) -> subprocess.Popen:
+        command = [sys.executable, "-c", DRIVER, str(out), f"127.0.0.1:{self.port}", str(report), RESOURCE]
+        return subprocess.Popen(self.inside(*command), cwd=cwd, env=self.env, stdout=subprocess.DEVNULL,
+                                stderr=open(report.with_suffix(".log"), "w"), start_new_session=True)
+
+    def raylet_of(self, temp_dir: Path) -> int:
+        for pid in self._members():
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            if cmdline[0].endswith(b"/raylet") and any(str(temp_dir).encode() in arg for arg in cmdline):
+                return pid
+        raise AssertionError(f"no raylet runs for {temp_dir}")
+
+    def _members(self) -> list[int]:
+        pids = []
+        for entry in os.listdir("/proc"):
+            if entry.isdigit() and int(entry) != self.holder.pid:
+                try:
+                    if os.stat(f"/proc/{entry}/ns/net").st_ino == self.netns:
+                        pids.append(int(entry))
+                except OSError:
+                    pass  # gone, or not ours to look at
+        return pids
+
+    def close(self) -> None:
+        for _ in range(50):
+            members = self._members()
+            if not members:
+                break
+            for pid in members:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+            time.sleep(0.1)
+        self.holder.kill()
+        self.holder.wait()
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    if not (shutil.which("unshare") and shutil.which("nsenter") and shutil.which("ray")):
+        pytest.skip("needs unshare and nsenter (util-linux) and the ray command")
+    root = Path(tempfile.mkdtemp(prefix="kr-", dir="/tmp"))  # short: Ray's socket paths must fit 107 bytes
+    made = None
+    try:
+        made = Cluster(root, tmp_path / "driver")
+        yield made
+    finally:
+        if made is not None:
+            made.close()
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def wait_until(condition, what: str, timeout: float = 120, every: float = 0.02):
+    deadline = time.monotonic() + timeout
+    while not (value := condition()):
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(every)
+    return value
+
+
+def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_killed_driver(tmp_path, cluster):
+    out = tmp_path / "driver" / "grid"
+    namespace: dict = {}
+    exec(GRID, namespace)
+    tasks = namespace["grid"](out)
+    local = execute(tasks, executor="local", jobs=2)
+    assert local.ok
+    reference = tmp_path / "local"
+    out.rename(reference)  # the cluster writes the same paths: the recordings name their priors by path
+
+    cluster.head()
+    w1 = cluster.worker("w1")
+    driver_cwd = tmp_path / "driver"
+
+    # A driver killed mid-grid: its finished recordings stay, nothing half-written looks complete.
+    first = cluster.driver(out, tmp_path / "first.json", driver_cwd)
+    wait_until(lambda: sum(output_state(t) == "complete" for t in tasks) >= 3 or first.poll() is not None, "3 recordings")
+    os.killpg(first.pid, signal.SIGKILL)
+    first.wait()
+    complete_before = {t.name for t in tasks if output_state(t) == "complete"}
+    assert 3 <= len(complete_before) < len(tasks)
+
+    # A second driver resumes; the worker node's raylet dies while the slow task runs there (its
+    # scratch folder exists until it returns); a new worker node comes.
+    second = cluster.driver(out, tmp_path / "second.json", driver_cwd)
+    slow = SLOW.replace("/", "_")
+    wait_until(lambda: glob.glob(str(w1 / "kamlog" / f"task-{slow}-*")), "the slow task running on the worker node")
+    os.kill(cluster.raylet_of(w1), signal.SIGKILL)
+    cluster.worker("w2")
+    lost = {Path(p).name.removeprefix("task-").rsplit("-", 1)[0] for p in glob.glob(str(w1 / "kamlog" / "task-*"))}
+    assert slow in lost  # the attempts that died with the node (a finished attempt removes its folder)
+    assert second.wait(timeout=180) == 0, (tmp_path / "second.log").read_text()[-3000:]
+    report = json.loads((tmp_path / "second.json").read_text())
+
+    # The worker saw another working directory and not the driver's folder (an empty tmpfs there).
+    (driver_dir, head_node), (worker_dir, worker_listing, w1_node) = report["driver"], report["worker"]
+    assert worker_dir != driver_dir and worker_listing == []
+
+    outcomes = report["outcomes"]
+    assert sorted(o["name"] for o in outcomes) == sorted(t.name for t in tasks)  # every task once
+    assert all(o["status"] in ("ran", "kept") for o in outcomes), [o for o in outcomes if o["status"] not in ("ran", "kept")]
+    assert {o["name"] for o in outcomes if o["status"] == "kept"} == complete_before
+    ran_on = {o["name"]: o["node"] for o in outcomes if o["status"] == "ran"}
+    assert head_node not in ran_on.values()
+    retried = [name for name in ran_on if name.replace("/", "_") in lost]
+    assert len(retried) == len(lost) and all(ran_on[name] not in (w1_node, head_node) for name in retried)
+
+    assert not [p for p in out.rglob("*") if p.name.endswith(PARTIAL_SUFFIX)]
+    assert sorted(p for p in out.rglob("*") if p.is_file()) == sorted(t.path for t in tasks)
+    for task in tasks:
+        assert output_state(task) == "complete", task.name
+        assert payloads(task.path) == payloads(reference / task.path.relative_to(out)), task.name
