@@ -6,9 +6,12 @@
    timings include the worker start-up (a fresh interpreter per worker) and the first object load.
 2. Optionally (``--protocol-scale s``) the same for the paper's whole protocol at iteration scale s,
    whose dependencies (RW → [b, p] → seeds → transfer) limit the parallelism.
-3. Per-task overhead of the Ray executor and of the local executor: N trivial tasks (2-iteration
-   runs on the analytic Gaussian) through each, against running them inline in this process;
-   overhead = (wall − inline wall) / N. Ray's start-up (``ray.init``) is reported separately.
+3. Ray against the local executor on the grid of 1., 2 tasks at once each (Ray: a fresh local
+   instance of 2 CPUs, without a shared file system, so every recording comes home as bytes).
+4. Per-task overhead of the Ray executor and of the local executor, one task at a time: N tasks
+   (2-iteration runs on the analytic Gaussian, then 2000-iteration ones with 0.6 MB recordings)
+   through each, against running them inline in this process; overhead = (wall − inline wall) / N,
+   the recording's way home included. Goal for Ray: < 50 ms. Ray's start-up is reported separately.
 
 Run: ``python bench/bench_grid.py [--runs 8] [--iterations 20000] [--target grasp|gaussian]
 [--protocol-scale 0.1] [--tasks 40] [--repeat 2]``. The machine is shared: the load average is printed first.
@@ -73,32 +76,62 @@ def speed_up(label: str, make_tasks, repeat: int) -> None:
           f"tasks' CPU / wall: jobs=1 {cpu1 / busy1:.0%}, jobs=2 {cpu2 / busy2:.0%}")
 
 
-def overhead(tasks_n: int) -> None:
-    def trivial(folder: Path) -> list[Task]:
-        config = RunConfig(target="gaussian", sampler="rw", iterations=2, burn_in=0)
-        return [Task(f"t{i}", folder / f"t{i}.mcap", config.replace(rng_seed=i)) for i in range(tasks_n)]
+def ray_vs_local(label: str, make_tasks, repeat: int) -> None:
+    """The same grid through the local executor and through Ray (a fresh local Ray of 2 CPUs, its
+    workers warmed by a first grid), both with 2 tasks at once; the best of ``repeat`` counts."""
+    ray = _ray()
+    if ray is None:
+        return
+    local = min(timed(make_tasks, executor="local", jobs=2)[0] for _ in range(repeat))
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        timed(make_tasks, executor="ray")  # warm the workers (each imports kamlog once)
+        through_ray = min(timed(make_tasks, executor="ray")[0] for _ in range(repeat))
+    finally:
+        ray.shutdown()
+    print(f"{label}, 2 at once: local {local:6.2f} s   ray {through_ray:6.2f} s ({through_ray / local:.2f}x local)")
 
-    inline = timed(trivial, executor="inline")[0]
-    local = timed(trivial, executor="local", jobs=1)[0]
-    print(f"per-task overhead, {tasks_n} trivial tasks (2-iteration analytic runs): inline {inline:.2f} s "
-          f"({1000 * inline / tasks_n:.1f} ms/task)")
-    print(f"  local jobs=1 {local:.2f} s: {1000 * (local - inline) / tasks_n:+.1f} ms/task over inline "
-          "(worker start-up included)")
+
+def overhead(tasks_n: int) -> None:
+    """Per-task overhead over running the same tasks inline, one at a time: trivial tasks (2-iteration
+    analytic runs, 11 kB recordings) and tasks whose recording is 0.6 MB (2000 iterations), so the
+    figure includes the recording's way home (Ray: the object store, then the driver's write)."""
+    for iterations in (2, 2000):
+        def grid(folder: Path, iterations=iterations) -> list[Task]:
+            config = RunConfig(target="gaussian", sampler="rw", iterations=iterations, burn_in=0)
+            return [Task(f"t{i}", folder / f"t{i}.mcap", config.replace(rng_seed=i)) for i in range(tasks_n)]
+
+        with tempfile.TemporaryDirectory() as folder:
+            execute(grid(Path(folder))[:1], executor="inline")
+            size = (Path(folder) / "t0.mcap").stat().st_size
+        inline = timed(grid, executor="inline")[0]
+        local = timed(grid, executor="local", jobs=1)[0]
+        print(f"per-task overhead, {tasks_n} tasks of {iterations} iterations ({size / 1e6:.2f} MB recordings), "
+              f"one at a time: inline {inline:.2f} s ({1000 * inline / tasks_n:.1f} ms/task)")
+        print(f"  local jobs=1 {local:.2f} s: {1000 * (local - inline) / tasks_n:+.1f} ms/task over inline "
+              "(worker start-up included)")
+        ray = _ray()
+        if ray is None:
+            continue
+        t0 = time.perf_counter()
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        started = time.perf_counter() - t0
+        try:
+            timed(grid, executor="ray", jobs=1)  # warm the Ray workers (they import kamlog once)
+            warm = timed(grid, executor="ray", jobs=1)[0]
+        finally:
+            ray.shutdown()
+        print(f"  ray jobs=1 (warm workers, recordings home as bytes) {warm:.2f} s: "
+              f"{1000 * (warm - inline) / tasks_n:+.1f} ms/task over inline (goal < 50 ms); ray.init took {started:.1f} s")
+
+
+def _ray():
     try:
         import ray
     except ImportError:
         print("  ray: not installed (pip install 'kamlog[ray]')")
-        return
-    t0 = time.perf_counter()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    started = time.perf_counter() - t0
-    try:
-        timed(trivial, executor="ray")  # warm the Ray workers (they import kamlog once)
-        warm = timed(trivial, executor="ray")[0]
-    finally:
-        ray.shutdown()
-    print(f"  ray (warm workers) {warm:.2f} s: {1000 * (warm - inline) / tasks_n:+.1f} ms/task over inline; "
-          f"ray.init took {started:.1f} s")
+        return None
+    return ray
 
 
 def main() -> None:
@@ -124,6 +157,11 @@ def main() -> None:
                                     base=RunConfig(target=args.target)),
             args.repeat,
         )
+    ray_vs_local(
+        f"independent {args.target} runs ({args.runs} x {args.iterations} iterations)",
+        lambda folder: independent_grid(folder, args.runs, args.iterations, args.target),
+        args.repeat,
+    )
     overhead(args.tasks)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 

@@ -133,24 +133,27 @@ class Cluster:
         return enter + list(command)
 
     def start_node(self, name: str, *args: str, mount_hidden: bool = False) -> Path:
+        """Start ``ray start --block`` (it stays the parent of the node's processes); returns its temp folder."""
         folder = self.root / name
         (folder / "cwd").mkdir(parents=True)
         log = open(folder / "log", "w")
         command = ["ray", "start", "--block", "--temp-dir", str(folder / "t"), "--disable-usage-stats", *args]
         subprocess.Popen(self.inside(*command, mount_hidden=mount_hidden), cwd=folder / "cwd", env=self.env,
                          stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + 90
-        while "Ray runtime started" not in (folder / "log").read_text():
-            assert time.monotonic() < deadline, f"ray node {name} did not start:\n{(folder / 'log').read_text()[-2000:]}"
-            time.sleep(0.2)
         return folder / "t"
 
-    def head(self) -> None:
-        self.start_node("head", "--head", f"--port={self.port}", "--num-cpus=1", "--include-dashboard=false")
+    def wait_started(self, temp_dir: Path) -> None:
+        log = temp_dir.parent / "log"
+        wait_until(lambda: "Ray runtime started" in log.read_text(), f"ray node {temp_dir.parent.name} to start", every=0.2)
+
+    def head(self) -> Path:
+        return self.start_node("head", "--head", f"--port={self.port}", "--num-cpus=1", "--include-dashboard=false")
 
     def worker(self, name: str) -> Path:
-        return self.start_node(name, f"--address=127.0.0.1:{self.port}", "--num-cpus=2",
-                               f"--resources={json.dumps({RESOURCE: 2})}", mount_hidden=True)
+        temp_dir = self.start_node(name, f"--address=127.0.0.1:{self.port}", "--num-cpus=2",
+                                   f"--resources={json.dumps({RESOURCE: 2})}", mount_hidden=True)
+        self.wait_started(temp_dir)
+        return temp_dir
 
     def driver(self, out: Path, report: Path, cwd: Path) -> subprocess.Popen:
         command = [sys.executable, "-c", DRIVER, str(out), f"127.0.0.1:{self.port}", str(report), RESOURCE]
@@ -218,12 +221,13 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     namespace: dict = {}
     exec(GRID, namespace)
     tasks = namespace["grid"](out)
+    head = cluster.head()  # starts while the reference runs
     local = execute(tasks, executor="local", jobs=2)
     assert local.ok
     reference = tmp_path / "local"
     out.rename(reference)  # the cluster writes the same paths: the recordings name their priors by path
 
-    cluster.head()
+    cluster.wait_started(head)
     w1 = cluster.worker("w1")
     driver_cwd = tmp_path / "driver"
 

@@ -359,6 +359,9 @@ def test_ray_missing_is_a_one_line_error(tmp_path, monkeypatch):
 
 @pytest.mark.ray
 def test_quick_grid_through_a_local_ray_cluster(tmp_path):
+    """Both Ray modes: recordings home as bytes (default) and tasks writing a shared folder themselves;
+    a task's own failure comes back in one line naming the driver's file, not the node's copy of it.
+    (tests/test_ray_cluster.py runs a grid on two nodes that share no files.)"""
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
@@ -366,9 +369,51 @@ def test_quick_grid_through_a_local_ray_cluster(tmp_path):
         result = reproduce("all", out=out, base=BASE, iterations_scale=QUICK, executor="ray")
         check_grid_outputs(result, out, seeds=1)
         assert result.report.executor == "ray" and result.report.ran == len(result.tasks)
+        assert all(o.node == ray.get_runtime_context().get_node_id() for o in result.report.outcomes)
         assert ray.is_initialized()  # the executor leaves a Ray it did not start running
+
+        shared = tmp_path / "shared"
+        again = reproduce("table2", out=shared, base=BASE, iterations_scale=QUICK, executor="ray", ray_shared_fs=True)
+        assert again.report.ran == len(again.tasks) and not list(shared.rglob("*" + PARTIAL_SUFFIX))
+        assert all(output_state(task) == "complete" for task in again.tasks)
+
+        corrupt = tmp_path / "corrupt.mcap"
+        corrupt.write_bytes(b"\x89MCAP0\r\n" + os.urandom(200))
+        bad = Task("bad", tmp_path / "bad.mcap", BASE.replace(iterations=5, burn_in=1, rng_seed=1, prior=str(corrupt)))
+        lines = []
+        report = execute([bad], executor="ray", on_outcome=lambda o, i, n: lines.append(o.line()))
+        (failed,) = report.failed
+        assert str(corrupt) in failed.error and "kamlog" not in failed.error.split(str(corrupt))[0] and "\n" not in failed.error
+        assert lines == [f"failed  bad: {failed.error}"] and not bad.path.exists()
+        with pytest.raises(KamlogError, match="no node of the cluster offers 1 'gpu_cluster'"):
+            execute([bad], executor="ray", ray_resources={"gpu_cluster": 1})
     finally:
         ray.shutdown()
+
+
+def test_grid_progress_lines_bar_and_quiet(tmp_path):
+    from io import StringIO
+
+    from kamlog.progress import GridProgress
+
+    good = Task("good", tmp_path / "good.mcap", BASE.replace(iterations=20, burn_in=2, rng_seed=1))
+    bad = Task("bad", tmp_path / "bad.mcap", BASE.replace(iterations=20, burn_in=2, rng_seed=2, prior=str(tmp_path / "none.mcap")))
+    after = Task("after", tmp_path / "after.mcap", BASE.replace(iterations=20, burn_in=2, rng_seed=3, prior=str(bad.path)), deps=("bad",))
+    streams = {mode: StringIO() for mode in ("plain", "quiet", "bar")}
+    for mode, stream in streams.items():
+        progress = GridProgress(quiet=mode == "quiet", terminal=mode == "bar", stream=stream)
+        execute([good, bad, after], executor="inline", force=True, progress=progress)
+        assert (progress.done, progress.running, progress.failed) == (3, 0, 1)
+    plain = streams["plain"].getvalue().splitlines()
+    assert [line[:5] for line in plain] == ["[1/3]", "[2/3]", "[3/3]"]
+    assert all(" failed, ETA " in line for line in plain) and plain[-1].endswith("(0 running, 1 failed, ETA 0:00)")
+    by_task = {line.split()[2].rstrip(":"): line for line in plain}
+    assert by_task["bad"].split("] ")[1].startswith("failed  bad: --prior") and " ran     good in " in by_task["good"]
+    assert "skipped after: needs bad, which failed" in by_task["after"]
+    quiet = streams["quiet"].getvalue().splitlines()
+    assert quiet == [line.split("  (")[0] for line in plain if "good" not in line]  # only failed and skipped
+    bar = streams["bar"].getvalue()
+    assert "failed  bad: --prior" in bar and "3/3 done  0 running  1 failed  ETA 0:00" in bar and "ran     good" not in bar
 
 
 @pytest.mark.ray
