@@ -9,7 +9,7 @@
 3. Ray against the local executor on the grid of 1., 2 tasks at once each (Ray: a fresh local
    instance of 2 CPUs, without a shared file system, so every recording comes home as bytes).
 4. Per-task overhead of the Ray executor and of the local executor, one task at a time: N tasks
-   (2-iteration runs on the analytic Gaussian, then 2000-iteration ones with 0.6 MB recordings)
+   (2-iteration runs on the analytic Gaussian, then 2000-iteration ones with 0.5 MB recordings)
    through each, against running them inline in this process; overhead = (wall − inline wall) / N,
    the recording's way home included. Goal for Ray: < 50 ms. Ray's start-up is reported separately.
 
@@ -94,7 +94,7 @@ def ray_vs_local(label: str, make_tasks, repeat: int) -> None:
 
 def overhead(tasks_n: int) -> None:
     """Per-task overhead over running the same tasks inline, one at a time: trivial tasks (2-iteration
-    analytic runs, 11 kB recordings) and tasks whose recording is 0.6 MB (2000 iterations), so the
+    analytic runs, 11 kB recordings) and tasks whose recording is 0.5 MB (2000 iterations), so the
     figure includes the recording's way home (Ray: the object store, then the driver's write)."""
     for iterations in (2, 2000):
         def grid(folder: Path, iterations=iterations) -> list[Task]:
