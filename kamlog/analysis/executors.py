@@ -671,10 +671,11 @@ class _Ray:
         if self._shared_fs:
             ref = remote.remote(task)
         else:
-            paths = [str(p) for p in task_inputs(task) if p.is_file()]  # a missing one: the task says so
+            held = {str(p): self._hold(str(p)) for p in task_inputs(task) if p.is_file()}
+            held = {path: ref for path, ref in held.items() if ref is not None}  # a missing one: the task says so
             # Object refs as top-level arguments: Ray hands the task their bytes.
-            ref = remote.remote(task, tuple(paths), *(self._hold(p) for p in paths))
-            self._inputs[ref] = paths
+            ref = remote.remote(task, tuple(held), *held.values())
+            self._inputs[ref] = list(held)
         self._tasks[ref] = task
         return ref
 
@@ -682,7 +683,10 @@ class _Ray:
         """One copy in the object store per input, shared by the tasks in flight that read it."""
         ref, users = self._stored.get(path, (None, 0))
         if ref is None:
-            ref = self._ray.put(Path(path).read_bytes())
+            try:
+                ref = self._ray.put(Path(path).read_bytes())
+            except OSError:
+                return None  # unreadable here: the task reports it in its own words
         self._stored[path] = (ref, users + 1)
         return ref
 
