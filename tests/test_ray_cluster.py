@@ -125,6 +125,11 @@ class Cluster:
             pytest.skip("needs Linux user and network namespaces (unshare --user --net) for a loopback-only cluster")
         self.netns = os.stat(f"/proc/{self.holder.pid}/ns/net").st_ino
         self.port = 6379  # the namespace is private: no other Ray can hold it
+        hidden.mkdir(parents=True, exist_ok=True)
+        probe = subprocess.run(self.inside("true", mount_hidden=True), capture_output=True, text=True)
+        if probe.returncode != 0:
+            self.close()
+            pytest.skip(f"cannot enter the namespaces or mount a tmpfs there: {probe.stderr.strip()}")
 
     def inside(self, *command: str, mount_hidden: bool = False) -> list[str]:
         enter = ["nsenter", f"--target={self.holder.pid}", "--user", "--net", "--preserve-credentials"]
