@@ -241,8 +241,9 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     wait_until(lambda: sum(output_state(t) == "complete" for t in tasks) >= 3 or first.poll() is not None, "3 recordings")
     os.killpg(first.pid, signal.SIGKILL)
     first.wait()
+    next(t for t in tasks if t.name == SLOW).path.unlink(missing_ok=True)  # the next driver must run it
     complete_before = {t.name for t in tasks if output_state(t) == "complete"}
-    assert 3 <= len(complete_before) < len(tasks)
+    assert 3 <= len(complete_before) < len(tasks), (tmp_path / "first.log").read_text()[-3000:]
 
     # A second driver resumes; the worker node's raylet dies while the slow task runs there (its
     # scratch folder exists until it returns); a new worker node comes.
