@@ -92,37 +92,44 @@ def ray_vs_local(label: str, make_tasks, repeat: int) -> None:
     print(f"{label}, 2 at once: local {local:6.2f} s   ray {through_ray:6.2f} s ({through_ray / local:.2f}x local)")
 
 
-def overhead(tasks_n: int) -> None:
+def overhead(tasks_n: int, repeat: int) -> None:
     """Per-task overhead over running the same tasks inline, one at a time: trivial tasks (2-iteration
-    analytic runs, 11 kB recordings) and tasks whose recording is 0.5 MB (2000 iterations), so the
-    figure includes the recording's way home (Ray: the object store, then the driver's write)."""
-    for iterations in (2, 2000):
-        def grid(folder: Path, iterations=iterations) -> list[Task]:
-            config = RunConfig(target="gaussian", sampler="rw", iterations=iterations, burn_in=0)
-            return [Task(f"t{i}", folder / f"t{i}.mcap", config.replace(rng_seed=i)) for i in range(tasks_n)]
-
-        with tempfile.TemporaryDirectory() as folder:
-            execute(grid(Path(folder))[:1], executor="inline")
-            size = (Path(folder) / "t0.mcap").stat().st_size
-        inline = timed(grid, executor="inline")[0]
-        local = timed(grid, executor="local", jobs=1)[0]
-        print(f"per-task overhead, {tasks_n} tasks of {iterations} iterations ({size / 1e6:.2f} MB recordings), "
-              f"one at a time: inline {inline:.2f} s ({1000 * inline / tasks_n:.1f} ms/task)")
-        print(f"  local jobs=1 {local:.2f} s: {1000 * (local - inline) / tasks_n:+.1f} ms/task over inline "
-              "(worker start-up included)")
-        ray = _ray()
-        if ray is None:
-            continue
-        t0 = time.perf_counter()
+    analytic runs, 20 kB recordings) and tasks whose recording is 0.5 MB (2000 iterations), so the
+    figure includes the recording's way home (Ray: the object store, then the driver's write).
+    Inline and Ray alternate ``repeat`` times and the best of each counts (the machine is shared)."""
+    ray = _ray()
+    t0 = time.perf_counter()
+    if ray is not None:
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-        started = time.perf_counter() - t0
-        try:
-            timed(grid, executor="ray", jobs=1)  # warm the Ray workers (they import kamlog once)
-            warm = timed(grid, executor="ray", jobs=1)[0]
-        finally:
+    started = time.perf_counter() - t0
+    try:
+        for iterations in (2, 2000):
+            def grid(folder: Path, iterations=iterations) -> list[Task]:
+                config = RunConfig(target="gaussian", sampler="rw", iterations=iterations, burn_in=0)
+                return [Task(f"t{i}", folder / f"t{i}.mcap", config.replace(rng_seed=i)) for i in range(tasks_n)]
+
+            with tempfile.TemporaryDirectory() as folder:
+                execute(grid(Path(folder))[:1], executor="inline")
+                size = (Path(folder) / "t0.mcap").stat().st_size
+            local = timed(grid, executor="local", jobs=1)[0]
+            if ray is not None:
+                timed(grid, executor="ray", jobs=1)  # warm the Ray workers (they import kamlog once)
+            inline, warm = [], []
+            for _ in range(repeat):
+                inline.append(timed(grid, executor="inline")[0])
+                if ray is not None:
+                    warm.append(timed(grid, executor="ray", jobs=1)[0])
+            print(f"per-task overhead, {tasks_n} tasks of {iterations} iterations ({size / 1e6:.2f} MB recordings), "
+                  f"one at a time, best of {repeat}: inline {min(inline):.2f} s ({1000 * min(inline) / tasks_n:.1f} ms/task)")
+            print(f"  local jobs=1 {local:.2f} s: {1000 * (local - min(inline)) / tasks_n:+.1f} ms/task over inline "
+                  "(worker start-up included)")
+            if ray is not None:
+                print(f"  ray jobs=1 (warm workers, recordings home as bytes) {min(warm):.2f} s: "
+                      f"{1000 * (min(warm) - min(inline)) / tasks_n:+.1f} ms/task over inline (goal < 50 ms)")
+    finally:
+        if ray is not None:
             ray.shutdown()
-        print(f"  ray jobs=1 (warm workers, recordings home as bytes) {warm:.2f} s: "
-              f"{1000 * (warm - inline) / tasks_n:+.1f} ms/task over inline (goal < 50 ms); ray.init took {started:.1f} s")
+            print(f"  ray.init took {started:.1f} s")
 
 
 def _ray():
@@ -162,7 +169,7 @@ def main() -> None:
         lambda folder: independent_grid(folder, args.runs, args.iterations, args.target),
         args.repeat,
     )
-    overhead(args.tasks)
+    overhead(args.tasks, max(args.repeat, 3))
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
