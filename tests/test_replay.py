@@ -25,7 +25,7 @@ PER_ITERATION = {
     "/sampler/proposal", "/sampler/acceptance/chain", "/sampler/acceptance/current", "/sampler/temperature",
     "/sampler/acceptance/log_density", "/sim/evaluation/log_density", "/sampler/acceptance/rate",
 }
-GRASP_PER_ITERATION = {"/sim/evaluation/feasible_count", "/sim/evaluation/hand", "/sim/evaluation/hand/fingers",
+GRASP_PER_ITERATION = {"/sim/evaluation/feasible_count", "/sampler/proposal/feasible", "/sim/evaluation/hand", "/sim/evaluation/hand/fingers",
                        "/sim/contacts/points", "/sim/contacts/forces"}
 STATIC = {"/", "/run/config"}
 GRASP_STATIC = {"/object/model/mesh", "/object/model/rim_points", "/sim/evaluation/hand/palm"}
@@ -238,9 +238,11 @@ def test_the_rrd_carries_the_blueprint(grasp_rrd):
         batch = chunk.to_record_batch()
         if "ViewBlueprint:class_identifier" in batch.schema.names:
             classes += [v[0] for v in batch.column("ViewBlueprint:class_identifier").to_pylist()]
-    assert sorted(classes) == ["3D", "TextDocument", "TextLog"] + ["TimeSeries"] * 4
-    # Proposals and the chain accumulate up to the time cursor.
-    assert {p.split("/overrides")[1] for p in paths if "/overrides/" in p} == {"/sampler/proposal/visualizers", "/sampler/acceptance/chain/visualizers"}
+    assert sorted(classes) == ["3D", "3D", "TextDocument", "TextLog"] + ["TimeSeries"] * 4
+    # Proposals and the chain: a recent window in one 3D view, the whole history in the other; feasible
+    # proposals accumulate up to the time cursor in both.
+    assert {p.split("/overrides")[1] for p in paths if "/overrides/" in p} == {
+        "/sampler/proposal/visualizers", "/sampler/acceptance/chain/visualizers", "/sampler/proposal/feasible/visualizers"}
 
 
 def test_a_full_disk_is_one_error_and_leaves_no_file(tmp_path, monkeypatch):

@@ -1,0 +1,186 @@
+"""The scene (``kamlog.views.scene``) in Rerun: the adapter that replay and the live view share.
+
+STYLE.md item 11: entity paths mirror the MCAP topics, everything per iteration sits on one
+``iteration`` sequence timeline, static data is logged ``static=True``, per-iteration data goes in
+whole columns through ``send_columns`` (a replay is a few dozen calls; a live batch the same few).
+
+Entities:
+
+- ``/object/model/mesh`` (Mesh3D), ``/object/model/rim_points`` (Points3D), ``/sim/evaluation/hand/palm``
+  (Boxes3D), ``/run/config`` (TextDocument): static;
+- ``/sampler/proposal`` (every proposal g*, coloured and sized by outcome) and
+  ``/sampler/proposal/feasible`` (only the feasible ones, larger, coloured by ε);
+- ``/sampler/acceptance/chain`` (a segment per accepted move) and ``/sampler/acceptance/current``;
+- ``/sim/evaluation/hand`` (Transform3D of the palm) and ``/sim/evaluation/hand/fingers`` (LineStrips3D);
+- ``/sim/contacts/points`` and ``/sim/contacts/forces`` (Arrows3D ending at the contact);
+- series ``/sampler/temperature``, ``/sampler/acceptance/log_density``, ``/sim/evaluation/log_density``,
+  ``/sampler/acceptance/rate``, ``/sim/evaluation/feasible_count``;
+- ``/sampler/subsample`` (a text event) and ``/sampler/subsample/z`` when z freezes.
+
+The blueprint's "Grasps" view shows the last :data:`~kamlog.views.scene.RECENT_ITERATIONS`
+iterations of proposals and chain with every feasible grasp of the run so far; its "All proposals" tab
+shows the whole history. Plots span the whole run.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from kamlog.views import scene as sc
+from kamlog.views.scene import TIMELINE, IterationBatch, RunScene
+
+SERIES = {
+    "temperature": ("/sampler/temperature", "T"),
+    "chain_log_density": ("/sampler/acceptance/log_density", "log π (chain)"),
+    "proposal_log_density": ("/sim/evaluation/log_density", "log π (proposal)"),
+    "acceptance_rate": ("/sampler/acceptance/rate", "acceptance rate"),
+    "feasible_count": ("/sim/evaluation/feasible_count", "feasible proposals"),
+}
+"""Scene series → (entity, legend name)."""
+
+
+class RerunAdapter:
+    """Logs a :class:`RunScene` and its :class:`IterationBatch` es into a ``rerun.RecordingStream``.
+
+    Args:
+        stream: the recording stream (a file, a viewer, memory: whatever it sends to).
+
+    Attributes:
+        rows: ``{entity: rows sent}`` (static entities count 1).
+    """
+
+    def __init__(self, stream) -> None:
+        self.stream = stream
+        self.rows: dict[str, int] = {}
+
+    def _count(self, entity: str, rows: int) -> None:
+        self.rows[entity] = self.rows.get(entity, 0) + rows
+
+    def static(self, scene: RunScene) -> None:
+        """The object, rims, palm, run text and series styles."""
+        import rerun as rr
+
+        log = self.stream.log
+        log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        log("/run/config", rr.TextDocument(scene.text, media_type=rr.MediaType.MARKDOWN), static=True)
+        self._count("/", 1)
+        self._count("/run/config", 1)
+        if scene.vertices is not None:
+            log("/object/model/mesh", rr.Mesh3D(vertex_positions=scene.vertices, triangle_indices=scene.faces,
+                                               vertex_normals=scene.normals, albedo_factor=list(sc.OBJECT_COLOUR)), static=True)
+            log("/object/model/rim_points", rr.Points3D(scene.rim_points, radii=sc.RIM_RADIUS, colors=[sc.RIM_COLOUR]), static=True)
+            self._count("/object/model/mesh", 1)
+            self._count("/object/model/rim_points", 1)
+        if scene.hand is not None:
+            log("/sim/evaluation/hand/palm", rr.Boxes3D(half_sizes=[scene.hand.palm_half_sizes], centers=[scene.hand.palm_centre],
+                                                        colors=[sc.PALM_COLOUR], fill_mode=rr.components.FillMode.Solid), static=True)
+            self._count("/sim/evaluation/hand/palm", 1)
+        for name, (entity, label) in SERIES.items():
+            if name != "feasible_count" or scene.grasp:
+                log(entity, rr.SeriesLines(names=label, colors=[sc.SERIES_COLOURS[name]]), static=True)
+
+    def batch(self, scene: RunScene, b: IterationBatch) -> None:
+        """Every per-iteration entity for the batch's iterations, in whole columns."""
+        import rerun as rr
+
+        n = len(b)
+        if n == 0:
+            return
+        index = [rr.TimeColumn(TIMELINE, sequence=b.iterations)]
+        send = self.stream.send_columns
+        scale = scene.scale
+
+        def columns(entity: str, cols) -> None:
+            send(entity, indexes=index, columns=cols)
+            self._count(entity, n)
+
+        columns("/sampler/proposal", rr.Points3D.columns(positions=b.positions, colors=b.colours, radii=b.radii))
+        if scene.grasp:
+            columns("/sampler/proposal/feasible", rr.Points3D.columns(
+                positions=b.positions[b.feasible], colors=b.colours[b.feasible], radii=b.radii[b.feasible],
+            ).partition(b.feasible.astype(np.int32)))
+        columns("/sampler/acceptance/chain", [
+            *rr.LineStrips3D.columns(strips=b.segments).partition(b.accepted.astype(np.int32)),
+            *rr.LineStrips3D.columns(colors=np.tile(sc.CHAIN_COLOUR, (n, 1)), radii=np.full(n, sc.CHAIN_RADIUS * scale)),
+        ])
+        columns("/sampler/acceptance/current", rr.Points3D.columns(
+            positions=b.states, colors=np.tile(sc.STATE_COLOUR, (n, 1)), radii=np.full(n, sc.STATE_RADIUS * scale)))
+        for name, values in b.series.items():
+            columns(SERIES[name][0], rr.Scalars.columns(scalars=values))
+        if b.fingers is not None:
+            # A proposal that was no pose (a zero quaternion) hides the hand at that iteration.
+            visible = np.where(b.hand_visible, 1.0, 0.0)[:, None].repeat(3, axis=1)
+            columns("/sim/evaluation/hand", rr.Transform3D.columns(
+                translation=b.palm_translation, quaternion=b.palm_quaternion, scale=visible))
+            columns("/sim/evaluation/hand/fingers", [*rr.LineStrips3D.columns(
+                strips=b.fingers.reshape(n * 3, 4, 3), colors=np.repeat(b.finger_colours, 3, axis=0),
+                radii=np.full(n * 3, sc.FINGER_RADIUS)).partition(np.full(n, 3))])
+        if b.contact_counts is not None:
+            m = len(b.contact_positions)
+            columns("/sim/contacts/points", rr.Points3D.columns(
+                positions=b.contact_positions, colors=b.contact_colours, radii=np.full(m, sc.CONTACT_RADIUS)).partition(b.contact_counts))
+            # The arrow ends at the contact: the finger's push, drawn on the hand's side of the surface.
+            columns("/sim/contacts/forces", rr.Arrows3D.columns(
+                origins=b.contact_positions - b.contact_vectors, vectors=b.contact_vectors, colors=b.contact_colours,
+                radii=np.full(m, sc.ARROW_RADIUS)).partition(b.contact_counts))
+        for event in b.frozen:
+            self.stream.set_time(TIMELINE, sequence=event.iteration)
+            self.stream.log("/sampler/subsample", rr.TextLog(event.text, level=rr.TextLogLevel.INFO))
+            self._count("/sampler/subsample", 1)
+            if len(event.positions):
+                self.stream.log("/sampler/subsample/z", rr.Points3D(event.positions, radii=sc.Z_RADIUS * scale, colors=[sc.Z_COLOUR]))
+                self._count("/sampler/subsample/z", 1)
+            self.stream.reset_time()
+
+
+def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = None):
+    """kamlog's layout: the 3D views (recent window; whole history) beside plots over the whole run.
+
+    Args:
+        scene: the run's static scene (camera, grasp or analytic).
+        log_density_range: the log π axis (a replay clips it at a low quantile; a live view leaves it free).
+    """
+    import rerun.blueprint as rrb
+
+    recent = rrb.VisibleTimeRanges(timeline=TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seq=-(sc.RECENT_ITERATIONS - 1)),
+                                   end=rrb.TimeRangeBoundary.cursor_relative())
+    history = rrb.VisibleTimeRanges(timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative())
+    whole = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+    contents = ["+ /sampler/**", "+ /sim/**", "+ /object/**"] if scene.grasp else ["+ /sampler/**"]
+    eye = None
+    if scene.eye_position is not None:
+        eye = rrb.EyeControls3D(position=scene.eye_position.tolist(), look_target=scene.look_target.tolist(), eye_up=[0, 0, 1])
+
+    def view(name: str, window) -> rrb.Spatial3DView:
+        overrides: Mapping = {"/sampler/proposal": window, "/sampler/acceptance/chain": window}
+        if scene.grasp:
+            overrides = {**overrides, "/sampler/proposal/feasible": history}
+        return rrb.Spatial3DView(name=name, origin="/", contents=contents, overrides=overrides, eye_controls=eye)
+
+    main = view("Grasps (last %d iterations)" % sc.RECENT_ITERATIONS if scene.grasp else "Chain (first 3 coordinates)", recent)
+    everything = view("All proposals", history)
+    legend = rrb.PlotLegend(visible=False)
+    log_axis = rrb.ScalarAxis(range=log_density_range) if log_density_range is not None else None
+    plots = [
+        rrb.TimeSeriesView(name="Temperature T", origin="/sampler/temperature", time_ranges=whole, plot_legend=legend),
+        rrb.TimeSeriesView(name="log π (blue: chain, grey: proposal)", contents=["+ /sampler/acceptance/log_density", "+ /sim/evaluation/log_density"],
+                           time_ranges=whole, axis_y=log_axis, plot_legend=legend),
+        rrb.TimeSeriesView(name="Acceptance rate", origin="/sampler/acceptance/rate", time_ranges=whole, plot_legend=legend),
+    ]
+    if scene.grasp:
+        plots.append(rrb.TimeSeriesView(name="Feasible proposals", origin="/sim/evaluation/feasible_count", time_ranges=whole, plot_legend=legend))
+    side = rrb.Vertical(*plots, rrb.Tabs(rrb.TextDocumentView(name="Run", origin="/run/config"),
+                                         rrb.TextLogView(name="Events", origin="/sampler/subsample")))
+    return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(main, everything, active_tab=0), side, column_shares=[3, 2]), collapse_panels=True)
+
+
+def new_stream(name: str):
+    """A recording stream on the ``iteration`` timeline only (no wall-clock stamps: a recording always replays the same)."""
+    import rerun as rr
+
+    stream = rr.RecordingStream("kamlog", recording_id=name)
+    stream.set_log_time_enabled(False)
+    stream.set_log_tick_enabled(False)
+    return stream

@@ -1,0 +1,587 @@
+"""What a view of a run draws, described once: every viewer adapter (Rerun replay, live Rerun, live
+Foxglove, the Foxglove export) turns these arrays into its own messages and nothing else.
+
+A run's scene has two parts (DESIGN.md, "Views"):
+
+- :class:`RunScene`, drawn once: the object mesh (vertices, faces, smooth normals), its rim points,
+  the hand's static geometry (palm box), where a camera should look, and a text describing the run;
+- :class:`IterationBatch`, one row per iteration for a run of consecutive iterations: the proposal
+  g* (position, colour and size by outcome: infeasible small and light, feasible coloured by ε on a
+  fixed scale, diverged red), the accepted chain segments, the chain's state, the hand at the
+  evaluated pose (palm transform from g: the grasp frame sits 0.15 m out along the palm axis; finger
+  polylines by MuJoCo forward kinematics on ``kamlog/sim/assets/sdh.xml`` at the evaluation's final
+  joint angles), the contacts (points coloured by finger, force arrows ending at the contact along the
+  normal, hand into object, 2 mm per newton), and the series T, log π of the chain and of the proposal,
+  the running acceptance rate and the cumulative feasible count.
+
+A replay builds one batch of the whole run; a live view builds a batch every few tenths of a second
+from the same messages the run hands its recorder. :class:`SceneBuilder` keeps the running counts
+between batches, so the batches of a live view concatenate to the replay's single batch. All scales
+are fixed (not relative to the run's best ε or largest force), for the same reason.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+TIMELINE = "iteration"
+RECENT_ITERATIONS = 200
+"""The 3D views show the proposals and chain moves of this many recent iterations by default."""
+
+EPSILON_SCALE = (0.01, 0.04, 0.1)
+"""ε at the orange, green and blue stops of the feasible-grasp colour scale (0.01 is min_GWS)."""
+_EPSILON_COLOURS = np.array([[235, 120, 20], [30, 170, 60], [30, 110, 220]], float)
+FORCE_ARROW_M_PER_N = 0.002
+"""Length of a contact force arrow per newton of normal force (m/N), clipped to [5 mm, 5 cm]."""
+FORCE_ARROW_RANGE = (0.005, 0.05)
+
+# Mid-luminance colours, so that they read on the viewers' light and dark themes alike.
+INFEASIBLE_COLOUR = (150, 150, 165, 110)
+DIVERGED_COLOUR = (225, 80, 80, 130)
+ACCEPTED_COLOUR = (60, 120, 230, 220)
+CHAIN_COLOUR = (150, 70, 210, 220)
+STATE_COLOUR = (210, 40, 170, 255)
+Z_COLOUR = (200, 60, 200, 160)
+OBJECT_COLOUR = (205, 180, 150, 255)
+RIM_COLOUR = (220, 30, 30, 255)
+PALM_COLOUR = (110, 110, 125, 255)
+FINGER_COLOUR = (150, 150, 165, 255)
+FINGER_FEASIBLE_COLOUR = (40, 180, 90, 255)
+FINGER_COLOURS = {"thumb": (230, 80, 60), "finger_1": (60, 140, 230), "finger_2": (240, 180, 40), "palm": (160, 160, 160)}
+SERIES_COLOURS = {
+    "temperature": (230, 120, 30), "chain_log_density": (60, 120, 230), "proposal_log_density": (140, 140, 150),
+    "acceptance_rate": (120, 60, 200), "feasible_count": (20, 170, 70),
+}
+
+# Sizes (m) for grasp runs; analytic runs scale them by the spread of their states.
+PROPOSAL_RADIUS = 0.0025
+FEASIBLE_RADIUS = 0.007
+CHAIN_RADIUS = 0.0012
+STATE_RADIUS = 0.006
+Z_RADIUS = 0.002
+RIM_RADIUS = 0.0025
+FINGER_RADIUS = 0.008
+CONTACT_RADIUS = 0.006
+ARROW_RADIUS = 0.002
+
+
+# --------------------------------------------------------------------------------------------------
+# The hand
+# --------------------------------------------------------------------------------------------------
+
+
+class HandModel:
+    """Forward kinematics of the SDH (``sdh.xml``) for drawing: finger polylines in the palm frame.
+
+    Attributes:
+        palm_half_sizes, palm_centre: the palm box (palm frame, m).
+        grasp_offset: distance of the grasp frame from the palm base along the palm z axis (m).
+        fingers: the finger names, in the order of :meth:`finger_points`.
+        open_angles: the 8 hinge angles drawn for an evaluation without joint angles.
+    """
+
+    _CHAINS = (
+        ("thumb", ("thumb_1", "thumb_2", "thumb_3"), "thumb_tip"),
+        ("finger_1", ("finger_11", "finger_12", "finger_13"), "finger_1_tip"),
+        ("finger_2", ("finger_21", "finger_22", "finger_23"), "finger_2_tip"),
+    )
+
+    def __init__(self, preshape: str = "centric") -> None:
+        import mujoco
+
+        from kamlog.sim.scene import GRASP_FRAME_OFFSET, HINGES, hand_spec
+
+        self._mujoco = mujoco
+        self.model = hand_spec().compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._hinge_qpos = np.array([m.jnt_qposadr[m.joint(name).id] for name in HINGES])
+        self._bodies = [[m.body(b).id for b in bodies] for _, bodies, _ in self._CHAINS]
+        self._sites = [m.site(site).id for _, _, site in self._CHAINS]
+        palm = m.geom("palm")
+        self.palm_half_sizes = np.array(palm.size[:3], float)
+        self.palm_centre = np.array(palm.pos, float)
+        self.grasp_offset = float(GRASP_FRAME_OFFSET)
+        self.fingers = tuple(name for name, _, _ in self._CHAINS)
+        self.open_angles = self._open(preshape, HINGES)
+        self._cache: dict[bytes, np.ndarray] = {}
+
+    @staticmethod
+    def _open(preshape: str, hinges: tuple[str, ...]) -> np.ndarray:
+        try:
+            from kamlog.sim.grasp import PRESHAPES
+
+            shape = PRESHAPES[preshape]
+            knuckle, (proximal, distal) = shape.knuckle, shape.open
+        except (ImportError, KeyError):  # the grasp module is optional for drawing: straight fingers
+            knuckle, proximal, distal = math.pi / 3, 0.0, 0.0
+        values = {"knuckle": knuckle, "finger_21": knuckle}
+        return np.array([values.get(h, proximal if h.endswith(("12", "22", "_2")) else distal) for h in hinges])
+
+    def finger_points(self, angles: np.ndarray) -> np.ndarray:
+        """Finger polylines for each row of ``angles`` (n, 8): (n, 3 fingers, 4 points, 3) in the palm frame.
+
+        Knuckle → proximal joint → distal joint → tip; each distinct row is computed once (``mj_kinematics``)
+        and remembered, so the open preshape of unsimulated evaluations costs nothing after the first.
+        """
+        angles = np.ascontiguousarray(angles, float).reshape(-1, 8)
+        out = np.empty((len(angles), 3, 4, 3))
+        m, d, mj = self.model, self.data, self._mujoco
+        for i, row in enumerate(angles):
+            key = row.tobytes()
+            table = self._cache.get(key)
+            if table is None:
+                table = np.empty((3, 4, 3))
+                d.qpos[self._hinge_qpos] = row
+                mj.mj_kinematics(m, d)
+                for f, bodies in enumerate(self._bodies):
+                    table[f, :3] = d.xpos[bodies]
+                    table[f, 3] = d.site_xpos[self._sites[f]]
+                if len(self._cache) < 100_000:
+                    self._cache[key] = table
+            out[i] = table
+        return out
+
+
+def palm_transforms(poses: np.ndarray, grasp_offset: float) -> tuple[np.ndarray, np.ndarray]:
+    """Palm translations and xyzw quaternions of grasp-frame poses (n, 7: x, y, z, qw, qx, qy, qz)."""
+    quat = poses[:, 3:7] / np.linalg.norm(poses[:, 3:7], axis=1, keepdims=True)
+    w, x, y, z = quat.T
+    # The palm z axis (third column of the rotation matrix); the grasp frame is offset along it.
+    axis = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    return poses[:, :3] - grasp_offset * axis, np.stack([x, y, z, w], axis=1)
+
+
+# --------------------------------------------------------------------------------------------------
+# Arrays from payloads
+# --------------------------------------------------------------------------------------------------
+
+
+def matrix(rows: Sequence, width: int | None = None) -> np.ndarray:
+    """Rows of equal-length sequences as a float (n, width) array; None and short rows → NaN."""
+    rows = list(rows)
+    width = width or max((len(r) for r in rows if r is not None), default=0)
+    out = np.full((len(rows), width), np.nan)
+    for i, r in enumerate(rows):
+        if r is not None and len(r):
+            k = min(width, len(r))
+            out[i, :k] = np.asarray(r, float).ravel()[:k]
+    return out
+
+
+def xyz(states: np.ndarray) -> np.ndarray:
+    """The first three coordinates of states (zero-padded for targets of dimension < 3)."""
+    out = np.zeros((len(states), 3))
+    k = min(3, states.shape[1]) if states.ndim == 2 else 0
+    out[:, :k] = states[:, :k]
+    return out
+
+
+def _float(values: Iterable, missing: float) -> np.ndarray:
+    return np.array([missing if v is None else float(v) for v in values], float)
+
+
+COLUMNS = ("iteration", "current", "proposed", "proposed_pose", "feasible", "reason", "epsilon",
+           "proposal_log_density", "joint_angles", "accepted", "state", "log_density", "temperature")
+"""The per-iteration fields a batch is built from (proposal, evaluation, acceptance, temperature)."""
+
+
+def columns_from_messages(iterations: Iterable[Sequence[tuple[str, Mapping[str, Any]]]]):
+    """The per-iteration columns, contacts and frozen-z events of iterations as the run hands them over.
+
+    Args:
+        iterations: for each iteration, its ``(topic, payload)`` messages (one ``write_many`` call).
+
+    Returns:
+        ``(columns, contacts, finals)`` as :meth:`SceneBuilder.batch` takes them.
+    """
+    columns: dict[str, list] = {name: [] for name in COLUMNS}
+    contacts: dict[int, list] = {}
+    finals: list[dict] = []
+    for messages in iterations:
+        by_topic = {}
+        for topic, payload in messages:
+            if topic == "/sampler/subsample":
+                if payload.get("kind") == "final":
+                    finals.append(payload)
+            else:
+                by_topic[topic] = payload
+        proposal = by_topic.get("/sampler/proposal")
+        if proposal is None:
+            continue
+        evaluation = by_topic.get("/sim/evaluation", {})
+        acceptance = by_topic.get("/sampler/acceptance", {})
+        j = int(proposal["iteration"])
+        columns["iteration"].append(j)
+        for name in ("current", "proposed", "proposed_pose"):
+            columns[name].append(proposal.get(name))
+        for name in ("feasible", "reason", "epsilon", "joint_angles"):
+            columns[name].append(evaluation.get(name))
+        columns["proposal_log_density"].append(evaluation.get("log_density"))
+        columns["accepted"].append(acceptance.get("accepted"))
+        columns["state"].append(acceptance.get("current"))
+        columns["log_density"].append(acceptance.get("log_density"))
+        columns["temperature"].append(by_topic.get("/sampler/temperature", {}).get("temperature"))
+        if "/sim/contacts" in by_topic:
+            contacts[j] = by_topic["/sim/contacts"].get("contacts") or []
+    return columns, contacts, finals
+
+
+def columns_from_recording(recording) -> tuple[dict[str, list], dict[int, list], list[dict]]:
+    """The same columns for a whole recording read with :func:`kamlog.recording.read`."""
+    import polars as pl
+
+    proposal = recording["/sampler/proposal"].select("iteration", "current", "proposed", "proposed_pose")
+    evaluation = recording["/sim/evaluation"].select(
+        "iteration", "feasible", "reason", "epsilon", pl.col("log_density").alias("proposal_log_density"), "joint_angles"
+    )
+    acceptance = recording["/sampler/acceptance"].select("iteration", "accepted", pl.col("current").alias("state"), "log_density")
+    temperature = recording["/sampler/temperature"].select("iteration", "temperature")
+    frame = proposal.join(evaluation, on="iteration", how="left")
+    frame = frame.join(acceptance, on="iteration", how="left").join(temperature, on="iteration", how="left").sort("iteration")
+    columns = {name: frame[name].to_list() for name in COLUMNS}
+    contacts: dict[int, list] = {}
+    if "/sim/contacts" in recording and not recording["/sim/contacts"].is_empty():
+        table = recording["/sim/contacts"]
+        contacts = dict(zip(table["iteration"].to_list(), table["contacts"].to_list()))
+    finals: list[dict] = []
+    if "/sampler/subsample" in recording and not recording["/sampler/subsample"].is_empty():
+        finals = recording["/sampler/subsample"].filter(pl.col("kind") == "final").to_dicts()
+    return columns, contacts, finals
+
+
+# --------------------------------------------------------------------------------------------------
+# The scene
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class RunScene:
+    """What is drawn once.
+
+    Attributes:
+        grasp: a grasp run (object and hand) rather than an analytic target.
+        name: the run's name (the recording's stem).
+        text: a Markdown description of the run (object, sampler, prior, annealing, seed, config).
+        config, summary: the ``/run/config`` and (when known) ``/run/summary`` payloads as recorded.
+        vertices, faces, normals: the object mesh (object frame, m); None for analytic runs.
+        rim_points: (k, 3) rim points.
+        hand: the :class:`HandModel` (None for analytic runs).
+        look_target, eye_position: a camera framing the object and a hand around it (grasp runs).
+        scale: multiplier of the sizes (1 for grasp runs; the states' spread for analytic ones).
+    """
+
+    grasp: bool
+    name: str
+    text: str
+    config: dict
+    summary: dict | None = None
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+    normals: np.ndarray | None = None
+    rim_points: np.ndarray | None = None
+    hand: HandModel | None = None
+    look_target: np.ndarray | None = None
+    eye_position: np.ndarray | None = None
+    scale: float = 1.0
+
+
+def _parse(value) -> dict:
+    return json.loads(value) if isinstance(value, str) else dict(value or {})
+
+
+def describe(name: str, config_payload: Mapping[str, Any], status: str) -> str:
+    """A Markdown description of a run from its ``/run/config`` payload."""
+    config, obj, prior = (_parse(config_payload.get(k)) for k in ("config", "object", "prior"))
+    source = f" from {prior.get('source_run')} ({prior.get('source_object')})" if prior.get("source_run") else ""
+    lines = [
+        f"# {name}",
+        "",
+        f"- object: **{obj.get('name', config.get('target'))}** (target {config.get('target')})",
+        f"- sampler: {config.get('sampler')}, burn-in {config.get('burn_in')}, {config.get('iterations')} iterations",
+        f"- prior: {prior.get('kind', 'random')}{source}",
+        f"- annealing: {config.get('annealing')}, T0 {config.get('t0')}, TN {config.get('tn')}",
+        f"- seed: {config.get('rng_seed')}; status: {status}",
+        "",
+        "```json",
+        json.dumps(config, indent=2),
+        "```",
+    ]
+    return "\n".join(lines)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals (so the mesh is shaded smoothly)."""
+    normals = np.zeros_like(vertices, dtype=np.float64)
+    if len(faces):
+        tri = vertices[faces].astype(np.float64)
+        face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        for k in range(3):
+            np.add.at(normals, faces[:, k], face_normals)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return (normals / np.where(length > 0, length, 1.0)).astype(np.float32)
+
+
+def run_scene(name: str, config_payload: Mapping[str, Any], model: Mapping[str, Any] | None, *,
+              status: str = "running", summary: Mapping[str, Any] | None = None, hand: bool = True,
+              initial_states: np.ndarray | None = None) -> RunScene:
+    """The static scene of a run from its ``/run/config`` and ``/object/model`` payloads.
+
+    Args:
+        name: the run's name.
+        config_payload: the ``/run/config`` payload.
+        model: the ``/object/model`` payload (None for analytic targets).
+        status: the run's status, for the description.
+        summary: the ``/run/summary`` payload, when the run has ended.
+        hand: load the SDH model for drawing the hand (grasp runs).
+        initial_states: an analytic run's initial history, to size points by its spread.
+    """
+    config = _parse(config_payload.get("config"))
+    grasp = config.get("target", "grasp") == "grasp"
+    scene = RunScene(grasp=grasp, name=name, text=describe(name, config_payload, status), config=dict(config_payload),
+                     summary=None if summary is None else dict(summary))
+    if grasp and model:
+        vertices = np.asarray(model["vertices"], np.float32).reshape(-1, 3)
+        faces = np.asarray(model["faces"], np.uint32).reshape(-1, 3)
+        scene.vertices, scene.faces, scene.normals = vertices, faces, vertex_normals(vertices, faces)
+        scene.rim_points = np.asarray(model["rim_points"], np.float32).reshape(-1, 3)
+        low, high = vertices.min(axis=0), vertices.max(axis=0)
+        centre = (low + high) / 2
+        # The object plus the hand's length (palm and fingers, ~0.25 m) around it, seen from above the
+        # -y side at 35°: that frame holds the object, the hand at a grasp and the near proposals.
+        reach = float(np.linalg.norm(high - low)) / 2 + 0.2
+        direction = np.array([0.55, -0.75, 0.65])
+        scene.look_target = centre.astype(float)
+        scene.eye_position = centre + direction / np.linalg.norm(direction) * 2.4 * reach
+    if grasp and hand:
+        try:
+            scene.hand = HandModel(config.get("preshape", "centric"))
+        except ImportError:  # pragma: no cover - mujoco is a dependency; the scene module may be missing
+            scene.hand = None
+    if not grasp and initial_states is not None and len(initial_states) > 1:
+        scene.scale = max(float(np.nanmax(np.ptp(xyz(np.asarray(initial_states, float)), axis=0))), 1e-9)
+    return scene
+
+
+def scene_from_recording(recording) -> tuple[RunScene, "IterationBatch"]:
+    """The whole scene of a recording: its static part and one batch of all its iterations."""
+    from pathlib import Path
+
+    from kamlog.errors import KamlogError
+
+    frame = recording.get("/run/config") if "/run/config" in recording else None
+    if frame is None or frame.is_empty():
+        if "/seed/history" in recording:
+            raise KamlogError(f"{recording.path}: a kamlog seed file, not a run recording")
+        if recording.truncated:
+            raise KamlogError(f"{recording.path}: a recording truncated before its first complete chunk (no /run/config): nothing to replay")
+        raise KamlogError(f"{recording.path}: a kamlog recording without /run/config (not a run recording)")
+    if "/sampler/proposal" not in recording or recording["/sampler/proposal"].is_empty():
+        raise KamlogError(f"{recording.path}: the recording holds no iterations (no /sampler/proposal messages)")
+    config_payload = frame.row(0, named=True)
+    summary_frame = recording.get("/run/summary")
+    summary = None if summary_frame is None or summary_frame.is_empty() else summary_frame.row(-1, named=True)
+    status = "truncated" if recording.truncated or summary is None else summary["status"]
+    model_frame = recording.get("/object/model")
+    model = None if model_frame is None or model_frame.is_empty() else model_frame.row(0, named=True)
+    initial = recording.get("/chain/initial")
+    states = None
+    if initial is not None and not initial.is_empty() and initial["states"][0] is not None:
+        states = np.asarray(initial["states"][0].to_list(), float)
+    name = Path(str(recording.path)).stem if recording.path else "run"
+    scene = run_scene(name, config_payload, model, status=status, summary=summary, initial_states=states)
+    columns, contacts, finals = columns_from_recording(recording)
+    return scene, SceneBuilder(scene).batch(columns, contacts, finals)
+
+
+@dataclass
+class FrozenZ:
+    """The subsample z at its freeze: iteration, its states' positions, and a one-line description."""
+
+    iteration: int
+    positions: np.ndarray
+    text: str
+
+
+@dataclass
+class IterationBatch:
+    """One row per iteration of a run of consecutive iterations (see the module docstring).
+
+    Per iteration (n rows): ``iterations``; proposal ``positions`` (n, 3), ``poses`` (n, 7, NaN where
+    the proposal was no pose), ``feasible``, ``diverged``, ``epsilon``, ``colours`` (n, 4 RGBA) and
+    ``radii``; ``accepted`` and ``states`` (n, 3: the chain's state after the iteration); ``series``
+    ``{name: (n,)}`` (−inf as NaN); the hand's ``palm_translation`` (n, 3), ``palm_quaternion``
+    (n, 4, xyzw), ``hand_visible`` and ``fingers`` (n, 3, 4, 3, palm frame), ``finger_colours``
+    (n, 4). Per accepted move: ``segments`` (k, 2, 3). Per contact (m rows, grouped by iteration
+    with ``contact_counts`` (n,)): ``contact_positions``, ``contact_normals``, ``contact_forces``,
+    ``contact_vectors`` (the drawn arrows), ``contact_colours``, ``contact_fingers``. Then ``frozen``:
+    the z freezes inside the batch.
+    """
+
+    iterations: np.ndarray
+    positions: np.ndarray
+    poses: np.ndarray
+    feasible: np.ndarray
+    diverged: np.ndarray
+    epsilon: np.ndarray
+    colours: np.ndarray
+    radii: np.ndarray
+    accepted: np.ndarray
+    before: np.ndarray
+    states: np.ndarray
+    state_poses: np.ndarray
+    series: dict[str, np.ndarray]
+    palm_translation: np.ndarray | None = None
+    palm_quaternion: np.ndarray | None = None
+    hand_visible: np.ndarray | None = None
+    fingers: np.ndarray | None = None
+    finger_colours: np.ndarray | None = None
+    contact_counts: np.ndarray | None = None
+    contact_positions: np.ndarray | None = None
+    contact_normals: np.ndarray | None = None
+    contact_forces: np.ndarray | None = None
+    contact_vectors: np.ndarray | None = None
+    contact_colours: np.ndarray | None = None
+    contact_fingers: list[str] = field(default_factory=list)
+    frozen: list[FrozenZ] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.iterations)
+
+    @property
+    def segments(self) -> np.ndarray:
+        """(k, 2, 3): previous state → new state for each accepted move."""
+        return np.stack([self.before[self.accepted], self.states[self.accepted]], axis=1)
+
+
+def epsilon_colours(epsilon: np.ndarray) -> np.ndarray:
+    """RGB of feasible grasps on the fixed ε scale :data:`EPSILON_SCALE` (orange → green → blue)."""
+    stops = np.asarray(EPSILON_SCALE)
+    e = np.clip(np.asarray(epsilon, float), stops[0], stops[-1])
+    return np.stack([np.interp(e, stops, _EPSILON_COLOURS[:, k]) for k in range(3)], axis=1).astype(np.uint8)
+
+
+class SceneBuilder:
+    """Builds :class:`IterationBatch` es for a run, keeping the running counts across batches."""
+
+    def __init__(self, scene: RunScene) -> None:
+        self.scene = scene
+        self.done = 0
+        self.accepted = 0
+        self.feasible = 0
+
+    def batch(self, columns: Mapping[str, Sequence], contacts: Mapping[int, list] | None = None,
+              finals: Sequence[Mapping[str, Any]] = ()) -> IterationBatch:
+        """One batch from per-iteration columns (:data:`COLUMNS`), contacts by iteration and frozen-z payloads."""
+        grasp, scale = self.scene.grasp, self.scene.scale
+        iterations = np.asarray(columns["iteration"], np.int64)
+        n = len(iterations)
+        proposed = matrix(columns["proposed"])
+        poses = matrix(columns["proposed_pose"], 7) if grasp else np.full((n, 7), np.nan)
+        positions = xyz(proposed) if proposed.size else np.zeros((n, 3))
+        valid = np.isfinite(poses).all(axis=1)
+        positions[valid] = poses[valid, :3]
+        positions = np.nan_to_num(positions)
+        reason = list(columns["reason"])
+        feasible = np.array([bool(f) and r != "analytic" for f, r in zip(columns["feasible"], reason)], bool)
+        epsilon = _float(columns["epsilon"], 0.0)
+        proposal_log_density = _float(columns["proposal_log_density"], -math.inf)
+        accepted = np.array([bool(a) for a in columns["accepted"]], bool)
+        diverged = np.isneginf(proposal_log_density) & ~feasible
+
+        colours = np.tile(np.array(INFEASIBLE_COLOUR, np.uint8), (n, 1))
+        radii = np.full(n, PROPOSAL_RADIUS * scale)
+        if grasp:
+            colours[diverged] = DIVERGED_COLOUR
+            colours[feasible, :3] = epsilon_colours(epsilon[feasible])
+            colours[feasible, 3] = 255
+            radii[feasible] = FEASIBLE_RADIUS
+        else:
+            colours[accepted] = ACCEPTED_COLOUR
+
+        current = matrix(columns["current"])
+        state = matrix(columns["state"])
+        before = np.nan_to_num(xyz(current)) if current.size else np.zeros((n, 3))
+        after = np.nan_to_num(xyz(state)) if state.size else np.zeros((n, 3))
+        chain_log_density = _float(columns["log_density"], -math.inf)
+        accepted_total = self.accepted + np.cumsum(accepted)
+        done = self.done + np.arange(1, n + 1)
+        feasible_total = self.feasible + np.cumsum(feasible)
+        series = {
+            "temperature": _float(columns["temperature"], math.nan),
+            "chain_log_density": np.where(np.isfinite(chain_log_density), chain_log_density, np.nan),
+            "proposal_log_density": np.where(np.isfinite(proposal_log_density), proposal_log_density, np.nan),
+            "acceptance_rate": accepted_total / done,
+        }
+        if grasp:
+            series["feasible_count"] = feasible_total.astype(float)
+        out = IterationBatch(iterations=iterations, positions=positions, poses=poses, feasible=feasible, diverged=diverged,
+                             epsilon=epsilon, colours=colours, radii=radii, accepted=accepted, before=before, states=after,
+                             state_poses=state if grasp else np.full((n, 7), np.nan), series=series)
+        if grasp and self.scene.hand is not None:
+            self._hand(out, columns)
+        if grasp:
+            self._contacts(out, contacts or {})
+        for row in finals:
+            z = np.asarray(row.get("states") or [], float)
+            z = z.reshape(len(z), -1) if z.size else np.zeros((0, 3))
+            text = (f"z frozen at iteration {row['iteration']}: {len(z)} states, kernel width "
+                    f"{row['kernel_width']:.4g}, ν² {row['nu2']:.4g}")
+            out.frozen.append(FrozenZ(int(row["iteration"]), xyz(z), text))
+        self.done += n
+        self.accepted += int(accepted.sum())
+        self.feasible += int(feasible.sum())
+        return out
+
+    def _hand(self, out: IterationBatch, columns: Mapping[str, Sequence]) -> None:
+        hand = self.scene.hand
+        n = len(out)
+        valid = np.isfinite(out.poses).all(axis=1)
+        safe = np.where(valid[:, None], out.poses, [0, 0, 0, 1, 0, 0, 0])
+        out.palm_translation, out.palm_quaternion = palm_transforms(safe, hand.grasp_offset)
+        out.hand_visible = valid
+        angles = matrix(columns["joint_angles"], 8)
+        angles[~np.isfinite(angles).all(axis=1)] = hand.open_angles
+        out.fingers = hand.finger_points(angles)
+        out.finger_colours = np.where(out.feasible[:, None], FINGER_FEASIBLE_COLOUR, FINGER_COLOUR).astype(np.uint8)
+        assert out.fingers.shape == (n, 3, 4, 3)
+
+    @staticmethod
+    def _contacts(out: IterationBatch, contacts: Mapping[int, list]) -> None:
+        counts = np.zeros(len(out), np.int64)
+        positions, normals, forces, fingers = [], [], [], []
+        for i, j in enumerate(out.iterations.tolist()):
+            for c in contacts.get(j) or ():
+                positions.append(c["position"])
+                normals.append(c["normal"])
+                forces.append(c["normal_force"])
+                fingers.append(c["finger"])
+                counts[i] += 1
+        out.contact_counts = counts
+        out.contact_positions = np.asarray(positions, float).reshape(-1, 3)
+        out.contact_normals = np.asarray(normals, float).reshape(-1, 3)
+        out.contact_forces = np.asarray(forces, float)
+        length = np.clip(out.contact_forces * FORCE_ARROW_M_PER_N, *FORCE_ARROW_RANGE)
+        out.contact_vectors = out.contact_normals * length[:, None]
+        out.contact_colours = np.array([FINGER_COLOURS.get(f, (200, 200, 200)) for f in fingers], np.uint8).reshape(-1, 3)
+        out.contact_fingers = fingers
+
+
+def log_density_range(series: Mapping[str, np.ndarray], quantile: float = 0.02) -> tuple[float, float] | None:
+    """A log π axis for a whole run: from the ``quantile`` of the chain's and proposals' finite values to the top.
+
+    The chain starts far from the object, where log π is tens of nats lower; scaled to those values
+    the curves of the run's remainder are flat lines.
+    """
+    values = np.concatenate([series["chain_log_density"], series["proposal_log_density"]])
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return None
+    low, high = float(np.quantile(values, quantile)), float(values.max())
+    margin = max(0.05 * (high - low), 0.1)
+    return low - margin, high + margin
