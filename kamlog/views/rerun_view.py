@@ -153,27 +153,34 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
     if scene.eye_position is not None:
         eye = rrb.EyeControls3D(position=scene.eye_position.tolist(), look_target=scene.look_target.tolist(), eye_up=[0, 0, 1])
 
-    def view(name: str, window) -> rrb.Spatial3DView:
+    def view(name: str, window, contents) -> rrb.Spatial3DView:
         overrides: Mapping = {"/sampler/proposal": window, "/sampler/acceptance/chain": window}
         if scene.grasp:
             overrides = {**overrides, "/sampler/proposal/feasible": history}
         return rrb.Spatial3DView(name=name, origin="/", contents=contents, overrides=overrides, eye_controls=eye)
 
-    main = view("Grasps (last %d iterations)" % sc.RECENT_ITERATIONS if scene.grasp else "Chain (first 3 coordinates)", recent)
-    everything = view("All proposals", history)
+    # The frozen z (200 states) would crowd the grasps; it is shown with the whole history.
+    main = view("Grasps (last %d iterations)" % sc.RECENT_ITERATIONS if scene.grasp else "Chain (first 3 coordinates)", recent,
+                [*contents, "- /sampler/subsample/**"] if scene.grasp else contents)
+    everything = view("All proposals", history, contents)
     legend = rrb.PlotLegend(visible=False)
+    # The x axis spans the whole run (else the plots scroll with the cursor, showing ~1000 iterations).
+    x_axis = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()))
     log_axis = rrb.ScalarAxis(range=log_density_range) if log_density_range is not None else None
     plots = [
-        rrb.TimeSeriesView(name="Temperature T", origin="/sampler/temperature", time_ranges=whole, plot_legend=legend),
+        rrb.TimeSeriesView(name="Temperature T", origin="/sampler/temperature", time_ranges=whole, axis_x=x_axis, plot_legend=legend),
         rrb.TimeSeriesView(name="log π (blue: chain, grey: proposal)", contents=["+ /sampler/acceptance/log_density", "+ /sim/evaluation/log_density"],
-                           time_ranges=whole, axis_y=log_axis, plot_legend=legend),
-        rrb.TimeSeriesView(name="Acceptance rate", origin="/sampler/acceptance/rate", time_ranges=whole, plot_legend=legend),
+                           time_ranges=whole, axis_x=x_axis, axis_y=log_axis, plot_legend=legend),
+        rrb.TimeSeriesView(name="Acceptance rate", origin="/sampler/acceptance/rate", time_ranges=whole, axis_x=x_axis, plot_legend=legend),
     ]
     if scene.grasp:
-        plots.append(rrb.TimeSeriesView(name="Feasible proposals", origin="/sim/evaluation/feasible_count", time_ranges=whole, plot_legend=legend))
+        plots.append(rrb.TimeSeriesView(name="Feasible proposals", origin="/sim/evaluation/feasible_count", time_ranges=whole, axis_x=x_axis, plot_legend=legend))
     side = rrb.Vertical(*plots, rrb.Tabs(rrb.TextDocumentView(name="Run", origin="/run/config"),
                                          rrb.TextLogView(name="Events", origin="/sampler/subsample")))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(main, everything, active_tab=0), side, column_shares=[3, 2]), collapse_panels=True)
+    # "Following": the time cursor opens at the last iteration (a file) and follows new ones (a live run).
+    time_panel = rrb.TimePanel(timeline=TIMELINE, play_state="following", state="collapsed")
+    return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(main, everything, active_tab=0), side, column_shares=[3, 2]), time_panel,
+                         collapse_panels=True)
 
 
 def new_stream(name: str):

@@ -41,7 +41,7 @@ FORCE_ARROW_M_PER_N = 0.002
 FORCE_ARROW_RANGE = (0.005, 0.05)
 
 # Mid-luminance colours, so that they read on the viewers' light and dark themes alike.
-INFEASIBLE_COLOUR = (150, 150, 165, 110)
+INFEASIBLE_COLOUR = (185, 185, 195, 110)
 DIVERGED_COLOUR = (225, 80, 80, 130)
 ACCEPTED_COLOUR = (60, 120, 230, 220)
 CHAIN_COLOUR = (150, 70, 210, 220)
@@ -357,7 +357,7 @@ def run_scene(name: str, config_payload: Mapping[str, Any], model: Mapping[str, 
         reach = float(np.linalg.norm(high - low)) / 2 + 0.2
         direction = np.array([0.55, -0.75, 0.65])
         scene.look_target = centre.astype(float)
-        scene.eye_position = centre + direction / np.linalg.norm(direction) * 2.4 * reach
+        scene.eye_position = centre + direction / np.linalg.norm(direction) * 1.5 * reach
     if grasp and hand:
         try:
             scene.hand = HandModel(config.get("preshape", "centric"))
