@@ -204,12 +204,22 @@ def replay(
     spawn: Annotated[bool, typer.Option("--spawn", help="Open a native Rerun viewer instead of writing a file.")] = False,
     serve: Annotated[bool, typer.Option("--serve", help="Serve a web viewer (until Ctrl-C) instead of writing a file.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing .rrd file.")] = False,
+    to: Annotated[str, typer.Option("--to", help="rerun (an .rrd or a viewer) or foxglove (an MCAP in Foxglove's schemas, RUN.foxglove.mcap).")] = "rerun",
 ) -> None:
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
     import time
 
     from kamlog.analysis.replay import replay as do_replay
 
+    if to == "foxglove":
+        from kamlog.views.foxglove_view import export
+
+        if spawn or serve:
+            raise KamlogError("--to foxglove writes a file; --spawn and --serve are for Rerun")
+        typer.echo(f"wrote {export(run_path, out, force=force)[0]}")
+        return
+    if to != "rerun":
+        raise KamlogError(f"--to {to}: choose rerun or foxglove")
     result = do_replay(run_path, out, spawn=spawn, serve=serve, force=force)
     if serve:
         typer.echo(f"serving {run_path} at {result} (web viewer opened); Ctrl-C to stop", err=True)

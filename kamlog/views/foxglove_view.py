@@ -1,0 +1,385 @@
+"""The scene (``kamlog.views.scene``) in Foxglove's schemas, through foxglove-sdk: the export and the live server.
+
+Foxglove draws 3D only from its own message types (``reference/mcap-rerun.md`` §2), so the scene is
+written as (frames: ``world`` ⊃ ``object`` ⊃ ``hand``, the palm frame at the evaluated pose):
+
+| topic | type | when | content |
+|---|---|---|---|
+| ``/scene/object`` | SceneUpdate | once | entities ``object`` (the mesh as a triangle list) and ``rim_points`` (spheres) |
+| ``/scene/hand`` | SceneUpdate | every iteration | entity ``hand`` in frame ``hand``: palm cube, fingers as line strips at the final joint angles |
+| ``/scene/proposals`` | SceneUpdate | every iteration | entity ``proposal/<j>``: a sphere by outcome; infeasible ones expire after 200 iterations, feasible ones stay |
+| ``/scene/chain`` | SceneUpdate | every accepted move | entity ``chain/<j>``: the move's segment (expires after 200 iterations) |
+| ``/scene/contacts`` | SceneUpdate | every iteration | entity ``contacts``: a sphere per contact (by finger) and force arrows ending at the contact |
+| ``/tf`` | FrameTransforms | once; every iteration | ``world → object`` (identity); ``object → hand`` (the palm pose) |
+| ``/poses/proposal``, ``/poses/chain`` | PosesInFrame | every iteration | g* and the chain's state (quaternion normalised), frame ``object`` |
+| ``/poses/subsample`` | PosesInFrame | when z freezes | the frozen z |
+| ``/series`` | JSON | every iteration | iteration, T, log π of chain and proposal (null for −inf), acceptance rate, feasible count |
+| ``/run/config``, ``/run/summary`` | JSON | once | the recording's payloads, with kamlog's schemas |
+
+In an export, iteration j is stamped ``start + (j + 1) · 10 ms`` (the recording's own log times are
+wall-clock instants about 0.5 ms apart; at 1× Foxglove then plays 100 iterations per second), and the
+recording's metadata is copied. ``foxglove_layout.json`` beside this module is a layout for these topics.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from kamlog.errors import KamlogError
+from kamlog.views import scene as sc
+from kamlog.views.scene import IterationBatch, RunScene
+
+INSTALL_HINT = "foxglove-sdk is not installed; install it with: pip install 'kamlog[foxglove]'"
+ITERATION_NS = 10_000_000
+"""Spacing of iterations in an export's timeline (ns)."""
+LAYOUT_PATH = Path(__file__).with_name("foxglove_layout.json")
+
+SERIES_SCHEMA = {
+    "title": "kamlog.Series",
+    "type": "object",
+    "properties": {
+        "iteration": {"type": "integer"},
+        "temperature": {"type": ["number", "null"]},
+        "chain_log_density": {"type": ["number", "null"], "description": "log π of the chain's state (null: −inf)"},
+        "proposal_log_density": {"type": ["number", "null"], "description": "log π of the proposal (null: −inf)"},
+        "acceptance_rate": {"type": "number"},
+        "feasible_count": {"type": ["number", "null"], "description": "cumulative feasible proposals (grasp runs)"},
+    },
+}
+
+
+def require_foxglove():
+    """The foxglove-sdk module, or a KamlogError saying in one line how to install it."""
+    try:
+        import foxglove
+        import foxglove.messages  # noqa: F401
+    except ImportError:
+        raise KamlogError(INSTALL_HINT) from None
+    return foxglove
+
+
+def _colour(m, rgba: Sequence[float]):
+    r, g, b = (float(c) / 255 for c in rgba[:3])
+    return m.Color(r=r, g=g, b=b, a=float(rgba[3]) / 255 if len(rgba) > 3 else 1.0)
+
+
+def _vector(m, v):
+    x, y, z = (float(c) for c in v)
+    return m.Vector3(x=x, y=y, z=z)
+
+
+def _quaternion(m, q_xyzw):
+    x, y, z, w = (float(c) for c in q_xyzw)
+    return m.Quaternion(x=x, y=y, z=z, w=w)
+
+
+def _pose(m, position, quaternion_xyzw=(0.0, 0.0, 0.0, 1.0)):
+    x, y, z = (float(v) for v in position)
+    qx, qy, qz, qw = (float(v) for v in quaternion_xyzw)
+    return m.Pose(position=m.Vector3(x=x, y=y, z=z), orientation=m.Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+
+def _timestamp(m, ns: int):
+    return m.Timestamp(sec=int(ns // 1_000_000_000), nsec=int(ns % 1_000_000_000))
+
+
+def _x_to(direction: np.ndarray) -> np.ndarray:
+    """xyzw quaternions rotating +x onto each unit direction (n, 3) (Foxglove arrows point along +x)."""
+    d = direction / np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+    w = 1.0 + d[:, 0]
+    q = np.stack([np.zeros(len(d)), -d[:, 2], d[:, 1], w], axis=1)
+    opposite = w < 1e-9
+    q[opposite] = (0.0, 0.0, 1.0, 0.0)  # −x: half a turn about z
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _pose_quaternions(poses: np.ndarray) -> np.ndarray:
+    """xyzw of the (w, x, y, z) quaternions in poses (n, 7), normalised; identity where missing."""
+    q = poses[:, [4, 5, 6, 3]].copy()
+    norm = np.linalg.norm(q, axis=1, keepdims=True)
+    bad = ~np.isfinite(norm[:, 0]) | (norm[:, 0] < 1e-12)
+    q[bad] = (0, 0, 0, 1)
+    norm[bad] = 1.0
+    return q / norm
+
+
+def _finite_or_none(value: float):
+    return float(value) if math.isfinite(value) else None
+
+
+class FoxgloveAdapter:
+    """Logs a :class:`RunScene` and its :class:`IterationBatch` es to foxglove-sdk channels of one context.
+
+    Args:
+        context: the ``foxglove.Context`` whose sinks (an MCAP file, a WebSocket server) receive them.
+
+    Attributes:
+        counts: ``{topic: messages logged}``.
+    """
+
+    def __init__(self, context) -> None:
+        fg = require_foxglove()
+        from foxglove import channels as ch
+
+        self.m = fg.messages
+        self.counts: dict[str, int] = {}
+        scene = ("/scene/object", "/scene/hand", "/scene/proposals", "/scene/chain", "/scene/contacts")
+        self._scene = {t: ch.SceneUpdateChannel(t, context=context) for t in scene}
+        self._tf = ch.FrameTransformsChannel("/tf", context=context)
+        self._poses = {t: ch.PosesInFrameChannel(t, context=context) for t in ("/poses/proposal", "/poses/chain", "/poses/subsample")}
+        self._series = fg.Channel("/series", schema=SERIES_SCHEMA, context=context)
+        from kamlog.recording import load_schemas
+
+        schemas = load_schemas()
+        self._run = {t: fg.Channel(t, schema=schemas[t], context=context) for t in ("/run/config", "/run/summary")}
+        self._recent = None
+
+    def _log(self, channel, topic: str, message, log_time: int) -> None:
+        channel.log(message, log_time=int(log_time))
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def _scene_update(self, topic: str, entities: list, log_time: int) -> None:
+        self._log(self._scene[topic], topic, self.m.SceneUpdate(entities=entities), log_time)
+
+    def static(self, scene: RunScene, log_time: int) -> None:
+        """The run's config, the frames, the object and its rims."""
+        m = self.m
+        self.run_payload("/run/config", scene.config, log_time)
+        stamp = _timestamp(m, log_time)
+        self._log(self._tf, "/tf", m.FrameTransforms(transforms=[m.FrameTransform(
+            timestamp=stamp, parent_frame_id="world", child_frame_id="object",
+            translation=m.Vector3(x=0, y=0, z=0), rotation=m.Quaternion(x=0, y=0, z=0, w=1))]), log_time)
+        if scene.vertices is None:
+            return
+        points = [m.Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in scene.vertices.tolist()]
+        mesh = m.TriangleListPrimitive(pose=_pose(m, (0, 0, 0)), points=points, color=_colour(m, sc.OBJECT_COLOUR),
+                                       indices=[int(i) for i in scene.faces.ravel().tolist()])
+        size = m.Vector3(x=2 * sc.RIM_RADIUS, y=2 * sc.RIM_RADIUS, z=2 * sc.RIM_RADIUS)
+        rim = _colour(m, sc.RIM_COLOUR)
+        rims = [m.SpherePrimitive(pose=_pose(m, p), size=size, color=rim) for p in scene.rim_points.tolist()]
+        self._scene_update("/scene/object", [
+            m.SceneEntity(timestamp=stamp, frame_id="object", id="object", triangles=[mesh]),
+            m.SceneEntity(timestamp=stamp, frame_id="object", id="rim_points", spheres=rims),
+        ], log_time)
+
+    def run_payload(self, topic: str, payload: Mapping[str, Any], log_time: int) -> None:
+        """``/run/config`` or ``/run/summary`` as recorded (JSON, kamlog's schema)."""
+        self._log(self._run[topic], topic, _jsonable(payload), log_time)
+
+    def batch(self, scene: RunScene, b: IterationBatch, log_times: Sequence[int], *, window_ns: int) -> None:
+        """Every per-iteration message of the batch.
+
+        Args:
+            scene: the static scene.
+            b: the batch.
+            log_times: one log time (ns) per iteration of the batch.
+            window_ns: how long an infeasible proposal or a chain segment stays drawn (the recent window).
+        """
+        m = self.m
+        lifetime = m.Duration(sec=int(window_ns // 1_000_000_000), nsec=int(window_ns % 1_000_000_000))
+        forever = m.Duration(sec=0, nsec=0)
+        scale = scene.scale
+        proposal_q = _pose_quaternions(b.poses) if scene.grasp else np.tile([0, 0, 0, 1.0], (len(b), 1))
+        state_q = _pose_quaternions(b.state_poses) if scene.grasp else proposal_q
+        colours = [_colour(m, c) for c in b.colours.tolist()]
+        chain_colour = _colour(m, sc.CHAIN_COLOUR)
+        hand = scene.hand
+        if hand is not None and b.fingers is not None:
+            palm = m.CubePrimitive(pose=_pose(m, hand.palm_centre), size=_vector(m, 2 * hand.palm_half_sizes),
+                                   color=_colour(m, sc.PALM_COLOUR))
+        starts = np.concatenate([[0], np.cumsum(b.contact_counts)]) if b.contact_counts is not None else None
+        if starts is not None and len(b.contact_positions):
+            arrow_q = _x_to(b.contact_normals)
+            arrow_length = np.linalg.norm(b.contact_vectors, axis=1)
+        segment = 0
+        for i, (j, t) in enumerate(zip(b.iterations.tolist(), log_times)):
+            t = int(t)
+            stamp = _timestamp(m, t)
+            radius = float(b.radii[i])
+            size = m.Vector3(x=2 * radius, y=2 * radius, z=2 * radius)
+            self._scene_update("/scene/proposals", [m.SceneEntity(
+                timestamp=stamp, frame_id="object", id=f"proposal/{j}", lifetime=forever if b.feasible[i] else lifetime,
+                spheres=[m.SpherePrimitive(pose=_pose(m, b.positions[i]), size=size, color=colours[i])])], t)
+            if b.accepted[i]:
+                a, c = b.before[i], b.states[i]
+                self._scene_update("/scene/chain", [m.SceneEntity(
+                    timestamp=stamp, frame_id="object", id=f"chain/{j}", lifetime=lifetime,
+                    lines=[m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=_pose(m, (0, 0, 0)),
+                                           thickness=2 * sc.CHAIN_RADIUS * scale, color=chain_colour,
+                                           points=[m.Point3(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                                                   m.Point3(x=float(c[0]), y=float(c[1]), z=float(c[2]))])])], t)
+                segment += 1
+            self._log(self._poses["/poses/proposal"], "/poses/proposal", m.PosesInFrame(
+                timestamp=stamp, frame_id="object", poses=[_pose(m, b.positions[i], proposal_q[i])]), t)
+            self._log(self._poses["/poses/chain"], "/poses/chain", m.PosesInFrame(
+                timestamp=stamp, frame_id="object", poses=[_pose(m, b.states[i], state_q[i])]), t)
+            series = {"iteration": int(j), **{k: _finite_or_none(v[i]) for k, v in b.series.items()}}
+            self._log(self._series, "/series", series, t)
+            if hand is not None and b.fingers is not None:
+                self._log(self._tf, "/tf", m.FrameTransforms(transforms=[m.FrameTransform(
+                    timestamp=stamp, parent_frame_id="object", child_frame_id="hand",
+                    translation=_vector(m, b.palm_translation[i]),
+                    rotation=_quaternion(m, b.palm_quaternion[i]))]), t)
+                fingers = []
+                if b.hand_visible[i]:
+                    finger_colour = _colour(m, b.finger_colours[i])
+                    fingers = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=_pose(m, (0, 0, 0)),
+                                               thickness=2 * sc.FINGER_RADIUS, color=finger_colour,
+                                               points=[m.Point3(x=p[0], y=p[1], z=p[2]) for p in finger.tolist()])
+                               for finger in b.fingers[i]]
+                self._scene_update("/scene/hand", [m.SceneEntity(
+                    timestamp=stamp, frame_id="hand", id="hand", cubes=[palm] if b.hand_visible[i] else [], lines=fingers)], t)
+            if starts is not None:
+                arrows, spheres = [], []
+                contact_size = m.Vector3(x=2 * sc.CONTACT_RADIUS, y=2 * sc.CONTACT_RADIUS, z=2 * sc.CONTACT_RADIUS)
+                for k in range(starts[i], starts[i + 1]):
+                    colour = _colour(m, b.contact_colours[k])
+                    length = float(arrow_length[k])
+                    tail = b.contact_positions[k] - b.contact_vectors[k]
+                    arrows.append(m.ArrowPrimitive(pose=_pose(m, tail, arrow_q[k]), shaft_length=0.75 * length,
+                                                   shaft_diameter=2 * sc.ARROW_RADIUS, head_length=0.25 * length,
+                                                   head_diameter=4 * sc.ARROW_RADIUS, color=colour))
+                    spheres.append(m.SpherePrimitive(pose=_pose(m, b.contact_positions[k]), size=contact_size, color=colour))
+                self._scene_update("/scene/contacts", [m.SceneEntity(
+                    timestamp=stamp, frame_id="object", id="contacts", arrows=arrows, spheres=spheres)], t)
+        for event in b.frozen:
+            t = int(log_times[int(np.searchsorted(b.iterations, event.iteration))]) if len(b) else 0
+            self._log(self._poses["/poses/subsample"], "/poses/subsample", m.PosesInFrame(
+                timestamp=_timestamp(m, t), frame_id="object", poses=[_pose(m, p) for p in event.positions.tolist()]), t)
+
+
+def _jsonable(value):
+    """A payload as JSON values: numpy arrays → lists, non-finite floats → None (JSON has no −inf)."""
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if hasattr(value, "to_list"):  # a polars Series inside a row
+        return _jsonable(value.to_list())
+    return value
+
+
+def _start_ns(config_payload: Mapping[str, Any]) -> int:
+    try:
+        return int(datetime.fromisoformat(str(config_payload.get("started_at"))).timestamp() * 1e9)
+    except (TypeError, ValueError):
+        return 0
+
+
+def export(path: str | os.PathLike, out: str | os.PathLike | None = None, *, force: bool = False) -> tuple[Path, dict[str, int]]:
+    """``kamlog replay RUN.mcap --to foxglove``: the run's scene as an MCAP file in Foxglove's schemas.
+
+    Args:
+        path: a kamlog run recording.
+        out: the output (default ``RUN.foxglove.mcap`` next to the recording).
+        force: overwrite an existing ``out``.
+
+    Returns:
+        ``(out, {topic: messages})``.
+
+    Raises:
+        KamlogError: foxglove-sdk missing, not a run recording, ``out`` exists without ``force`` or is the
+            recording itself.
+    """
+    fg = require_foxglove()
+    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+    from kamlog.analysis.outputs import check_output
+    from kamlog.recording import iter_messages, read
+    from kamlog.views.scene import scene_from_recording
+
+    path = Path(path)
+    target = Path(out) if out is not None else default_output(path)
+    if target.resolve() == path.resolve():
+        raise KamlogError(f"{target}: is the recording itself; choose another output")
+    check_output(target, force=force)
+    recording = read(path)
+    scene, batch = scene_from_recording(recording)
+    raw = {topic: payload for topic, payload, _ in iter_messages(path, ["/run/config", "/run/summary"])}
+    scene.config = raw.get("/run/config", scene.config)
+    start = _start_ns(scene.config)
+    times = start + (batch.iterations + 1) * ITERATION_NS
+
+    context = fg.Context()
+    partial = target.with_name(f".{target.name}.partial")
+    options = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=1 << 20)
+    try:
+        with fg.open_mcap(partial, allow_overwrite=True, context=context, writer_options=options) as writer:
+            adapter = FoxgloveAdapter(context)
+            for name, values in recording.metadata.items():
+                writer.write_metadata(name, {str(k): str(v) for k, v in dict(values).items()})
+            adapter.static(scene, start)
+            adapter.batch(scene, batch, times.tolist(), window_ns=sc.RECENT_ITERATIONS * ITERATION_NS)
+            if "/run/summary" in raw:
+                adapter.run_payload("/run/summary", raw["/run/summary"], int(times[-1]) + ITERATION_NS)
+        os.replace(partial, target)
+    except OSError as exc:
+        partial.unlink(missing_ok=True)
+        from kamlog.errors import RecordingWriteError
+
+        raise RecordingWriteError(f"{target}: cannot write ({exc.strerror or exc})") from exc
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    return target, adapter.counts
+
+
+def default_output(path: str | os.PathLike) -> Path:
+    """``run.foxglove.mcap`` next to ``run.mcap``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.foxglove.mcap")
+
+
+def layout():
+    """The Foxglove layout for these topics (what ``foxglove_layout.json`` holds), built with ``foxglove.layouts``."""
+    require_foxglove()
+    import foxglove.layouts as fl
+
+    shown = fl.BaseRendererSceneUpdateTopicSettings(visible=True)
+    three_d = fl.ThreeDeePanel(title="Grasps", config=fl.ThreeDeeConfig(
+        follow_tf="object",
+        topics={
+            "/scene/object": shown, "/scene/hand": shown, "/scene/proposals": shown, "/scene/chain": shown,
+            "/scene/contacts": shown,
+            "/poses/proposal": fl.BaseRendererPosesTopicSettings(visible=False),
+            "/poses/chain": fl.BaseRendererPosesTopicSettings(visible=True, type="axis", axis_scale=0.05),
+            "/poses/subsample": fl.BaseRendererPosesTopicSettings(visible=False),
+        },
+        camera_state=fl.ThreeDeeCameraState(distance=0.9, perspective=True, phi=55.0, theta_offset=35.0,
+                                            target_offset=(0.0, 0.0, 0.0)),
+    ))
+
+    def plot(title: str, *fields: tuple[str, str]):
+        return fl.PlotPanel(title=title, config=fl.PlotConfig(
+            paths=[fl.PlotSeries(value=f"/series.{field}", label=label, timestamp_method="receiveTime") for field, label in fields],
+            show_legend=len(fields) > 1))
+
+    plots = fl.SplitContainer(direction="column", items=[
+        fl.SplitItem(proportion=1, content=plot("Temperature T", ("temperature", "T"))),
+        fl.SplitItem(proportion=1, content=plot("log π", ("chain_log_density", "chain"), ("proposal_log_density", "proposal"))),
+        fl.SplitItem(proportion=1, content=plot("Acceptance rate", ("acceptance_rate", "acceptance rate"))),
+        fl.SplitItem(proportion=1, content=plot("Feasible proposals", ("feasible_count", "feasible"))),
+    ])
+    raw = fl.TabContainer(tabs=[
+        fl.TabItem(title="Run", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/run/config"))),
+        fl.TabItem(title="Summary", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/run/summary"))),
+        fl.TabItem(title="Series", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/series"))),
+    ])
+    side = fl.SplitContainer(direction="column", items=[fl.SplitItem(proportion=3, content=plots),
+                                                        fl.SplitItem(proportion=1, content=raw)])
+    return fl.Layout(content=fl.SplitContainer(direction="row", items=[fl.SplitItem(proportion=3, content=three_d),
+                                                                       fl.SplitItem(proportion=2, content=side)]))
