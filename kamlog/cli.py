@@ -116,6 +116,7 @@ def run(
     local_moves: Annotated[Optional[float], typer.Option("--local-moves", help="Probability of a local move from a feasible state (beyond the paper) [0].")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", help="TOML file with the same keys as these options.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display; print only the summary.")] = False,
+    view: Annotated[Optional[str], typer.Option("--view", help="Watch the run live: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT (a WebSocket server).")] = None,
 ) -> None:
     """Sample grasp poses for an object and record every step into an MCAP file."""
     from kamlog.config import RunConfig
@@ -138,7 +139,7 @@ def run(
     if values.get("sampler") == "rw" and "burn_in" not in values:
         values["burn_in"] = 0  # RW does not adapt; its whole chain is the "sampling" phase
     run_config = RunConfig.from_dict(values, source=str(config) if config else "options")
-    result = run_with_progress(run_config, out=out, force=force, quiet=quiet)
+    result = run_with_progress(run_config, out=out, force=force, quiet=quiet, view=view)
     if result.status == "interrupted":
         raise typer.Exit(130)
 

@@ -34,14 +34,14 @@ def _summary(result: RunResult) -> str:
     return "\n".join(lines)
 
 
-def run_with_progress(config, *, out=None, force=False, quiet=False) -> RunResult:
-    """``kamlog.runner.run`` with a progress display and a printed summary."""
+def run_with_progress(config, *, out=None, force=False, quiet=False, view=None) -> RunResult:
+    """``kamlog.runner.run`` with a progress display and a printed summary (``view``: a live view spec, see ``run``)."""
     if quiet:
-        result = run(config, out=out, force=force)
+        result = run(config, out=out, force=force, view=view)
     elif sys.stderr.isatty():
-        result = _run_rich(config, out, force)
+        result = _run_rich(config, out, force, view)
     else:
-        result = _run_plain(config, out, force)
+        result = _run_plain(config, out, force, view)
     print(_summary(result))
     return result
 
@@ -52,7 +52,7 @@ def _stats(done: int, tally, temperature: float, grasp: bool = True) -> str:
     return f"{feasible}acc {acc:.2f}  T {temperature:.3f}"
 
 
-def _run_rich(config, out, force) -> RunResult:
+def _run_rich(config, out, force, view=None) -> RunResult:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     columns = (
@@ -76,10 +76,10 @@ def _run_rich(config, out, force) -> RunResult:
             speed = f"{done / (now - t_start):.0f}" if now > t_start else "-"
             bar.update(task, completed=done, speed=speed, stats=_stats(done, tally, temperature, config.target == "grasp"))
 
-        return run(config, out=out, force=force, progress=progress)
+        return run(config, out=out, force=force, progress=progress, view=view)
 
 
-def _run_plain(config, out, force) -> RunResult:
+def _run_plain(config, out, force, view=None) -> RunResult:
     step = max(1, config.iterations // 10)
     t_start = time.perf_counter()
 
@@ -92,4 +92,4 @@ def _run_plain(config, out, force) -> RunResult:
                 flush=True,
             )
 
-    return run(config, out=out, force=force, progress=progress)
+    return run(config, out=out, force=force, progress=progress, view=view)

@@ -434,6 +434,7 @@ def run(
     sink: str = "mcap",
     progress: Callable[[int, _Tally, float], None] | None = None,
     overlap_quality: bool | None = None,
+    view=None,
 ) -> RunResult:
     """Run one chain and record it.
 
@@ -446,6 +447,8 @@ def run(
         overlap_quality: compute ε on a second thread during the hold test (same recording, less
             wall time per feasible grasp); default: when the process may use two cores. Parallel
             grid workers pass False: there every core is busy.
+        view: a live view (``kamlog.views.live``): a spec such as ``"rerun"`` or ``"foxglove"``, or a
+            ``LiveView``; it is handed what the recorder is handed and never stops the run.
 
     Returns:
         The run's result; ``status`` is ``interrupted`` after SIGINT/SIGTERM (the file is finished).
@@ -483,6 +486,11 @@ def run(
         "kamlog.config": {k: "" if v is None else str(v) for k, v in config.to_dict().items()},
         "kamlog.run": {"kamlog_version": __version__, "seed_entropy": str(config.rng_seed)},
     }
+    live = None
+    if view is not None:  # opened before the recording: a view that cannot start leaves no file
+        from kamlog.views.live import ObservedSink, open_view
+
+        live = open_view(view) if isinstance(view, str) else view
     if sink == "mcap":
         topics = [topic for topic in load_schemas() if topic != SEED_TOPIC]
         writer = Writer(path, metadata=metadata, overwrite=force, parents=True, topics=topics)
@@ -490,6 +498,9 @@ def run(
         writer = MemorySink(metadata=metadata)
     else:
         writer = NullSink()
+    recorder = writer
+    if live is not None:  # the live view sees the recorder's calls; the recording is unchanged
+        writer = ObservedSink(writer, live)
 
     tally = _Tally(config.burn_in)
     iterations = _IterationBuffer(writer)
@@ -547,5 +558,5 @@ def run(
         status=status,
         **tally.counts(),
         wall_seconds=wall,
-        sink=writer if sink == "memory" else None,
+        sink=recorder if sink == "memory" else None,
     )

@@ -41,7 +41,7 @@ FORCE_ARROW_M_PER_N = 0.002
 FORCE_ARROW_RANGE = (0.005, 0.05)
 
 # Mid-luminance colours, so that they read on the viewers' light and dark themes alike.
-INFEASIBLE_COLOUR = (185, 185, 195, 110)
+INFEASIBLE_COLOUR = (210, 210, 220, 120)
 DIVERGED_COLOUR = (225, 80, 80, 130)
 ACCEPTED_COLOUR = (60, 120, 230, 220)
 CHAIN_COLOUR = (150, 70, 210, 220)
@@ -528,7 +528,8 @@ class SceneBuilder:
         if grasp:
             self._contacts(out, contacts or {})
         for row in finals:
-            z = np.asarray(row.get("states") or [], float)
+            states = row.get("states")
+            z = np.asarray(states if states is not None else [], float)
             z = z.reshape(len(z), -1) if z.size else np.zeros((0, 3))
             text = (f"z frozen at iteration {row['iteration']}: {len(z)} states, kernel width "
                     f"{row['kernel_width']:.4g}, ν² {row['nu2']:.4g}")

@@ -1,0 +1,268 @@
+"""`kamlog run --view`: live Rerun and Foxglove views without a GUI, and a viewer that goes away mid-run.
+
+- live Rerun into an in-memory recording stream, read back: the same entities and row counts as
+  `kamlog replay` of the same run, and the same values;
+- live Foxglove with a WebSocket client (loopback only) that subscribes and receives the scene and
+  series channels, decoded with the schemas the server advertises;
+- a real headless Rerun gRPC server (`rerun --serve-grpc`) killed mid-run: the run completes, its
+  recording has the payloads of a run without a view, and stderr has one warning line.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from kamlog.cli import app
+from kamlog.config import RunConfig
+from kamlog.recording import iter_messages
+from kamlog.runner import run
+
+TIMING_FIELDS = {"eval_seconds", "wall_seconds", "started_at"}
+CONFIG = RunConfig(object="plate", iterations=400, burn_in=80, rng_seed=4, initial_history_size=300)
+
+
+def _rows(rrd_bytes_or_path) -> dict[str, int]:
+    """Rows per entity of an .rrd (static chunks count their rows too)."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, int] = {}
+    for chunk in RrdReader(str(rrd_bytes_or_path)).stream().collect().stream():
+        out[chunk.entity_path] = out.get(chunk.entity_path, 0) + chunk.to_record_batch().num_rows
+    return {e: n for e, n in out.items() if not e.startswith("/__")}
+
+
+def _column(path, entity: str, column: str) -> list:
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    batches = [c.to_record_batch() for c in RrdReader(str(path)).stream().collect().stream() if c.entity_path == entity]
+    table = pa.Table.from_batches([b for b in batches if "iteration" in b.schema.names]).sort_by("iteration")
+    return table.column(column).to_pylist()
+
+
+def test_live_rerun_sends_the_replays_entities_and_rows(tmp_path):
+    from kamlog.analysis.replay import replay
+    from kamlog.views.live import RerunLive
+    from kamlog.views.rerun_view import new_stream
+
+    stream = new_stream("live")
+    memory = stream.binary_stream()
+    view = RerunLive(stream)
+    result = run(CONFIG, tmp_path / "live.mcap", view=view)
+    assert result.status == "completed" and not view.failed
+    assert view.batches >= 1
+    live = tmp_path / "live.rrd"
+    live.write_bytes(memory.read(flush=True))
+    replayed = replay(result.path, tmp_path / "replay.rrd")
+    rows = _rows(live)
+    assert rows == _rows(replayed)
+    assert rows["/sampler/proposal"] == rows["/sim/evaluation/hand/fingers"] == CONFIG.iterations
+    for entity, column in [("/sampler/proposal", "Points3D:positions"), ("/sim/evaluation/feasible_count", "Scalars:scalars"),
+                           ("/sampler/acceptance/rate", "Scalars:scalars"), ("/sim/contacts/points", "Points3D:positions"),
+                           ("/sim/evaluation/hand", "Transform3D:translation")]:
+        a, b = _column(live, entity, column), _column(replayed, entity, column)
+        assert len(a) == len(b) == CONFIG.iterations
+        a, b = [np.asarray(x or [], float).reshape(-1) for x in a], [np.asarray(x or [], float).reshape(-1) for x in b]
+        assert [len(x) for x in a] == [len(x) for x in b], entity
+        np.testing.assert_allclose(np.concatenate(a), np.concatenate(b), err_msg=entity)
+
+
+def _payloads(path):
+    return [(t, {k: v for k, v in p.items() if k not in TIMING_FIELDS}) for t, p, _ in iter_messages(path)]
+
+
+class FoxgloveClient:
+    """A minimal Foxglove WebSocket client: subscribes to topics, collects binary message frames."""
+
+    def __init__(self, port: int, topics: set[str]) -> None:
+        from websockets.sync.client import connect
+
+        self._connection = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10)
+        self.ws = self._connection.__enter__()
+        self.channels: dict[int, dict] = {}
+        self.received: dict[str, list[bytes]] = {}
+        deadline = time.monotonic() + 10
+        while not topics <= {c["topic"] for c in self.channels.values()}:
+            assert time.monotonic() < deadline, "the server did not advertise the topics"
+            message = self.ws.recv(timeout=10)
+            if isinstance(message, str):
+                op = json.loads(message)
+                if op["op"] == "advertise":
+                    self.channels.update({c["id"]: c for c in op["channels"]})
+        self.by_subscription = {}
+        subscriptions = []
+        for k, channel in enumerate(c for c in self.channels.values() if c["topic"] in topics):
+            self.by_subscription[k + 1] = channel
+            subscriptions.append({"id": k + 1, "channelId": channel["id"]})
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subscriptions}))
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._receive, daemon=True)
+        self.thread.start()
+
+    def _receive(self) -> None:
+        from websockets.exceptions import ConnectionClosed
+
+        while not self.stop.is_set():
+            try:
+                message = self.ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            except ConnectionClosed:
+                return
+            if isinstance(message, bytes) and message[0] == 0x01:  # MessageData: op, subscription id, log time, payload
+                subscription, _ = struct.unpack_from("<IQ", message, 1)
+                topic = self.by_subscription[subscription]["topic"]
+                self.received.setdefault(topic, []).append(message[13:])
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self._connection.__exit__(None, None, None)
+
+    def decode(self, topic: str) -> list:
+        from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+        channel = next(c for c in self.channels.values() if c["topic"] == topic)
+        if channel["encoding"] == "json":
+            return [json.loads(data) for data in self.received.get(topic, [])]
+        assert channel["encoding"] == "protobuf"
+        files = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
+        pool = descriptor_pool.DescriptorPool()
+        for proto in files.file:
+            pool.Add(proto)
+        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+        return [cls.FromString(data) for data in self.received.get(topic, [])]
+
+
+def test_live_foxglove_serves_the_scene_and_series_to_a_websocket_client(tmp_path):
+    pytest.importorskip("foxglove")
+    from kamlog.views.live import FoxgloveLive
+
+    view = FoxgloveLive(port=0)  # loopback, a free port
+    topics = {"/scene/object", "/scene/hand", "/scene/proposals", "/scene/contacts", "/tf", "/series", "/run/config"}
+    client = FoxgloveClient(view.server.port, topics)
+    try:
+        time.sleep(0.3)  # the subscription reaches the server before the run sends
+        result = run(CONFIG, tmp_path / "fox.mcap", view=view)
+        deadline = time.monotonic() + 5
+        while len(client.received.get("/series", [])) < CONFIG.iterations and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        client.close()
+    assert result.status == "completed" and not view.failed
+    assert topics <= set(client.received)
+    series = client.decode("/series")
+    assert [s["iteration"] for s in series] == list(range(CONFIG.iterations))
+    temperatures = [p["temperature"] for p in (p for t, p, _ in iter_messages(result.path, ["/sampler/temperature"]))]
+    np.testing.assert_allclose([s["temperature"] for s in series], temperatures)
+    hands = client.decode("/scene/hand")
+    assert len(hands) == CONFIG.iterations and {h.entities[0].frame_id for h in hands} == {"hand"}
+    (obj, *_) = client.decode("/scene/object")
+    assert {e.id for e in obj.entities} == {"object", "rim_points"}
+    model = next(p for _, p, _ in iter_messages(result.path, ["/object/model"]))
+    assert len(obj.entities[[e.id for e in obj.entities].index("object")].triangles[0].points) == len(model["vertices"])
+    assert client.decode("/run/config")[0]["config"]["rng_seed"] == CONFIG.rng_seed
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _rerun_binary() -> Path:
+    try:
+        import rerun_cli
+    except ImportError:
+        pytest.skip("the rerun CLI is not installed")
+    binary = Path(rerun_cli.__file__).with_name("rerun")
+    if not binary.exists():
+        pytest.skip("the rerun CLI is not installed")
+    return binary
+
+
+def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_path):
+    port = _free_port()
+    server = subprocess.Popen([str(_rerun_binary()), "--serve-grpc", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    base = [sys.executable, "-m", "kamlog", "run", "--object", "plate", "--iterations", "3000", "--burn-in", "500", "--rng-seed", "7", "-q"]
+    try:
+        deadline = time.monotonic() + 20
+        while True:  # the server is up when it accepts a connection
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "rerun --serve-grpc did not start"
+                time.sleep(0.1)
+        watched = subprocess.Popen([*base, "-o", str(tmp_path / "watched.mcap"), "--view", f"rerun+http://127.0.0.1:{port}/proxy"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        # Kill the viewer while the run samples: once the recording has flushed its first chunks.
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "watched.mcap").exists() or (tmp_path / "watched.mcap").stat().st_size < 150_000:
+            assert watched.poll() is None, watched.stderr.read()
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        server.kill()
+        out, err = watched.communicate(timeout=120)
+    finally:
+        server.kill()
+        server.wait()
+    plain = subprocess.run([*base, "-o", str(tmp_path / "plain.mcap")], capture_output=True, text=True, env=env, timeout=120)
+    assert watched.returncode == 0 and plain.returncode == 0, err
+    assert "status completed: 3000/3000" in out
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("kamlog: warning: live view: Rerun viewer at rerun+http://"), err
+    assert "the run goes on" in lines[0]
+    assert _payloads(tmp_path / "watched.mcap") == _payloads(tmp_path / "plain.mcap")
+
+
+def test_view_specs_are_checked_and_a_missing_sdk_is_one_line(tmp_path, monkeypatch):
+    runner = CliRunner()
+    result = runner.invoke(app, ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q",
+                                 "-o", str(tmp_path / "a.mcap"), "--view", "vlc"])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == "kamlog: error: --view vlc: choose rerun, rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT"
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # as if foxglove-sdk were not installed
+    result = runner.invoke(app, ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q",
+                                 "-o", str(tmp_path / "b.mcap"), "--view", "foxglove"])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == "kamlog: error: foxglove-sdk is not installed; install it with: pip install 'kamlog[foxglove]'"
+    assert not list(tmp_path.iterdir())  # nothing recorded
+    # ... and a run without --view does not need it.
+    result = runner.invoke(app, ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q", "-o", str(tmp_path / "c.mcap")])
+    assert result.exit_code == 0 and (tmp_path / "c.mcap").exists()
+
+
+def test_a_failing_view_is_one_warning_and_changes_nothing(tmp_path, capsys):
+    from kamlog.views.live import LiveView
+
+    class Broken(LiveView):
+        def start(self, scene):
+            pass
+
+        def send(self, scene, batch, log_times):
+            raise ConnectionResetError("peer went away")
+
+    config = RunConfig(target="banana", iterations=3000, burn_in=200, rng_seed=3, initial_history_size=200)
+    view = Broken("test viewer")
+    watched = run(config, tmp_path / "w.mcap", view=view)
+    plain = run(config, tmp_path / "p.mcap")
+    assert watched.status == plain.status == "completed" and view.failed
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["kamlog: warning: live view: test viewer stopped (peer went away); the run goes on, the recording is unaffected"]
+    assert _payloads(tmp_path / "w.mcap") == _payloads(tmp_path / "p.mcap")
