@@ -276,3 +276,82 @@ def test_outputs_that_are_not_regular_files_are_refused_even_with_force(tmp_path
     with pytest.raises(KamlogError, match="/dev/null: is not a regular file"):
         format_table(stats_table([path]), "csv", "/dev/null", force=True)
     assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
+def _blueprint_values(rrd_path) -> dict[str, list]:
+    """{component column: [(entity path, value), ...]} of the .rrd's blueprint store."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(rrd_path))
+    (entry,) = reader.blueprints()
+    values: dict[str, list] = {}
+    for chunk in reader.stream(store=entry).collect().stream():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if ":" in name and not name.startswith("rerun."):
+                values.setdefault(name, []).extend((chunk.entity_path, v) for v in batch.column(name).to_pylist())
+    return values
+
+
+def test_the_layout_reads_at_a_glance(grasp_rrd):
+    """A recent window of proposals in the main view, every feasible one kept, the whole history in the other
+    tab; plots over the whole run with log π clipped; the camera on the object; the cursor at the end."""
+    path, rrd_path = grasp_rrd
+    values = _blueprint_values(rrd_path)
+    overrides = {}
+    for entity, ranges in values["VisibleTimeRanges:ranges"]:
+        if "/overrides/" in entity:
+            view, target = entity.split("/ViewContents/overrides")
+            overrides.setdefault(view, {})[target.removesuffix("/visualizers")] = ranges[0]["range"]
+    windows = sorted(overrides.values(), key=lambda o: o["/sampler/proposal"]["start"] is None)
+    recent, everything = windows
+    assert recent["/sampler/proposal"] == recent["/sampler/acceptance/chain"] == {"start": -199, "end": 0}
+    assert everything["/sampler/proposal"] == everything["/sampler/acceptance/chain"] == {"start": None, "end": 0}
+    assert recent["/sampler/proposal/feasible"] == everything["/sampler/proposal/feasible"] == {"start": None, "end": 0}
+    plots = [ranges[0]["range"] for entity, ranges in values["VisibleTimeRanges:ranges"] if "/overrides/" not in entity]
+    assert plots == [{"start": None, "end": None}] * 4
+    assert [v for _, v in values["TimeAxis:view_range"]] == [[{"start": None, "end": None}]] * 4
+    # log π from its 2 % quantile (not the run's minimum) to its maximum, with a margin.
+    (low, high), = [v[0] for _, v in values["ScalarAxis:range"]]
+    logged = np.array([e["log_density"] for e in _raw(path, "/sim/evaluation")] + [a["log_density"] for a in _raw(path, "/sampler/acceptance")])
+    logged = logged[np.isfinite(logged)]
+    q = np.quantile(logged, 0.02)
+    margin = max(0.05 * (logged.max() - q), 0.1)
+    assert (low, high) == pytest.approx((q - margin, logged.max() + margin))
+    # An early chain far from the object (log π −100) does not flatten the rest of the run.
+    from kamlog.views.scene import log_density_range
+
+    series = np.concatenate([[-100.0] * 10, np.linspace(-6, -2, 990)])
+    assert log_density_range({"chain_log_density": series, "proposal_log_density": series})[0] > -7
+    # The camera looks at the object's centre from a distance that frames object and hand.
+    model = _raw(path, "/object/model")[0]
+    vertices = np.asarray(model["vertices"])
+    centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+    for (_, target), (_, eye) in zip(values["EyeControls3D:look_target"], values["EyeControls3D:position"]):
+        np.testing.assert_allclose(target[0], centre, atol=1e-6)
+        assert 0.3 < np.linalg.norm(np.array(eye[0]) - centre) < 1.5
+    assert [v for _, v in values["TimePanelBlueprint:play_state"]] == [[3]]  # "following": opens at the last iteration
+
+
+def test_feasible_proposals_stand_out_and_the_rest_are_small_and_light(grasp_rrd):
+    from kamlog.views.scene import EPSILON_SCALE, FEASIBLE_RADIUS, INFEASIBLE_COLOUR, PROPOSAL_RADIUS, epsilon_colours
+
+    path, rrd_path = grasp_rrd
+    rrd = Rrd(rrd_path)
+    evaluations = _raw(path, "/sim/evaluation")
+    feasible = np.array([e["feasible"] for e in evaluations])
+    kept = rrd.temporal("/sampler/proposal/feasible").column("Points3D:positions").to_pylist()
+    assert [len(k or []) for k in kept] == feasible.astype(int).tolist()
+    table = rrd.temporal("/sampler/proposal")
+    radii = np.array([r[0] for r in table.column("Points3D:radii").to_pylist()])
+    colours = [c[0] for c in table.column("Points3D:colors").to_pylist()]
+    assert set(radii[feasible]) == {np.float32(FEASIBLE_RADIUS)} and set(radii[~feasible]) == {np.float32(PROPOSAL_RADIUS)}
+    light = sum(INFEASIBLE_COLOUR[:3]) / 3
+    diverged = np.array([e["log_density"] == -np.inf for e in evaluations])
+    rgba = np.array([[(c >> s) & 0xFF for s in (24, 16, 8, 0)] for c in colours])
+    assert (rgba[~feasible & ~diverged, :3].mean(axis=1) >= light - 1).all() and (rgba[~feasible, 3] < 160).all()
+    epsilon = np.array([e["epsilon"] for e in evaluations])
+    np.testing.assert_array_equal(rgba[feasible, :3], epsilon_colours(epsilon[feasible]))
+    assert (rgba[feasible, 3] == 255).all()
+    # The scale is fixed: min_GWS is orange, ε ≥ 0.1 is blue, whatever the run's best ε.
+    np.testing.assert_array_equal(epsilon_colours(np.array(EPSILON_SCALE)), [[235, 120, 20], [30, 170, 60], [30, 110, 220]])

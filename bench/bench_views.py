@@ -1,0 +1,159 @@
+"""Benchmark of the views: the live Rerun view's overhead on a run, and the replay and Foxglove export times.
+
+Usage:
+    python bench/bench_views.py               # the default run (plate, Kameleon [1000, np], 5000 it.), 6 pairs
+    python bench/bench_views.py --pairs 10
+
+1. Live view overhead: ``--pairs`` pairs of the default run, one with ``view="rerun+http://…/proxy"``
+   connected to a headless receiver (``rerun --serve-grpc`` in its own process: it takes what a viewer
+   would), one without a view, in one warmed-up subprocess, the order inside a pair alternating (ABBA).
+   The whole ``run()`` call is timed as wall time and process CPU time (the view's worker thread
+   counts). The overhead is the median and the mean of the per-pair ratios (mean ± 2 standard errors).
+   The same for ``view="foxglove:PORT"`` (a WebSocket server with no client, then the per-message
+   serialisation is skipped by foxglove-sdk; with a client it is paid) when foxglove-sdk is installed.
+2. Replay of one 5000-iteration recording to ``.rrd``, and its export to Foxglove (``--to foxglove``),
+   median of 3 each.
+
+Prints figures, asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+PAIRS = r"""
+import gc, json, sys, time
+from kamlog.config import RunConfig
+from kamlog.runner import run
+args = json.loads(sys.argv[1])
+config = RunConfig(**args["config"])
+run(config, args["out"], force=True)  # warm-up: imports, object build, caches
+run(config, args["out"], force=True, view=args["view"])  # and the view's imports
+rows = []
+for i in range(args["pairs"]):
+    pair = {}
+    for kind in (("view", "none") if i % 2 == 0 else ("none", "view")):
+        gc.collect()
+        wall, cpu = time.perf_counter(), time.process_time()
+        run(config, args["out"], force=True, view=args["view"] if kind == "view" else None)
+        pair[kind] = {"wall": time.perf_counter() - wall, "cpu": time.process_time() - cpu}
+    rows.append(pair)
+print(json.dumps(rows))
+"""
+
+OFFLINE = r"""
+import json, statistics, sys, time
+from pathlib import Path
+from kamlog.config import RunConfig
+from kamlog.runner import run
+from kamlog.analysis.replay import replay
+args = json.loads(sys.argv[1])
+path = Path(args["out"])
+run(RunConfig(**args["config"]), path, force=True)
+result = {}
+times = []
+for _ in range(3):
+    t = time.perf_counter(); replay(path, path.with_suffix(".rrd"), force=True); times.append(time.perf_counter() - t)
+result["replay"] = times
+try:
+    from kamlog.views.foxglove_view import export
+    times = []
+    for _ in range(3):
+        t = time.perf_counter(); target, counts = export(path, path.with_suffix(".fox.mcap"), force=True); times.append(time.perf_counter() - t)
+    result["export"] = times
+    result["export_messages"] = sum(counts.values())
+    result["export_bytes"] = target.stat().st_size
+except Exception as exc:
+    result["export_error"] = str(exc)
+print(json.dumps(result))
+"""
+
+
+def child(script: str, payload: dict) -> object:
+    proc = subprocess.run([sys.executable, "-c", script, json.dumps(payload)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(proc.stderr)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def ratio_summary(ratios: list[float]) -> str:
+    mean = statistics.fmean(ratios)
+    se = statistics.stdev(ratios) / len(ratios) ** 0.5 if len(ratios) > 1 else float("nan")
+    return (f"median {100 * (statistics.median(ratios) - 1):+.1f} %, mean {100 * (mean - 1):+.1f} % "
+            f"± {200 * se:.1f} %  (pairs: {', '.join(f'{100 * (r - 1):+.1f}' for r in ratios)})")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def receiver(port: int) -> subprocess.Popen:
+    import rerun_cli
+
+    proc = subprocess.Popen([str(Path(rerun_cli.__file__).with_name("rerun")), "--serve-grpc", "--port", str(port),
+                             "--server-memory-limit", "2GiB"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 20
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            return proc
+        except OSError:
+            if time.monotonic() > deadline:
+                raise SystemExit("rerun --serve-grpc did not start")
+            time.sleep(0.1)
+
+
+def report(label: str, pairs: list[dict]) -> None:
+    print(f"{label}, {len(pairs)} pairs in one process:")
+    for key, name in (("wall", "wall time"), ("cpu", "CPU time ")):
+        view = [p["view"][key] for p in pairs]
+        none = [p["none"][key] for p in pairs]
+        print(f"    {name}: with view {statistics.median(view):.2f} s, without {statistics.median(none):.2f} s (medians); "
+              f"{ratio_summary([v / n for v, n in zip(view, none)])}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--object", default="plate")
+    parser.add_argument("--iterations", type=int, default=5000)
+    parser.add_argument("--burn-in", type=int, default=1000)
+    parser.add_argument("--pairs", type=int, default=6)
+    parser.add_argument("--rng-seed", type=int, default=0)
+    parser.add_argument("--skip-foxglove", action="store_true")
+    args = parser.parse_args()
+    config = dict(object=args.object, iterations=args.iterations, burn_in=args.burn_in, rng_seed=args.rng_seed)
+    print(f"config: {config}")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(Path(tmp) / "run.mcap")
+        offline = child(OFFLINE, {"config": config, "out": out})
+        print(f"replay to .rrd: {statistics.median(offline['replay']):.2f} s (median of 3; goal <= 10 s)")
+        if "export" in offline:
+            print(f"export to Foxglove: {statistics.median(offline['export']):.2f} s (median of 3; goal <= 5 s), "
+                  f"{offline['export_messages']} messages, {offline['export_bytes'] / 1e6:.1f} MB")
+        else:
+            print(f"export to Foxglove: not measured ({offline['export_error']})")
+        port = free_port()
+        server = receiver(port)
+        try:
+            pairs = child(PAIRS, {"config": config, "out": out, "pairs": args.pairs, "view": f"rerun+http://127.0.0.1:{port}/proxy"})
+        finally:
+            server.kill()
+            server.wait()
+        report("live Rerun view (headless rerun --serve-grpc receiver) against no view (goal <= 5 %)", pairs)
+        if not args.skip_foxglove and "export" in offline:
+            pairs = child(PAIRS, {"config": config, "out": out, "pairs": args.pairs, "view": f"foxglove:{free_port()}"})
+            report("live Foxglove server (no client connected) against no view", pairs)
+
+
+if __name__ == "__main__":
+    main()
