@@ -165,12 +165,17 @@ def palm_transforms(poses: np.ndarray, grasp_offset: float) -> tuple[np.ndarray,
 def matrix(rows: Sequence, width: int | None = None) -> np.ndarray:
     """Rows of equal-length sequences as a float (n, width) array; None and short rows → NaN."""
     rows = list(rows)
-    width = width or max((len(r) for r in rows if r is not None), default=0)
+    lengths = [0 if r is None else len(r) for r in rows]
+    width = width or max(lengths, default=0)
+    full = [i for i, k in enumerate(lengths) if k >= width]
+    if len(full) == len(rows) and all(k == width for k in lengths):  # the common case, at C speed
+        return np.array(rows, float).reshape(len(rows), width)
     out = np.full((len(rows), width), np.nan)
-    for i, r in enumerate(rows):
-        if r is not None and len(r):
-            k = min(width, len(r))
-            out[i, :k] = np.asarray(r, float).ravel()[:k]
+    if full and width:
+        out[full] = np.array([np.asarray(rows[i], float).ravel()[:width] for i in full])
+    for i, k in enumerate(lengths):
+        if 0 < k < width:
+            out[i, :k] = np.asarray(rows[i], float).ravel()
     return out
 
 
@@ -203,30 +208,30 @@ def columns_from_messages(iterations: Iterable[Sequence[tuple[str, Mapping[str, 
     columns: dict[str, list] = {name: [] for name in COLUMNS}
     contacts: dict[int, list] = {}
     finals: list[dict] = []
+    append = {name: column.append for name, column in columns.items()}
     for messages in iterations:
-        by_topic = {}
-        for topic, payload in messages:
-            if topic == "/sampler/subsample":
-                if payload.get("kind") == "final":
-                    finals.append(payload)
-            else:
-                by_topic[topic] = payload
+        by_topic = dict(messages)
         proposal = by_topic.get("/sampler/proposal")
         if proposal is None:
             continue
+        if "/sampler/subsample" in by_topic:  # indices and the freeze may share an iteration
+            finals += [payload for topic, payload in messages if topic == "/sampler/subsample" and payload.get("kind") == "final"]
         evaluation = by_topic.get("/sim/evaluation", {})
         acceptance = by_topic.get("/sampler/acceptance", {})
         j = int(proposal["iteration"])
-        columns["iteration"].append(j)
-        for name in ("current", "proposed", "proposed_pose"):
-            columns[name].append(proposal.get(name))
-        for name in ("feasible", "reason", "epsilon", "joint_angles"):
-            columns[name].append(evaluation.get(name))
-        columns["proposal_log_density"].append(evaluation.get("log_density"))
-        columns["accepted"].append(acceptance.get("accepted"))
-        columns["state"].append(acceptance.get("current"))
-        columns["log_density"].append(acceptance.get("log_density"))
-        columns["temperature"].append(by_topic.get("/sampler/temperature", {}).get("temperature"))
+        append["iteration"](j)
+        append["current"](proposal.get("current"))
+        append["proposed"](proposal.get("proposed"))
+        append["proposed_pose"](proposal.get("proposed_pose"))
+        append["feasible"](evaluation.get("feasible"))
+        append["reason"](evaluation.get("reason"))
+        append["epsilon"](evaluation.get("epsilon"))
+        append["joint_angles"](evaluation.get("joint_angles"))
+        append["proposal_log_density"](evaluation.get("log_density"))
+        append["accepted"](acceptance.get("accepted"))
+        append["state"](acceptance.get("current"))
+        append["log_density"](acceptance.get("log_density"))
+        append["temperature"](by_topic.get("/sampler/temperature", {}).get("temperature"))
         if "/sim/contacts" in by_topic:
             contacts[j] = by_topic["/sim/contacts"].get("contacts") or []
     return columns, contacts, finals
