@@ -169,7 +169,10 @@ def test_live_foxglove_serves_the_scene_and_series_to_a_websocket_client(tmp_pat
     temperatures = [p["temperature"] for p in (p for t, p, _ in iter_messages(result.path, ["/sampler/temperature"]))]
     np.testing.assert_allclose([s["temperature"] for s in series], temperatures)
     hands = client.decode("/scene/hand")
-    assert len(hands) == CONFIG.iterations and {h.entities[0].frame_id for h in hands} == {"hand"}
+    # The hand of each batch's latest iteration (a live viewer shows no more); proposals in full.
+    assert 1 <= len(hands) < CONFIG.iterations and {h.entities[0].frame_id for h in hands} == {"hand"}
+    proposals = client.decode("/scene/proposals")
+    assert [p.entities[0].id for p in proposals] == [f"proposal/{j}" for j in range(CONFIG.iterations)]
     (obj, *_) = client.decode("/scene/object")
     assert {e.id for e in obj.entities} == {"object", "rim_points"}
     model = next(p for _, p, _ in iter_messages(result.path, ["/object/model"]))

@@ -172,7 +172,8 @@ class FoxgloveAdapter:
         """``/run/config`` or ``/run/summary`` as recorded (JSON, kamlog's schema)."""
         self._log(self._run[topic], topic, _jsonable(payload), log_time)
 
-    def batch(self, scene: RunScene, b: IterationBatch, log_times: Sequence[int], *, window_ns: int) -> None:
+    def batch(self, scene: RunScene, b: IterationBatch, log_times: Sequence[int], *, window_ns: int,
+              latest_only: bool = False) -> None:
         """Every per-iteration message of the batch.
 
         Args:
@@ -180,6 +181,9 @@ class FoxgloveAdapter:
             b: the batch.
             log_times: one log time (ns) per iteration of the batch.
             window_ns: how long an infeasible proposal or a chain segment stays drawn (the recent window).
+            latest_only: the hand, its transform, contacts and poses only for the batch's last iteration
+                (a live view: each replaces the previous, and a viewer updated 5 times a second shows only
+                the last; building them all would cost the run time). Proposals, chain and series in full.
         """
         m = self.m
         lifetime = m.Duration(sec=int(window_ns // 1_000_000_000), nsec=int(window_ns % 1_000_000_000))
@@ -197,10 +201,11 @@ class FoxgloveAdapter:
         if starts is not None and len(b.contact_positions):
             arrow_q = _x_to(b.contact_normals)
             arrow_length = np.linalg.norm(b.contact_vectors, axis=1)
-        segment = 0
+        last = len(b) - 1
         for i, (j, t) in enumerate(zip(b.iterations.tolist(), log_times)):
             t = int(t)
             stamp = _timestamp(m, t)
+            current = not latest_only or i == last
             radius = float(b.radii[i])
             size = m.Vector3(x=2 * radius, y=2 * radius, z=2 * radius)
             self._scene_update("/scene/proposals", [m.SceneEntity(
@@ -214,13 +219,14 @@ class FoxgloveAdapter:
                                            thickness=2 * sc.CHAIN_RADIUS * scale, color=chain_colour,
                                            points=[m.Point3(x=float(a[0]), y=float(a[1]), z=float(a[2])),
                                                    m.Point3(x=float(c[0]), y=float(c[1]), z=float(c[2]))])])], t)
-                segment += 1
+            series = {"iteration": int(j), **{k: _finite_or_none(v[i]) for k, v in b.series.items()}}
+            self._log(self._series, "/series", series, t)
+            if not current:
+                continue
             self._log(self._poses["/poses/proposal"], "/poses/proposal", m.PosesInFrame(
                 timestamp=stamp, frame_id="object", poses=[_pose(m, b.positions[i], proposal_q[i])]), t)
             self._log(self._poses["/poses/chain"], "/poses/chain", m.PosesInFrame(
                 timestamp=stamp, frame_id="object", poses=[_pose(m, b.states[i], state_q[i])]), t)
-            series = {"iteration": int(j), **{k: _finite_or_none(v[i]) for k, v in b.series.items()}}
-            self._log(self._series, "/series", series, t)
             if hand is not None and b.fingers is not None:
                 self._log(self._tf, "/tf", m.FrameTransforms(transforms=[m.FrameTransform(
                     timestamp=stamp, parent_frame_id="object", child_frame_id="hand",

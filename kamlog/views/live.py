@@ -220,7 +220,7 @@ class FoxgloveLive(LiveView):
             self.adapter.static(scene, int(log_times[0]) if log_times else time.time_ns())
         # The recent window in wall-clock time: 200 iterations at this batch's pace.
         spacing = (log_times[-1] - log_times[0]) / (len(log_times) - 1) if len(log_times) > 1 else 1e6
-        self.adapter.batch(scene, batch, log_times, window_ns=int(sc.RECENT_ITERATIONS * max(spacing, 1e5)))
+        self.adapter.batch(scene, batch, log_times, window_ns=int(sc.RECENT_ITERATIONS * max(spacing, 1e5)), latest_only=True)
 
     def finish(self, scene: sc.RunScene, summary: Mapping[str, Any]) -> None:
         self.adapter.run_payload("/run/summary", summary, time.time_ns())
