@@ -229,13 +229,36 @@ class FoxgloveLive(LiveView):
         self.server.stop()
 
 
-def open_view(spec: str) -> LiveView:
+DEFAULT_RERUN_PORT = 9876
+
+
+def _listening(port: int) -> bool:
+    import socket
+
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+        return True
+    except OSError:
+        return False
+
+
+def _display() -> bool:
+    """Whether a native viewer could open a window here (Linux needs X11 or Wayland)."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or os.environ.get("WAYLAND_SOCKET"))
+
+
+def open_view(spec: str) -> LiveView | None:
     """The live view ``kamlog run --view SPEC`` asks for.
 
     Args:
         spec: ``rerun`` (spawn a native viewer, or use the one already listening on the default port),
             ``rerun+http://HOST:PORT/proxy`` (a running viewer or gRPC server), ``foxglove`` (a WebSocket
             server on 127.0.0.1:8765) or ``foxglove:PORT``.
+
+    Returns:
+        The view, or None (with a warning line) for ``rerun`` where no viewer can open (no display).
 
     Raises:
         KamlogError: an unknown spec, or foxglove-sdk missing.
@@ -260,9 +283,13 @@ def open_view(spec: str) -> LiveView:
         from kamlog.views.rerun_view import new_stream
 
         stream = new_stream(f"live-{time.strftime('%Y%m%dT%H%M%S')}")
+        if spec == "rerun" and not _listening(DEFAULT_RERUN_PORT) and not _display():
+            _warn("live view: no display to open a Rerun viewer in (DISPLAY is not set); the run goes on without it "
+                  "(a viewer elsewhere: --view rerun+http://HOST:PORT/proxy)")
+            return None
         try:
             if spec == "rerun":
-                stream.spawn(connect=True)
+                stream.spawn(port=DEFAULT_RERUN_PORT, connect=True)
                 what = "Rerun viewer"
             else:
                 stream.connect_grpc(spec)
