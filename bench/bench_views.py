@@ -7,8 +7,8 @@ Usage:
 1. Live view overhead: ``--pairs`` pairs of the default run, one with ``view="rerun+http://…/proxy"``
    connected to a headless receiver (``rerun --serve-grpc`` in its own process: it takes what a viewer
    would), one without a view, in one warmed-up subprocess, the order inside a pair alternating (ABBA).
-   The whole ``run()`` call is timed as wall time and process CPU time (the view's worker thread
-   counts). The overhead is the median and the mean of the per-pair ratios (mean ± 2 standard errors).
+   The whole ``run()`` call is timed as wall time, process CPU time (the view's worker thread and
+   rerun's own threads count) and the CPU time of the run's thread (what the chain itself spends). The overhead is the median and the mean of the per-pair ratios (mean ± 2 standard errors).
    The same for ``view="foxglove:PORT"`` (a WebSocket server with no client, then the per-message
    serialisation is skipped by foxglove-sdk; with a client it is paid) when foxglove-sdk is installed.
 2. Replay of one 5000-iteration recording to ``.rrd``, and its export to Foxglove (``--to foxglove``),
@@ -42,9 +42,9 @@ for i in range(args["pairs"]):
     pair = {}
     for kind in (("view", "none") if i % 2 == 0 else ("none", "view")):
         gc.collect()
-        wall, cpu = time.perf_counter(), time.process_time()
+        wall, cpu, main = time.perf_counter(), time.process_time(), time.thread_time()
         run(config, args["out"], force=True, view=args["view"] if kind == "view" else None)
-        pair[kind] = {"wall": time.perf_counter() - wall, "cpu": time.process_time() - cpu}
+        pair[kind] = {"wall": time.perf_counter() - wall, "cpu": time.process_time() - cpu, "main": time.thread_time() - main}
     rows.append(pair)
 print(json.dumps(rows))
 """
@@ -115,7 +115,7 @@ def receiver(port: int) -> subprocess.Popen:
 
 def report(label: str, pairs: list[dict]) -> None:
     print(f"{label}, {len(pairs)} pairs in one process:")
-    for key, name in (("wall", "wall time"), ("cpu", "CPU time ")):
+    for key, name in (("wall", "wall time"), ("cpu", "CPU time, all threads"), ("main", "CPU time, the run's thread")):
         view = [p["view"][key] for p in pairs]
         none = [p["none"][key] for p in pairs]
         print(f"    {name}: with view {statistics.median(view):.2f} s, without {statistics.median(none):.2f} s (medians); "

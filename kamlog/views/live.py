@@ -161,8 +161,15 @@ class RerunLive(LiveView):
         self.stream.send_blueprint(blueprint(scene), make_active=True, make_default=True)
         self.adapter.static(scene)
 
+    CHECK_SECONDS = 1.0
+    """How often the connection is checked (a flush: it also cuts rerun's batches short, so not every batch)."""
+
     def send(self, scene: sc.RunScene, batch: sc.IterationBatch, log_times: list[int]) -> None:
         self.adapter.batch(scene, batch)
+        now = time.monotonic()
+        if now < getattr(self, "_checked", 0.0) + self.CHECK_SECONDS:
+            return
+        self._checked = now
         # A severed connection shows here (rerun's sends never block or raise); a slow one only times out.
         try:
             self.stream.flush(timeout_sec=1.0)
