@@ -269,3 +269,31 @@ def test_a_failing_view_is_one_warning_and_changes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["kamlog: warning: live view: test viewer stopped (peer went away); the run goes on, the recording is unaffected"]
     assert _payloads(tmp_path / "w.mcap") == _payloads(tmp_path / "p.mcap")
+
+
+def test_ctrl_c_with_a_live_view_finishes_the_recording(tmp_path):
+    pytest.importorskip("foxglove")
+    import signal
+
+    from kamlog.recording import read
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    out = tmp_path / "i.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "kamlog", "run", "--iterations", "20000", "--rng-seed", "2", "-q",
+                             "-o", str(out), "--view", f"foxglove:{_free_port()}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 60
+    while not out.exists() or out.stat().st_size < 100_000:
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "status interrupted" in stdout
+    recording = read(out)
+    assert not recording.truncated and recording["/run/summary"]["status"].to_list() == ["interrupted"]
+    done = recording["/run/summary"]["iterations_completed"][0]
+    assert 0 < done < 20000 and len(recording["/sampler/proposal"]) == done
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("kamlog: live view: Foxglove WebSocket server at ws://127.0.0.1:"), stderr
