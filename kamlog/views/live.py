@@ -14,6 +14,7 @@ without a view (the view is closed after the recorder, with a bounded wait).
 
 from __future__ import annotations
 
+import collections
 import os
 import sys
 import threading
@@ -48,7 +49,7 @@ class LiveView:
         self.failed = False
         self.batches = 0
         self._static: dict[str, Mapping[str, Any]] = {}
-        self._pending: list = []
+        self._pending: collections.deque = collections.deque()  # appended by the run, popped by the worker
         self._scene = None
         self._builder = None
         self._wake = threading.Event()
@@ -98,7 +99,7 @@ class LiveView:
         except Exception as exc:  # a view never stops a run: one line, then it is switched off
             if not self.failed:
                 self.failed = True
-                self._pending = []
+                self._pending.clear()
                 reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 _warn(f"live view: {self.what} stopped ({reason}); the run goes on, the recording is unaffected")
 
@@ -115,7 +116,8 @@ class LiveView:
                                            initial_states=initial.get("states"))
                 self._builder = sc.SceneBuilder(self._scene)
                 self.start(self._scene)
-            pending, self._pending = self._pending, []
+            pop = self._pending.popleft
+            pending = [pop() for _ in range(len(self._pending))]
             pending = [(m, t) for m, t in pending if any(topic == "/sampler/proposal" for topic, _ in m)]
             iterations, times = [m for m, _ in pending], [t for _, t in pending]
             if iterations:

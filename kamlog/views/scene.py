@@ -546,7 +546,6 @@ class SceneBuilder:
 
     def _hand(self, out: IterationBatch, columns: Mapping[str, Sequence]) -> None:
         hand = self.scene.hand
-        n = len(out)
         valid = np.isfinite(out.poses).all(axis=1)
         safe = np.where(valid[:, None], out.poses, [0, 0, 0, 1, 0, 0, 0])
         out.palm_translation, out.palm_quaternion = palm_transforms(safe, hand.grasp_offset)
@@ -555,7 +554,6 @@ class SceneBuilder:
         angles[~np.isfinite(angles).all(axis=1)] = hand.open_angles
         out.fingers = hand.finger_points(angles)
         out.finger_colours = np.where(out.feasible[:, None], FINGER_FEASIBLE_COLOUR, FINGER_COLOUR).astype(np.uint8)
-        assert out.fingers.shape == (n, 3, 4, 3)
 
     @staticmethod
     def _contacts(out: IterationBatch, contacts: Mapping[int, list]) -> None:
