@@ -116,6 +116,7 @@ def run(
     local_moves: Annotated[Optional[float], typer.Option("--local-moves", help="Probability of a local move from a feasible state (beyond the paper) [0].")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", help="TOML file with the same keys as these options.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display; print only the summary.")] = False,
+    view: Annotated[Optional[str], typer.Option("--view", help="Watch the run live: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT (a WebSocket server).")] = None,
 ) -> None:
     """Sample grasp poses for an object and record every step into an MCAP file."""
     from kamlog.config import RunConfig
@@ -138,7 +139,7 @@ def run(
     if values.get("sampler") == "rw" and "burn_in" not in values:
         values["burn_in"] = 0  # RW does not adapt; its whole chain is the "sampling" phase
     run_config = RunConfig.from_dict(values, source=str(config) if config else "options")
-    result = run_with_progress(run_config, out=out, force=force, quiet=quiet)
+    result = run_with_progress(run_config, out=out, force=force, quiet=quiet, view=view)
     if result.status == "interrupted":
         raise typer.Exit(130)
 
@@ -204,12 +205,22 @@ def replay(
     spawn: Annotated[bool, typer.Option("--spawn", help="Open a native Rerun viewer instead of writing a file.")] = False,
     serve: Annotated[bool, typer.Option("--serve", help="Serve a web viewer (until Ctrl-C) instead of writing a file.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing .rrd file.")] = False,
+    to: Annotated[str, typer.Option("--to", help="rerun (an .rrd or a viewer) or foxglove (an MCAP in Foxglove's schemas, RUN.foxglove.mcap).")] = "rerun",
 ) -> None:
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
     import time
 
     from kamlog.analysis.replay import replay as do_replay
 
+    if to == "foxglove":
+        from kamlog.views.foxglove_view import export
+
+        if spawn or serve:
+            raise KamlogError("--to foxglove writes a file; --spawn and --serve are for Rerun")
+        typer.echo(f"wrote {export(run_path, out, force=force)[0]}")
+        return
+    if to != "rerun":
+        raise KamlogError(f"--to {to}: choose rerun or foxglove")
     result = do_replay(run_path, out, spawn=spawn, serve=serve, force=force)
     if serve:
         typer.echo(f"serving {run_path} at {result} (web viewer opened); Ctrl-C to stop", err=True)
