@@ -10,11 +10,17 @@ Public API (importable from notebooks):
 
 __version__ = "0.1.0"
 
+import os  # noqa: E402
+from typing import TYPE_CHECKING  # noqa: E402
+
 from kamlog.config import RunConfig  # noqa: E402
 from kamlog.errors import KamlogError, RecordingError  # noqa: E402
 
+if TYPE_CHECKING:  # the recording module (and polars) load on the first read, not on `import kamlog`
+    from kamlog.recording import Recording
 
-def read(path):
+
+def read(path: str | os.PathLike[str]) -> "Recording":
     """Read a recording into ``{topic: polars.DataFrame}`` (see ``kamlog.recording.read``)."""
     from kamlog.recording import read as _read
 

@@ -483,6 +483,7 @@ def run(
         "kamlog.config": {k: "" if v is None else str(v) for k, v in config.to_dict().items()},
         "kamlog.run": {"kamlog_version": __version__, "seed_entropy": str(config.rng_seed)},
     }
+    writer: Writer | MemorySink | NullSink
     if sink == "mcap":
         topics = [topic for topic in load_schemas() if topic != SEED_TOPIC]
         writer = Writer(path, metadata=metadata, overwrite=force, parents=True, topics=topics)

@@ -349,6 +349,7 @@ def resolve_prior(
     recording = read(_where(path))  # RecordingError for non-MCAP or foreign files
     warnings: list[str] = []
     seed_kernel_width = seed_nu2 = None
+    source_object: str | None
     if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
         seed = read_seed(path)
         kind, states, source_object = seed.kind, seed.states, seed.object

@@ -82,6 +82,8 @@ class Task:
     def __post_init__(self) -> None:
         if (self.config is None) == (self.seed_source is None):
             raise ValueError(f"task {self.name}: give either a config (a run) or a seed_source (a seed)")
+        if self.seed_source is not None and self.seed_kind is None:
+            raise ValueError(f"task {self.name}: a seed task needs its seed_kind")
 
     @property
     def kind(self) -> str:
@@ -235,6 +237,7 @@ class _TaskFailed(Exception):
 def _run(task: Task, partial: Path, final: Path | None) -> None:
     from kamlog.runner import run
 
+    assert task.config is not None  # a run task (Task.__post_init__)
     # Grid tasks run side by side on every core: no second thread for ε (it only helps latency).
     result = run(task.config, partial, force=True, overlap_quality=False)
     if result.status != "completed":
@@ -247,6 +250,7 @@ def _run(task: Task, partial: Path, final: Path | None) -> None:
 def _seed(task: Task, partial: Path, final: Path | None) -> None:
     from kamlog.seeds import extract_seed, write_seed
 
+    assert task.seed_source is not None and task.seed_kind is not None  # a seed task (Task.__post_init__)
     seed = extract_seed(task.seed_source, task.seed_kind)
     write_seed(seed, partial, force=True)
     if final is not None:
@@ -341,6 +345,7 @@ def output_state(task: Task) -> str:
 def _seed_state(task: Task) -> str:
     from kamlog.seeds import read_seed
 
+    assert task.seed_source is not None  # a seed task (Task.__post_init__)
     seed = read_seed(task.path)
     if seed.kind != task.seed_kind:
         return f"different: kind {seed.kind} ≠ {task.seed_kind}"

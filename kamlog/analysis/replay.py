@@ -40,6 +40,7 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import polars as pl
@@ -47,6 +48,10 @@ import polars as pl
 from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError
 from kamlog.recording import Recording, read
+
+if TYPE_CHECKING:  # rerun is imported where it is used: importing kamlog.analysis stays cheap
+    import rerun as rr
+    import rerun.blueprint as rrb
 
 TIMELINE = "iteration"
 CONTACT_ARROW_LENGTH = 0.03
@@ -229,7 +234,7 @@ def _describe(config: dict, obj: dict, prior: dict, recording: Recording) -> str
     return "\n".join(lines)
 
 
-def log_recording(stream, recording: Recording) -> dict[str, int]:
+def log_recording(stream: rr.RecordingStream, recording: Recording) -> dict[str, int]:
     """Log a recording into a Rerun stream (a file, a viewer, a notebook: whatever ``stream`` sends to).
 
     Args:
@@ -314,7 +319,7 @@ def log_recording(stream, recording: Recording) -> dict[str, int]:
         series("/sim/evaluation/feasible_count", np.cumsum(feasible).astype(float), "feasible proposals", (20, 180, 70))
 
     _log_subsample(stream, recording, scale)
-    if grasp:
+    if poses is not None:  # the grasp target
         rows.update(_log_hand(stream, frame, poses, index, config.get("preshape", "centric")))
         rows.update(_log_contacts(stream, recording, iterations, index))
     return rows
@@ -414,7 +419,7 @@ def _log_contacts(stream, recording: Recording, iterations: np.ndarray, index) -
 # --------------------------------------------------------------------------------------------------
 
 
-def blueprint(grasp: bool = True):
+def blueprint(grasp: bool = True) -> rrb.Blueprint:
     """The default layout: a 3D view (all proposals and the chain up to the cursor; the hand, contacts and
     state at the cursor) beside the time series."""
     import rerun.blueprint as rrb
@@ -496,7 +501,7 @@ def replay(
     else:
         # The .rrd is built in memory and written by us, not by rr.save: on a full disk rerun's file
         # sink logs the error and its flush hangs; a Python write raises an error we can word.
-        rrd = stream.binary_stream()
+        rrd = rr.binary_stream(stream)  # = stream.binary_stream(), which rerun aliases in a way mypy rejects
         stream.send_blueprint(bp, make_active=False, make_default=True)  # what save(default_blueprint=) does
     log_recording(stream, recording)
     stream.flush()
@@ -504,6 +509,8 @@ def replay(
         return url
     data = rrd.read(flush=True)
     stream.disconnect()
+    if data is None:
+        raise KamlogError(f"{target}: the Rerun stream gave no data to write")
     write_whole(target, lambda tmp: tmp.write_bytes(data))  # no partial .rrd, also on a full disk
     return target
 

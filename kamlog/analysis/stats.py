@@ -36,7 +36,7 @@ import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import orjson
@@ -203,7 +203,7 @@ def _payload(message: Any) -> dict[str, Any]:
     return orjson.loads(message) if isinstance(message, (bytes, bytearray, memoryview)) else message
 
 
-def _frame(messages: list[Any], schema: dict[str, pl.DataType]) -> pl.DataFrame:
+def _frame(messages: list[Any], schema: dict[str, type[pl.DataType]]) -> pl.DataFrame:
     if not messages:
         return pl.DataFrame(schema=schema)
     if isinstance(messages[0], (bytes, bytearray)):
@@ -291,7 +291,7 @@ def run_row(path: str | os.PathLike) -> dict[str, Any]:
     sampling = ev["iteration"] >= burn_in
     n_feasible = int(feasible.sum())
     n_feasible_sampling = int((feasible & sampling).sum())
-    best = ev["epsilon"].filter(feasible).max() if n_feasible else None
+    best = cast("float | None", ev["epsilon"].filter(feasible).max()) if n_feasible else None
 
     # An accepted feasible proposal becomes the state: count the distinct ones.
     feasible_iterations = set(ev["iteration"].filter(feasible).to_list())
@@ -546,7 +546,7 @@ def summarise(table: pl.DataFrame, by: Sequence[str] = ("object", "configuration
     object_key = {name: i for i, name in enumerate(object_order)}
 
     def key(row: dict) -> tuple:
-        parts = []
+        parts: list[tuple] = []
         for column in by:
             value = row[column]
             if column == "object":

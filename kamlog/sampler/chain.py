@@ -199,11 +199,11 @@ class ChainSettings:
             problems.append(f"burn_in must be an integer in [0, iterations) (got {self.burn_in!r})")
         for name in ("t0", "tn", "gamma", "nu", "rw_position_variance", "rw_kappa"):
             value = getattr(self, name)
-            if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and value > 0 and math.isfinite(value)):
+            if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and float(value) > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number (got {value!r})")
         for name in ("kernel_width", "rw_scale"):
             value = getattr(self, name)
-            if value is not None and not (isinstance(value, numbers.Real) and value > 0 and math.isfinite(value)):
+            if value is not None and not (isinstance(value, numbers.Real) and float(value) > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number or None (got {value!r})")
         if not (isinstance(self.n_subsample, (int, np.integer)) and self.n_subsample > 0):
             problems.append(f"n_subsample must be a positive integer (got {self.n_subsample!r})")
@@ -380,7 +380,7 @@ def init(
     history = History(history_array, capacity=m + settings.iterations)
 
     adaptation = None
-    walk = None
+    walk: PoseRandomWalk | GaussianRandomWalk | None = None
     if settings.method == "kameleon":
         width = settings.kernel_width
         if width is None:
@@ -434,6 +434,7 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
     frozen_now = False
     ad = state.adaptation
     if s.method == "kameleon":
+        assert ad is not None  # init gives every Kameleon chain an adaptation state
         if not ad.frozen and (j < s.burn_in or ad.z is None):
             subsample_indices, z = draw_subsample(history.view(), s.n_subsample, rngs.subsample)
             ad = Adaptation(subsample_indices, z, ad.kernel_width, ad.nu2, False)
@@ -457,6 +458,7 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         log_q_forward = math.log(p_here) + log_q
         log_q_backward = (math.log(p_there) if p_there > 0 else -math.inf) + log_q
     elif s.method == "kameleon":
+        assert ad is not None and ad.z is not None  # z is drawn above unless frozen, and a frozen z is never None
         forward = state.proposal_cache
         if forward is None:
             forward = build_proposal(x, ad.z, ad.kernel_width, s.gamma, ad.nu2)
@@ -466,6 +468,7 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         backward = build_proposal(proposed, ad.z, ad.kernel_width, s.gamma, ad.nu2)
         log_q_backward = backward.log_pdf(x)
     else:
+        assert state.walk is not None  # init gives every RW chain its walk
         proposed, log_q_forward, log_q_backward = state.walk.propose(x, rngs.proposal)
         _readonly(proposed)
         evaluation = _evaluate(target, proposed)
@@ -482,6 +485,7 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
     nu2_used = None
     cache = None
     if s.method == "kameleon":
+        assert ad is not None
         nu2_used = ad.nu2
         if s.adapt_nu and not ad.frozen and not local:
             ad = Adaptation(ad.z_indices, ad.z, ad.kernel_width, update_nu2(ad.nu2, log_alpha, j), False)
@@ -527,7 +531,7 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         log_density=new_log_density,
         subsample_indices=subsample_indices,
         subsample_frozen_now=frozen_now,
-        subsample_states=ad.z if frozen_now else None,
+        subsample_states=ad.z if frozen_now and ad is not None else None,
         move="local" if local else "sampler",
     )
     return new_state, info

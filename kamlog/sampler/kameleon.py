@@ -62,7 +62,7 @@ class GaussianProposal:
         Returns:
             (x, log q(x | mean)); the density uses x − mean = Lε, so no triangular solve is needed.
         """
-        eps = rng.standard_normal(self.mean.shape[0])
+        eps = rng.standard_normal(self.mean.shape)
         x = self.mean + self.chol @ eps
         return x, self.log_norm - 0.5 * float(eps @ eps)
 

@@ -46,7 +46,7 @@ class GaussianRandomWalk:
         Returns:
             (x*, log q(x*|x), log q(x|x*)); the two densities are equal.
         """
-        d = x.shape[0]
+        d: int = x.shape[0]
         eps = rng.standard_normal(d)
         x_new = x + self.scale * eps
         log_q = -0.5 * float(eps @ eps) - d * math.log(self.scale) - 0.5 * d * _LOG_2PI

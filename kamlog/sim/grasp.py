@@ -89,7 +89,7 @@ import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 import mujoco
 import numpy as np
@@ -473,7 +473,7 @@ class GraspEvaluator:
             self._settle()
             joints = tuple(qpos[sc.hinge_qpos].tolist())
             contacts, fingers, non_tip = self._contact_set()  # fingers with distal contacts
-            common = dict(joint_angles=joints, simulated=True, contacts=contacts)
+            common: dict[str, Any] = {"joint_angles": joints, "simulated": True, "contacts": contacts}
             if not contacts:
                 return infeasible("no_contact", sim_steps=self._steps, **common)
             if self.fingertips_only and non_tip:
@@ -544,6 +544,7 @@ class GraspEvaluator:
         def hold() -> dict[str, tuple]:
             if diverged:
                 raise _Diverged
+            assert outcome is not None  # stopped only once ε < min_GWS, which returned above
             return outcome
 
         return epsilon, hold

@@ -81,7 +81,7 @@ import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import trimesh
@@ -253,6 +253,7 @@ def _design(entry: CatalogueEntry) -> _Design:
         t = 0.005
         h = t / 2
         corners = [(0, h), (0.80 * R, h), (R, H - h)]
+        assert entry.handle is not None  # every pan of the catalogue names its handle length
         return _Design(np.array(corners, float), (0.03,), t, R, H, ALUMINIUM, PHENOLIC, "pan", entry.handle)
     if entry.kind == "pitcher":
         t = 0.003
@@ -502,7 +503,7 @@ def _steiner(mass: float, offset: np.ndarray) -> np.ndarray:
 
 def _sample(meshes: list[trimesh.Trimesh], outside, n_points: int | None):
     """Evenly spaced surface samples of the union of closed parts, with outward normals."""
-    combined = trimesh.util.concatenate(meshes)
+    combined = cast(trimesh.Trimesh, trimesh.util.concatenate(meshes))  # typed as the Geometry base
     if n_points is None:
         n_points = int(np.clip(round(combined.area / POINT_SPACING**2), MIN_POINTS, MAX_POINTS))
     owner = np.repeat(np.arange(len(meshes)), [len(m.faces) for m in meshes])
@@ -652,7 +653,8 @@ def write_cached_pieces(cache: Path, pieces: list[np.ndarray]) -> None:
     """Store convex pieces atomically (a concurrent reader sees no file or the whole file)."""
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez(tmp, count=len(pieces), **{f"piece_{k}": np.asarray(p, float) for k, p in enumerate(pieces)})
+    arrays: dict[str, Any] = {f"piece_{k}": np.asarray(p, float) for k, p in enumerate(pieces)}
+    np.savez(tmp, count=len(pieces), **arrays)
     os.replace(tmp, cache)
 
 
