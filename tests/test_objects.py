@@ -10,20 +10,20 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 from kamlog.errors import KamlogError
-from kamlog.sim import objects
+from kamlog.sim import catalogue, objects
 from kamlog.sim.objects import CATALOGUE, LEARNING_OBJECTS, REACH, SIMILAR, TRANSFER_OBJECTS, load_object
 
 
 def _wall_profile(name):
     """The object's (r, z) wall polygon, rebuilt from its catalogue entry (used as ground truth)."""
-    return objects._wall(objects._design(CATALOGUE[name])).profile
+    return catalogue._wall(catalogue._design(CATALOGUE[name])).profile
 
 
 def _polygon_distance(profile, rz):
     """Distance from (n, 2) points to the polygon, negative inside."""
     closed = np.vstack((profile, profile[:1]))
-    d = objects._polyline_distance(rz, closed)
-    return np.where(objects._polygon_contains(profile, rz), -d, d)
+    d = catalogue._polyline_distance(rz, closed)
+    return np.where(catalogue._polygon_contains(profile, rz), -d, d)
 
 
 def _rz(p):
@@ -91,8 +91,8 @@ def test_handle_mass_quadrature_against_exact_capsule():
     """The grid quadrature of a single straight capsule reproduces its closed-form volume and com."""
     a, b, rho = np.array([0.3, 0.0, 0.02]), np.array([0.45, 0.0, 0.05]), 0.011
     far_wall = np.array([[0.0, 0.0], [0.01, 0.0], [0.01, 0.001], [0.0, 0.001]])  # nowhere near
-    parts = objects._Parts(far_wall, [], None, [(a, b, rho)])
-    mass, com, _ = objects._handle_mass(parts, 1000.0)
+    parts = catalogue._Parts(far_wall, [], None, [(a, b, rho)])
+    mass, com, _ = catalogue._handle_mass(parts, 1000.0)
     exact = 1000.0 * (np.pi * rho**2 * np.linalg.norm(b - a) + 4 / 3 * np.pi * rho**3)
     assert mass == pytest.approx(exact, rel=0.01)
     np.testing.assert_allclose(com, (a + b) / 2, atol=2e-4)
@@ -114,7 +114,7 @@ def test_collision_pieces_match_the_wall(name):
     # Points 1 mm under the wall surface must be inside some piece or primitive.
     extra = obj.extra_geoms
     assert extra[0]["type"] == "cylinder"
-    body = np.array([not objects._inside_capsules(p[None], [
+    body = np.array([not catalogue._inside_capsules(p[None], [
         (np.array(g["fromto"][:3]), np.array(g["fromto"][3:]), g["size"][0] + 0.002) for g in extra if g["type"] == "capsule"
     ])[0] for p in obj.points])
     probes = (obj.points - 0.001 * obj.normals)[body][::7]
@@ -144,17 +144,17 @@ def test_point_cloud_on_surface_with_outward_normals(name):
     # of the visual mesh (64 sections, 16-sided capsules: < 0.3 mm).
     gap = np.abs(_polygon_distance(profile, _rz(obj.points)))
     for a, b, rho in capsules:
-        gap = np.minimum(gap, np.abs(objects._segment_distance(obj.points, a, b) - rho))
+        gap = np.minimum(gap, np.abs(catalogue._segment_distance(obj.points, a, b) - rho))
     assert gap.max() < 3e-4
     # No sample hides inside another part (e.g. a handle end inside the wall).
     assert (_polygon_distance(profile, _rz(obj.points)) > -3e-4).all()
     for a, b, rho in capsules:
-        assert (objects._segment_distance(obj.points, a, b) > rho - 3e-4).all()
+        assert (catalogue._segment_distance(obj.points, a, b) > rho - 3e-4).all()
     # Outward normals: a step out leaves the solid, a step in enters it.
     def solid(q):
-        inside = objects._polygon_contains(profile, _rz(q))
+        inside = catalogue._polygon_contains(profile, _rz(q))
         for a, b, rho in capsules:
-            inside |= objects._segment_distance(q, a, b) < rho
+            inside |= catalogue._segment_distance(q, a, b) < rho
         return inside
 
     assert solid(obj.points - 5e-4 * obj.normals).mean() > 0.99

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from kamlog.sim import objects, rims
+from kamlog.sim import catalogue, objects, rims
 from kamlog.sim.objects import CATALOGUE, load_object
 
 
@@ -32,11 +32,11 @@ def hex_disk(radius, spacing):
 
 def lip_distance(name, points):
     """(r, z) distance of points to the end face of the wall (the lip), from the catalogue profile."""
-    profile = objects._wall(objects._design(CATALOGUE[name])).profile
+    profile = catalogue._wall(catalogue._design(CATALOGUE[name])).profile
     half = len(profile) // 2
     a, b = profile[half - 1], profile[half]  # last right-side and last left-side corner
     rz = np.column_stack((np.hypot(points[:, 0], points[:, 1]), points[:, 2]))
-    return objects._segment_distance(rz, a, b)
+    return catalogue._segment_distance(rz, a, b)
 
 
 def test_scores_match_the_definition():
@@ -128,7 +128,7 @@ def test_every_catalogue_object_has_its_lip_and_handles_as_rim(name):
         # A tube of radius a pulls the centroid by ≈ 2 (a/r)² ≈ 0.3 > κ: most handle points are rim.
         on_handle = np.zeros(len(obj.points), bool)
         for a, b, rho in capsules:
-            on_handle |= objects._segment_distance(obj.points, a, b) < rho + 1e-3
+            on_handle |= catalogue._segment_distance(obj.points, a, b) < rho + 1e-3
         assert is_rim[on_handle].mean() > 0.5
 
 
