@@ -66,9 +66,15 @@ def _missing(function) -> list[str]:
 def test_the_public_api_is_found():
     names = {name for name, _ in _public_callables()}
     # A check over an empty set passes whatever the code says: make sure it sees the entry points.
-    for expected in ("kamlog.read", "kamlog.sampler.sample", "kamlog.analysis.stats_table",
-                     "kamlog.sim.grasp.GraspEvaluator.evaluate", "kamlog.sim.grasp.GraspEvaluator.__init__",
-                     "kamlog.analysis.replay.replay", "kamlog.analysis.executors.execute"):
+    for expected in (
+        "kamlog.read",
+        "kamlog.sampler.sample",
+        "kamlog.analysis.stats_table",
+        "kamlog.sim.grasp.GraspEvaluator.evaluate",
+        "kamlog.sim.grasp.GraspEvaluator.__init__",
+        "kamlog.analysis.replay.replay",
+        "kamlog.analysis.executors.execute",
+    ):
         assert expected in names
 
 

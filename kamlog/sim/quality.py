@@ -44,7 +44,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 try:  # the Qhull run behind ConvexHull, without the volume and area ConvexHull computes on top
     from scipy.spatial._qhull import _Qhull
-except ImportError:  # pragma: no cover - a SciPy that moved its private Qhull wrapper
+except ImportError:  # a SciPy that moved its private Qhull wrapper (tests/test_quality_qhull.py)
     _Qhull = None
 
 DEFAULT_MU = 1.0
@@ -159,7 +159,7 @@ def _hull_offsets(points: np.ndarray) -> np.ndarray:
     triangulated), hence the same facets bit for bit; it skips ConvexHull's volume and area, about
     10 % of the time of a 6-D hull. Raises QhullError or ValueError as ConvexHull does.
     """
-    if _Qhull is None:  # pragma: no cover
+    if _Qhull is None:
         return ConvexHull(points, qhull_options="QJ").equations[:, -1]
     qhull = _Qhull(b"i", np.ascontiguousarray(points, dtype=np.float64), b"QJ", required_options=b"Qt")
     try:
