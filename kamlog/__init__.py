@@ -6,6 +6,12 @@ Public API (importable from notebooks):
     kamlog.RunConfig            run configuration (Table I defaults)
     kamlog.sampler.sample       run RW or Kameleon on any log density on R^d
     kamlog.read(path)           a recording as one polars DataFrame per channel
+
+What lives where (docs/architecture.md has the map): ``sampler/`` (RW, Kameleon, annealing, the chain),
+``sim/`` (the SDH in MuJoCo, objects, rims, grasp execution, ε), ``recording`` (MCAP: schemas, writer,
+reader, frames), ``analysis/`` (stats, replay, the reproduction grid), ``runner`` (one recorded run),
+``seeds`` (priors and seed files), ``config`` (Table I defaults), ``evaluation`` (the Target protocol),
+``errors`` (``KamlogError``, the one error type at the boundary), ``cli`` (the thin typer layer).
 """
 
 __version__ = "0.1.0"

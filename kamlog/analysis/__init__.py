@@ -14,6 +14,12 @@ The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``r
     claims.claims(table)                                 # the paper's claims over seeds (module kamlog.analysis.claims)
     seed, path = seed_from(rec.path, "subsample")        # a [0, z] seed file next to the run
     replay(rec.path)                                     # run.rrd next to the recording
+
+Modules: ``stats`` (one row per run, summaries, the paper's table layouts), ``replay`` (a recording in
+Rerun), ``experiments`` (the paper's protocol as a grid of tasks: ``kamlog reproduce``), ``executors``
+(running a grid in local processes or on Ray, resumably), ``paper`` (the paper's published numbers
+and our tables beside them), ``outputs`` (output files written whole, never overwritten silently).
+Seeds for transfer runs live in :mod:`kamlog.seeds`, reading in :mod:`kamlog.recording`.
 """
 
 from kamlog.analysis.breakdown import evaluation_frame, reasons_figure, reasons_table, rim_figure, rim_table
