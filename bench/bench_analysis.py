@@ -1,4 +1,4 @@
-"""Analysis speed: ``kamlog stats`` over 100 recordings and ``kamlog replay`` of one run (prints figures, asserts nothing).
+"""Analysis speed: ``kamlog stats`` over 100 recordings, ``kamlog replay`` of one run (prints figures, asserts nothing).
 
 Goals (issue 5): stats over 100 recordings of 5000 iterations ≤ 5 s; replay of one 5000-iteration run
 ≤ 10 s.
@@ -106,7 +106,7 @@ def main() -> None:
             grasp = Path(tmp) / "grasp.mcap"
             t0 = time.perf_counter()
             result = run(RunConfig(iterations=args.grasp_iterations, burn_in=min(args.burn_in, args.grasp_iterations // 5), rng_seed=1), grasp)
-            print(f"real grasp run (plate) of {args.grasp_iterations} iterations recorded in {time.perf_counter() - t0:.1f} s "
+            print(f"real grasp run (plate) of {args.grasp_iterations} " f"iterations recorded in {time.perf_counter() - t0:.1f} s "
                   f"({result.feasible_proposals} feasible)")
             times, _ = _timed(lambda: replay(grasp, Path(tmp) / "grasp.rrd", force=True), args.repeats)
             print(f"replay of the real grasp run: {_figures(times)}")

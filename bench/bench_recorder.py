@@ -33,6 +33,7 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -55,7 +56,7 @@ class LibraryWriter:
                  chunk_size: int = 1 << 20, topics=None) -> None:
         self.flush_interval = flush_interval
         self.messages_written = self.flushed_messages = 0
-        self._file = open(path, "wb" if overwrite else "xb")
+        self._file = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - open while the writer is; closed by finish()
         self._mcap = McapWriter(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._mcap.start(profile=PROFILE, library=f"kamlog {__version__}; mcap {mcap.__version__}")
         for name, data in (metadata or {}).items():
@@ -170,7 +171,7 @@ def instrumented(sink_class):
     """
 
     class Instrumented(sink_class):
-        made: list = []
+        made: ClassVar[list] = []  # every instance, shared on purpose
 
         def __init__(self, *args, **kwargs) -> None:
             self.cpu_start = time.process_time()
@@ -204,9 +205,9 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
     # The run writes /run/config just before its loop and /run/summary right after it.
     cpu = sink.cpu["/run/summary"] - sink.cpu["/run/config"]
     stream = sink.captured
-    print(f"real run: plate, Kameleon [{config.burn_in}, np], {iterations} iterations: loop {result.wall_seconds:.2f} s wall, "
+    print(f"real run: plate, Kameleon [{config.burn_in}, np], {iterations} " f"iterations: loop {result.wall_seconds:.2f} s wall, "
           f"{cpu:.2f} s CPU; {len(stream)} messages ({len(stream) / iterations:.2f} per iteration), "
-          f"{sum(len(encode(p)) for _, p, _ in stream) / 1e6:.1f} MB of JSON, feasible proposals {result.feasible_proposals}")
+          f"{sum(len(encode(p)) for _, p, _ in stream) / 1e6:.1f} MB " f"of JSON, feasible proposals {result.feasible_proposals}")
 
     def write_stream(factory) -> None:
         with factory() as writer:
@@ -223,7 +224,7 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
     for label, values in seconds.items():
         values.sort()
         median = statistics.median(values)
-        print(f"    {label:<28} {median:6.3f} s per run [{values[0]:.3f}–{values[-1]:.3f}] = {100 * median / cpu:5.2f} % of the loop's CPU time"
+        print(f"    {label:<28} {median:6.3f} s per run [{values[0]:.3f}–{values[-1]:.3f}] " f"= {100 * median / cpu:5.2f} % of the loop's CPU time"
               f"  ({len(stream) / median / 1e3:.0f} k msg/s, {1e6 * median / len(stream):.1f} µs/msg)  (goal ≤ 3 %)")
 
     # End to end: the same run through each sink in turn, CPU time from sink construction to finish.
@@ -244,18 +245,18 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
         runner.NullSink, runner.Writer = null_sink, writer_class
     wrapper = statistics.median(inside_runs["NullSink (discards)"])
     print("  inside the sink during each live run (wall time in its constructor, write and finish, less the same wrapper")
-    print(f"  around NullSink ({100 * wrapper:.2f} % of the loop), as a share of that run's loop wall time; median [min–max]):")
+    print(f"  around NullSink ({100 * wrapper:.2f} % of the loop), as " "a share of that run's loop wall time; median [min–max]):")
     for label in list(sinks)[1:]:
         shares = sorted(100 * (v - wrapper) for v in inside_runs[label])
         print(f"    {label:<28} {statistics.median(shares):5.2f} % [{shares[0]:.2f}–{shares[-1]:.2f}]  (goal ≤ 3 %)")
-    print(f"  end to end, {repeats} runs per sink in turn in this process (CPU from sink construction to finish, wall of the loop;")
+    print(f"  end to end, {repeats} runs per sink in turn in this process " "(CPU from sink construction to finish, wall of the loop;")
     print("  overhead vs NullSink of the medians and of the minima — load on the machine only ever adds time):")
     for label in sinks:
         row = []
         for name, runs in (("CPU", cpu_runs), ("wall", wall_runs)):
             med, low = statistics.median(runs[label]), min(runs[label])
             null_med, null_low = statistics.median(runs["NullSink (discards)"]), min(runs["NullSink (discards)"])
-            row.append(f"{name} {med:5.2f} s median ({100 * (med / null_med - 1):+5.1f} %), {low:5.2f} s min ({100 * (low / null_low - 1):+5.1f} %)"
+            row.append(f"{name} {med:5.2f} s median ({100 * (med / null_med - 1):+5.1f} %), " f"{low:5.2f} s min ({100 * (low / null_low - 1):+5.1f} %)"
                        f" [{', '.join(f'{v:.2f}' for v in runs[label])}]")
         print(f"    {label:<28} " + "   ".join(row))
 
@@ -268,7 +269,7 @@ def main() -> None:
     args = parser.parse_args()
     messages = list(iteration_payloads(np.random.default_rng(0), args.iterations, args.iterations // 5))
     n = len(messages)
-    print(f"7-D run, {args.iterations} iterations, {n} messages (4 per iteration), {args.repeats} repeats; median [min–max]")
+    print(f"7-D run, {args.iterations} iterations, {n} messages (4 per iteration), " f"{args.repeats} repeats; median [min–max]")
 
     def rate(label: str, seconds: list[float], count: int = n) -> None:
         rates = sorted(count / s for s in seconds)
@@ -304,7 +305,7 @@ def main() -> None:
         rate("building + Writer", [timed(lambda r=r: build_and_write(Writer(folder / f"b{r}.mcap"))) for r in range(args.repeats)])
 
         size = paths[0].stat().st_size
-        print(f"file size: {size / 1e6:.2f} MB for {args.iterations} iterations = {size / (args.iterations / 1000) / 1e3:.1f} kB per 1000 iterations "
+        print(f"file size: {size / 1e6:.2f} MB for {args.iterations} iterations = " f"{size / (args.iterations / 1000) / 1e3:.1f} kB per 1000 iterations "
               f"({size / n:.1f} B per message)")
         print("read back:")
         rate("kamlog.read -> polars frames (seeking reader)", [timed(lambda: read(paths[0])) for _ in range(args.repeats)])

@@ -131,12 +131,12 @@ def main() -> None:
           f"(goal <= 90 s, stretch 45 s); {args.iterations / single['loop']:.0f} iterations/s")
     print(f"peak memory: {single['maxrss_mib']:.0f} MiB  (goal <= 1024 MiB)")
     print(f"recording size: {size / 1e6:.1f} MB")
-    print(f"feasible proposals: {single['feasible']}, accepted {single['accepted']}, best epsilon {single['best_epsilon']:.4f}")
+    print(f"feasible proposals: {single['feasible']}, accepted " f"{single['accepted']}, best epsilon {single['best_epsilon']:.4f}")
     print("\nrecorder overhead (goal <= 3 %)")
     print("  direct: time inside the Writer's calls on the run's thread (share of the run() call), and on its "
           "worker thread (zstd, CRC, file writes, on the other core)")
     for row in inst:
-        print(f"    seed {row['seed']}: {1e3 * row['main']:.0f} ms of {row['run']:.2f} s = {100 * row['main'] / row['run']:.1f} %; "
+        print(f"    seed {row['seed']}: {1e3 * row['main']:.0f} ms of " f"{row['run']:.2f} s = {100 * row['main'] / row['run']:.1f} %; "
               f"worker {1e3 * row['worker']:.0f} ms")
     shares = [row["main"] / row["run"] for row in inst]
     print(f"    mean {100 * statistics.fmean(shares):.1f} %, max {100 * max(shares):.1f} % over {len(shares)} seeds")
@@ -145,7 +145,7 @@ def main() -> None:
         mcap = [p["mcap"][key] for p in pairs]
         null = [p["null"][key] for p in pairs]
         print(f"    {label}: MCAP {statistics.median(mcap):.2f} s, NullSink {statistics.median(null):.2f} s (medians); "
-              f"{ratio_summary([m / n for m, n in zip(mcap, null)])}")
+              f"{ratio_summary([m / n for m, n in zip(mcap, null, strict=True)])}")
 
 
 if __name__ == "__main__":

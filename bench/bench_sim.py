@@ -66,7 +66,7 @@ def near_rim_poses(rng: np.random.Generator, n: int, rim_points: np.ndarray) -> 
     aim = Rotation.from_rotvec(rng.normal(0.0, np.radians(20.0) / np.sqrt(2), (n, 3))).apply(-direction)
     rot = Rotation.align_vectors  # one pair at a time: z axis onto the approach
     quats = []
-    for a, roll in zip(aim, rng.uniform(0, 2 * np.pi, n)):
+    for a, roll in zip(aim, rng.uniform(0, 2 * np.pi, n), strict=True):
         base = rot([a], [[0.0, 0.0, 1.0]])[0] * Rotation.from_rotvec([0.0, 0.0, roll])
         quats.append(base.as_quat(scalar_first=True))
     return np.concatenate([p, np.array(quats)], axis=1)

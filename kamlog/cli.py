@@ -94,7 +94,7 @@ def run(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Recording path or folder [recordings/<name>.mcap].")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing recording.")] = False,
     annealing: Annotated[Optional[str], typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")] = None,
-    adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in [on]; --no-adapt-nu is the paper's literal fixed nu.")] = None,
+    adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in " "[on]; --no-adapt-nu is the paper's literal fixed nu.")] = None,
     hold_test: Annotated[Optional[bool], typer.Option("--hold-test/--no-hold-test", help="Simulate gravity and a disturbance for feasible grasps.")] = None,
     preshape: Annotated[Optional[str], typer.Option(help="Hand preshape: centric, parallel or cylindrical.")] = None,
     gamma: Annotated[Optional[float], typer.Option(help="Kameleon gamma (covariance gamma^2 I) [1e-4].")] = None,
@@ -177,7 +177,7 @@ def stats(
     if text is not None:
         typer.echo(text, nl=False)
     if runs["truncated"].any():
-        typer.echo(f"kamlog: note: {int(runs['truncated'].sum())} truncated recording(s) counted up to their last complete chunk "
+        typer.echo(f"kamlog: note: {int(runs['truncated'].sum())} truncated " "recording(s) counted up to their last complete chunk "
                    "(status truncated; † in layouts)", err=True)
 
 

@@ -95,7 +95,7 @@ def _run_plain(config, out, force) -> RunResult:
         if done % step == 0 or done == config.iterations:
             elapsed = time.perf_counter() - t_start
             print(
-                f"  {done}/{config.iterations} it  {done / elapsed if elapsed else 0:.0f} it/s  {_stats(done, tally, temperature, config.target == 'grasp')}",
+                f"  {done}/{config.iterations} it  {done / elapsed if elapsed else 0:.0f} " f"it/s  {_stats(done, tally, temperature, config.target == 'grasp')}",
                 file=sys.stderr,
                 flush=True,
             )

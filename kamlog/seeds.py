@@ -132,7 +132,7 @@ def _run_status(recording) -> str:
 
 def chain_of(recording, path) -> np.ndarray:
     """The chain states of a run recording (the state after each iteration), shape (iterations, d)."""
-    frame = recording["/sampler/acceptance"] if "/sampler/acceptance" in recording else None
+    frame = recording.get("/sampler/acceptance")
     if frame is None or len(frame) == 0:
         raise KamlogError(f"{path}: the recording holds no iterations (no /sampler/acceptance messages)")
     return np.asarray(frame["current"].to_list(), dtype=float)
@@ -166,12 +166,12 @@ def extract_seed(path: str | os.PathLike, kind: str) -> Seed:
             raise KamlogError(f"{path}: a {config.get('sampler')} run has no subsample z (only Kameleon runs do)")
         if int(config.get("burn_in", 0)) == 0:
             raise KamlogError(f"{path}: the run has no burn-in, so it has no z from a last burn-in iteration")
-        sub = recording["/sampler/subsample"] if "/sampler/subsample" in recording else None
+        sub = recording.get("/sampler/subsample")
         final = None if sub is None else sub.filter(sub["kind"] == "final")
         if final is None or len(final) == 0:
             if recording.truncated:
                 raise KamlogError(
-                    f"{path}: the recording is truncated before its burn-in ({config.get('burn_in')} iterations) ended, so it holds no final z"
+                    f"{path}: the recording is truncated before its burn-in " f"({config.get('burn_in')} iterations) ended, so it holds no final z"
                 )
             raise KamlogError(f"{path}: the run stopped before its burn-in ended, so it has no final z")
         row = final.row(-1, named=True)
@@ -386,7 +386,7 @@ def resolve_prior(
         raise KamlogError(f"--prior {path}: its states have shape {states.shape}, this run needs (m, {dim})")
     if kind == "subsample" and config.burn_in != 0:
         raise KamlogError(
-            f"--prior {path}: a subsample seed is a frozen z (row [0, z]); run it with --burn-in 0 (got {config.burn_in})"
+            f"--prior {path}: a subsample seed is a frozen z (row [0, z]); " f"run it with --burn-in 0 (got {config.burn_in})"
         )
     if kind == "subsample" and config.sampler != "kameleon":
         raise KamlogError(f"--prior {path}: a subsample seed needs --sampler kameleon")

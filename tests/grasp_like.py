@@ -76,7 +76,7 @@ def write_grasp_like(
     start_index = int(rng.integers(history))
     current = states[start_index].copy()
     log_pi = math.log(0.01)
-    chain = [s for s in states]
+    chain = list(states)
     kameleon = sampler == "kameleon"
     with Writer(path, topics=_topics(), metadata={"kamlog.config": {k: str(v) for k, v in config.items()}}, flush_interval=flush_interval) as w:
         w.write("/run/config", {

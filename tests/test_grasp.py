@@ -10,13 +10,15 @@ approach direction a tangent to the wall, the grasp frame is at c − x_mid·n �
 depth of the wall point beyond the grasp frame) was scanned over 30–65 mm. Such poses were generated
 along the plate's lip, the pitcher's top rim and the pan's handle (there with the handle along the
 palm y axis, so that the two fingers straddle it along its length, the thumb on the other side; for
-the centric tripod, with the palm axis along the handle), evaluated, and the feasible ones were ranked by how many of 10 random perturbations (1 mm, 1°) stayed
-feasible. The poses below were feasible under all of them and, rounded to 0.1 mm, stay feasible under
-every ±0.5 mm / ±0.5° single-axis perturbation (checked below).
+the centric tripod, with the palm axis along the handle), evaluated, and the feasible ones were ranked
+by how many of 10 random perturbations (1 mm, 1°) stayed feasible. The poses below were feasible under
+all of them and, rounded to 0.1 mm, stay feasible under every ±0.5 mm / ±0.5° single-axis perturbation
+(checked below).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import mujoco
@@ -173,9 +175,9 @@ def test_mu_prime_grows_as_the_hand_approaches_a_rim_pointing_at_it():
     results = [ev.evaluate(np.concatenate([rim + s * out, quat])) for s in (0.15, 0.12, 0.09, 0.06)]
     assert all(not r.feasible for r in results)
     mu = [r.mu_prime for r in results]
-    assert all(a < b for a, b in zip(mu, mu[1:])), mu
-    assert all(a > b for a, b in zip((r.rim_distance for r in results), (r.rim_distance for r in results[1:])))
-    for r, s in zip(results, (0.15, 0.12, 0.09, 0.06)):
+    assert all(a < b for a, b in itertools.pairwise(mu)), mu
+    assert all(a > b for a, b in itertools.pairwise(r.rim_distance for r in results))
+    for r, s in zip(results, (0.15, 0.12, 0.09, 0.06), strict=True):
         assert r.rim_distance == pytest.approx(s, abs=1e-3)
         assert r.rim_angle == pytest.approx(math.pi - off_axis, abs=0.03)  # the cloud's nearest rim point
         assert r.mu_prime == pytest.approx(MIN_GWS / (1 + r.rim_distance * (math.pi - r.rim_angle)))
@@ -295,7 +297,7 @@ def test_closing_on_air_is_decided_without_stepping_and_agrees_with_full_dynamic
     ev = evaluator("plate")
     poses = near_rim_poses(np.random.default_rng(2), 200, obj.rim_points)
     swept = [ev.evaluate(x) for x in poses]
-    on_air = [x for x, r in zip(poses, swept) if r.reason == "no_contact" and r.sim_steps == 0]
+    on_air = [x for x, r in zip(poses, swept, strict=True) if r.reason == "no_contact" and r.sim_steps == 0]
     assert len(on_air) >= 5
     assert all(not r.simulated and not r.contacts for r in swept if r.reason == "no_contact" and r.sim_steps == 0)
     full = GraspEvaluator(obj, preshape="centric")

@@ -180,7 +180,7 @@ def test_rim_parameters_are_passed_through():
 
 
 def test_unknown_name_is_a_user_error():
-    with pytest.raises(KamlogError, match="'teapot'.*catalogue"):
+    with pytest.raises(KamlogError, match=r"'teapot'.*catalogue"):
         load_object("teapot")
 
 
@@ -217,7 +217,7 @@ def test_user_mesh_decomposed_cached_and_described(cup_stl, tmp_path, capsys):
     np.testing.assert_allclose(pts.max(axis=0), mesh.bounds[1], atol=0.003)
     again = load_object(path, cache_dir=cache, density=800.0)
     assert "decomposing" not in capsys.readouterr().err  # served from the cache
-    assert all(np.array_equal(a, b) for a, b in zip(obj.pieces, again.pieces))
+    assert all(np.array_equal(a, b) for a, b in zip(obj.pieces, again.pieces, strict=True))
 
 
 def test_open_mesh_warns_and_uses_the_hull(tmp_path):
@@ -250,9 +250,8 @@ def test_open_mesh_warns_and_uses_the_hull(tmp_path):
 def test_unusable_meshes_name_path_and_problem(tmp_path, make, message):
     path = tmp_path / "bad.stl"
     make(path)
-    with pytest.raises(KamlogError, match=message) as info:
-        with pytest.warns() if "degenerate" in message else _nothing():
-            load_object(path, cache_dir=tmp_path)
+    with pytest.raises(KamlogError, match=message) as info, pytest.warns() if "degenerate" in message else _nothing():
+        load_object(path, cache_dir=tmp_path)
     assert str(path) in str(info.value)
 
 

@@ -247,7 +247,7 @@ def test_monotone_in_friction():
     for _ in range(3):
         p, n = _random_grasp(rng, 4)
         values = [epsilon_l1(p, n, np.zeros(3), 0.05, mu=mu) for mu in (0.0, 0.2, 0.5, 1.0, 2.0)]
-        assert all(b >= a - 1e-9 for a, b in zip(values, values[1:]))
+        assert all(b >= a - 1e-9 for a, b in itertools.pairwise(values))
     positions, normals = cube_face_contacts(0.3)
     values = [epsilon_l1(positions, normals, np.zeros(3), 1.0, mu=mu) for mu in (0.0, 0.5, 1.0)]
     assert values[0] == pytest.approx(0.3 / np.sqrt(3), abs=1e-6) and values[2] > values[0]

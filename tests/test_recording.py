@@ -303,7 +303,7 @@ def test_finish_is_idempotent_and_runs_on_error(tmp_path):
     with pytest.raises(ZeroDivisionError):
         with Writer(path) as writer:
             writer.write("/sampler/temperature", {"iteration": 0, "temperature": 1.0})
-            1 / 0
+            raise ZeroDivisionError("a failure inside the with block")
     writer.finish()
     writer.close()
     rec = read(path)
@@ -334,7 +334,7 @@ def test_existing_output_is_never_overwritten(tmp_path):
 
 def test_missing_folder_only_created_when_asked(tmp_path):
     path = tmp_path / "a" / "b" / "run.mcap"
-    with pytest.raises(KamlogError, match="folder .* does not exist"):
+    with pytest.raises(KamlogError, match=r"folder .* does not exist"):
         Writer(path)
     assert not (tmp_path / "a").exists()
     Writer(path, parents=True).finish()

@@ -45,7 +45,8 @@ def test_installed_wheel_carries_and_finds_every_schema(tmp_path):
     probe = textwrap.dedent(
         f"""
         import json, sys
-        sys.path[:] = [{str(target)!r}] + {site!r} + [p for p in sys.path if "python3" in p and "site-packages" not in p]
+        stdlib = [p for p in sys.path if "python3" in p and "site-packages" not in p]
+        sys.path[:] = [{str(target)!r}] + {site!r} + stdlib
         import kamlog
         from kamlog.recording import Writer, load_schemas, read, schema_dir
         path = {str(tmp_path / "run.mcap")!r}

@@ -300,7 +300,7 @@ def test_a_full_disk_mid_run_is_one_error_and_leaves_the_flushed_iterations_read
     monkeypatch.setattr(Writer, "_open", lambda self, **kw: _DiskFillsUp(opened(self, **kw), capacity=150_000))
     monkeypatch.setattr(runner, "Writer", functools.partial(Writer, chunk_size=1 << 16))  # a chunk every ~100 iterations
     path = tmp_path / "r.mcap"
-    with pytest.raises(RecordingWriteError, match="r.mcap: cannot write .No space left on device.; the file keeps the"):
+    with pytest.raises(RecordingWriteError, match=r"r.mcap: cannot write .No space left on device.; the file keeps the"):
         run(_config(iterations=3000, burn_in=100), path)
     recording = read(path)
     assert recording.truncated and len(recording["/run/summary"]) == 0

@@ -40,7 +40,7 @@ def test_short_run_writes_every_channel_with_consistent_counts(tmp_path, name):
             assert 0 < row["mu_prime"] <= 0.01 and row["rim_distance"] >= 0 and 0 <= row["rim_angle"] <= np.pi
     # the normalised pose (w ≥ 0) is recorded beside the raw proposal
     proposals = rec["/sampler/proposal"]
-    for raw, pose in zip(proposals["proposed"].to_list(), proposals["proposed_pose"].to_list()):
+    for raw, pose in zip(proposals["proposed"].to_list(), proposals["proposed_pose"].to_list(), strict=True):
         q = np.array(raw[3:])
         expected = np.concatenate([raw[:3], (q if q[0] >= 0 else -q) / np.linalg.norm(q)])
         np.testing.assert_allclose(pose, expected, atol=1e-12)

@@ -1,5 +1,6 @@
 """The annealing schedule and the two acceptance rules (DESIGN.md "Simulated annealing")."""
 
+import itertools
 import math
 
 import numpy as np
@@ -21,7 +22,7 @@ def test_temperature_at_start_middle_and_end(t0, tn):
 
 def test_temperature_is_monotone_and_floored_at_tn():
     values = [temperature(j, 100, 1.0, 0.05) for j in range(0, 151)]
-    assert all(a >= b for a, b in zip(values, values[1:]))
+    assert all(a >= b for a, b in itertools.pairwise(values))
     assert min(values) == pytest.approx(0.05)
     assert temperature(150, 100, 1.0, 0.05) == pytest.approx(0.05)  # past N the schedule stays at T_N
 

@@ -145,7 +145,7 @@ def test_bad_inputs_get_one_clear_error():
         sample(target, np.zeros((1, 3)), method="rw", iterations=5)
     with pytest.raises(KamlogError, match="gamma"):
         sample(target, np.zeros((1, 2)), method="kameleon", iterations=5, gamma=-1.0, kernel_width=1.0)
-    with pytest.raises(KamlogError, match="NaN|nan"):
+    with pytest.raises(KamlogError, match=r"NaN|nan"):
         sample(lambda x: math.nan, np.zeros((1, 2)), method="rw", iterations=5)
 
 

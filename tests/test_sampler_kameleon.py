@@ -242,7 +242,7 @@ def test_chain_uses_both_log_q_with_the_same_z_in_both_phases():
     result, infos = run_recorded(target=target, initial_history=initial, iterations=50, burn_in=burn_in,
                                  n_subsample=30, seed=4, gamma=gamma, nu=0.7, adapt_nu=True)
     log_pi_current = result.start_log_density
-    for info, (lq_f, lq_b) in zip(infos, naive_records(infos, result, initial, gamma)):
+    for info, (lq_f, lq_b) in zip(infos, naive_records(infos, result, initial, gamma), strict=True):
         assert info.log_q_forward == pytest.approx(lq_f, rel=1e-9, abs=1e-9)
         assert info.log_q_backward == pytest.approx(lq_b, rel=1e-9, abs=1e-9)
         # Detailed balance: α(x, x*) = min(1, π(x*) q(x|x*) / (π(x) q(x*|x))) with the naive densities.
@@ -265,7 +265,7 @@ def test_a_dropped_asymmetric_correction_breaks_the_detailed_balance_check(monke
                                  n_subsample=30, seed=4, gamma=0.2, nu=0.7, adapt_nu=True)
     log_pi_current = result.start_log_density
     mismatches = 0
-    for info, (lq_f, lq_b) in zip(infos, naive_records(infos, result, initial, 0.2)):
+    for info, (lq_f, lq_b) in zip(infos, naive_records(infos, result, initial, 0.2), strict=True):
         expected = min(0.0, info.evaluation.log_density - log_pi_current + lq_b - lq_f)
         mismatches += not math.isclose(info.log_alpha, expected, rel_tol=1e-9, abs_tol=1e-9)
         log_pi_current = info.log_density

@@ -48,7 +48,7 @@ def moment_checks(chain, mean, variance):
     mean_ok = mean_err <= Z * np.sqrt(variance / ess)
     var_err = np.abs(chain.var(axis=0) - variance)
     var_ok = var_err <= Z * centred_sq.std(axis=0) / np.sqrt(ess_sq)
-    thin = int(math.ceil(2 * integrated_autocorr_time(chain).max()))
+    thin = math.ceil(2 * integrated_autocorr_time(chain).max())
     thinned = chain[::thin]
     ks_p = np.array([kstest(thinned[:, i], norm(mean[i], math.sqrt(variance[i])).cdf).pvalue for i in range(chain.shape[1])])
     return {"mean": mean_ok, "variance": var_ok, "ks": ks_p > KS_P, "ess": ess, "ks_p": ks_p, "thin": thin}
@@ -82,7 +82,7 @@ def stationary_acceptance_rw(target, scale, rng, n=20000):
     """E[α] with x ~ π exactly and x* = x + scale·ε (independent of the chain)."""
     x = target.sample(n, rng)
     x_new = x + scale * rng.standard_normal(x.shape)
-    alpha = np.array([math.exp(min(0.0, target.log_density(b) - target.log_density(a))) for a, b in zip(x, x_new)])
+    alpha = np.array([math.exp(min(0.0, target.log_density(b) - target.log_density(a))) for a, b in zip(x, x_new, strict=True)])
     return alpha.mean(), alpha.std() / math.sqrt(n)
 
 

@@ -117,7 +117,7 @@ def test_truncated_sources(tmp_path):
         seed_from(early, "subsample", tmp_path / "z.seed.mcap")
     late = cut(full, tmp_path / "late.mcap", 0.9)  # cut after the freeze: its z is usable
     seed, _ = seed_from(late, "subsample", tmp_path / "late_z.seed.mcap")
-    final = [p for p in _raw(full, "/sampler/subsample") if p["kind"] == "final"][0]
+    final = next(p for p in _raw(full, "/sampler/subsample") if p["kind"] == "final")
     np.testing.assert_array_equal(seed.states, np.array(final["states"]))
 
 

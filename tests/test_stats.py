@@ -191,11 +191,10 @@ def test_outputs_round_trip_and_never_overwrite(tmp_path, fmt):
 
 def test_bad_input_is_one_clear_error(tmp_path):
     (tmp_path / "notes.mcap").write_text("not a recording")
-    with pytest.raises(KamlogError, match="notes.mcap: not an MCAP file"):
+    with pytest.raises(KamlogError, match=r"notes.mcap: not an MCAP file"):
         stats_table([tmp_path / "notes.mcap"])  # named: refused
-    with pytest.warns(UserWarning, match="notes.mcap: not an MCAP file.*; skipped"):
-        with pytest.raises(KamlogError, match="no run recordings"):
-            stats_table([tmp_path])  # found in a folder: skipped, and then there is nothing to count
+    with pytest.warns(UserWarning, match=r"notes.mcap: not an MCAP file.*; skipped"), pytest.raises(KamlogError, match="no run recordings"):
+        stats_table([tmp_path])  # found in a folder: skipped, and then there is nothing to count
     with pytest.raises(KamlogError, match="no such file or folder"):
         stats_table([tmp_path / "missing"])
     empty = tmp_path / "empty"

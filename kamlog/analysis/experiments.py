@@ -343,8 +343,8 @@ def reproduce(
 ) -> Reproduction:
     """Run the protocol (resuming), then tabulate and plot ours beside the paper's numbers.
 
-    Writes, in ``out`` (default :func:`default_out`): the recordings, ``reproduce.json`` (the parameters and every task with its
-    rng_seed), ``runs.csv``, and per table ``<table>.md`` and ``<table>.png``.
+    Writes, in ``out`` (default :func:`default_out`): the recordings, ``reproduce.json`` (the parameters
+    and every task with its rng_seed), ``runs.csv``, and per table ``<table>.md`` and ``<table>.png``.
 
     Args: as :func:`protocol` and :func:`kamlog.analysis.executors.execute` (``execute_options``: its
         other keywords, e.g. ``ray_shared_fs``, ``ray_resources``, ``progress``).

@@ -50,8 +50,8 @@ _T3 = {  # upper half (Pitcher, Pan, Plate), then lower half
     "MCMC Kameleon [0,z from 2000]": (4, 68, 0, 0, 41, 0),
 }
 PUBLISHED: dict[str, dict[str, dict[str, int]]] = {
-    "table2": {row: dict(zip(COLUMNS["table2"], values)) for row, values in _T2.items()},
-    "table3": {row: dict(zip(COLUMNS["table3"], values)) for row, values in _T3.items()},
+    "table2": {row: dict(zip(COLUMNS["table2"], values, strict=True)) for row, values in _T2.items()},
+    "table3": {row: dict(zip(COLUMNS["table3"], values, strict=True)) for row, values in _T3.items()},
 }
 """``PUBLISHED[table][configuration][object]``: the paper's feasible-grasp count of that cell."""
 
@@ -143,7 +143,7 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
     short = [r.replace("MCMC Kameleon ", "") for r in rows]
     top = max([1.0] + [float(v) for v in comparison["paper"].to_list()]
               + [float(v) for vs in comparison["values"].to_list() if vs for v in vs if v is not None])
-    for ax, obj in zip(axes.flat, objects):
+    for ax, obj in zip(axes.flat, objects, strict=False):  # the grid may have spare axes
         part = comparison.filter(pl.col("object") == obj)
         by_row = {r["configuration"]: r for r in part.iter_rows(named=True)}
         for x, r in enumerate(rows):

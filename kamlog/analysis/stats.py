@@ -191,8 +191,8 @@ def _linear(path: Path, topics: Sequence[str]) -> _RunMessages:
 
 
 def _load(path: Path) -> _RunMessages:
-    found = _indexed(path, TOPICS + (SEED_TOPIC,))
-    return found if found is not None else _linear(path, TOPICS + (SEED_TOPIC,))
+    found = _indexed(path, (*TOPICS, SEED_TOPIC))
+    return found if found is not None else _linear(path, (*TOPICS, SEED_TOPIC))
 
 
 class _SeedFile(RecordingError):
@@ -565,7 +565,7 @@ def _cell(mean: float | None, sd: float | None, n: int, truncated: int, integer:
     if mean is None or (isinstance(mean, float) and math.isnan(mean)):
         text = "–"
     elif n == 1 or sd is None:  # sd is None when only one run has a value (e.g. best ε of one run)
-        text = f"{int(round(mean))}" if integer else f"{mean:.4g}"
+        text = f"{round(mean)}" if integer else f"{mean:.4g}"
     elif integer:
         text = f"{mean:.1f} ± {sd:.1f}"
     else:
@@ -596,7 +596,7 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
     if kind not in LAYOUTS:
         raise KamlogError(f"--layout: must be table2 or table3 (got {kind!r})")
     if value not in table.columns or value not in NUMERIC:
-        raise KamlogError(f"--value: {value!r} is not a numeric stats column; use one of {', '.join(c for c in NUMERIC if c in table.columns)}")
+        raise KamlogError(f"--value: {value!r} is not a numeric stats column; use one " f"of {', '.join(c for c in NUMERIC if c in table.columns)}")
     kinds = ("rw", "np", "p") if kind == "table2" else ("c", "z")
     rows = table.filter(pl.col("prior_kind").is_in(kinds))
     if rows.is_empty():
@@ -668,7 +668,7 @@ def display_frame(df: pl.DataFrame) -> pl.DataFrame:
                 continue
             integer = name in ("feasible", "feasible_sampling", "distinct_feasible_accepted")
             columns[name] = [
-                _cell(m, s, n, t, integer) for m, s, n, t in zip(df[f"{name}_mean"], df[f"{name}_sd"], df["n"], truncated)
+                _cell(m, s, n, t, integer) for m, s, n, t in zip(df[f"{name}_mean"], df[f"{name}_sd"], df["n"], truncated, strict=True)
             ]
         return pl.DataFrame(columns)
     if "run" in df.columns and "feasible" in df.columns:

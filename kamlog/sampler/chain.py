@@ -315,7 +315,7 @@ def as_target(log_density_or_target: Any, dim: int) -> Any:
         return log_density_or_target
     if callable(log_density_or_target):
         return CallableTarget(log_density_or_target, dim)
-    raise KamlogError(f"target: expected a log density callable or an object with evaluate(x), got {type(log_density_or_target).__name__}")
+    raise KamlogError("target: expected a log density callable or an object with evaluate(x), " f"got {type(log_density_or_target).__name__}")
 
 
 def _evaluate(target: Any, x: np.ndarray) -> Evaluation:

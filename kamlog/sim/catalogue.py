@@ -52,6 +52,7 @@ pitchers   polystyrene / ABS plastic   1050
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -323,7 +324,7 @@ def _handles(design: _Design, parts: _Parts) -> None:
             (_attach(parts, z_bottom, rho), z_bottom),
         ]
         points = [np.array([x, 0.0, z]) for x, z in path]
-        for a, b in zip(points[:-1], points[1:]):
+        for a, b in itertools.pairwise(points):
             parts.capsules.append((a, b, rho))
 
 
@@ -379,7 +380,7 @@ def _handle_mass(parts: _Parts, density: float, step: float = 0.001):
         return 0.0, np.zeros(3), np.zeros((3, 3))
     lows = np.min([np.minimum(a, b) - rho for a, b, rho in parts.capsules], axis=0)
     highs = np.max([np.maximum(a, b) + rho for a, b, rho in parts.capsules], axis=0)
-    axes = [np.arange(lo + step / 2, hi, step) for lo, hi in zip(lows, highs)]
+    axes = [np.arange(lo + step / 2, hi, step) for lo, hi in zip(lows, highs, strict=True)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     grid = grid[_inside_capsules(grid, parts.capsules, margin=0.0)]
     grid = grid[~_polygon_contains(parts.profile, np.column_stack((np.hypot(grid[:, 0], grid[:, 1]), grid[:, 2])))]

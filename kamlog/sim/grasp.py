@@ -592,7 +592,7 @@ class GraspEvaluator:
         """
         m, d, qpos, joints = self.model, self.data, self._qpos, self._finger_joints
         free = 0.0
-        for s, angles in zip(self._probes, self._probe_angles):
+        for s, angles in zip(self._probes, self._probe_angles, strict=True):
             qpos[joints] = angles
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)

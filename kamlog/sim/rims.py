@@ -51,8 +51,8 @@ or κ. Position noise σ along the normal adds about σ²/r to δ on average.
 Density. With k fixed, a denser cloud gets a smaller r, and on a thin wall the thickness term
 t/(2r) grows: the catalogue plate stays clean from 2500 to 6000 points (r = 30 … 19 mm) but at 9000
 points (r = 16 mm, t/2r = 0.13) its underside bend turns rim. For dense clouds of thin-walled
-objects keep r ≳ 5 t by passing ``radius`` (ζ then follows from the neighbourhood size at that r). ``tests/test_rims.py``
-checks the boundary, density and noise statements numerically.
+objects keep r ≳ 5 t by passing ``radius`` (ζ then follows from the neighbourhood size at that r).
+``tests/test_rims.py`` checks the boundary, density and noise statements numerically.
 """
 
 from __future__ import annotations
