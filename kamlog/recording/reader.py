@@ -47,7 +47,7 @@ class _Scan:
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
         try:
-            self._file = open(self.path, "rb")
+            self._file = open(self.path, "rb")  # noqa: SIM115 - the scan holds it; messages() closes it when done
         except OSError as exc:
             raise RecordingError(f"{self.path}: cannot open ({exc.strerror})") from None
         try:
@@ -68,7 +68,7 @@ class _Scan:
             raise RecordingError(f"{self.path}: an MCAP file without a readable header")
         if header.profile != PROFILE:
             raise RecordingError(
-                f"{self.path}: an MCAP file not written by kamlog (profile {header.profile!r}, library {header.library!r})"
+                f"{self.path}: an MCAP file not written by kamlog " f"(profile {header.profile!r}, library {header.library!r})"
             )
         self.header = header
 
@@ -224,7 +224,7 @@ def read_indexed(path: str | os.PathLike[str], topics: Iterable[str] | None = No
         if summary is None:
             return None
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    except _READ_ERRORS + (ValueError,):
+    except (*_READ_ERRORS, ValueError):
         return None
     wanted = None if topics is None else {topics} if isinstance(topics, str) else set(topics)
     channels = dict(summary.channels)
@@ -260,7 +260,7 @@ def read_indexed(path: str | os.PathLike[str], topics: Iterable[str] | None = No
                 ends = starts + 9 + lengths
                 if len(ends) and ends[-1] > len(records):
                     return None
-                out.extend(records[a:b] for a, b in zip((starts + _MESSAGE_HEAD_SIZE).tolist(), ends.tolist()))
+                out.extend(records[a:b] for a, b in zip((starts + _MESSAGE_HEAD_SIZE).tolist(), ends.tolist(), strict=True))
     except (zstandard.ZstdError, struct.error, IndexError, ValueError):
         return None
     return Indexed(header, channels, dict(summary.schemas), metadata, messages, first, last)
@@ -312,7 +312,7 @@ def read(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> R
             raise RecordingError(f"{path}: an MCAP file not written by kamlog (it has no kamlog schemas)")
         if topics is not None:
             by_topic = {t: s for t, s in by_topic.items() if t in topics}
-        data = {topic: [] for topic in by_topic}
+        data: dict[str, list[bytes]] = {topic: [] for topic in by_topic}
         for channel in sorted(indexed.channels.values(), key=lambda c: c.id):
             if channel.topic in data:
                 data[channel.topic].extend(indexed.messages.get(channel.id, ()))
@@ -329,7 +329,7 @@ def read(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> R
         raise RecordingError(f"{scan.path}: an MCAP file not written by kamlog (it has no kamlog schemas)")
     if topics is not None:
         by_topic = {t: s for t, s in by_topic.items() if t in topics}
-    data: dict[str, list[bytes]] = {topic: [] for topic in by_topic}
+    data = {topic: [] for topic in by_topic}
     for channel in sorted(scan.channels.values(), key=lambda c: c.id):
         if channel.topic in data:
             data[channel.topic].extend(raw.get(channel.id, ()))

@@ -53,6 +53,9 @@ class _SinkBase:
         """Alias of ``finish``."""
         self.finish()
 
+    def finish(self) -> None:  # every sink defines its own
+        raise NotImplementedError
+
 
 
 class MemorySink(_SinkBase):

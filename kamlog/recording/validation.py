@@ -40,7 +40,7 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
         label = str(source)
         scan = _Scan(source)
 
-        def wire() -> Iterator[tuple[str, Any]]:
+        def wire() -> Iterator[tuple[int, bytes]]:  # (channel id, message bytes)
             for channel, message in scan.messages():
                 yield channel.id, message.data
 

@@ -30,6 +30,7 @@ writer's file byte for byte (``tests/test_recording_mcap.py``).
 
 from __future__ import annotations
 
+import contextlib
 import operator
 import os
 import struct
@@ -130,7 +131,7 @@ class Writer(_SinkBase):
             if unknown:
                 raise RecordingError(f"{self.path}: unknown topic(s) {', '.join(unknown)}")
             schemas = {topic: schemas[topic] for topic in topics}
-        metadata = {name: _metadata_strings(name, data) for name, data in (metadata or {}).items()}
+        metadata_strings = {name: _metadata_strings(name, data) for name, data in (metadata or {}).items()}
         self._chunk_size = chunk_size
         self._worker: ThreadPoolExecutor | None = None  # compresses and writes timed flushes
         self._pending: Future | None = None  # the chunk in flight, if any
@@ -146,7 +147,7 @@ class Writer(_SinkBase):
         self._file = self._open(overwrite=overwrite, parents=parents)
         try:
             self._emit(MAGIC + _record_bytes(Header(PROFILE, f"kamlog {_kamlog_version()}; mcap {mcap.__version__}")))
-            for name, data in metadata.items():
+            for name, data in metadata_strings.items():
                 self._add_metadata(name, data)
             # Schemas and channels open the first chunk, as mcap's own writer puts them: a file cut
             # before its first chunk has no channels, one cut after it has them all.
@@ -167,15 +168,13 @@ class Writer(_SinkBase):
                 # Per channel, the open chunk's message index as flat (log time, offset) u64 pairs.
                 self._channels[topic] = (channel.id, array("Q"))
             # Each schema followed by its channel, the order of mcap's register_schema/register_channel.
-            self._chunk = bytearray(b"".join(_record_bytes(r) for pair in zip(self._schemas, self._channel_records) for r in pair))
+            self._chunk = bytearray(b"".join(_record_bytes(r) for pair in zip(self._schemas, self._channel_records, strict=True) for r in pair))
             # Header and metadata reach the disk now, so even a run killed before its first chunk
             # leaves a file that says it is kamlog's and carries the config.
             self._flush_file()
         except BaseException:
-            try:
+            with contextlib.suppress(OSError):  # the error that brought us here says more
                 self._file.close()
-            except OSError:
-                pass  # the error that brought us here says more
             if self.path.is_file():  # never unlink what is not a file of ours (e.g. -o /dev/full --force)
                 self.path.unlink(missing_ok=True)  # no partial output from a writer that never started
             raise
@@ -288,7 +287,7 @@ class Writer(_SinkBase):
                 raise RecordingError(f"{self.path}: unknown topic {topic!r}; known: {', '.join(channels)}") from None
             if isinstance(exc, struct.error):
                 field, value, bits = ("log_time_ns", log_time_ns, 64) if not _fits(log_time_ns, 64) else ("sequence", sequence, 32)
-                raise RecordingError(f"{self.path}: cannot write a {topic} message: {field} must be an integer in [0, 2**{bits}) (got {value!r})") from None
+                raise RecordingError(f"{self.path}: cannot write a {topic} message: " f"{field} must be an integer in [0, 2**{bits}) (got {value!r})") from None
             raise RecordingError(f"{self.path}: cannot encode a {topic} message ({exc})") from None
         self.messages_written += len(messages)
         if len(chunk) > self._chunk_size or time.monotonic() >= self._flush_due:
@@ -440,7 +439,7 @@ class Writer(_SinkBase):
             metadata_count=len(self._metadata_indexes),
             schema_count=len(self._schemas),
         )
-        groups = [
+        groups: list[tuple[int, Sequence[Any]]] = [
             (Opcode.SCHEMA, self._schemas),
             (Opcode.CHANNEL, self._channel_records),
             (Opcode.STATISTICS, [statistics]),
