@@ -27,6 +27,7 @@ recording is counted up to its last complete chunk). Pure functions over recordi
 from __future__ import annotations
 
 import os
+from typing import Any, cast
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -48,7 +49,7 @@ REASON_ORDER = (
 RUN_GROUP = ("run", "path")
 """The grouping of a per-run view: the run's name, and its path (two folders may hold equal names)."""
 
-_EVALUATION_FRAME = {
+_EVALUATION_FRAME: dict[Any, Any] = {  # Any keys: polars wants a Mapping over its selector types
     "path": pl.String, "iteration": pl.Int64, "phase": pl.String, "reason": pl.String, "accepted": pl.Boolean,
     "proposal_rim_distance": pl.Float64, "state_rim_distance": pl.Float64,
 }
@@ -132,7 +133,7 @@ def evaluation_frame(paths: Iterable[str | os.PathLike] | str | os.PathLike, by:
     """
     from kamlog.analysis.stats import stats_table
 
-    runs = stats_table(paths)
+    runs = stats_table([paths] if isinstance(paths, (str, os.PathLike)) else paths)  # one path is not its characters
     by = _group(by)
     unknown = [c for c in by if c not in runs.columns]
     if unknown:
@@ -167,7 +168,7 @@ def _ordered(table: pl.DataFrame, frame: pl.DataFrame, by: list[str], then: list
     groups = frame.select(by).unique(maintain_order=True)
 
     def key(row: dict) -> tuple:
-        parts = []
+        parts: list[tuple] = []
         for column in by:
             value = row[column]
             if column == "object":
@@ -440,7 +441,8 @@ def rim_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool = Fal
     ax.invert_yaxis()
     # Log scale: the chains sit within centimetres of a rim while stray proposals land metres away.
     ax.set_xscale("log")
-    lowest, highest = table["q10_cm"].drop_nulls().min(), table["q90_cm"].drop_nulls().max()
+    lowest = cast("float | None", table["q10_cm"].drop_nulls().min())
+    highest = cast("float | None", table["q90_cm"].drop_nulls().max())
     left = max(0.05, 0.7 * lowest) if lowest is not None else 0.1
     right = 2.0 * highest if highest is not None else 100.0  # room for the n labels
     ticks_cm = [t for t in (0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000) if left <= t <= right]

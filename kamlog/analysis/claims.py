@@ -42,6 +42,7 @@ import math
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -195,7 +196,7 @@ def compare(
 
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    out = {"n_a": len(a), "n_b": len(b), "mean_a": None, "mean_b": None, "diff": None, "ratio": None, "delta": None,
+    out: dict[str, Any] = {"n_a": len(a), "n_b": len(b), "mean_a": None, "mean_b": None, "diff": None, "ratio": None, "delta": None,
            "ci_low": None, "ci_high": None, "test": "wilcoxon" if paired else "mann-whitney", "p": None, "verdict": "untested"}
     if len(a) == 0 or len(b) == 0:
         return out

@@ -154,6 +154,7 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
                 ax.scatter([x + j for j in jitter], values, s=9, color="black", alpha=0.55, zorder=3, linewidths=0,
                            label="kamlog: one run per seed" if x == 0 else None)
                 ci = mean_ci(values, key=f"{table}|{obj}|{r}")
+                assert ci is not None  # values is not empty
                 mean = item["mean"]
                 ax.errorbar([x + 0.28], [mean], yerr=[[mean - ci[0]], [ci[1] - mean]], fmt="D", color="#3a76af",
                             markersize=5, capsize=3, zorder=4, label="kamlog: mean, 95 % bootstrap CI" if x == 0 else None)

@@ -187,7 +187,7 @@ class ChainSettings:
             problems.append(f"local_moves must be a probability in [0, 1) (got {self.local_moves!r})")
         for name in ("local_position_sd", "local_quaternion_sd"):
             value = getattr(self, name)
-            if not (isinstance(value, numbers.Real) and value > 0 and math.isfinite(value)):
+            if not (isinstance(value, numbers.Real) and float(value) > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number (got {value!r})")
         if self.method not in METHODS:
             problems.append(f"method must be 'kameleon' or 'rw' (got {self.method!r})")

@@ -496,7 +496,7 @@ class GraspEvaluator:
                 if not epsilon >= MIN_GWS:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 if self.hold_test:
-                    holds = self._holds()
+                    holds = self._holds() or {}  # None only for a stopped test, and this one has no stop
             lift, strict = holds.get("lift"), holds.get("strict")
             if lift is not None:
                 common.update(lift_outcome=lift[0], lift_slip=lift[1], lift_rotation=lift[2])
@@ -504,9 +504,11 @@ class GraspEvaluator:
                 common.update(strict_outcome="held" if strict[0] else "dropped",
                               hold_displacement=strict[1], hold_rotation=strict[2])
             if self.hold_test:
-                if self.hold_profile == "lift" and lift[0] not in self.feasible_outcomes:
-                    return infeasible(lift[0], epsilon=epsilon, sim_steps=self._steps, **common)
-                if self.hold_profile == "strict" and not strict[0]:
+                outcome = lift if self.hold_profile == "lift" else strict
+                assert outcome is not None  # the hold profile's own test always runs (HOLD_PROFILES: lift, strict)
+                if self.hold_profile == "lift" and outcome[0] not in self.feasible_outcomes:
+                    return infeasible(outcome[0], epsilon=epsilon, sim_steps=self._steps, **common)
+                if self.hold_profile == "strict" and not outcome[0]:
                     return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
         except _Diverged:
             return Evaluation(log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple,

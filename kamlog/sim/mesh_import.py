@@ -95,6 +95,22 @@ def _coacd_pieces(mesh: trimesh.Trimesh, path: Path, sha: str, cache_dir: Path) 
     return pieces
 
 
+def _convex_hull(mesh: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
+    """The mesh's convex hull, or a KamlogError when its vertices span no volume.
+
+    The flatness test comes first: trimesh 4 raised on a flat hull, trimesh 5 returns one of zero
+    volume after a numpy division warning, and neither is an answer for a user."""
+    vertices = np.asarray(mesh.vertices, float)
+    spread = np.linalg.svd(vertices - vertices.mean(axis=0), compute_uv=False) if len(vertices) >= 4 else np.zeros(1)
+    if len(spread) < 3 or not spread[2] > 1e-9 * max(float(spread[0]), 1e-300):
+        raise KamlogError(f"object mesh {path}: degenerate (flat or a line, no volume)")
+    try:
+        with np.errstate(all="ignore"):
+            return mesh.convex_hull
+    except Exception:
+        raise KamlogError(f"object mesh {path}: degenerate (flat or a line, no volume)") from None
+
+
 @dataclass(frozen=True)
 class ImportedMesh:
     """One user mesh, checked, with its mass properties and convex pieces.
@@ -133,17 +149,10 @@ def import_mesh(path: Path, cache_dir: Path, density: float) -> ImportedMesh:
     else:
         # stacklevel 4: the warning names the caller of load_object (import_mesh ← _mesh_object ← load_object).
         warnings.warn(f"object mesh {path}: not watertight; mass and inertia from its convex hull", stacklevel=4)
-        try:
-            # trimesh 5 hulls a flat mesh (its centre of mass is then 0/0, a numpy warning); trimesh 4 raised.
-            with np.errstate(invalid="ignore", divide="ignore"):
-                solid = mesh.convex_hull
-        except Exception:
-            raise KamlogError(f"object mesh {path}: degenerate (flat or a line, no volume)") from None
-    with np.errstate(invalid="ignore", divide="ignore"):
-        volume = float(solid.volume)
+        solid = _convex_hull(mesh, path)
+    volume = float(solid.volume)
     if not (np.isfinite(volume) and volume > 1e-9):
-        shape = f"volume {volume:g} m³" if volume > 0 else "flat or a line, no volume"
-        raise KamlogError(f"object mesh {path}: degenerate ({shape})")
+        raise KamlogError(f"object mesh {path}: degenerate (volume {volume:g} m³)")
     solid.density = density
     pieces = _coacd_pieces(mesh, path, sha, cache_dir)
     return ImportedMesh(mesh, sha, pieces, solid.mass, solid.center_mass, solid.moment_inertia, watertight)
