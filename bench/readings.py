@@ -71,7 +71,7 @@ def main() -> None:
     jobs = [(v, o, s, args.iterations) for v in variants for o in args.objects.split(",") for s in seeds_of(args.seeds)]
     with Pool(args.jobs) as pool:
         rows = pool.map(one, jobs)
-    print("variant | object | feasible/run (runs ≥ 1) | lift success only | strict | feasible/CPU-s | median rim distance (m)")
+    print("variant | object | feasible/run (runs ≥ 1) | lift success only | strict | " "feasible/CPU-s | median rim distance (m)")
     for v in variants:
         for o in args.objects.split(","):
             rs = [r for r in rows if r["variant"] == v and r["object"] == o]

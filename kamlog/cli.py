@@ -156,7 +156,8 @@ def stats(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
 ) -> None:
-    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where proposals fail (--view)."""
+    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
+    proposals fail (--view)."""
     from kamlog.analysis import stats as st
 
     st.check_output(out, force=force)
@@ -239,9 +240,10 @@ def reproduce(
     target: Annotated[str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")] = "grasp",
     force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
-    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of method options for every run (e.g. local_moves = 0.5); the protocol sets object, sampler, iterations, burn-in, prior and seeds.")] = None,
+    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of method options for every run (e.g. local_moves = 0.5); " "the protocol sets object, sampler, iterations, burn-in, prior and seeds.")] = None,
 ) -> None:
-    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its claims."""
+    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its
+    claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
     from kamlog.config import RunConfig
     from kamlog.progress import GridProgress

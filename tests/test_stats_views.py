@@ -110,7 +110,7 @@ def test_rule_counts_are_null_for_recordings_without_the_fields(tmp_path):
 def test_rule_counts_on_real_runs_equal_the_raw_outcomes(grasp_runs):
     _, paths = grasp_runs
     for path in paths.values():
-        burn_in, evaluations, *_ = raw(path)
+        _, evaluations, *_ = raw(path)
         row = run_row(path)
         lift = Counter(e["lift_outcome"] for e in evaluations.values())
         strict = Counter(e["strict_outcome"] for e in evaluations.values())

@@ -69,7 +69,7 @@ def _rim_distances(rim_points: np.ndarray | None, poses: Sequence | pl.Series) -
 
     valid = np.array([p is not None and len(p) >= 3 for p in poses])
     if valid.any():
-        positions = np.array([p[:3] for p, ok in zip(poses, valid) if ok], dtype=float)
+        positions = np.array([p[:3] for p, ok in zip(poses, valid, strict=True) if ok], dtype=float)
         out[valid] = cKDTree(np.asarray(rim_points, dtype=float)).query(positions)[0]
     return out
 
@@ -195,7 +195,7 @@ def _phase_rank() -> pl.Expr:
 # --------------------------------------------------------------------------------------------------
 
 
-def reasons_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame:
+def reasons_table(source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataFrame, by: Sequence[str] | str | None = None) -> pl.DataFrame:
     """Why proposals ended as they did, per run or group and phase.
 
     Args:
@@ -226,7 +226,7 @@ def reasons_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame
     return _ordered(table, frame, by, [_phase_rank(), pl.col("count").neg(), pl.col("reason")])
 
 
-def rim_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame:
+def rim_table(source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataFrame, by: Sequence[str] | str | None = None) -> pl.DataFrame:
     """Quantiles of the rim distance d (cm) of proposals, accepted proposals and chain states, per phase.
 
     Args:
@@ -290,7 +290,7 @@ def reasons_wide(table: pl.DataFrame) -> pl.DataFrame:
     reasons = _reason_order(table["reason"].unique().to_list())
     rows = []
     for key, part in table.group_by([*by, "phase"], maintain_order=True):
-        row = dict(zip([*by, "phase"], key))
+        row = dict(zip([*by, "phase"], key, strict=True))
         row = {c: row[c] for c in [*shown, "phase"]}
         row["runs"] = part["runs"][0]
         row["proposals"] = int(part["count"].sum())
@@ -361,7 +361,7 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
             if table.filter(_match(shown, key) & (pl.col("phase") == phase)).height]
     fig = Figure(figsize=(11, 1.2 + 0.36 * len(bars)), layout="constrained")
     ax = fig.subplots()
-    for y, (key, name, phase) in enumerate(bars):
+    for y, (key, _name, phase) in enumerate(bars):
         part = table.filter(_match(shown, key) & (pl.col("phase") == phase))
         cells = {r: (c, s) for r, c, s in part.select("reason", "count", "share").iter_rows()}
         left = 0.0
@@ -393,7 +393,7 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
 
 def _match(columns: list[str], key: tuple) -> pl.Expr:
     expr = pl.lit(True)
-    for column, value in zip(columns, key):
+    for column, value in zip(columns, key, strict=True):
         expr = expr & (pl.col(column).is_null() if value is None else pl.col(column) == value)
     return expr
 

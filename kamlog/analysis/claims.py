@@ -85,7 +85,7 @@ def _similar() -> dict[str, str]:
 
 def pairings(table: pl.DataFrame) -> list[Pairing]:
     """The comparisons of claims (a)–(e) that ``table``'s objects and rows allow (see the module docstring)."""
-    present = set(zip(table["object"].to_list(), table["configuration"].to_list()))
+    present = set(zip(table["object"].to_list(), table["configuration"].to_list(), strict=True))
     objects = sorted({o for o, _ in present}, key=table["object"].to_list().index)
 
     def on(a: str, b: str, same: bool = True) -> tuple[tuple[str, str], ...]:
