@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 from kamlog.runner import RunResult, run
 
 if TYPE_CHECKING:
+    from rich.progress import Progress
+
     from kamlog.analysis.executors import Task, TaskOutcome
 
 
@@ -127,7 +129,7 @@ class GridProgress:
         self._work = self._work_done = self._work_kept = 0
         self.running = self.done = self.failed = 0
         self._t_first: float | None = None
-        self._bar = None
+        self._bar: Progress | None = None
 
     def begin(self, tasks: Sequence[Task]) -> None:
         self._cost = {t.name: t.cost for t in tasks}

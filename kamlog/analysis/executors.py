@@ -260,6 +260,7 @@ def _seed(task: Task, partial: Path, final: Path | None) -> None:
 def task_inputs(task: Task) -> tuple[Path, ...]:
     """The files a task reads: a run's prior (unless random), a seed task's source recording."""
     if task.config is None:
+        assert task.seed_source is not None  # a seed task (Task.__post_init__)
         return (Path(task.seed_source),)
     return () if task.config.prior == "random" else (Path(task.config.prior),)
 
@@ -668,8 +669,9 @@ class _Ray:
             self.close()
             raise
         self._shared_fs = shared_fs
-        options = dict(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False, resources=resources or None)
-        self._remote = ray.remote(**options)(_ray_task_shared_fs if shared_fs else _ray_task)
+        options: dict[str, Any] = dict(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False, resources=resources or None)
+        # Any: one handle for two task functions of different arity, which ray's overloads cannot express
+        self._remote: Any = ray.remote(**options)(_ray_task_shared_fs if shared_fs else _ray_task)
 
     def submit(self, task: Task):
         remote = self._remote.options(name=task.name)  # the name Ray's dashboard shows
