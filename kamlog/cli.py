@@ -94,7 +94,7 @@ def run(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Recording path or folder [recordings/<name>.mcap].")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing recording.")] = False,
     annealing: Annotated[Optional[str], typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")] = None,
-    adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in [on]; --no-adapt-nu is the paper's literal fixed nu.")] = None,
+    adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in " "[on]; --no-adapt-nu is the paper's literal fixed nu.")] = None,
     hold_test: Annotated[Optional[bool], typer.Option("--hold-test/--no-hold-test", help="Simulate gravity and a disturbance for feasible grasps.")] = None,
     preshape: Annotated[Optional[str], typer.Option(help="Hand preshape: centric, parallel or cylindrical.")] = None,
     gamma: Annotated[Optional[float], typer.Option(help="Kameleon gamma (covariance gamma^2 I) [1e-4].")] = None,
@@ -157,7 +157,8 @@ def stats(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
 ) -> None:
-    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where proposals fail (--view)."""
+    """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
+    proposals fail (--view)."""
     from kamlog.analysis import stats as st
 
     st.check_output(out, force=force)
@@ -178,7 +179,7 @@ def stats(
     if text is not None:
         typer.echo(text, nl=False)
     if runs["truncated"].any():
-        typer.echo(f"kamlog: note: {int(runs['truncated'].sum())} truncated recording(s) counted up to their last complete chunk "
+        typer.echo(f"kamlog: note: {int(runs['truncated'].sum())} truncated " "recording(s) counted up to their last complete chunk "
                    "(status truncated; † in layouts)", err=True)
 
 
@@ -250,9 +251,10 @@ def reproduce(
     target: Annotated[str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")] = "grasp",
     force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
-    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of method options for every run (e.g. local_moves = 0.5); the protocol sets object, sampler, iterations, burn-in, prior and seeds.")] = None,
+    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of method options for every run (e.g. local_moves = 0.5); " "the protocol sets object, sampler, iterations, burn-in, prior and seeds.")] = None,
 ) -> None:
-    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its claims."""
+    """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its
+    claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
     from kamlog.config import RunConfig
     from kamlog.progress import GridProgress

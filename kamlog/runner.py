@@ -491,6 +491,7 @@ def run(
         from kamlog.views.live import ObservedSink, open_view
 
         live = open_view(view) if isinstance(view, str) else view
+    writer: Writer | MemorySink | NullSink
     if sink == "mcap":
         topics = [topic for topic in load_schemas() if topic != SEED_TOPIC]
         writer = Writer(path, metadata=metadata, overwrite=force, parents=True, topics=topics)

@@ -27,6 +27,7 @@ recording is counted up to its last complete chunk). Pure functions over recordi
 from __future__ import annotations
 
 import os
+from typing import Any, cast
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -48,7 +49,7 @@ REASON_ORDER = (
 RUN_GROUP = ("run", "path")
 """The grouping of a per-run view: the run's name, and its path (two folders may hold equal names)."""
 
-_EVALUATION_FRAME = {
+_EVALUATION_FRAME: dict[Any, Any] = {  # Any keys: polars wants a Mapping over its selector types
     "path": pl.String, "iteration": pl.Int64, "phase": pl.String, "reason": pl.String, "accepted": pl.Boolean,
     "proposal_rim_distance": pl.Float64, "state_rim_distance": pl.Float64,
 }
@@ -68,7 +69,7 @@ def _rim_distances(rim_points: np.ndarray | None, poses: Sequence | pl.Series) -
 
     valid = np.array([p is not None and len(p) >= 3 for p in poses])
     if valid.any():
-        positions = np.array([p[:3] for p, ok in zip(poses, valid) if ok], dtype=float)
+        positions = np.array([p[:3] for p, ok in zip(poses, valid, strict=True) if ok], dtype=float)
         out[valid] = cKDTree(np.asarray(rim_points, dtype=float)).query(positions)[0]
     return out
 
@@ -132,7 +133,7 @@ def evaluation_frame(paths: Iterable[str | os.PathLike] | str | os.PathLike, by:
     """
     from kamlog.analysis.stats import stats_table
 
-    runs = stats_table(paths)
+    runs = stats_table([paths] if isinstance(paths, (str, os.PathLike)) else paths)  # one path is not its characters
     by = _group(by)
     unknown = [c for c in by if c not in runs.columns]
     if unknown:
@@ -167,7 +168,7 @@ def _ordered(table: pl.DataFrame, frame: pl.DataFrame, by: list[str], then: list
     groups = frame.select(by).unique(maintain_order=True)
 
     def key(row: dict) -> tuple:
-        parts = []
+        parts: list[tuple] = []
         for column in by:
             value = row[column]
             if column == "object":
@@ -194,7 +195,7 @@ def _phase_rank() -> pl.Expr:
 # --------------------------------------------------------------------------------------------------
 
 
-def reasons_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame:
+def reasons_table(source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataFrame, by: Sequence[str] | str | None = None) -> pl.DataFrame:
     """Why proposals ended as they did, per run or group and phase.
 
     Args:
@@ -225,7 +226,7 @@ def reasons_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame
     return _ordered(table, frame, by, [_phase_rank(), pl.col("count").neg(), pl.col("reason")])
 
 
-def rim_table(source, by: Sequence[str] | str | None = None) -> pl.DataFrame:
+def rim_table(source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataFrame, by: Sequence[str] | str | None = None) -> pl.DataFrame:
     """Quantiles of the rim distance d (cm) of proposals, accepted proposals and chain states, per phase.
 
     Args:
@@ -289,7 +290,7 @@ def reasons_wide(table: pl.DataFrame) -> pl.DataFrame:
     reasons = _reason_order(table["reason"].unique().to_list())
     rows = []
     for key, part in table.group_by([*by, "phase"], maintain_order=True):
-        row = dict(zip([*by, "phase"], key))
+        row = dict(zip([*by, "phase"], key, strict=True))
         row = {c: row[c] for c in [*shown, "phase"]}
         row["runs"] = part["runs"][0]
         row["proposals"] = int(part["count"].sum())
@@ -360,7 +361,7 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
             if table.filter(_match(shown, key) & (pl.col("phase") == phase)).height]
     fig = Figure(figsize=(11, 1.2 + 0.36 * len(bars)), layout="constrained")
     ax = fig.subplots()
-    for y, (key, name, phase) in enumerate(bars):
+    for y, (key, _name, phase) in enumerate(bars):
         part = table.filter(_match(shown, key) & (pl.col("phase") == phase))
         cells = {r: (c, s) for r, c, s in part.select("reason", "count", "share").iter_rows()}
         left = 0.0
@@ -392,7 +393,7 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
 
 def _match(columns: list[str], key: tuple) -> pl.Expr:
     expr = pl.lit(True)
-    for column, value in zip(columns, key):
+    for column, value in zip(columns, key, strict=True):
         expr = expr & (pl.col(column).is_null() if value is None else pl.col(column) == value)
     return expr
 
@@ -440,7 +441,8 @@ def rim_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool = Fal
     ax.invert_yaxis()
     # Log scale: the chains sit within centimetres of a rim while stray proposals land metres away.
     ax.set_xscale("log")
-    lowest, highest = table["q10_cm"].drop_nulls().min(), table["q90_cm"].drop_nulls().max()
+    lowest = cast("float | None", table["q10_cm"].drop_nulls().min())
+    highest = cast("float | None", table["q90_cm"].drop_nulls().max())
     left = max(0.05, 0.7 * lowest) if lowest is not None else 0.1
     right = 2.0 * highest if highest is not None else 100.0  # room for the n labels
     ticks_cm = [t for t in (0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000) if left <= t <= right]

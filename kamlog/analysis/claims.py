@@ -42,6 +42,7 @@ import math
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -84,7 +85,7 @@ def _similar() -> dict[str, str]:
 
 def pairings(table: pl.DataFrame) -> list[Pairing]:
     """The comparisons of claims (a)–(e) that ``table``'s objects and rows allow (see the module docstring)."""
-    present = set(zip(table["object"].to_list(), table["configuration"].to_list()))
+    present = set(zip(table["object"].to_list(), table["configuration"].to_list(), strict=True))
     objects = sorted({o for o, _ in present}, key=table["object"].to_list().index)
 
     def on(a: str, b: str, same: bool = True) -> tuple[tuple[str, str], ...]:
@@ -195,7 +196,7 @@ def compare(
 
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    out = {"n_a": len(a), "n_b": len(b), "mean_a": None, "mean_b": None, "diff": None, "ratio": None, "delta": None,
+    out: dict[str, Any] = {"n_a": len(a), "n_b": len(b), "mean_a": None, "mean_b": None, "diff": None, "ratio": None, "delta": None,
            "ci_low": None, "ci_high": None, "test": "wilcoxon" if paired else "mann-whitney", "p": None, "verdict": "untested"}
     if len(a) == 0 or len(b) == 0:
         return out

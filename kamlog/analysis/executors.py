@@ -82,6 +82,8 @@ class Task:
     def __post_init__(self) -> None:
         if (self.config is None) == (self.seed_source is None):
             raise ValueError(f"task {self.name}: give either a config (a run) or a seed_source (a seed)")
+        if self.seed_source is not None and self.seed_kind is None:
+            raise ValueError(f"task {self.name}: a seed task needs its seed_kind")
 
     @property
     def kind(self) -> str:
@@ -235,6 +237,7 @@ class _TaskFailed(Exception):
 def _run(task: Task, partial: Path, final: Path | None) -> None:
     from kamlog.runner import run
 
+    assert task.config is not None  # a run task (Task.__post_init__)
     # Grid tasks run side by side on every core: no second thread for ε (it only helps latency).
     result = run(task.config, partial, force=True, overlap_quality=False)
     if result.status != "completed":
@@ -247,6 +250,7 @@ def _run(task: Task, partial: Path, final: Path | None) -> None:
 def _seed(task: Task, partial: Path, final: Path | None) -> None:
     from kamlog.seeds import extract_seed, write_seed
 
+    assert task.seed_source is not None and task.seed_kind is not None  # a seed task (Task.__post_init__)
     seed = extract_seed(task.seed_source, task.seed_kind)
     write_seed(seed, partial, force=True)
     if final is not None:
@@ -256,6 +260,7 @@ def _seed(task: Task, partial: Path, final: Path | None) -> None:
 def task_inputs(task: Task) -> tuple[Path, ...]:
     """The files a task reads: a run's prior (unless random), a seed task's source recording."""
     if task.config is None:
+        assert task.seed_source is not None  # a seed task (Task.__post_init__)
         return (Path(task.seed_source),)
     return () if task.config.prior == "random" else (Path(task.config.prior),)
 
@@ -341,6 +346,7 @@ def output_state(task: Task) -> str:
 def _seed_state(task: Task) -> str:
     from kamlog.seeds import read_seed
 
+    assert task.seed_source is not None  # a seed task (Task.__post_init__)
     seed = read_seed(task.path)
     if seed.kind != task.seed_kind:
         return f"different: kind {seed.kind} ≠ {task.seed_kind}"
@@ -663,8 +669,9 @@ class _Ray:
             self.close()
             raise
         self._shared_fs = shared_fs
-        options = dict(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False, resources=resources or None)
-        self._remote = ray.remote(**options)(_ray_task_shared_fs if shared_fs else _ray_task)
+        options: dict[str, Any] = dict(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False, resources=resources or None)
+        # Any: one handle for two task functions of different arity, which ray's overloads cannot express
+        self._remote: Any = ray.remote(**options)(_ray_task_shared_fs if shared_fs else _ray_task)
 
     def submit(self, task: Task):
         remote = self._remote.options(name=task.name)  # the name Ray's dashboard shows

@@ -89,7 +89,7 @@ import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 import mujoco
 import numpy as np
@@ -473,7 +473,7 @@ class GraspEvaluator:
             self._settle()
             joints = tuple(qpos[sc.hinge_qpos].tolist())
             contacts, fingers, non_tip = self._contact_set()  # fingers with distal contacts
-            common = dict(joint_angles=joints, simulated=True, contacts=contacts)
+            common: dict[str, Any] = {"joint_angles": joints, "simulated": True, "contacts": contacts}
             if not contacts:
                 return infeasible("no_contact", sim_steps=self._steps, **common)
             if self.fingertips_only and non_tip:
@@ -496,7 +496,7 @@ class GraspEvaluator:
                 if not epsilon >= MIN_GWS:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 if self.hold_test:
-                    holds = self._holds()
+                    holds = self._holds() or {}  # None only for a stopped test, and this one has no stop
             lift, strict = holds.get("lift"), holds.get("strict")
             if lift is not None:
                 common.update(lift_outcome=lift[0], lift_slip=lift[1], lift_rotation=lift[2])
@@ -504,9 +504,11 @@ class GraspEvaluator:
                 common.update(strict_outcome="held" if strict[0] else "dropped",
                               hold_displacement=strict[1], hold_rotation=strict[2])
             if self.hold_test:
-                if self.hold_profile == "lift" and lift[0] not in self.feasible_outcomes:
-                    return infeasible(lift[0], epsilon=epsilon, sim_steps=self._steps, **common)
-                if self.hold_profile == "strict" and not strict[0]:
+                outcome = lift if self.hold_profile == "lift" else strict
+                assert outcome is not None  # the hold profile's own test always runs (HOLD_PROFILES: lift, strict)
+                if self.hold_profile == "lift" and outcome[0] not in self.feasible_outcomes:
+                    return infeasible(outcome[0], epsilon=epsilon, sim_steps=self._steps, **common)
+                if self.hold_profile == "strict" and not outcome[0]:
                     return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
         except _Diverged:
             return Evaluation(log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple,
@@ -544,6 +546,7 @@ class GraspEvaluator:
         def hold() -> dict[str, tuple]:
             if diverged:
                 raise _Diverged
+            assert outcome is not None  # stopped only once ε < min_GWS, which returned above
             return outcome
 
         return epsilon, hold
@@ -591,7 +594,7 @@ class GraspEvaluator:
         """
         m, d, qpos, joints = self.model, self.data, self._qpos, self._finger_joints
         free = 0.0
-        for s, angles in zip(self._probes, self._probe_angles):
+        for s, angles in zip(self._probes, self._probe_angles, strict=True):
             qpos[joints] = angles
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
