@@ -39,7 +39,7 @@ from kamlog import __version__
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 from kamlog.evaluation import Evaluation
-from kamlog.recording import MemorySink, NullSink, Writer, load_schemas
+from kamlog.recording import MemorySink, NullSink, Sink, Writer, load_schemas
 from kamlog.sampler import chain
 from kamlog.seeds import SEED_TOPIC, InitialHistory, resolve_prior
 
@@ -491,7 +491,7 @@ def run(
         from kamlog.views.live import ObservedSink, open_view
 
         live = open_view(view) if isinstance(view, str) else view
-    writer: Writer | MemorySink | NullSink
+    writer: Sink
     if sink == "mcap":
         topics = [topic for topic in load_schemas() if topic != SEED_TOPIC]
         writer = Writer(path, metadata=metadata, overwrite=force, parents=True, topics=topics)

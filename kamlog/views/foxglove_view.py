@@ -157,6 +157,7 @@ class FoxgloveAdapter:
             translation=m.Vector3(x=0, y=0, z=0), rotation=m.Quaternion(x=0, y=0, z=0, w=1))]), log_time)
         if scene.vertices is None:
             return
+        assert scene.faces is not None and scene.rim_points is not None  # the scene sets them with the vertices
         points = [m.Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in scene.vertices.tolist()]
         mesh = m.TriangleListPrimitive(pose=_pose(m, (0, 0, 0)), points=points, color=_colour(m, sc.OBJECT_COLOUR),
                                        indices=[int(i) for i in scene.faces.ravel().tolist()])
@@ -198,9 +199,12 @@ class FoxgloveAdapter:
             palm = m.CubePrimitive(pose=_pose(m, hand.palm_centre), size=_vector(m, 2 * hand.palm_half_sizes),
                                    color=_colour(m, sc.PALM_COLOUR))
         starts = np.concatenate([[0], np.cumsum(b.contact_counts)]) if b.contact_counts is not None else None
-        if starts is not None and len(b.contact_positions):
-            arrow_q = _x_to(b.contact_normals)
-            arrow_length = np.linalg.norm(b.contact_vectors, axis=1)
+        if starts is not None:
+            # _contacts sets every contact column with the counts.
+            assert b.contact_positions is not None and b.contact_normals is not None and b.contact_vectors is not None
+            if len(b.contact_positions):
+                arrow_q = _x_to(b.contact_normals)
+                arrow_length = np.linalg.norm(b.contact_vectors, axis=1)
         last = len(b) - 1
         for i, (j, t) in enumerate(zip(b.iterations.tolist(), log_times)):
             t = int(t)
@@ -228,6 +232,9 @@ class FoxgloveAdapter:
             self._log(self._poses["/poses/chain"], "/poses/chain", m.PosesInFrame(
                 timestamp=stamp, frame_id="object", poses=[_pose(m, b.states[i], state_q[i])]), t)
             if hand is not None and b.fingers is not None:
+                # _hand sets the palm transforms, visibility and finger colours with the fingers.
+                assert b.palm_translation is not None and b.palm_quaternion is not None
+                assert b.hand_visible is not None and b.finger_colours is not None
                 self._log(self._tf, "/tf", m.FrameTransforms(transforms=[m.FrameTransform(
                     timestamp=stamp, parent_frame_id="object", child_frame_id="hand",
                     translation=_vector(m, b.palm_translation[i]),
@@ -242,6 +249,9 @@ class FoxgloveAdapter:
                 self._scene_update("/scene/hand", [m.SceneEntity(
                     timestamp=stamp, frame_id="hand", id="hand", cubes=[palm] if b.hand_visible[i] else [], lines=fingers)], t)
             if starts is not None:
+                # _contacts sets every contact column with the counts.
+                assert b.contact_colours is not None
+                assert b.contact_positions is not None and b.contact_vectors is not None
                 arrows, spheres = [], []
                 contact_size = m.Vector3(x=2 * sc.CONTACT_RADIUS, y=2 * sc.CONTACT_RADIUS, z=2 * sc.CONTACT_RADIUS)
                 for k in range(starts[i], starts[i + 1]):

@@ -50,8 +50,8 @@ class LiveView:
         self.batches = 0
         self._static: dict[str, Mapping[str, Any]] = {}
         self._pending: collections.deque = collections.deque()  # appended by the run, popped by the worker
-        self._scene = None
-        self._builder = None
+        self._scene: sc.RunScene | None = None
+        self._builder: sc.SceneBuilder | None = None
         self._wake = threading.Event()
         self._done = threading.Event()
         self._lock = threading.Lock()  # one batch at a time (the worker, or close())
@@ -116,6 +116,7 @@ class LiveView:
                                            initial_states=initial.get("states"))
                 self._builder = sc.SceneBuilder(self._scene)
                 self.start(self._scene)
+            assert self._builder is not None  # made with the scene, above
             pop = self._pending.popleft
             pending = [pop() for _ in range(len(self._pending))]
             pending = [(m, t) for m, t in pending if any(topic == "/sampler/proposal" for topic, _ in m)]

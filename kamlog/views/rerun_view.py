@@ -68,6 +68,7 @@ class RerunAdapter:
         self._count("/", 1)
         self._count("/run/config", 1)
         if scene.vertices is not None:
+            assert scene.rim_points is not None  # the scene sets the rim points with the vertices
             log("/object/model/mesh", rr.Mesh3D(vertex_positions=scene.vertices, triangle_indices=scene.faces,
                                                vertex_normals=scene.normals, albedo_factor=list(sc.OBJECT_COLOUR)), static=True)
             log("/object/model/rim_points", rr.Points3D(scene.rim_points, radii=sc.RIM_RADIUS, colors=[sc.RIM_COLOUR]), static=True)
@@ -110,6 +111,8 @@ class RerunAdapter:
         for name, values in b.series.items():
             columns(SERIES[name][0], rr.Scalars.columns(scalars=values))
         if b.fingers is not None:
+            # _hand sets the visibility and finger colours with the fingers.
+            assert b.hand_visible is not None and b.finger_colours is not None
             # A proposal that was no pose (a zero quaternion) hides the hand at that iteration.
             visible = np.where(b.hand_visible, 1.0, 0.0)[:, None].repeat(3, axis=1)
             columns("/sim/evaluation/hand", rr.Transform3D.columns(
@@ -118,6 +121,8 @@ class RerunAdapter:
                 strips=b.fingers.reshape(n * 3, 4, 3), colors=np.repeat(b.finger_colours, 3, axis=0),
                 radii=np.full(n * 3, sc.FINGER_RADIUS)).partition(np.full(n, 3))])
         if b.contact_counts is not None:
+            # _contacts sets every contact column with the counts.
+            assert b.contact_positions is not None and b.contact_vectors is not None
             m = len(b.contact_positions)
             columns("/sim/contacts/points", rr.Points3D.columns(
                 positions=b.contact_positions, colors=b.contact_colours, radii=np.full(m, sc.CONTACT_RADIUS)).partition(b.contact_counts))
@@ -151,6 +156,7 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
     contents = ["+ /sampler/**", "+ /sim/**", "+ /object/**"] if scene.grasp else ["+ /sampler/**"]
     eye = None
     if scene.eye_position is not None:
+        assert scene.look_target is not None  # the scene sets the look target with the eye position
         eye = rrb.EyeControls3D(position=scene.eye_position.tolist(), look_target=scene.look_target.tolist(), eye_up=[0, 0, 1])
 
     def view(name: str, window, contents) -> rrb.Spatial3DView:

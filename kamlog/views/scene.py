@@ -207,7 +207,7 @@ def columns_from_messages(iterations: Iterable[Sequence[tuple[str, Mapping[str, 
     """
     columns: dict[str, list] = {name: [] for name in COLUMNS}
     contacts: dict[int, list] = {}
-    finals: list[dict] = []
+    finals: list[Mapping[str, Any]] = []
     append = {name: column.append for name, column in columns.items()}
     for messages in iterations:
         by_topic = dict(messages)
@@ -546,6 +546,7 @@ class SceneBuilder:
 
     def _hand(self, out: IterationBatch, columns: Mapping[str, Sequence]) -> None:
         hand = self.scene.hand
+        assert hand is not None  # batch() calls _hand only when the scene has a hand
         valid = np.isfinite(out.poses).all(axis=1)
         safe = np.where(valid[:, None], out.poses, [0, 0, 0, 1, 0, 0, 0])
         out.palm_translation, out.palm_quaternion = palm_transforms(safe, hand.grasp_offset)
