@@ -36,7 +36,10 @@ from mcap.reader import make_reader
 
 from kamlog.analysis.executors import PARTIAL_SUFFIX, execute, output_state
 
-pytestmark = pytest.mark.ray
+# Also slow: it starts three Ray nodes and kills two processes on a schedule; on a loaded 2-core
+# machine its timing assertions (which attempts died with the node) failed once in three runs, so the
+# fast suite that gates a landing leaves it to `pytest -m slow`.
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 RESOURCE = "kamlog_test_worker"
 SLOW = "slow/gaussian/seed0"

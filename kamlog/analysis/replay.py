@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError
@@ -24,8 +25,12 @@ from kamlog.views.rerun_view import blueprint as _blueprint
 from kamlog.views.scene import TIMELINE, HandModel, log_density_range, scene_from_recording  # noqa: F401 (TIMELINE: API)
 from kamlog.views.scene import palm_transforms as _palm_transforms  # noqa: F401 (the former private name)
 
+if TYPE_CHECKING:  # rerun is imported where it is used: importing kamlog.analysis stays cheap
+    import rerun as rr
+    import rerun.blueprint as rrb
 
-def log_recording(stream, recording: Recording) -> dict[str, int]:
+
+def log_recording(stream: rr.RecordingStream, recording: Recording) -> dict[str, int]:
     """Log a recording into a Rerun stream (a file, a viewer, a notebook: whatever ``stream`` sends to).
 
     Args:
@@ -45,7 +50,7 @@ def log_recording(stream, recording: Recording) -> dict[str, int]:
     return adapter.rows
 
 
-def blueprint(recording: Recording):
+def blueprint(recording: Recording) -> rrb.Blueprint:
     """The replay's layout for a recording (its camera, and log π clipped at the run's 2 % quantile)."""
     scene, batch = scene_from_recording(recording)
     return _blueprint(scene, log_density_range(batch.series))
