@@ -44,7 +44,10 @@ import polars as pl
 
 from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError, RecordingError
-from kamlog.recording import iter_messages, read_indexed
+from kamlog.recording.frames import describe_lost
+from kamlog.recording.guard import guarded
+from kamlog.recording.reader import lost_iterations
+from kamlog.recording.scanner import scan
 from kamlog.sampler.diagnostics import ChainTooShortError, effective_sample_size
 
 SEED_TOPIC = "/seed/history"
@@ -151,48 +154,34 @@ _ROW_SCHEMA = {
 
 @dataclass
 class _RunMessages:
-    """The messages of one recording that the statistics need (raw JSON bytes or decoded dicts)."""
+    """The messages of one recording that the statistics need (raw JSON bytes), and its state."""
 
     messages: dict[str, list[Any]]
     truncated: bool
+    damaged: str | None  # what was lost and why, for a damaged recording
     first_ns: int | None
     last_ns: int | None
     seed_file: bool
 
 
-def _indexed(path: Path, topics: Sequence[str]) -> _RunMessages | None:
-    """The wanted messages of a finished, indexed recording; None when the file needs a linear read.
+def _load(path: Path) -> _RunMessages:
+    """The wanted channels' messages from every intact chunk (one verified pass over the file).
 
     Raises:
         RecordingError: not an MCAP file, or not written by kamlog.
     """
-    found = read_indexed(path, topics)
-    if found is None or not any(found.channels):
-        return None
-    by_topic = {ch.topic: found.messages.get(cid, []) for cid, ch in found.channels.items() if ch.topic in topics}
-    messages: dict[str, list[Any]] = {topic: by_topic.get(topic, []) for topic in topics}
+    topics = TOPICS + (SEED_TOPIC,)
+    found = scan(path, set(topics))
+    by_topic: dict[str, list[Any]] = {topic: [] for topic in topics}
+    for channel_id, channel in sorted(found.channels.items()):
+        if channel.topic in by_topic:
+            by_topic[channel.topic].extend(found.data.get(channel_id, ()))
     all_topics = {ch.topic for ch in found.channels.values()}
-    return _RunMessages(messages, False, found.first_ns, found.last_ns,
+    damaged = None
+    if found.damaged:
+        damaged = f"{describe_lost(lost_iterations(found))}; " + "; ".join(found.problems)
+    return _RunMessages(by_topic, found.truncated, damaged, found.first_ns, found.last_ns,
                         seed_file=SEED_TOPIC in all_topics and "/run/config" not in all_topics)
-
-
-def _linear(path: Path, topics: Sequence[str]) -> _RunMessages:
-    """The wanted messages of a footerless or cut recording, read record by record."""
-    messages: dict[str, list[Any]] = {topic: [] for topic in topics}
-    first = last = None
-    seen: set[str] = set()
-    for topic, payload, log_time in iter_messages(path):
-        seen.add(topic)
-        first = log_time if first is None else min(first, log_time)
-        last = log_time if last is None else max(last, log_time)
-        if topic in messages:
-            messages[topic].append(payload)
-    return _RunMessages(messages, True, first, last, seed_file=SEED_TOPIC in seen and "/run/config" not in seen)
-
-
-def _load(path: Path) -> _RunMessages:
-    found = _indexed(path, (*TOPICS, SEED_TOPIC))
-    return found if found is not None else _linear(path, (*TOPICS, SEED_TOPIC))
 
 
 class _SeedFile(RecordingError):
@@ -260,11 +249,18 @@ def run_row(path: str | os.PathLike) -> dict[str, Any]:
         RecordingError: not an MCAP file, not kamlog's, a seed file, or a recording without ``/run/config``.
     """
     path = Path(path)
+    with guarded(path, "count it"):
+        return _run_row(path)
+
+
+def _run_row(path: Path) -> dict[str, Any]:
     loaded = _load(path)
     if loaded.seed_file:
         raise _SeedFile(f"{path}: a kamlog seed file, not a run recording")
     configs = loaded.messages["/run/config"]
     if not configs:
+        if loaded.damaged:
+            raise RecordingError(f"{path}: damaged, and its /run/config was in a lost chunk: nothing to count ({loaded.damaged})")
         if loaded.truncated:
             raise RecordingError(f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to count")
         raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
@@ -307,7 +303,9 @@ def run_row(path: str | os.PathLike) -> dict[str, Any]:
     ess = _ess(acc["log_density"].filter(~in_burn_in).to_numpy())
 
     completed = len(acc)
-    if summary is not None and not loaded.truncated:
+    if loaded.damaged:
+        status = "damaged"  # counted from the intact chunks only
+    elif summary is not None and not loaded.truncated:
         status = str(summary.get("status"))
         completed = int(summary.get("iterations_completed", completed))
     else:
@@ -330,7 +328,7 @@ def run_row(path: str | os.PathLike) -> dict[str, Any]:
         "iterations": _as_int(config.get("iterations")),
         "iterations_completed": completed,
         "rng_seed": _as_int(config.get("rng_seed")),
-        "status": status,
+        "status": status,  # completed, interrupted, failed (as the run wrote it), truncated or damaged
         "truncated": loaded.truncated,
         **config_columns(config),
         "feasible": n_feasible,
@@ -457,7 +455,9 @@ def stats_table(paths: Iterable[str | os.PathLike]) -> pl.DataFrame:
     rows = []
     for path in recording_paths(paths):
         try:
-            rows.append(run_row(path))
+            rows.append(row := run_row(path))
+            if row["status"] == "damaged":
+                warnings.warn(f"{path}: damaged; counted from its intact chunks only ({_load(path).damaged})", stacklevel=2)
         except _SeedFile:
             if path.resolve() in named:
                 raise

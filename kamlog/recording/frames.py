@@ -33,9 +33,14 @@ class Recording(Mapping[str, pl.DataFrame]):
         schema_versions: ``{topic: x-kamlog-version}`` of the schema each channel was written with.
         schemas: ``{topic: schema dict}`` as embedded in the file.
         library: the writer's MCAP ``library`` string.
+        damage: what the reader found wrong, one sentence each (empty for an intact file). A damaged
+            recording keeps the messages of every intact chunk, also those after a bad one.
+        lost_iterations: ``[(first, last)]`` ranges of iterations (message sequence numbers) whose
+            messages were in chunks that could not be used.
     """
 
-    def __init__(self, frames, *, path, metadata, truncated, schema_versions, schemas, library) -> None:
+    def __init__(self, frames, *, path, metadata, truncated, schema_versions, schemas, library, damage=(),
+                 lost_iterations=()) -> None:
         self._frames: dict[str, pl.DataFrame] = frames
         self.path: Path | None = path
         self.metadata: dict[str, dict[str, str]] = metadata
@@ -43,6 +48,24 @@ class Recording(Mapping[str, pl.DataFrame]):
         self.schema_versions: dict[str, int] = schema_versions
         self.schemas: dict[str, dict[str, Any]] = schemas
         self.library: str = library
+        self.damage: tuple[str, ...] = tuple(damage)
+        self.lost_iterations: tuple[tuple[int, int], ...] = tuple(lost_iterations)
+
+    @property
+    def damaged(self) -> bool:
+        """True when a chunk failed its CRC or the index disagreed with the data (see ``damage``)."""
+        return bool(self.damage)
+
+    @property
+    def integrity(self) -> str:
+        """``damaged``, ``truncated`` (cut off, nothing wrong in what is there) or ``intact``."""
+        return "damaged" if self.damage else "truncated" if self.truncated else "intact"
+
+    def describe_damage(self) -> str:
+        """One line: what was lost and why (empty for an undamaged recording)."""
+        if not self.damage:
+            return ""
+        return f"{self.path or 'recording'}: damaged: {describe_lost(self.lost_iterations)}; " + "; ".join(self.damage)
 
     def __getitem__(self, topic: str) -> pl.DataFrame:
         try:
@@ -58,11 +81,22 @@ class Recording(Mapping[str, pl.DataFrame]):
 
     def __repr__(self) -> str:
         counts = ", ".join(f"{t}: {len(f)}" for t, f in self._frames.items())
-        return f"Recording({str(self.path)!r}, truncated={self.truncated}, {{{counts}}})"
+        return f"Recording({str(self.path)!r}, {self.integrity}, {{{counts}}})"
+
+
+def describe_lost(ranges) -> str:
+    """``iterations 812–1203 and 4000–4100 lost``, or ``no iterations lost``."""
+    if not ranges:
+        return "no iterations lost"
+    shown = [f"{a}" if a == b else f"{a}–{b}" for a, b in ranges[:5]]
+    more = f" and {len(ranges) - 5} more range(s)" if len(ranges) > 5 else ""
+    count = sum(b - a + 1 for a, b in ranges)
+    return f"{count} iteration(s) lost ({', '.join(shown)}{more})"
 
 
 
-def _build_recording(raw: dict[str, list[bytes]], schemas: dict[str, list[dict[str, Any]]], *, path, metadata, truncated, library) -> Recording:
+def _build_recording(raw: dict[str, list[bytes]], schemas: dict[str, list[dict[str, Any]]], *, path, metadata, truncated, library,
+                     damage=(), lost_iterations=()) -> Recording:
     frames = {}
     for topic, versions in schemas.items():
         newest = versions[-1]
@@ -75,23 +109,47 @@ def _build_recording(raw: dict[str, list[bytes]], schemas: dict[str, list[dict[s
         schema_versions={t: v[-1].get("x-kamlog-version") for t, v in schemas.items()},
         schemas={t: v[-1] for t, v in schemas.items()},
         library=library,
+        damage=damage,
+        lost_iterations=lost_iterations,
     )
 
 
 def _frame(topic: str, schema: Mapping[str, Any], messages: list[bytes], path: Path | None) -> pl.DataFrame:
-    columns = {name: _dtype(prop) for name, prop in schema.get("properties", {}).items()}
+    where = path or "recording"
+    properties = schema.get("properties") if isinstance(schema, Mapping) else None
+    if not isinstance(properties, Mapping) or not all(isinstance(p, Mapping) for p in properties.values()):
+        raise RecordingError(f"{where}: the schema of channel {topic} is not a kamlog schema (no object properties)")
+    columns = {name: _dtype(prop) for name, prop in properties.items()}
     if not messages:
         return pl.DataFrame(schema=columns)
     try:
         # polars' NDJSON reader parses in Rust against the schema: no per-message Python decoding.
         frame = pl.read_ndjson(io.BytesIO(b"\n".join(messages)), schema=columns)
-    except pl.exceptions.PolarsError as exc:
+    except (pl.exceptions.PolarsError, pl.exceptions.PanicException, ValueError, TypeError, OverflowError) as exc:
         first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise RecordingError(f"{path or 'recording'}: {topic} messages do not fit their schema ({first_line})") from None
+        raise RecordingError(f"{where}: {topic} messages do not fit their schema ({first_line})") from None
+    if len(frame) != len(messages):
+        raise RecordingError(f"{where}: {topic}: {len(messages)} messages gave {len(frame)} rows (not one JSON object each)")
     neg_inf = _neg_inf_fields(schema)
+    # A required field that cannot be null but reads as null was absent or of the wrong type (polars
+    # reads a mismatched value as null): the payload does not fit its schema. null_count is O(1).
+    for name in schema.get("required", ()):
+        node = properties.get(name) if isinstance(name, str) else None
+        if node is None or name in neg_inf or _nullable(node):
+            continue
+        nulls = frame[name].null_count()
+        if nulls:
+            raise RecordingError(f"{where}: {topic}: field {name} is missing, null or not of its schema's type in {nulls} message(s)")
     if neg_inf:
         frame = frame.with_columns(pl.col(name).fill_null(NEG_INF) for name in neg_inf)
     return frame
+
+
+def _nullable(node: Mapping[str, Any]) -> bool:
+    kinds = node.get("type")
+    if "enum" in node:
+        return None in node["enum"] or (isinstance(kinds, list) and "null" in kinds)
+    return kinds is None or kinds == "null" or (isinstance(kinds, list) and "null" in kinds)
 
 
 def _dtype(node: Mapping[str, Any]) -> pl.DataType:
@@ -101,10 +159,13 @@ def _dtype(node: Mapping[str, Any]) -> pl.DataType:
 
 
 def _fixed_dtype(node: Mapping[str, Any]) -> pl.DataType | None:
+    if not isinstance(node, Mapping):
+        return None
     if "enum" in node:
-        return pl.String() if all(isinstance(v, str) for v in node["enum"]) else None
+        enum = node["enum"]
+        return pl.String() if isinstance(enum, list) and all(isinstance(v, str) for v in enum) else None
     kinds = node.get("type")
-    kinds = [kinds] if isinstance(kinds, str) else [k for k in (kinds or []) if k != "null"]
+    kinds = [kinds] if isinstance(kinds, str) else [k for k in kinds if k != "null"] if isinstance(kinds, list) else []
     if len(kinds) != 1:
         return None
     kind = kinds[0]
@@ -124,6 +185,8 @@ def _fixed_dtype(node: Mapping[str, Any]) -> pl.DataType | None:
         props = node.get("properties")
         if not props:
             return None
-        return pl.Struct({name: _dtype(prop) for name, prop in props.items()})
+        if not isinstance(props, Mapping):
+            return None
+        return pl.Struct({str(name): _dtype(prop) for name, prop in props.items()})
     return None
 

@@ -70,7 +70,10 @@ def load_schemas() -> dict[str, dict[str, Any]]:
 
 def _neg_inf_fields(schema: Mapping[str, Any]) -> tuple[str, ...]:
     """Top-level properties where ``null`` encodes −inf."""
-    return tuple(k for k, v in schema.get("properties", {}).items() if v.get("x-kamlog-null") == "-inf")
+    properties = schema.get("properties") if isinstance(schema, Mapping) else None
+    if not isinstance(properties, Mapping):
+        return ()  # a file's embedded schema is input: it need not have kamlog's shape
+    return tuple(k for k, v in properties.items() if isinstance(v, Mapping) and v.get("x-kamlog-null") == "-inf")
 
 
 

@@ -10,7 +10,7 @@ import orjson
 
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording.encoding import encode
-from kamlog.recording.reader import _Scan
+from kamlog.recording.scanner import scan as scan_file
 from kamlog.recording.schemas import load_schemas
 
 
@@ -38,11 +38,11 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
     label = "messages"
     if isinstance(source, (str, os.PathLike)):
         label = str(source)
-        scan = _Scan(source)
+        scan = scan_file(source, stream=True)
 
-        def wire() -> Iterator[tuple[int, bytes]]:  # (channel id, message bytes)
-            for channel, message in scan.messages():
-                yield channel.id, message.data
+        def wire() -> Iterator[tuple[str, Any]]:
+            for channel_id, data, _ in scan.stream or ():
+                yield channel_id, data
 
         stream = wire()
         validators: dict[Any, Any] = {}

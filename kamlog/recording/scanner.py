@@ -1,0 +1,455 @@
+"""One verified pass over an MCAP file: every intact chunk's messages, and what was found wrong.
+
+The pass walks the data section's records in file order (a recording has a few dozen top-level
+records: header, metadata, one Chunk plus its MessageIndex records per flush, DataEnd), so a finished
+and a footerless or cut file are read the same way; the summary of a finished file is used to check
+what was read, and to find the chunks again after damage. What is checked:
+
+- the footer's summary CRC (a summary that fails it is ignored, and the file is read as if it had none);
+- the data-section CRC in DataEnd. When it matches, the compressed chunks are as written, so the
+  chunks' own CRCs (over the larger decompressed bytes) are skipped; otherwise every chunk is checked
+  against its CRC-32 and a chunk that fails is lost, not the rest;
+- each chunk's framing, compression and message index (:mod:`kamlog.recording.chunks`);
+- the summary against the data: the chunk index names the chunks read, and the statistics' message
+  counts per channel equal the messages read;
+- the order of the messages: on every channel sequence numbers (the iteration) never decrease. An
+  exact copy of an earlier chunk is dropped; chunks found out of order are put back in order.
+
+A record whose length runs past the end of the file ends a cut file (``truncated``); anywhere else, or
+an opcode kamlog never writes, is damage, after which the pass resynchronises on the next chunk (the
+summary's chunk index when it is intact, else a search for a record that parses as a chunk). Every
+problem becomes one sentence in ``Contents.problems``; a file with problems is ``damaged``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import struct
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.data_stream import ReadDataStream
+from mcap.records import Channel, ChunkIndex, Header, Metadata, Schema, Statistics
+
+from kamlog.errors import RecordingError
+from kamlog.recording import chunks
+from kamlog.recording.chunks import ChunkError
+from kamlog.recording.schemas import MAGIC, PROFILE
+
+_HEAD = struct.Struct("<BQ")
+OP_HEADER, OP_FOOTER, OP_DATA_END, OP_METADATA = 0x01, 0x02, 0x0F, 0x0C
+OP_CHUNK_INDEX, OP_STATISTICS = 0x08, 0x0B
+_FOOTER_SIZE = _HEAD.size + 20  # summary start, summary offset start (u64), summary CRC (u32)
+_DATA_END_SIZE = _HEAD.size + 4
+# Opcodes that may stand in a data section (mcap allows attachments and summary-type records there).
+_SKIPPED = frozenset({0x08, 0x09, 0x0A, 0x0B, 0x0D, 0x0E})
+
+
+@dataclasses.dataclass
+class Contents:
+    """What a pass over a recording found.
+
+    Attributes:
+        path: the file.
+        header: its MCAP header (profile ``kamlog``).
+        schemas, channels: ``{id: Schema}`` and ``{id: Channel}`` met in the chunks or the summary.
+        metadata: ``{name: {key: value}}`` of the metadata records.
+        data: ``{channel id: [message data]}`` of the wanted channels, from intact chunks, in write order.
+        sequences: ``{channel id: int64 array}`` of every channel's message sequence numbers (the iteration).
+        first_ns, last_ns: earliest and latest message log time (None without messages).
+        finished: the file has its footer and an intact summary.
+        truncated: the file ends before its footer (a run killed or a file cut).
+        problems: what was found wrong, one sentence each; the file is damaged when there are any.
+        lost_chunks: how many chunks could not be used.
+        expected_counts: ``{channel id: message count}`` the intact summary promises (None without one).
+        stream: ``[(channel id, data, log time)]`` of the wanted channels in write order, when asked for.
+    """
+
+    path: Path
+    header: Header
+    schemas: dict[int, Schema] = dataclasses.field(default_factory=dict)
+    channels: dict[int, Channel] = dataclasses.field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
+    data: dict[int, list[bytes]] = dataclasses.field(default_factory=dict)
+    sequences: dict[int, np.ndarray] = dataclasses.field(default_factory=dict)
+    first_ns: int | None = None
+    last_ns: int | None = None
+    finished: bool = False
+    truncated: bool = False
+    problems: list[str] = dataclasses.field(default_factory=list)
+    lost_chunks: int = 0
+    expected_counts: dict[int, int] | None = None
+    stream: list[tuple[int, bytes, int]] | None = None
+
+    @property
+    def damaged(self) -> bool:
+        return bool(self.problems)
+
+
+@dataclasses.dataclass
+class _Summary:
+    schemas: dict[int, Schema]
+    channels: dict[int, Channel]
+    statistics: Statistics | None
+    chunk_offsets: list[int]
+
+
+def _parse(record_type, data: bytes, body: int, end: int):
+    """One small record through mcap's own parser; ValueError when it does not parse."""
+    try:
+        return record_type.read(ReadDataStream(io.BytesIO(data[body:end])))
+    except Exception as exc:  # struct.error, EndOfFile, UnicodeDecodeError: all mean "malformed"
+        raise ValueError(type(exc).__name__) from None
+
+
+def scan(path: str | Path, topics: set[str] | None = None, *, stream: bool = False) -> Contents:
+    """Read and verify a kamlog recording (see the module docstring).
+
+    Args:
+        path: the file.
+        topics: keep the message data of these channels only (default: all).
+        stream: also fill ``Contents.stream`` (every wanted message in write order, with its log time).
+
+    Raises:
+        RecordingError: the file cannot be opened, is not an MCAP file, has no readable header or is
+            not written by kamlog. Damage after the header is reported in ``Contents.problems``.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot open ({exc.strerror or exc})") from None
+    except MemoryError:
+        raise RecordingError(f"{path}: too large to read into memory") from None
+    return _Pass(path, data, topics, stream).run()
+
+
+class _Pass:
+    def __init__(self, path: Path, data: bytes, topics: set[str] | None, stream: bool) -> None:
+        self.path, self.data, self.topics, self.keep_stream = path, data, topics, stream
+        self.size = len(data)
+        self.chunks: list[tuple[int, chunks.Split]] = []  # (file offset, split) of the intact chunks
+        self.chunk_offsets_seen: list[int] = []
+        self.digests: dict[tuple, int] = {}
+
+    # ---------------------------------------------------------------------------------------------
+    def run(self) -> Contents:
+        data, path = self.data, self.path
+        if not data.startswith(MAGIC):
+            raise RecordingError(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+        header, pos = self._header()
+        found = self.found = Contents(path, header)
+        summary, limit = self._footer()
+        data_ok = self._data_crc_ok(summary, limit)
+        self._walk(pos, limit, summary, check_crcs=not data_ok)
+        if summary is not None:
+            self._check_summary(summary)
+        self._assemble(summary)
+        return found
+
+    def _header(self) -> tuple[Header, int]:
+        data, pos = self.data, len(MAGIC)
+        if self.size < pos + _HEAD.size:
+            raise RecordingError(f"{self.path}: an MCAP file cut before the end of its header")
+        opcode, length = _HEAD.unpack_from(data, pos)
+        end = pos + _HEAD.size + length
+        if opcode != OP_HEADER:
+            raise RecordingError(f"{self.path}: an MCAP file without a readable header")
+        if end > self.size:
+            raise RecordingError(f"{self.path}: an MCAP file cut before the end of its header")
+        try:
+            header = _parse(Header, data, pos + _HEAD.size, end)
+        except ValueError:
+            raise RecordingError(f"{self.path}: an MCAP file without a readable header") from None
+        if header.profile != PROFILE:
+            raise RecordingError(
+                f"{self.path}: an MCAP file not written by kamlog (profile {header.profile!r}, library {header.library!r})"
+            )
+        return header, end
+
+    def _footer(self) -> tuple[_Summary | None, int]:
+        """The intact summary (or None) and where the data section's records end."""
+        data, size, found = self.data, self.size, self.found
+        footer = size - len(MAGIC) - _FOOTER_SIZE
+        if footer < len(MAGIC) or not data.endswith(MAGIC):
+            found.truncated = True
+            return None, size
+        opcode, length = _HEAD.unpack_from(data, footer)
+        if opcode != OP_FOOTER or length != 20:
+            found.truncated = True  # ends in magic bytes by chance (e.g. cut right after a chunk full of them)
+            return None, size
+        summary_start, offsets_start, crc = struct.unpack_from("<QQI", data, footer + _HEAD.size)
+        if summary_start == 0:
+            return None, footer  # a footer without a summary: the data section runs to the footer
+        if not (len(MAGIC) < summary_start <= footer) or not (summary_start <= offsets_start <= footer):
+            found.problems.append("the footer points outside the file (summary ignored)")
+            return None, footer
+        if crc and zlib.crc32(data[summary_start : footer + _HEAD.size + 16]) != crc:
+            found.problems.append("the summary fails its CRC (summary ignored)")
+            return None, footer  # the footer's fields are under that CRC too: walk up to DataEnd
+        try:
+            summary = self._summary(summary_start, offsets_start)
+        except ValueError as exc:
+            found.problems.append(f"the summary does not parse ({exc}; summary ignored)")
+            return None, summary_start
+        found.finished = True
+        return summary, summary_start
+
+    def _summary(self, start: int, end: int) -> _Summary:
+        data = self.data
+        out = _Summary({}, {}, None, [])
+        pos = start
+        while pos < end:
+            if end - pos < _HEAD.size:
+                raise ValueError("a summary record cut short")
+            opcode, length = _HEAD.unpack_from(data, pos)
+            body, record_end = pos + _HEAD.size, pos + _HEAD.size + length
+            if record_end > end:
+                raise ValueError("a summary record longer than the summary")
+            if opcode == chunks.OP_SCHEMA:
+                record = _parse(Schema, data, body, record_end)
+                out.schemas[record.id] = record
+            elif opcode == chunks.OP_CHANNEL:
+                record = _parse(Channel, data, body, record_end)
+                out.channels[record.id] = record
+            elif opcode == OP_STATISTICS:
+                out.statistics = _parse(Statistics, data, body, record_end)
+            elif opcode == OP_CHUNK_INDEX:
+                out.chunk_offsets.append(_parse(ChunkIndex, data, body, record_end).chunk_start_offset)
+            pos = record_end
+        return out
+
+    def _data_crc_ok(self, summary: _Summary | None, limit: int) -> bool:
+        """Whether DataEnd (right before the summary) holds a data-section CRC that matches."""
+        if summary is None:
+            return False
+        at = limit - _DATA_END_SIZE
+        if at < len(MAGIC):
+            return False
+        opcode, length = _HEAD.unpack_from(self.data, at)
+        if opcode != OP_DATA_END or length != 4:
+            return False
+        (crc,) = struct.unpack_from("<I", self.data, at + _HEAD.size)
+        return bool(crc) and zlib.crc32(memoryview(self.data)[:at]) == crc
+
+    # ---------------------------------------------------------------------------------------------
+    def _walk(self, pos: int, limit: int, summary: _Summary | None, *, check_crcs: bool) -> None:
+        data, found = self.data, self.found
+        known = sorted(summary.chunk_offsets) if summary is not None else None
+        data_end_seen = False
+        while pos < limit:
+            if limit - pos < _HEAD.size:
+                pos = self._bad_record(pos, limit, known, "a record cut short")
+                continue
+            opcode, length = _HEAD.unpack_from(data, pos)
+            body, end = pos + _HEAD.size, pos + _HEAD.size + length
+            if end > limit:
+                pos = self._bad_record(pos, limit, known, "a record whose length runs past the end of the data")
+                continue
+            if opcode == chunks.OP_CHUNK:
+                pos = self._chunk(pos, body, end, limit, check_crcs)
+                continue
+            if opcode == OP_DATA_END:
+                data_end_seen = True
+                if length == 4 and not found.truncated:
+                    (crc,) = struct.unpack_from("<I", data, body)
+                    if crc and check_crcs and zlib.crc32(memoryview(data)[:pos]) != crc:
+                        found.problems.append("the data section fails its CRC (DataEnd)")
+                break
+            if opcode in (chunks.OP_SCHEMA, chunks.OP_CHANNEL, OP_METADATA, chunks.OP_MESSAGE):
+                self._small_record(opcode, pos, body, end)
+            elif opcode in (chunks.OP_MESSAGE_INDEX, OP_HEADER) or opcode in _SKIPPED:
+                pass  # a message index without its chunk: the chunk was damaged (already reported)
+            elif opcode == OP_FOOTER:
+                break
+            else:
+                pos = self._bad_record(pos, limit, known, f"an unknown record (opcode {opcode:#04x})")
+                continue
+            pos = end
+        if found.finished and not data_end_seen:
+            found.problems.append("the data section has no DataEnd record")
+
+    def _bad_record(self, pos: int, limit: int, known: list[int] | None, what: str) -> int:
+        """Report a record that cannot be framed and return where the next chunk starts (or ``limit``)."""
+        found = self.found
+        following = self._next_chunk(pos + 1, limit, known)
+        if following is None and not found.finished and limit == self.size:
+            found.truncated = True  # the file ends inside this record: a cut, not damage
+            return limit
+        lost = f"; resumed at the chunk at byte {following}" if following is not None else "; nothing after it is readable"
+        found.problems.append(f"byte {pos}: {what}{lost}")
+        return limit if following is None else following
+
+    def _next_chunk(self, start: int, limit: int, known: list[int] | None) -> int | None:
+        """The next position ≥ ``start`` holding a well-framed chunk record."""
+        candidates = (o for o in known if o >= start) if known is not None else self._chunk_candidates(start, limit)
+        for pos in candidates:
+            if self._frames_a_chunk(pos, limit):
+                return pos
+        return None
+
+    def _chunk_candidates(self, start: int, limit: int):
+        data = self.data
+        pos = data.find(b"\x06", start, limit)
+        while pos != -1:
+            yield pos
+            pos = data.find(b"\x06", pos + 1, limit)
+
+    def _frames_a_chunk(self, pos: int, limit: int) -> bool:
+        if pos + _HEAD.size > limit:
+            return False
+        opcode, length = _HEAD.unpack_from(self.data, pos)
+        if opcode != chunks.OP_CHUNK or pos + _HEAD.size + length > limit:
+            return False
+        try:
+            chunks.chunk_head(self.data, pos + _HEAD.size, pos + _HEAD.size + length)
+        except ChunkError:
+            return False
+        return True
+
+    def _small_record(self, opcode: int, pos: int, body: int, end: int) -> None:
+        found = self.found
+        if opcode == chunks.OP_MESSAGE:
+            # kamlog writes messages in chunks only; a foreign file may not: read it as a one-message chunk.
+            self._use_split(pos, chunks._split_linear(self.data[pos:end]))
+            return
+        kind = {chunks.OP_SCHEMA: Schema, chunks.OP_CHANNEL: Channel, OP_METADATA: Metadata}[opcode]
+        try:
+            record = _parse(kind, self.data, body, end)
+        except ValueError:
+            found.problems.append(f"byte {pos}: a malformed {kind.__name__.lower()} record (ignored)")
+            return
+        if opcode == OP_METADATA:
+            found.metadata[record.name] = dict(record.metadata)
+        elif opcode == chunks.OP_SCHEMA:
+            found.schemas.setdefault(record.id, record)
+        else:
+            found.channels.setdefault(record.id, record)
+
+    def _chunk(self, pos: int, body: int, end: int, limit: int, check_crc: bool) -> int:
+        """Use one chunk and the MessageIndex records after it; return where the next record starts."""
+        data, found = self.data, self.found
+        number = len(self.chunk_offsets_seen) + 1
+        self.chunk_offsets_seen.append(pos)
+        indexes: list[tuple[int, np.ndarray]] = []
+        after = end
+        while after + _HEAD.size <= limit:
+            opcode, length = _HEAD.unpack_from(data, after)
+            if opcode != chunks.OP_MESSAGE_INDEX or after + _HEAD.size + length > limit or length < 6:
+                break
+            channel_id, pairs_length = struct.unpack_from("<HI", data, after + _HEAD.size)
+            if 6 + pairs_length != length or pairs_length % 16:
+                indexes = None  # a malformed index: split the chunk record by record
+            elif indexes is not None:
+                pairs = np.frombuffer(data, "<u8", count=pairs_length // 8, offset=after + _HEAD.size + 6).reshape(-1, 2)
+                indexes.append((channel_id, pairs))
+            after += _HEAD.size + length
+        try:
+            head = chunks.chunk_head(data, body, end)
+            # A copy of an earlier chunk (a duplicated record) has the same times, sizes and CRC.
+            digest = (head.start_ns, head.end_ns, head.uncompressed_size, head.crc, head.records_end - head.records_start)
+            if head.crc and digest in self.digests:
+                found.problems.append(f"chunk {number} (byte {pos}) is a copy of chunk {self.digests[digest]} (dropped)")
+                return after
+            self.digests[digest] = number
+            records = chunks.decompress(data, head, check_crc=check_crc)
+            split = chunks.split(records, indexes if indexes else None)
+        except ChunkError as exc:
+            found.problems.append(f"chunk {number} (byte {pos}): {exc}; its messages are lost")
+            found.lost_chunks += 1
+            return after
+        if split.index_problem is not None:
+            found.problems.append(f"chunk {number} (byte {pos}): {split.index_problem} (its messages were read from the chunk itself)")
+        self._use_split(pos, split)
+        return after
+
+    def _use_split(self, pos: int, split: chunks.Split) -> None:
+        for schema in split.schemas:
+            self.found.schemas.setdefault(schema.id, schema)
+        for channel in split.channels:
+            self.found.channels.setdefault(channel.id, channel)
+        self.chunks.append((pos, split))
+
+    # ---------------------------------------------------------------------------------------------
+    def _check_summary(self, summary: _Summary) -> None:
+        found = self.found
+        for key, record in summary.schemas.items():
+            found.schemas.setdefault(key, record)
+        for key, record in summary.channels.items():
+            found.channels.setdefault(key, record)
+        if sorted(summary.chunk_offsets) != sorted(self.chunk_offsets_seen):
+            found.problems.append(f"the summary indexes {len(summary.chunk_offsets)} chunk(s) where the file holds "
+                                  f"{len(self.chunk_offsets_seen)} at other places")
+        if summary.statistics is not None:
+            found.expected_counts = dict(summary.statistics.channel_message_counts)
+
+    def _assemble(self, summary: _Summary | None) -> None:
+        found = self.found
+        splits = [split for _, split in self.chunks]
+        if not splits:
+            return
+        ids = np.concatenate([s.channel_ids for s in splits])
+        sequences = np.concatenate([s.sequences for s in splits])
+        chunk_of = np.concatenate([np.full(len(s.channel_ids), k, np.int64) for k, s in enumerate(splits)])
+        # Messages in write order: per channel, sequences never decrease. Chunks found out of order
+        # (swapped records) are put back in order by their first iteration, then checked again.
+        order = np.arange(len(ids))
+        if not _ordered(ids, sequences):
+            keys = [_chunk_key(s, k) for k, s in enumerate(splits)]
+            by_key = sorted(range(len(splits)), key=lambda k: keys[k])
+            rank = np.empty(len(splits), np.int64)
+            rank[by_key] = np.arange(len(splits))
+            order = np.lexsort((np.arange(len(ids)), rank[chunk_of]))
+            found.problems.append("chunks out of order (put back in iteration order)")
+            if not _ordered(ids[order], sequences[order]):
+                found.problems.append("messages out of sequence within a channel (kept as found)")
+        ids, sequences, chunk_of = ids[order], sequences[order], chunk_of[order]
+        log_times = np.concatenate([s.log_times for s in splits])[order]
+        found.first_ns, found.last_ns = int(log_times.min()), int(log_times.max())
+        row_of = np.concatenate([np.arange(len(s.channel_ids)) for s in splits])[order]
+        unknown = ~np.isin(ids, np.fromiter(found.channels, np.int64, len(found.channels)))
+        if unknown.any():
+            found.problems.append(f"{int(unknown.sum())} message(s) on channel ids the file does not describe (dropped)")
+        for channel_id in np.unique(ids[~unknown]).tolist():
+            mask = ids == channel_id
+            found.sequences[channel_id] = sequences[mask]
+            channel = found.channels[channel_id]
+            if self.topics is not None and channel.topic not in self.topics:
+                continue
+            out = found.data.setdefault(channel_id, [])
+            rows, owners = row_of[mask], chunk_of[mask]
+            # Consecutive runs of one chunk: slice each chunk's messages in one go.
+            cuts = np.flatnonzero(np.diff(owners)) + 1
+            for piece_rows, piece_owner in zip(np.split(rows, cuts), np.split(owners, cuts)):
+                out.extend(splits[int(piece_owner[0])].data(piece_rows))
+        if self.keep_stream:
+            wanted = np.isin(ids, np.fromiter(found.data, np.int64, len(found.data)))
+            starts = [s.starts.tolist() for s in splits]
+            ends = [s.ends.tolist() for s in splits]
+            found.stream = [(cid, splits[k].records[starts[k][r] : ends[k][r]], lt) for cid, k, r, lt in zip(
+                ids[wanted].tolist(), chunk_of[wanted].tolist(), row_of[wanted].tolist(), log_times[wanted].tolist())]
+        if found.expected_counts is not None and not found.lost_chunks:
+            read = {cid: len(seqs) for cid, seqs in found.sequences.items()}
+            expected = {cid: n for cid, n in found.expected_counts.items() if n}
+            if read != expected:
+                found.problems.append(f"the summary counts {sum(expected.values())} messages where the chunks hold "
+                                      f"{sum(read.values())}")
+
+
+def _ordered(ids: np.ndarray, sequences: np.ndarray) -> bool:
+    """Whether, on every channel, sequence numbers never decrease in this order."""
+    order = np.argsort(ids, kind="stable")
+    same = ids[order][1:] == ids[order][:-1]
+    return bool(np.all(np.diff(sequences[order])[same] >= 0)) if len(ids) > 1 else True
+
+
+def _chunk_key(split: chunks.Split, k: int) -> tuple[Any, ...]:
+    # The first chunk opens with the schemas; a chunk with only sequence-0 messages after it holds the
+    # run summary (written last with sequence 0).
+    if split.schemas:
+        return (0, k)
+    positive = split.sequences[split.sequences > 0]
+    return (int(positive.min()), k) if len(positive) else (float("inf"), k)
