@@ -190,11 +190,12 @@ def seed_from(
     kind: Annotated[str, typer.Option("--kind", help="chain (the run's chain: transfer rows [b, c]) or subsample (its final z: rows [0, z]).")] = "chain",
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="The seed file [<run>_<kind>.seed.mcap next to the run].")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing seed file.")] = False,
+    allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Use the intact chunks of a damaged recording.")] = False,
 ) -> None:
     """Extract a chain history or the final subsample z of a run into a seed file for 'kamlog run --seed-file'."""
     from kamlog.seeds import describe_seed, seed_from as make_seed
 
-    seed, path = make_seed(run_path, kind, out, force=force)
+    seed, path = make_seed(run_path, kind, out, force=force, allow_damaged=allow_damaged)
     typer.echo(describe_seed(seed, path))
 
 
@@ -207,6 +208,7 @@ def replay(
     serve: Annotated[bool, typer.Option("--serve", help="Serve a web viewer (until Ctrl-C) instead of writing a file.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing .rrd file.")] = False,
     to: Annotated[str, typer.Option("--to", help="rerun (an .rrd or a viewer) or foxglove (an MCAP in Foxglove's schemas, RUN.foxglove.mcap).")] = "rerun",
+    allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Replay the intact chunks of a damaged recording.")] = False,
 ) -> None:
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
     import time
@@ -218,11 +220,16 @@ def replay(
 
         if spawn or serve:
             raise KamlogError("--to foxglove writes a file; --spawn and --serve are for Rerun")
-        typer.echo(f"wrote {export(run_path, out, force=force)[0]}")
+        from kamlog.recording import read
+        from kamlog.recording.guard import guarded
+
+        read(run_path, topics=["/run/config"]).check_usable("replay --to foxglove", allow_damaged=allow_damaged)
+        with guarded(run_path, "export it"):
+            typer.echo(f"wrote {export(run_path, out, force=force)[0]}")
         return
     if to != "rerun":
         raise KamlogError(f"--to {to}: choose rerun or foxglove")
-    result = do_replay(run_path, out, spawn=spawn, serve=serve, force=force)
+    result = do_replay(run_path, out, spawn=spawn, serve=serve, force=force, allow_damaged=allow_damaged)
     if serve:
         typer.echo(f"serving {run_path} at {result} (web viewer opened); Ctrl-C to stop", err=True)
         try:

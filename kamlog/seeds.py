@@ -33,6 +33,8 @@ import numpy as np
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording import Writer, read
+from kamlog.recording.guard import guarded
+from kamlog.recording.scanner import scan
 
 SEED_TOPIC = "/seed/history"
 SEED_KINDS = ("chain", "subsample")
@@ -124,6 +126,8 @@ def _run_config(recording, path) -> tuple[dict, dict]:
 
 
 def _run_status(recording) -> str:
+    if recording.damaged:
+        return "damaged"
     if recording.truncated:
         return "truncated"
     frame = recording.get("/run/summary") if "/run/summary" in recording else None
@@ -138,12 +142,13 @@ def chain_of(recording, path) -> np.ndarray:
     return np.asarray(frame["current"].to_list(), dtype=float)
 
 
-def extract_seed(path: str | os.PathLike, kind: str) -> Seed:
+def extract_seed(path: str | os.PathLike, kind: str, *, allow_damaged: bool = False) -> Seed:
     """Extract a seed from a run recording.
 
     Args:
         path: a kamlog run recording (a truncated one is used up to its last complete chunk).
         kind: ``"chain"`` (the run's chain) or ``"subsample"`` (its z at the last burn-in iteration).
+        allow_damaged: use the intact chunks of a damaged recording (refused otherwise).
 
     Raises:
         KamlogError: not a run recording, no iterations, or no final z (an RW run, a run without
@@ -152,7 +157,13 @@ def extract_seed(path: str | os.PathLike, kind: str) -> Seed:
     if kind not in SEED_KINDS:
         raise KamlogError(f"--kind: must be chain or subsample (got {kind!r})")
     path = Path(path)
+    with guarded(path, "extract a seed from it"):
+        return _extract_seed(path, kind, allow_damaged)
+
+
+def _extract_seed(path: Path, kind: str, allow_damaged: bool) -> Seed:
     recording = read(_where(path))
+    recording.check_usable("seed-from", allow_damaged=allow_damaged)
     config, obj = _run_config(recording, path)
     object_name = obj.get("name") if obj else config.get("target", "?")
     kernel_width = nu2 = None
@@ -207,7 +218,8 @@ def default_seed_path(run: str | os.PathLike, kind: str) -> Path:
     return run.with_name(f"{run.stem}_{kind}.seed.mcap")
 
 
-def seed_from(run: str | os.PathLike, kind: str, out: str | os.PathLike | None = None, *, force: bool = False) -> tuple[Seed, Path]:
+def seed_from(run: str | os.PathLike, kind: str, out: str | os.PathLike | None = None, *, force: bool = False,
+              allow_damaged: bool = False) -> tuple[Seed, Path]:
     """Extract a seed from a run recording and write it (``kamlog seed-from``).
 
     Args:
@@ -215,6 +227,7 @@ def seed_from(run: str | os.PathLike, kind: str, out: str | os.PathLike | None =
         kind: ``"chain"`` or ``"subsample"``.
         out: the seed file (default :func:`default_seed_path`).
         force: overwrite an existing ``out``.
+        allow_damaged: use the intact chunks of a damaged recording.
 
     Returns:
         ``(seed, path written)``.
@@ -229,7 +242,7 @@ def seed_from(run: str | os.PathLike, kind: str, out: str | os.PathLike | None =
         raise KamlogError(f"{out}: is the source recording itself; choose another output")
     if out.exists() and not force:  # before the (slow) extraction, and nothing is overwritten
         raise KamlogError(f"{out}: already exists; refusing to overwrite it (use --force)")
-    seed = extract_seed(run, kind)
+    seed = extract_seed(run, kind, allow_damaged=allow_damaged)
     return seed, write_seed(seed, out, force=force)
 
 
@@ -246,14 +259,39 @@ def describe_seed(seed: Seed, path: str | os.PathLike) -> str:
         nu2 = "?" if seed.nu2 is None else f"{seed.nu2:.4g}"
         lines.append(f"  z of the last burn-in iteration; kernel width {width}, nu^2 {nu2}; "
                      "use it with --burn-in 0 (row [0, z])")
+    if seed.status == "damaged":
+        lines.append(f"  note: the source recording is damaged; the seed holds the {m} states of its intact chunks")
     if seed.status == "truncated":
         lines.append(f"  note: the source recording is truncated; the seed holds its {m} recorded states")
     return "\n".join(lines)
 
 
+def require_seed_file(path: str | os.PathLike) -> None:
+    """Refuse a ``--seed-file`` that is not a seed file (a run recording goes to ``--prior``).
+
+    Raises:
+        KamlogError: the file is missing, not a kamlog recording, or a run recording.
+    """
+    path = Path(path)
+    if not _where(path).is_file():
+        raise KamlogError(f"--seed-file {path}: no such file")
+    with guarded(path, "read it as a seed file"):
+        found = scan(_where(path), {SEED_TOPIC})
+    topics = {channel.topic for channel in found.channels.values()}
+    if "/run/config" in topics or SEED_TOPIC not in topics:
+        raise KamlogError(f"--seed-file {path}: a run recording, not a seed file (use --prior {path} for its chain, "
+                          f"or make a seed file with 'kamlog seed-from')")
+
+
 def read_seed(path: str | os.PathLike) -> Seed:
     """Read a seed file written by :func:`write_seed`."""
+    with guarded(path, "read it as a seed file"):
+        return _read_seed(path)
+
+
+def _read_seed(path: str | os.PathLike) -> Seed:
     recording = read(_where(path))
+    recording.check_usable("a seed file")
     frame = recording.get(SEED_TOPIC) if SEED_TOPIC in recording else None
     if frame is None or len(frame) == 0:
         raise RecordingError(f"{path}: not a kamlog seed file (no {SEED_TOPIC} message)")
@@ -346,42 +384,43 @@ def resolve_prior(
         raise KamlogError(f"--prior {path}: no such file")
     if _where(path).is_dir():
         raise KamlogError(f"--prior {path}: is a folder, not a recording or seed file")
-    recording = read(_where(path))  # RecordingError for non-MCAP or foreign files
-    warnings: list[str] = []
-    seed_kernel_width = seed_nu2 = None
-    source_object: str | None
-    if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
-        seed = read_seed(path)
-        kind, states, source_object = seed.kind, seed.states, seed.object
-        seed_kernel_width, seed_nu2 = seed.kernel_width, seed.nu2
-        provenance = {
-            "kind": f"seed-{seed.kind}",
-            "path": str(path),
-            "source_run": seed.source_run,
-            "source_path": seed.source_path,
-            "source_object": seed.object,
-            "source_sampler": seed.sampler,
-            "source_burn_in": seed.burn_in,
-            "source_status": seed.status,
-            "source_kernel_width": seed.kernel_width,
-            "source_nu2": seed.nu2,
-        }
-    else:
-        source_config, source_obj = _run_config(recording, path)
-        states = chain_of(recording, path)
-        kind = "chain"
-        source_object = source_obj.get("name") if source_obj else source_config.get("target", "?")
-        provenance = {
-            "kind": "chain",
-            "path": str(path),
-            "source_run": path.stem,
-            "source_object": source_object,
-            "source_sampler": source_config.get("sampler"),
-            "source_burn_in": source_config.get("burn_in"),
-            "source_status": _run_status(recording),
-        }
-        if recording.truncated:
-            warnings.append(f"{path} is truncated; using its {len(states)} recorded iterations")
+    with guarded(path, "use it as --prior"):
+        recording = read(_where(path))  # RecordingError for non-MCAP or foreign files
+        recording.check_usable("--prior")
+        warnings: list[str] = []
+        seed_kernel_width = seed_nu2 = None
+        if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
+            seed = read_seed(path)
+            kind, states, source_object = seed.kind, seed.states, seed.object
+            seed_kernel_width, seed_nu2 = seed.kernel_width, seed.nu2
+            provenance = {
+                "kind": f"seed-{seed.kind}",
+                "path": str(path),
+                "source_run": seed.source_run,
+                "source_path": seed.source_path,
+                "source_object": seed.object,
+                "source_sampler": seed.sampler,
+                "source_burn_in": seed.burn_in,
+                "source_status": seed.status,
+                "source_kernel_width": seed.kernel_width,
+                "source_nu2": seed.nu2,
+            }
+        else:
+            source_config, source_obj = _run_config(recording, path)
+            states = chain_of(recording, path)
+            kind = "chain"
+            source_object = source_obj.get("name") if source_obj else source_config.get("target", "?")
+            provenance = {
+                "kind": "chain",
+                "path": str(path),
+                "source_run": path.stem,
+                "source_object": source_object,
+                "source_sampler": source_config.get("sampler"),
+                "source_burn_in": source_config.get("burn_in"),
+                "source_status": _run_status(recording),
+            }
+            if recording.truncated:
+                warnings.append(f"{path} is truncated; using its {len(states)} recorded iterations")
     if states.ndim != 2 or states.shape[1] != dim or len(states) == 0:
         raise KamlogError(f"--prior {path}: its states have shape {states.shape}, this run needs (m, {dim})")
     if kind == "subsample" and config.burn_in != 0:

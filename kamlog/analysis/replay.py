@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError
 from kamlog.recording import Recording, read
+from kamlog.recording.guard import guarded
 from kamlog.views.rerun_view import RerunAdapter, new_stream
 from kamlog.views.rerun_view import blueprint as _blueprint
 from kamlog.views.scene import TIMELINE, HandModel, log_density_range, scene_from_recording  # noqa: F401 (TIMELINE: API)
@@ -68,6 +69,7 @@ def replay(
     spawn: bool = False,
     serve: bool = False,
     force: bool = False,
+    allow_damaged: bool = False,
 ) -> Path | str | None:
     """Replay a recording in Rerun.
 
@@ -78,6 +80,7 @@ def replay(
         serve: serve a web viewer (gRPC server + web viewer, opened in a browser); the caller keeps
             the process alive while it is watched.
         force: overwrite an existing ``out``.
+        allow_damaged: replay the intact chunks of a damaged recording (refused otherwise).
 
     Returns:
         The ``.rrd`` path written, the gRPC URL with ``serve``, or None with ``spawn``.
@@ -99,9 +102,11 @@ def replay(
         if target.resolve() == path.resolve():
             raise KamlogError(f"{target}: is the recording itself; choose another output")
         check_output(target, force=force)
-    recording = read(path)
-    scene, batch = scene_from_recording(recording)
-    bp = _blueprint(scene, log_density_range(batch.series))
+    with guarded(path, "replay it"):
+        recording = read(path)
+        recording.check_usable("replay", allow_damaged=allow_damaged)
+        scene, batch = scene_from_recording(recording)
+        bp = _blueprint(scene, log_density_range(batch.series))
     stream = new_stream(path.stem)
     url = None
     if spawn:
@@ -117,8 +122,9 @@ def replay(
     # headless Chromium: with make_active=False it showed Rerun's grid until "Reset to default blueprint").
     stream.send_blueprint(bp, make_active=True, make_default=True)
     adapter = RerunAdapter(stream)
-    adapter.static(scene)
-    adapter.batch(scene, batch)
+    with guarded(path, "replay it"):
+        adapter.static(scene)
+        adapter.batch(scene, batch)
     stream.flush()
     if spawn or serve:
         return url

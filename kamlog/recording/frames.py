@@ -11,6 +11,7 @@ reader parses the message bytes against that schema in Rust: no per-message Pyth
 from __future__ import annotations
 
 import io
+import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -60,6 +61,20 @@ class Recording(Mapping[str, pl.DataFrame]):
     def integrity(self) -> str:
         """``damaged``, ``truncated`` (cut off, nothing wrong in what is there) or ``intact``."""
         return "damaged" if self.damage else "truncated" if self.truncated else "intact"
+
+    def check_usable(self, use: str, *, allow_damaged: bool = False) -> None:
+        """Refuse a damaged recording for ``use`` (e.g. ``"replay"``) unless ``allow_damaged``; then warn.
+
+        Raises:
+            RecordingError: the recording is damaged and ``allow_damaged`` is False; the message says
+                what was lost.
+        """
+        if not self.damage:
+            return
+        if not allow_damaged:
+            raise RecordingError(f"{self.describe_damage()}; {use} refuses a damaged recording "
+                                 "(--allow-damaged uses its intact chunks)")
+        warnings.warn(f"{self.describe_damage()}; using its intact chunks (--allow-damaged)", stacklevel=2)
 
     def describe_damage(self) -> str:
         """One line: what was lost and why (empty for an undamaged recording)."""
