@@ -13,10 +13,40 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+import typer.core
 
 from kamlog.errors import KamlogError
 
+# The click that typer runs on: vendored as typer._click in recent typer, the click package before.
+_click = getattr(typer.core, "_click", None) or __import__("click")
+
+
+class _OneLineUsageErrors(typer.core.TyperGroup):
+    """Usage errors (unknown option, bad value, missing argument) as one line on stderr, exit code 2."""
+
+    def main(self, *args, **kwargs):
+        kwargs["standalone_mode"] = False
+        try:
+            code = super().main(*args, **kwargs)
+        except _click.exceptions.NoArgsIsHelpError as exc:
+            exc.show()
+            sys.exit(exc.exit_code)
+        except _click.exceptions.UsageError as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else "kamlog"
+            message = " ".join(exc.format_message().split())
+            typer.echo(f"kamlog: error: {where}: {message} (see {where} --help)", err=True)
+            sys.exit(exc.exit_code)
+        except _click.exceptions.ClickException as exc:
+            exc.show()
+            sys.exit(exc.exit_code)
+        except (_click.exceptions.Abort if hasattr(_click.exceptions, "Abort") else typer.Abort):
+            typer.echo("kamlog: interrupted", err=True)
+            sys.exit(130)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
 app = typer.Typer(
+    cls=_OneLineUsageErrors,
     name="kamlog",
     help="Record grasp-learning runs of kernel adaptive MCMC into MCAP, and analyse them offline.",
     no_args_is_help=True,
@@ -76,9 +106,26 @@ def _load_toml(path: Path) -> dict:
             values = tomllib.load(f)
     except FileNotFoundError:
         raise KamlogError(f"--config {path}: no such file") from None
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise KamlogError(f"--config {path}: not a readable TOML file ({exc})") from None
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise KamlogError(f"--config {path}: not a readable TOML file ({' '.join(str(exc).split())[:200]})") from None
     return {key.replace("-", "_"): value for key, value in values.items()}
+
+
+def _check_run_options(given: dict, config, out: str | None) -> None:
+    """Refuse options that do not apply (or warn in one line), a run recording as --seed-file, -o = an input."""
+    from kamlog.arguments import check_not_input, run_option_problems
+    from kamlog.seeds import require_seed_file
+
+    refusals, notes = run_option_problems(given, config)
+    if refusals:
+        raise KamlogError("; ".join(refusals))
+    for note in notes:
+        warnings.warn(note, stacklevel=2)
+    if given.get("prior") not in (None, "random"):
+        if given.get("_seed_file"):
+            require_seed_file(given["prior"])
+        if out is not None:
+            check_not_input(Path(out), [given["prior"]], "initial history")
 
 
 @app.command()
@@ -91,7 +138,7 @@ def run(
     prior: Annotated[Optional[str], typer.Option(help="random, an earlier RUN.mcap (its chain is the initial history), or a seed file.")] = None,
     seed_file: Annotated[Optional[Path], typer.Option("--seed-file", help="A seed file from 'kamlog seed-from' (transfer rows [b, c] and [0, z]).")] = None,
     rng_seed: Annotated[Optional[int], typer.Option("--rng-seed", help="Seed of the run's random numbers (default: fresh, recorded).")] = None,
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Recording path or folder [recordings/<name>.mcap].")] = None,
+    out: Annotated[Optional[str], typer.Option("--out", "-o", help="Recording path or folder (DIR/) [recordings/<name>.mcap].")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing recording.")] = False,
     annealing: Annotated[Optional[str], typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")] = None,
     adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in " "[on]; --no-adapt-nu is the paper's literal fixed nu.")] = None,
@@ -136,9 +183,11 @@ def run(
         "mu": mu, "mass_scale": mass_scale, "local_moves": local_moves,
     }
     values.update({key: value for key, value in given.items() if value is not None})
+    set_by_user = dict(values, _seed_file=seed_file is not None)
     if values.get("sampler") == "rw" and "burn_in" not in values:
         values["burn_in"] = 0  # RW does not adapt; its whole chain is the "sampling" phase
     run_config = RunConfig.from_dict(values, source=str(config) if config else "options")
+    _check_run_options(set_by_user, run_config, out)
     result = run_with_progress(run_config, out=out, force=force, quiet=quiet, view=view)
     if result.status == "interrupted":
         raise typer.Exit(130)
@@ -154,14 +203,17 @@ def stats(
     view: Annotated[str, typer.Option("--view", help="runs (counts), reasons (why proposals failed, per phase) or rim (rim-distance quantiles, per phase).")] = "runs",
     figure: Annotated[Optional[Path], typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")] = None,
     fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    out_arg: Annotated[Optional[str], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
 ) -> None:
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
     from kamlog.analysis import stats as st
+    from kamlog.arguments import check_not_input, output_path
 
+    out = output_path(out_arg, None)
     st.check_output(out, force=force)
+    check_not_input(out, list(paths or []) + st.recording_paths(paths or [Path("recordings")]), "input")
     if view != "runs" or figure is not None:
         from kamlog.analysis import breakdown
 
@@ -178,6 +230,9 @@ def stats(
     text = st.format_table(st.display_frame(shown) if fmt == "table" else shown, fmt, out, force=force)
     if text is not None:
         typer.echo(text, nl=False)
+    if (runs["status"] == "damaged").any():
+        typer.echo(f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
+                   "intact chunks only (status damaged)", err=True)
     if runs["truncated"].any():
         typer.echo(f"kamlog: note: {int(runs['truncated'].sum())} truncated " "recording(s) counted up to their last complete chunk "
                    "(status truncated; † in layouts)", err=True)
@@ -188,14 +243,16 @@ def stats(
 def seed_from(
     run_path: Annotated[Path, typer.Argument(metavar="RUN.mcap", help="The source run recording.")],
     kind: Annotated[str, typer.Option("--kind", help="chain (the run's chain: transfer rows [b, c]) or subsample (its final z: rows [0, z]).")] = "chain",
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="The seed file [<run>_<kind>.seed.mcap next to the run].")] = None,
+    out: Annotated[Optional[str], typer.Option("--out", "-o", help="The seed file or folder (DIR/) [<run>_<kind>.seed.mcap next to the run].")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing seed file.")] = False,
     allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Use the intact chunks of a damaged recording.")] = False,
 ) -> None:
     """Extract a chain history or the final subsample z of a run into a seed file for 'kamlog run --seed-file'."""
-    from kamlog.seeds import describe_seed, seed_from as make_seed
+    from kamlog.arguments import output_path
+    from kamlog.seeds import default_seed_path, describe_seed, seed_from as make_seed
 
-    seed, path = make_seed(run_path, kind, out, force=force, allow_damaged=allow_damaged)
+    target = output_path(out, default_seed_path(run_path, kind).name)
+    seed, path = make_seed(run_path, kind, target, force=force, allow_damaged=allow_damaged)
     typer.echo(describe_seed(seed, path))
 
 
@@ -203,7 +260,7 @@ def seed_from(
 @user_errors
 def replay(
     run_path: Annotated[Path, typer.Argument(metavar="RUN.mcap", help="The run recording to replay.")],
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="The .rrd file [RUN.rrd next to the recording].")] = None,
+    out: Annotated[Optional[str], typer.Option("--out", "-o", help="The .rrd file or folder (DIR/) [RUN.rrd next to the recording].")] = None,
     spawn: Annotated[bool, typer.Option("--spawn", help="Open a native Rerun viewer instead of writing a file.")] = False,
     serve: Annotated[bool, typer.Option("--serve", help="Serve a web viewer (until Ctrl-C) instead of writing a file.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing .rrd file.")] = False,
@@ -213,8 +270,12 @@ def replay(
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
     import time
 
-    from kamlog.analysis.replay import replay as do_replay
+    from kamlog.analysis.replay import default_output, replay as do_replay
+    from kamlog.arguments import check_not_input, output_path
 
+    default = run_path.with_suffix(".foxglove.mcap") if to == "foxglove" else default_output(run_path)
+    target = output_path(out, default.name)
+    check_not_input(target, [run_path], "recording")
     if to == "foxglove":
         from kamlog.views.foxglove_view import export
 
@@ -225,11 +286,11 @@ def replay(
 
         read(run_path, topics=["/run/config"]).check_usable("replay --to foxglove", allow_damaged=allow_damaged)
         with guarded(run_path, "export it"):
-            typer.echo(f"wrote {export(run_path, out, force=force)[0]}")
+            typer.echo(f"wrote {export(run_path, target, force=force)[0]}")
         return
     if to != "rerun":
         raise KamlogError(f"--to {to}: choose rerun or foxglove")
-    result = do_replay(run_path, out, spawn=spawn, serve=serve, force=force, allow_damaged=allow_damaged)
+    result = do_replay(run_path, target, spawn=spawn, serve=serve, force=force, allow_damaged=allow_damaged)
     if serve:
         typer.echo(f"serving {run_path} at {result} (web viewer opened); Ctrl-C to stop", err=True)
         try:
@@ -263,9 +324,11 @@ def reproduce(
     """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its
     claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
+    from kamlog.arguments import check_folder_output
     from kamlog.config import RunConfig
     from kamlog.progress import GridProgress
 
+    check_folder_output(out)
     values = _load_toml(config) if config is not None else {}
     fixed = sorted(set(values) & {"object", "sampler", "iterations", "burn_in", "prior", "rng_seed", "start", "target"})
     if fixed:

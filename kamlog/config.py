@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from kamlog.arguments import config_problems
 from kamlog.errors import KamlogError
 
 SamplerName = Literal["kameleon", "rw"]
@@ -137,6 +138,7 @@ class RunConfig:
                 problems.append(f"{name} must be {' or '.join(known)} (got {getattr(self, name)!r})")
         if self.start not in ("auto", "random", "last"):
             problems.append(f"start must be auto, random or last (got {self.start!r})")
+        problems.extend(config_problems(self))  # ranges: seeds, iteration bound and memory, finite squares
         if problems:
             raise KamlogError("config: " + "; ".join(problems))
 

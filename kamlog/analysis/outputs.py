@@ -1,8 +1,8 @@
 """Output files of the analysis commands (stats tables, .rrd replays): checked first, written whole.
 
-An output is refused before any work when it exists (without ``force``), is not a regular file (a
-folder, or a device such as /dev/null, which the rename below would replace), or has no folder. It is
-then written to a hidden temporary file beside it and renamed into place, so a reader never sees a
+An output is refused before any work when it exists (without ``force``), or is not a regular file (a
+folder, or a device such as /dev/null, which the rename below would replace). A missing folder is
+created right before the file is written (as ``kamlog run`` and ``seed-from`` do). It is then written to a hidden temporary file beside it and renamed into place, so a reader never sees a
 partial file and a failed write (a full disk) leaves nothing behind.
 """
 
@@ -16,7 +16,7 @@ from kamlog.errors import KamlogError, RecordingWriteError
 
 
 def check_output(out: str | os.PathLike | None, *, force: bool = False) -> Path | None:
-    """Refuse an output file that exists (without ``force``), is not a regular file, or has no folder.
+    """Refuse an output file that exists (without ``force``), is not a regular file, or lies under a file.
 
     Raises:
         KamlogError: naming the file and the problem.
@@ -30,8 +30,13 @@ def check_output(out: str | os.PathLike | None, *, force: bool = False) -> Path 
         raise KamlogError(f"{out}: already exists; refusing to overwrite it (use --force)")
     if out.exists() and not out.is_file():
         raise KamlogError(f"{out}: is not a regular file; kamlog only replaces files")
-    if not out.parent.is_dir():
-        raise KamlogError(f"{out}: folder {out.parent} does not exist")
+    for folder in out.parents:
+        if folder.exists():
+            if not folder.is_dir():
+                raise KamlogError(f"{out}: {folder} is not a folder")
+            if not os.access(folder, os.W_OK | os.X_OK):
+                raise KamlogError(f"{out}: folder {folder} is not writable")
+            break
     return out
 
 
@@ -43,6 +48,7 @@ def write_whole(out: Path, write: Callable[[Path], object]) -> None:
     """
     tmp = out.with_name(f".{out.name}.tmp")
     try:
+        out.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
         os.replace(tmp, out)
     except OSError as exc:

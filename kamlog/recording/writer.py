@@ -33,6 +33,7 @@ from __future__ import annotations
 import contextlib
 import operator
 import os
+import stat
 import struct
 import sys
 import time
@@ -64,6 +65,11 @@ from mcap.records import (
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from kamlog.errors import KamlogError, RecordingError, RecordingWriteError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no lock
+    fcntl = None  # type: ignore[assignment]
 from kamlog.recording.encoding import _ORJSON_OPTIONS, _default, _metadata_strings
 from kamlog.recording.schemas import MAGIC, PROFILE, _kamlog_version, _load_schemas_cached, schema_dir
 from kamlog.recording.sinks import _SinkBase
@@ -191,11 +197,32 @@ class Writer(_SinkBase):
             except OSError as exc:
                 raise KamlogError(f"{self.path}: cannot create folder {folder} ({exc.strerror})") from None
         try:
-            return open(self.path, "wb" if overwrite else "xb")
+            if overwrite:
+                try:  # opened without truncating: a file another run is writing must stay untouched
+                    file = open(self.path, "r+b")
+                except FileNotFoundError:
+                    file = open(self.path, "xb")
+            else:
+                file = open(self.path, "xb")
         except FileExistsError:
             raise KamlogError(f"{self.path}: already exists; not overwriting it without --force (overwrite=True)") from None
         except OSError as exc:
             raise KamlogError(f"{self.path}: cannot write ({exc.strerror})") from None
+        # One writer per file: an exclusive lock, held until the file is closed. A second run on the
+        # same path (with --force, or one that created the file a moment ago) is refused.
+        if fcntl is not None:
+            try:
+                fcntl.flock(file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                file.close()
+                raise KamlogError(f"{self.path}: another kamlog process is writing it; not writing it twice") from None
+        try:
+            if stat.S_ISREG(os.fstat(file.fileno()).st_mode):
+                file.truncate(0)
+        except OSError as exc:
+            file.close()
+            raise KamlogError(f"{self.path}: cannot write ({exc.strerror})") from None
+        return file
 
     def _emit(self, data: bytes) -> None:
         """Append bytes of the data section to the file (no flush)."""

@@ -239,6 +239,99 @@ def _catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> 
     )
 
 
+# --------------------------------------------------------------------------------------------------
+# User meshes
+
+
+def default_cache_dir() -> Path:
+    """``$KAMLOG_CACHE`` if set, else ``~/.cache/kamlog/coacd``."""
+    env = os.environ.get("KAMLOG_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "kamlog" / "coacd"
+
+
+def _read_mesh(path: Path) -> tuple[trimesh.Trimesh, str]:
+    if not path.is_file():
+        raise KamlogError(f"object mesh {path}: no such file")
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise KamlogError(f"object mesh {path}: unsupported format {path.suffix!r} (use .stl, .obj or .ply)")
+    data = path.read_bytes()
+    sha = hashlib.sha256(data).hexdigest()
+    try:
+        loaded = trimesh.load(path, force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise KamlogError(f"object mesh {path}: cannot be read ({type(exc).__name__}: {exc})") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise KamlogError(f"object mesh {path}: contains no triangles")
+    if not np.all(np.isfinite(loaded.vertices)):
+        raise KamlogError(f"object mesh {path}: has non-finite vertex coordinates")
+    loaded.remove_unreferenced_vertices()
+    extent = float(loaded.extents.max())
+    if not MIN_EXTENT <= extent <= MAX_EXTENT:
+        raise KamlogError(
+            f"object mesh {path}: largest extent {extent:g} is outside [{MIN_EXTENT}, {MAX_EXTENT}] m "
+            "(meshes must be in metres)"
+        )
+    return loaded, sha
+
+
+def cache_file(cache_dir: Path, sha256: str) -> Path:
+    """Where the CoACD pieces of the mesh file with this sha256 are cached."""
+    return Path(cache_dir) / f"{sha256}-t{COACD_THRESHOLD:g}.npz"
+
+
+def write_cached_pieces(cache: Path, pieces: list[np.ndarray]) -> None:
+    """Store convex pieces atomically (a concurrent reader sees no file or the whole file)."""
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cache.with_suffix(f".{os.getpid()}.tmp.npz")
+    try:
+        np.savez(tmp, count=len(pieces), **{f"piece_{k}": np.asarray(p, float) for k, p in enumerate(pieces)})
+        os.replace(tmp, cache)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # a full disk: no cache this time, and no half file left behind
+        raise
+
+
+def _coacd_pieces(mesh: trimesh.Trimesh, path: Path, sha: str, cache_dir: Path) -> list[np.ndarray]:
+    cache = cache_file(cache_dir, sha)
+    if cache.is_file():
+        try:
+            with np.load(cache) as stored:
+                return [stored[f"piece_{k}"] for k in range(int(stored["count"]))]
+        except Exception:  # noqa: BLE001 - an unreadable cache (cut, foreign) is a miss: decompose again
+            pass
+    import coacd
+
+    print(f"kamlog: decomposing {path} with CoACD (cached for next time)…", file=sys.stderr, flush=True)
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32)),
+        threshold=COACD_THRESHOLD,
+        seed=0,
+    )
+    pieces = [np.asarray(v, float) for v, _ in parts]
+    try:
+        write_cached_pieces(cache, pieces)
+    except OSError as exc:
+        print(f"kamlog: warning: cannot cache the CoACD pieces in {cache.parent} ({exc.strerror or exc})", file=sys.stderr)
+    return pieces
+
+
+def _convex_hull(mesh: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
+    """The mesh's convex hull, or a KamlogError when its vertices span no volume.
+
+    The flatness test comes first: trimesh 4 raised on a flat hull, trimesh 5 returns one of zero
+    volume after a numpy division warning, and neither is an answer for a user."""
+    vertices = np.asarray(mesh.vertices, float)
+    spread = np.linalg.svd(vertices - vertices.mean(axis=0), compute_uv=False) if len(vertices) >= 4 else np.zeros(1)
+    if len(spread) < 3 or not spread[2] > 1e-9 * max(float(spread[0]), 1e-300):
+        raise KamlogError(f"object mesh {path}: degenerate (flat or a line, no volume)")
+    try:
+        with np.errstate(all="ignore"):
+            return mesh.convex_hull
+    except Exception:
+        raise KamlogError(f"object mesh {path}: degenerate (flat or a line, no volume)") from None
+
+
 def _mesh_object(path: Path, cache_dir: Path, rim_radius, rim_zeta, n_points: int | None, density: float) -> ObjectModel:
     imported = mesh_import.import_mesh(path, cache_dir, density)
     points, normals, _ = _sample([imported.mesh], lambda p, o: np.ones(len(p), dtype=bool), n_points)
