@@ -8,8 +8,13 @@ JSON messages in zstd chunks, the run configuration as MCAP metadata. What lives
 - ``encoding``: the JSON bytes of a payload (``encode``) and the ``null`` ↔ −inf convention.
 - ``writer``: ``Writer``, the MCAP writer with its timed flush on a worker thread (crash safety).
 - ``sinks``: the ``Sink`` protocol and the writer's twins ``MemorySink`` and ``NullSink``.
-- ``reader``: ``read``, ``iter_messages``, the index reader for finished files (``read_indexed``)
-  and the record-by-record scanner for footerless or cut ones.
+- ``reader``: ``read`` and ``iter_messages`` (with the recording's status: intact, ``truncated`` or
+  ``damaged`` and what was lost), ``read_indexed`` for finished undamaged files.
+- ``scanner``: the one verified pass over a file's records (CRCs, summary against data, resync
+  after damage), for finished, footerless, cut and damaged files alike.
+- ``chunks``: one chunk decompressed, CRC-checked and split into messages through its index.
+- ``guard``: the boundary where any other failure while using a recording becomes a
+  ``RecordingError`` naming the file.
 - ``frames``: polars frame building from message bytes and the ``Recording`` mapping it returns.
 - ``validation``: ``validate``, messages against their JSON Schema (tests and tools).
 
