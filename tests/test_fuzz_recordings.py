@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import random
 import struct
+import warnings
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -320,7 +321,9 @@ def check_variant(source: Source, variant: Variant, path: Path, originals: dict,
         elif recording.truncated:
             assert row["status"] == "truncated", where
     try:
-        extract_seed(path, "chain", allow_damaged=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # --allow-damaged warns about what it uses
+            extract_seed(path, "chain", allow_damaged=True)
     except KamlogError:
         pass
     if recording is not None and recording.damaged:

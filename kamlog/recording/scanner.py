@@ -13,7 +13,9 @@ what was read, and to find the chunks again after damage. What is checked:
 - the summary against the data: the chunk index names the chunks read, and the statistics' message
   counts per channel equal the messages read;
 - the order of the messages: on every channel sequence numbers (the iteration) never decrease. An
-  exact copy of an earlier chunk is dropped; chunks found out of order are put back in order.
+  exact copy of an earlier chunk is dropped; chunks found out of order are put back in order;
+- in a file found damaged, that every message is a JSON object: a chunk whose bytes were edited
+  with its CRC fixed is dropped rather than failing the whole read.
 
 A record whose length runs past the end of the file ends a cut file (``truncated``); anywhere else, or
 an opcode kamlog never writes, is damage, after which the pass resynchronises on the next chunk (the
@@ -31,8 +33,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 from mcap.data_stream import ReadDataStream
-from mcap.records import Channel, ChunkIndex, Header, Metadata, Schema, Statistics
+from mcap.records import Channel, Header, Metadata, Schema, Statistics
 
 from kamlog.errors import RecordingError
 from kamlog.recording import chunks
@@ -95,6 +98,7 @@ class _Summary:
     channels: dict[int, Channel]
     statistics: Statistics | None
     chunk_offsets: list[int]
+    records: list[tuple[int, int, int]] = dataclasses.field(default_factory=list)  # (opcode, body, end) of schemas, channels
 
 
 def _parse(record_type, data: bytes, body: int, end: int):
@@ -209,18 +213,27 @@ class _Pass:
             body, record_end = pos + _HEAD.size, pos + _HEAD.size + length
             if record_end > end:
                 raise ValueError("a summary record longer than the summary")
-            if opcode == chunks.OP_SCHEMA:
-                record = _parse(Schema, data, body, record_end)
-                out.schemas[record.id] = record
-            elif opcode == chunks.OP_CHANNEL:
-                record = _parse(Channel, data, body, record_end)
-                out.channels[record.id] = record
+            if opcode in (chunks.OP_SCHEMA, chunks.OP_CHANNEL):
+                out.records.append((opcode, body, record_end))  # parsed only if the chunks lack them
             elif opcode == OP_STATISTICS:
                 out.statistics = _parse(Statistics, data, body, record_end)
             elif opcode == OP_CHUNK_INDEX:
-                out.chunk_offsets.append(_parse(ChunkIndex, data, body, record_end).chunk_start_offset)
+                if length < 24:
+                    raise ValueError("a chunk index record too short")
+                out.chunk_offsets.append(struct.unpack_from("<Q", data, body + 16)[0])  # after start and end time
             pos = record_end
         return out
+
+    def _summary_channels(self, summary: _Summary) -> None:
+        """Schemas and channels from the summary, for those the chunks did not hold (a lost first chunk)."""
+        found = self.found
+        for opcode, body, end in summary.records:
+            try:
+                record = _parse(Schema if opcode == chunks.OP_SCHEMA else Channel, self.data, body, end)
+            except ValueError:
+                found.problems.append("a malformed schema or channel record in the summary (ignored)")
+                continue
+            (found.schemas if opcode == chunks.OP_SCHEMA else found.channels).setdefault(record.id, record)
 
     def _data_crc_ok(self, summary: _Summary | None, limit: int) -> bool:
         """Whether DataEnd (right before the summary) holds a data-section CRC that matches."""
@@ -376,18 +389,39 @@ class _Pass:
     # ---------------------------------------------------------------------------------------------
     def _check_summary(self, summary: _Summary) -> None:
         found = self.found
-        for key, record in summary.schemas.items():
-            found.schemas.setdefault(key, record)
-        for key, record in summary.channels.items():
-            found.channels.setdefault(key, record)
+        counts = summary.statistics.channel_message_counts if summary.statistics is not None else {}
+        if not found.channels or len(found.channels) < len(summary.records) // 2 or any(c not in found.channels for c in counts):
+            self._summary_channels(summary)
         if sorted(summary.chunk_offsets) != sorted(self.chunk_offsets_seen):
             found.problems.append(f"the summary indexes {len(summary.chunk_offsets)} chunk(s) where the file holds "
                                   f"{len(self.chunk_offsets_seen)} at other places")
         if summary.statistics is not None:
             found.expected_counts = dict(summary.statistics.channel_message_counts)
 
+    def _drop_unparsable_chunks(self) -> None:
+        """In a damaged file, a chunk whose CRC matches may still hold edited bytes: drop any chunk
+        with a message that is not a one-line JSON object (the recorder's orjson output never holds a
+        raw newline, and the frames parse messages as NDJSON), so that the intact chunks can be read."""
+        found, loads = self.found, orjson.loads
+        kept = []
+        for number, (pos, split) in enumerate(self.chunks, 1):
+            records = split.records
+            try:
+                ok = all(type(loads(data := records[a:b])) is dict and b"\n" not in data
+                         for a, b in zip(split.starts.tolist(), split.ends.tolist()))
+            except orjson.JSONDecodeError:
+                ok = False
+            if ok:
+                kept.append((pos, split))
+            else:
+                found.problems.append(f"the chunk at byte {pos} holds messages that are not JSON objects; its messages are lost")
+                found.lost_chunks += 1
+        self.chunks = kept
+
     def _assemble(self, summary: _Summary | None) -> None:
         found = self.found
+        if found.problems:
+            self._drop_unparsable_chunks()
         splits = [split for _, split in self.chunks]
         if not splits:
             return
