@@ -71,9 +71,13 @@ def chunk_head(data: bytes, body: int, body_end: int) -> ChunkHead:
     return ChunkHead(start_ns, end_ns, size, crc, name.decode(), pos, body_end)
 
 
-def decompress(data: bytes, head: ChunkHead, *, check_crc: bool) -> bytes:
-    """The chunk's records, decompressed and (with ``check_crc``) checked against the chunk's CRC-32."""
-    raw = data[head.records_start : head.records_end]
+def decompress(data: bytes, head: ChunkHead, *, check_crc: bool, decompressor: zstandard.ZstdDecompressor | None = None) -> bytes:
+    """The chunk's records, decompressed and (with ``check_crc``) checked against the chunk's CRC-32.
+
+    Pass one ``decompressor`` for all the chunks of a file: making a zstd context per chunk doubles
+    the time decompression takes.
+    """
+    raw = memoryview(data)[head.records_start : head.records_end]
     if head.compression == "zstd":
         if head.uncompressed_size > MAX_UNCOMPRESSED:
             raise ChunkError(f"a chunk claiming {head.uncompressed_size} bytes uncompressed")
@@ -81,7 +85,7 @@ def decompress(data: bytes, head: ChunkHead, *, check_crc: bool) -> bytes:
             declared = zstandard.frame_content_size(raw)
             if declared not in (-1, head.uncompressed_size):
                 raise ChunkError("a zstd frame whose size disagrees with the chunk's uncompressed size")
-            records = zstandard.ZstdDecompressor().decompress(raw, max_output_size=head.uncompressed_size)
+            records = (decompressor or zstandard.ZstdDecompressor()).decompress(raw, max_output_size=head.uncompressed_size)
         except zstandard.ZstdError as exc:
             raise ChunkError(f"zstd cannot decompress it ({exc})") from None
     else:
@@ -114,6 +118,7 @@ class Split:
     schemas: list[Schema]
     channels: list[Channel]
     index_problem: str | None = None
+    counts: dict[int, int] | None = None  # messages per channel, when only some channels were split out
 
     def data(self, rows: np.ndarray) -> list[bytes]:
         """The message data of ``rows`` (indices into the message arrays)."""
@@ -148,6 +153,55 @@ def split(records: bytes, indexes: list[tuple[int, np.ndarray]] | None) -> Split
     found = _split_linear(records)
     found.index_problem = None if indexes is None else problem
     return found
+
+
+def split_trusted(records: bytes, indexes: list[tuple[int, np.ndarray]], wanted) -> Split | None:
+    """The messages of the wanted channels only, through an index known to be as written.
+
+    For a file whose data-section CRC matches, the message index is the writer's: what the full
+    check of :func:`split` verifies (the records tile the chunk) holds by construction, so only the
+    wanted channels' records are gathered (as fast as reading without checks), with their bounds,
+    opcodes and channel ids still checked. ``wanted(channels)`` gives the wanted channel ids once the
+    chunk's Channel records are known. None when the index does not fit the records after all.
+    """
+    ids = [channel_id for channel_id, _ in indexes]
+    if not indexes or len(set(ids)) != len(ids):
+        return None
+    size = len(records)
+    first = min(int(p[:, 1].min()) for _, p in indexes if len(p)) if any(len(p) for _, p in indexes) else size
+    if first > size:
+        return None
+    try:
+        head = _split_linear(records[:first])
+    except ChunkError:
+        return None
+    if len(head.channel_ids):
+        return None
+    keep = wanted(head.channels)
+    chosen = [(cid, p) for cid, p in indexes if keep is None or cid in keep]
+    counts = {cid: len(p) for cid, p in indexes}
+    if not chosen or not sum(len(p) for _, p in chosen):
+        empty = np.zeros(0, np.int64)
+        return Split(records, empty, empty, empty, empty, empty, head.schemas, head.channels, counts=counts)
+    pairs = np.concatenate([p for _, p in chosen])
+    if pairs[:, 1].max() >= size:
+        return None
+    index_channels = np.concatenate([np.full(len(p), cid, np.int64) for cid, p in chosen])
+    order = np.argsort(pairs[:, 1], kind="stable")
+    starts = pairs[order, 1].astype(np.int64)
+    if starts[-1] + MESSAGE_HEAD > size:
+        return None
+    as_bytes = np.frombuffer(records, np.uint8)
+    lengths = _gather(as_bytes, starts + 1, 8)
+    ends = starts + 9 + lengths
+    if not np.all(as_bytes[starts] == OP_MESSAGE) or lengths.min() < _MESSAGE_FIXED.size or ends.max() > size \
+            or not np.all(ends[:-1] <= starts[1:]):
+        return None
+    channel_ids = _gather(as_bytes, starts + 9, 2)
+    if not np.array_equal(channel_ids, index_channels[order]):
+        return None
+    return Split(records, channel_ids, _gather(as_bytes, starts + 11, 4), pairs[order, 0].astype(np.int64),
+                 starts + MESSAGE_HEAD, ends, head.schemas, head.channels, counts=counts)
 
 
 def _split_indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]) -> Split | None:

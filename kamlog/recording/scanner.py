@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 import orjson
+import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Header, Metadata, Schema, Statistics
 
@@ -138,6 +139,7 @@ class _Pass:
         self.chunks: list[tuple[int, chunks.Split]] = []  # (file offset, split) of the intact chunks
         self.chunk_offsets_seen: list[int] = []
         self.digests: dict[tuple, int] = {}
+        self.decompressor = zstandard.ZstdDecompressor()
 
     # ---------------------------------------------------------------------------------------------
     def run(self) -> Contents:
@@ -368,8 +370,12 @@ class _Pass:
                 found.problems.append(f"chunk {number} (byte {pos}) is a copy of chunk {self.digests[digest]} (dropped)")
                 return after
             self.digests[digest] = number
-            records = chunks.decompress(data, head, check_crc=check_crc)
-            split = chunks.split(records, indexes if indexes else None)
+            records = chunks.decompress(data, head, check_crc=check_crc, decompressor=self.decompressor)
+            split = None
+            if not check_crc and indexes:  # the data-section CRC matched: the index is the writer's
+                split = chunks.split_trusted(records, indexes, self._wanted_ids)
+            if split is None:
+                split = chunks.split(records, indexes if indexes else None)
         except ChunkError as exc:
             found.problems.append(f"chunk {number} (byte {pos}): {exc}; its messages are lost")
             found.lost_chunks += 1
@@ -378,6 +384,12 @@ class _Pass:
             found.problems.append(f"chunk {number} (byte {pos}): {split.index_problem} (its messages were read from the chunk itself)")
         self._use_split(pos, split)
         return after
+
+    def _wanted_ids(self, channels: list[Channel]) -> set[int] | None:
+        if self.topics is None:
+            return None
+        known = {**self.found.channels, **{c.id: c for c in channels}}
+        return {cid for cid, channel in known.items() if channel.topic in self.topics}
 
     def _use_split(self, pos: int, split: chunks.Split) -> None:
         for schema in split.schemas:
@@ -442,7 +454,8 @@ class _Pass:
                 found.problems.append("messages out of sequence within a channel (kept as found)")
         ids, sequences, chunk_of = ids[order], sequences[order], chunk_of[order]
         log_times = np.concatenate([s.log_times for s in splits])[order]
-        found.first_ns, found.last_ns = int(log_times.min()), int(log_times.max())
+        if len(log_times):
+            found.first_ns, found.last_ns = int(log_times.min()), int(log_times.max())
         row_of = np.concatenate([np.arange(len(s.channel_ids)) for s in splits])[order]
         unknown = ~np.isin(ids, np.fromiter(found.channels, np.int64, len(found.channels)))
         if unknown.any():
@@ -467,6 +480,11 @@ class _Pass:
                 ids[wanted].tolist(), chunk_of[wanted].tolist(), row_of[wanted].tolist(), log_times[wanted].tolist())]
         if found.expected_counts is not None and not found.lost_chunks:
             read = {cid: len(seqs) for cid, seqs in found.sequences.items()}
+            if all(s.counts is not None for s in splits):  # only wanted channels were split out
+                read = {}
+                for s in splits:
+                    for cid, n in s.counts.items():
+                        read[cid] = read.get(cid, 0) + n
             expected = {cid: n for cid, n in found.expected_counts.items() if n}
             if read != expected:
                 found.problems.append(f"the summary counts {sum(expected.values())} messages where the chunks hold "
