@@ -496,3 +496,20 @@ def test_replay_and_seed_from_refuse_damaged_input_unless_allowed(sources, tmp_p
     lost = {j for a, b_ in recording.lost_iterations for j in range(a, b_ + 1)}
     assert kept.equals(intact.filter(~intact["iteration"].is_in(sorted(lost))))
     assert len(kept) + len(lost) == len(intact)
+
+
+def test_a_log_time_beyond_int64_in_a_footerless_file(sources, tmp_path):
+    """Found by the slow corpus: a u64 log time ≥ 2**63 (CRC fixed, no footer) must not escape as OverflowError."""
+    source = sources[2]
+    _, start, end, _ = source.chunks[1]
+    records = bytearray(zstandard.ZstdDecompressor().decompress(source.data[start:end]))
+    at = 0
+    while records[at] != 0x05:  # the first message record
+        at += 9 + struct.unpack_from("<Q", records, at + 1)[0]
+    struct.pack_into("<Q", records, at + 15, 2**64 - 1)
+    data = _replace_chunk(source, 1, bytes(records))
+    path = tmp_path / "late.mcap"
+    path.write_bytes(data[: source.chunks[2][0] + len(data) - len(source.data)])  # cut before chunk 2: footerless
+    recording = kamlog.read(path)
+    assert recording.truncated
+    run_row(path)

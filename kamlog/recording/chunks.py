@@ -279,5 +279,7 @@ def _split_linear(records: bytes) -> Split:
             raise ChunkError(f"an unexpected record (opcode {opcode:#04x}) inside it")
         pos = end
     as_array = lambda values: np.asarray(values, np.int64)  # noqa: E731
-    return Split(records, as_array(channel_ids), as_array(sequences), as_array(log_times), as_array(starts), as_array(ends),
+    # Log times are u64: a damaged one may not fit int64; it wraps, as the indexed path's do.
+    times = np.asarray(log_times, np.uint64).astype(np.int64)
+    return Split(records, as_array(channel_ids), as_array(sequences), times, as_array(starts), as_array(ends),
                  schemas, channels)
