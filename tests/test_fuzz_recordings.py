@@ -509,7 +509,7 @@ def test_a_log_time_beyond_int64_in_a_footerless_file(sources, tmp_path):
     struct.pack_into("<Q", records, at + 15, 2**64 - 1)
     data = _replace_chunk(source, 1, bytes(records))
     path = tmp_path / "late.mcap"
-    path.write_bytes(data[: source.chunks[2][0] + len(data) - len(source.data)])  # cut before chunk 2: footerless
+    path.write_bytes(data[: end + len(data) - len(source.data)])  # cut after chunk 1, before its message index
     recording = kamlog.read(path)
     assert recording.truncated
     run_row(path)
