@@ -63,7 +63,8 @@ def config_problems(config: Any) -> list[str]:
 
 
 _KAMELEON_ONLY = ("gamma", "nu", "n_subsample", "kernel_width", "adapt_nu")
-_GRASP_ONLY = ("hold_test", "preshape")
+_GRASP_ONLY = ("hold_test", "preshape", "hold_profile", "feasible_outcomes", "rim_angle", "contact_model", "grasp_contacts", "mu",
+               "mass_scale")
 
 
 def run_option_problems(given: Mapping[str, Any], config: Any) -> tuple[list[str], list[str]]:
