@@ -63,7 +63,7 @@ BAD = [
     ("stats unknown format", ["stats", "{run}", "--format", "xls"], ["--format"]),
     ("stats of a text file", ["stats", "{csv}"], ["{csv}"]),
     ("stats of a missing path", ["stats", "{out}"], ["no such"]),
-    ("replay onto the recording", ["replay", "{run}", "-o", "{run}", "--force"], ["recording itself"]),
+    ("replay onto the recording", ["replay", "{run}", "-o", "{run}", "--force"], ["choose another output"]),
     ("replay of a seed file", ["replay", "{seed}", "-o", "{out}.rrd"], ["seed file"]),
     ("seed-from onto the recording", ["seed-from", "{run}", "-o", "{run}", "--force"], ["source recording itself"]),
     ("seed-from unknown kind", ["seed-from", "{run}", "--kind", "everything", "-o", "{out}"], ["--kind"]),
