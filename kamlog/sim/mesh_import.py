@@ -72,15 +72,22 @@ def write_cached_pieces(cache: Path, pieces: list[np.ndarray]) -> None:
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_suffix(f".{os.getpid()}.tmp.npz")
     arrays: dict[str, Any] = {f"piece_{k}": np.asarray(p, float) for k, p in enumerate(pieces)}
-    np.savez(tmp, count=len(pieces), **arrays)
-    os.replace(tmp, cache)
+    try:
+        np.savez(tmp, count=len(pieces), **arrays)
+        os.replace(tmp, cache)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # a full disk: no cache this time, and no half file left behind
+        raise
 
 
 def _coacd_pieces(mesh: trimesh.Trimesh, path: Path, sha: str, cache_dir: Path) -> list[np.ndarray]:
     cache = cache_file(cache_dir, sha)
     if cache.is_file():
-        with np.load(cache) as stored:
-            return [stored[f"piece_{k}"] for k in range(int(stored["count"]))]
+        try:
+            with np.load(cache) as stored:
+                return [stored[f"piece_{k}"] for k in range(int(stored["count"]))]
+        except Exception:  # noqa: BLE001 - an unreadable cache (cut, foreign) is a miss: decompose again
+            pass
     import coacd
 
     print(f"kamlog: decomposing {path} with CoACD (cached for next time)…", file=sys.stderr, flush=True)
@@ -91,7 +98,10 @@ def _coacd_pieces(mesh: trimesh.Trimesh, path: Path, sha: str, cache_dir: Path) 
         seed=0,
     )
     pieces = [np.asarray(v, float) for v, _ in parts]
-    write_cached_pieces(cache, pieces)
+    try:
+        write_cached_pieces(cache, pieces)
+    except OSError as exc:
+        print(f"kamlog: warning: cannot cache the CoACD pieces in {cache.parent} ({exc.strerror or exc})", file=sys.stderr)
     return pieces
 
 
