@@ -56,8 +56,15 @@ def generate(folder: Path, source: str, runs: int, distinct: int, iterations: in
         if source == "analytic":
             run(RunConfig(target="gaussian", iterations=iterations, burn_in=burn_in, rng_seed=k), path)
         else:
-            write_grasp_like(path, iterations=iterations, burn_in=burn_in, seed=k, object_name=objects[k % 3],
-                             history=5000, n_subsample=200)
+            write_grasp_like(
+                path,
+                iterations=iterations,
+                burn_in=burn_in,
+                seed=k,
+                object_name=objects[k % 3],
+                history=5000,
+                n_subsample=200,
+            )
         made.append(path)
     for k in range(len(made), runs):
         shutil.copyfile(made[k % len(made)], folder / f"copy_{k:03d}.mcap")
@@ -72,7 +79,9 @@ def main() -> None:
     parser.add_argument("--burn-in", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--source", choices=("grasp-like", "analytic"), default="grasp-like")
-    parser.add_argument("--grasp-iterations", type=int, default=0, help="also replay a real MuJoCo grasp run of N iterations")
+    parser.add_argument(
+        "--grasp-iterations", type=int, default=0, help="also replay a real MuJoCo grasp run of N iterations"
+    )
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -80,12 +89,16 @@ def main() -> None:
         folder.mkdir()
         seconds = generate(folder, args.source, args.runs, args.distinct, args.iterations, args.burn_in)
         size = sum(p.stat().st_size for p in folder.glob("*.mcap"))
-        print(f"recordings: {args.runs} {args.source} runs of {args.iterations} iterations ({args.distinct} distinct), "
-              f"{size / 1e6:.0f} MB, generated in {seconds:.1f} s")
+        print(
+            f"recordings: {args.runs} {args.source} runs of {args.iterations} iterations ({args.distinct} distinct), "
+            f"{size / 1e6:.0f} MB, generated in {seconds:.1f} s"
+        )
 
         times, table = _timed(lambda: stats_table([folder]), args.repeats)
-        print(f"stats_table over {len(table)} recordings: {_figures(times)} "
-              f"({min(times) / len(table) * 1e3:.0f} ms per recording; goal ≤ 5 s)")
+        print(
+            f"stats_table over {len(table)} recordings: {_figures(times)} "
+            f"({min(times) / len(table) * 1e3:.0f} ms per recording; goal ≤ 5 s)"
+        )
         t0 = time.perf_counter()
         summarise(table)
         layout(table, "table2")
@@ -94,8 +107,10 @@ def main() -> None:
         one = sorted(folder.glob("src_*.mcap"))[0]
         times, _ = _timed(lambda: replay(one, Path(tmp) / "one.rrd", force=True), args.repeats)
         rrd = (Path(tmp) / "one.rrd").stat().st_size
-        print(f"replay of one {args.source} run of {args.iterations} iterations: {_figures(times)} "
-              f"(.rrd {rrd / 1e6:.1f} MB; goal ≤ 10 s)")
+        print(
+            f"replay of one {args.source} run of {args.iterations} iterations: {_figures(times)} "
+            f"(.rrd {rrd / 1e6:.1f} MB; goal ≤ 10 s)"
+        )
 
         if args.source == "grasp-like":
             analytic = Path(tmp) / "analytic.mcap"
@@ -105,9 +120,17 @@ def main() -> None:
         if args.grasp_iterations:
             grasp = Path(tmp) / "grasp.mcap"
             t0 = time.perf_counter()
-            result = run(RunConfig(iterations=args.grasp_iterations, burn_in=min(args.burn_in, args.grasp_iterations // 5), rng_seed=1), grasp)
-            print(f"real grasp run (plate) of {args.grasp_iterations} " f"iterations recorded in {time.perf_counter() - t0:.1f} s "
-                  f"({result.feasible_proposals} feasible)")
+            result = run(
+                RunConfig(
+                    iterations=args.grasp_iterations, burn_in=min(args.burn_in, args.grasp_iterations // 5), rng_seed=1
+                ),
+                grasp,
+            )
+            print(
+                f"real grasp run (plate) of {args.grasp_iterations} "
+                f"iterations recorded in {time.perf_counter() - t0:.1f} s "
+                f"({result.feasible_proposals} feasible)"
+            )
             times, _ = _timed(lambda: replay(grasp, Path(tmp) / "grasp.rrd", force=True), args.repeats)
             print(f"replay of the real grasp run: {_figures(times)}")
 

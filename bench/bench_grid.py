@@ -37,8 +37,14 @@ def independent_grid(out: Path, runs: int, iterations: int, target: str) -> list
     for i in range(runs):
         obj = OBJECTS[i % len(OBJECTS)]
         sampler = "rw" if target == "grasp" else "kameleon"
-        config = RunConfig(target=target, object=obj, sampler=sampler, iterations=iterations,
-                           burn_in=0 if sampler == "rw" else iterations // 5, rng_seed=i)
+        config = RunConfig(
+            target=target,
+            object=obj,
+            sampler=sampler,
+            iterations=iterations,
+            burn_in=0 if sampler == "rw" else iterations // 5,
+            rng_seed=i,
+        )
         tasks.append(Task(f"{obj}/{sampler}/{i}", out / f"{obj}_{sampler}_{i}.mcap", config))
     return tasks
 
@@ -72,8 +78,10 @@ def speed_up(label: str, make_tasks, repeat: int) -> None:
     # that part of a shortfall is the machine's, not the executor's.
     busy1, busy2 = (sum(o.seconds for o in r.outcomes) for r in (r1, r2))
     cpu1, cpu2 = (sum(o.cpu_seconds for o in r.outcomes) for r in (r1, r2))
-    print(f"  summed task time: jobs=1 {busy1:.1f} s, jobs=2 {busy2:.1f} s ({busy2 / busy1:.2f}x); "
-          f"tasks' CPU / wall: jobs=1 {cpu1 / busy1:.0%}, jobs=2 {cpu2 / busy2:.0%}")
+    print(
+        f"  summed task time: jobs=1 {busy1:.1f} s, jobs=2 {busy2:.1f} s ({busy2 / busy1:.2f}x); "
+        f"tasks' CPU / wall: jobs=1 {cpu1 / busy1:.0%}, jobs=2 {cpu2 / busy2:.0%}"
+    )
 
 
 def ray_vs_local(label: str, make_tasks, repeat: int) -> None:
@@ -104,6 +112,7 @@ def overhead(tasks_n: int, repeat: int) -> None:
     started = time.perf_counter() - t0
     try:
         for iterations in (2, 2000):
+
             def grid(folder: Path, iterations=iterations) -> list[Task]:
                 config = RunConfig(target="gaussian", sampler="rw", iterations=iterations, burn_in=0)
                 return [Task(f"t{i}", folder / f"t{i}.mcap", config.replace(rng_seed=i)) for i in range(tasks_n)]
@@ -119,13 +128,19 @@ def overhead(tasks_n: int, repeat: int) -> None:
                 inline.append(timed(grid, executor="inline")[0])
                 if ray is not None:
                     warm.append(timed(grid, executor="ray", jobs=1)[0])
-            print(f"per-task overhead, {tasks_n} tasks of {iterations} iterations ({size / 1e6:.2f} MB recordings), "
-                  f"one at a time, best of {repeat}: inline {min(inline):.2f} s ({1000 * min(inline) / tasks_n:.1f} ms/task)")
-            print(f"  local jobs=1 {local:.2f} s: {1000 * (local - min(inline)) / tasks_n:+.1f} ms/task over inline "
-                  "(worker start-up included)")
+            print(
+                f"per-task overhead, {tasks_n} tasks of {iterations} iterations ({size / 1e6:.2f} MB recordings), "
+                f"one at a time, best of {repeat}: inline {min(inline):.2f} s ({1000 * min(inline) / tasks_n:.1f} ms/task)"
+            )
+            print(
+                f"  local jobs=1 {local:.2f} s: {1000 * (local - min(inline)) / tasks_n:+.1f} ms/task over inline "
+                "(worker start-up included)"
+            )
             if ray is not None:
-                print(f"  ray jobs=1 (warm workers, recordings home as bytes) {min(warm):.2f} s: "
-                      f"{1000 * (min(warm) - min(inline)) / tasks_n:+.1f} ms/task over inline (goal < 50 ms)")
+                print(
+                    f"  ray jobs=1 (warm workers, recordings home as bytes) {min(warm):.2f} s: "
+                    f"{1000 * (min(warm) - min(inline)) / tasks_n:+.1f} ms/task over inline (goal < 50 ms)"
+                )
     finally:
         if ray is not None:
             ray.shutdown()
@@ -160,8 +175,9 @@ def main() -> None:
     if args.protocol_scale:
         speed_up(
             f"the paper's protocol (all, 1 seed, iterations x {args.protocol_scale:g}, {args.target})",
-            lambda folder: protocol("all", out=folder, iterations_scale=args.protocol_scale,
-                                    base=RunConfig(target=args.target)),
+            lambda folder: protocol(
+                "all", out=folder, iterations_scale=args.protocol_scale, base=RunConfig(target=args.target)
+            ),
             args.repeat,
         )
     ray_vs_local(

@@ -49,15 +49,23 @@ def main() -> None:
         values = [quality.epsilon_l1(p, n, com, 0.05) for p, n in sets]
         i = iter(range(10**9))
         ms = _median_ms(lambda sets=sets, i=i: quality.epsilon_l1(*sets[next(i) % len(sets)], com, 0.05), 80)
-        print(f"  {n_contacts:2d} contacts                     {ms:8.2f}   " f"{np.mean(values):6.3f}   {np.mean(np.array(values) > 0):5.0%}")
+        print(
+            f"  {n_contacts:2d} contacts                     {ms:8.2f}   "
+            f"{np.mean(values):6.3f}   {np.mean(np.array(values) > 0):5.0%}"
+        )
     sets = _sets(rng, 6, 40, one_sided=True)
     values = [quality.epsilon_l1(p, n, com, 0.05) for p, n in sets]
     i = iter(range(10**9))
     ms = _median_ms(lambda: quality.epsilon_l1(*sets[next(i) % len(sets)], com, 0.05), 80)
-    print(f"   6 contacts, one-sided (rejected) {ms:7.2f}   {np.mean(values):6.3f}   {np.mean(np.array(values) > 0):5.0%}")
+    print(
+        f"   6 contacts, one-sided (rejected) {ms:7.2f}   {np.mean(values):6.3f}   {np.mean(np.array(values) > 0):5.0%}"
+    )
     grasp = _sets(rng, 6, 1)[0]
     w = quality.contact_wrenches(*grasp, com, 0.05)
-    print("  wrench construction, 6 contacts  " f"{_median_ms(lambda: quality.contact_wrenches(*grasp, com, 0.05), 200):7.3f}")
+    print(
+        "  wrench construction, 6 contacts  "
+        f"{_median_ms(lambda: quality.contact_wrenches(*grasp, com, 0.05), 200):7.3f}"
+    )
     print(f"  6-D hull alone, 6 contacts       {_median_ms(lambda: quality.epsilon_from_wrenches(w), 40):7.2f}")
 
     print("\nobject build (first load, no memo)   s     points  rims   r (mm)  rim scoring s")
@@ -69,7 +77,10 @@ def main() -> None:
         t = time.perf_counter()
         rims.detect_rims(obj.points, obj.rim_radius, obj.rim_zeta)
         scored = time.perf_counter() - t
-        print(f"  {name:18s}               {built:5.2f}  {len(obj.points):6d} " f"{len(obj.rim_points):5d}  {1e3 * obj.rim_radius:6.1f}  {scored:6.3f}")
+        print(
+            f"  {name:18s}               {built:5.2f}  {len(obj.points):6d} "
+            f"{len(obj.rim_points):5d}  {1e3 * obj.rim_radius:6.1f}  {scored:6.3f}"
+        )
 
 
 if __name__ == "__main__":

@@ -42,8 +42,14 @@ print(json.dumps(out))
 
 def _time(tree: Path, path: Path, repeats: int) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    done = subprocess.run([sys.executable, "-c", _TIMER, str(path), str(repeats)], env=env, capture_output=True,
-                          text=True, check=True, cwd=tree)
+    done = subprocess.run(
+        [sys.executable, "-c", _TIMER, str(path), str(repeats)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tree,
+    )
     return json.loads(done.stdout)
 
 
@@ -52,7 +58,9 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=5000)
     parser.add_argument("--repeats", type=int, default=5, help="timings per round")
     parser.add_argument("--rounds", type=int, default=3, help="rounds, alternating between the trees")
-    parser.add_argument("--baseline", type=Path, help="another source tree (holding kamlog/ and schemas/) to compare with")
+    parser.add_argument(
+        "--baseline", type=Path, help="another source tree (holding kamlog/ and schemas/) to compare with"
+    )
     args = parser.parse_args()
     sys.path.insert(0, str(ROOT / "tests"))
     from grasp_like import write_grasp_like
@@ -71,7 +79,9 @@ def main() -> None:
                         results.setdefault(label, {}).setdefault(name, []).extend(times)
         for name in ("read", "run_row", "iter_messages"):
             medians = {label: statistics.median(r[name]) for label, r in results.items()}
-            line = ", ".join(f"{label} {m * 1e3:.1f} ms (min {min(results[label][name]) * 1e3:.1f})" for label, m in medians.items())
+            line = ", ".join(
+                f"{label} {m * 1e3:.1f} ms (min {min(results[label][name]) * 1e3:.1f})" for label, m in medians.items()
+            )
             ratio = f"; ratio {medians['this tree'] / medians['baseline']:.2f}x" if "baseline" in medians else ""
             print(f"{name}: median over {args.repeats * args.rounds}: {line}{ratio}")
 

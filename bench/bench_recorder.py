@@ -52,8 +52,17 @@ D = 7
 class LibraryWriter:
     """The former ``recording.Writer`` hot path: orjson, then mcap's ``Writer.add_message`` per message."""
 
-    def __init__(self, path, *, metadata=None, flush_interval: float = 1.0, overwrite: bool = False, parents: bool = False,
-                 chunk_size: int = 1 << 20, topics=None) -> None:
+    def __init__(
+        self,
+        path,
+        *,
+        metadata=None,
+        flush_interval: float = 1.0,
+        overwrite: bool = False,
+        parents: bool = False,
+        chunk_size: int = 1 << 20,
+        topics=None,
+    ) -> None:
         self.flush_interval = flush_interval
         self.messages_written = self.flushed_messages = 0
         self._file = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - open while the writer is; closed by finish()
@@ -65,9 +74,14 @@ class LibraryWriter:
         for topic, schema in load_schemas().items():
             if topics is not None and topic not in topics:
                 continue
-            schema_id = self._mcap.register_schema(name=schema["title"], encoding="jsonschema", data=orjson.dumps(schema))
+            schema_id = self._mcap.register_schema(
+                name=schema["title"], encoding="jsonschema", data=orjson.dumps(schema)
+            )
             self._channels[topic] = self._mcap.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id, metadata={"schema_version": str(schema["x-kamlog-version"])}
+                topic=topic,
+                message_encoding="json",
+                schema_id=schema_id,
+                metadata={"schema_version": str(schema["x-kamlog-version"])},
             )
         self._file.flush()
         self._last_flush = time.monotonic()
@@ -123,28 +137,56 @@ def iteration_payloads(rng: np.random.Generator, iterations: int, burn_in: int):
         proposed = current + 0.05 * rng.normal(size=D)
         pose = proposed.copy()
         pose[3:] /= np.linalg.norm(pose[3:])
-        yield "/sampler/proposal", {
-            "iteration": j, "phase": "burn_in" if j < burn_in else "sampling", "current": current,
-            "proposed": proposed, "proposed_pose": pose, "log_q_forward": rng.normal(),
-            "log_q_backward": rng.normal(), "kernel_width": 0.41, "nu2": 0.94,
-        }
+        yield (
+            "/sampler/proposal",
+            {
+                "iteration": j,
+                "phase": "burn_in" if j < burn_in else "sampling",
+                "current": current,
+                "proposed": proposed,
+                "proposed_pose": pose,
+                "log_q_forward": rng.normal(),
+                "log_q_backward": rng.normal(),
+                "kernel_width": 0.41,
+                "nu2": 0.94,
+            },
+        )
         feasible = rng.random() < 0.2
         proposed_log_density = float(np.log(rng.random())) if feasible else float("-inf") if j % 50 == 0 else -5.0
-        yield "/sim/evaluation", {
-            "iteration": j, "feasible": bool(feasible), "reason": "ok" if feasible else "no_contact",
-            "epsilon": rng.random() if feasible else 0.0, "mu_prime": None if feasible else 0.004,
-            "rim_distance": None if feasible else rng.random(), "rim_angle": None if feasible else rng.random(),
-            "log_density": proposed_log_density, "joint_angles": rng.normal(size=7), "sim_steps": 640,
-            "hold_displacement": rng.random() if feasible else None, "hold_rotation": None, "eval_seconds": 0.012,
-        }
+        yield (
+            "/sim/evaluation",
+            {
+                "iteration": j,
+                "feasible": bool(feasible),
+                "reason": "ok" if feasible else "no_contact",
+                "epsilon": rng.random() if feasible else 0.0,
+                "mu_prime": None if feasible else 0.004,
+                "rim_distance": None if feasible else rng.random(),
+                "rim_angle": None if feasible else rng.random(),
+                "log_density": proposed_log_density,
+                "joint_angles": rng.normal(size=7),
+                "sim_steps": 640,
+                "hold_displacement": rng.random() if feasible else None,
+                "hold_rotation": None,
+                "eval_seconds": 0.012,
+            },
+        )
         log_alpha = min(0.0, proposed_log_density - log_density)
         u = rng.random()
         accepted = bool(np.log(u) < log_alpha)
         if accepted:
             current, log_density = proposed, proposed_log_density
-        yield "/sampler/acceptance", {
-            "iteration": j, "log_alpha": log_alpha, "u": u, "accepted": accepted, "current": current, "log_density": log_density,
-        }
+        yield (
+            "/sampler/acceptance",
+            {
+                "iteration": j,
+                "log_alpha": log_alpha,
+                "u": u,
+                "accepted": accepted,
+                "current": current,
+                "log_density": log_density,
+            },
+        )
         yield "/sampler/temperature", {"iteration": j, "temperature": max(0.05, 0.05 ** (j / iterations))}
 
 
@@ -205,9 +247,13 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
     # The run writes /run/config just before its loop and /run/summary right after it.
     cpu = sink.cpu["/run/summary"] - sink.cpu["/run/config"]
     stream = sink.captured
-    print(f"real run: plate, Kameleon [{config.burn_in}, np], {iterations} " f"iterations: loop {result.wall_seconds:.2f} s wall, "
-          f"{cpu:.2f} s CPU; {len(stream)} messages ({len(stream) / iterations:.2f} per iteration), "
-          f"{sum(len(encode(p)) for _, p, _ in stream) / 1e6:.1f} MB " f"of JSON, feasible proposals {result.feasible_proposals}")
+    print(
+        f"real run: plate, Kameleon [{config.burn_in}, np], {iterations} "
+        f"iterations: loop {result.wall_seconds:.2f} s wall, "
+        f"{cpu:.2f} s CPU; {len(stream)} messages ({len(stream) / iterations:.2f} per iteration), "
+        f"{sum(len(encode(p)) for _, p, _ in stream) / 1e6:.1f} MB "
+        f"of JSON, feasible proposals {result.feasible_proposals}"
+    )
 
     def write_stream(factory) -> None:
         with factory() as writer:
@@ -218,18 +264,28 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
     paths = iter(range(10**6))
     seconds: dict[str, list[float]] = {"before: mcap library path": [], "after: kamlog write path": []}
     for _ in range(repeats):  # alternate, so that load on the machine hits both alike
-        seconds["before: mcap library path"].append(cpu_timed(lambda: write_stream(lambda: LibraryWriter(folder / f"lib{next(paths)}.mcap", topics=topics))))
-        seconds["after: kamlog write path"].append(cpu_timed(lambda: write_stream(lambda: Writer(folder / f"new{next(paths)}.mcap", topics=topics))))
+        seconds["before: mcap library path"].append(
+            cpu_timed(lambda: write_stream(lambda: LibraryWriter(folder / f"lib{next(paths)}.mcap", topics=topics)))
+        )
+        seconds["after: kamlog write path"].append(
+            cpu_timed(lambda: write_stream(lambda: Writer(folder / f"new{next(paths)}.mcap", topics=topics)))
+        )
     print("  its message stream written alone (CPU time, constructor to finish):")
     for label, values in seconds.items():
         values.sort()
         median = statistics.median(values)
-        print(f"    {label:<28} {median:6.3f} s per run [{values[0]:.3f}–{values[-1]:.3f}] " f"= {100 * median / cpu:5.2f} % of the loop's CPU time"
-              f"  ({len(stream) / median / 1e3:.0f} k msg/s, {1e6 * median / len(stream):.1f} µs/msg)  (goal ≤ 3 %)")
+        print(
+            f"    {label:<28} {median:6.3f} s per run [{values[0]:.3f}–{values[-1]:.3f}] "
+            f"= {100 * median / cpu:5.2f} % of the loop's CPU time"
+            f"  ({len(stream) / median / 1e3:.0f} k msg/s, {1e6 * median / len(stream):.1f} µs/msg)  (goal ≤ 3 %)"
+        )
 
     # End to end: the same run through each sink in turn, CPU time from sink construction to finish.
-    sinks = {"NullSink (discards)": ("null", instrumented(NullSink)), "before: mcap library path": ("mcap", instrumented(LibraryWriter)),
-             "after: kamlog write path": ("mcap", instrumented(Writer))}
+    sinks = {
+        "NullSink (discards)": ("null", instrumented(NullSink)),
+        "before: mcap library path": ("mcap", instrumented(LibraryWriter)),
+        "after: kamlog write path": ("mcap", instrumented(Writer)),
+    }
     cpu_runs: dict[str, list[float]] = {label: [] for label in sinks}
     wall_runs: dict[str, list[float]] = {label: [] for label in sinks}
     inside_runs: dict[str, list[float]] = {label: [] for label in sinks}
@@ -244,20 +300,31 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
     finally:
         runner.NullSink, runner.Writer = null_sink, writer_class
     wrapper = statistics.median(inside_runs["NullSink (discards)"])
-    print("  inside the sink during each live run (wall time in its constructor, write and finish, less the same wrapper")
-    print(f"  around NullSink ({100 * wrapper:.2f} % of the loop), as " "a share of that run's loop wall time; median [min–max]):")
+    print(
+        "  inside the sink during each live run (wall time in its constructor, write and finish, less the same wrapper"
+    )
+    print(
+        f"  around NullSink ({100 * wrapper:.2f} % of the loop), as "
+        "a share of that run's loop wall time; median [min–max]):"
+    )
     for label in list(sinks)[1:]:
         shares = sorted(100 * (v - wrapper) for v in inside_runs[label])
         print(f"    {label:<28} {statistics.median(shares):5.2f} % [{shares[0]:.2f}–{shares[-1]:.2f}]  (goal ≤ 3 %)")
-    print(f"  end to end, {repeats} runs per sink in turn in this process " "(CPU from sink construction to finish, wall of the loop;")
+    print(
+        f"  end to end, {repeats} runs per sink in turn in this process "
+        "(CPU from sink construction to finish, wall of the loop;"
+    )
     print("  overhead vs NullSink of the medians and of the minima — load on the machine only ever adds time):")
     for label in sinks:
         row = []
         for name, runs in (("CPU", cpu_runs), ("wall", wall_runs)):
             med, low = statistics.median(runs[label]), min(runs[label])
             null_med, null_low = statistics.median(runs["NullSink (discards)"]), min(runs["NullSink (discards)"])
-            row.append(f"{name} {med:5.2f} s median ({100 * (med / null_med - 1):+5.1f} %), " f"{low:5.2f} s min ({100 * (low / null_low - 1):+5.1f} %)"
-                       f" [{', '.join(f'{v:.2f}' for v in runs[label])}]")
+            row.append(
+                f"{name} {med:5.2f} s median ({100 * (med / null_med - 1):+5.1f} %), "
+                f"{low:5.2f} s min ({100 * (low / null_low - 1):+5.1f} %)"
+                f" [{', '.join(f'{v:.2f}' for v in runs[label])}]"
+            )
         print(f"    {label:<28} " + "   ".join(row))
 
 
@@ -269,11 +336,16 @@ def main() -> None:
     args = parser.parse_args()
     messages = list(iteration_payloads(np.random.default_rng(0), args.iterations, args.iterations // 5))
     n = len(messages)
-    print(f"7-D run, {args.iterations} iterations, {n} messages (4 per iteration), " f"{args.repeats} repeats; median [min–max]")
+    print(
+        f"7-D run, {args.iterations} iterations, {n} messages (4 per iteration), "
+        f"{args.repeats} repeats; median [min–max]"
+    )
 
     def rate(label: str, seconds: list[float], count: int = n) -> None:
         rates = sorted(count / s for s in seconds)
-        print(f"  {label:<52} {statistics.median(rates) / 1e3:8.1f} k msg/s  [{rates[0] / 1e3:.1f}–{rates[-1] / 1e3:.1f}]")
+        print(
+            f"  {label:<52} {statistics.median(rates) / 1e3:8.1f} k msg/s  [{rates[0] / 1e3:.1f}–{rates[-1] / 1e3:.1f}]"
+        )
 
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
@@ -285,7 +357,9 @@ def main() -> None:
 
         def build_and_write(sink) -> None:
             with sink:
-                for j, (topic, payload) in enumerate(iteration_payloads(np.random.default_rng(0), args.iterations, args.iterations // 5)):
+                for j, (topic, payload) in enumerate(
+                    iteration_payloads(np.random.default_rng(0), args.iterations, args.iterations // 5)
+                ):
                     sink.write(topic, payload, sequence=j >> 2)
 
         print("write (payloads prebuilt):")
@@ -296,23 +370,43 @@ def main() -> None:
             after.append(timed(lambda r=r: write_all(Writer(paths[r]))))
         rate("before: mcap library path (flush_interval=1 s)", before)
         rate("Writer -> MCAP (zstd, flush_interval=1 s)", after)
-        rate("Writer -> MCAP, flush_interval=0.05 s", [timed(lambda r=r: write_all(Writer(folder / f"f{r}.mcap", flush_interval=0.05))) for r in range(args.repeats)])
+        rate(
+            "Writer -> MCAP, flush_interval=0.05 s",
+            [
+                timed(lambda r=r: write_all(Writer(folder / f"f{r}.mcap", flush_interval=0.05)))
+                for r in range(args.repeats)
+            ],
+        )
         rate("MemorySink (encode + decode)", [timed(lambda: write_all(MemorySink())) for _ in range(args.repeats)])
         rate("NullSink", [timed(lambda: write_all(NullSink())) for _ in range(args.repeats)])
         print("build payloads and write (what the run loop pays):")
         null = [timed(lambda: build_and_write(NullSink())) for _ in range(args.repeats)]
         rate("building only (NullSink)", null)
-        rate("building + Writer", [timed(lambda r=r: build_and_write(Writer(folder / f"b{r}.mcap"))) for r in range(args.repeats)])
+        rate(
+            "building + Writer",
+            [timed(lambda r=r: build_and_write(Writer(folder / f"b{r}.mcap"))) for r in range(args.repeats)],
+        )
 
         size = paths[0].stat().st_size
-        print(f"file size: {size / 1e6:.2f} MB for {args.iterations} iterations = " f"{size / (args.iterations / 1000) / 1e3:.1f} kB per 1000 iterations "
-              f"({size / n:.1f} B per message)")
+        print(
+            f"file size: {size / 1e6:.2f} MB for {args.iterations} iterations = "
+            f"{size / (args.iterations / 1000) / 1e3:.1f} kB per 1000 iterations "
+            f"({size / n:.1f} B per message)"
+        )
         print("read back:")
-        rate("kamlog.read -> polars frames (seeking reader)", [timed(lambda: read(paths[0])) for _ in range(args.repeats)])
-        rate("iter_messages -> dicts", [timed(lambda: sum(1 for _ in iter_messages(paths[0]))) for _ in range(args.repeats)])
+        rate(
+            "kamlog.read -> polars frames (seeking reader)",
+            [timed(lambda: read(paths[0])) for _ in range(args.repeats)],
+        )
+        rate(
+            "iter_messages -> dicts",
+            [timed(lambda: sum(1 for _ in iter_messages(paths[0]))) for _ in range(args.repeats)],
+        )
         cut = folder / "cut.mcap"
         cut.write_bytes(paths[0].read_bytes()[:-100])
-        rate("kamlog.read on a footerless file (linear reader)", [timed(lambda: read(cut)) for _ in range(args.repeats)])
+        rate(
+            "kamlog.read on a footerless file (linear reader)", [timed(lambda: read(cut)) for _ in range(args.repeats)]
+        )
         before_size = (folder / "l0.mcap").stat().st_size
         print(f"file size before (zstd 3): {before_size / 1e6:.2f} MB, after (zstd 1): {size / 1e6:.2f} MB")
         if args.run_iterations:

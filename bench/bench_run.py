@@ -95,15 +95,19 @@ print(json.dumps({"pairs": rows, "instrumented": instrumented}))
 
 
 def child(script: str, payload: dict) -> object:
-    proc = subprocess.run([sys.executable, "-c", script, json.dumps(payload)], capture_output=True, text=True, check=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", script, json.dumps(payload)], capture_output=True, text=True, check=True
+    )
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def ratio_summary(ratios: list[float]) -> str:
     mean = statistics.fmean(ratios)
     se = statistics.stdev(ratios) / len(ratios) ** 0.5 if len(ratios) > 1 else float("nan")
-    return (f"median {100 * (statistics.median(ratios) - 1):+.1f} %, mean {100 * (mean - 1):+.1f} % "
-            f"± {200 * se:.1f} %  (pairs: {', '.join(f'{100 * (r - 1):+.1f}' for r in ratios)})")
+    return (
+        f"median {100 * (statistics.median(ratios) - 1):+.1f} %, mean {100 * (mean - 1):+.1f} % "
+        f"± {200 * se:.1f} %  (pairs: {', '.join(f'{100 * (r - 1):+.1f}' for r in ratios)})"
+    )
 
 
 def main() -> None:
@@ -115,11 +119,21 @@ def main() -> None:
     parser.add_argument("--burn-in", type=int, default=1000)
     parser.add_argument("--pairs", type=int, default=6, help="MCAP/NullSink pairs for the overhead")
     parser.add_argument("--rng-seed", type=int, default=0)
-    parser.add_argument("--direct-seeds", type=lambda v: [int(x) for x in v.split(",")], default=[0, 1, 2, 3, 4],
-                        help="seeds of the instrumented runs, comma-separated")
+    parser.add_argument(
+        "--direct-seeds",
+        type=lambda v: [int(x) for x in v.split(",")],
+        default=[0, 1, 2, 3, 4],
+        help="seeds of the instrumented runs, comma-separated",
+    )
     args = parser.parse_args()
-    config = dict(target=args.target, object=args.object, sampler=args.sampler, iterations=args.iterations,
-                  burn_in=args.burn_in, rng_seed=args.rng_seed)
+    config = dict(
+        target=args.target,
+        object=args.object,
+        sampler=args.sampler,
+        iterations=args.iterations,
+        burn_in=args.burn_in,
+        rng_seed=args.rng_seed,
+    )
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "run.mcap")
         single = child(SINGLE, {"config": config, "out": out})
@@ -127,25 +141,37 @@ def main() -> None:
         measured = child(PAIRS, {"config": config, "out": out, "pairs": args.pairs, "direct_seeds": args.direct_seeds})
     pairs, inst = measured["pairs"], measured["instrumented"]
     print(f"config: {config}")
-    print(f"default run, fresh process: chain loop {single['loop']:.2f} s, whole run() {single['wall']:.2f} s  "
-          f"(goal <= 90 s, stretch 45 s); {args.iterations / single['loop']:.0f} iterations/s")
+    print(
+        f"default run, fresh process: chain loop {single['loop']:.2f} s, whole run() {single['wall']:.2f} s  "
+        f"(goal <= 90 s, stretch 45 s); {args.iterations / single['loop']:.0f} iterations/s"
+    )
     print(f"peak memory: {single['maxrss_mib']:.0f} MiB  (goal <= 1024 MiB)")
     print(f"recording size: {size / 1e6:.1f} MB")
-    print(f"feasible proposals: {single['feasible']}, accepted " f"{single['accepted']}, best epsilon {single['best_epsilon']:.4f}")
+    print(
+        f"feasible proposals: {single['feasible']}, accepted "
+        f"{single['accepted']}, best epsilon {single['best_epsilon']:.4f}"
+    )
     print("\nrecorder overhead (goal <= 3 %)")
-    print("  direct: time inside the Writer's calls on the run's thread (share of the run() call), and on its "
-          "worker thread (zstd, CRC, file writes, on the other core)")
+    print(
+        "  direct: time inside the Writer's calls on the run's thread (share of the run() call), and on its "
+        "worker thread (zstd, CRC, file writes, on the other core)"
+    )
     for row in inst:
-        print(f"    seed {row['seed']}: {1e3 * row['main']:.0f} ms of " f"{row['run']:.2f} s = {100 * row['main'] / row['run']:.1f} %; "
-              f"worker {1e3 * row['worker']:.0f} ms")
+        print(
+            f"    seed {row['seed']}: {1e3 * row['main']:.0f} ms of "
+            f"{row['run']:.2f} s = {100 * row['main'] / row['run']:.1f} %; "
+            f"worker {1e3 * row['worker']:.0f} ms"
+        )
     shares = [row["main"] / row["run"] for row in inst]
     print(f"    mean {100 * statistics.fmean(shares):.1f} %, max {100 * max(shares):.1f} % over {len(shares)} seeds")
     print(f"  end to end, {len(pairs)} MCAP/NullSink pairs in one process:")
     for key, label in (("wall", "wall time"), ("cpu", "CPU time ")):
         mcap = [p["mcap"][key] for p in pairs]
         null = [p["null"][key] for p in pairs]
-        print(f"    {label}: MCAP {statistics.median(mcap):.2f} s, NullSink {statistics.median(null):.2f} s (medians); "
-              f"{ratio_summary([m / n for m, n in zip(mcap, null, strict=True)])}")
+        print(
+            f"    {label}: MCAP {statistics.median(mcap):.2f} s, NullSink {statistics.median(null):.2f} s (medians); "
+            f"{ratio_summary([m / n for m, n in zip(mcap, null, strict=True)])}"
+        )
 
 
 if __name__ == "__main__":

@@ -75,8 +75,9 @@ def main() -> None:
     history = rng.standard_normal((5000, d))  # the paper's random initial history size
 
     print(f"Kameleon d={d}, n={n}, initial history 5000 states, stub target")
-    settings = ChainSettings(method="kameleon", iterations=2 * steps, burn_in=steps, adapt_nu=True, gamma=0.1,
-                             nu=1.0, kernel_width=3.0)
+    settings = ChainSettings(
+        method="kameleon", iterations=2 * steps, burn_in=steps, adapt_nu=True, gamma=0.1, nu=1.0, kernel_width=3.0
+    )
     wall, cpu = time_steps(settings, history, 2 * steps)
     summarize("kameleon step, burn-in (z redrawn, 2 builds)", wall[:steps], cpu[:steps])
     summarize("kameleon step, sampling (z frozen, cached q(.|x))", wall[steps + 1 :], cpu[steps + 1 :])
@@ -100,8 +101,10 @@ def main() -> None:
     print("Random walk, stub target")
     summarize("gaussian RW step, d=7", *time_steps(ChainSettings(method="rw", iterations=steps), history, steps))
     poses = np.concatenate([rng.standard_normal((10, 3)) * 0.1, np.tile([1.0, 0, 0, 0], (10, 1))], axis=1)
-    summarize("pose RW step (N(pos, 0.01 I3) x vMF(q, 5)), d=7",
-              *time_steps(ChainSettings(method="rw", pose=True, iterations=steps), poses, steps))
+    summarize(
+        "pose RW step (N(pos, 0.01 I3) x vMF(q, 5)), d=7",
+        *time_steps(ChainSettings(method="rw", pose=True, iterations=steps), poses, steps),
+    )
 
     print("von Mises-Fisher draw on S^3, kappa = 5")
     mu = np.array([0.5, 0.5, 0.5, 0.5])

@@ -72,7 +72,9 @@ def near_rim_poses(rng: np.random.Generator, n: int, rim_points: np.ndarray) -> 
     return np.concatenate([p, np.array(quats)], axis=1)
 
 
-def raw_steps_per_second(ev: GraspEvaluator, grasp: np.ndarray, repeats: int = 5, nstep: int = 1000) -> tuple[float, int]:
+def raw_steps_per_second(
+    ev: GraspEvaluator, grasp: np.ndarray, repeats: int = 5, nstep: int = 1000
+) -> tuple[float, int]:
     """Median raw mj_step rate from the grasped state after closing, with the object's weight on."""
     ev_free = GraspEvaluator(ev.object, preshape=ev.preshape.name, hold_test=False)
     result = ev_free.evaluate(grasp)
@@ -142,12 +144,17 @@ def time_breakdown(ev: GraspEvaluator, mix: np.ndarray) -> dict[str, float]:
                 return fn(*args, **kwargs)
             finally:
                 spent[key] += time.perf_counter() - t
+
         return wrapper
 
     class MujocoProxy:
         def __getattr__(self, name):
             value = getattr(mujoco, name)
-            return timed(value, "mj_step" if name == "mj_step" else "other MuJoCo calls") if name.startswith("mj_") else value
+            return (
+                timed(value, "mj_step" if name == "mj_step" else "other MuJoCo calls")
+                if name.startswith("mj_")
+                else value
+            )
 
     class TreeProxy:
         def __init__(self, tree):
@@ -189,11 +196,15 @@ def feasible_found_by_runs(obj, preshape: str) -> None:
                 runs.append(time.perf_counter() - t)
             times[overlap].append(np.median(runs))
     seq, ovl = (np.array(times[k]) * 1e3 for k in (False, True))
-    print(f"\nfeasible grasps found by 5000-iteration runs ({len(poses)}, {feasible} still feasible): "
-          f"{np.mean(contacts):.1f} contacts, {np.median(steps):.0f} steps (median; max {max(steps)})")
-    print(f"  full evaluation, ms: sequential median {np.median(seq):.1f} (max {seq.max():.1f}), "
-          f"overlap_quality median {np.median(ovl):.1f} (max {ovl.max():.1f}); "
-          f"goal ≤ 15 ms met by {np.mean(seq <= 15):.0%} sequential, {np.mean(ovl <= 15):.0%} overlapped")
+    print(
+        f"\nfeasible grasps found by 5000-iteration runs ({len(poses)}, {feasible} still feasible): "
+        f"{np.mean(contacts):.1f} contacts, {np.median(steps):.0f} steps (median; max {max(steps)})"
+    )
+    print(
+        f"  full evaluation, ms: sequential median {np.median(seq):.1f} (max {seq.max():.1f}), "
+        f"overlap_quality median {np.median(ovl):.1f} (max {ovl.max():.1f}); "
+        f"goal ≤ 15 ms met by {np.mean(seq <= 15):.0%} sequential, {np.mean(ovl <= 15):.0%} overlapped"
+    )
 
 
 def main() -> None:
@@ -210,8 +221,10 @@ def main() -> None:
     t = time.perf_counter()
     ev = GraspEvaluator(obj, preshape=args.preshape, overlap_quality=args.overlap_quality)
     build = time.perf_counter() - t
-    print(f"object {args.object} ({len(obj.pieces)} convex pieces, {len(obj.extra_geoms)} primitives), "
-          f"preshape {args.preshape}, evaluator built in {build * 1e3:.0f} ms, reach radius {ev.reach_radius:.3f} m")
+    print(
+        f"object {args.object} ({len(obj.pieces)} convex pieces, {len(obj.extra_geoms)} primitives), "
+        f"preshape {args.preshape}, evaluator built in {build * 1e3:.0f} ms, reach radius {ev.reach_radius:.3f} m"
+    )
 
     rng = np.random.default_rng(args.seed)
     half = args.n // 2
@@ -248,22 +261,32 @@ def main() -> None:
     print(f"  raw mj_step, grasped state {raw:10.0f} steps/s ({ncontacts} contacts after merging)")
     print(f"  efficiency                 {rate * mean_steps / raw:10.2f}   (goal ≥ 0.85)")
     if len(efficiencies) > 1:
-        print(f"  median efficiency of {len(efficiencies)} repeats  {np.median(efficiencies):5.2f}   "
-              f"(each: {', '.join(f'{v:.2f}' for v in efficiencies)}; the figures above are the last)")
-    print(f"  efficiency of the evaluations that step  {steps / stepped_time / raw:5.2f}   "
-          f"(their time {stepped_time / wall:.0%} of the total; the rest are checks without physics)")
-    print(f"  raw mj_step over the mix's own steps, replayed from their states: {steps / physics:.0f} steps/s; "
-          f"efficiency with it {physics / wall:.2f} (= the share of the mix's time inside mj_step), "
-          f"{physics / stepped_time:.2f} for the evaluations that step")
+        print(
+            f"  median efficiency of {len(efficiencies)} repeats  {np.median(efficiencies):5.2f}   "
+            f"(each: {', '.join(f'{v:.2f}' for v in efficiencies)}; the figures above are the last)"
+        )
+    print(
+        f"  efficiency of the evaluations that step  {steps / stepped_time / raw:5.2f}   "
+        f"(their time {stepped_time / wall:.0%} of the total; the rest are checks without physics)"
+    )
+    print(
+        f"  raw mj_step over the mix's own steps, replayed from their states: {steps / physics:.0f} steps/s; "
+        f"efficiency with it {physics / wall:.2f} (= the share of the mix's time inside mj_step), "
+        f"{physics / stepped_time:.2f} for the evaluations that step"
+    )
     shares = time_breakdown(ev, mix)
-    print("  where the time goes (wrapped calls; the wrappers add a little to the rest): "
-          + ", ".join(f"{key} {share:.0%}" for key, share in sorted(shares.items(), key=lambda kv: -kv[1])))
+    print(
+        "  where the time goes (wrapped calls; the wrappers add a little to the rest): "
+        + ", ".join(f"{key} {share:.0%}" for key, share in sorted(shares.items(), key=lambda kv: -kv[1]))
+    )
     print("  reason                  count   share   mean ms")
     for reason, count in reasons.most_common():
         print(f"    {reason:22s} {count:5d}   {count / len(mix):5.1%}   {per_reason_time[reason] * 1e3 / count:7.2f}")
 
     if grasp is not None:
-        evaluators = {overlap: GraspEvaluator(obj, preshape=args.preshape, overlap_quality=overlap) for overlap in (False, True)}
+        evaluators = {
+            overlap: GraspEvaluator(obj, preshape=args.preshape, overlap_quality=overlap) for overlap in (False, True)
+        }
         times = {False: [], True: []}
         result = None
         for _ in range(15):  # interleaved, so that both modes see the same load
@@ -271,10 +294,12 @@ def main() -> None:
                 t = time.perf_counter()
                 result = evaluator.evaluate(grasp)
                 times[overlap].append(time.perf_counter() - t)
-        print(f"\none full feasible evaluation ({result.reason}, ε = {result.epsilon:.4f}, {result.sim_steps} steps, "
-              f"{len(result.contacts)} contacts): median {np.median(times[False]) * 1e3:.1f} ms sequential, "
-              f"{np.median(times[True]) * 1e3:.1f} ms with overlap_quality (goal ≤ 15 ms); "
-              f"physics at the raw rate would be {result.sim_steps / raw * 1e3:.1f} ms")
+        print(
+            f"\none full feasible evaluation ({result.reason}, ε = {result.epsilon:.4f}, {result.sim_steps} steps, "
+            f"{len(result.contacts)} contacts): median {np.median(times[False]) * 1e3:.1f} ms sequential, "
+            f"{np.median(times[True]) * 1e3:.1f} ms with overlap_quality (goal ≤ 15 ms); "
+            f"physics at the raw rate would be {result.sim_steps / raw * 1e3:.1f} ms"
+        )
     else:
         print(f"\nno designed grasp for ({args.object}, {args.preshape}); known: {sorted(DESIGNED)}")
     feasible_found_by_runs(obj, args.preshape)

@@ -87,8 +87,10 @@ def child(script: str, payload: dict) -> object:
 def ratio_summary(ratios: list[float]) -> str:
     mean = statistics.fmean(ratios)
     se = statistics.stdev(ratios) / len(ratios) ** 0.5 if len(ratios) > 1 else float("nan")
-    return (f"median {100 * (statistics.median(ratios) - 1):+.1f} %, mean {100 * (mean - 1):+.1f} % "
-            f"± {200 * se:.1f} %  (pairs: {', '.join(f'{100 * (r - 1):+.1f}' for r in ratios)})")
+    return (
+        f"median {100 * (statistics.median(ratios) - 1):+.1f} %, mean {100 * (mean - 1):+.1f} % "
+        f"± {200 * se:.1f} %  (pairs: {', '.join(f'{100 * (r - 1):+.1f}' for r in ratios)})"
+    )
 
 
 def free_port() -> int:
@@ -100,8 +102,18 @@ def free_port() -> int:
 def receiver(port: int) -> subprocess.Popen:
     import rerun_cli
 
-    proc = subprocess.Popen([str(Path(rerun_cli.__file__).with_name("rerun")), "--serve-grpc", "--port", str(port),
-                             "--server-memory-limit", "2GiB"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            str(Path(rerun_cli.__file__).with_name("rerun")),
+            "--serve-grpc",
+            "--port",
+            str(port),
+            "--server-memory-limit",
+            "2GiB",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 20
     while True:
         try:
@@ -118,8 +130,10 @@ def report(label: str, pairs: list[dict]) -> None:
     for key, name in (("wall", "wall time"), ("cpu", "CPU time, all threads"), ("main", "CPU time, the run's thread")):
         view = [p["view"][key] for p in pairs]
         none = [p["none"][key] for p in pairs]
-        print(f"    {name}: with view {statistics.median(view):.2f} s, without {statistics.median(none):.2f} s (medians); "
-              f"{ratio_summary([v / n for v, n in zip(view, none)])}")
+        print(
+            f"    {name}: with view {statistics.median(view):.2f} s, without {statistics.median(none):.2f} s (medians); "
+            f"{ratio_summary([v / n for v, n in zip(view, none)])}"
+        )
 
 
 def main() -> None:
@@ -138,14 +152,19 @@ def main() -> None:
         offline = child(OFFLINE, {"config": config, "out": out})
         print(f"replay to .rrd: {statistics.median(offline['replay']):.2f} s (median of 3; goal <= 10 s)")
         if "export" in offline:
-            print(f"export to Foxglove: {statistics.median(offline['export']):.2f} s (median of 3; goal <= 5 s), "
-                  f"{offline['export_messages']} messages, {offline['export_bytes'] / 1e6:.1f} MB")
+            print(
+                f"export to Foxglove: {statistics.median(offline['export']):.2f} s (median of 3; goal <= 5 s), "
+                f"{offline['export_messages']} messages, {offline['export_bytes'] / 1e6:.1f} MB"
+            )
         else:
             print(f"export to Foxglove: not measured ({offline['export_error']})")
         port = free_port()
         server = receiver(port)
         try:
-            pairs = child(PAIRS, {"config": config, "out": out, "pairs": args.pairs, "view": f"rerun+http://127.0.0.1:{port}/proxy"})
+            pairs = child(
+                PAIRS,
+                {"config": config, "out": out, "pairs": args.pairs, "view": f"rerun+http://127.0.0.1:{port}/proxy"},
+            )
         finally:
             server.kill()
             server.wait()

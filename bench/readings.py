@@ -46,10 +46,17 @@ def one(job):
     evaluations = [p for topic, p in result.sink.messages if topic == "/sim/evaluation"]
     lift = collections.Counter(e["lift_outcome"] for e in evaluations)
     strict = collections.Counter(e["strict_outcome"] for e in evaluations)
-    rim = [e["rim_distance"] for e in evaluations[config.burn_in:] if e["rim_distance"] is not None]
-    return dict(variant=variant, object=obj, seed=seed, feasible=result.feasible_proposals,
-                lift_success=lift["success"], strict_held=strict["held"], cpu=cpu,
-                rim_median=float(np.median(rim)) if rim else float("nan"))
+    rim = [e["rim_distance"] for e in evaluations[config.burn_in :] if e["rim_distance"] is not None]
+    return dict(
+        variant=variant,
+        object=obj,
+        seed=seed,
+        feasible=result.feasible_proposals,
+        lift_success=lift["success"],
+        strict_held=strict["held"],
+        cpu=cpu,
+        rim_median=float(np.median(rim)) if rim else float("nan"),
+    )
 
 
 def seeds_of(text: str) -> list[int]:
@@ -71,14 +78,19 @@ def main() -> None:
     jobs = [(v, o, s, args.iterations) for v in variants for o in args.objects.split(",") for s in seeds_of(args.seeds)]
     with Pool(args.jobs) as pool:
         rows = pool.map(one, jobs)
-    print("variant | object | feasible/run (runs ≥ 1) | lift success only | strict | " "feasible/CPU-s | median rim distance (m)")
+    print(
+        "variant | object | feasible/run (runs ≥ 1) | lift success only | strict | "
+        "feasible/CPU-s | median rim distance (m)"
+    )
     for v in variants:
         for o in args.objects.split(","):
             rs = [r for r in rows if r["variant"] == v and r["object"] == o]
             f = np.array([r["feasible"] for r in rs])
-            print(f"{json.dumps(v) or '{}'} | {o} | {f.mean():.1f} ({(f >= 1).sum()}/{len(f)}) | "
-                  f"{np.mean([r['lift_success'] for r in rs]):.1f} | {np.mean([r['strict_held'] for r in rs]):.1f} | "
-                  f"{f.sum() / sum(r['cpu'] for r in rs):.2f} | {np.median([r['rim_median'] for r in rs]):.3f}")
+            print(
+                f"{json.dumps(v) or '{}'} | {o} | {f.mean():.1f} ({(f >= 1).sum()}/{len(f)}) | "
+                f"{np.mean([r['lift_success'] for r in rs]):.1f} | {np.mean([r['strict_held'] for r in rs]):.1f} | "
+                f"{f.sum() / sum(r['cpu'] for r in rs):.2f} | {np.median([r['rim_median'] for r in rs]):.3f}"
+            )
 
 
 if __name__ == "__main__":

@@ -46,25 +46,47 @@ def config_problems(config: Any) -> list[str]:
     elif isinstance(config.iterations, int) and config.iterations > 0:
         need, have = (config.iterations + max(config.initial_history_size, 0)) * _STATE_BYTES, _memory_bytes()
         if have is not None and need > have // 2:
-            problems.append(f"iterations {config.iterations}: the chain history alone needs {need / 2**30:.1f} GiB, "
-                            f"more than half of this machine's {have / 2**30:.1f} GiB")
+            problems.append(
+                f"iterations {config.iterations}: the chain history alone needs {need / 2**30:.1f} GiB, "
+                f"more than half of this machine's {have / 2**30:.1f} GiB"
+            )
     for name in ("gamma", "nu", "t0", "tn", "rw_position_variance", "rw_kappa", "kernel_width"):
         value = getattr(config, name)
-        if isinstance(value, (int, float)) and value > 0 and math.isfinite(value) and not math.isfinite(float(value) * float(value)):
+        if (
+            isinstance(value, (int, float))
+            and value > 0
+            and math.isfinite(value)
+            and not math.isfinite(float(value) * float(value))
+        ):
             problems.append(f"{name} must be a number whose square is finite (got {value})")
     history = config.initial_history_size
-    if isinstance(config.n_subsample, int) and isinstance(history, int) and isinstance(config.iterations, int) \
-            and config.n_subsample > history + config.iterations > 0:
-        problems.append(f"n_subsample ({config.n_subsample}) is larger than the chain history can ever be "
-                        f"({history} initial states + {config.iterations} iterations)")
+    if (
+        isinstance(config.n_subsample, int)
+        and isinstance(history, int)
+        and isinstance(config.iterations, int)
+        and config.n_subsample > history + config.iterations > 0
+    ):
+        problems.append(
+            f"n_subsample ({config.n_subsample}) is larger than the chain history can ever be "
+            f"({history} initial states + {config.iterations} iterations)"
+        )
     if isinstance(history, int) and history > MAX_ITERATIONS:
         problems.append(f"initial_history_size must be at most {MAX_ITERATIONS:.0e} (got {history})")
     return problems
 
 
 _KAMELEON_ONLY = ("gamma", "nu", "n_subsample", "kernel_width", "adapt_nu")
-_GRASP_ONLY = ("hold_test", "preshape", "hold_profile", "feasible_outcomes", "rim_angle", "contact_model", "grasp_contacts", "mu",
-               "mass_scale")
+_GRASP_ONLY = (
+    "hold_test",
+    "preshape",
+    "hold_profile",
+    "feasible_outcomes",
+    "rim_angle",
+    "contact_model",
+    "grasp_contacts",
+    "mu",
+    "mass_scale",
+)
 
 
 def run_option_problems(given: Mapping[str, Any], config: Any) -> tuple[list[str], list[str]]:
@@ -77,7 +99,9 @@ def run_option_problems(given: Mapping[str, Any], config: Any) -> tuple[list[str
     refusals, warnings = [], []
     flag = lambda key: "--" + key.replace("_", "-")  # noqa: E731
     if config.target != "grasp" and "object" in given:
-        refusals.append(f"--object {given['object']}: applies to --target grasp only (this run's target is {config.target})")
+        refusals.append(
+            f"--object {given['object']}: applies to --target grasp only (this run's target is {config.target})"
+        )
     if config.target != "grasp":
         ignored = [flag(k) for k in _GRASP_ONLY if k in given]
         if ignored:
@@ -87,7 +111,9 @@ def run_option_problems(given: Mapping[str, Any], config: Any) -> tuple[list[str
         if ignored:
             warnings.append(f"{', '.join(ignored)}: Kameleon options, ignored with --sampler rw")
         if given.get("burn_in"):
-            warnings.append(f"--burn-in {given['burn_in']}: RW does not adapt; the burn-in only splits its counts into phases")
+            warnings.append(
+                f"--burn-in {given['burn_in']}: RW does not adapt; the burn-in only splits its counts into phases"
+            )
     return refusals, warnings
 
 

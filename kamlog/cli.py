@@ -39,7 +39,7 @@ class _OneLineUsageErrors(typer.core.TyperGroup):
         except _click.exceptions.ClickException as exc:
             exc.show()
             sys.exit(exc.exit_code)
-        except (_click.exceptions.Abort if hasattr(_click.exceptions, "Abort") else typer.Abort):
+        except _click.exceptions.Abort if hasattr(_click.exceptions, "Abort") else typer.Abort:
             typer.echo("kamlog: interrupted", err=True)
             sys.exit(130)
         sys.exit(code if isinstance(code, int) else 0)
@@ -131,39 +131,114 @@ def _check_run_options(given: dict, config, out: str | None) -> None:
 @app.command()
 @user_errors
 def run(
-    object: Annotated[Optional[str], typer.Option("--object", help="Catalogue name (plate, pan, pitcher, ...) or a mesh path (.stl/.obj/.ply).")] = None,
+    object: Annotated[
+        Optional[str],
+        typer.Option("--object", help="Catalogue name (plate, pan, pitcher, ...) or a mesh path (.stl/.obj/.ply)."),
+    ] = None,
     sampler: Annotated[Optional[str], typer.Option(help="kameleon (MCMC Kameleon) or rw (random-walk MH).")] = None,
     iterations: Annotated[Optional[int], typer.Option(help="N, the number of MH iterations [5000].")] = None,
-    burn_in: Annotated[Optional[int], typer.Option("--burn-in", help="Kameleon burn-in (z adapts, then freezes) [1000].")] = None,
-    prior: Annotated[Optional[str], typer.Option(help="random, an earlier RUN.mcap (its chain is the initial history), or a seed file.")] = None,
-    seed_file: Annotated[Optional[Path], typer.Option("--seed-file", help="A seed file from 'kamlog seed-from' (transfer rows [b, c] and [0, z]).")] = None,
-    rng_seed: Annotated[Optional[int], typer.Option("--rng-seed", help="Seed of the run's random numbers (default: fresh, recorded).")] = None,
-    out: Annotated[Optional[str], typer.Option("--out", "-o", help="Recording path or folder (DIR/) [recordings/<name>.mcap].")] = None,
+    burn_in: Annotated[
+        Optional[int], typer.Option("--burn-in", help="Kameleon burn-in (z adapts, then freezes) [1000].")
+    ] = None,
+    prior: Annotated[
+        Optional[str],
+        typer.Option(help="random, an earlier RUN.mcap (its chain is the initial history), or a seed file."),
+    ] = None,
+    seed_file: Annotated[
+        Optional[Path],
+        typer.Option("--seed-file", help="A seed file from 'kamlog seed-from' (transfer rows [b, c] and [0, z])."),
+    ] = None,
+    rng_seed: Annotated[
+        Optional[int], typer.Option("--rng-seed", help="Seed of the run's random numbers (default: fresh, recorded).")
+    ] = None,
+    out: Annotated[
+        Optional[str], typer.Option("--out", "-o", help="Recording path or folder (DIR/) [recordings/<name>.mcap].")
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing recording.")] = False,
-    annealing: Annotated[Optional[str], typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")] = None,
-    adapt_nu: Annotated[Optional[bool], typer.Option("--adapt-nu/--no-adapt-nu", help="Learn nu^2 towards acceptance 0.234 during burn-in " "[on]; --no-adapt-nu is the paper's literal fixed nu.")] = None,
-    hold_test: Annotated[Optional[bool], typer.Option("--hold-test/--no-hold-test", help="Simulate gravity and a disturbance for feasible grasps.")] = None,
+    annealing: Annotated[
+        Optional[str], typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")
+    ] = None,
+    adapt_nu: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--adapt-nu/--no-adapt-nu",
+            help="Learn nu^2 towards acceptance 0.234 during burn-in "
+            "[on]; --no-adapt-nu is the paper's literal fixed nu.",
+        ),
+    ] = None,
+    hold_test: Annotated[
+        Optional[bool],
+        typer.Option("--hold-test/--no-hold-test", help="Simulate gravity and a disturbance for feasible grasps."),
+    ] = None,
     preshape: Annotated[Optional[str], typer.Option(help="Hand preshape: centric, parallel or cylindrical.")] = None,
     gamma: Annotated[Optional[float], typer.Option(help="Kameleon gamma (covariance gamma^2 I) [1e-4].")] = None,
     nu: Annotated[Optional[float], typer.Option(help="Kameleon nu (covariance nu^2 M H M^T) [2.38/sqrt(6)].")] = None,
-    n_subsample: Annotated[Optional[int], typer.Option("--n-subsample", help="Size n of the subsample z [200].")] = None,
-    kernel_width: Annotated[Optional[float], typer.Option("--kernel-width", help="Gaussian kernel width sigma [median heuristic].")] = None,
+    n_subsample: Annotated[
+        Optional[int], typer.Option("--n-subsample", help="Size n of the subsample z [200].")
+    ] = None,
+    kernel_width: Annotated[
+        Optional[float], typer.Option("--kernel-width", help="Gaussian kernel width sigma [median heuristic].")
+    ] = None,
     t0: Annotated[Optional[float], typer.Option("--t0", help="Initial temperature T0 [1.0].")] = None,
     tn: Annotated[Optional[float], typer.Option("--tn", help="Final temperature TN [0.05].")] = None,
     start: Annotated[Optional[str], typer.Option(help="auto, random (a random history element) or last.")] = None,
-    target: Annotated[Optional[str], typer.Option(help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.")] = None,
-    hold_profile: Annotated[Optional[str], typer.Option("--hold-profile", help="lift (RobWork's 10 cm lift, the paper's simulator) or strict (gravity and six pushes) [lift].")] = None,
-    feasible_outcomes: Annotated[Optional[str], typer.Option("--feasible-outcomes", help="Lift outcomes that are feasible: success+slipped or success [success+slipped].")] = None,
-    rim_angle: Annotated[Optional[str], typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim].")] = None,
-    contact_model: Annotated[Optional[str], typer.Option("--contact-model", help="Contacts in epsilon: point or soft (torsional friction) [point].")] = None,
-    grasp_contacts: Annotated[Optional[str], typer.Option("--grasp-contacts", help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].")] = None,
-    np_history: Annotated[Optional[str], typer.Option("--np-history", help="Random initial history: uniform (poses in the reach box) or walk (a random-walk chain) [uniform].")] = None,
+    target: Annotated[
+        Optional[str], typer.Option(help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.")
+    ] = None,
+    hold_profile: Annotated[
+        Optional[str],
+        typer.Option(
+            "--hold-profile",
+            help="lift (RobWork's 10 cm lift, the paper's simulator) or strict (gravity and six pushes) [lift].",
+        ),
+    ] = None,
+    feasible_outcomes: Annotated[
+        Optional[str],
+        typer.Option(
+            "--feasible-outcomes", help="Lift outcomes that are feasible: success+slipped or success [success+slipped]."
+        ),
+    ] = None,
+    rim_angle: Annotated[
+        Optional[str],
+        typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim]."),
+    ] = None,
+    contact_model: Annotated[
+        Optional[str],
+        typer.Option("--contact-model", help="Contacts in epsilon: point or soft (torsional friction) [point]."),
+    ] = None,
+    grasp_contacts: Annotated[
+        Optional[str],
+        typer.Option(
+            "--grasp-contacts",
+            help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].",
+        ),
+    ] = None,
+    np_history: Annotated[
+        Optional[str],
+        typer.Option(
+            "--np-history",
+            help="Random initial history: uniform (poses in the reach box) or walk (a random-walk chain) [uniform].",
+        ),
+    ] = None,
     mu: Annotated[Optional[float], typer.Option("--mu", help="Hand-object friction coefficient [1.0].")] = None,
-    mass_scale: Annotated[Optional[float], typer.Option("--mass-scale", help="Factor on the object's mass [1.0].")] = None,
-    local_moves: Annotated[Optional[float], typer.Option("--local-moves", help="Probability of a local move from a feasible state (beyond the paper) [0].")] = None,
-    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file with the same keys as these options.")] = None,
+    mass_scale: Annotated[
+        Optional[float], typer.Option("--mass-scale", help="Factor on the object's mass [1.0].")
+    ] = None,
+    local_moves: Annotated[
+        Optional[float],
+        typer.Option("--local-moves", help="Probability of a local move from a feasible state (beyond the paper) [0]."),
+    ] = None,
+    config: Annotated[
+        Optional[Path], typer.Option("--config", help="TOML file with the same keys as these options.")
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display; print only the summary.")] = False,
-    view: Annotated[Optional[str], typer.Option("--view", help="Watch the run live: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT (a WebSocket server).")] = None,
+    view: Annotated[
+        Optional[str],
+        typer.Option(
+            "--view",
+            help="Watch the run live: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT (a WebSocket server).",
+        ),
+    ] = None,
 ) -> None:
     """Sample grasp poses for an object and record every step into an MCAP file."""
     from kamlog.config import RunConfig
@@ -173,14 +248,33 @@ def run(
         raise KamlogError("--seed-file and --prior both name an initial history; give one")
     values = _load_toml(config) if config is not None else {}
     given = {
-        "object": object, "sampler": sampler, "iterations": iterations, "burn_in": burn_in,
-        "prior": str(seed_file) if seed_file is not None else prior, "rng_seed": rng_seed,
-        "annealing": annealing, "adapt_nu": adapt_nu, "hold_test": hold_test, "preshape": preshape,
-        "gamma": gamma, "nu": nu, "n_subsample": n_subsample, "kernel_width": kernel_width,
-        "t0": t0, "tn": tn, "start": start, "target": target,
-        "hold_profile": hold_profile, "feasible_outcomes": feasible_outcomes, "rim_angle": rim_angle,
-        "contact_model": contact_model, "grasp_contacts": grasp_contacts, "np_history": np_history,
-        "mu": mu, "mass_scale": mass_scale, "local_moves": local_moves,
+        "object": object,
+        "sampler": sampler,
+        "iterations": iterations,
+        "burn_in": burn_in,
+        "prior": str(seed_file) if seed_file is not None else prior,
+        "rng_seed": rng_seed,
+        "annealing": annealing,
+        "adapt_nu": adapt_nu,
+        "hold_test": hold_test,
+        "preshape": preshape,
+        "gamma": gamma,
+        "nu": nu,
+        "n_subsample": n_subsample,
+        "kernel_width": kernel_width,
+        "t0": t0,
+        "tn": tn,
+        "start": start,
+        "target": target,
+        "hold_profile": hold_profile,
+        "feasible_outcomes": feasible_outcomes,
+        "rim_angle": rim_angle,
+        "contact_model": contact_model,
+        "grasp_contacts": grasp_contacts,
+        "np_history": np_history,
+        "mu": mu,
+        "mass_scale": mass_scale,
+        "local_moves": local_moves,
     }
     values.update({key: value for key, value in given.items() if value is not None})
     set_by_user = dict(values, _seed_file=seed_file is not None)
@@ -196,12 +290,29 @@ def run(
 @app.command()
 @user_errors
 def stats(
-    paths: Annotated[Optional[list[Path]], typer.Argument(help="Run recordings or folders (searched recursively for *.mcap) [recordings/].")] = None,
-    by: Annotated[Optional[list[str]], typer.Option("--by", help="Group runs by this column (repeatable); shows mean ± sd over the rest (seeds).")] = None,
-    layout: Annotated[Optional[str], typer.Option("--layout", help="table2 or table3: the paper's layout, rows configurations, columns objects.")] = None,
+    paths: Annotated[
+        Optional[list[Path]],
+        typer.Argument(help="Run recordings or folders (searched recursively for *.mcap) [recordings/]."),
+    ] = None,
+    by: Annotated[
+        Optional[list[str]],
+        typer.Option("--by", help="Group runs by this column (repeatable); shows mean ± sd over the rest (seeds)."),
+    ] = None,
+    layout: Annotated[
+        Optional[str],
+        typer.Option("--layout", help="table2 or table3: the paper's layout, rows configurations, columns objects."),
+    ] = None,
     value: Annotated[str, typer.Option("--value", help="The column a --layout shows.")] = "feasible",
-    view: Annotated[str, typer.Option("--view", help="runs (counts), reasons (why proposals failed, per phase) or rim (rim-distance quantiles, per phase).")] = "runs",
-    figure: Annotated[Optional[Path], typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")] = None,
+    view: Annotated[
+        str,
+        typer.Option(
+            "--view",
+            help="runs (counts), reasons (why proposals failed, per phase) or rim (rim-distance quantiles, per phase).",
+        ),
+    ] = "runs",
+    figure: Annotated[
+        Optional[Path], typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")
+    ] = None,
     fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
     out_arg: Annotated[Optional[str], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
@@ -218,7 +329,9 @@ def stats(
         from kamlog.analysis import breakdown
 
         if view == "runs" or layout:
-            raise KamlogError("--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one")
+            raise KamlogError(
+                "--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one"
+            )
         table = breakdown.view_report(paths or [Path("recordings")], view, by=by, figure=figure, force=force)
         text = st.format_table(breakdown.display(view, table) if fmt == "table" else table, fmt, out, force=force)
         if text is not None:
@@ -231,21 +344,38 @@ def stats(
     if text is not None:
         typer.echo(text, nl=False)
     if (runs["status"] == "damaged").any():
-        typer.echo(f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
-                   "intact chunks only (status damaged)", err=True)
+        typer.echo(
+            f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
+            "intact chunks only (status damaged)",
+            err=True,
+        )
     if runs["truncated"].any():
-        typer.echo(f"kamlog: note: {int(runs['truncated'].sum())} truncated " "recording(s) counted up to their last complete chunk "
-                   "(status truncated; † in layouts)", err=True)
+        typer.echo(
+            f"kamlog: note: {int(runs['truncated'].sum())} truncated "
+            "recording(s) counted up to their last complete chunk "
+            "(status truncated; † in layouts)",
+            err=True,
+        )
 
 
 @app.command("seed-from")
 @user_errors
 def seed_from(
     run_path: Annotated[Path, typer.Argument(metavar="RUN.mcap", help="The source run recording.")],
-    kind: Annotated[str, typer.Option("--kind", help="chain (the run's chain: transfer rows [b, c]) or subsample (its final z: rows [0, z]).")] = "chain",
-    out: Annotated[Optional[str], typer.Option("--out", "-o", help="The seed file or folder (DIR/) [<run>_<kind>.seed.mcap next to the run].")] = None,
+    kind: Annotated[
+        str,
+        typer.Option(
+            "--kind", help="chain (the run's chain: transfer rows [b, c]) or subsample (its final z: rows [0, z])."
+        ),
+    ] = "chain",
+    out: Annotated[
+        Optional[str],
+        typer.Option("--out", "-o", help="The seed file or folder (DIR/) [<run>_<kind>.seed.mcap next to the run]."),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing seed file.")] = False,
-    allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Use the intact chunks of a damaged recording.")] = False,
+    allow_damaged: Annotated[
+        bool, typer.Option("--allow-damaged", help="Use the intact chunks of a damaged recording.")
+    ] = False,
 ) -> None:
     """Extract a chain history or the final subsample z of a run into a seed file for 'kamlog run --seed-file'."""
     from kamlog.arguments import output_path
@@ -260,12 +390,26 @@ def seed_from(
 @user_errors
 def replay(
     run_path: Annotated[Path, typer.Argument(metavar="RUN.mcap", help="The run recording to replay.")],
-    out: Annotated[Optional[str], typer.Option("--out", "-o", help="The .rrd file or folder (DIR/) [RUN.rrd next to the recording].")] = None,
-    spawn: Annotated[bool, typer.Option("--spawn", help="Open a native Rerun viewer instead of writing a file.")] = False,
-    serve: Annotated[bool, typer.Option("--serve", help="Serve a web viewer (until Ctrl-C) instead of writing a file.")] = False,
+    out: Annotated[
+        Optional[str],
+        typer.Option("--out", "-o", help="The .rrd file or folder (DIR/) [RUN.rrd next to the recording]."),
+    ] = None,
+    spawn: Annotated[
+        bool, typer.Option("--spawn", help="Open a native Rerun viewer instead of writing a file.")
+    ] = False,
+    serve: Annotated[
+        bool, typer.Option("--serve", help="Serve a web viewer (until Ctrl-C) instead of writing a file.")
+    ] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing .rrd file.")] = False,
-    to: Annotated[str, typer.Option("--to", help="rerun (an .rrd or a viewer) or foxglove (an MCAP in Foxglove's schemas, RUN.foxglove.mcap).")] = "rerun",
-    allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Replay the intact chunks of a damaged recording.")] = False,
+    to: Annotated[
+        str,
+        typer.Option(
+            "--to", help="rerun (an .rrd or a viewer) or foxglove (an MCAP in Foxglove's schemas, RUN.foxglove.mcap)."
+        ),
+    ] = "rerun",
+    allow_damaged: Annotated[
+        bool, typer.Option("--allow-damaged", help="Replay the intact chunks of a damaged recording.")
+    ] = False,
 ) -> None:
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
     import time
@@ -306,20 +450,77 @@ def replay(
 @user_errors
 def reproduce(
     which: Annotated[str, typer.Argument(help="table2, table3 or all.")] = "all",
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder (default recordings/reproduce, or recordings/reproduce-x<scale> when scaled).")] = None,
-    rng_seeds: Annotated[int, typer.Option("--rng-seeds", help="K: repeat every configuration over seed indices F..F+K-1.")] = 1,
-    first_seed: Annotated[int, typer.Option("--first-seed", help="F, the first seed index (e.g. 100 for development seeds; default output folder gets -from<F>).")] = 0,
-    iterations_scale: Annotated[float, typer.Option("--iterations-scale", help="Multiply every iteration count and burn-in (e.g. 0.02 for a quick look).")] = 1.0,
-    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Tasks at once (default: the CPUs; with ray, the cluster's CPUs).")] = None,
-    executor: Annotated[str, typer.Option(help="local (processes), ray, or inline (this process, for debugging).")] = "local",
-    ray_address: Annotated[Optional[str], typer.Option("--ray-address", help="Ray cluster address (default: an existing local cluster, or a new one).")] = None,
-    ray_shared_fs: Annotated[bool, typer.Option("--ray-shared-fs", help="Every Ray node mounts --out at the same path: tasks write there themselves (default: recordings come home as bytes).")] = False,
-    ray_resources: Annotated[Optional[str], typer.Option("--ray-resources", help='Custom Ray resources per task, JSON as for ray start --resources, e.g. \'{"kamlog": 1}\'.')] = None,
-    transfer_source: Annotated[str, typer.Option("--transfer-source", help="Seed Table III from the similar learning object's Kameleon p runs (p) or np runs (np).")] = "p",
-    target: Annotated[str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")] = "grasp",
-    force: Annotated[bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")] = False,
+    out: Annotated[
+        Optional[Path],
+        typer.Option(
+            "--out",
+            "-o",
+            help="Output folder (default recordings/reproduce, or recordings/reproduce-x<scale> when scaled).",
+        ),
+    ] = None,
+    rng_seeds: Annotated[
+        int, typer.Option("--rng-seeds", help="K: repeat every configuration over seed indices F..F+K-1.")
+    ] = 1,
+    first_seed: Annotated[
+        int,
+        typer.Option(
+            "--first-seed",
+            help="F, the first seed index (e.g. 100 for development seeds; default output folder gets -from<F>).",
+        ),
+    ] = 0,
+    iterations_scale: Annotated[
+        float,
+        typer.Option(
+            "--iterations-scale", help="Multiply every iteration count and burn-in (e.g. 0.02 for a quick look)."
+        ),
+    ] = 1.0,
+    jobs: Annotated[
+        Optional[int],
+        typer.Option("--jobs", "-j", help="Tasks at once (default: the CPUs; with ray, the cluster's CPUs)."),
+    ] = None,
+    executor: Annotated[
+        str, typer.Option(help="local (processes), ray, or inline (this process, for debugging).")
+    ] = "local",
+    ray_address: Annotated[
+        Optional[str],
+        typer.Option("--ray-address", help="Ray cluster address (default: an existing local cluster, or a new one)."),
+    ] = None,
+    ray_shared_fs: Annotated[
+        bool,
+        typer.Option(
+            "--ray-shared-fs",
+            help="Every Ray node mounts --out at the same path: tasks write there themselves (default: recordings come home as bytes).",
+        ),
+    ] = False,
+    ray_resources: Annotated[
+        Optional[str],
+        typer.Option(
+            "--ray-resources",
+            help="Custom Ray resources per task, JSON as for ray start --resources, e.g. '{\"kamlog\": 1}'.",
+        ),
+    ] = None,
+    transfer_source: Annotated[
+        str,
+        typer.Option(
+            "--transfer-source",
+            help="Seed Table III from the similar learning object's Kameleon p runs (p) or np runs (np).",
+        ),
+    ] = "p",
+    target: Annotated[
+        str, typer.Option(help="grasp, or an analytic gaussian / banana target to try the machinery in seconds.")
+    ] = "grasp",
+    force: Annotated[
+        bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
-    config: Annotated[Optional[Path], typer.Option("--config", help="TOML file of method options for every run (e.g. local_moves = 0.5); " "the protocol sets object, sampler, iterations, burn-in, prior and seeds.")] = None,
+    config: Annotated[
+        Optional[Path],
+        typer.Option(
+            "--config",
+            help="TOML file of method options for every run (e.g. local_moves = 0.5); "
+            "the protocol sets object, sampler, iterations, burn-in, prior and seeds.",
+        ),
+    ] = None,
 ) -> None:
     """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its
     claims."""
@@ -335,9 +536,20 @@ def reproduce(
         raise KamlogError(f"--config {config}: the protocol sets {', '.join(fixed)} itself; remove them")
     base = RunConfig.from_dict({**values, "target": target}, source=str(config) if config else "options")
     result = run_protocol(
-        which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale, transfer_source=transfer_source,
-        base=base, executor=executor, jobs=jobs, ray_address=ray_address, force=force, first_seed=first_seed,
-        ray_shared_fs=ray_shared_fs, ray_resources=_ray_resources(ray_resources), progress=GridProgress(quiet=quiet),
+        which,
+        out=out,
+        rng_seeds=rng_seeds,
+        iterations_scale=iterations_scale,
+        transfer_source=transfer_source,
+        base=base,
+        executor=executor,
+        jobs=jobs,
+        ray_address=ray_address,
+        force=force,
+        first_seed=first_seed,
+        ray_shared_fs=ray_shared_fs,
+        ray_resources=_ray_resources(ray_resources),
+        progress=GridProgress(quiet=quiet),
     )
     typer.echo(result.text())
     if not result.report.ok:
@@ -354,7 +566,9 @@ def _ray_resources(text: str | None) -> dict[str, float] | None:
     except json.JSONDecodeError as exc:
         raise KamlogError(f"--ray-resources {text}: not JSON ({exc.msg})") from None
     if not isinstance(resources, dict) or not all(isinstance(v, (int, float)) and v > 0 for v in resources.values()):
-        raise KamlogError(f"--ray-resources {text}: must map resource names to positive amounts, e.g. '{{\"kamlog\": 1}}'")
+        raise KamlogError(
+            f"--ray-resources {text}: must map resource names to positive amounts, e.g. '{{\"kamlog\": 1}}'"
+        )
     return resources
 
 

@@ -113,7 +113,9 @@ class RunConfig:
             if not (value > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number (got {value})")
         if self.t0 > 0 and self.tn > self.t0:
-            problems.append(f"tn ({self.tn}) must not exceed t0 ({self.t0}): annealing lowers the temperature from t0 to tn")
+            problems.append(
+                f"tn ({self.tn}) must not exceed t0 ({self.t0}): annealing lowers the temperature from t0 to tn"
+            )
         if not 0.0 <= self.local_moves < 1.0:
             problems.append(f"local_moves must be a probability in [0, 1) (got {self.local_moves})")
         if self.n_subsample <= 0:
@@ -130,10 +132,14 @@ class RunConfig:
             problems.append(f"target must be 'grasp', 'gaussian' or 'banana' (got {self.target!r})")
         if self.preshape not in ("centric", "parallel", "cylindrical"):
             problems.append(f"preshape must be centric, parallel or cylindrical (got {self.preshape!r})")
-        for name, known in (("hold_profile", ("lift", "strict")), ("feasible_outcomes", ("success+slipped", "success")),
-                            ("rim_angle", ("from_rim", "to_rim")), ("contact_model", ("point", "soft")),
-                            ("grasp_contacts", ("fingertip", "any")),
-                            ("np_history", ("uniform", "walk"))):
+        for name, known in (
+            ("hold_profile", ("lift", "strict")),
+            ("feasible_outcomes", ("success+slipped", "success")),
+            ("rim_angle", ("from_rim", "to_rim")),
+            ("contact_model", ("point", "soft")),
+            ("grasp_contacts", ("fingertip", "any")),
+            ("np_history", ("uniform", "walk")),
+        ):
             if getattr(self, name) not in known:
                 problems.append(f"{name} must be {' or '.join(known)} (got {getattr(self, name)!r})")
         if self.start not in ("auto", "random", "last"):

@@ -74,7 +74,9 @@ def _run_rich(config, out, force, view=None) -> RunResult:
         TimeRemainingColumn(),
     )
     with Progress(*columns, transient=False) as bar:
-        task = bar.add_task(config.object if config.target == "grasp" else config.target, total=config.iterations, speed="-", stats="")
+        task = bar.add_task(
+            config.object if config.target == "grasp" else config.target, total=config.iterations, speed="-", stats=""
+        )
         t_start = time.perf_counter()
         last = [0.0]
 
@@ -84,7 +86,9 @@ def _run_rich(config, out, force, view=None) -> RunResult:
                 return  # redrawing every iteration would cost more than a cheap evaluation
             last[0] = now
             speed = f"{done / (now - t_start):.0f}" if now > t_start else "-"
-            bar.update(task, completed=done, speed=speed, stats=_stats(done, tally, temperature, config.target == "grasp"))
+            bar.update(
+                task, completed=done, speed=speed, stats=_stats(done, tally, temperature, config.target == "grasp")
+            )
 
         return run(config, out=out, force=force, progress=progress, view=view)
 
@@ -97,7 +101,8 @@ def _run_plain(config, out, force, view=None) -> RunResult:
         if done % step == 0 or done == config.iterations:
             elapsed = time.perf_counter() - t_start
             print(
-                f"  {done}/{config.iterations} it  {done / elapsed if elapsed else 0:.0f} " f"it/s  {_stats(done, tally, temperature, config.target == 'grasp')}",
+                f"  {done}/{config.iterations} it  {done / elapsed if elapsed else 0:.0f} "
+                f"it/s  {_stats(done, tally, temperature, config.target == 'grasp')}",
                 file=sys.stderr,
                 flush=True,
             )
@@ -142,7 +147,9 @@ class GridProgress:
                 TextColumn("[bold]grid"),
                 BarColumn(),
                 MofNCompleteColumn(),
-                TextColumn("done  {task.fields[running]} running  {task.fields[failed]} failed  ETA {task.fields[eta]}"),
+                TextColumn(
+                    "done  {task.fields[running]} running  {task.fields[failed]} failed  ETA {task.fields[eta]}"
+                ),
                 TimeElapsedColumn(),
                 console=Console(file=self._stream),
             )
@@ -192,11 +199,17 @@ class GridProgress:
 
     def _update(self) -> None:
         if self._bar is not None:
-            self._bar.update(self._bar_task, completed=self.done, running=self.running, failed=self.failed, eta=_clock(self.eta()))
+            self._bar.update(
+                self._bar_task, completed=self.done, running=self.running, failed=self.failed, eta=_clock(self.eta())
+            )
 
 
 def _clock(seconds: float | None) -> str:
     if seconds is None:
         return "-"
     seconds = round(seconds)
-    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else f"{seconds // 60}:{seconds % 60:02d}"
+    return (
+        f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+        if seconds >= 3600
+        else f"{seconds // 60}:{seconds % 60:02d}"
+    )

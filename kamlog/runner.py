@@ -177,12 +177,23 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
         obj = load_object(config.object)
         if config.mass_scale != 1.0:  # a lighter or heavier object of the same shape and material layout
             k = config.mass_scale
-            obj = dataclasses.replace(obj, mass=obj.mass * k, inertia=None if obj.inertia is None else np.asarray(obj.inertia) * k,
-                                      densities={part: rho * k for part, rho in obj.densities.items()})
+            obj = dataclasses.replace(
+                obj,
+                mass=obj.mass * k,
+                inertia=None if obj.inertia is None else np.asarray(obj.inertia) * k,
+                densities={part: rho * k for part, rho in obj.densities.items()},
+            )
         evaluator = GraspEvaluator(
-            obj, preshape=config.preshape, hold_test=config.hold_test, hold_profile=config.hold_profile,
-            feasible_outcomes=config.feasible_outcomes, rim_angle=config.rim_angle,
-            contact_model=config.contact_model, grasp_contacts=config.grasp_contacts, mu=config.mu, rng=np.random.default_rng(seeds),
+            obj,
+            preshape=config.preshape,
+            hold_test=config.hold_test,
+            hold_profile=config.hold_profile,
+            feasible_outcomes=config.feasible_outcomes,
+            rim_angle=config.rim_angle,
+            contact_model=config.contact_model,
+            grasp_contacts=config.grasp_contacts,
+            mu=config.mu,
+            rng=np.random.default_rng(seeds),
             overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
         return evaluator, obj
@@ -196,8 +207,9 @@ def _random_history(config: RunConfig, obj, rng: np.random.Generator, size: int)
         from kamlog.sim.poses import random_poses, random_walk_poses
 
         if config.np_history == "walk":
-            return random_walk_poses(rng, size, obj, position_variance=config.rw_position_variance,
-                                     kappa=config.rw_kappa)
+            return random_walk_poses(
+                rng, size, obj, position_variance=config.rw_position_variance, kappa=config.rw_kappa
+            )
         return random_poses(rng, size, obj)
     return rng.uniform(-ANALYTIC_BOX, ANALYTIC_BOX, size=(size, ANALYTIC_DIM))
 
@@ -358,53 +370,73 @@ def _write_iteration(buffer: _IterationBuffer, info: chain.Info, seconds: float)
     j = info.iteration
     ev = info.evaluation
     messages = [
-        ("/sampler/proposal", {
-            "iteration": j,
-            "phase": info.phase,
-            "current": info.current,
-            "proposed": info.proposed,
-            "proposed_pose": None if ev.pose is None else list(ev.pose),
-            "log_q_forward": info.log_q_forward,
-            "log_q_backward": info.log_q_backward,
-            "kernel_width": info.kernel_width,
-            "nu2": info.nu2,
-            "move": info.move,
-        }),
+        (
+            "/sampler/proposal",
+            {
+                "iteration": j,
+                "phase": info.phase,
+                "current": info.current,
+                "proposed": info.proposed,
+                "proposed_pose": None if ev.pose is None else list(ev.pose),
+                "log_q_forward": info.log_q_forward,
+                "log_q_backward": info.log_q_backward,
+                "kernel_width": info.kernel_width,
+                "nu2": info.nu2,
+                "move": info.move,
+            },
+        ),
         ("/sim/evaluation", evaluation_payload(j, ev, seconds)),
     ]
     if ev.simulated:
         messages.append(("/sim/contacts", contacts_payload(j, ev)))
-    messages.append(("/sampler/acceptance", {
-        "iteration": j,
-        "log_alpha": info.log_alpha,
-        "u": info.u,
-        "accepted": bool(info.accepted),
-        "current": info.position,
-        "log_density": info.log_density,
-    }))
+    messages.append(
+        (
+            "/sampler/acceptance",
+            {
+                "iteration": j,
+                "log_alpha": info.log_alpha,
+                "u": info.u,
+                "accepted": bool(info.accepted),
+                "current": info.position,
+                "log_density": info.log_density,
+            },
+        )
+    )
     messages.append(("/sampler/temperature", {"iteration": j, "temperature": info.temperature}))
     if info.subsample_indices is not None:
-        messages.append(("/sampler/subsample", {
-            "iteration": j,
-            "kind": "indices",
-            "indices": np.asarray(info.subsample_indices, np.int64),
-            "states": None,
-            "kernel_width": info.kernel_width,
-            "nu2": info.nu2,
-        }))
+        messages.append(
+            (
+                "/sampler/subsample",
+                {
+                    "iteration": j,
+                    "kind": "indices",
+                    "indices": np.asarray(info.subsample_indices, np.int64),
+                    "states": None,
+                    "kernel_width": info.kernel_width,
+                    "nu2": info.nu2,
+                },
+            )
+        )
     if info.subsample_frozen_now:
-        messages.append(("/sampler/subsample", {
-            "iteration": j,
-            "kind": "final",
-            "indices": None,
-            "states": np.asarray(info.subsample_states, float),
-            "kernel_width": info.kernel_width,
-            "nu2": info.nu2,
-        }))
+        messages.append(
+            (
+                "/sampler/subsample",
+                {
+                    "iteration": j,
+                    "kind": "final",
+                    "indices": None,
+                    "states": np.asarray(info.subsample_states, float),
+                    "kernel_width": info.kernel_width,
+                    "nu2": info.nu2,
+                },
+            )
+        )
     buffer.add(messages, j)
 
 
-def prepare(config: RunConfig, out=None, *, force: bool = False, sink: str = "mcap", overlap_quality: bool | None = None):
+def prepare(
+    config: RunConfig, out=None, *, force: bool = False, sink: str = "mcap", overlap_quality: bool | None = None
+):
     """Resolve a run's inputs without writing anything (bad input fails here).
 
     Returns:
@@ -456,7 +488,9 @@ def run(
     Raises:
         KamlogError: bad input (nothing is written then).
     """
-    config, target, obj, prior, path, (chain_seq, start_seq) = prepare(config, out, force=force, sink=sink, overlap_quality=overlap_quality)
+    config, target, obj, prior, path, (chain_seq, start_seq) = prepare(
+        config, out, force=force, sink=sink, overlap_quality=overlap_quality
+    )
     settings = chain_settings(config, freeze_from_start=prior.freeze)
     if prior.kernel_width is not None and config.kernel_width is None:
         settings = dataclasses.replace(settings, kernel_width=prior.kernel_width)
@@ -476,9 +510,7 @@ def run(
         "kamlog_version": __version__,
         "config": config.to_dict(),
         "seed_entropy": str(config.rng_seed),
-        "object": None
-        if obj is None
-        else {"name": obj.name, "source": obj.source, "mesh_sha256": obj.mesh_sha256},
+        "object": None if obj is None else {"name": obj.name, "source": obj.source, "mesh_sha256": obj.mesh_sha256},
         "prior": prior.provenance,
         "started_at": datetime.now(timezone.utc).isoformat(),
     }

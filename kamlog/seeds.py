@@ -119,7 +119,9 @@ def _run_config(recording, path) -> tuple[dict, dict]:
         if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
             raise RecordingError(f"{path}: a kamlog seed file, not a run recording")
         if recording.truncated:
-            raise RecordingError(f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to use")
+            raise RecordingError(
+                f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to use"
+            )
         raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
     row = frame.row(0, named=True)
     return _json(row["config"]), _json(row["object"]) or {}
@@ -182,7 +184,8 @@ def _extract_seed(path: Path, kind: str, allow_damaged: bool) -> Seed:
         if final is None or len(final) == 0:
             if recording.truncated:
                 raise KamlogError(
-                    f"{path}: the recording is truncated before its burn-in " f"({config.get('burn_in')} iterations) ended, so it holds no final z"
+                    f"{path}: the recording is truncated before its burn-in "
+                    f"({config.get('burn_in')} iterations) ended, so it holds no final z"
                 )
             raise KamlogError(f"{path}: the run stopped before its burn-in ended, so it has no final z")
         row = final.row(-1, named=True)
@@ -218,8 +221,14 @@ def default_seed_path(run: str | os.PathLike, kind: str) -> Path:
     return run.with_name(f"{run.stem}_{kind}.seed.mcap")
 
 
-def seed_from(run: str | os.PathLike, kind: str, out: str | os.PathLike | None = None, *, force: bool = False,
-              allow_damaged: bool = False) -> tuple[Seed, Path]:
+def seed_from(
+    run: str | os.PathLike,
+    kind: str,
+    out: str | os.PathLike | None = None,
+    *,
+    force: bool = False,
+    allow_damaged: bool = False,
+) -> tuple[Seed, Path]:
     """Extract a seed from a run recording and write it (``kamlog seed-from``).
 
     Args:
@@ -257,8 +266,9 @@ def describe_seed(seed: Seed, path: str | os.PathLike) -> str:
     if seed.kind == "subsample":
         width = "?" if seed.kernel_width is None else f"{seed.kernel_width:.4g}"
         nu2 = "?" if seed.nu2 is None else f"{seed.nu2:.4g}"
-        lines.append(f"  z of the last burn-in iteration; kernel width {width}, nu^2 {nu2}; "
-                     "use it with --burn-in 0 (row [0, z])")
+        lines.append(
+            f"  z of the last burn-in iteration; kernel width {width}, nu^2 {nu2}; use it with --burn-in 0 (row [0, z])"
+        )
     if seed.status == "damaged":
         lines.append(f"  note: the source recording is damaged; the seed holds the {m} states of its intact chunks")
     if seed.status == "truncated":
@@ -279,8 +289,10 @@ def require_seed_file(path: str | os.PathLike) -> None:
         found = scan(_where(path), {SEED_TOPIC})
     topics = {channel.topic for channel in found.channels.values()}
     if "/run/config" in topics or SEED_TOPIC not in topics:
-        raise KamlogError(f"--seed-file {path}: a run recording, not a seed file (use --prior {path} for its chain, "
-                          f"or make a seed file with 'kamlog seed-from')")
+        raise KamlogError(
+            f"--seed-file {path}: a run recording, not a seed file (use --prior {path} for its chain, "
+            f"or make a seed file with 'kamlog seed-from')"
+        )
 
 
 def read_seed(path: str | os.PathLike) -> Seed:
@@ -425,7 +437,8 @@ def resolve_prior(
         raise KamlogError(f"--prior {path}: its states have shape {states.shape}, this run needs (m, {dim})")
     if kind == "subsample" and config.burn_in != 0:
         raise KamlogError(
-            f"--prior {path}: a subsample seed is a frozen z (row [0, z]); " f"run it with --burn-in 0 (got {config.burn_in})"
+            f"--prior {path}: a subsample seed is a frozen z (row [0, z]); "
+            f"run it with --burn-in 0 (got {config.burn_in})"
         )
     if kind == "subsample" and config.sampler != "kameleon":
         raise KamlogError(f"--prior {path}: a subsample seed needs --sampler kameleon")

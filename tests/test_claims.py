@@ -15,8 +15,11 @@ RESAMPLES = 2000  # fewer than reproduce's 10 000: the tests check the logic, no
 
 
 def runs_table(cells: dict[tuple[str, str], list[int]]) -> pl.DataFrame:
-    rows = [{"object": o, "configuration": c, "seed_index": k, "feasible": v}
-            for (o, c), values in cells.items() for k, v in enumerate(values)]
+    rows = [
+        {"object": o, "configuration": c, "seed_index": k, "feasible": v}
+        for (o, c), values in cells.items()
+        for k, v in enumerate(values)
+    ]
     return pl.DataFrame(rows)
 
 
@@ -68,13 +71,17 @@ def protocol_cells(effect: bool) -> dict[tuple[str, str], list[int]]:
     for obj in paper.COLUMNS["table2"]:
         for row in paper.TABLE2_ROWS:
             seed += 1
-            cells[obj, row] = [v + shift.get(row.replace("MCMC Kameleon ", ""), 0) for v in base_counts(10, seed if effect else 0)]
+            cells[obj, row] = [
+                v + shift.get(row.replace("MCMC Kameleon ", ""), 0) for v in base_counts(10, seed if effect else 0)
+            ]
     for obj in paper.COLUMNS["table3"]:
         for b in (1000, 2000):
             seed += 1
             c_values = [v + (20 if effect else 0) for v in base_counts(10, seed if effect else 0)]
             cells[obj, f"MCMC Kameleon [{b},c]"] = c_values
-            cells[obj, f"MCMC Kameleon [0,z from {b}]"] = [max(0, v - 10) for v in c_values] if effect else base_counts(10, 0)
+            cells[obj, f"MCMC Kameleon [0,z from {b}]"] = (
+                [max(0, v - 10) for v in c_values] if effect else base_counts(10, 0)
+            )
     return cells
 
 
@@ -87,8 +94,12 @@ def test_claims_on_a_protocol_table_with_every_effect():
     assert pooled.filter(pl.col("claim") == "a")["n_a"].to_list() == [30] * 4  # 3 learning objects × 10 seeds
     # Paired exactly where the protocol links the runs of one seed index.
     tests = {(r["claim"], r["a"]): r["test"] for r in pooled.iter_rows(named=True)}
-    assert tests["a", "MCMC Kameleon [1000,p]"] == "wilcoxon" and tests["a", "MCMC Kameleon [1000,np]"] == "mann-whitney"
-    assert tests["b", "MCMC Kameleon [2000,p]"] == "wilcoxon" and tests["b", "MCMC Kameleon [2000,np]"] == "mann-whitney"
+    assert (
+        tests["a", "MCMC Kameleon [1000,p]"] == "wilcoxon" and tests["a", "MCMC Kameleon [1000,np]"] == "mann-whitney"
+    )
+    assert (
+        tests["b", "MCMC Kameleon [2000,p]"] == "wilcoxon" and tests["b", "MCMC Kameleon [2000,np]"] == "mann-whitney"
+    )
     assert {tests["c", f"MCMC Kameleon [{b},p]"] for b in (1000, 2000)} == {"mann-whitney"}
     assert {tests["e", f"MCMC Kameleon [{b},c]"] for b in (1000, 2000)} == {"wilcoxon"}
     # (d): each transfer object against its similar learning object's [b,np] row.

@@ -36,12 +36,24 @@ QUICK = ["--target", "gaussian", "--iterations", "50", "--burn-in", "10", "-q"]
 BAD = [
     ("negative seed", ["run", *QUICK, "--rng-seed", "-1", "-o", "{out}"], ["rng_seed", "2**63"]),
     ("seed 2**63", ["run", *QUICK, "--rng-seed", str(2**63), "-o", "{out}"], ["rng_seed"]),
-    ("seed 2**64 over an existing file", ["run", *QUICK, "--rng-seed", str(2**64), "-o", "{run}", "--force"], ["rng_seed"]),
+    (
+        "seed 2**64 over an existing file",
+        ["run", *QUICK, "--rng-seed", str(2**64), "-o", "{run}", "--force"],
+        ["rng_seed"],
+    ),
     ("seed 10**30", ["run", *QUICK, "--rng-seed", str(10**30), "-o", "{out}"], ["rng_seed"]),
-    ("a trillion iterations", ["run", "--target", "gaussian", "--iterations", "1000000000000", "-o", "{out}"], ["iterations"]),
+    (
+        "a trillion iterations",
+        ["run", "--target", "gaussian", "--iterations", "1000000000000", "-o", "{out}"],
+        ["iterations"],
+    ),
     ("10**30 iterations", ["run", "--target", "gaussian", "--iterations", str(10**30), "-o", "{out}"], ["iterations"]),
     ("zero iterations", ["run", "--target", "gaussian", "--iterations", "0", "-o", "{out}"], ["iterations"]),
-    ("negative burn-in", ["run", "--target", "gaussian", "--iterations", "50", "--burn-in", "-1", "-o", "{out}"], ["burn_in"]),
+    (
+        "negative burn-in",
+        ["run", "--target", "gaussian", "--iterations", "50", "--burn-in", "-1", "-o", "{out}"],
+        ["burn_in"],
+    ),
     ("nu 1e308", ["run", *QUICK, "--nu", "1e308", "-o", "{out}"], ["nu"]),
     ("gamma nan", ["run", *QUICK, "--gamma", "nan", "-o", "{out}"], ["gamma"]),
     ("gamma inf", ["run", *QUICK, "--gamma", "inf", "-o", "{out}"], ["gamma"]),
@@ -51,8 +63,16 @@ BAD = [
     ("huge subsample", ["run", *QUICK, "--n-subsample", "100000000", "-o", "{out}"], ["n_subsample"]),
     ("binary --config", ["run", "--config", "{bin}", "-o", "{out}"], ["--config", "TOML"]),
     ("missing --config", ["run", "--config", "{out}.toml", "-o", "{out}"], ["--config"]),
-    ("object with an analytic target", ["run", "--target", "banana", "--object", "pan", "--iterations", "50", "--burn-in", "10", "-o", "{out}"], ["--object", "grasp"]),
-    ("run recording as --seed-file", ["run", *QUICK, "--seed-file", "{run}", "-o", "{out}"], ["--seed-file", "run recording"]),
+    (
+        "object with an analytic target",
+        ["run", "--target", "banana", "--object", "pan", "--iterations", "50", "--burn-in", "10", "-o", "{out}"],
+        ["--object", "grasp"],
+    ),
+    (
+        "run recording as --seed-file",
+        ["run", *QUICK, "--seed-file", "{run}", "-o", "{out}"],
+        ["--seed-file", "run recording"],
+    ),
     ("output is the --prior", ["run", *QUICK, "--prior", "{run}", "-o", "{run}", "--force"], ["initial history"]),
     ("unknown option", ["run", "--frobnicate"], ["--frobnicate"]),
     ("not an integer", ["run", "--iterations", "many"], ["--iterations"]),
@@ -69,13 +89,19 @@ BAD = [
     ("seed-from unknown kind", ["seed-from", "{run}", "--kind", "everything", "-o", "{out}"], ["--kind"]),
     ("seed-from of a text file", ["seed-from", "{csv}", "-o", "{out}"], ["{csv}"]),
     ("reproduce into a file", ["reproduce", "table2", "-o", "{csv}", "--target", "gaussian"], ["not a folder"]),
-    ("reproduce with a bad scale", ["reproduce", "table2", "-o", "{out}", "--iterations-scale", "-1", "--target", "gaussian"], []),
+    (
+        "reproduce with a bad scale",
+        ["reproduce", "table2", "-o", "{out}", "--iterations-scale", "-1", "--target", "gaussian"],
+        [],
+    ),
 ]
 
 
 def _fingerprint(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir"
-            for p in sorted(folder.rglob("*"))}
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir"
+        for p in sorted(folder.rglob("*"))
+    }
 
 
 @pytest.fixture(scope="module")
@@ -87,8 +113,14 @@ def inputs(tmp_path_factory) -> dict[str, str]:
     assert CliRunner().invoke(app, ["seed-from", str(recording), "-o", str(seed)]).exit_code == 0
     (folder / "table.csv").write_text("run,feasible\nx,1\n")
     (folder / "blob.bin").write_bytes(bytes(range(256)) * 8)
-    return {"run": str(recording), "seed": str(seed), "csv": str(folder / "table.csv"), "bin": str(folder / "blob.bin"),
-            "out": str(folder / "out.mcap"), "folder": str(folder)}
+    return {
+        "run": str(recording),
+        "seed": str(seed),
+        "csv": str(folder / "table.csv"),
+        "bin": str(folder / "blob.bin"),
+        "out": str(folder / "out.mcap"),
+        "folder": str(folder),
+    }
 
 
 @pytest.mark.parametrize("label, args, words", BAD, ids=[row[0] for row in BAD])
@@ -125,10 +157,19 @@ def test_trailing_slash_means_a_folder_for_every_command(inputs, tmp_path):
 def test_missing_output_folders_are_created_by_every_command(inputs, tmp_path):
     runner = CliRunner()
     cases = [
-        (["run", *QUICK, "--rng-seed", "4", "-o", str(tmp_path / "a" / "b" / "run.mcap")], tmp_path / "a" / "b" / "run.mcap"),
-        (["seed-from", inputs["run"], "-o", str(tmp_path / "c" / "d" / "s.seed.mcap")], tmp_path / "c" / "d" / "s.seed.mcap"),
+        (
+            ["run", *QUICK, "--rng-seed", "4", "-o", str(tmp_path / "a" / "b" / "run.mcap")],
+            tmp_path / "a" / "b" / "run.mcap",
+        ),
+        (
+            ["seed-from", inputs["run"], "-o", str(tmp_path / "c" / "d" / "s.seed.mcap")],
+            tmp_path / "c" / "d" / "s.seed.mcap",
+        ),
         (["replay", inputs["run"], "-o", str(tmp_path / "e" / "f" / "r.rrd")], tmp_path / "e" / "f" / "r.rrd"),
-        (["stats", inputs["run"], "--format", "csv", "-o", str(tmp_path / "g" / "h" / "t.csv")], tmp_path / "g" / "h" / "t.csv"),
+        (
+            ["stats", inputs["run"], "--format", "csv", "-o", str(tmp_path / "g" / "h" / "t.csv")],
+            tmp_path / "g" / "h" / "t.csv",
+        ),
     ]
     for args, made in cases:
         result = runner.invoke(app, args)
@@ -137,8 +178,25 @@ def test_missing_output_folders_are_created_by_every_command(inputs, tmp_path):
 
 
 def test_options_that_do_not_apply_are_warned_about_in_one_line(tmp_path):
-    result = CliRunner().invoke(app, ["run", "--target", "gaussian", "--sampler", "rw", "--iterations", "50", "--burn-in", "5",
-                                      "--gamma", "0.1", "-q", "-o", str(tmp_path / "rw.mcap")])
+    result = CliRunner().invoke(
+        app,
+        [
+            "run",
+            "--target",
+            "gaussian",
+            "--sampler",
+            "rw",
+            "--iterations",
+            "50",
+            "--burn-in",
+            "5",
+            "--gamma",
+            "0.1",
+            "-q",
+            "-o",
+            str(tmp_path / "rw.mcap"),
+        ],
+    )
     assert result.exit_code == 0, result.output
     warnings = [line for line in result.output.splitlines() if line.startswith("kamlog: warning:")]
     assert any("--gamma" in w and "--sampler rw" in w for w in warnings), result.output
@@ -162,23 +220,66 @@ def test_two_runs_on_one_path_at_once_the_second_is_refused(tmp_path):
     """A long run is writing; a second ``kamlog run -o same --force`` must not touch its file."""
     path = tmp_path / "busy.mcap"
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    first = subprocess.Popen([sys.executable, "-m", "kamlog", "run", "--target", "gaussian", "--iterations", "3000000",
-                              "--burn-in", "10", "--rng-seed", "1", "-q", "-o", str(path)],
-                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "kamlog",
+            "run",
+            "--target",
+            "gaussian",
+            "--iterations",
+            "3000000",
+            "--burn-in",
+            "10",
+            "--rng-seed",
+            "1",
+            "-q",
+            "-o",
+            str(path),
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 120
         while not (path.exists() and path.stat().st_size > 1000) and time.monotonic() < deadline:
             assert first.poll() is None, first.communicate()
             time.sleep(0.1)
-        second = subprocess.run([sys.executable, "-m", "kamlog", "run", "--target", "gaussian", "--iterations", "50",
-                                 "--burn-in", "10", "--rng-seed", "2", "-q", "-o", str(path), "--force"],
-                                env=env, capture_output=True, text=True, timeout=120)
+        second = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "kamlog",
+                "run",
+                "--target",
+                "gaussian",
+                "--iterations",
+                "50",
+                "--burn-in",
+                "10",
+                "--rng-seed",
+                "2",
+                "-q",
+                "-o",
+                str(path),
+                "--force",
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert first.poll() is None, "the first run ended before the second started: the test proves nothing"
     finally:
         first.send_signal(signal.SIGINT)
         _, err = first.communicate(timeout=120)
     assert second.returncode == 2, second.stderr
-    assert second.stderr.strip().splitlines() == [f"kamlog: error: {path}: another kamlog process is writing it; not writing it twice"]
+    assert second.stderr.strip().splitlines() == [
+        f"kamlog: error: {path}: another kamlog process is writing it; not writing it twice"
+    ]
     back = kamlog.read(path)
     assert back.integrity == "intact", back.damage
     assert back["/run/summary"]["status"].to_list() == ["interrupted"]

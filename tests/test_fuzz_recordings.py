@@ -69,7 +69,9 @@ def _rechunk(source: Path, out: Path, chunk_size: int, replace: dict[int, bytes]
             data = (replace or {}).get(k, m.data)
             payload = orjson.Fragment(data)  # the bytes as they are (no re-encoding)
             if group and (group[0][1].sequence, group[0][1].log_time) != (m.sequence, m.log_time):
-                w.write_many([(t, p) for t, _, p in group], sequence=group[0][1].sequence, log_time_ns=group[0][1].log_time)
+                w.write_many(
+                    [(t, p) for t, _, p in group], sequence=group[0][1].sequence, log_time_ns=group[0][1].log_time
+                )
                 group = []
             group.append((topic, m, payload))
         if group:
@@ -190,7 +192,11 @@ def _zero_span(rng, s):
 def _duplicate_record(rng, s):
     pos, opcode, length = rng.choice(s.records[1:])
     d = s.data
-    return Variant(f"duplicate record {opcode:#x} at {pos}", d[: pos + length] + d[pos : pos + length] + d[pos + length :], "detect")
+    return Variant(
+        f"duplicate record {opcode:#x} at {pos}",
+        d[: pos + length] + d[pos : pos + length] + d[pos + length :],
+        "detect",
+    )
 
 
 def _swap_records(rng, s):
@@ -250,8 +256,19 @@ def _cut_then_edit(rng, s):
     return Variant(f"footerless, byte {i} of chunk {k} set, CRC fixed", data[: new_end + rng.randrange(200)], "any")
 
 
-KINDS = [_flip_any, _flip_in_chunk, _zero_in_chunk, _cut, _zero_span, _duplicate_record, _swap_records, _huge_length,
-         _huge_inner_length, _edit_in_chunk_fixed_crc, _cut_then_edit]
+KINDS = [
+    _flip_any,
+    _flip_in_chunk,
+    _zero_in_chunk,
+    _cut,
+    _zero_span,
+    _duplicate_record,
+    _swap_records,
+    _huge_length,
+    _huge_inner_length,
+    _edit_in_chunk_fixed_crc,
+    _cut_then_edit,
+]
 
 
 def variants(sources: list[Source], count: int, seed: int):
@@ -307,7 +324,9 @@ def check_variant(source: Source, variant: Variant, path: Path, originals: dict,
                 assert recording[topic].equals(original[topic]), f"{where}: {topic} differs without a flag"
         if variant.expect == "chunk":
             assert recording.damaged, f"{where}: not flagged damaged"
-            assert _messages(path) == _expected_without(source, {variant.chunk}), f"{where}: intact chunks not kept exactly"
+            assert _messages(path) == _expected_without(source, {variant.chunk}), (
+                f"{where}: intact chunks not kept exactly"
+            )
         if variant.expect == "cut" and not recording.damaged:
             complete = {k for k, (_, _, end, _) in enumerate(source.chunks) if end > variant.cut}
             assert _messages(path) == _expected_without(source, complete), f"{where}: complete chunks not kept"
@@ -399,11 +418,20 @@ def _wrong_typed(folder: Path, source: Source) -> dict[str, Path]:
         "config not an object": (index["/run/config"], b'{"config": 5, "object": [1], "prior": "x{"}'),
         "config a list": (index["/run/config"], b"[1, 2, 3]"),
         "evaluation iteration a string": (index["/sim/evaluation"], b'{"iteration": "x", "feasible": 3, "reason": 1}'),
-        "acceptance current a string": (index["/sampler/acceptance"], b'{"iteration": 0, "accepted": true, "current": "abc", "log_density": "y"}'),
-        "proposal nested wrong": (index["/sampler/proposal"], b'{"iteration": 0, "current": [[1]], "proposed": {"a": 1}}'),
+        "acceptance current a string": (
+            index["/sampler/acceptance"],
+            b'{"iteration": 0, "accepted": true, "current": "abc", "log_density": "y"}',
+        ),
+        "proposal nested wrong": (
+            index["/sampler/proposal"],
+            b'{"iteration": 0, "current": [[1]], "proposed": {"a": 1}}',
+        ),
         "summary wrong": (index["/run/summary"], b'{"status": 7, "iterations_completed": "many"}'),
         "number too large": (index["/sim/evaluation"], b'{"iteration": 1e400, "feasible": true}'),
-        "integer too large": (index["/sampler/acceptance"], b'{"iteration": 123456789012345678901234567890, "accepted": true}'),
+        "integer too large": (
+            index["/sampler/acceptance"],
+            b'{"iteration": 123456789012345678901234567890, "accepted": true}',
+        ),
         "not JSON": (index["/sampler/temperature"], b'{"iteration": 0, "temperature": 1.0'),
         "scalar payload": (index["/sampler/temperature"], b"3"),
     }
@@ -450,12 +478,19 @@ def test_cli_never_prints_a_traceback(sources, tmp_path):
     for k, variant in enumerate(picked):
         path = folder / f"v{k}.mcap"
         path.write_bytes(variant.data)
-        for args in (["stats", str(path)], ["seed-from", str(path), "-o", str(tmp_path / f"s{k}.seed.mcap")],
-                     ["replay", str(path), "-o", str(tmp_path / f"r{k}.rrd")] if rng.random() < 0.3 else None):
+        for args in (
+            ["stats", str(path)],
+            ["seed-from", str(path), "-o", str(tmp_path / f"s{k}.seed.mcap")],
+            ["replay", str(path), "-o", str(tmp_path / f"r{k}.rrd")] if rng.random() < 0.3 else None,
+        ):
             if args is None:
                 continue
             result = runner.invoke(app, args)
-            assert result.exception is None or isinstance(result.exception, SystemExit), (variant.label, args, result.output)
+            assert result.exception is None or isinstance(result.exception, SystemExit), (
+                variant.label,
+                args,
+                result.output,
+            )
             assert "Traceback" not in result.output, (variant.label, args)
             if result.exit_code:
                 lines = [line for line in result.output.splitlines() if line.startswith("kamlog: error")]
@@ -480,7 +515,10 @@ def test_replay_and_seed_from_refuse_damaged_input_unless_allowed(sources, tmp_p
     recording = kamlog.read(path)
     assert recording.damaged and recording.lost_iterations
     runner = CliRunner()
-    for args in (["replay", str(path), "-o", str(tmp_path / "r.rrd")], ["seed-from", str(path), "-o", str(tmp_path / "s.seed.mcap")]):
+    for args in (
+        ["replay", str(path), "-o", str(tmp_path / "r.rrd")],
+        ["seed-from", str(path), "-o", str(tmp_path / "s.seed.mcap")],
+    ):
         result = runner.invoke(app, args)
         assert result.exit_code == 2, result.output
         assert "damaged" in result.output and "lost" in result.output and "--allow-damaged" in result.output

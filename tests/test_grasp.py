@@ -55,8 +55,19 @@ DESIGNED = [
     ("pan", "parallel", PAN_HANDLE),
     ("pan", "centric", PAN_HANDLE_TRIPOD),
 ]
-REASONS = {"feasible", "invalid_pose", "outside_reach_box", "out_of_reach", "collision", "no_contact", "non_fingertip_contact",
-           "too_few_fingers", "low_quality", "dropped", "diverged"}
+REASONS = {
+    "feasible",
+    "invalid_pose",
+    "outside_reach_box",
+    "out_of_reach",
+    "collision",
+    "no_contact",
+    "non_fingertip_contact",
+    "too_few_fingers",
+    "low_quality",
+    "dropped",
+    "diverged",
+}
 
 _EVALUATORS: dict[tuple[str, str], GraspEvaluator] = {}
 
@@ -143,12 +154,16 @@ def test_reach_box_margin_covers_every_fingertip_position(preshape):
 
     ev = evaluator("plate", preshape)
     m, d = ev.model, ev.data
-    distal = [i for i in ev.scene.hand_geoms
-              if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[i]).endswith("3")]
+    distal = [
+        i for i in ev.scene.hand_geoms if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[i]).endswith("3")
+    ]
     site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "grasp_frame")
     reach = 0.0
     for _ in ev.closing_postures():
-        reach = max(reach, float(np.max(np.linalg.norm(d.geom_xpos[distal] - d.site_xpos[site], axis=1) + m.geom_rbound[distal])))
+        reach = max(
+            reach,
+            float(np.max(np.linalg.norm(d.geom_xpos[distal] - d.site_xpos[site], axis=1) + m.geom_rbound[distal])),
+        )
     assert len(distal) >= 3
     assert reach <= REACH < reach + 0.03
 
@@ -226,12 +241,15 @@ def test_random_poses_in_the_reach_box_give_known_reasons_and_valid_mu_prime():
             assert 0.0 < r.mu_prime <= MIN_GWS and r.log_density == pytest.approx(math.log(r.mu_prime))
 
 
-@pytest.mark.parametrize("x", [
-    [0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0],
-    [0.0, 0.0, 0.3, 1e-14, 0.0, 0.0, 0.0],
-    [np.nan, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0],
-    [0.0, 0.0, 0.3, np.inf, 0.0, 0.0, 0.0],
-])
+@pytest.mark.parametrize(
+    "x",
+    [
+        [0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.3, 1e-14, 0.0, 0.0, 0.0],
+        [np.nan, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.3, np.inf, 0.0, 0.0, 0.0],
+    ],
+)
 def test_invalid_pose_has_minus_infinite_log_density(x):
     r = evaluator("plate").evaluate(np.array(x))
     assert r.reason == "invalid_pose" and not r.feasible and r.log_density == -math.inf
@@ -340,7 +358,9 @@ def test_overlapped_quality_gives_the_sequential_evaluations():
     for _ in range(30):
         x = base.copy()
         x[:3] += rng.normal(0.0, 0.003, 3)
-        x[3:] = (Rotation.from_rotvec(rng.normal(0.0, 0.05, 3)) * Rotation.from_quat(base[3:], scalar_first=True)).as_quat(scalar_first=True)
+        x[3:] = (
+            Rotation.from_rotvec(rng.normal(0.0, 0.05, 3)) * Rotation.from_quat(base[3:], scalar_first=True)
+        ).as_quat(scalar_first=True)
         poses.append(x)
     sequential = evaluator("plate")
     overlapped = GraspEvaluator(load_object("plate"), overlap_quality=True)

@@ -26,8 +26,9 @@ from test_grasp import DESIGNED, PAN_HANDLE, PLATE_LIP_CENTRIC
 
 def heavier(name: str, factor: float):
     obj = load_object(name)
-    return dataclasses.replace(obj, mass=obj.mass * factor,
-                               inertia=None if obj.inertia is None else np.asarray(obj.inertia) * factor)
+    return dataclasses.replace(
+        obj, mass=obj.mass * factor, inertia=None if obj.inertia is None else np.asarray(obj.inertia) * factor
+    )
 
 
 @pytest.mark.parametrize(("name", "preshape", "pose"), DESIGNED)
@@ -43,15 +44,18 @@ def test_a_heavier_pan_slips_in_the_handle_pinch():
     result = ev.evaluate(np.array(PAN_HANDLE))
     assert result.lift_outcome == "slipped" and result.lift_slip > 3 * LIFT_SUCCESS_SLIP
     assert result.feasible  # success+slipped is the default rule (RobWork's documentation)
-    strict_rule = GraspEvaluator(heavier("pan", 3.0), preshape="parallel", hold_profile="lift",
-                                 feasible_outcomes="success").evaluate(np.array(PAN_HANDLE))
+    strict_rule = GraspEvaluator(
+        heavier("pan", 3.0), preshape="parallel", hold_profile="lift", feasible_outcomes="success"
+    ).evaluate(np.array(PAN_HANDLE))
     assert not strict_rule.feasible and strict_rule.reason == "slipped"
     assert strict_rule.log_density == pytest.approx(math.log(strict_rule.mu_prime))
     assert result.strict_outcome == "dropped"  # the push test is harder than the lift
 
 
 def test_a_much_heavier_pan_is_dropped():
-    result = GraspEvaluator(heavier("pan", 8.0), preshape="parallel", hold_profile="lift").evaluate(np.array(PAN_HANDLE))
+    result = GraspEvaluator(heavier("pan", 8.0), preshape="parallel", hold_profile="lift").evaluate(
+        np.array(PAN_HANDLE)
+    )
     assert result.lift_outcome == "dropped" and not result.feasible and result.reason == "dropped"
     assert result.epsilon >= MIN_GWS  # it was a candidate: closing and ε passed
 
@@ -101,8 +105,12 @@ def test_theta_readings_on_hand_computed_poses(reading):
     d = float(np.linalg.norm(p - nearest))
     side = np.cross(u, [0.0, 1.0, 0.0])
     side /= np.linalg.norm(side)
-    for approach, theta_from in ((-u, math.pi), (u, 0.0), (side, math.pi / 2),
-                                 (math.cos(0.4) * -u + math.sin(0.4) * side, math.pi - 0.4)):
+    for approach, theta_from in (
+        (-u, math.pi),
+        (u, 0.0),
+        (side, math.pi / 2),
+        (math.cos(0.4) * -u + math.sin(0.4) * side, math.pi - 0.4),
+    ):
         r = ev.evaluate(np.concatenate([p, _looking(approach)]))
         assert not r.feasible and r.rim_distance == pytest.approx(d)
         theta = theta_from if reading == "from_rim" else math.pi - theta_from
@@ -115,8 +123,10 @@ def test_theta_readings_on_hand_computed_poses(reading):
     assert max(at, away) == pytest.approx(MIN_GWS)
 
 
-@pytest.mark.parametrize("kwargs", [dict(hold_profile="push"), dict(rim_angle="away"), dict(contact_model="hard"),
-                                    dict(feasible_outcomes="slipped")])
+@pytest.mark.parametrize(
+    "kwargs",
+    [dict(hold_profile="push"), dict(rim_angle="away"), dict(contact_model="hard"), dict(feasible_outcomes="slipped")],
+)
 def test_unknown_readings_are_refused(kwargs):
     with pytest.raises(KamlogError, match=next(iter(kwargs))):
         GraspEvaluator(load_object("plate"), **kwargs)

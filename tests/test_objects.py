@@ -33,7 +33,12 @@ def _rz(p):
 def test_catalogue_sets():
     assert set(LEARNING_OBJECTS) == {"plate", "pan", "pitcher"}
     assert set(TRANSFER_OBJECTS) == {
-        "pitcher_tall", "pitcher_tall_wide", "pan_small", "pan_large", "soup_plate", "plate_large"
+        "pitcher_tall",
+        "pitcher_tall_wide",
+        "pan_small",
+        "pan_large",
+        "soup_plate",
+        "plate_large",
     }
     assert set(SIMILAR) == set(TRANSFER_OBJECTS)
     assert all(SIMILAR[t] in LEARNING_OBJECTS and CATALOGUE[t].kind == CATALOGUE[SIMILAR[t]].kind for t in SIMILAR)
@@ -114,9 +119,19 @@ def test_collision_pieces_match_the_wall(name):
     # Points 1 mm under the wall surface must be inside some piece or primitive.
     extra = obj.extra_geoms
     assert extra[0]["type"] == "cylinder"
-    body = np.array([not catalogue._inside_capsules(p[None], [
-        (np.array(g["fromto"][:3]), np.array(g["fromto"][3:]), g["size"][0] + 0.002) for g in extra if g["type"] == "capsule"
-    ])[0] for p in obj.points])
+    body = np.array(
+        [
+            not catalogue._inside_capsules(
+                p[None],
+                [
+                    (np.array(g["fromto"][:3]), np.array(g["fromto"][3:]), g["size"][0] + 0.002)
+                    for g in extra
+                    if g["type"] == "capsule"
+                ],
+            )[0]
+            for p in obj.points
+        ]
+    )
     probes = (obj.points - 0.001 * obj.normals)[body][::7]
     # Sector chords cut up to `chord` off the outer face; probes deeper than that must be covered.
     probes = probes[_polygon_distance(profile, _rz(probes)) < -(chord + 1e-5)]
@@ -138,7 +153,9 @@ def test_point_cloud_on_surface_with_outward_normals(name):
     np.testing.assert_allclose(np.linalg.norm(obj.normals, axis=1), 1.0, atol=1e-9)
     profile = _wall_profile(name)
     capsules = [
-        (np.array(g["fromto"][:3]), np.array(g["fromto"][3:]), g["size"][0]) for g in obj.extra_geoms if g["type"] == "capsule"
+        (np.array(g["fromto"][:3]), np.array(g["fromto"][3:]), g["size"][0])
+        for g in obj.extra_geoms
+        if g["type"] == "capsule"
     ]
     # On the surface of the exact solid: the revolved wall or a handle capsule, up to the facets
     # of the visual mesh (64 sections, 16-sided capsules: < 0.3 mm).
@@ -150,6 +167,7 @@ def test_point_cloud_on_surface_with_outward_normals(name):
     assert (_polygon_distance(profile, _rz(obj.points)) > -3e-4).all()
     for a, b, rho in capsules:
         assert (catalogue._segment_distance(obj.points, a, b) > rho - 3e-4).all()
+
     # Outward normals: a step out leaves the solid, a step in enters it.
     def solid(q):
         inside = catalogue._polygon_contains(profile, _rz(q))
@@ -228,7 +246,9 @@ def test_open_mesh_warns_and_uses_the_hull(tmp_path):
     # CoACD needs ~2 minutes to remesh an open mesh; seed the cache with the closed box's (real,
     # single-piece) decomposition so this test exercises the cache hit and the open-mesh rules.
     sha = hashlib.sha256(path.read_bytes()).hexdigest()
-    objects.write_cached_pieces(objects.cache_file(tmp_path, sha), [trimesh.creation.box(extents=(0.05, 0.04, 0.03)).vertices])
+    objects.write_cached_pieces(
+        objects.cache_file(tmp_path, sha), [trimesh.creation.box(extents=(0.05, 0.04, 0.03)).vertices]
+    )
     with pytest.warns(UserWarning, match="not watertight"):
         obj = load_object(path, cache_dir=tmp_path)
     assert not obj.watertight
@@ -243,7 +263,12 @@ def test_open_mesh_warns_and_uses_the_hull(tmp_path):
         (lambda p: p.write_bytes(b"solid x\n this is not an stl\n"), "cannot be read|no triangles"),
         (lambda p: trimesh.creation.box(extents=(50, 40, 30)).export(p), r"extent 50 .*metres"),
         (lambda p: trimesh.creation.box(extents=(1e-4, 1e-4, 1e-4)).export(p), "extent"),
-        (lambda p: trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]]).export(p), "degenerate"),
+        (
+            lambda p: trimesh.Trimesh(
+                [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]]
+            ).export(p),
+            "degenerate",
+        ),
     ],
     ids=["missing", "empty", "garbage", "millimetres", "speck", "flat"],
 )

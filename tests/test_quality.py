@@ -194,7 +194,9 @@ def test_normal_forces_weighting_and_filtering():
     positions, normals = cube_face_contacts(0.3)
     unit = epsilon_l1(positions, normals, np.zeros(3), 1.0, mu=0.5)
     # Equal forces are the unit metric; a zero-force contact is ignored.
-    assert epsilon_l1(positions, normals, np.zeros(3), 1.0, mu=0.5, normal_forces=np.full(12, 4.0)) == pytest.approx(unit)
+    assert epsilon_l1(positions, normals, np.zeros(3), 1.0, mu=0.5, normal_forces=np.full(12, 4.0)) == pytest.approx(
+        unit
+    )
     forces = np.ones(12)
     forces[0] = 0.0
     dropped = epsilon_l1(positions[1:], normals[1:], np.zeros(3), 1.0, mu=0.5)

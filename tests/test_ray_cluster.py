@@ -71,7 +71,9 @@ print("ready", flush=True)
 sys.stdin.read()
 """
 
-DRIVER = GRID + """
+DRIVER = (
+    GRID
+    + """
 import dataclasses, json, os, sys
 from pathlib import Path
 import ray
@@ -93,6 +95,7 @@ with open(report, "w") as f:
         "outcomes": [dict(dataclasses.asdict(o), path=str(o.path)) for o in result.outcomes],
     }, f)
 """
+)
 
 
 def payloads(path: Path) -> list[tuple[str, bytes | dict]]:
@@ -117,11 +120,18 @@ class Cluster:
         self.root, self.hidden = root, hidden
         self.env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
         # A node is declared dead after 5 missed checks of 1 s (default 30 s of silence).
-        self.env.update(RAY_health_check_period_ms="1000", RAY_health_check_timeout_ms="1000",
-                        RAY_health_check_failure_threshold="5", RAY_health_check_initial_delay_ms="1000")
+        self.env.update(
+            RAY_health_check_period_ms="1000",
+            RAY_health_check_timeout_ms="1000",
+            RAY_health_check_failure_threshold="5",
+            RAY_health_check_initial_delay_ms="1000",
+        )
         self.holder = subprocess.Popen(
             ["unshare", "--user", "--map-root-user", "--net", sys.executable, "-c", HOLDER],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
         )
         if self.holder.stdout.readline().strip() != "ready":
             self.holder.kill()
@@ -137,7 +147,14 @@ class Cluster:
     def inside(self, *command: str, mount_hidden: bool = False) -> list[str]:
         enter = ["nsenter", f"--target={self.holder.pid}", "--user", "--net", "--preserve-credentials"]
         if mount_hidden:  # a private mount namespace where the driver's folder is an empty tmpfs
-            enter += ["unshare", "--mount", "sh", "-c", 'mount -t tmpfs kamlog-hidden "$0" && exec "$@"', str(self.hidden)]
+            enter += [
+                "unshare",
+                "--mount",
+                "sh",
+                "-c",
+                'mount -t tmpfs kamlog-hidden "$0" && exec "$@"',
+                str(self.hidden),
+            ]
         return enter + list(command)
 
     def start_node(self, name: str, *args: str, mount_hidden: bool = False) -> Path:
@@ -146,27 +163,46 @@ class Cluster:
         (folder / "cwd").mkdir(parents=True)
         log = open(folder / "log", "w")
         command = ["ray", "start", "--block", "--temp-dir", str(folder / "t"), "--disable-usage-stats", *args]
-        subprocess.Popen(self.inside(*command, mount_hidden=mount_hidden), cwd=folder / "cwd", env=self.env,
-                         stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        subprocess.Popen(
+            self.inside(*command, mount_hidden=mount_hidden),
+            cwd=folder / "cwd",
+            env=self.env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+        )
         return folder / "t"
 
     def wait_started(self, temp_dir: Path) -> None:
         log = temp_dir.parent / "log"
-        wait_until(lambda: "Ray runtime started" in log.read_text(), f"ray node {temp_dir.parent.name} to start", every=0.2)
+        wait_until(
+            lambda: "Ray runtime started" in log.read_text(), f"ray node {temp_dir.parent.name} to start", every=0.2
+        )
 
     def head(self) -> Path:
         return self.start_node("head", "--head", f"--port={self.port}", "--num-cpus=1", "--include-dashboard=false")
 
     def worker(self, name: str) -> Path:
-        temp_dir = self.start_node(name, f"--address=127.0.0.1:{self.port}", "--num-cpus=2",
-                                   f"--resources={json.dumps({RESOURCE: 2})}", mount_hidden=True)
+        temp_dir = self.start_node(
+            name,
+            f"--address=127.0.0.1:{self.port}",
+            "--num-cpus=2",
+            f"--resources={json.dumps({RESOURCE: 2})}",
+            mount_hidden=True,
+        )
         self.wait_started(temp_dir)
         return temp_dir
 
     def driver(self, out: Path, report: Path, cwd: Path) -> subprocess.Popen:
         command = [sys.executable, "-c", DRIVER, str(out), f"127.0.0.1:{self.port}", str(report), RESOURCE]
-        return subprocess.Popen(self.inside(*command), cwd=cwd, env=self.env, stdout=subprocess.DEVNULL,
-                                stderr=open(report.with_suffix(".log"), "w"), start_new_session=True)
+        return subprocess.Popen(
+            self.inside(*command),
+            cwd=cwd,
+            env=self.env,
+            stdout=subprocess.DEVNULL,
+            stderr=open(report.with_suffix(".log"), "w"),
+            start_new_session=True,
+        )
 
     def raylet_of(self, temp_dir: Path) -> int:
         for pid in self._members():
@@ -241,7 +277,9 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
 
     # A driver killed mid-grid: its finished recordings stay, nothing half-written looks complete.
     first = cluster.driver(out, tmp_path / "first.json", driver_cwd)
-    wait_until(lambda: sum(output_state(t) == "complete" for t in tasks) >= 3 or first.poll() is not None, "3 recordings")
+    wait_until(
+        lambda: sum(output_state(t) == "complete" for t in tasks) >= 3 or first.poll() is not None, "3 recordings"
+    )
     os.killpg(first.pid, signal.SIGKILL)
     first.wait()
     next(t for t in tasks if t.name == SLOW).path.unlink(missing_ok=True)  # the next driver must run it
@@ -266,7 +304,9 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
 
     outcomes = report["outcomes"]
     assert sorted(o["name"] for o in outcomes) == sorted(t.name for t in tasks)  # every task once
-    assert all(o["status"] in ("ran", "kept") for o in outcomes), [o for o in outcomes if o["status"] not in ("ran", "kept")]
+    assert all(o["status"] in ("ran", "kept") for o in outcomes), [
+        o for o in outcomes if o["status"] not in ("ran", "kept")
+    ]
     assert {o["name"] for o in outcomes if o["status"] == "kept"} == complete_before
     ran_on = {o["name"]: o["node"] for o in outcomes if o["status"] == "ran"}
     assert head_node not in ran_on.values()

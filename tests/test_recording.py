@@ -31,102 +31,151 @@ NEG_INF = float("-inf")
 def message_stream(rng: np.random.Generator, iterations: int = 60, burn_in: int = 20, d: int = 7):
     """A run-shaped stream touching every channel, every column type, −inf and numpy inputs."""
     states = rng.normal(size=(40, d))
-    yield "/run/config", {
-        "kamlog_version": kamlog.__version__,
-        "config": RunConfig(iterations=iterations, burn_in=burn_in).to_dict(),
-        "seed_entropy": str(2**100 + 7),
-        "object": {"name": "plate", "source": "catalogue", "mesh_sha256": "ab" * 32},
-        "prior": {"kind": "random", "warnings": []},
-        "started_at": "2026-01-01T00:00:00+00:00",
-    }
-    yield "/object/model", {
-        "name": "plate",
-        "vertices": rng.normal(size=(30, 3)),
-        "faces": rng.integers(0, 30, size=(20, 3)),
-        "pieces": [{"index": i, "volume": float(rng.random()), "vertices": int(rng.integers(4, 40))} for i in range(3)],
-        "rim_points": rng.normal(size=(12, 3))[:, ::-1],  # a non-contiguous view
-        "rim_zeta": 0.002,
-        "rim_radius": 0.01,
-        "com": np.zeros(3),
-        "max_radius": 0.13,
-        "mass": np.float64(0.4),
-        "reach_box": {"low": [-0.4, -0.4, -0.3], "high": [0.4, 0.4, 0.5]},
-    }
-    yield "/chain/initial", {"kind": "random", "source": "uniform reach box", "states": states, "start_index": None, "start": states[0]}
+    yield (
+        "/run/config",
+        {
+            "kamlog_version": kamlog.__version__,
+            "config": RunConfig(iterations=iterations, burn_in=burn_in).to_dict(),
+            "seed_entropy": str(2**100 + 7),
+            "object": {"name": "plate", "source": "catalogue", "mesh_sha256": "ab" * 32},
+            "prior": {"kind": "random", "warnings": []},
+            "started_at": "2026-01-01T00:00:00+00:00",
+        },
+    )
+    yield (
+        "/object/model",
+        {
+            "name": "plate",
+            "vertices": rng.normal(size=(30, 3)),
+            "faces": rng.integers(0, 30, size=(20, 3)),
+            "pieces": [
+                {"index": i, "volume": float(rng.random()), "vertices": int(rng.integers(4, 40))} for i in range(3)
+            ],
+            "rim_points": rng.normal(size=(12, 3))[:, ::-1],  # a non-contiguous view
+            "rim_zeta": 0.002,
+            "rim_radius": 0.01,
+            "com": np.zeros(3),
+            "max_radius": 0.13,
+            "mass": np.float64(0.4),
+            "reach_box": {"low": [-0.4, -0.4, -0.3], "high": [0.4, 0.4, 0.5]},
+        },
+    )
+    yield (
+        "/chain/initial",
+        {"kind": "random", "source": "uniform reach box", "states": states, "start_index": None, "start": states[0]},
+    )
     current = states[0]
     log_density = NEG_INF  # the chain starts somewhere impossible
     for j in range(iterations):
         proposed = current + 0.1 * rng.normal(size=d)
-        yield "/sampler/proposal", {
-            "iteration": j,
-            "phase": "burn_in" if j < burn_in else "sampling",
-            "current": current,
-            "proposed": proposed,
-            "proposed_pose": None if j % 3 else np.concatenate([proposed[:3], proposed[3:] / np.linalg.norm(proposed[3:])]),
-            "log_q_forward": float(rng.normal()),
-            "log_q_backward": np.float64(rng.normal()),
-            "kernel_width": 0.5,
-            "nu2": None if j % 2 else 0.9,
-        }
+        yield (
+            "/sampler/proposal",
+            {
+                "iteration": j,
+                "phase": "burn_in" if j < burn_in else "sampling",
+                "current": current,
+                "proposed": proposed,
+                "proposed_pose": None
+                if j % 3
+                else np.concatenate([proposed[:3], proposed[3:] / np.linalg.norm(proposed[3:])]),
+                "log_q_forward": float(rng.normal()),
+                "log_q_backward": np.float64(rng.normal()),
+                "kernel_width": 0.5,
+                "nu2": None if j % 2 else 0.9,
+            },
+        )
         feasible = bool(rng.random() < 0.3)
         proposed_log_density = NEG_INF if j % 7 == 3 else float(rng.normal())
-        yield "/sim/evaluation", {
-            "iteration": np.int64(j),
-            "feasible": np.bool_(feasible),
-            "reason": "ok" if feasible else "no_contact",
-            "epsilon": float(rng.random()) if feasible else 0.0,
-            "mu_prime": None if feasible else 0.004,
-            "rim_distance": None if feasible else 0.02,
-            "rim_angle": None if feasible else 1.1,
-            "log_density": proposed_log_density,
-            "joint_angles": rng.normal(size=7),
-            "sim_steps": int(rng.integers(100, 900)),
-            "hold_displacement": 0.001 if feasible else None,
-            "hold_rotation": None,
-            "eval_seconds": 0.01,
-        }
+        yield (
+            "/sim/evaluation",
+            {
+                "iteration": np.int64(j),
+                "feasible": np.bool_(feasible),
+                "reason": "ok" if feasible else "no_contact",
+                "epsilon": float(rng.random()) if feasible else 0.0,
+                "mu_prime": None if feasible else 0.004,
+                "rim_distance": None if feasible else 0.02,
+                "rim_angle": None if feasible else 1.1,
+                "log_density": proposed_log_density,
+                "joint_angles": rng.normal(size=7),
+                "sim_steps": int(rng.integers(100, 900)),
+                "hold_displacement": 0.001 if feasible else None,
+                "hold_rotation": None,
+                "eval_seconds": 0.01,
+            },
+        )
         if j % 4 == 0:
-            yield "/sim/contacts", {
-                "iteration": j,
-                "contacts": [
-                    {
-                        "finger": f,
-                        "link": "distal",
-                        "position": rng.normal(size=3),
-                        "normal": [0.0, 0.0, 1.0],
-                        "normal_force": 1.5,
-                        "friction_force": 0.2,
-                        "depth": 1e-4,
-                    }
-                    for f in ("thumb", "finger_1")[: j % 3]
-                ],
-            }
+            yield (
+                "/sim/contacts",
+                {
+                    "iteration": j,
+                    "contacts": [
+                        {
+                            "finger": f,
+                            "link": "distal",
+                            "position": rng.normal(size=3),
+                            "normal": [0.0, 0.0, 1.0],
+                            "normal_force": 1.5,
+                            "friction_force": 0.2,
+                            "depth": 1e-4,
+                        }
+                        for f in ("thumb", "finger_1")[: j % 3]
+                    ],
+                },
+            )
         log_alpha = min(0.0, proposed_log_density - log_density) if math.isfinite(proposed_log_density) else NEG_INF
         u = float(rng.random())
         accepted = math.log(u) < log_alpha
         if accepted:
             current, log_density = proposed, proposed_log_density
-        yield "/sampler/acceptance", {
-            "iteration": j,
-            "log_alpha": log_alpha,
-            "u": u,
-            "accepted": accepted,
-            "current": current,
-            "log_density": log_density,
-        }
+        yield (
+            "/sampler/acceptance",
+            {
+                "iteration": j,
+                "log_alpha": log_alpha,
+                "u": u,
+                "accepted": accepted,
+                "current": current,
+                "log_density": log_density,
+            },
+        )
         yield "/sampler/temperature", {"iteration": j, "temperature": max(0.05, 0.05 ** (j / iterations))}
         if j < burn_in:
-            yield "/sampler/subsample", {
-                "iteration": j, "kind": "indices", "indices": rng.integers(0, 40, size=10), "states": None,
-                "kernel_width": 0.5, "nu2": 0.9,
-            }
-    yield "/sampler/subsample", {
-        "iteration": burn_in, "kind": "final", "indices": None, "states": states[:10], "kernel_width": 0.5, "nu2": 0.9,
-    }
-    yield "/run/summary", {
-        "status": "completed", "iterations_completed": iterations, "feasible_proposals": 5, "feasible_sampling": 3,
-        "accepted": 10, "best_epsilon": None, "wall_seconds": 1.5, "error": None,
-    }
+            yield (
+                "/sampler/subsample",
+                {
+                    "iteration": j,
+                    "kind": "indices",
+                    "indices": rng.integers(0, 40, size=10),
+                    "states": None,
+                    "kernel_width": 0.5,
+                    "nu2": 0.9,
+                },
+            )
+    yield (
+        "/sampler/subsample",
+        {
+            "iteration": burn_in,
+            "kind": "final",
+            "indices": None,
+            "states": states[:10],
+            "kernel_width": 0.5,
+            "nu2": 0.9,
+        },
+    )
+    yield (
+        "/run/summary",
+        {
+            "status": "completed",
+            "iterations_completed": iterations,
+            "feasible_proposals": 5,
+            "feasible_sampling": 3,
+            "accepted": 10,
+            "best_epsilon": None,
+            "wall_seconds": 1.5,
+            "error": None,
+        },
+    )
 
 
 def plain(value):
@@ -165,8 +214,17 @@ def test_schemas_one_per_channel_and_valid():
     # The ten run channels of DESIGN.md plus the seed file's channel.
     assert len(schemas) == len(files) == 11
     assert set(schemas) == {
-        "/run/config", "/object/model", "/chain/initial", "/sampler/proposal", "/sim/evaluation", "/sim/contacts",
-        "/sampler/acceptance", "/sampler/temperature", "/sampler/subsample", "/run/summary", "/seed/history",
+        "/run/config",
+        "/object/model",
+        "/chain/initial",
+        "/sampler/proposal",
+        "/sim/evaluation",
+        "/sim/contacts",
+        "/sampler/acceptance",
+        "/sampler/temperature",
+        "/sampler/subsample",
+        "/run/summary",
+        "/seed/history",
     }
     for topic, schema in schemas.items():
         jsonschema.Draft202012Validator.check_schema(schema)
@@ -209,13 +267,27 @@ def test_round_trip_frames(recorded):
     assert evaluation_log_density.null_count() == 0 and NEG_INF in evaluation_log_density.to_list()
     assert evaluation_log_density.to_list() == [p["log_density"] for t, p in written if t == "/sim/evaluation"]
     proposal = rec["/sampler/proposal"]
-    assert proposal["proposed_pose"].null_count() == sum(1 for t, p in written if t == "/sampler/proposal" and p["proposed_pose"] is None)
-    assert np.array_equal(np.array(proposal["current"].to_list()), np.array([p["current"] for t, p in written if t == "/sampler/proposal"]))
+    assert proposal["proposed_pose"].null_count() == sum(
+        1 for t, p in written if t == "/sampler/proposal" and p["proposed_pose"] is None
+    )
+    assert np.array_equal(
+        np.array(proposal["current"].to_list()),
+        np.array([p["current"] for t, p in written if t == "/sampler/proposal"]),
+    )
     contacts = rec["/sim/contacts"]
-    assert contacts.schema["contacts"] == pl.List(pl.Struct({
-        "finger": pl.String, "link": pl.String, "position": pl.List(pl.Float64), "normal": pl.List(pl.Float64),
-        "normal_force": pl.Float64, "friction_force": pl.Float64, "depth": pl.Float64,
-    }))
+    assert contacts.schema["contacts"] == pl.List(
+        pl.Struct(
+            {
+                "finger": pl.String,
+                "link": pl.String,
+                "position": pl.List(pl.Float64),
+                "normal": pl.List(pl.Float64),
+                "normal_force": pl.Float64,
+                "friction_force": pl.Float64,
+                "depth": pl.Float64,
+            }
+        )
+    )
     assert contacts["contacts"].to_list() == [plain(p)["contacts"] for t, p in written if t == "/sim/contacts"]
     model = rec["/object/model"]
     assert model.schema["faces"] == pl.List(pl.List(pl.Int64))
@@ -249,10 +321,14 @@ def test_every_message_validates(recorded):
 
 
 def test_validate_names_the_bad_message(tmp_path):
-    bad = [("/sampler/temperature", {"iteration": 0, "temperature": 1.0}),
-           ("/sampler/temperature", {"iteration": 1}),
-           ("/sampler/temperature", {"iteration": 2, "temperature": float("nan")})]  # NaN → null → invalid
-    with pytest.raises(RecordingError, match=r"2 of 3 .*message 1 on /sampler/temperature.*'temperature' is a required.*message 2"):
+    bad = [
+        ("/sampler/temperature", {"iteration": 0, "temperature": 1.0}),
+        ("/sampler/temperature", {"iteration": 1}),
+        ("/sampler/temperature", {"iteration": 2, "temperature": float("nan")}),
+    ]  # NaN → null → invalid
+    with pytest.raises(
+        RecordingError, match=r"2 of 3 .*message 1 on /sampler/temperature.*'temperature' is a required.*message 2"
+    ):
         validate(bad)
     path = tmp_path / "bad.mcap"
     record(path, bad)
@@ -402,10 +478,13 @@ def test_write_many_is_all_or_nothing(tmp_path, sink_factory):
     with sink_factory(path) as sink:
         sink.write_many([("/sampler/temperature", {"iteration": 0, "temperature": 1.0})], sequence=0)
         with pytest.raises(RecordingError, match="cannot encode a /sampler/acceptance message"):
-            sink.write_many([
-                ("/sampler/temperature", {"iteration": 1, "temperature": 0.5}),
-                ("/sampler/acceptance", {"iteration": 1, "u": object()}),
-            ], sequence=1)
+            sink.write_many(
+                [
+                    ("/sampler/temperature", {"iteration": 1, "temperature": 0.5}),
+                    ("/sampler/acceptance", {"iteration": 1, "u": object()}),
+                ],
+                sequence=1,
+            )
         with pytest.raises(RecordingError, match="unknown topic '/nope'"):
             sink.write_many([("/sampler/temperature", {"iteration": 1, "temperature": 0.5}), ("/nope", {})], sequence=1)
         sink.write_many([("/sampler/temperature", {"iteration": 2, "temperature": 0.25})], sequence=2)
@@ -418,9 +497,23 @@ def test_write_many_is_all_or_nothing(tmp_path, sink_factory):
 def test_write_many_shares_one_log_time_and_sequence(tmp_path):
     path = tmp_path / "a.mcap"
     with Writer(path) as writer:
-        writer.write_many([("/sampler/temperature", {"iteration": 7, "temperature": 1.0}),
-                           ("/sampler/acceptance", {"iteration": 7, "log_alpha": 0.0, "u": 0.5, "accepted": True,
-                                                    "current": [0.0], "log_density": 0.0})], sequence=7)
+        writer.write_many(
+            [
+                ("/sampler/temperature", {"iteration": 7, "temperature": 1.0}),
+                (
+                    "/sampler/acceptance",
+                    {
+                        "iteration": 7,
+                        "log_alpha": 0.0,
+                        "u": 0.5,
+                        "accepted": True,
+                        "current": [0.0],
+                        "log_density": 0.0,
+                    },
+                ),
+            ],
+            sequence=7,
+        )
     with open(path, "rb") as f:
         messages = [m for _, _, m in make_reader(f).iter_messages()]
     assert len(messages) == 2

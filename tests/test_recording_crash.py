@@ -89,7 +89,9 @@ def test_sigkill_mid_run_keeps_every_flushed_message(tmp_path):
     assert len(back) >= flushed
     assert back == expected(len(back))  # everything read is the exact prefix, −inf included
     assert len(rec["/sampler/acceptance"]) + len(rec["/sampler/temperature"]) == len(back)
-    assert rec["/sampler/acceptance"]["log_alpha"].to_list() == [p["log_alpha"] for t, p in back if t == "/sampler/acceptance"]
+    assert rec["/sampler/acceptance"]["log_alpha"].to_list() == [
+        p["log_alpha"] for t, p in back if t == "/sampler/acceptance"
+    ]
 
 
 def chunked_file(path: Path, messages: int = 3000, per_chunk: int = 500) -> list[tuple[int, int]]:

@@ -75,10 +75,15 @@ def write_with_mcap_library(path: Path, stream, *, chunk_size: int) -> None:
         for topic, schema in load_schemas().items():
             schema_id = writer.register_schema(name=schema["title"], encoding="jsonschema", data=orjson.dumps(schema))
             channels[topic] = writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id, metadata={"schema_version": str(schema["x-kamlog-version"])}
+                topic=topic,
+                message_encoding="json",
+                schema_id=schema_id,
+                metadata={"schema_version": str(schema["x-kamlog-version"])},
             )
         for topic, payload, log_time, sequence, action in stream:
-            writer.add_message(channels[topic], log_time=log_time, data=encode(payload), publish_time=log_time, sequence=sequence)
+            writer.add_message(
+                channels[topic], log_time=log_time, data=encode(payload), publish_time=log_time, sequence=sequence
+            )
             if action == "flush":
                 writer.flush()
             elif action == "metadata":
@@ -119,7 +124,10 @@ def test_mcap_indexed_reader_reads_every_message(written, stream):
     with open(written, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         assert reader.get_header() == Header(PROFILE, f"kamlog {kamlog.__version__}; mcap {mcap.__version__}")
-        back = [(c.topic, m.data, m.log_time, m.publish_time, m.sequence) for _, c, m in reader.iter_messages(log_time_order=False)]
+        back = [
+            (c.topic, m.data, m.log_time, m.publish_time, m.sequence)
+            for _, c, m in reader.iter_messages(log_time_order=False)
+        ]
         assert back == [(t, encode(p), lt, lt, s) for t, p, lt, s, _ in stream]
         by_time = [m.log_time for _, _, m in reader.iter_messages()]
         assert by_time == sorted(lt for _, _, lt, _, _ in stream)
@@ -136,9 +144,16 @@ def test_mcap_summary_matches_what_was_written(written, stream):
     topic_of = {cid: ch.topic for cid, ch in summary.channels.items()}
     assert [ch.topic for ch in summary.channels.values()] == list(schemas)
     assert [s.name for s in summary.schemas.values()] == [s["title"] for s in schemas.values()]
-    assert all(orjson.loads(summary.schemas[ch.schema_id].data) == schemas[ch.topic] for ch in summary.channels.values())
+    assert all(
+        orjson.loads(summary.schemas[ch.schema_id].data) == schemas[ch.topic] for ch in summary.channels.values()
+    )
     assert stats.message_count == len(stream)
-    assert (stats.schema_count, stats.channel_count, stats.metadata_count, stats.attachment_count) == (len(schemas), len(schemas), 3, 0)
+    assert (stats.schema_count, stats.channel_count, stats.metadata_count, stats.attachment_count) == (
+        len(schemas),
+        len(schemas),
+        3,
+        0,
+    )
     assert stats.message_start_time == min(lt for _, _, lt, _, _ in stream)
     assert stats.message_end_time == max(lt for _, _, lt, _, _ in stream)
     assert {topic_of[cid]: n for cid, n in stats.channel_message_counts.items()} == dict(counts)
@@ -153,7 +168,11 @@ def test_mcap_summary_matches_what_was_written(written, stream):
         opcode, length = struct.unpack_from("<BQ", data, index.chunk_start_offset)
         assert opcode == 0x06 and 9 + length == index.chunk_length
         chunk = Chunk.read(_stream(data[index.chunk_start_offset + 9 : index.chunk_start_offset + index.chunk_length]))
-        assert (chunk.compression, len(chunk.data), chunk.uncompressed_size) == (index.compression, index.compressed_size, index.uncompressed_size)
+        assert (chunk.compression, len(chunk.data), chunk.uncompressed_size) == (
+            index.compression,
+            index.compressed_size,
+            index.uncompressed_size,
+        )
         records = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
         assert zlib.crc32(records) == chunk.uncompressed_crc
         times = []
@@ -170,7 +189,9 @@ def test_mcap_summary_matches_what_was_written(written, stream):
                 times.append(log_time)
         assert (index.message_start_time, index.message_end_time) == (min(times), max(times))
         last = max(index.message_index_offsets.values())
-        assert index.message_index_length == last + 9 + struct.unpack_from("<Q", data, last + 1)[0] - (index.chunk_start_offset + index.chunk_length)
+        assert index.message_index_length == last + 9 + struct.unpack_from("<Q", data, last + 1)[0] - (
+            index.chunk_start_offset + index.chunk_length
+        )
     # Every message is indexed exactly once; in file order the indexes give back the stream.
     seen.sort(key=lambda s: (s[1], s[0]))
     assert [(t, d) for _, _, t, d in seen] == [(t, encode(p)) for t, p, *_ in stream]
@@ -192,11 +213,15 @@ def test_stream_reader_with_crc_validation(written, stream):
         expanded = list(StreamReader(f, validate_crcs=True).records)
     messages = [r for r in expanded if isinstance(r, Message)]
     topic_of = {r.id: r.topic for r in expanded if isinstance(r, Channel)}
-    assert [(topic_of[m.channel_id], m.data, m.sequence) for m in messages] == [(t, encode(p), s) for t, p, _, s, _ in stream]
+    assert [(topic_of[m.channel_id], m.data, m.sequence) for m in messages] == [
+        (t, encode(p), s) for t, p, _, s, _ in stream
+    ]
     # Schemas and channels (each schema, then its channel) open the first chunk; the summary repeats them.
     first = breakup_chunk(chunks[0], validate_crc=True)
     n = len(load_schemas())
-    assert all(isinstance(r, Schema) for r in first[: 2 * n : 2]) and all(isinstance(r, Channel) for r in first[1 : 2 * n : 2])
+    assert all(isinstance(r, Schema) for r in first[: 2 * n : 2]) and all(
+        isinstance(r, Channel) for r in first[1 : 2 * n : 2]
+    )
     assert isinstance(first[2 * n], Message)
     # The late metadata record sits between chunks, where it was added; the config before them all.
     kinds = [r.name if isinstance(r, Metadata) else type(r).__name__ for r in records]
@@ -276,7 +301,9 @@ def test_flush_without_open_messages_writes_no_chunk(tmp_path):
 def test_out_of_range_fields_are_refused_without_damage(tmp_path):
     path = tmp_path / "a.mcap"
     with Writer(path) as writer:
-        writer.write("/sampler/temperature", {"iteration": 0, "temperature": 1.0}, log_time_ns=np.int64(3), sequence=np.int64(0))
+        writer.write(
+            "/sampler/temperature", {"iteration": 0, "temperature": 1.0}, log_time_ns=np.int64(3), sequence=np.int64(0)
+        )
         message = r"cannot write a /sampler/temperature message: {} must be an integer in \[0, 2\*\*{}\) \(got {}\)"
         for log_time_ns, sequence, expected in [
             (-1, 0, ("log_time_ns", 64, "-1")),
@@ -285,7 +312,12 @@ def test_out_of_range_fields_are_refused_without_damage(tmp_path):
             (7, -1, ("sequence", 32, "-1")),
         ]:
             with pytest.raises(RecordingError, match=message.format(*expected)):
-                writer.write("/sampler/temperature", {"iteration": 1, "temperature": 1.0}, log_time_ns=log_time_ns, sequence=sequence)
+                writer.write(
+                    "/sampler/temperature",
+                    {"iteration": 1, "temperature": 1.0},
+                    log_time_ns=log_time_ns,
+                    sequence=sequence,
+                )
         writer.write("/sampler/temperature", {"iteration": 2, "temperature": 0.5}, log_time_ns=4, sequence=2)
     with open(path, "rb") as f:
         back = [(m.log_time, m.sequence, m.data) for _, _, m in make_reader(f, validate_crcs=True).iter_messages()]
@@ -294,7 +326,14 @@ def test_out_of_range_fields_are_refused_without_damage(tmp_path):
 
 def test_chunk_size_closes_chunks_and_oversized_messages_get_their_own(tmp_path):
     path = tmp_path / "a.mcap"
-    big = {"iteration": 0, "kind": "final", "indices": None, "states": np.ones((300, 7)), "kernel_width": 0.5, "nu2": 0.9}
+    big = {
+        "iteration": 0,
+        "kind": "final",
+        "indices": None,
+        "states": np.ones((300, 7)),
+        "kernel_width": 0.5,
+        "nu2": 0.9,
+    }
     with Writer(path, chunk_size=2000, flush_interval=3600) as writer:
         writer.write("/sampler/subsample", big, log_time_ns=1)  # opens the first chunk with the schemas
         for j in range(100):
@@ -333,4 +372,6 @@ def test_read_through_the_index_equals_the_record_by_record_read(tmp_path, strea
     for topic in slow:
         assert fast[topic].equals(slow[topic]), topic
         assert len(fast[topic]) == sum(t == topic for t, *_ in stream), topic
-    assert set(only) == {"/sampler/temperature", "/sim/contacts"} and only["/sim/contacts"].equals(slow["/sim/contacts"])
+    assert set(only) == {"/sampler/temperature", "/sim/contacts"} and only["/sim/contacts"].equals(
+        slow["/sim/contacts"]
+    )

@@ -22,14 +22,30 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_installed_wheel_carries_and_finds_every_schema(tmp_path):
-    pytest.importorskip("hatchling", reason="building the wheel needs hatchling (the build backend) in this environment")
+    pytest.importorskip(
+        "hatchling", reason="building the wheel needs hatchling (the build backend) in this environment"
+    )
     schema_files = sorted(p.name for p in (REPO / "schemas").glob("*.json"))
     assert schema_files
 
     wheels = tmp_path / "wheels"
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q", "-w", str(wheels), str(REPO)],
-        check=True, capture_output=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "-q",
+            "-w",
+            str(wheels),
+            str(REPO),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
     )
     (wheel,) = wheels.glob("kamlog-*.whl")
     with zipfile.ZipFile(wheel) as archive:
@@ -38,8 +54,22 @@ def test_installed_wheel_carries_and_finds_every_schema(tmp_path):
 
     target = tmp_path / "installed"
     subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "--no-compile", "-q", "--target", str(target), str(wheel)],
-        check=True, capture_output=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "--no-index",
+            "--no-compile",
+            "-q",
+            "--target",
+            str(target),
+            str(wheel),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
     )
     site = [sysconfig.get_paths()[key] for key in ("purelib", "platlib")]
     probe = textwrap.dedent(
@@ -59,7 +89,9 @@ def test_installed_wheel_carries_and_finds_every_schema(tmp_path):
         }}))
         """
     )
-    done = subprocess.run([sys.executable, "-I", "-S", "-c", probe], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-I", "-S", "-c", probe], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 0, done.stderr
     found = json.loads(done.stdout)
     assert Path(found["kamlog"]).is_relative_to(target)

@@ -22,11 +22,22 @@ from kamlog.recording import iter_messages
 from kamlog.runner import run
 
 PER_ITERATION = {
-    "/sampler/proposal", "/sampler/acceptance/chain", "/sampler/acceptance/current", "/sampler/temperature",
-    "/sampler/acceptance/log_density", "/sim/evaluation/log_density", "/sampler/acceptance/rate",
+    "/sampler/proposal",
+    "/sampler/acceptance/chain",
+    "/sampler/acceptance/current",
+    "/sampler/temperature",
+    "/sampler/acceptance/log_density",
+    "/sim/evaluation/log_density",
+    "/sampler/acceptance/rate",
 }
-GRASP_PER_ITERATION = {"/sim/evaluation/feasible_count", "/sampler/proposal/feasible", "/sim/evaluation/hand", "/sim/evaluation/hand/fingers",
-                       "/sim/contacts/points", "/sim/contacts/forces"}
+GRASP_PER_ITERATION = {
+    "/sim/evaluation/feasible_count",
+    "/sampler/proposal/feasible",
+    "/sim/evaluation/hand",
+    "/sim/evaluation/hand/fingers",
+    "/sim/contacts/points",
+    "/sim/contacts/forces",
+}
 STATIC = {"/", "/run/config"}
 GRASP_STATIC = {"/object/model/mesh", "/object/model/rim_points", "/sim/evaluation/hand/palm"}
 
@@ -71,7 +82,10 @@ def test_grasp_replay_holds_every_entity_on_the_iteration_timeline(grasp_rrd):
     assert rrd_path == path.with_suffix(".rrd")
     rrd = Rrd(rrd_path)
     assert [(r.application_id, r.recording_id) for r in rrd.recordings] == [("kamlog", "run")]
-    assert PER_ITERATION | GRASP_PER_ITERATION | STATIC | GRASP_STATIC | {"/sampler/subsample", "/sampler/subsample/z"} == rrd.entities()
+    assert (
+        PER_ITERATION | GRASP_PER_ITERATION | STATIC | GRASP_STATIC | {"/sampler/subsample", "/sampler/subsample/z"}
+        == rrd.entities()
+    )
     for entity in PER_ITERATION | GRASP_PER_ITERATION:
         table = rrd.temporal(entity)
         assert table.column("iteration").to_pylist() == list(range(300)), entity
@@ -88,7 +102,9 @@ def test_grasp_replay_values_match_the_recording(grasp_rrd):
 
     proposals = _raw(path, "/sampler/proposal")
     positions = rrd.temporal("/sampler/proposal").column("Points3D:positions").to_pylist()
-    np.testing.assert_allclose(np.array([p[0] for p in positions]), np.array([p["proposed_pose"][:3] for p in proposals]), rtol=1e-6)
+    np.testing.assert_allclose(
+        np.array([p[0] for p in positions]), np.array([p["proposed_pose"][:3] for p in proposals]), rtol=1e-6
+    )
 
     evaluations = _raw(path, "/sim/evaluation")
     feasible = np.cumsum([e["feasible"] for e in evaluations])
@@ -150,7 +166,10 @@ def test_hand_kinematics_matches_the_sdh_numbers():
 
 
 def test_analytic_replay_has_no_object_and_uses_the_first_three_coordinates(tmp_path):
-    result = run(RunConfig(target="banana", iterations=120, burn_in=30, rng_seed=2, initial_history_size=200), tmp_path / "b.mcap")
+    result = run(
+        RunConfig(target="banana", iterations=120, burn_in=30, rng_seed=2, initial_history_size=200),
+        tmp_path / "b.mcap",
+    )
     rrd = Rrd(replay(result.path, tmp_path / "out.rrd"))
     assert rrd.entities() == PER_ITERATION | STATIC | {"/sampler/subsample", "/sampler/subsample/z"}
     positions = rrd.temporal("/sampler/proposal").column("Points3D:positions").to_pylist()
@@ -213,9 +232,16 @@ def test_cli_replay(tmp_path):
 
 def test_a_real_grasp_run_replays_with_hand_and_contacts(tmp_path):
     pytest.importorskip("kamlog.sim.grasp")
-    result = run(RunConfig(object="plate", iterations=150, burn_in=30, rng_seed=4, initial_history_size=300), tmp_path / "plate.mcap")
+    result = run(
+        RunConfig(object="plate", iterations=150, burn_in=30, rng_seed=4, initial_history_size=300),
+        tmp_path / "plate.mcap",
+    )
     rrd = Rrd(replay(result.path))
-    per_iteration = PER_ITERATION | {"/sim/evaluation/hand", "/sim/evaluation/hand/fingers", "/sim/evaluation/feasible_count"}
+    per_iteration = PER_ITERATION | {
+        "/sim/evaluation/hand",
+        "/sim/evaluation/hand/fingers",
+        "/sim/evaluation/feasible_count",
+    }
     assert per_iteration | STATIC | GRASP_STATIC <= rrd.entities()
     for entity in per_iteration:
         assert rrd.temporal(entity).num_rows == 150, entity
@@ -242,7 +268,10 @@ def test_the_rrd_carries_the_blueprint(grasp_rrd):
     # Proposals and the chain: a recent window in one 3D view, the whole history in the other; feasible
     # proposals accumulate up to the time cursor in both.
     assert {p.split("/overrides")[1] for p in paths if "/overrides/" in p} == {
-        "/sampler/proposal/visualizers", "/sampler/acceptance/chain/visualizers", "/sampler/proposal/feasible/visualizers"}
+        "/sampler/proposal/visualizers",
+        "/sampler/acceptance/chain/visualizers",
+        "/sampler/proposal/feasible/visualizers",
+    }
 
 
 def test_a_full_disk_is_one_error_and_leaves_no_file(tmp_path, monkeypatch):
@@ -312,8 +341,11 @@ def test_the_layout_reads_at_a_glance(grasp_rrd):
     assert plots == [{"start": None, "end": None}] * 4
     assert [v for _, v in values["TimeAxis:view_range"]] == [[{"start": None, "end": None}]] * 4
     # log π from its 2 % quantile (not the run's minimum) to its maximum, with a margin.
-    (low, high), = [v[0] for _, v in values["ScalarAxis:range"]]
-    logged = np.array([e["log_density"] for e in _raw(path, "/sim/evaluation")] + [a["log_density"] for a in _raw(path, "/sampler/acceptance")])
+    ((low, high),) = [v[0] for _, v in values["ScalarAxis:range"]]
+    logged = np.array(
+        [e["log_density"] for e in _raw(path, "/sim/evaluation")]
+        + [a["log_density"] for a in _raw(path, "/sampler/acceptance")]
+    )
     logged = logged[np.isfinite(logged)]
     q = np.quantile(logged, 0.02)
     margin = max(0.05 * (logged.max() - q), 0.1)
@@ -345,7 +377,9 @@ def test_feasible_proposals_stand_out_and_the_rest_are_small_and_light(grasp_rrd
     table = rrd.temporal("/sampler/proposal")
     radii = np.array([r[0] for r in table.column("Points3D:radii").to_pylist()])
     colours = [c[0] for c in table.column("Points3D:colors").to_pylist()]
-    assert set(radii[feasible]) == {np.float32(FEASIBLE_RADIUS)} and set(radii[~feasible]) == {np.float32(PROPOSAL_RADIUS)}
+    assert set(radii[feasible]) == {np.float32(FEASIBLE_RADIUS)} and set(radii[~feasible]) == {
+        np.float32(PROPOSAL_RADIUS)
+    }
     light = sum(INFEASIBLE_COLOUR[:3]) / 3
     diverged = np.array([e["log_density"] == -np.inf for e in evaluations])
     rgba = np.array([[(c >> s) & 0xFF for s in (24, 16, 8, 0)] for c in colours])
@@ -354,4 +388,6 @@ def test_feasible_proposals_stand_out_and_the_rest_are_small_and_light(grasp_rrd
     np.testing.assert_array_equal(rgba[feasible, :3], epsilon_colours(epsilon[feasible]))
     assert (rgba[feasible, 3] == 255).all()
     # The scale is fixed: min_GWS is orange, ε ≥ 0.1 is blue, whatever the run's best ε.
-    np.testing.assert_array_equal(epsilon_colours(np.array(EPSILON_SCALE)), [[235, 120, 20], [30, 170, 60], [30, 110, 220]])
+    np.testing.assert_array_equal(
+        epsilon_colours(np.array(EPSILON_SCALE)), [[235, 120, 20], [30, 170, 60], [30, 110, 220]]
+    )

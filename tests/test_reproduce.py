@@ -112,7 +112,9 @@ def test_protocol_table3_alone_source_np_and_scale(tmp_path):
     tiny = protocol("all", out=tmp_path, base=BASE, iterations_scale=1e-4)
     for t in (t for t in tiny if t.config is not None):
         assert t.config.iterations >= 2 and t.config.burn_in < t.config.iterations
-        assert (t.config.burn_in >= 1) == (t.labels["configuration"] not in (paper.RW,) and "[0,z" not in t.labels["configuration"])
+        assert (t.config.burn_in >= 1) == (
+            t.labels["configuration"] not in (paper.RW,) and "[0,z" not in t.labels["configuration"]
+        )
     half = {t.name: t.config for t in protocol("all", out=tmp_path, base=BASE, iterations_scale=0.5) if t.config}
     assert half["table2/pan/kameleon_b2000_np/seed0"].iterations == 2500
     assert half["table2/pan/kameleon_b2000_np/seed0"].burn_in == 1000
@@ -130,7 +132,9 @@ def test_first_seed_shifts_the_seed_indices_and_keeps_each_index_s_runs(tmp_path
     assert {t.labels["seed_index"] for t in development} == {100, 101}
     assert not {t.path for t in development} & {t.path for t in reported.values()}  # never collide with 0..K-1
     for t in development:
-        assert all(d.endswith(f"seed{t.labels['seed_index']}") or f"/seed{t.labels['seed_index']}/" in d for d in t.deps)
+        assert all(
+            d.endswith(f"seed{t.labels['seed_index']}") or f"/seed{t.labels['seed_index']}/" in d for d in t.deps
+        )
         if t.config is not None:
             key = t.name.rsplit("/", 1)[0]
             assert t.config.rng_seed == derived_rng_seed(key, t.labels["seed_index"])
@@ -140,7 +144,19 @@ def test_first_seed_shifts_the_seed_indices_and_keeps_each_index_s_runs(tmp_path
 def test_first_seed_grid_runs_beside_index_0_and_writes_claims(tmp_path):
     out = tmp_path / "grid"
     cli = __import__("kamlog.cli", fromlist=["app"]).app
-    args = ["reproduce", "table2", "--target", "gaussian", "--iterations-scale", str(QUICK), "-o", str(out), "--executor", "inline", "-q"]
+    args = [
+        "reproduce",
+        "table2",
+        "--target",
+        "gaussian",
+        "--iterations-scale",
+        str(QUICK),
+        "-o",
+        str(out),
+        "--executor",
+        "inline",
+        "-q",
+    ]
     first = CliRunner().invoke(cli, [*args, "--first-seed", "100"])
     assert first.exit_code == 0, first.output
     config, _, _ = recorded(out / "table2/plate/rw_seed100.mcap")
@@ -177,7 +193,11 @@ def test_bad_arguments_are_one_line_errors(tmp_path, kwargs, message):
 def test_paper_numbers():
     t2 = paper.PUBLISHED["table2"]
     assert [[t2[r][o] for o in ("pitcher", "pan", "plate")] for r in paper.TABLE2_ROWS] == [
-        [12, 3, 20], [12, 10, 35], [2, 34, 20], [16, 54, 95], [14, 115, 81]
+        [12, 3, 20],
+        [12, 10, 35],
+        [2, 34, 20],
+        [16, 54, 95],
+        [14, 115, 81],
     ]
     t3 = paper.PUBLISHED["table3"]
     assert t3["MCMC Kameleon [1000,c]"]["soup_plate"] == 117 and t3["MCMC Kameleon [0,z from 2000]"]["pan_large"] == 41
@@ -215,8 +235,19 @@ def check_grid_outputs(result, out: Path, seeds: int) -> None:
     """Every expected recording, completed with its task's config; no partial files; tables, figures."""
     tasks = result.tasks
     assert result.report.ok, [o.line() for o in result.report.outcomes if not o.ok]
-    expected = {t.path for t in tasks} | {out / n for n in (
-        "reproduce.json", "runs.csv", "table2.md", "table3.md", "table2.png", "table3.png", "claims.md", "claims.csv")}
+    expected = {t.path for t in tasks} | {
+        out / n
+        for n in (
+            "reproduce.json",
+            "runs.csv",
+            "table2.md",
+            "table3.md",
+            "table2.png",
+            "table3.png",
+            "claims.md",
+            "claims.csv",
+        )
+    }
     assert set(files_under(out)) == expected  # nothing else: no .partial leftovers
     assert not any(p.name.endswith(PARTIAL_SUFFIX) for p in out.rglob("*"))
     by_name = {t.name: t for t in tasks}
@@ -247,8 +278,15 @@ def check_grid_outputs(result, out: Path, seeds: int) -> None:
 def test_quick_grid_local_then_resume_runs_nothing_twice(tmp_path):
     out = tmp_path / "grid"
     seen = []
-    result = reproduce("all", out=out, base=BASE, iterations_scale=QUICK, rng_seeds=2, jobs=2,
-                       on_outcome=lambda o, i, n: seen.append((o.name, i, n)))
+    result = reproduce(
+        "all",
+        out=out,
+        base=BASE,
+        iterations_scale=QUICK,
+        rng_seeds=2,
+        jobs=2,
+        on_outcome=lambda o, i, n: seen.append((o.name, i, n)),
+    )
     check_grid_outputs(result, out, seeds=2)
     assert result.report.ran == len(result.tasks) and result.report.executor == "local"
     assert sorted(n for n, _, _ in seen) == sorted(t.name for t in result.tasks)
@@ -292,7 +330,10 @@ def test_failing_task_is_reported_and_others_continue(tmp_path):
     corrupt.write_bytes(b"\x89MCAP0\r\n" + os.urandom(200))  # MCAP magic, then garbage
     tasks = protocol("all", out=out, base=BASE, iterations_scale=QUICK)
     bad = "table2/plate/rw/seed0"
-    tasks = [Task(t.name, t.path, t.config.replace(prior=str(corrupt)), deps=t.deps, labels=t.labels) if t.name == bad else t for t in tasks]
+    tasks = [
+        Task(t.name, t.path, t.config.replace(prior=str(corrupt)), deps=t.deps, labels=t.labels) if t.name == bad else t
+        for t in tasks
+    ]
     lines = []
     report = execute(tasks, jobs=2, on_outcome=lambda o, i, n: lines.append(o.line()))
     failed, skipped = report.failed, report.skipped
@@ -317,7 +358,19 @@ def test_cli_reports_a_failure_in_one_line_and_prints_the_tables(tmp_path):
     (out / "table2" / "pan" / "kameleon_b2000_np_seed0.mcap").mkdir(parents=True)  # the task cannot rename onto it
     result = CliRunner().invoke(
         __import__("kamlog.cli", fromlist=["app"]).app,
-        ["reproduce", "table2", "--target", "gaussian", "--iterations-scale", str(QUICK), "-o", str(out), "-j", "2", "-q"],
+        [
+            "reproduce",
+            "table2",
+            "--target",
+            "gaussian",
+            "--iterations-scale",
+            str(QUICK),
+            "-o",
+            str(out),
+            "-j",
+            "2",
+            "-q",
+        ],
     )
     assert result.exit_code == 1, result.output
     failures = [line for line in result.stderr.splitlines() if "failed" in line]
@@ -383,7 +436,11 @@ def test_quick_grid_through_a_local_ray_cluster(tmp_path):
         lines = []
         report = execute([bad], executor="ray", on_outcome=lambda o, i, n: lines.append(o.line()))
         (failed,) = report.failed
-        assert str(corrupt) in failed.error and "kamlog" not in failed.error.split(str(corrupt))[0] and "\n" not in failed.error
+        assert (
+            str(corrupt) in failed.error
+            and "kamlog" not in failed.error.split(str(corrupt))[0]
+            and "\n" not in failed.error
+        )
         assert lines == [f"failed  bad: {failed.error}"] and not bad.path.exists()
         with pytest.raises(KamlogError, match="no node of the cluster offers 1 'gpu_cluster'"):
             execute([bad], executor="ray", ray_resources={"gpu_cluster": 1})
@@ -397,8 +454,17 @@ def test_grid_progress_lines_bar_and_quiet(tmp_path):
     from kamlog.progress import GridProgress
 
     good = Task("good", tmp_path / "good.mcap", BASE.replace(iterations=20, burn_in=2, rng_seed=1))
-    bad = Task("bad", tmp_path / "bad.mcap", BASE.replace(iterations=20, burn_in=2, rng_seed=2, prior=str(tmp_path / "none.mcap")))
-    after = Task("after", tmp_path / "after.mcap", BASE.replace(iterations=20, burn_in=2, rng_seed=3, prior=str(bad.path)), deps=("bad",))
+    bad = Task(
+        "bad",
+        tmp_path / "bad.mcap",
+        BASE.replace(iterations=20, burn_in=2, rng_seed=2, prior=str(tmp_path / "none.mcap")),
+    )
+    after = Task(
+        "after",
+        tmp_path / "after.mcap",
+        BASE.replace(iterations=20, burn_in=2, rng_seed=3, prior=str(bad.path)),
+        deps=("bad",),
+    )
     streams = {mode: StringIO() for mode in ("plain", "quiet", "bar")}
     for mode, stream in streams.items():
         progress = GridProgress(quiet=mode == "quiet", terminal=mode == "bar", stream=stream)
@@ -413,7 +479,9 @@ def test_grid_progress_lines_bar_and_quiet(tmp_path):
     quiet = streams["quiet"].getvalue().splitlines()
     assert quiet == [line.split("  (")[0] for line in plain if "good" not in line]  # only failed and skipped
     bar = streams["bar"].getvalue()
-    assert "failed  bad: --prior" in bar and "3/3 done  0 running  1 failed  ETA 0:00" in bar and "ran     good" not in bar
+    assert (
+        "failed  bad: --prior" in bar and "3/3 done  0 running  1 failed  ETA 0:00" in bar and "ran     good" not in bar
+    )
 
 
 @pytest.mark.ray

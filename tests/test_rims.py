@@ -65,7 +65,13 @@ def test_defaults_follow_scale():
 
 @pytest.mark.parametrize(
     "name, n_points, rim_radius",
-    [("plate", None, None), ("plate", 2500, None), ("plate", 6000, None), ("plate", 9000, 0.022), ("plate_large", None, None)],
+    [
+        ("plate", None, None),
+        ("plate", 2500, None),
+        ("plate", 6000, None),
+        ("plate", 9000, 0.022),
+        ("plate_large", None, None),
+    ],
 )
 def test_plate_rim_is_its_outer_edge(name, n_points, rim_radius):
     """For a plate with a 4 mm wall, "rim" is the lip: the end face at the outer radius and the
@@ -123,7 +129,11 @@ def test_every_catalogue_object_has_its_lip_and_handles_as_rim(name):
     lip_rim = obj.rim_points[lip_distance(name, obj.rim_points) <= r]
     angle = np.arctan2(lip_rim[:, 1], lip_rim[:, 0])
     assert (np.histogram(angle, bins=18, range=(-np.pi, np.pi))[0] > 0).all()
-    capsules = [(np.array(g["fromto"][:3]), np.array(g["fromto"][3:]), g["size"][0]) for g in obj.extra_geoms if g["type"] == "capsule"]
+    capsules = [
+        (np.array(g["fromto"][:3]), np.array(g["fromto"][3:]), g["size"][0])
+        for g in obj.extra_geoms
+        if g["type"] == "capsule"
+    ]
     if capsules:
         # A tube of radius a pulls the centroid by ≈ 2 (a/r)² ≈ 0.3 > κ: most handle points are rim.
         on_handle = np.zeros(len(obj.points), bool)

@@ -128,7 +128,9 @@ def test_existing_output_is_not_overwritten_without_force(tmp_path, cli):
     proc = cli("run", "--target", "gaussian", "--iterations", "20", "--burn-in", "5", "-o", str(target))
     assert proc.returncode == 2 and "already exists" in proc.stderr
     assert target.read_bytes() == b"precious"
-    proc = cli("run", "--target", "gaussian", "--iterations", "20", "--burn-in", "5", "-o", str(target), "--force", "-q")
+    proc = cli(
+        "run", "--target", "gaussian", "--iterations", "20", "--burn-in", "5", "-o", str(target), "--force", "-q"
+    )
     assert proc.returncode == 0, proc.stderr
     assert len(read(target)["/sampler/proposal"]) == 20
 
@@ -157,14 +159,21 @@ def test_config_file_keys_match_options(tmp_path, cli):
     proc = cli("run", "--config", "run.toml", "--iterations", "30", "-o", "r.mcap", "-q", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     config = read(tmp_path / "r.mcap").metadata["kamlog.config"]
-    assert (config["target"], config["iterations"], config["burn_in"], config["rng_seed"]) == ("banana", "30", "10", "5")
+    assert (config["target"], config["iterations"], config["burn_in"], config["rng_seed"]) == (
+        "banana",
+        "30",
+        "10",
+        "5",
+    )
     (tmp_path / "bad.toml").write_text("iteratons = 3\n")
     proc = cli("run", "--config", "bad.toml", "-o", "b.mcap", cwd=tmp_path)
     assert proc.returncode == 2 and "unknown key(s) iteratons" in proc.stderr
 
 
 def test_default_output_name_is_descriptive(tmp_path, cli):
-    proc = cli("run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "--rng-seed", "3", "-q", cwd=tmp_path)
+    proc = cli(
+        "run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "--rng-seed", "3", "-q", cwd=tmp_path
+    )
     assert proc.returncode == 0, proc.stderr
     assert [p.name for p in (tmp_path / "recordings").iterdir()] == ["banana_kameleon_b5_np_n20_seed3.mcap"]
 
@@ -172,8 +181,23 @@ def test_default_output_name_is_descriptive(tmp_path, cli):
 def _start_long_run(path):
     # An analytic run long enough to be interrupted (about 10^4 iterations/s).
     return subprocess.Popen(
-        [sys.executable, "-m", "kamlog", "run", "--target", "gaussian", "--iterations", "3000000", "--burn-in", "10",
-         "--rng-seed", "1", "-q", "-o", str(path)],
+        [
+            sys.executable,
+            "-m",
+            "kamlog",
+            "run",
+            "--target",
+            "gaussian",
+            "--iterations",
+            "3000000",
+            "--burn-in",
+            "10",
+            "--rng-seed",
+            "1",
+            "-q",
+            "-o",
+            str(path),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -248,7 +272,11 @@ def test_a_crash_mid_run_leaves_a_finished_recording_of_every_iteration_before_i
     assert rec.truncated is False
     assert rec["/sampler/acceptance"]["iteration"].to_list() == list(range(76))
     summary = rec["/run/summary"].row(0, named=True)
-    assert (summary["status"], summary["iterations_completed"], summary["error"]) == ("failed", 76, "RuntimeError: boom")
+    assert (summary["status"], summary["iterations_completed"], summary["error"]) == (
+        "failed",
+        76,
+        "RuntimeError: boom",
+    )
 
 
 def test_ctrl_c_before_the_chain_loop_is_one_line_and_exit_130(monkeypatch):
@@ -298,9 +326,13 @@ def test_a_full_disk_mid_run_is_one_error_and_leaves_the_flushed_iterations_read
 
     opened = Writer._open
     monkeypatch.setattr(Writer, "_open", lambda self, **kw: _DiskFillsUp(opened(self, **kw), capacity=150_000))
-    monkeypatch.setattr(runner, "Writer", functools.partial(Writer, chunk_size=1 << 16))  # a chunk every ~100 iterations
+    monkeypatch.setattr(
+        runner, "Writer", functools.partial(Writer, chunk_size=1 << 16)
+    )  # a chunk every ~100 iterations
     path = tmp_path / "r.mcap"
-    with pytest.raises(RecordingWriteError, match=r"r.mcap: cannot write .No space left on device.; the file keeps the"):
+    with pytest.raises(
+        RecordingWriteError, match=r"r.mcap: cannot write .No space left on device.; the file keeps the"
+    ):
         run(_config(iterations=3000, burn_in=100), path)
     recording = read(path)
     assert recording.truncated and len(recording["/run/summary"]) == 0

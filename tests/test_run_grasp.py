@@ -64,8 +64,12 @@ def test_same_seed_gives_identical_payloads(tmp_path):
 def test_iterations_handed_over_in_batches_record_the_same_payloads(tmp_path, monkeypatch):
     """The run holds up to 32 iterations' payloads before encoding them: holding must change no
     payload (nothing in them is mutated later), and each iteration keeps its own log time."""
+
     def messages(path):
-        return [(t, {k: v for k, v in p.items() if k not in TIMING_FIELDS}, log_time) for t, p, log_time in iter_messages(path)]
+        return [
+            (t, {k: v for k, v in p.items() if k not in TIMING_FIELDS}, log_time)
+            for t, p, log_time in iter_messages(path)
+        ]
 
     batched = messages(run(_config(), tmp_path / "batched.mcap").path)
     monkeypatch.setattr(runner._IterationBuffer, "BATCH_ITERATIONS", 1)

@@ -78,8 +78,16 @@ def test_chain_records_the_schedule_and_cools_towards_the_mode():
     # A 1-D standard normal sampled at falling temperature: the tempered rule targets π^(1/T), so the
     # late chain is much narrower than the early one.
     n = 4000
-    result = sample(lambda x: -0.5 * float(x @ x), np.zeros((1, 1)), method="rw", iterations=n, seed=0,
-                    t0=1.0, tn=0.01, rw_scale=0.5)
+    result = sample(
+        lambda x: -0.5 * float(x @ x),
+        np.zeros((1, 1)),
+        method="rw",
+        iterations=n,
+        seed=0,
+        t0=1.0,
+        tn=0.01,
+        rw_scale=0.5,
+    )
     expected = [temperature(j, n, 1.0, 0.01) for j in range(n)]
     np.testing.assert_allclose(result.temperatures, expected, rtol=1e-12)
     early, late = result.states[:1000, 0], result.states[-1000:, 0]

@@ -10,8 +10,17 @@ from kamlog.evaluation import Evaluation
 from kamlog.sampler import ChainSettings, History, init, make_rngs, sample, step
 from kamlog.sampler.targets import default_gaussian
 
-ARRAYS = ("states", "log_densities", "accepted", "proposals", "proposal_log_densities", "log_q_forward",
-          "log_q_backward", "log_alpha", "temperatures")
+ARRAYS = (
+    "states",
+    "log_densities",
+    "accepted",
+    "proposals",
+    "proposal_log_densities",
+    "log_q_forward",
+    "log_q_backward",
+    "log_alpha",
+    "temperatures",
+)
 
 
 def run(method, seed, **kwargs):
@@ -55,8 +64,9 @@ def test_step_api_reproduces_sample_and_the_info_is_consistent():
     target = default_gaussian(2)
     history = target.sample(100, np.random.default_rng(0))
     result = run("kameleon", 5)
-    settings = ChainSettings(method="kameleon", iterations=300, burn_in=100, t0=1.0, tn=0.2, gamma=0.2, nu=0.5,
-                             adapt_nu=True, n_subsample=50)
+    settings = ChainSettings(
+        method="kameleon", iterations=300, burn_in=100, t0=1.0, tn=0.2, gamma=0.2, nu=0.5, adapt_nu=True, n_subsample=50
+    )
     rngs = make_rngs(np.random.SeedSequence(5))
     state = init(target, history, settings, rngs)
     np.testing.assert_array_equal(state.position, history[-1])
@@ -88,8 +98,9 @@ def test_a_state_cannot_be_stepped_twice():
 
 def test_rw_info_has_no_kernel_fields_and_plain_callables_work():
     infos = []
-    result = sample(lambda x: -0.5 * float(x @ x), np.zeros(3), method="rw", iterations=20, seed=0,
-                    callback=infos.append)
+    result = sample(
+        lambda x: -0.5 * float(x @ x), np.zeros(3), method="rw", iterations=20, seed=0, callback=infos.append
+    )
     assert result.kernel_width is None and result.z is None and result.nu2 is None
     assert all(i.kernel_width is None and i.nu2 is None and i.subsample_indices is None for i in infos)
     assert all(i.log_q_forward == i.log_q_backward for i in infos)

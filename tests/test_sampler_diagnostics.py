@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from kamlog.sampler.diagnostics import ChainTooShortError, autocorrelation, effective_sample_size, integrated_autocorr_time
+from kamlog.sampler.diagnostics import (
+    ChainTooShortError,
+    autocorrelation,
+    effective_sample_size,
+    integrated_autocorr_time,
+)
 
 
 def ar1(phi, n, rng):

@@ -141,7 +141,9 @@ def test_nu2_update_moves_towards_acceptance_0234():
 
 def run_recorded(**kwargs):
     infos = []
-    result = sample(kwargs.pop("target"), kwargs.pop("initial_history"), method="kameleon", callback=infos.append, **kwargs)
+    result = sample(
+        kwargs.pop("target"), kwargs.pop("initial_history"), method="kameleon", callback=infos.append, **kwargs
+    )
     return result, infos
 
 
@@ -149,8 +151,17 @@ def test_z_is_redrawn_every_burn_in_iteration_and_frozen_after():
     target = default_gaussian(2)
     initial = target.sample(50, np.random.default_rng(5))
     burn_in, n = 30, 20
-    result, infos = run_recorded(target=target, initial_history=initial, iterations=60, burn_in=burn_in,
-                                 n_subsample=n, seed=0, gamma=0.2, nu=0.5, adapt_nu=True)
+    result, infos = run_recorded(
+        target=target,
+        initial_history=initial,
+        iterations=60,
+        burn_in=burn_in,
+        n_subsample=n,
+        seed=0,
+        gamma=0.2,
+        nu=0.5,
+        adapt_nu=True,
+    )
     history = np.concatenate([initial, result.states])
     previous = None
     for info in infos[:burn_in]:
@@ -177,8 +188,9 @@ def test_z_is_redrawn_every_burn_in_iteration_and_frozen_after():
 def test_burn_in_zero_draws_z_once_and_freezes_at_the_first_iteration():
     target = default_gaussian(2)
     initial = target.sample(300, np.random.default_rng(6))
-    result, infos = run_recorded(target=target, initial_history=initial, iterations=10, burn_in=0,
-                                 n_subsample=100, seed=1, gamma=0.2, nu=0.5)
+    result, infos = run_recorded(
+        target=target, initial_history=initial, iterations=10, burn_in=0, n_subsample=100, seed=1, gamma=0.2, nu=0.5
+    )
     assert infos[0].subsample_frozen_now and len(infos[0].subsample_indices) == 100
     assert all(info.subsample_indices is None for info in infos[1:])
     np.testing.assert_array_equal(result.z, initial[infos[0].subsample_indices])
@@ -187,8 +199,16 @@ def test_burn_in_zero_draws_z_once_and_freezes_at_the_first_iteration():
 def test_freeze_from_start_uses_the_initial_history_as_z():
     target = default_gaussian(2)
     z = target.sample(40, np.random.default_rng(7))
-    result, infos = run_recorded(target=target, initial_history=z, iterations=20, seed=2, gamma=0.2, nu=0.5,
-                                 n_subsample=200, freeze_from_start=True)
+    result, infos = run_recorded(
+        target=target,
+        initial_history=z,
+        iterations=20,
+        seed=2,
+        gamma=0.2,
+        nu=0.5,
+        n_subsample=200,
+        freeze_from_start=True,
+    )
     np.testing.assert_array_equal(result.z, z)
     np.testing.assert_array_equal(result.z_indices, np.arange(40))
     assert infos[0].subsample_frozen_now and all(info.phase == "sampling" for info in infos)
@@ -200,8 +220,17 @@ def test_freeze_from_start_uses_the_initial_history_as_z():
 def test_single_point_history_starts_as_the_isotropic_walk_and_grows_z():
     target = default_gaussian(2)
     gamma = 0.3
-    result, infos = run_recorded(target=target, initial_history=np.array([0.0, 0.0]), iterations=40,
-                                 burn_in=30, n_subsample=10, seed=3, gamma=gamma, nu=1.0, kernel_width=1.0)
+    result, infos = run_recorded(
+        target=target,
+        initial_history=np.array([0.0, 0.0]),
+        iterations=40,
+        burn_in=30,
+        n_subsample=10,
+        seed=3,
+        gamma=gamma,
+        nu=1.0,
+        kernel_width=1.0,
+    )
     first = infos[0]
     step = first.proposed - first.current
     isotropic = -2 * math.log(gamma) - math.log(2 * math.pi) - 0.5 * float(step @ step) / gamma**2
@@ -229,8 +258,12 @@ def naive_records(infos, result, initial, gamma):
         if info.subsample_indices is not None:
             z = history[info.subsample_indices]
         sigma, nu2 = info.kernel_width, info.nu2
-        lq_f = multivariate_normal(info.current, naive_covariance(info.current, z, sigma, gamma, nu2)).logpdf(info.proposed)
-        lq_b = multivariate_normal(info.proposed, naive_covariance(info.proposed, z, sigma, gamma, nu2)).logpdf(info.current)
+        lq_f = multivariate_normal(info.current, naive_covariance(info.current, z, sigma, gamma, nu2)).logpdf(
+            info.proposed
+        )
+        lq_b = multivariate_normal(info.proposed, naive_covariance(info.proposed, z, sigma, gamma, nu2)).logpdf(
+            info.current
+        )
         out.append((lq_f, lq_b))
     return out
 
@@ -239,8 +272,17 @@ def test_chain_uses_both_log_q_with_the_same_z_in_both_phases():
     target = default_gaussian(2)
     initial = target.sample(60, np.random.default_rng(9))
     gamma, burn_in = 0.2, 25
-    result, infos = run_recorded(target=target, initial_history=initial, iterations=50, burn_in=burn_in,
-                                 n_subsample=30, seed=4, gamma=gamma, nu=0.7, adapt_nu=True)
+    result, infos = run_recorded(
+        target=target,
+        initial_history=initial,
+        iterations=50,
+        burn_in=burn_in,
+        n_subsample=30,
+        seed=4,
+        gamma=gamma,
+        nu=0.7,
+        adapt_nu=True,
+    )
     log_pi_current = result.start_log_density
     for info, (lq_f, lq_b) in zip(infos, naive_records(infos, result, initial, gamma), strict=True):
         assert info.log_q_forward == pytest.approx(lq_f, rel=1e-9, abs=1e-9)
@@ -256,13 +298,23 @@ def test_chain_uses_both_log_q_with_the_same_z_in_both_phases():
 def test_a_dropped_asymmetric_correction_breaks_the_detailed_balance_check(monkeypatch):
     # The same check as above must fail when the chain ignores log q(x|x*) − log q(x*|x).
     monkeypatch.setattr(
-        chain_module, "log_accept_ratio",
+        chain_module,
+        "log_accept_ratio",
         lambda new, old, q_b, q_f, t, rule: log_accept_ratio(new, old, 0.0, 0.0, t, rule),
     )
     target = default_gaussian(2)
     initial = target.sample(60, np.random.default_rng(9))
-    result, infos = run_recorded(target=target, initial_history=initial, iterations=50, burn_in=25,
-                                 n_subsample=30, seed=4, gamma=0.2, nu=0.7, adapt_nu=True)
+    result, infos = run_recorded(
+        target=target,
+        initial_history=initial,
+        iterations=50,
+        burn_in=25,
+        n_subsample=30,
+        seed=4,
+        gamma=0.2,
+        nu=0.7,
+        adapt_nu=True,
+    )
     log_pi_current = result.start_log_density
     mismatches = 0
     for info, (lq_f, lq_b) in zip(infos, naive_records(infos, result, initial, 0.2), strict=True):

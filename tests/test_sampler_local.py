@@ -25,8 +25,9 @@ class HalfFeasibleNormal:
 
 
 def run_chain(*, iterations=30000, seed=5):
-    settings = chain.ChainSettings(method="rw", iterations=iterations, rw_scale=1.2, local_moves=0.5,
-                                   local_position_sd=0.6)
+    settings = chain.ChainSettings(
+        method="rw", iterations=iterations, rw_scale=1.2, local_moves=0.5, local_position_sd=0.6
+    )
     rngs = chain.make_rngs(seed)
     state = chain.init(HalfFeasibleNormal(), np.array([0.5, 0.0]), settings, rngs)
     xs, moves = np.empty((iterations, 2)), []

@@ -80,8 +80,9 @@ def test_pose_walk_position_variance_quaternion_and_log_q():
         g_new, lq_f, lq_b = walk.propose(g, rng)
         assert lq_f == lq_b
         draws.append(g_new)
-    expected = (norm(g[:3], 0.1).logpdf(g_new[:3]).sum()
-                + vonmises_fisher(np.array([1.0, 0, 0, 0]), 5.0).logpdf(g_new[3:]))
+    expected = norm(g[:3], 0.1).logpdf(g_new[:3]).sum() + vonmises_fisher(np.array([1.0, 0, 0, 0]), 5.0).logpdf(
+        g_new[3:]
+    )
     assert lq_f == pytest.approx(expected)
     draws = np.array(draws)
     np.testing.assert_allclose(np.linalg.norm(draws[:, 3:], axis=1), 1.0, atol=1e-12)

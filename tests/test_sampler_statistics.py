@@ -50,7 +50,9 @@ def moment_checks(chain, mean, variance):
     var_ok = var_err <= Z * centred_sq.std(axis=0) / np.sqrt(ess_sq)
     thin = math.ceil(2 * integrated_autocorr_time(chain).max())
     thinned = chain[::thin]
-    ks_p = np.array([kstest(thinned[:, i], norm(mean[i], math.sqrt(variance[i])).cdf).pvalue for i in range(chain.shape[1])])
+    ks_p = np.array(
+        [kstest(thinned[:, i], norm(mean[i], math.sqrt(variance[i])).cdf).pvalue for i in range(chain.shape[1])]
+    )
     return {"mean": mean_ok, "variance": var_ok, "ks": ks_p > KS_P, "ess": ess, "ks_p": ks_p, "thin": thin}
 
 
@@ -66,23 +68,36 @@ def vague_history(dim):
 def run_rw(target, iterations, seed):
     # An isotropic walk with the 2.38/√d scaling times the smallest sd: a sensible untuned choice.
     scale = 2.38 / math.sqrt(target.dim) * math.sqrt(target.variance.min())
-    return sample(target, vague_history(target.dim), method="rw", iterations=iterations, burn_in=1000,
-                  seed=seed, rw_scale=scale), scale
+    return sample(
+        target, vague_history(target.dim), method="rw", iterations=iterations, burn_in=1000, seed=seed, rw_scale=scale
+    ), scale
 
 
 def run_kameleon(target, iterations, burn_in, seed):
     history = vague_history(target.dim)
     sigma = median_heuristic(history, np.random.default_rng(0))
     nu = adaptive_metropolis_nu(sigma, 200, target.dim)
-    return sample(target, history, method="kameleon", iterations=iterations, burn_in=burn_in, seed=seed,
-                  gamma=0.1, nu=nu, adapt_nu=True, kernel_width=sigma)
+    return sample(
+        target,
+        history,
+        method="kameleon",
+        iterations=iterations,
+        burn_in=burn_in,
+        seed=seed,
+        gamma=0.1,
+        nu=nu,
+        adapt_nu=True,
+        kernel_width=sigma,
+    )
 
 
 def stationary_acceptance_rw(target, scale, rng, n=20000):
     """E[α] with x ~ π exactly and x* = x + scale·ε (independent of the chain)."""
     x = target.sample(n, rng)
     x_new = x + scale * rng.standard_normal(x.shape)
-    alpha = np.array([math.exp(min(0.0, target.log_density(b) - target.log_density(a))) for a, b in zip(x, x_new, strict=True)])
+    alpha = np.array(
+        [math.exp(min(0.0, target.log_density(b) - target.log_density(a))) for a, b in zip(x, x_new, strict=True)]
+    )
     return alpha.mean(), alpha.std() / math.sqrt(n)
 
 
@@ -152,8 +167,18 @@ def test_adapt_nu_rescues_a_badly_scaled_nu():
     history = vague_history(2)
     sigma = median_heuristic(history, np.random.default_rng(0))
     nu = adaptive_metropolis_nu(sigma, 200, 2) / 100
-    result = sample(target, history, method="kameleon", iterations=4000, burn_in=3000, seed=1,
-                    gamma=0.01, nu=nu, adapt_nu=True, kernel_width=sigma)
+    result = sample(
+        target,
+        history,
+        method="kameleon",
+        iterations=4000,
+        burn_in=3000,
+        seed=1,
+        gamma=0.01,
+        nu=nu,
+        adapt_nu=True,
+        kernel_width=sigma,
+    )
     assert result.nu2[result.burn_in] > 100 * nu**2
     assert 0.1 < result.accepted[2000:3000].mean() < 0.45
 
@@ -163,13 +188,23 @@ def kameleon_on_standard_normal(correct, monkeypatch):
     the centre of z and falls to γ²I in the tails, so q(x|x*)/q(x*|x) is far from 1."""
     if not correct:
         monkeypatch.setattr(
-            chain_module, "log_accept_ratio",
+            chain_module,
+            "log_accept_ratio",
             lambda new, old, q_b, q_f, t, rule: log_accept_ratio(new, old, 0.0, 0.0, t, rule),
         )
     target = GaussianTarget(np.zeros(2), np.eye(2))
     z = target.sample(200, np.random.default_rng(0))
-    result = sample(target, z, method="kameleon", iterations=20000, seed=2, gamma=0.2, nu=0.5,
-                    kernel_width=1.0, freeze_from_start=True)
+    result = sample(
+        target,
+        z,
+        method="kameleon",
+        iterations=20000,
+        seed=2,
+        gamma=0.2,
+        nu=0.5,
+        kernel_width=1.0,
+        freeze_from_start=True,
+    )
     return moment_checks(result.states, target.mean, target.variance)
 
 

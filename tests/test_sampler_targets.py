@@ -54,8 +54,13 @@ def test_banana_density_is_the_twisted_gaussian_and_normalised():
     assert target.log_density(y) == pytest.approx(base.logpdf(x))
     # Integrate y₂ over ±12 around the ridge y₂ = b(y₁² − V) (the density is ~e⁻⁷² beyond).
     ridge = lambda a: 0.1 * (a * a - 100.0)  # noqa: E731
-    total, _ = integrate.dblquad(lambda b, a: math.exp(target.log_density(np.array([a, b]))), -80, 80,
-                                 lambda a: ridge(a) - 12, lambda a: ridge(a) + 12)
+    total, _ = integrate.dblquad(
+        lambda b, a: math.exp(target.log_density(np.array([a, b]))),
+        -80,
+        80,
+        lambda a: ridge(a) - 12,
+        lambda a: ridge(a) + 12,
+    )
     assert total == pytest.approx(1.0, abs=1e-6)
 
 

@@ -22,7 +22,9 @@ from kamlog.seeds import extract_seed, read_seed, seed_from, write_seed
 
 
 def _source(tmp_path, target="gaussian", burn_in=100, iterations=300, rng_seed=11, **changes):
-    config = RunConfig(target=target, iterations=iterations, burn_in=burn_in, rng_seed=rng_seed, initial_history_size=400, **changes)
+    config = RunConfig(
+        target=target, iterations=iterations, burn_in=burn_in, rng_seed=rng_seed, initial_history_size=400, **changes
+    )
     return run(config, tmp_path / f"{target}_b{burn_in}_{rng_seed}.mcap").path
 
 
@@ -42,7 +44,14 @@ def test_chain_seed_holds_the_source_chain_and_its_provenance(tmp_path, source):
     back = read_seed(path)
     np.testing.assert_array_equal(back.states, chain)
     assert (back.kind, back.object, back.sampler, back.burn_in, back.iterations, back.status, back.source_run) == (
-        "chain", "gaussian", "kameleon", 100, 300, "completed", source.stem)
+        "chain",
+        "gaussian",
+        "kameleon",
+        100,
+        300,
+        "completed",
+        source.stem,
+    )
     assert validate(path) == 1
 
 
@@ -50,7 +59,9 @@ def test_bc_transfer_run_starts_in_the_source_chain(tmp_path, source):
     _, seed_path = seed_from(source, "chain", tmp_path / "c.seed.mcap")
     chain = np.array([p["current"] for p in _raw(source, "/sampler/acceptance")])
     # Another object (the banana target) makes it a transfer row [b, c].
-    result = run(RunConfig(target="banana", iterations=200, burn_in=50, rng_seed=5, prior=str(seed_path)), tmp_path / "t.mcap")
+    result = run(
+        RunConfig(target="banana", iterations=200, burn_in=50, rng_seed=5, prior=str(seed_path)), tmp_path / "t.mcap"
+    )
     initial = _raw(result.path, "/chain/initial")[0]
     np.testing.assert_array_equal(np.array(initial["states"]), chain)
     start = np.array(initial["start"])
@@ -59,9 +70,15 @@ def test_bc_transfer_run_starts_in_the_source_chain(tmp_path, source):
     assert _raw(result.path, "/sampler/proposal")[0]["current"] == initial["start"]
     row = run_row(result.path)
     assert (row["prior_kind"], row["configuration"], row["source_run"], row["source_object"]) == (
-        "c", "MCMC Kameleon [50,c]", source.stem, "gaussian")
+        "c",
+        "MCMC Kameleon [50,c]",
+        source.stem,
+        "gaussian",
+    )
     # The same seed on the source's own object is a [b, p] row.
-    same = run(RunConfig(target="gaussian", iterations=100, burn_in=20, rng_seed=5, prior=str(seed_path)), tmp_path / "p.mcap")
+    same = run(
+        RunConfig(target="gaussian", iterations=100, burn_in=20, rng_seed=5, prior=str(seed_path)), tmp_path / "p.mcap"
+    )
     assert run_row(same.path)["prior_kind"] == "p"
 
 
@@ -72,7 +89,9 @@ def test_z_transfer_run_freezes_the_source_z_from_iteration_0_and_starts_at_its_
     z = np.array(finals[0]["states"])
     np.testing.assert_array_equal(read_seed(seed_path).states, z)
 
-    result = run(RunConfig(target="gaussian", iterations=150, burn_in=0, rng_seed=6, prior=str(seed_path)), tmp_path / "z.mcap")
+    result = run(
+        RunConfig(target="gaussian", iterations=150, burn_in=0, rng_seed=6, prior=str(seed_path)), tmp_path / "z.mcap"
+    )
     subsample = _raw(result.path, "/sampler/subsample")
     assert [(p["iteration"], p["kind"]) for p in subsample] == [(0, "final")]  # no redraws ("indices") at all
     np.testing.assert_array_equal(np.array(subsample[0]["states"]), z)
@@ -87,14 +106,20 @@ def test_z_transfer_run_freezes_the_source_z_from_iteration_0_and_starts_at_its_
     assert proposals[0]["kernel_width"] == finals[0]["kernel_width"]
     assert proposals[0]["nu2"] == pytest.approx(finals[0]["nu2"], rel=1e-12)  # ν² → ν → ν² round trip
     row = run_row(result.path)
-    assert (row["prior_kind"], row["configuration"], row["source_burn_in"]) == ("z", "MCMC Kameleon [0,z from 100]", 100)
+    assert (row["prior_kind"], row["configuration"], row["source_burn_in"]) == (
+        "z",
+        "MCMC Kameleon [0,z from 100]",
+        100,
+    )
 
 
 def test_z_needs_a_burn_in_and_kameleon(tmp_path, source):
     no_burn = _source(tmp_path, burn_in=0, iterations=50)
     with pytest.raises(KamlogError, match="no burn-in"):
         seed_from(no_burn, "subsample", tmp_path / "a.seed.mcap")
-    rw = run(RunConfig(target="gaussian", sampler="rw", iterations=50, burn_in=0, rng_seed=1), tmp_path / "rw.mcap").path
+    rw = run(
+        RunConfig(target="gaussian", sampler="rw", iterations=50, burn_in=0, rng_seed=1), tmp_path / "rw.mcap"
+    ).path
     with pytest.raises(KamlogError, match="rw run has no subsample"):
         seed_from(rw, "subsample", tmp_path / "b.seed.mcap")
     assert not (tmp_path / "a.seed.mcap").exists() and not (tmp_path / "b.seed.mcap").exists()

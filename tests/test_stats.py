@@ -56,20 +56,29 @@ def test_feasible_counts_equal_counts_from_the_raw_messages(tmp_path, seed, burn
     for key, value in expected.items():
         assert row[key] == pytest.approx(value), key
     assert row["status"] == "completed" and row["truncated"] is False
-    assert (row["object"], row["sampler"], row["burn_in"], row["iterations"], row["rng_seed"]) == ("plate", "kameleon", burn_in, 400, seed)
+    assert (row["object"], row["sampler"], row["burn_in"], row["iterations"], row["rng_seed"]) == (
+        "plate",
+        "kameleon",
+        burn_in,
+        400,
+        seed,
+    )
     # The run loop's own tally in /run/summary agrees.
     summary = next(p for t, p, _ in iter_messages(path, ["/run/summary"]))
     assert (row["feasible"], row["feasible_sampling"]) == (summary["feasible_proposals"], summary["feasible_sampling"])
 
 
 def test_a_real_analytic_run_counts_no_grasps_and_its_acceptance_matches(tmp_path):
-    result = run(RunConfig(target="gaussian", iterations=300, burn_in=100, rng_seed=3, initial_history_size=300), tmp_path / "g.mcap")
+    result = run(
+        RunConfig(target="gaussian", iterations=300, burn_in=100, rng_seed=3, initial_history_size=300),
+        tmp_path / "g.mcap",
+    )
     row = run_row(result.path)
     expected = raw_counts(result.path, 100)
     assert row["feasible"] == expected["feasible"] == 0  # analytic evaluations are not grasps
     assert row["acceptance_burn_in"] == pytest.approx(expected["acceptance_burn_in"])
     assert row["acceptance_sampling"] == pytest.approx(expected["acceptance_sampling"])
-    total = (row["acceptance_burn_in"] * 100 + row["acceptance_sampling"] * 200)
+    total = row["acceptance_burn_in"] * 100 + row["acceptance_sampling"] * 200
     assert total == pytest.approx(result.accepted)
     assert (row["object"], row["prior_kind"], row["configuration"]) == ("gaussian", "np", "MCMC Kameleon [100,np]")
     assert row["wall_seconds"] == pytest.approx(result.wall_seconds)
@@ -79,8 +88,13 @@ def test_a_real_analytic_run_counts_no_grasps_and_its_acceptance_matches(tmp_pat
 
 
 def test_ess_is_reported_for_a_long_enough_chain_and_null_for_a_short_one(tmp_path):
-    long = run(RunConfig(target="gaussian", sampler="rw", iterations=3000, burn_in=0, rng_seed=5, t0=1.0, tn=1.0), tmp_path / "long.mcap")
-    short = run(RunConfig(target="gaussian", sampler="rw", iterations=30, burn_in=0, rng_seed=5), tmp_path / "short.mcap")
+    long = run(
+        RunConfig(target="gaussian", sampler="rw", iterations=3000, burn_in=0, rng_seed=5, t0=1.0, tn=1.0),
+        tmp_path / "long.mcap",
+    )
+    short = run(
+        RunConfig(target="gaussian", sampler="rw", iterations=30, burn_in=0, rng_seed=5), tmp_path / "short.mcap"
+    )
     ess = run_row(long.path)["ess_log_density"]
     assert ess is not None and 0 < ess <= 3000
     assert run_row(short.path)["ess_log_density"] is None
@@ -99,8 +113,10 @@ def test_a_truncated_recording_is_counted_up_to_its_last_chunk_and_flagged(tmp_p
     table = stats_table([tmp_path])
     assert table["status"].to_list() == ["truncated", "completed"]  # cut.mcap, full.mcap: both counted
     cells = layout(table, "table2")
-    assert cells["plate"].to_list() == [f"{(row['feasible'] + run_row(full)['feasible']) / 2:.1f} ± "
-                                        f"{np.std([row['feasible'], run_row(full)['feasible']], ddof=1):.1f}†"]
+    assert cells["plate"].to_list() == [
+        f"{(row['feasible'] + run_row(full)['feasible']) / 2:.1f} ± "
+        f"{np.std([row['feasible'], run_row(full)['feasible']], ddof=1):.1f}†"
+    ]
 
 
 def test_the_indexed_and_the_linear_reader_give_the_same_row(tmp_path):
@@ -109,8 +125,17 @@ def test_the_indexed_and_the_linear_reader_give_the_same_row(tmp_path):
     footerless = tmp_path / "footerless.mcap"
     footerless.write_bytes(data[:-20])  # the footer is gone, every chunk is intact
     a, b = run_row(path), run_row(footerless)
-    for key in ("feasible", "feasible_sampling", "distinct_feasible_accepted", "best_epsilon", "acceptance_burn_in",
-                "acceptance_sampling", "ess_log_density", "iterations_completed", "configuration"):
+    for key in (
+        "feasible",
+        "feasible_sampling",
+        "distinct_feasible_accepted",
+        "best_epsilon",
+        "acceptance_burn_in",
+        "acceptance_sampling",
+        "ess_log_density",
+        "iterations_completed",
+        "configuration",
+    ):
         assert a[key] == b[key], key
     assert (a["truncated"], b["truncated"]) == (False, True)
 
@@ -120,13 +145,28 @@ def _grid(folder):
     rows = {}
     for obj in ("plate", "pan", "pitcher"):
         for seed in range(3):
-            rows[(obj, "np", seed)] = write_grasp_like(folder / f"{obj}_np_{seed}.mcap", iterations=200, burn_in=50, object_name=obj,
-                                                       seed=10 * seed + len(obj), feasible_rate=0.1 + 0.1 * seed)
+            rows[(obj, "np", seed)] = write_grasp_like(
+                folder / f"{obj}_np_{seed}.mcap",
+                iterations=200,
+                burn_in=50,
+                object_name=obj,
+                seed=10 * seed + len(obj),
+                feasible_rate=0.1 + 0.1 * seed,
+            )
         prior = {"kind": "chain", "path": "rw.mcap", "source_run": "rw", "source_object": obj, "source_burn_in": 0}
-        rows[(obj, "p", 0)] = write_grasp_like(folder / f"{obj}_p.mcap", iterations=200, burn_in=50, object_name=obj, seed=99, prior=prior)
-    prior = {"kind": "seed-subsample", "path": "z.seed.mcap", "source_run": "pan_b50", "source_object": "pan", "source_burn_in": 1000}
-    rows[("pan_small", "z", 0)] = write_grasp_like(folder / "pan_small_z.mcap", iterations=200, burn_in=0, object_name="pan_small",
-                                                   seed=7, prior=prior)
+        rows[(obj, "p", 0)] = write_grasp_like(
+            folder / f"{obj}_p.mcap", iterations=200, burn_in=50, object_name=obj, seed=99, prior=prior
+        )
+    prior = {
+        "kind": "seed-subsample",
+        "path": "z.seed.mcap",
+        "source_run": "pan_b50",
+        "source_object": "pan",
+        "source_burn_in": 1000,
+    }
+    rows[("pan_small", "z", 0)] = write_grasp_like(
+        folder / "pan_small_z.mcap", iterations=200, burn_in=0, object_name="pan_small", seed=7, prior=prior
+    )
     return rows
 
 
@@ -135,11 +175,15 @@ def test_summarise_gives_mean_sd_and_n_over_seeds(tmp_path):
     table = stats_table([tmp_path])
     assert len(table) == 13
     summary = summarise(table)
-    plate = summary.filter((pl.col("object") == "plate") & (pl.col("configuration") == "MCMC Kameleon [50,np]")).row(0, named=True)
+    plate = summary.filter((pl.col("object") == "plate") & (pl.col("configuration") == "MCMC Kameleon [50,np]")).row(
+        0, named=True
+    )
     values = table.filter((pl.col("object") == "plate") & (pl.col("prior_kind") == "np"))
     for column in ("feasible", "feasible_sampling", "best_epsilon", "acceptance_sampling"):
         v = values[column].to_numpy().astype(float)
-        assert plate[f"{column}_mean"] == pytest.approx(v.mean()) and plate[f"{column}_sd"] == pytest.approx(v.std(ddof=1)), column
+        assert plate[f"{column}_mean"] == pytest.approx(v.mean()) and plate[f"{column}_sd"] == pytest.approx(
+            v.std(ddof=1)
+        ), column
     assert plate["n"] == 3
     # The paper's object order, then the others.
     assert summary["object"].unique(maintain_order=True).to_list() == ["pitcher", "pan", "plate", "pan_small"]
@@ -167,8 +211,9 @@ def test_layouts_put_configurations_and_objects_in_the_paper_order(tmp_path):
 def test_the_paper_row_labels():
     from kamlog.analysis.stats import configuration_label
 
-    assert [configuration_label("rw", 0, "rw")] + [configuration_label("kameleon", b, k) for b in (1000, 2000) for k in ("np", "p")] \
-        == list(TABLE2_ROWS)
+    assert [configuration_label("rw", 0, "rw")] + [
+        configuration_label("kameleon", b, k) for b in (1000, 2000) for k in ("np", "p")
+    ] == list(TABLE2_ROWS)
     assert configuration_label("kameleon", 0, "z", 2000) == "MCMC Kameleon [0,z from 2000]"
 
 
@@ -193,7 +238,10 @@ def test_bad_input_is_one_clear_error(tmp_path):
     (tmp_path / "notes.mcap").write_text("not a recording")
     with pytest.raises(KamlogError, match=r"notes.mcap: not an MCAP file"):
         stats_table([tmp_path / "notes.mcap"])  # named: refused
-    with pytest.warns(UserWarning, match=r"notes.mcap: not an MCAP file.*; skipped"), pytest.raises(KamlogError, match="no run recordings"):
+    with (
+        pytest.warns(UserWarning, match=r"notes.mcap: not an MCAP file.*; skipped"),
+        pytest.raises(KamlogError, match="no run recordings"),
+    ):
         stats_table([tmp_path])  # found in a folder: skipped, and then there is nothing to count
     with pytest.raises(KamlogError, match="no such file or folder"):
         stats_table([tmp_path / "missing"])
@@ -240,7 +288,9 @@ def test_cli_stats(tmp_path):
     result = runner.invoke(app, ["stats", str(tmp_path / "nowhere")])
     assert result.exit_code == 2 and "no such file or folder" in result.stderr
     # A crashed run (many small chunks, cut in the middle) is counted and flagged.
-    crashed = write_grasp_like(tmp_path / "x.bin", iterations=300, burn_in=50, object_name="pan", seed=3, flush_interval=0.0)
+    crashed = write_grasp_like(
+        tmp_path / "x.bin", iterations=300, burn_in=50, object_name="pan", seed=3, flush_interval=0.0
+    )
     cut(crashed, tmp_path / "pan_crashed.mcap", 0.5)
     result = runner.invoke(app, ["stats", str(tmp_path)])
     assert result.exit_code == 0, result.output
@@ -249,7 +299,9 @@ def test_cli_stats(tmp_path):
 
 def test_a_real_grasp_run_counts_like_its_raw_messages(tmp_path):
     pytest.importorskip("kamlog.sim.grasp")
-    result = run(RunConfig(object="pan", iterations=150, burn_in=30, rng_seed=2, initial_history_size=300), tmp_path / "pan.mcap")
+    result = run(
+        RunConfig(object="pan", iterations=150, burn_in=30, rng_seed=2, initial_history_size=300), tmp_path / "pan.mcap"
+    )
     row = run_row(result.path)
     expected = raw_counts(result.path, 30)
     for key, value in expected.items():

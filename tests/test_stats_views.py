@@ -31,8 +31,10 @@ BURN_IN = 50
 def grasp_runs(tmp_path_factory):
     """Two real 150-iteration plate runs: Kameleon (burn-in 50) and RW."""
     folder = tmp_path_factory.mktemp("views")
-    kameleon = run(RunConfig(object="plate", sampler="kameleon", iterations=150, burn_in=BURN_IN, rng_seed=1),
-                   folder / "kameleon.mcap").path
+    kameleon = run(
+        RunConfig(object="plate", sampler="kameleon", iterations=150, burn_in=BURN_IN, rng_seed=1),
+        folder / "kameleon.mcap",
+    ).path
     rw = run(RunConfig(object="plate", sampler="rw", iterations=150, burn_in=0, rng_seed=2), folder / "rw.mcap").path
     return folder, {"kameleon": kameleon, "rw": rw}
 
@@ -66,38 +68,115 @@ def nearest(rims, position):
 def write_outcomes(path, outcomes, burn_in):
     """A minimal run recording whose evaluations carry the given (lift_outcome, strict_outcome) pairs."""
     topics = [t for t in load_schemas() if t != "/seed/history"]
-    config = {"target": "grasp", "object": "plate", "sampler": "kameleon", "iterations": len(outcomes), "burn_in": burn_in,
-              "prior": "random", "rng_seed": 0, "hold_profile": "lift", "feasible_outcomes": "success",
-              "mu": 0.7, "mass_scale": 1.0, "rim_angle": "to_rim", "contact_model": "soft", "np_history": "walk"}
+    config = {
+        "target": "grasp",
+        "object": "plate",
+        "sampler": "kameleon",
+        "iterations": len(outcomes),
+        "burn_in": burn_in,
+        "prior": "random",
+        "rng_seed": 0,
+        "hold_profile": "lift",
+        "feasible_outcomes": "success",
+        "mu": 0.7,
+        "mass_scale": 1.0,
+        "rim_angle": "to_rim",
+        "contact_model": "soft",
+        "np_history": "walk",
+    }
     with Writer(path, topics=topics) as w:
-        w.write("/run/config", {"kamlog_version": "0", "config": config, "seed_entropy": "0", "object": {"name": "plate"},
-                                "prior": {"kind": "random"}, "started_at": "2026-01-01T00:00:00+00:00"})
+        w.write(
+            "/run/config",
+            {
+                "kamlog_version": "0",
+                "config": config,
+                "seed_entropy": "0",
+                "object": {"name": "plate"},
+                "prior": {"kind": "random"},
+                "started_at": "2026-01-01T00:00:00+00:00",
+            },
+        )
         for j, (lift, strict) in enumerate(outcomes):
             feasible = lift == "success"
-            w.write("/sim/evaluation", {
-                "iteration": j, "feasible": feasible, "reason": "feasible" if feasible else (lift or "collision"),
-                "epsilon": 0.05 if lift else 0.0, "mu_prime": None, "rim_distance": 0.01, "rim_angle": 1.0,
-                "log_density": math.log(0.05), "joint_angles": [], "sim_steps": 0, "hold_displacement": None,
-                "hold_rotation": None, "eval_seconds": 0.0, "lift_outcome": lift, "lift_slip": None,
-                "lift_rotation": None, "strict_outcome": strict}, sequence=j)
-            w.write("/sampler/acceptance", {"iteration": j, "log_alpha": 0.0, "u": 0.5, "accepted": False,
-                                            "current": [0.0] * 7, "log_density": math.log(0.01)}, sequence=j)
-        w.write("/run/summary", {"status": "completed", "iterations_completed": len(outcomes), "feasible_proposals": 0,
-                                 "feasible_sampling": 0, "accepted": 0, "best_epsilon": 0.0, "wall_seconds": 1.0, "error": None})
+            w.write(
+                "/sim/evaluation",
+                {
+                    "iteration": j,
+                    "feasible": feasible,
+                    "reason": "feasible" if feasible else (lift or "collision"),
+                    "epsilon": 0.05 if lift else 0.0,
+                    "mu_prime": None,
+                    "rim_distance": 0.01,
+                    "rim_angle": 1.0,
+                    "log_density": math.log(0.05),
+                    "joint_angles": [],
+                    "sim_steps": 0,
+                    "hold_displacement": None,
+                    "hold_rotation": None,
+                    "eval_seconds": 0.0,
+                    "lift_outcome": lift,
+                    "lift_slip": None,
+                    "lift_rotation": None,
+                    "strict_outcome": strict,
+                },
+                sequence=j,
+            )
+            w.write(
+                "/sampler/acceptance",
+                {
+                    "iteration": j,
+                    "log_alpha": 0.0,
+                    "u": 0.5,
+                    "accepted": False,
+                    "current": [0.0] * 7,
+                    "log_density": math.log(0.01),
+                },
+                sequence=j,
+            )
+        w.write(
+            "/run/summary",
+            {
+                "status": "completed",
+                "iterations_completed": len(outcomes),
+                "feasible_proposals": 0,
+                "feasible_sampling": 0,
+                "accepted": 0,
+                "best_epsilon": 0.0,
+                "wall_seconds": 1.0,
+                "error": None,
+            },
+        )
     return path
 
 
 def test_rule_counts_on_designed_outcomes(tmp_path):
-    outcomes = [("success", "held"), ("slipped", "held"), ("slipped", "dropped"), ("dropped", "dropped"), (None, None),
-                ("success", "dropped"), ("success", "held"), ("slipped", None), (None, None), ("dropped", "held")]
+    outcomes = [
+        ("success", "held"),
+        ("slipped", "held"),
+        ("slipped", "dropped"),
+        ("dropped", "dropped"),
+        (None, None),
+        ("success", "dropped"),
+        ("success", "held"),
+        ("slipped", None),
+        (None, None),
+        ("dropped", "held"),
+    ]
     row = run_row(write_outcomes(tmp_path / "designed.mcap", outcomes, burn_in=4))
     # by hand: held at 0, 1, 6, 9; success at 0, 5, 6; success or slipped at 0, 1, 2, 5, 6, 7; sampling is j ≥ 4
     assert (row["feasible_strict"], row["feasible_strict_sampling"]) == (4, 2)
     assert (row["feasible_lift_success"], row["feasible_lift_success_sampling"]) == (3, 2)
     assert (row["feasible_lift_any"], row["feasible_lift_any_sampling"]) == (6, 3)
     assert row["feasible"] == 3  # the run's own rule (here: success only) is what it recorded
-    assert (row["hold_profile"], row["feasible_outcomes"], row["rim_angle"], row["contact_model"], row["np_history"],
-            row["mu"], row["mass_scale"]) == ("lift", "success", "to_rim", "soft", "walk", 0.7, 1.0)
+    assert (
+        row["hold_profile"],
+        row["feasible_outcomes"],
+        row["rim_angle"],
+        row["contact_model"],
+        row["np_history"],
+        row["mu"],
+        row["mass_scale"],
+    ) == ("lift", "success", "to_rim", "soft", "walk", 0.7, 1.0)
 
 
 def test_rule_counts_are_null_for_recordings_without_the_fields(tmp_path):
@@ -152,8 +231,11 @@ def test_rim_table_quantiles_equal_numpy_on_the_raw_poses(grasp_runs):
     for name, path in paths.items():
         burn_in, evaluations, decisions, proposals, rims = raw(path)
         # The recomputed d agrees with the simulator's own rim_distance wherever it recorded one.
-        recorded = [(e["rim_distance"], nearest(rims, proposals[j]["proposed"])) for j, e in evaluations.items()
-                    if e["rim_distance"] is not None]
+        recorded = [
+            (e["rim_distance"], nearest(rims, proposals[j]["proposed"]))
+            for j, e in evaluations.items()
+            if e["rim_distance"] is not None
+        ]
         assert recorded and all(abs(a - b) < 1e-9 for a, b in recorded)
         for phase in ("burn_in", "sampling"):
             iterations = [j for j in evaluations if (j < burn_in) == (phase == "burn_in")]
@@ -166,7 +248,9 @@ def test_rim_table_quantiles_equal_numpy_on_the_raw_poses(grasp_runs):
                 "state": [nearest(rims, decisions[j]["current"]) for j in iterations],
             }
             for kind, values in sets.items():
-                row = table.filter((pl.col("run") == name) & (pl.col("phase") == phase) & (pl.col("kind") == kind)).row(0, named=True)
+                row = table.filter((pl.col("run") == name) & (pl.col("phase") == phase) & (pl.col("kind") == kind)).row(
+                    0, named=True
+                )
                 assert row["n"] == len(values), (name, phase, kind)
                 for q in breakdown.QUANTILES:
                     if values:
@@ -182,7 +266,9 @@ def test_views_on_the_command_line_with_figures(grasp_runs, tmp_path):
     cli = CliRunner()
     for view, api in (("reasons", breakdown.reasons_table), ("rim", breakdown.rim_table)):
         png = tmp_path / f"{view}.png"
-        result = cli.invoke(app, ["stats", str(folder), "--view", view, "--by", "object", "--format", "csv", "--figure", str(png)])
+        result = cli.invoke(
+            app, ["stats", str(folder), "--view", view, "--by", "object", "--format", "csv", "--figure", str(png)]
+        )
         assert result.exit_code == 0, result.output
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         shown = pl.read_csv(result.stdout.encode())

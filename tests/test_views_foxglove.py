@@ -109,7 +109,9 @@ def test_the_entities_hold_the_run(exported):
     evaluations = _raw(path, "/sim/evaluation")
     spheres = [m.entities[0] for _, _, m in messages["/scene/proposals"]]
     assert [e.id for e in spheres] == [f"proposal/{j}" for j in range(ITERATIONS)]
-    positions = np.array([[e.spheres[0].pose.position.x, e.spheres[0].pose.position.y, e.spheres[0].pose.position.z] for e in spheres])
+    positions = np.array(
+        [[e.spheres[0].pose.position.x, e.spheres[0].pose.position.y, e.spheres[0].pose.position.z] for e in spheres]
+    )
     np.testing.assert_allclose(positions, np.array([p["proposed_pose"][:3] for p in proposals]), atol=1e-9)
     # Feasible grasps stay; the others expire after the recent window of 200 iterations (2 s).
     lifetimes = [e.lifetime.seconds + e.lifetime.nanos * 1e-9 for e in spheres]
@@ -118,7 +120,9 @@ def test_the_entities_hold_the_run(exported):
 
     hands = [m.entities[0] for _, _, m in messages["/scene/hand"]]
     assert {h.frame_id for h in hands} == {"hand"}
-    assert {(len(h.cubes), len(h.lines), tuple(len(line.points) for line in h.lines)) for h in hands} == {(1, 3, (4, 4, 4))}
+    assert {(len(h.cubes), len(h.lines), tuple(len(line.points) for line in h.lines)) for h in hands} == {
+        (1, 3, (4, 4, 4))
+    }
     # object → hand is the palm: the grasp frame (palm frame's (0, 0, 0.15)) lands on the proposed pose.
     from scipy.spatial.transform import Rotation
 
@@ -135,12 +139,17 @@ def test_the_entities_hold_the_run(exported):
     j = next(j for j, c in contacts.items() if c)
     for arrow, sphere, contact in zip(drawn[j].arrows, drawn[j].spheres, contacts[j]):
         # The arrow points along the contact normal (its +x axis) and ends at the contact.
-        rot = Rotation.from_quat([arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z, arrow.pose.orientation.w])
+        rot = Rotation.from_quat(
+            [arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z, arrow.pose.orientation.w]
+        )
         np.testing.assert_allclose(rot.apply([1, 0, 0]), contact["normal"], atol=1e-6)
         tip = np.array([arrow.pose.position.x, arrow.pose.position.y, arrow.pose.position.z]) + rot.apply(
-            [arrow.shaft_length + arrow.head_length, 0, 0])
+            [arrow.shaft_length + arrow.head_length, 0, 0]
+        )
         np.testing.assert_allclose(tip, contact["position"], atol=1e-6)
-        np.testing.assert_allclose([sphere.pose.position.x, sphere.pose.position.y, sphere.pose.position.z], contact["position"])
+        np.testing.assert_allclose(
+            [sphere.pose.position.x, sphere.pose.position.y, sphere.pose.position.z], contact["position"]
+        )
 
     series = [m for _, _, m in messages["/series"]]
     temperatures = [t["temperature"] for t in _raw(path, "/sampler/temperature")]
@@ -165,7 +174,15 @@ def test_the_shipped_layout_parses_and_names_exported_topics(exported):
     text = json.dumps(shipped)
     _, counts = exported[1], exported[2]
     referenced = {t for t in counts if f'"{t}' in text}
-    assert {"/scene/object", "/scene/hand", "/scene/proposals", "/scene/contacts", "/poses/chain", "/run/config", "/series"} <= referenced
+    assert {
+        "/scene/object",
+        "/scene/hand",
+        "/scene/proposals",
+        "/scene/contacts",
+        "/poses/chain",
+        "/run/config",
+        "/series",
+    } <= referenced
     panels = []
 
     def walk(node):
@@ -196,7 +213,10 @@ def test_cli_export_refuses_to_overwrite_and_names_a_missing_sdk(tmp_path, monke
     monkeypatch.setitem(sys.modules, "foxglove", None)  # as if foxglove-sdk were not installed
     result = runner.invoke(app, ["replay", str(path), "--to", "foxglove", "-o", str(tmp_path / "g.mcap")])
     assert result.exit_code == 2
-    assert result.stderr.strip() == "kamlog: error: foxglove-sdk is not installed; install it with: pip install 'kamlog[foxglove]'"
+    assert (
+        result.stderr.strip()
+        == "kamlog: error: foxglove-sdk is not installed; install it with: pip install 'kamlog[foxglove]'"
+    )
     assert not (tmp_path / "g.mcap").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.mcap", "f.mcap"]
 

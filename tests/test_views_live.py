@@ -70,9 +70,13 @@ def test_live_rerun_sends_the_replays_entities_and_rows(tmp_path):
     rows = _rows(live)
     assert rows == _rows(replayed)
     assert rows["/sampler/proposal"] == rows["/sim/evaluation/hand/fingers"] == CONFIG.iterations
-    for entity, column in [("/sampler/proposal", "Points3D:positions"), ("/sim/evaluation/feasible_count", "Scalars:scalars"),
-                           ("/sampler/acceptance/rate", "Scalars:scalars"), ("/sim/contacts/points", "Points3D:positions"),
-                           ("/sim/evaluation/hand", "Transform3D:translation")]:
+    for entity, column in [
+        ("/sampler/proposal", "Points3D:positions"),
+        ("/sim/evaluation/feasible_count", "Scalars:scalars"),
+        ("/sampler/acceptance/rate", "Scalars:scalars"),
+        ("/sim/contacts/points", "Points3D:positions"),
+        ("/sim/evaluation/hand", "Transform3D:translation"),
+    ]:
         a, b = _column(live, entity, column), _column(replayed, entity, column)
         assert len(a) == len(b) == CONFIG.iterations
         a, b = [np.asarray(x or [], float).reshape(-1) for x in a], [np.asarray(x or [], float).reshape(-1) for x in b]
@@ -199,10 +203,27 @@ def _rerun_binary() -> Path:
 
 def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_path):
     port = _free_port()
-    server = subprocess.Popen([str(_rerun_binary()), "--serve-grpc", "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        [str(_rerun_binary()), "--serve-grpc", "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
-    base = [sys.executable, "-m", "kamlog", "run", "--object", "plate", "--iterations", "3000", "--burn-in", "500", "--rng-seed", "7", "-q"]
+    base = [
+        sys.executable,
+        "-m",
+        "kamlog",
+        "run",
+        "--object",
+        "plate",
+        "--iterations",
+        "3000",
+        "--burn-in",
+        "500",
+        "--rng-seed",
+        "7",
+        "-q",
+    ]
     try:
         deadline = time.monotonic() + 20
         while True:  # the server is up when it accepts a connection
@@ -212,8 +233,13 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
             except OSError:
                 assert time.monotonic() < deadline, "rerun --serve-grpc did not start"
                 time.sleep(0.1)
-        watched = subprocess.Popen([*base, "-o", str(tmp_path / "watched.mcap"), "--view", f"rerun+http://127.0.0.1:{port}/proxy"],
-                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        watched = subprocess.Popen(
+            [*base, "-o", str(tmp_path / "watched.mcap"), "--view", f"rerun+http://127.0.0.1:{port}/proxy"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
         # Kill the viewer while the run samples: once the recording has flushed its first chunks.
         deadline = time.monotonic() + 60
         while not (tmp_path / "watched.mcap").exists() or (tmp_path / "watched.mcap").stat().st_size < 150_000:
@@ -225,7 +251,9 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
     finally:
         server.kill()
         server.wait()
-    plain = subprocess.run([*base, "-o", str(tmp_path / "plain.mcap")], capture_output=True, text=True, env=env, timeout=120)
+    plain = subprocess.run(
+        [*base, "-o", str(tmp_path / "plain.mcap")], capture_output=True, text=True, env=env, timeout=120
+    )
     assert watched.returncode == 0 and plain.returncode == 0, err
     assert "status completed: 3000/3000" in out
     lines = [line for line in err.splitlines() if line.strip()]
@@ -236,18 +264,56 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
 
 def test_view_specs_are_checked_and_a_missing_sdk_is_one_line(tmp_path, monkeypatch):
     runner = CliRunner()
-    result = runner.invoke(app, ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q",
-                                 "-o", str(tmp_path / "a.mcap"), "--view", "vlc"])
+    result = runner.invoke(
+        app,
+        [
+            "run",
+            "--target",
+            "banana",
+            "--iterations",
+            "20",
+            "--burn-in",
+            "5",
+            "-q",
+            "-o",
+            str(tmp_path / "a.mcap"),
+            "--view",
+            "vlc",
+        ],
+    )
     assert result.exit_code == 2
-    assert result.stderr.strip() == "kamlog: error: --view vlc: choose rerun, rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT"
+    assert (
+        result.stderr.strip()
+        == "kamlog: error: --view vlc: choose rerun, rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT"
+    )
     monkeypatch.setitem(sys.modules, "foxglove", None)  # as if foxglove-sdk were not installed
-    result = runner.invoke(app, ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q",
-                                 "-o", str(tmp_path / "b.mcap"), "--view", "foxglove"])
+    result = runner.invoke(
+        app,
+        [
+            "run",
+            "--target",
+            "banana",
+            "--iterations",
+            "20",
+            "--burn-in",
+            "5",
+            "-q",
+            "-o",
+            str(tmp_path / "b.mcap"),
+            "--view",
+            "foxglove",
+        ],
+    )
     assert result.exit_code == 2
-    assert result.stderr.strip() == "kamlog: error: foxglove-sdk is not installed; install it with: pip install 'kamlog[foxglove]'"
+    assert (
+        result.stderr.strip()
+        == "kamlog: error: foxglove-sdk is not installed; install it with: pip install 'kamlog[foxglove]'"
+    )
     assert not list(tmp_path.iterdir())  # nothing recorded
     # ... and a run without --view does not need it.
-    result = runner.invoke(app, ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q", "-o", str(tmp_path / "c.mcap")])
+    result = runner.invoke(
+        app, ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q", "-o", str(tmp_path / "c.mcap")]
+    )
     assert result.exit_code == 0 and (tmp_path / "c.mcap").exists()
 
 
@@ -267,7 +333,9 @@ def test_a_failing_view_is_one_warning_and_changes_nothing(tmp_path, capsys):
     plain = run(config, tmp_path / "p.mcap")
     assert watched.status == plain.status == "completed" and view.failed
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["kamlog: warning: live view: test viewer stopped (peer went away); the run goes on, the recording is unaffected"]
+    assert err == [
+        "kamlog: warning: live view: test viewer stopped (peer went away); the run goes on, the recording is unaffected"
+    ]
     assert _payloads(tmp_path / "w.mcap") == _payloads(tmp_path / "p.mcap")
 
 
@@ -279,9 +347,27 @@ def test_ctrl_c_with_a_live_view_finishes_the_recording(tmp_path):
 
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     out = tmp_path / "i.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "kamlog", "run", "--iterations", "20000", "--rng-seed", "2", "-q",
-                             "-o", str(out), "--view", f"foxglove:{_free_port()}"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "kamlog",
+            "run",
+            "--iterations",
+            "20000",
+            "--rng-seed",
+            "2",
+            "-q",
+            "-o",
+            str(out),
+            "--view",
+            f"foxglove:{_free_port()}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     deadline = time.monotonic() + 60
     while not out.exists() or out.stat().st_size < 100_000:
         assert proc.poll() is None, proc.stderr.read()
@@ -296,4 +382,6 @@ def test_ctrl_c_with_a_live_view_finishes_the_recording(tmp_path):
     done = recording["/run/summary"]["iterations_completed"][0]
     assert 0 < done < 20000 and len(recording["/sampler/proposal"]) == done
     lines = [line for line in stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("kamlog: live view: Foxglove WebSocket server at ws://127.0.0.1:"), stderr
+    assert len(lines) == 1 and lines[0].startswith("kamlog: live view: Foxglove WebSocket server at ws://127.0.0.1:"), (
+        stderr
+    )

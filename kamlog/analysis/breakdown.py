@@ -42,16 +42,32 @@ KINDS = ("proposal", "accepted", "state")
 QUANTILES = (10, 25, 50, 75, 90)
 """The rim-distance quantiles (per cent) of :func:`rim_table`."""
 REASON_ORDER = (
-    "invalid_pose", "outside_reach_box", "out_of_reach", "collision", "no_contact", "non_fingertip_contact",
-    "too_few_fingers", "low_quality", "dropped", "slipped", "diverged", "feasible", "analytic",
+    "invalid_pose",
+    "outside_reach_box",
+    "out_of_reach",
+    "collision",
+    "no_contact",
+    "non_fingertip_contact",
+    "too_few_fingers",
+    "low_quality",
+    "dropped",
+    "slipped",
+    "diverged",
+    "feasible",
+    "analytic",
 )
 """Reasons in the order the simulator's checks reach them (unknown reasons follow, alphabetically)."""
 RUN_GROUP = ("run", "path")
 """The grouping of a per-run view: the run's name, and its path (two folders may hold equal names)."""
 
 _EVALUATION_FRAME: dict[Any, Any] = {  # Any keys: polars wants a Mapping over its selector types
-    "path": pl.String, "iteration": pl.Int64, "phase": pl.String, "reason": pl.String, "accepted": pl.Boolean,
-    "proposal_rim_distance": pl.Float64, "state_rim_distance": pl.Float64,
+    "path": pl.String,
+    "iteration": pl.Int64,
+    "phase": pl.String,
+    "reason": pl.String,
+    "accepted": pl.Boolean,
+    "proposal_rim_distance": pl.Float64,
+    "state_rim_distance": pl.Float64,
 }
 
 
@@ -91,17 +107,21 @@ def _run_evaluations(path: str, burn_in: int) -> pl.DataFrame:
     acceptance = rec.get("/sampler/acceptance")
     proposal = pl.DataFrame(schema={"iteration": pl.Int64, "proposal_rim_distance": pl.Float64})
     if proposals is not None and proposals.height:
-        proposal = pl.DataFrame({
-            "iteration": proposals["iteration"],
-            "proposal_rim_distance": _rim_distances(rims, proposals["proposed"].to_list()),
-        })
+        proposal = pl.DataFrame(
+            {
+                "iteration": proposals["iteration"],
+                "proposal_rim_distance": _rim_distances(rims, proposals["proposed"].to_list()),
+            }
+        )
     state = pl.DataFrame(schema={"iteration": pl.Int64, "accepted": pl.Boolean, "state_rim_distance": pl.Float64})
     if acceptance is not None and acceptance.height:
-        state = pl.DataFrame({
-            "iteration": acceptance["iteration"],
-            "accepted": acceptance["accepted"],
-            "state_rim_distance": _rim_distances(rims, acceptance["current"].to_list()),
-        })
+        state = pl.DataFrame(
+            {
+                "iteration": acceptance["iteration"],
+                "accepted": acceptance["accepted"],
+                "state_rim_distance": _rim_distances(rims, acceptance["current"].to_list()),
+            }
+        )
     return (
         ev.join(proposal, on="iteration", how="left")
         .join(state, on="iteration", how="left")
@@ -116,7 +136,9 @@ def _run_evaluations(path: str, burn_in: int) -> pl.DataFrame:
     )
 
 
-def evaluation_frame(paths: Iterable[str | os.PathLike] | str | os.PathLike, by: Sequence[str] | None = None) -> pl.DataFrame:
+def evaluation_frame(
+    paths: Iterable[str | os.PathLike] | str | os.PathLike, by: Sequence[str] | None = None
+) -> pl.DataFrame:
     """One row per evaluation of every run recording under ``paths``, with the run's grouping columns.
 
     Args:
@@ -195,7 +217,9 @@ def _phase_rank() -> pl.Expr:
 # --------------------------------------------------------------------------------------------------
 
 
-def reasons_table(source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataFrame, by: Sequence[str] | str | None = None) -> pl.DataFrame:
+def reasons_table(
+    source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataFrame, by: Sequence[str] | str | None = None
+) -> pl.DataFrame:
     """Why proposals ended as they did, per run or group and phase.
 
     Args:
@@ -226,7 +250,9 @@ def reasons_table(source: Iterable[str | os.PathLike] | str | os.PathLike | pl.D
     return _ordered(table, frame, by, [_phase_rank(), pl.col("count").neg(), pl.col("reason")])
 
 
-def rim_table(source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataFrame, by: Sequence[str] | str | None = None) -> pl.DataFrame:
+def rim_table(
+    source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataFrame, by: Sequence[str] | str | None = None
+) -> pl.DataFrame:
     """Quantiles of the rim distance d (cm) of proposals, accepted proposals and chain states, per phase.
 
     Args:
@@ -254,8 +280,11 @@ def rim_table(source: Iterable[str | os.PathLike] | str | os.PathLike | pl.DataF
             pl.col(column).count().cast(pl.Int64).alias("n"),
             *(pl.col(column).quantile(q / 100, "linear").mul(100).alias(f"q{q}_cm") for q in QUANTILES),
         )
-        parts.append(keys.join(stats, on=[*by, "phase"], how="left", nulls_equal=True).with_columns(
-            pl.lit(kind).alias("kind"), pl.col("n").fill_null(0)))
+        parts.append(
+            keys.join(stats, on=[*by, "phase"], how="left", nulls_equal=True).with_columns(
+                pl.lit(kind).alias("kind"), pl.col("n").fill_null(0)
+            )
+        )
     runs = frame.group_by(by).agg(pl.col("path").n_unique().cast(pl.Int64).alias("runs"))
     table = (
         pl.concat(parts, how="diagonal_relaxed")
@@ -276,8 +305,11 @@ VIEWS = {"reasons": reasons_table, "rim": rim_table}
 
 def _label_columns(table: pl.DataFrame) -> list[str]:
     """The group columns to show: ``path`` only when two runs share a name."""
-    by = [c for c in table.columns if c not in ("phase", "reason", "kind", "runs", "count", "share", "per_run", "n")
-          and not c.startswith("q")]
+    by = [
+        c
+        for c in table.columns
+        if c not in ("phase", "reason", "kind", "runs", "count", "share", "per_run", "n") and not c.startswith("q")
+    ]
     if "path" in by and "run" in by and table.select("run", "path").unique().height == table["run"].n_unique():
         by.remove("path")
     return by
@@ -336,10 +368,19 @@ def _save(fig, out: str | os.PathLike, force: bool) -> Path:
 
 # Distinct colours per reason, from failure kinds (geometry: greys/blues; hold: oranges) to feasible (green).
 _REASON_COLOURS = {
-    "invalid_pose": "#dddddd", "outside_reach_box": "#bdbdbd", "out_of_reach": "#8c8c8c", "collision": "#6baed6",
-    "no_contact": "#2171b5", "non_fingertip_contact": "#9e9ac8", "too_few_fingers": "#6a51a3",
-    "low_quality": "#fdae6b", "dropped": "#e6550d", "slipped": "#a63603", "diverged": "#000000",
-    "feasible": "#31a354", "analytic": "#f0f0f0",
+    "invalid_pose": "#dddddd",
+    "outside_reach_box": "#bdbdbd",
+    "out_of_reach": "#8c8c8c",
+    "collision": "#6baed6",
+    "no_contact": "#2171b5",
+    "non_fingertip_contact": "#9e9ac8",
+    "too_few_fingers": "#6a51a3",
+    "low_quality": "#fdae6b",
+    "dropped": "#e6550d",
+    "slipped": "#a63603",
+    "diverged": "#000000",
+    "feasible": "#31a354",
+    "analytic": "#f0f0f0",
 }
 
 
@@ -357,8 +398,12 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
     shown = _label_columns(table)
     reasons = _reason_order(table["reason"].unique().to_list())
     groups = _group_names(table, shown)
-    bars = [(key, name, phase) for key, name in groups for phase in PHASES
-            if table.filter(_match(shown, key) & (pl.col("phase") == phase)).height]
+    bars = [
+        (key, name, phase)
+        for key, name in groups
+        for phase in PHASES
+        if table.filter(_match(shown, key) & (pl.col("phase") == phase)).height
+    ]
     fig = Figure(figsize=(11, 1.2 + 0.36 * len(bars)), layout="constrained")
     ax = fig.subplots()
     for y, (key, _name, phase) in enumerate(bars):
@@ -371,8 +416,17 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
                 continue
             ax.barh(y, share, left=left, color=_REASON_COLOURS.get(reason, "#e7298a"), edgecolor="white", linewidth=0.5)
             if share >= 0.02:
-                ax.text(left + share / 2, y, f"{100 * share:.0f}", ha="center", va="center", fontsize=7,
-                        color="white" if reason in ("no_contact", "too_few_fingers", "dropped", "slipped", "diverged", "feasible") else "black")
+                ax.text(
+                    left + share / 2,
+                    y,
+                    f"{100 * share:.0f}",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="white"
+                    if reason in ("no_contact", "too_few_fingers", "dropped", "slipped", "diverged", "feasible")
+                    else "black",
+                )
             left += share
         feasible = cells.get("feasible", (0, 0.0))[0]
         ax.text(1.01, y, f"{int(part['count'].sum())} proposals, {feasible} feasible", va="center", fontsize=7)
@@ -384,8 +438,14 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
     from matplotlib.patches import Patch
 
     handles = [Patch(color=_REASON_COLOURS.get(r, "#e7298a"), label=r) for r in reasons]  # in the checks' order
-    ax.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=min(7, len(reasons)), fontsize=7,
-              frameon=False)
+    ax.legend(
+        handles=handles,
+        loc="lower center",
+        bbox_to_anchor=(0.5, 1.0),
+        ncol=min(7, len(reasons)),
+        fontsize=7,
+        frameon=False,
+    )
     if title:
         fig.suptitle(title)
     return _save(fig, out, force)
@@ -430,8 +490,16 @@ def rim_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool = Fal
                 q = {p: row[f"q{p}_cm"][0] for p in QUANTILES}
                 colour = _KIND_COLOURS[kind]
                 ax.plot([q[10], q[90]], [yy, yy], color=colour, linewidth=1)
-                ax.barh(yy, q[75] - q[25], left=q[25], height=height, color=colour, alpha=0.45, edgecolor=colour,
-                        label=kind if kind not in ax.get_legend_handles_labels()[1] else None)
+                ax.barh(
+                    yy,
+                    q[75] - q[25],
+                    left=q[25],
+                    height=height,
+                    color=colour,
+                    alpha=0.45,
+                    edgecolor=colour,
+                    label=kind if kind not in ax.get_legend_handles_labels()[1] else None,
+                )
                 ax.plot([q[50], q[50]], [yy - height / 2, yy + height / 2], color="black", linewidth=1.5)
                 ax.text(q[90], yy, f"  n={row['n'][0]}", va="center", fontsize=6, color="#444444")
             ticks.append(y)
@@ -449,8 +517,10 @@ def rim_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool = Fal
     ax.set_xticks(ticks_cm, [f"{t:g}" for t in ticks_cm])
     ax.set_xlim(left, right)
     ax.minorticks_off()
-    ax.set_xlabel("distance from the grasp frame to the nearest rim point (cm, log scale): "
-                  "box 25–75 %, whiskers 10–90 %, tick median")
+    ax.set_xlabel(
+        "distance from the grasp frame to the nearest rim point (cm, log scale): "
+        "box 25–75 %, whiskers 10–90 %, tick median"
+    )
     ax.grid(axis="x", color="#dddddd", linewidth=0.5)
     ax.set_axisbelow(True)
     ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3, fontsize=8, frameon=False)

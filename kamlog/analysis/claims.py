@@ -101,18 +101,39 @@ def pairings(table: pl.DataFrame) -> list[Pairing]:
     for row in TABLE2_ROWS[1:]:
         out.append(Pairing("a", row, RW, row.endswith(",p]"), on(row, RW)))
     for x in ("np", "p"):
-        out.append(Pairing("b", f"MCMC Kameleon [2000,{x}]", f"MCMC Kameleon [1000,{x}]", x == "p",
-                           on(f"MCMC Kameleon [2000,{x}]", f"MCMC Kameleon [1000,{x}]")))
+        out.append(
+            Pairing(
+                "b",
+                f"MCMC Kameleon [2000,{x}]",
+                f"MCMC Kameleon [1000,{x}]",
+                x == "p",
+                on(f"MCMC Kameleon [2000,{x}]", f"MCMC Kameleon [1000,{x}]"),
+            )
+        )
     for b in (1000, 2000):
-        out.append(Pairing("c", f"MCMC Kameleon [{b},p]", f"MCMC Kameleon [{b},np]", False,
-                           on(f"MCMC Kameleon [{b},p]", f"MCMC Kameleon [{b},np]")))
+        out.append(
+            Pairing(
+                "c",
+                f"MCMC Kameleon [{b},p]",
+                f"MCMC Kameleon [{b},np]",
+                False,
+                on(f"MCMC Kameleon [{b},p]", f"MCMC Kameleon [{b},np]"),
+            )
+        )
     for b in (1000, 2000):
         c_row = f"MCMC Kameleon [{b},c]"
         transfer = tuple(p for p in on(c_row, f"MCMC Kameleon [{b},np]", same=False) if (p[0], c_row) in present)
         out.append(Pairing("d", c_row, f"MCMC Kameleon [{b},np]", False, transfer))
     for b in (1000, 2000):
-        out.append(Pairing("e", f"MCMC Kameleon [{b},c]", f"MCMC Kameleon [0,z from {b}]", True,
-                           on(f"MCMC Kameleon [{b},c]", f"MCMC Kameleon [0,z from {b}]")))
+        out.append(
+            Pairing(
+                "e",
+                f"MCMC Kameleon [{b},c]",
+                f"MCMC Kameleon [0,z from {b}]",
+                True,
+                on(f"MCMC Kameleon [{b},c]", f"MCMC Kameleon [0,z from {b}]"),
+            )
+        )
     return [p for p in out if p.objects]
 
 
@@ -134,7 +155,9 @@ def _boot_means(values: np.ndarray, strata: np.ndarray, rng: np.random.Generator
     return sums / len(values)
 
 
-def mean_ci(values: Sequence[float], key: str = "", *, level: float = 0.95, resamples: int = RESAMPLES) -> tuple[float, float] | None:
+def mean_ci(
+    values: Sequence[float], key: str = "", *, level: float = 0.95, resamples: int = RESAMPLES
+) -> tuple[float, float] | None:
     """A percentile bootstrap interval of the mean of ``values`` (seeded by ``key``); None when empty.
 
     Counts are ≥ 0, so the interval is too (unlike mean ± sd).
@@ -177,8 +200,14 @@ def cliffs_delta(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def compare(
-    a: Sequence[float], b: Sequence[float], *, paired: bool = False, key: str = "",
-    strata_a: Sequence | None = None, strata_b: Sequence | None = None, resamples: int = RESAMPLES,
+    a: Sequence[float],
+    b: Sequence[float],
+    *,
+    paired: bool = False,
+    key: str = "",
+    strata_a: Sequence | None = None,
+    strata_b: Sequence | None = None,
+    resamples: int = RESAMPLES,
 ) -> dict:
     """Effect size, bootstrap interval and one-sided test of "A > B" (see the module docstring).
 
@@ -196,8 +225,20 @@ def compare(
 
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    out: dict[str, Any] = {"n_a": len(a), "n_b": len(b), "mean_a": None, "mean_b": None, "diff": None, "ratio": None, "delta": None,
-           "ci_low": None, "ci_high": None, "test": "wilcoxon" if paired else "mann-whitney", "p": None, "verdict": "untested"}
+    out: dict[str, Any] = {
+        "n_a": len(a),
+        "n_b": len(b),
+        "mean_a": None,
+        "mean_b": None,
+        "diff": None,
+        "ratio": None,
+        "delta": None,
+        "ci_low": None,
+        "ci_high": None,
+        "test": "wilcoxon" if paired else "mann-whitney",
+        "p": None,
+        "verdict": "untested",
+    }
     if len(a) == 0 or len(b) == 0:
         return out
     if paired and len(a) != len(b):
@@ -217,8 +258,14 @@ def compare(
         p = float(mannwhitneyu(a, b, alternative="greater", method="auto").pvalue)
     low, high = np.percentile(boot, [2.5, 97.5])
     out.update(
-        mean_a=mean_a, mean_b=mean_b, diff=mean_a - mean_b, ratio=mean_a / mean_b if mean_b > 0 else None,
-        delta=delta, ci_low=float(low), ci_high=float(high), p=p,
+        mean_a=mean_a,
+        mean_b=mean_b,
+        diff=mean_a - mean_b,
+        ratio=mean_a / mean_b if mean_b > 0 else None,
+        delta=delta,
+        ci_low=float(low),
+        ci_high=float(high),
+        p=p,
         verdict="supported" if p < ALPHA else "unsupported",
     )
     return out
@@ -229,14 +276,31 @@ def compare(
 # --------------------------------------------------------------------------------------------------
 
 _SCHEMA = {
-    "claim": pl.String, "statement": pl.String, "object": pl.String, "b_object": pl.String, "a": pl.String,
-    "b": pl.String, "value": pl.String, "n_a": pl.Int64, "n_b": pl.Int64, "mean_a": pl.Float64, "mean_b": pl.Float64,
-    "diff": pl.Float64, "ci_low": pl.Float64, "ci_high": pl.Float64, "ratio": pl.Float64, "delta": pl.Float64,
-    "test": pl.String, "p": pl.Float64, "verdict": pl.String,
+    "claim": pl.String,
+    "statement": pl.String,
+    "object": pl.String,
+    "b_object": pl.String,
+    "a": pl.String,
+    "b": pl.String,
+    "value": pl.String,
+    "n_a": pl.Int64,
+    "n_b": pl.Int64,
+    "mean_a": pl.Float64,
+    "mean_b": pl.Float64,
+    "diff": pl.Float64,
+    "ci_low": pl.Float64,
+    "ci_high": pl.Float64,
+    "ratio": pl.Float64,
+    "delta": pl.Float64,
+    "test": pl.String,
+    "p": pl.Float64,
+    "verdict": pl.String,
 }
 
 
-def claims(table: pl.DataFrame, value: str = "feasible", *, pair_on: str = "seed_index", resamples: int = RESAMPLES) -> pl.DataFrame:
+def claims(
+    table: pl.DataFrame, value: str = "feasible", *, pair_on: str = "seed_index", resamples: int = RESAMPLES
+) -> pl.DataFrame:
     """Test claims (a)–(e) on a table of runs, per object and pooled.
 
     Args:
@@ -269,24 +333,49 @@ def claims(table: pl.DataFrame, value: str = "feasible", *, pair_on: str = "seed
             side_a = runs.filter((pl.col("object") == obj) & (pl.col("configuration") == pairing.a))
             side_b = runs.filter((pl.col("object") == b_obj) & (pl.col("configuration") == pairing.b))
             if paired:
-                matched = side_a.select(pair_on, pl.col(value).alias("_a")).join(
-                    side_b.select(pair_on, pl.col(value).alias("_b")), on=pair_on, how="inner").sort(pair_on)
+                matched = (
+                    side_a.select(pair_on, pl.col(value).alias("_a"))
+                    .join(side_b.select(pair_on, pl.col(value).alias("_b")), on=pair_on, how="inner")
+                    .sort(pair_on)
+                )
                 a, b = matched["_a"].to_list(), matched["_b"].to_list()
             else:
                 a, b = side_a[value].to_list(), side_b[value].to_list()
             key = f"{pairing.claim}|{pairing.a}|{pairing.b}|{obj}|{b_obj}|{value}"
             result = compare(a, b, paired=paired, key=key, resamples=resamples)
-            rows.append({"claim": pairing.claim, "statement": STATEMENTS[pairing.claim], "object": obj, "b_object": b_obj,
-                         "a": pairing.a, "b": pairing.b, "value": value, **result})
+            rows.append(
+                {
+                    "claim": pairing.claim,
+                    "statement": STATEMENTS[pairing.claim],
+                    "object": obj,
+                    "b_object": b_obj,
+                    "a": pairing.a,
+                    "b": pairing.b,
+                    "value": value,
+                    **result,
+                }
+            )
             a_all += a
             b_all += b
             sa_all += [obj] * len(a)
             sb_all += [b_obj] * len(b)
         if len(pairing.objects) > 1:
             key = f"{pairing.claim}|{pairing.a}|{pairing.b}|{POOLED}|{value}"
-            result = compare(a_all, b_all, paired=paired, key=key, strata_a=sa_all, strata_b=sb_all, resamples=resamples)
-            rows.append({"claim": pairing.claim, "statement": STATEMENTS[pairing.claim], "object": POOLED, "b_object": POOLED,
-                         "a": pairing.a, "b": pairing.b, "value": value, **result})
+            result = compare(
+                a_all, b_all, paired=paired, key=key, strata_a=sa_all, strata_b=sb_all, resamples=resamples
+            )
+            rows.append(
+                {
+                    "claim": pairing.claim,
+                    "statement": STATEMENTS[pairing.claim],
+                    "object": POOLED,
+                    "b_object": POOLED,
+                    "a": pairing.a,
+                    "b": pairing.b,
+                    "value": value,
+                    **result,
+                }
+            )
     return pl.DataFrame(rows, schema=_SCHEMA, orient="row") if rows else pl.DataFrame(schema=_SCHEMA)
 
 
@@ -316,12 +405,20 @@ def markdown(result: pl.DataFrame) -> str:
         part = result.filter(pl.col("claim") == claim)
         if part.is_empty():
             continue
-        lines += ["", f"### ({claim}) {STATEMENTS[claim]}", "",
-                  "| A | B | object | n A | n B | mean A | mean B | diff [95 % CI] | ratio | δ | test | p | verdict |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"### ({claim}) {STATEMENTS[claim]}",
+            "",
+            "| A | B | object | n A | n B | mean A | mean B | diff [95 % CI] | ratio | δ | test | p | verdict |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for r in part.iter_rows(named=True):
             where = r["object"] if r["b_object"] == r["object"] else f"{r['object']} vs {r['b_object']}"
-            interval = f"{_number(r['diff'])} [{_number(r['ci_low'])}, {_number(r['ci_high'])}]" if r["diff"] is not None else "–"
+            interval = (
+                f"{_number(r['diff'])} [{_number(r['ci_low'])}, {_number(r['ci_high'])}]"
+                if r["diff"] is not None
+                else "–"
+            )
             lines.append(
                 f"| {short(r['a'])} | {short(r['b'])} | {where} | {r['n_a']} | {r['n_b']} | {_number(r['mean_a'])} | "
                 f"{_number(r['mean_b'])} | {interval} | {_number(r['ratio'], 2)} | {_number(r['delta'], 2)} | "
@@ -331,6 +428,14 @@ def markdown(result: pl.DataFrame) -> str:
 
 
 __all__ = [
-    "ALPHA", "RESAMPLES", "STATEMENTS", "claims", "cliffs_delta", "compare", "markdown", "mean_ci", "pairings",
+    "ALPHA",
+    "RESAMPLES",
+    "STATEMENTS",
+    "claims",
+    "cliffs_delta",
+    "compare",
+    "markdown",
+    "mean_ci",
+    "pairings",
     "signed_rank_p",
 ]

@@ -473,7 +473,7 @@ def execute(
     for task in tasks:
         state = "missing" if force else output_state(task)
         if state.startswith("different"):
-            conflicts.append(f"{task.path} ({state[len('different: '):]})")
+            conflicts.append(f"{task.path} ({state[len('different: ') :]})")
         keep[task.name] = state == "complete" and all(keep[d] for d in task.deps)
     if conflicts:
         more = f" and {len(conflicts) - 1} more" if len(conflicts) > 1 else ""
@@ -598,7 +598,17 @@ class _Local:
                 out.append((future, future.result()))
             except BrokenProcessPool:
                 broken = True
-                out.append((future, TaskOutcome(task.name, "failed", task.path, error="its worker process died (killed or crashed in native code)")))
+                out.append(
+                    (
+                        future,
+                        TaskOutcome(
+                            task.name,
+                            "failed",
+                            task.path,
+                            error="its worker process died (killed or crashed in native code)",
+                        ),
+                    )
+                )
             except Exception as exc:  # e.g. a task or outcome that does not pickle
                 error = " ".join(f"{type(exc).__name__}: {exc}".split())
                 out.append((future, TaskOutcome(task.name, "failed", task.path, error=error)))
@@ -621,7 +631,9 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
     except OSError as exc:
-        raise KamlogError(f"--ray-address {address}: nothing answers at {host}:{port} ({exc.strerror or exc})") from None
+        raise KamlogError(
+            f"--ray-address {address}: nothing answers at {host}:{port} ({exc.strerror or exc})"
+        ) from None
 
 
 class _Ray:
@@ -641,7 +653,9 @@ class _Ray:
     named after the grid task in Ray's dashboard.
     """
 
-    def __init__(self, jobs: int | None, address: str | None, shared_fs: bool, resources: Mapping[str, float] | None) -> None:
+    def __init__(
+        self, jobs: int | None, address: str | None, shared_fs: bool, resources: Mapping[str, float] | None
+    ) -> None:
         try:
             import ray
         except ImportError:
@@ -669,7 +683,9 @@ class _Ray:
             self.close()
             raise
         self._shared_fs = shared_fs
-        options: dict[str, Any] = dict(num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False, resources=resources or None)
+        options: dict[str, Any] = dict(
+            num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False, resources=resources or None
+        )
         # Any: one handle for two task functions of different arity, which ray's overloads cannot express
         self._remote: Any = ray.remote(**options)(_ray_task_shared_fs if shared_fs else _ray_task)
 

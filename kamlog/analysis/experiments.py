@@ -141,7 +141,9 @@ def protocol(
     from kamlog.sim.objects import SIMILAR
 
     base = base or RunConfig()
-    out = Path(out if out is not None else default_out(iterations_scale, base.target, first_seed)).absolute()  # workers (a process pool, Ray) may run in another folder
+    out = Path(
+        out if out is not None else default_out(iterations_scale, base.target, first_seed)
+    ).absolute()  # workers (a process pool, Ray) may run in another folder
     s = iterations_scale
     tasks: list[Task] = []
 
@@ -172,13 +174,27 @@ def protocol(
             rw = add_run("table2", obj, "rw", paper.RW, k, sampler="rw", iterations=ITERATIONS, burn_in=0)
             for b in BURN_INS:
                 learning[obj, b, "np"] = add_run(
-                    "table2", obj, f"kameleon_b{b}_np", f"MCMC Kameleon [{b},np]", k,
-                    sampler="kameleon", iterations=ITERATIONS, burn_in=b,
+                    "table2",
+                    obj,
+                    f"kameleon_b{b}_np",
+                    f"MCMC Kameleon [{b},np]",
+                    k,
+                    sampler="kameleon",
+                    iterations=ITERATIONS,
+                    burn_in=b,
                 )
             for b in BURN_INS:
                 learning[obj, b, "p"] = add_run(
-                    "table2", obj, f"kameleon_b{b}_p", f"MCMC Kameleon [{b},p]", k,
-                    sampler="kameleon", iterations=ITERATIONS, burn_in=b, prior=rw.path, deps=[rw.name],
+                    "table2",
+                    obj,
+                    f"kameleon_b{b}_p",
+                    f"MCMC Kameleon [{b},p]",
+                    k,
+                    sampler="kameleon",
+                    iterations=ITERATIONS,
+                    burn_in=b,
+                    prior=rw.path,
+                    deps=[rw.name],
                 )
         if "table3" not in tables_of(which):
             continue
@@ -203,14 +219,30 @@ def protocol(
             for b in BURN_INS:
                 chain_seed, z_seed = seeds[similar, b, "chain"], seeds[similar, b, "subsample"]
                 add_run(
-                    "table3", obj, f"kameleon_b{b}_c_from_{transfer_source}", f"MCMC Kameleon [{b},c]", k,
-                    sampler="kameleon", iterations=ITERATIONS, burn_in=b, prior=chain_seed.path,
-                    deps=[chain_seed.name], source=chain_seed.labels["source"],
+                    "table3",
+                    obj,
+                    f"kameleon_b{b}_c_from_{transfer_source}",
+                    f"MCMC Kameleon [{b},c]",
+                    k,
+                    sampler="kameleon",
+                    iterations=ITERATIONS,
+                    burn_in=b,
+                    prior=chain_seed.path,
+                    deps=[chain_seed.name],
+                    source=chain_seed.labels["source"],
                 )
                 add_run(
-                    "table3", obj, f"kameleon_b0_z_from_b{b}_{transfer_source}", f"MCMC Kameleon [0,z from {b}]", k,
-                    sampler="kameleon", iterations=Z_ITERATIONS[b], burn_in=0, prior=z_seed.path,
-                    deps=[z_seed.name], source=z_seed.labels["source"],
+                    "table3",
+                    obj,
+                    f"kameleon_b0_z_from_b{b}_{transfer_source}",
+                    f"MCMC Kameleon [0,z from {b}]",
+                    k,
+                    sampler="kameleon",
+                    iterations=Z_ITERATIONS[b],
+                    burn_in=0,
+                    prior=z_seed.path,
+                    deps=[z_seed.name],
+                    source=z_seed.labels["source"],
                 )
     if "table2" not in tables_of(which):
         tasks = _needed_by(tasks, [t for t in tasks if t.labels.get("table") == "table3"])
@@ -235,15 +267,29 @@ def _needed_by(tasks: list[Task], wanted: list[Task]) -> list[Task]:
 # --------------------------------------------------------------------------------------------------
 
 _LABELS = {
-    "table": pl.String, "object": pl.String, "configuration": pl.String, "seed_index": pl.Int64,
-    "run": pl.String, "path": pl.String, "source": pl.String,
+    "table": pl.String,
+    "object": pl.String,
+    "configuration": pl.String,
+    "seed_index": pl.Int64,
+    "run": pl.String,
+    "path": pl.String,
+    "source": pl.String,
 }
 _FIGURES = {
-    "sampler": pl.String, "burn_in": pl.Int64, "iterations": pl.Int64, "rng_seed": pl.Int64, "status": pl.String,
-    "feasible": pl.Int64, "feasible_sampling": pl.Int64, "distinct_feasible_accepted": pl.Int64,
+    "sampler": pl.String,
+    "burn_in": pl.Int64,
+    "iterations": pl.Int64,
+    "rng_seed": pl.Int64,
+    "status": pl.String,
+    "feasible": pl.Int64,
+    "feasible_sampling": pl.Int64,
+    "distinct_feasible_accepted": pl.Int64,
     **{name: pl.Int64 for name in RULE_COUNTS},
-    "best_epsilon": pl.Float64, "acceptance_burn_in": pl.Float64, "acceptance_sampling": pl.Float64,
-    "ess_log_density": pl.Float64, "wall_seconds": pl.Float64,
+    "best_epsilon": pl.Float64,
+    "acceptance_burn_in": pl.Float64,
+    "acceptance_sampling": pl.Float64,
+    "ess_log_density": pl.Float64,
+    "wall_seconds": pl.Float64,
 }
 """The columns of :func:`kamlog.analysis.stats.stats_table` that :func:`run_table` keeps."""
 
@@ -260,8 +306,15 @@ def run_table(tasks: Sequence[Task], report: Report) -> pl.DataFrame:
     done = [t for t in tasks if t.config is not None and "table" in t.labels and report[t.name].ok]
     labels = pl.DataFrame(
         [
-            {"table": t.labels["table"], "object": t.labels["object"], "configuration": t.labels["configuration"],
-             "seed_index": t.labels["seed_index"], "run": t.name, "path": str(t.path), "source": t.labels.get("source")}
+            {
+                "table": t.labels["table"],
+                "object": t.labels["object"],
+                "configuration": t.labels["configuration"],
+                "seed_index": t.labels["seed_index"],
+                "run": t.name,
+                "path": str(t.path),
+                "source": t.labels.get("source"),
+            }
             for t in done
         ],
         schema=_LABELS,
@@ -319,8 +372,10 @@ class Reproduction:
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
         if self.claims is not None:
             verdicts = self.claims.filter(pl.col("object") == "pooled")["verdict"].to_list()
-            parts.append(f"claims: {self.out / 'claims.md'} (pooled over objects: {verdicts.count('supported')} of "
-                         f"{len(verdicts)} comparisons supported at p < 0.05)")
+            parts.append(
+                f"claims: {self.out / 'claims.md'} (pooled over objects: {verdicts.count('supported')} of "
+                f"{len(verdicts)} comparisons supported at p < 0.05)"
+            )
         parts.append(self.report.summary())
         return "\n".join(parts)
 
@@ -356,12 +411,23 @@ def reproduce(
     if out is None:
         out = default_out(iterations_scale, (base or RunConfig()).target, first_seed)
     tasks = protocol(
-        which, out=out, rng_seeds=rng_seeds, iterations_scale=iterations_scale,
-        transfer_source=transfer_source, base=base, first_seed=first_seed,
+        which,
+        out=out,
+        rng_seeds=rng_seeds,
+        iterations_scale=iterations_scale,
+        transfer_source=transfer_source,
+        base=base,
+        first_seed=first_seed,
     )
     out = Path(out).absolute()
     report = execute(
-        tasks, executor=executor, jobs=jobs, ray_address=ray_address, force=force, on_outcome=on_outcome, **execute_options
+        tasks,
+        executor=executor,
+        jobs=jobs,
+        ray_address=ray_address,
+        force=force,
+        on_outcome=on_outcome,
+        **execute_options,
     )
     _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report, first_seed)
     runs = run_table(tasks, report)
@@ -405,8 +471,16 @@ def _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks,
                 "deps": list(t.deps),
                 "status": report[t.name].status,
                 "error": report[t.name].error,
-                **({"rng_seed": t.config.rng_seed, "iterations": t.config.iterations, "burn_in": t.config.burn_in,
-                    "prior": t.config.prior} if t.config is not None else {"seed_kind": t.seed_kind}),
+                **(
+                    {
+                        "rng_seed": t.config.rng_seed,
+                        "iterations": t.config.iterations,
+                        "burn_in": t.config.burn_in,
+                        "prior": t.config.prior,
+                    }
+                    if t.config is not None
+                    else {"seed_kind": t.seed_kind}
+                ),
             }
             for t in tasks
         ],

@@ -141,8 +141,11 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
     fig = Figure(figsize=(4.4 * ncols, 3.8 * nrows + 0.7), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
     short = [r.replace("MCMC Kameleon ", "") for r in rows]
-    top = max([1.0] + [float(v) for v in comparison["paper"].to_list()]
-              + [float(v) for vs in comparison["values"].to_list() if vs for v in vs if v is not None])
+    top = max(
+        [1.0]
+        + [float(v) for v in comparison["paper"].to_list()]
+        + [float(v) for vs in comparison["values"].to_list() if vs for v in vs if v is not None]
+    )
     for ax, obj in zip(axes.flat, objects, strict=False):  # the grid may have spare axes
         part = comparison.filter(pl.col("object") == obj)
         by_row = {r["configuration"]: r for r in part.iter_rows(named=True)}
@@ -150,16 +153,43 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
             item = by_row[r]
             values = [v for v in (item["values"] or []) if v is not None]
             if values:
-                jitter = [0.0] if len(values) == 1 else [-0.18 + 0.36 * i / (len(values) - 1) for i in range(len(values))]
-                ax.scatter([x + j for j in jitter], values, s=9, color="black", alpha=0.55, zorder=3, linewidths=0,
-                           label="kamlog: one run per seed" if x == 0 else None)
+                jitter = (
+                    [0.0] if len(values) == 1 else [-0.18 + 0.36 * i / (len(values) - 1) for i in range(len(values))]
+                )
+                ax.scatter(
+                    [x + j for j in jitter],
+                    values,
+                    s=9,
+                    color="black",
+                    alpha=0.55,
+                    zorder=3,
+                    linewidths=0,
+                    label="kamlog: one run per seed" if x == 0 else None,
+                )
                 ci = mean_ci(values, key=f"{table}|{obj}|{r}")
                 assert ci is not None  # values is not empty
                 mean = item["mean"]
-                ax.errorbar([x + 0.28], [mean], yerr=[[mean - ci[0]], [ci[1] - mean]], fmt="D", color="#3a76af",
-                            markersize=5, capsize=3, zorder=4, label="kamlog: mean, 95 % bootstrap CI" if x == 0 else None)
-            ax.scatter([x - 0.28], [item["paper"]], marker="_", s=220, linewidths=2.5, color="#d62728", zorder=4,
-                       label="paper: one run" if x == 0 else None)
+                ax.errorbar(
+                    [x + 0.28],
+                    [mean],
+                    yerr=[[mean - ci[0]], [ci[1] - mean]],
+                    fmt="D",
+                    color="#3a76af",
+                    markersize=5,
+                    capsize=3,
+                    zorder=4,
+                    label="kamlog: mean, 95 % bootstrap CI" if x == 0 else None,
+                )
+            ax.scatter(
+                [x - 0.28],
+                [item["paper"]],
+                marker="_",
+                s=220,
+                linewidths=2.5,
+                color="#d62728",
+                zorder=4,
+                label="paper: one run" if x == 0 else None,
+            )
         ax.set_title(obj)
         ax.set_yscale("symlog", linthresh=1.0, linscale=0.6)
         ticks = [t for t in (0, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= 1.5 * top]
@@ -173,7 +203,7 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
         ax.set_xlim(-0.6, len(rows) - 0.4)
     for ax in axes[:, 0]:
         ax.set_ylabel("feasible grasps per run")
-    for ax in list(axes.flat)[len(objects):]:
+    for ax in list(axes.flat)[len(objects) :]:
         ax.set_visible(False)
     fig.suptitle(TITLES[table] + (f" — {subtitle}" if subtitle else ""))
     handles, labels = axes.flat[0].get_legend_handles_labels()

@@ -180,8 +180,14 @@ def _load(path: Path) -> _RunMessages:
     damaged = None
     if found.damaged:
         damaged = f"{describe_lost(lost_iterations(found))}; " + "; ".join(found.problems)
-    return _RunMessages(by_topic, found.truncated, damaged, found.first_ns, found.last_ns,
-                        seed_file=SEED_TOPIC in all_topics and "/run/config" not in all_topics)
+    return _RunMessages(
+        by_topic,
+        found.truncated,
+        damaged,
+        found.first_ns,
+        found.last_ns,
+        seed_file=SEED_TOPIC in all_topics and "/run/config" not in all_topics,
+    )
 
 
 class _SeedFile(RecordingError):
@@ -260,9 +266,13 @@ def _run_row(path: Path) -> dict[str, Any]:
     configs = loaded.messages["/run/config"]
     if not configs:
         if loaded.damaged:
-            raise RecordingError(f"{path}: damaged, and its /run/config was in a lost chunk: nothing to count ({loaded.damaged})")
+            raise RecordingError(
+                f"{path}: damaged, and its /run/config was in a lost chunk: nothing to count ({loaded.damaged})"
+            )
         if loaded.truncated:
-            raise RecordingError(f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to count")
+            raise RecordingError(
+                f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to count"
+            )
         raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
     head = _payload(configs[0])
     config = head.get("config")
@@ -457,7 +467,9 @@ def stats_table(paths: Iterable[str | os.PathLike]) -> pl.DataFrame:
         try:
             rows.append(row := run_row(path))
             if row["status"] == "damaged":
-                warnings.warn(f"{path}: damaged; counted from its intact chunks only ({_load(path).damaged})", stacklevel=2)
+                warnings.warn(
+                    f"{path}: damaged; counted from its intact chunks only ({_load(path).damaged})", stacklevel=2
+                )
         except _SeedFile:
             if path.resolve() in named:
                 raise
@@ -535,9 +547,15 @@ def summarise(table: pl.DataFrame, by: Sequence[str] = ("object", "configuration
     by = [by] if isinstance(by, str) else list(by)
     unknown = [c for c in by if c not in table.columns]
     if not by or unknown:
-        raise KamlogError(f"--by: unknown column(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(table.columns)}")
+        raise KamlogError(
+            f"--by: unknown column(s) {', '.join(unknown) or '(none given)'}; known: {', '.join(table.columns)}"
+        )
     numeric = [c for c in NUMERIC if c in table.columns and c not in by]
-    aggregates = [pl.len().alias("n"), pl.col("truncated").sum().alias("n_truncated")] if "truncated" in table.columns else [pl.len().alias("n")]
+    aggregates = (
+        [pl.len().alias("n"), pl.col("truncated").sum().alias("n_truncated")]
+        if "truncated" in table.columns
+        else [pl.len().alias("n")]
+    )
     for column in numeric:
         values = pl.col(column).cast(pl.Float64)
         aggregates += [values.mean().alias(f"{column}_mean"), values.std(ddof=1).alias(f"{column}_sd")]
@@ -596,7 +614,10 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
     if kind not in LAYOUTS:
         raise KamlogError(f"--layout: must be table2 or table3 (got {kind!r})")
     if value not in table.columns or value not in NUMERIC:
-        raise KamlogError(f"--value: {value!r} is not a numeric stats column; use one " f"of {', '.join(c for c in NUMERIC if c in table.columns)}")
+        raise KamlogError(
+            f"--value: {value!r} is not a numeric stats column; use one "
+            f"of {', '.join(c for c in NUMERIC if c in table.columns)}"
+        )
     kinds = ("rw", "np", "p") if kind == "table2" else ("c", "z")
     rows = table.filter(pl.col("prior_kind").is_in(kinds))
     if rows.is_empty():
@@ -609,7 +630,9 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
     integer = table.schema[value].is_integer()
     cells: dict[tuple[str, str], str] = {}
     for g in groups.iter_rows(named=True):
-        cells[(g["configuration"], g["object"])] = _cell(g[f"{value}_mean"], g[f"{value}_sd"], g["n"], g.get("n_truncated", 0), integer)
+        cells[(g["configuration"], g["object"])] = _cell(
+            g[f"{value}_mean"], g[f"{value}_sd"], g["n"], g.get("n_truncated", 0), integer
+        )
     data = {"configuration": configurations}
     for obj in objects:
         data[obj] = [cells.get((c, obj), "–") for c in configurations]
@@ -622,7 +645,11 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
 
 
 def report(
-    paths: Iterable[str | os.PathLike], *, by: Sequence[str] | None = None, layout_kind: str | None = None, value: str = "feasible"
+    paths: Iterable[str | os.PathLike],
+    *,
+    by: Sequence[str] | None = None,
+    layout_kind: str | None = None,
+    value: str = "feasible",
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
     """What ``kamlog stats`` shows: the run table, grouped by ``by``, or pivoted into a paper layout.
 
@@ -645,14 +672,30 @@ def report(
 
 
 RUN_DISPLAY = (
-    "run", "object", "configuration", "rng_seed", "status", "iterations_completed", "feasible", "feasible_sampling",
-    "distinct_feasible_accepted", "best_epsilon", "acceptance_burn_in", "acceptance_sampling", "ess_log_density",
+    "run",
+    "object",
+    "configuration",
+    "rng_seed",
+    "status",
+    "iterations_completed",
+    "feasible",
+    "feasible_sampling",
+    "distinct_feasible_accepted",
+    "best_epsilon",
+    "acceptance_burn_in",
+    "acceptance_sampling",
+    "ess_log_density",
     "evals_per_second",
 )
 """The columns of a run table shown on a terminal (the csv/json/parquet outputs hold all of them)."""
 SUMMARY_DISPLAY = (
-    "feasible", "feasible_sampling", "distinct_feasible_accepted", "best_epsilon", "acceptance_burn_in",
-    "acceptance_sampling", "ess_log_density",
+    "feasible",
+    "feasible_sampling",
+    "distinct_feasible_accepted",
+    "best_epsilon",
+    "acceptance_burn_in",
+    "acceptance_sampling",
+    "ess_log_density",
 )
 
 
@@ -668,7 +711,8 @@ def display_frame(df: pl.DataFrame) -> pl.DataFrame:
                 continue
             integer = name in ("feasible", "feasible_sampling", "distinct_feasible_accepted")
             columns[name] = [
-                _cell(m, s, n, t, integer) for m, s, n, t in zip(df[f"{name}_mean"], df[f"{name}_sd"], df["n"], truncated, strict=True)
+                _cell(m, s, n, t, integer)
+                for m, s, n, t in zip(df[f"{name}_mean"], df[f"{name}_sd"], df["n"], truncated, strict=True)
             ]
         return pl.DataFrame(columns)
     if "run" in df.columns and "feasible" in df.columns:
@@ -676,7 +720,9 @@ def display_frame(df: pl.DataFrame) -> pl.DataFrame:
     return df
 
 
-def format_table(df: pl.DataFrame, fmt: str = "table", out: str | os.PathLike | None = None, *, force: bool = False) -> str | None:
+def format_table(
+    df: pl.DataFrame, fmt: str = "table", out: str | os.PathLike | None = None, *, force: bool = False
+) -> str | None:
     """Render a stats frame as text, or write it to a file.
 
     Args:
@@ -706,8 +752,13 @@ def format_table(df: pl.DataFrame, fmt: str = "table", out: str | os.PathLike | 
         text = orjson.dumps(df.to_dicts(), option=orjson.OPT_INDENT_2).decode() + "\n"
     else:
         with pl.Config(
-            tbl_rows=-1, tbl_cols=-1, tbl_width_chars=10_000, fmt_str_lengths=200,
-            tbl_hide_column_data_types=True, tbl_hide_dataframe_shape=True, float_precision=4,
+            tbl_rows=-1,
+            tbl_cols=-1,
+            tbl_width_chars=10_000,
+            fmt_str_lengths=200,
+            tbl_hide_column_data_types=True,
+            tbl_hide_dataframe_shape=True,
+            float_precision=4,
         ):
             text = str(df) + "\n"
     if out is None:

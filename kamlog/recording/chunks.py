@@ -71,7 +71,9 @@ def chunk_head(data: bytes, body: int, body_end: int) -> ChunkHead:
     return ChunkHead(start_ns, end_ns, size, crc, name.decode(), pos, body_end)
 
 
-def decompress(data: bytes, head: ChunkHead, *, check_crc: bool, decompressor: zstandard.ZstdDecompressor | None = None) -> bytes:
+def decompress(
+    data: bytes, head: ChunkHead, *, check_crc: bool, decompressor: zstandard.ZstdDecompressor | None = None
+) -> bytes:
     """The chunk's records, decompressed and (with ``check_crc``) checked against the chunk's CRC-32.
 
     Pass one ``decompressor`` for all the chunks of a file: making a zstd context per chunk doubles
@@ -85,7 +87,9 @@ def decompress(data: bytes, head: ChunkHead, *, check_crc: bool, decompressor: z
             declared = zstandard.frame_content_size(raw)
             if declared not in (-1, head.uncompressed_size):
                 raise ChunkError("a zstd frame whose size disagrees with the chunk's uncompressed size")
-            records = (decompressor or zstandard.ZstdDecompressor()).decompress(raw, max_output_size=head.uncompressed_size)
+            records = (decompressor or zstandard.ZstdDecompressor()).decompress(
+                raw, max_output_size=head.uncompressed_size
+            )
         except zstandard.ZstdError as exc:
             raise ChunkError(f"zstd cannot decompress it ({exc})") from None
     else:
@@ -194,14 +198,27 @@ def split_trusted(records: bytes, indexes: list[tuple[int, np.ndarray]], wanted)
     as_bytes = np.frombuffer(records, np.uint8)
     lengths = _gather(as_bytes, starts + 1, 8)
     ends = starts + 9 + lengths
-    if not np.all(as_bytes[starts] == OP_MESSAGE) or lengths.min() < _MESSAGE_FIXED.size or ends.max() > size \
-            or not np.all(ends[:-1] <= starts[1:]):
+    if (
+        not np.all(as_bytes[starts] == OP_MESSAGE)
+        or lengths.min() < _MESSAGE_FIXED.size
+        or ends.max() > size
+        or not np.all(ends[:-1] <= starts[1:])
+    ):
         return None
     channel_ids = _gather(as_bytes, starts + 9, 2)
     if not np.array_equal(channel_ids, index_channels[order]):
         return None
-    return Split(records, channel_ids, _gather(as_bytes, starts + 11, 4), pairs[order, 0].astype(np.int64),
-                 starts + MESSAGE_HEAD, ends, head.schemas, head.channels, counts=counts)
+    return Split(
+        records,
+        channel_ids,
+        _gather(as_bytes, starts + 11, 4),
+        pairs[order, 0].astype(np.int64),
+        starts + MESSAGE_HEAD,
+        ends,
+        head.schemas,
+        head.channels,
+        counts=counts,
+    )
 
 
 def _split_indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]) -> Split | None:
@@ -238,8 +255,16 @@ def _split_indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]) -> Spl
     head = _split_linear(records[: int(starts[0])])
     if len(head.channel_ids):
         return None
-    return Split(records, channel_ids, _gather(as_bytes, starts + 11, 4), log_times, starts + MESSAGE_HEAD, ends,
-                 head.schemas, head.channels)
+    return Split(
+        records,
+        channel_ids,
+        _gather(as_bytes, starts + 11, 4),
+        log_times,
+        starts + MESSAGE_HEAD,
+        ends,
+        head.schemas,
+        head.channels,
+    )
 
 
 def _split_linear(records: bytes) -> Split:
@@ -272,14 +297,19 @@ def _split_linear(records: bytes) -> Split:
         elif opcode in (OP_SCHEMA, OP_CHANNEL):
             try:
                 stream = ReadDataStream(io.BytesIO(records[pos + 9 : end]))
-                (schemas if opcode == OP_SCHEMA else channels).append((Schema if opcode == OP_SCHEMA else Channel).read(stream))
+                (schemas if opcode == OP_SCHEMA else channels).append(
+                    (Schema if opcode == OP_SCHEMA else Channel).read(stream)
+                )
             except Exception as exc:  # mcap's parsers raise struct, Unicode and EOF errors alike
-                raise ChunkError(f"a malformed {'schema' if opcode == OP_SCHEMA else 'channel'} record ({type(exc).__name__})") from None
+                raise ChunkError(
+                    f"a malformed {'schema' if opcode == OP_SCHEMA else 'channel'} record ({type(exc).__name__})"
+                ) from None
         else:
             raise ChunkError(f"an unexpected record (opcode {opcode:#04x}) inside it")
         pos = end
     as_array = lambda values: np.asarray(values, np.int64)  # noqa: E731
     # Log times are u64: a damaged one may not fit int64; it wraps, as the indexed path's do.
     times = np.asarray(log_times, np.uint64).astype(np.int64)
-    return Split(records, as_array(channel_ids), as_array(sequences), times, as_array(starts), as_array(ends),
-                 schemas, channels)
+    return Split(
+        records, as_array(channel_ids), as_array(sequences), times, as_array(starts), as_array(ends), schemas, channels
+    )

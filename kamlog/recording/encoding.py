@@ -52,10 +52,8 @@ def _decoder(neg_inf: tuple[str, ...]):
     return decode
 
 
-
 def _metadata_strings(name: str, data: Mapping[str, Any]) -> dict[str, str]:
     # MCAP metadata values are strings; anything else is stored as its JSON text.
     if not isinstance(name, str):
         raise TypeError(f"metadata name must be a str, got {type(name).__name__}")
     return {str(k): v if isinstance(v, str) else encode(v).decode() for k, v in data.items()} if data else {}
-

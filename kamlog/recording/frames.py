@@ -40,8 +40,9 @@ class Recording(Mapping[str, pl.DataFrame]):
             messages were in chunks that could not be used.
     """
 
-    def __init__(self, frames, *, path, metadata, truncated, schema_versions, schemas, library, damage=(),
-                 lost_iterations=()) -> None:
+    def __init__(
+        self, frames, *, path, metadata, truncated, schema_versions, schemas, library, damage=(), lost_iterations=()
+    ) -> None:
         self._frames: dict[str, pl.DataFrame] = frames
         self.path: Path | None = path
         self.metadata: dict[str, dict[str, str]] = metadata
@@ -72,8 +73,9 @@ class Recording(Mapping[str, pl.DataFrame]):
         if not self.damage:
             return
         if not allow_damaged:
-            raise RecordingError(f"{self.describe_damage()}; {use} refuses a damaged recording "
-                                 "(--allow-damaged uses its intact chunks)")
+            raise RecordingError(
+                f"{self.describe_damage()}; {use} refuses a damaged recording (--allow-damaged uses its intact chunks)"
+            )
         warnings.warn(f"{self.describe_damage()}; using its intact chunks (--allow-damaged)", stacklevel=2)
 
     def describe_damage(self) -> str:
@@ -86,7 +88,9 @@ class Recording(Mapping[str, pl.DataFrame]):
         try:
             return self._frames[topic]
         except KeyError:
-            raise KeyError(f"{self.path or 'recording'} has no channel {topic!r}; it has {', '.join(self._frames)}") from None
+            raise KeyError(
+                f"{self.path or 'recording'} has no channel {topic!r}; it has {', '.join(self._frames)}"
+            ) from None
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._frames)
@@ -109,9 +113,17 @@ def describe_lost(ranges) -> str:
     return f"{count} iteration(s) lost ({', '.join(shown)}{more})"
 
 
-
-def _build_recording(raw: dict[str, list[bytes]], schemas: dict[str, list[dict[str, Any]]], *, path, metadata, truncated, library,
-                     damage=(), lost_iterations=()) -> Recording:
+def _build_recording(
+    raw: dict[str, list[bytes]],
+    schemas: dict[str, list[dict[str, Any]]],
+    *,
+    path,
+    metadata,
+    truncated,
+    library,
+    damage=(),
+    lost_iterations=(),
+) -> Recording:
     frames = {}
     for topic, versions in schemas.items():
         newest = versions[-1]
@@ -144,7 +156,9 @@ def _frame(topic: str, schema: Mapping[str, Any], messages: list[bytes], path: P
         first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RecordingError(f"{where}: {topic} messages do not fit their schema ({first_line})") from None
     if len(frame) != len(messages):
-        raise RecordingError(f"{where}: {topic}: {len(messages)} messages gave {len(frame)} rows (not one JSON object each)")
+        raise RecordingError(
+            f"{where}: {topic}: {len(messages)} messages gave {len(frame)} rows (not one JSON object each)"
+        )
     neg_inf = _neg_inf_fields(schema)
     # A required field that cannot be null but reads as null was absent or of the wrong type (polars
     # reads a mismatched value as null): the payload does not fit its schema. null_count is O(1).
@@ -154,7 +168,9 @@ def _frame(topic: str, schema: Mapping[str, Any], messages: list[bytes], path: P
             continue
         nulls = frame[name].null_count()
         if nulls:
-            raise RecordingError(f"{where}: {topic}: field {name} is missing, null or not of its schema's type in {nulls} message(s)")
+            raise RecordingError(
+                f"{where}: {topic}: field {name} is missing, null or not of its schema's type in {nulls} message(s)"
+            )
     if neg_inf:
         frame = frame.with_columns(pl.col(name).fill_null(NEG_INF) for name in neg_inf)
     return frame
@@ -204,4 +220,3 @@ def _fixed_dtype(node: Mapping[str, Any]) -> pl.DataType | None:
             return None
         return pl.Struct({str(name): _dtype(prop) for name, prop in props.items()})
     return None
-

@@ -36,4 +36,6 @@ def guarded(path: str | os.PathLike | None, action: str) -> Iterator[None]:
     except (Exception, pl.exceptions.PanicException) as exc:
         if isinstance(exc, MemoryError):
             raise RecordingError(f"{path}: cannot {action}: it asks for more memory than there is") from exc
-        raise RecordingError(f"{path}: cannot {action}: its contents do not fit a kamlog recording ({_first_line(exc)})") from exc
+        raise RecordingError(
+            f"{path}: cannot {action}: its contents do not fit a kamlog recording ({_first_line(exc)})"
+        ) from exc

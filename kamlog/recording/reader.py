@@ -34,12 +34,18 @@ def _wanted(topics: Iterable[str] | str | None) -> set[str] | None:
     return {topics} if isinstance(topics, str) else set(topics)
 
 
-def _topic_schemas(channels: Mapping[int, Channel], schemas: Mapping[int, Schema], path: Path) -> dict[str, list[dict[str, Any]]]:
+def _topic_schemas(
+    channels: Mapping[int, Channel], schemas: Mapping[int, Schema], path: Path
+) -> dict[str, list[dict[str, Any]]]:
     """``{topic: [schema dict, ...]}`` of the JSON channels with a JSON Schema, oldest version first."""
     out: dict[str, list[dict[str, Any]]] = {}
     for channel in sorted(channels.values(), key=lambda c: c.id):
         schema = schemas.get(channel.schema_id)
-        if schema is None or schema.encoding != SchemaEncoding.JSONSchema or channel.message_encoding != MessageEncoding.JSON:
+        if (
+            schema is None
+            or schema.encoding != SchemaEncoding.JSONSchema
+            or channel.message_encoding != MessageEncoding.JSON
+        ):
             continue
         try:
             parsed = orjson.loads(schema.data)
@@ -79,7 +85,9 @@ def lost_iterations(contents: Contents) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(firsts, lasts)]
 
 
-def iter_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Iterator[tuple[str, dict[str, Any], int]]:
+def iter_messages(
+    path: str | os.PathLike[str], topics: Iterable[str] | None = None
+) -> Iterator[tuple[str, dict[str, Any], int]]:
     """The raw messages of a recording in file order (which is write order), from its intact chunks.
 
     Args:
@@ -139,8 +147,16 @@ def read(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> R
     for channel in sorted(contents.channels.values(), key=lambda c: c.id):
         if channel.topic in data:
             data[channel.topic].extend(contents.data.get(channel.id, ()))
-    return _build_recording(data, by_topic, path=contents.path, metadata=contents.metadata, truncated=contents.truncated,
-                            library=contents.header.library, damage=contents.problems, lost_iterations=lost_iterations(contents))
+    return _build_recording(
+        data,
+        by_topic,
+        path=contents.path,
+        metadata=contents.metadata,
+        truncated=contents.truncated,
+        library=contents.header.library,
+        damage=contents.problems,
+        lost_iterations=lost_iterations(contents),
+    )
 
 
 @dataclasses.dataclass
@@ -173,5 +189,12 @@ def read_indexed(path: str | os.PathLike[str], topics: Iterable[str] | None = No
     contents = scan(path, _wanted(topics))
     if not contents.finished or contents.damaged:
         return None
-    return Indexed(contents.header, contents.channels, contents.schemas, contents.metadata, contents.data,
-                   contents.first_ns, contents.last_ns)
+    return Indexed(
+        contents.header,
+        contents.channels,
+        contents.schemas,
+        contents.metadata,
+        contents.data,
+        contents.first_ns,
+        contents.last_ns,
+    )

@@ -99,7 +99,9 @@ class _Summary:
     channels: dict[int, Channel]
     statistics: Statistics | None
     chunk_offsets: list[int]
-    records: list[tuple[int, int, int]] = dataclasses.field(default_factory=list)  # (opcode, body, end) of schemas, channels
+    records: list[tuple[int, int, int]] = dataclasses.field(
+        default_factory=list
+    )  # (opcode, body, end) of schemas, channels
 
 
 def _parse(record_type, data: bytes, body: int, end: int):
@@ -294,7 +296,9 @@ class _Pass:
         if following is None and not found.finished and limit == self.size:
             found.truncated = True  # the file ends inside this record: a cut, not damage
             return limit
-        lost = f"; resumed at the chunk at byte {following}" if following is not None else "; nothing after it is readable"
+        lost = (
+            f"; resumed at the chunk at byte {following}" if following is not None else "; nothing after it is readable"
+        )
         found.problems.append(f"byte {pos}: {what}{lost}")
         return limit if following is None else following
 
@@ -359,15 +363,25 @@ class _Pass:
             if 6 + pairs_length != length or pairs_length % 16:
                 indexes = None  # a malformed index: split the chunk record by record
             elif indexes is not None:
-                pairs = np.frombuffer(data, "<u8", count=pairs_length // 8, offset=after + _HEAD.size + 6).reshape(-1, 2)
+                pairs = np.frombuffer(data, "<u8", count=pairs_length // 8, offset=after + _HEAD.size + 6).reshape(
+                    -1, 2
+                )
                 indexes.append((channel_id, pairs))
             after += _HEAD.size + length
         try:
             head = chunks.chunk_head(data, body, end)
             # A copy of an earlier chunk (a duplicated record) has the same times, sizes and CRC.
-            digest = (head.start_ns, head.end_ns, head.uncompressed_size, head.crc, head.records_end - head.records_start)
+            digest = (
+                head.start_ns,
+                head.end_ns,
+                head.uncompressed_size,
+                head.crc,
+                head.records_end - head.records_start,
+            )
             if head.crc and digest in self.digests:
-                found.problems.append(f"chunk {number} (byte {pos}) is a copy of chunk {self.digests[digest]} (dropped)")
+                found.problems.append(
+                    f"chunk {number} (byte {pos}) is a copy of chunk {self.digests[digest]} (dropped)"
+                )
                 return after
             self.digests[digest] = number
             records = chunks.decompress(data, head, check_crc=check_crc, decompressor=self.decompressor)
@@ -381,7 +395,9 @@ class _Pass:
             found.lost_chunks += 1
             return after
         if split.index_problem is not None:
-            found.problems.append(f"chunk {number} (byte {pos}): {split.index_problem} (its messages were read from the chunk itself)")
+            found.problems.append(
+                f"chunk {number} (byte {pos}): {split.index_problem} (its messages were read from the chunk itself)"
+            )
         self._use_split(pos, split)
         return after
 
@@ -402,11 +418,17 @@ class _Pass:
     def _check_summary(self, summary: _Summary) -> None:
         found = self.found
         counts = summary.statistics.channel_message_counts if summary.statistics is not None else {}
-        if not found.channels or len(found.channels) < len(summary.records) // 2 or any(c not in found.channels for c in counts):
+        if (
+            not found.channels
+            or len(found.channels) < len(summary.records) // 2
+            or any(c not in found.channels for c in counts)
+        ):
             self._summary_channels(summary)
         if sorted(summary.chunk_offsets) != sorted(self.chunk_offsets_seen):
-            found.problems.append(f"the summary indexes {len(summary.chunk_offsets)} chunk(s) where the file holds "
-                                  f"{len(self.chunk_offsets_seen)} at other places")
+            found.problems.append(
+                f"the summary indexes {len(summary.chunk_offsets)} chunk(s) where the file holds "
+                f"{len(self.chunk_offsets_seen)} at other places"
+            )
         if summary.statistics is not None:
             found.expected_counts = dict(summary.statistics.channel_message_counts)
 
@@ -419,14 +441,18 @@ class _Pass:
         for number, (pos, split) in enumerate(self.chunks, 1):
             records = split.records
             try:
-                ok = all(type(loads(data := records[a:b])) is dict and b"\n" not in data
-                         for a, b in zip(split.starts.tolist(), split.ends.tolist()))
+                ok = all(
+                    type(loads(data := records[a:b])) is dict and b"\n" not in data
+                    for a, b in zip(split.starts.tolist(), split.ends.tolist())
+                )
             except orjson.JSONDecodeError:
                 ok = False
             if ok:
                 kept.append((pos, split))
             else:
-                found.problems.append(f"the chunk at byte {pos} holds messages that are not JSON objects; its messages are lost")
+                found.problems.append(
+                    f"the chunk at byte {pos} holds messages that are not JSON objects; its messages are lost"
+                )
                 found.lost_chunks += 1
         self.chunks = kept
 
@@ -459,7 +485,9 @@ class _Pass:
         row_of = np.concatenate([np.arange(len(s.channel_ids)) for s in splits])[order]
         unknown = ~np.isin(ids, np.fromiter(found.channels, np.int64, len(found.channels)))
         if unknown.any():
-            found.problems.append(f"{int(unknown.sum())} message(s) on channel ids the file does not describe (dropped)")
+            found.problems.append(
+                f"{int(unknown.sum())} message(s) on channel ids the file does not describe (dropped)"
+            )
         for channel_id in np.unique(ids[~unknown]).tolist():
             mask = ids == channel_id
             found.sequences[channel_id] = sequences[mask]
@@ -476,8 +504,12 @@ class _Pass:
             wanted = np.isin(ids, np.fromiter(found.data, np.int64, len(found.data)))
             starts = [s.starts.tolist() for s in splits]
             ends = [s.ends.tolist() for s in splits]
-            found.stream = [(cid, splits[k].records[starts[k][r] : ends[k][r]], lt) for cid, k, r, lt in zip(
-                ids[wanted].tolist(), chunk_of[wanted].tolist(), row_of[wanted].tolist(), log_times[wanted].tolist())]
+            found.stream = [
+                (cid, splits[k].records[starts[k][r] : ends[k][r]], lt)
+                for cid, k, r, lt in zip(
+                    ids[wanted].tolist(), chunk_of[wanted].tolist(), row_of[wanted].tolist(), log_times[wanted].tolist()
+                )
+            ]
         if found.expected_counts is not None and not found.lost_chunks:
             read = {cid: len(seqs) for cid, seqs in found.sequences.items()}
             if all(s.counts is not None for s in splits):  # only wanted channels were split out
@@ -487,8 +519,9 @@ class _Pass:
                         read[cid] = read.get(cid, 0) + n
             expected = {cid: n for cid, n in found.expected_counts.items() if n}
             if read != expected:
-                found.problems.append(f"the summary counts {sum(expected.values())} messages where the chunks hold "
-                                      f"{sum(read.values())}")
+                found.problems.append(
+                    f"the summary counts {sum(expected.values())} messages where the chunks hold {sum(read.values())}"
+                )
 
 
 def _ordered(ids: np.ndarray, sequences: np.ndarray) -> bool:

@@ -49,7 +49,9 @@ def _load_schemas_cached(folder: str) -> dict[str, dict[str, Any]]:
             raise KamlogError(f"{file}: not valid JSON ({exc})") from None
         topic, version = schema.get("x-kamlog-topic"), schema.get("x-kamlog-version")
         if not isinstance(topic, str) or not isinstance(version, int) or not isinstance(schema.get("title"), str):
-            raise KamlogError(f"{file}: a channel schema needs string 'title', 'x-kamlog-topic' and integer 'x-kamlog-version'")
+            raise KamlogError(
+                f"{file}: a channel schema needs string 'title', 'x-kamlog-topic' and integer 'x-kamlog-version'"
+            )
         if topic in schemas:
             raise KamlogError(f"{file}: topic {topic} is already defined by another schema file")
         schemas[topic] = schema
@@ -74,7 +76,6 @@ def _neg_inf_fields(schema: Mapping[str, Any]) -> tuple[str, ...]:
     if not isinstance(properties, Mapping):
         return ()  # a file's embedded schema is input: it need not have kamlog's shape
     return tuple(k for k, v in properties.items() if isinstance(v, Mapping) and v.get("x-kamlog-null") == "-inf")
-
 
 
 @functools.cache

@@ -29,12 +29,15 @@ class Sink(Protocol):
     flushed_messages: int
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None: ...
-    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None: ...
-    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None: ...
+    def write(
+        self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None: ...
+    def write_many(
+        self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None: ...
     def flush(self) -> None: ...
     def finish(self) -> None: ...
     def close(self) -> None: ...
-
 
 
 class _SinkBase:
@@ -55,7 +58,6 @@ class _SinkBase:
 
     def finish(self) -> None:  # every sink defines its own
         raise NotImplementedError
-
 
 
 class MemorySink(_SinkBase):
@@ -83,7 +85,9 @@ class MemorySink(_SinkBase):
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         self.metadata[name] = _metadata_strings(name, data)
 
-    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write(
+        self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         decode = self._decoders.get(topic)
         if decode is None:
             raise RecordingError(f"memory sink: unknown topic {topic!r}; known: {', '.join(self._schemas)}")
@@ -95,7 +99,9 @@ class MemorySink(_SinkBase):
         self.messages.append((topic, decode(data)))
         self.messages_written += 1
 
-    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write_many(
+        self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         start = len(self.messages)
         try:
             for topic, payload in messages:
@@ -136,10 +142,14 @@ class NullSink(_SinkBase):
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         pass
 
-    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write(
+        self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         self.messages_written += 1
 
-    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write_many(
+        self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         self.messages_written += len(messages)
 
     def flush(self) -> None:

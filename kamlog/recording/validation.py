@@ -50,7 +50,10 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
         def validator_for(key):
             if key not in validators:
                 channel = scan.channels[key]
-                validators[key] = (channel.topic, _validator(jsonschema, orjson.loads(scan.schemas[channel.schema_id].data)))
+                validators[key] = (
+                    channel.topic,
+                    _validator(jsonschema, orjson.loads(scan.schemas[channel.schema_id].data)),
+                )
             return validators[key]
     else:
         schemas = load_schemas()
@@ -78,7 +81,9 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
             problems.append(f"message {index} on {topic} at {where}: {error.message}")
     if failed:
         more = f"; and {failed - len(problems)} more" if failed > len(problems) else ""
-        raise RecordingError(f"{label}: {failed} of {count} message(s) do not fit their schema: " + "; ".join(problems) + more)
+        raise RecordingError(
+            f"{label}: {failed} of {count} message(s) do not fit their schema: " + "; ".join(problems) + more
+        )
     return count
 
 

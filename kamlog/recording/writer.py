@@ -161,7 +161,12 @@ class Writer(_SinkBase):
             self._channel_records: list[Channel] = []
             self._channels: dict[str, tuple[int, array]] = {}
             for topic, schema in schemas.items():
-                record = Schema(id=len(self._schemas) + 1, data=orjson.dumps(schema), encoding=SchemaEncoding.JSONSchema, name=schema["title"])
+                record = Schema(
+                    id=len(self._schemas) + 1,
+                    data=orjson.dumps(schema),
+                    encoding=SchemaEncoding.JSONSchema,
+                    name=schema["title"],
+                )
                 self._schemas.append(record)
                 channel = Channel(
                     id=len(self._channel_records) + 1,
@@ -174,7 +179,11 @@ class Writer(_SinkBase):
                 # Per channel, the open chunk's message index as flat (log time, offset) u64 pairs.
                 self._channels[topic] = (channel.id, array("Q"))
             # Each schema followed by its channel, the order of mcap's register_schema/register_channel.
-            self._chunk = bytearray(b"".join(_record_bytes(r) for pair in zip(self._schemas, self._channel_records, strict=True) for r in pair))
+            self._chunk = bytearray(
+                b"".join(
+                    _record_bytes(r) for pair in zip(self._schemas, self._channel_records, strict=True) for r in pair
+                )
+            )
             # Header and metadata reach the disk now, so even a run killed before its first chunk
             # leaves a file that says it is kamlog's and carries the config.
             self._flush_file()
@@ -205,7 +214,9 @@ class Writer(_SinkBase):
             else:
                 file = open(self.path, "xb")
         except FileExistsError:
-            raise KamlogError(f"{self.path}: already exists; not overwriting it without --force (overwrite=True)") from None
+            raise KamlogError(
+                f"{self.path}: already exists; not overwriting it without --force (overwrite=True)"
+            ) from None
         except OSError as exc:
             raise KamlogError(f"{self.path}: cannot write ({exc.strerror})") from None
         # One writer per file: an exclusive lock, held until the file is closed. A second run on the
@@ -246,8 +257,14 @@ class Writer(_SinkBase):
         written, also not the summary, whose offsets would point past the cut.
         """
         if self._broken is None:
-            kept = (f"; the file keeps the {self.flushed_messages} messages flushed before it, readable as a "
-                    "truncated recording") if self._started else ""
+            kept = (
+                (
+                    f"; the file keeps the {self.flushed_messages} messages flushed before it, readable as a "
+                    "truncated recording"
+                )
+                if self._started
+                else ""
+            )
             self._broken = RecordingWriteError(f"{self.path}: cannot write ({exc.strerror or exc}){kept}")
         return self._broken
 
@@ -262,7 +279,9 @@ class Writer(_SinkBase):
         self._drain()
         self._add_metadata(name, _metadata_strings(name, data))
 
-    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write(
+        self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         """Append one message; flush the chunk if ``flush_interval`` has passed since the last flush.
 
         Args:
@@ -277,7 +296,9 @@ class Writer(_SinkBase):
         """
         self.write_many(((topic, payload),), log_time_ns=log_time_ns, sequence=sequence)
 
-    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write_many(
+        self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         """Append several messages with one log time and sequence (a run writes one call per iteration).
 
         All or nothing: when one message fails, none of the call's messages is kept. Arguments and
@@ -313,8 +334,13 @@ class Writer(_SinkBase):
             if topic not in channels:
                 raise RecordingError(f"{self.path}: unknown topic {topic!r}; known: {', '.join(channels)}") from None
             if isinstance(exc, struct.error):
-                field, value, bits = ("log_time_ns", log_time_ns, 64) if not _fits(log_time_ns, 64) else ("sequence", sequence, 32)
-                raise RecordingError(f"{self.path}: cannot write a {topic} message: " f"{field} must be an integer in [0, 2**{bits}) (got {value!r})") from None
+                field, value, bits = (
+                    ("log_time_ns", log_time_ns, 64) if not _fits(log_time_ns, 64) else ("sequence", sequence, 32)
+                )
+                raise RecordingError(
+                    f"{self.path}: cannot write a {topic} message: "
+                    f"{field} must be an integer in [0, 2**{bits}) (got {value!r})"
+                ) from None
             raise RecordingError(f"{self.path}: cannot encode a {topic} message ({exc})") from None
         self.messages_written += len(messages)
         if len(chunk) > self._chunk_size or time.monotonic() >= self._flush_due:
@@ -479,7 +505,9 @@ class Writer(_SinkBase):
         position = summary_start
         for opcode, records in groups:
             data = b"".join(_record_bytes(r) for r in records)
-            group_offsets.append(_record_bytes(SummaryOffset(group_opcode=opcode, group_start=position, group_length=len(data))))
+            group_offsets.append(
+                _record_bytes(SummaryOffset(group_opcode=opcode, group_start=position, group_length=len(data)))
+            )
             parts.append(data)
             position += len(data)
         summary_offset_start = position

@@ -173,7 +173,9 @@ def sample(
     rngs = make_rngs(seed_sequence)
     history = np.asarray(initial_history, dtype=float)
     if history.ndim not in (1, 2):
-        raise KamlogError(f"initial_history: expected an (m, d) array or one point of shape (d,), got shape {history.shape}")
+        raise KamlogError(
+            f"initial_history: expected an (m, d) array or one point of shape (d,), got shape {history.shape}"
+        )
     target = as_target(log_density_or_target, history.shape[-1])
     state = init(target, history, settings, rngs, start=start)
     start_x, start_log_density = state.position, state.log_density
@@ -220,7 +222,11 @@ def sample(
         log_alpha=log_alpha,
         temperatures=temperatures,
         nu2=nu2,
-        acceptance_rate={"burn_in": rate(accepted[:burn_in]), "sampling": rate(accepted[burn_in:]), "all": rate(accepted)},
+        acceptance_rate={
+            "burn_in": rate(accepted[:burn_in]),
+            "sampling": rate(accepted[burn_in:]),
+            "all": rate(accepted),
+        },
         method=method,
         burn_in=burn_in,
         kernel_width=ad.kernel_width if ad is not None else None,

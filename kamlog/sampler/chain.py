@@ -199,11 +199,18 @@ class ChainSettings:
             problems.append(f"burn_in must be an integer in [0, iterations) (got {self.burn_in!r})")
         for name in ("t0", "tn", "gamma", "nu", "rw_position_variance", "rw_kappa"):
             value = getattr(self, name)
-            if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and float(value) > 0 and math.isfinite(value)):
+            if not (
+                isinstance(value, numbers.Real)
+                and not isinstance(value, bool)
+                and float(value) > 0
+                and math.isfinite(value)
+            ):
                 problems.append(f"{name} must be a positive number (got {value!r})")
         for name in ("kernel_width", "rw_scale"):
             value = getattr(self, name)
-            if value is not None and not (isinstance(value, numbers.Real) and float(value) > 0 and math.isfinite(value)):
+            if value is not None and not (
+                isinstance(value, numbers.Real) and float(value) > 0 and math.isfinite(value)
+            ):
                 problems.append(f"{name} must be a positive number or None (got {value!r})")
         if not (isinstance(self.n_subsample, (int, np.integer)) and self.n_subsample > 0):
             problems.append(f"n_subsample must be a positive integer (got {self.n_subsample!r})")
@@ -315,7 +322,10 @@ def as_target(log_density_or_target: Any, dim: int) -> Any:
         return log_density_or_target
     if callable(log_density_or_target):
         return CallableTarget(log_density_or_target, dim)
-    raise KamlogError("target: expected a log density callable or an object with evaluate(x), " f"got {type(log_density_or_target).__name__}")
+    raise KamlogError(
+        "target: expected a log density callable or an object with evaluate(x), "
+        f"got {type(log_density_or_target).__name__}"
+    )
 
 
 def _evaluate(target: Any, x: np.ndarray) -> Evaluation:
@@ -325,7 +335,9 @@ def _evaluate(target: Any, x: np.ndarray) -> Evaluation:
         return Evaluation(log_density=-math.inf, feasible=False, reason="diverged")
     log_density = evaluation.log_density
     if math.isnan(log_density) or log_density == math.inf:
-        raise KamlogError(f"target: log density is {log_density} at x = {np.asarray(x).tolist()} (must be finite or -inf)")
+        raise KamlogError(
+            f"target: log density is {log_density} at x = {np.asarray(x).tolist()} (must be finite or -inf)"
+        )
     return evaluation
 
 
@@ -365,7 +377,9 @@ def init(
     if history_array.ndim == 1:
         history_array = history_array[None, :]
     if history_array.ndim != 2 or history_array.shape[0] == 0 or history_array.shape[1] == 0:
-        raise KamlogError(f"initial_history: expected an (m, d) array with m, d ≥ 1, got shape {np.shape(initial_history)}")
+        raise KamlogError(
+            f"initial_history: expected an (m, d) array with m, d ≥ 1, got shape {np.shape(initial_history)}"
+        )
     if not np.isfinite(history_array).all():
         raise KamlogError("initial_history: contains NaN or infinite values")
     m, d = history_array.shape
@@ -452,8 +466,11 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         proposed = x + scale * rngs.proposal.standard_normal(x.shape[0])
         _readonly(proposed)
         evaluation = _evaluate(target, proposed)
-        log_q = -0.5 * float(np.sum(((proposed - x) / scale) ** 2)) - float(np.sum(np.log(scale))) \
+        log_q = (
+            -0.5 * float(np.sum(((proposed - x) / scale) ** 2))
+            - float(np.sum(np.log(scale)))
             - 0.5 * x.shape[0] * math.log(2 * math.pi)
+        )
         p_there = s.local_moves if evaluation.feasible else 0.0
         log_q_forward = math.log(p_here) + log_q
         log_q_backward = (math.log(p_there) if p_there > 0 else -math.inf) + log_q

@@ -244,7 +244,9 @@ def _wall(design: _Design) -> _Parts:
     return _Parts(profile, _convex_bands(left, right, first), floor)
 
 
-def _convex_bands(left: np.ndarray, right: np.ndarray, first: int, tolerance: float = PIECE_TOLERANCE) -> list[np.ndarray]:
+def _convex_bands(
+    left: np.ndarray, right: np.ndarray, first: int, tolerance: float = PIECE_TOLERANCE
+) -> list[np.ndarray]:
     """Split the wall (segments ``first`` … end) into runs whose convex hull is within ``tolerance``.
 
     A run of segments is one convex piece when no vertex of the wall polygon of that run lies
@@ -252,6 +254,7 @@ def _convex_bands(left: np.ndarray, right: np.ndarray, first: int, tolerance: fl
     that depth on the concave side of a bend. Greedy from the first segment: runs grow while they
     stay convex enough.
     """
+
     def band(a: int, b: int) -> np.ndarray:
         return np.vstack((right[a : b + 1], left[a : b + 1][::-1]))
 
@@ -340,9 +343,7 @@ def _sector_pieces(quads: list[np.ndarray], sectors: int = SECTORS) -> list[np.n
             c = np.array([np.cos(phi[k]), np.cos(phi[k + 1])])
             s = np.array([np.sin(phi[k]), np.sin(phi[k + 1])])
             r, z = q[:, 0], q[:, 1]
-            xyz = np.column_stack(
-                (np.outer(c, r).ravel(), np.outer(s, r).ravel(), np.tile(z, 2))
-            )
+            xyz = np.column_stack((np.outer(c, r).ravel(), np.outer(s, r).ravel(), np.tile(z, 2)))
             # Corners on the axis (r = 0) coincide for both angles; keep one.
             pieces.append(np.unique(np.round(xyz, 12), axis=0))
     return pieces
@@ -454,7 +455,9 @@ def build(name: str) -> Build:
         keep[on_body] = ~_inside_capsules(points[on_body], parts.capsules)
         for k in range(len(parts.capsules)):
             sel = owner == k + 1
-            keep[sel] = ~(_inside_wall(points[sel], parts.profile) | _inside_capsules(points[sel], parts.capsules, skip=k))
+            keep[sel] = ~(
+                _inside_wall(points[sel], parts.profile) | _inside_capsules(points[sel], parts.capsules, skip=k)
+            )
         return keep
 
     extra = [
@@ -468,6 +471,12 @@ def build(name: str) -> Build:
     if parts.capsules:
         densities["handle"] = design.handle_density
     return Build(
-        meshes=[body, *capsule_meshes], outside=outside, pieces=_sector_pieces(parts.quads),
-        extra_geoms=extra, mass=mass, com=com, inertia=inertia, densities=densities,
+        meshes=[body, *capsule_meshes],
+        outside=outside,
+        pieces=_sector_pieces(parts.quads),
+        extra_geoms=extra,
+        mass=mass,
+        com=com,
+        inertia=inertia,
+        densities=densities,
     )

@@ -298,11 +298,13 @@ class GraspEvaluator:
             raise KamlogError(f"preshape: unknown preshape {preshape!r}; known: {', '.join(PRESHAPES)}")
         if not (isinstance(mu, (int, float)) and mu > 0 and math.isfinite(mu)):
             raise KamlogError(f"mu: friction must be a positive number (got {mu!r})")
-        for name, value, known in (("hold_profile", hold_profile, HOLD_PROFILES),
-                                   ("feasible_outcomes", feasible_outcomes, tuple(FEASIBLE_OUTCOMES)),
-                                   ("rim_angle", rim_angle, RIM_ANGLES),
-                                   ("contact_model", contact_model, CONTACT_MODELS),
-                                   ("grasp_contacts", grasp_contacts, GRASP_CONTACTS)):
+        for name, value, known in (
+            ("hold_profile", hold_profile, HOLD_PROFILES),
+            ("feasible_outcomes", feasible_outcomes, tuple(FEASIBLE_OUTCOMES)),
+            ("rim_angle", rim_angle, RIM_ANGLES),
+            ("contact_model", contact_model, CONTACT_MODELS),
+            ("grasp_contacts", grasp_contacts, GRASP_CONTACTS),
+        ):
             if value not in known:
                 raise KamlogError(f"{name}: unknown value {value!r}; known: {', '.join(known)}")
         self.hold_profile = hold_profile
@@ -443,8 +445,14 @@ class GraspEvaluator:
 
         def infeasible(reason: str, **fields) -> Evaluation:
             return Evaluation(
-                log_density=math.log(mu_prime) + log_radial, feasible=False, reason=reason, mu_prime=mu_prime,
-                rim_distance=rim_d, rim_angle=theta, pose=pose_tuple, **fields,
+                log_density=math.log(mu_prime) + log_radial,
+                feasible=False,
+                reason=reason,
+                mu_prime=mu_prime,
+                rim_distance=rim_d,
+                rim_angle=theta,
+                pose=pose_tuple,
+                **fields,
             )
 
         palm_pos = pos - GRASP_FRAME_OFFSET * rot[:, 2]
@@ -468,8 +476,7 @@ class GraspEvaluator:
             if not self._close():
                 # no finger ever touched: the hand closed on air (found by the sweep, without steps)
                 joints = tuple(qpos[sc.hinge_qpos].tolist())
-                return infeasible("no_contact", joint_angles=joints, sim_steps=self._steps,
-                                  simulated=self._steps > 0)
+                return infeasible("no_contact", joint_angles=joints, sim_steps=self._steps, simulated=self._steps > 0)
             self._settle()
             joints = tuple(qpos[sc.hinge_qpos].tolist())
             contacts, fingers, non_tip = self._contact_set()  # fingers with distal contacts
@@ -491,8 +498,9 @@ class GraspEvaluator:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 holds = hold()
             else:
-                epsilon = float(quality.epsilon_l1(positions, normals, self._com, self._max_radius, self.mu,
-                                                   torsion=self.torsion))
+                epsilon = float(
+                    quality.epsilon_l1(positions, normals, self._com, self._max_radius, self.mu, torsion=self.torsion)
+                )
                 if not epsilon >= MIN_GWS:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 if self.hold_test:
@@ -501,8 +509,11 @@ class GraspEvaluator:
             if lift is not None:
                 common.update(lift_outcome=lift[0], lift_slip=lift[1], lift_rotation=lift[2])
             if strict is not None:
-                common.update(strict_outcome="held" if strict[0] else "dropped",
-                              hold_displacement=strict[1], hold_rotation=strict[2])
+                common.update(
+                    strict_outcome="held" if strict[0] else "dropped",
+                    hold_displacement=strict[1],
+                    hold_rotation=strict[2],
+                )
             if self.hold_test:
                 outcome = lift if self.hold_profile == "lift" else strict
                 assert outcome is not None  # the hold profile's own test always runs (HOLD_PROFILES: lift, strict)
@@ -511,11 +522,17 @@ class GraspEvaluator:
                 if self.hold_profile == "strict" and not outcome[0]:
                     return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
         except _Diverged:
-            return Evaluation(log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple,
-                              sim_steps=self._steps)
+            return Evaluation(
+                log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple, sim_steps=self._steps
+            )
         return Evaluation(
-            log_density=math.log(epsilon) + log_radial, feasible=True, reason="feasible", epsilon=epsilon,
-            pose=pose_tuple, sim_steps=self._steps, **common,
+            log_density=math.log(epsilon) + log_radial,
+            feasible=True,
+            reason="feasible",
+            epsilon=epsilon,
+            pose=pose_tuple,
+            sim_steps=self._steps,
+            **common,
         )
 
     def _quality_during_hold(self, positions: np.ndarray, normals: np.ndarray):
@@ -527,8 +544,9 @@ class GraspEvaluator:
         the sequential one bit for bit. Returns ε and a function that yields the hold test's result
         or raises :class:`_Diverged` as the sequential hold test would have.
         """
-        wrenches = quality.closure_candidate(positions, normals, self._com, self._max_radius, self.mu,
-                                             torsion=self.torsion)
+        wrenches = quality.closure_candidate(
+            positions, normals, self._com, self._max_radius, self.mu, torsion=self.torsion
+        )
         if wrenches is None:
             return 0.0, None
         future = _hull_worker().submit(quality.epsilon_from_wrenches, wrenches)
@@ -638,12 +656,16 @@ class GraspEvaluator:
         least, most = SETTLE_STEPS
         done = 0
         v, dof, hinges = self.data.qvel, self.scene.object_dof, self.scene.hinge_dof
-        speed, spin = v[dof:dof + 3], v[dof + 3:dof + 6]  # live views of the object's velocity
+        speed, spin = v[dof : dof + 3], v[dof + 3 : dof + 6]  # live views of the object's velocity
         while done < most:
             self._step(HOLD_BLOCK_STEPS)
             done += HOLD_BLOCK_STEPS
-            if (done >= least and np.abs(v[hinges]).max() < REST_JOINT_SPEED
-                    and _norm(speed) < REST_SPEED and _norm(spin) < REST_SPIN):
+            if (
+                done >= least
+                and np.abs(v[hinges]).max() < REST_JOINT_SPEED
+                and _norm(speed) < REST_SPEED
+                and _norm(spin) < REST_SPIN
+            ):
                 break
 
     def _contact_set(self) -> tuple[tuple[Contact, ...], int, bool]:
@@ -678,15 +700,17 @@ class GraspEvaluator:
             w = normal_force[group] / normal_force[group].sum()
             n = w @ normal[group]
             f = finger[group[0]]
-            contacts.append(Contact(
-                finger="palm" if f < 0 else FINGERS[f],
-                link=LINKS[link[group[0]]],
-                position=tuple((w @ pos[group]).tolist()),
-                normal=tuple((n / np.linalg.norm(n)).tolist()),
-                normal_force=float(normal_force[group].sum()),
-                friction_force=float(friction[group].sum()),
-                depth=float(depth[group].max()),
-            ))
+            contacts.append(
+                Contact(
+                    finger="palm" if f < 0 else FINGERS[f],
+                    link=LINKS[link[group[0]]],
+                    position=tuple((w @ pos[group]).tolist()),
+                    normal=tuple((n / np.linalg.norm(n)).tolist()),
+                    normal_force=float(normal_force[group].sum()),
+                    friction_force=float(friction[group].sum()),
+                    depth=float(depth[group].max()),
+                )
+            )
         distal = link == LINKS.index("distal")
         return tuple(contacts), len(set(finger[distal].tolist())), bool((~distal).any())
 
@@ -754,8 +778,12 @@ class GraspEvaluator:
         n_acc, n_cruise = round(t_acc / dt), round(t_cruise / dt)
         weight = self._weight
         mass = weight / GRAVITY
-        phases = [(-(weight + mass * LIFT_ACCELERATION), n_acc), (-weight, n_cruise),
-                  (-(weight - mass * LIFT_ACCELERATION), n_acc), (-weight, LIFT_SETTLE_STEPS)]
+        phases = [
+            (-(weight + mass * LIFT_ACCELERATION), n_acc),
+            (-weight, n_cruise),
+            (-(weight - mass * LIFT_ACCELERATION), n_acc),
+            (-weight, LIFT_SETTLE_STEPS),
+        ]
         pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
         anchor_now = d.xpos[self._anchor_body]
         slip = 0.0
@@ -801,7 +829,7 @@ class GraspEvaluator:
                 phases.append((push, DISTURBANCE_STEPS))
         # live views into the one MjData, taken once: each step updates them in place
         pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
-        speed, spin = d.qvel[dof:dof + 3], d.qvel[dof + 3:dof + 6]
+        speed, spin = d.qvel[dof : dof + 3], d.qvel[dof + 3 : dof + 6]
         worst_slip = worst_turn = 0.0
         for force, (least, most) in phases:
             d.xfrc_applied[b, :3] = force

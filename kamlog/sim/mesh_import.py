@@ -101,7 +101,9 @@ def _coacd_pieces(mesh: trimesh.Trimesh, path: Path, sha: str, cache_dir: Path) 
     try:
         write_cached_pieces(cache, pieces)
     except OSError as exc:
-        print(f"kamlog: warning: cannot cache the CoACD pieces in {cache.parent} ({exc.strerror or exc})", file=sys.stderr)
+        print(
+            f"kamlog: warning: cannot cache the CoACD pieces in {cache.parent} ({exc.strerror or exc})", file=sys.stderr
+        )
     return pieces
 
 

@@ -198,8 +198,22 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 
 def _finish(
-    *, name, source, sha, mesh, pieces, extra_geoms, mass, com, inertia, points, normals,
-    rim_radius, rim_zeta, watertight, densities,
+    *,
+    name,
+    source,
+    sha,
+    mesh,
+    pieces,
+    extra_geoms,
+    mass,
+    com,
+    inertia,
+    points,
+    normals,
+    rim_radius,
+    rim_zeta,
+    watertight,
+    densities,
 ) -> ObjectModel:
     r, zeta = rims.rim_parameters(points, rim_radius, rim_zeta)
     mask = rims.detect_rims(points, r, zeta)
@@ -233,19 +247,44 @@ def _catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> 
     parts = catalogue.build(name)
     points, normals, mesh = _sample(parts.meshes, parts.outside, n_points)
     return _finish(
-        name=name, source="catalogue", sha=None, mesh=mesh, pieces=parts.pieces,
-        extra_geoms=parts.extra_geoms, mass=parts.mass, com=parts.com, inertia=parts.inertia, points=points,
-        normals=normals, rim_radius=rim_radius, rim_zeta=rim_zeta, watertight=True, densities=parts.densities,
+        name=name,
+        source="catalogue",
+        sha=None,
+        mesh=mesh,
+        pieces=parts.pieces,
+        extra_geoms=parts.extra_geoms,
+        mass=parts.mass,
+        com=parts.com,
+        inertia=parts.inertia,
+        points=points,
+        normals=normals,
+        rim_radius=rim_radius,
+        rim_zeta=rim_zeta,
+        watertight=True,
+        densities=parts.densities,
     )
 
 
-def _mesh_object(path: Path, cache_dir: Path, rim_radius, rim_zeta, n_points: int | None, density: float) -> ObjectModel:
+def _mesh_object(
+    path: Path, cache_dir: Path, rim_radius, rim_zeta, n_points: int | None, density: float
+) -> ObjectModel:
     imported = mesh_import.import_mesh(path, cache_dir, density)
     points, normals, _ = _sample([imported.mesh], lambda p, o: np.ones(len(p), dtype=bool), n_points)
     return _finish(
-        name=path.stem, source=str(path), sha=imported.sha256, mesh=imported.mesh, pieces=imported.pieces,
-        extra_geoms=(), mass=imported.mass, com=imported.com, inertia=imported.inertia, points=points,
-        normals=normals, rim_radius=rim_radius, rim_zeta=rim_zeta, watertight=imported.watertight,
+        name=path.stem,
+        source=str(path),
+        sha=imported.sha256,
+        mesh=imported.mesh,
+        pieces=imported.pieces,
+        extra_geoms=(),
+        mass=imported.mass,
+        com=imported.com,
+        inertia=imported.inertia,
+        points=points,
+        normals=normals,
+        rim_radius=rim_radius,
+        rim_zeta=rim_zeta,
+        watertight=imported.watertight,
         densities={"mesh": density},
     )
 

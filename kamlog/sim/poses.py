@@ -52,11 +52,13 @@ def normalise_pose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion (w, x, y, z)."""
     w, x, y, z = quat.tolist()  # Python floats: the same IEEE arithmetic, without numpy scalar overhead
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def random_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -83,8 +85,14 @@ def random_poses(rng: np.random.Generator, n: int, object_model: "ObjectModel") 
     return np.concatenate([positions, random_quaternions(rng, n)], axis=1)
 
 
-def random_walk_poses(rng: np.random.Generator, n: int, object_model: "ObjectModel", *,
-                      position_variance: float = 0.01, kappa: float = 5.0) -> np.ndarray:
+def random_walk_poses(
+    rng: np.random.Generator,
+    n: int,
+    object_model: "ObjectModel",
+    *,
+    position_variance: float = 0.01,
+    kappa: float = 5.0,
+) -> np.ndarray:
     """A "randomly generated chain" of ``n`` poses: a random walk with the RW sampler's steps.
 
     It starts at a uniform pose in the reach box (:func:`random_poses`) and takes the RW MCMC

@@ -140,7 +140,9 @@ def contact_wrenches(
     t1, t2 = tangent_basis(n, lever)
     angle = 2 * np.pi * np.arange(edges) / edges
     # f[i, j] = w_i (n_i + μ (cos θ_j t1_i + sin θ_j t2_i))
-    f = n[:, None, :] + mu * (np.cos(angle)[None, :, None] * t1[:, None, :] + np.sin(angle)[None, :, None] * t2[:, None, :])
+    f = n[:, None, :] + mu * (
+        np.cos(angle)[None, :, None] * t1[:, None, :] + np.sin(angle)[None, :, None] * t2[:, None, :]
+    )
     f *= weights[:, None, None]
     tau = np.cross(lever[:, None, :], f) / max_radius
     if torsion > 0:

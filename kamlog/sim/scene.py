@@ -106,10 +106,14 @@ def _primitive_volume(geom: dict) -> float:
     kind, size = geom["type"], np.asarray(geom.get("size", [0.0]), float)
     if kind == "capsule":
         r = size[0]
-        length = np.linalg.norm(np.subtract(geom["fromto"][3:], geom["fromto"][:3])) if "fromto" in geom else 2 * size[1]
+        length = (
+            np.linalg.norm(np.subtract(geom["fromto"][3:], geom["fromto"][:3])) if "fromto" in geom else 2 * size[1]
+        )
         return float(np.pi * r**2 * length + 4.0 / 3.0 * np.pi * r**3)
     if kind == "cylinder":
-        length = np.linalg.norm(np.subtract(geom["fromto"][3:], geom["fromto"][:3])) if "fromto" in geom else 2 * size[1]
+        length = (
+            np.linalg.norm(np.subtract(geom["fromto"][3:], geom["fromto"][:3])) if "fromto" in geom else 2 * size[1]
+        )
         return float(np.pi * size[0] ** 2 * length)
     if kind == "box":
         return float(8.0 * np.prod(size[:3]))
@@ -141,8 +145,9 @@ def _add_object(spec: mujoco.MjSpec, obj: "ObjectModel") -> None:
     common = dict(contype=0, conaffinity=1, condim=4, group=1, rgba=[0.8, 0.6, 0.4, 1.0])
     for i, piece in enumerate(obj.pieces):
         spec.add_mesh(name=f"object_piece_{i}", uservert=np.asarray(piece, float).ravel().tolist())
-        geom = body.add_geom(name=f"object_piece_{i}", type=mujoco.mjtGeom.mjGEOM_MESH,
-                             meshname=f"object_piece_{i}", **common)
+        geom = body.add_geom(
+            name=f"object_piece_{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_piece_{i}", **common
+        )
         geom.mass = 0.0 if explicit else max(obj.mass * shares[i], OBJECT_MASS_FLOOR * obj.mass)
     for j, extra in enumerate(obj.extra_geoms):
         geom = body.add_geom(name=f"object_extra_{j}", type=_GEOM_TYPES[extra["type"]], **common)

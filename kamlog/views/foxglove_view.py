@@ -132,7 +132,10 @@ class FoxgloveAdapter:
         scene = ("/scene/object", "/scene/hand", "/scene/proposals", "/scene/chain", "/scene/contacts")
         self._scene = {t: ch.SceneUpdateChannel(t, context=context) for t in scene}
         self._tf = ch.FrameTransformsChannel("/tf", context=context)
-        self._poses = {t: ch.PosesInFrameChannel(t, context=context) for t in ("/poses/proposal", "/poses/chain", "/poses/subsample")}
+        self._poses = {
+            t: ch.PosesInFrameChannel(t, context=context)
+            for t in ("/poses/proposal", "/poses/chain", "/poses/subsample")
+        }
         self._series = fg.Channel("/series", schema=SERIES_SCHEMA, context=context)
         from kamlog.recording import load_schemas
 
@@ -152,29 +155,51 @@ class FoxgloveAdapter:
         m = self.m
         self.run_payload("/run/config", scene.config, log_time)
         stamp = _timestamp(m, log_time)
-        self._log(self._tf, "/tf", m.FrameTransforms(transforms=[m.FrameTransform(
-            timestamp=stamp, parent_frame_id="world", child_frame_id="object",
-            translation=m.Vector3(x=0, y=0, z=0), rotation=m.Quaternion(x=0, y=0, z=0, w=1))]), log_time)
+        self._log(
+            self._tf,
+            "/tf",
+            m.FrameTransforms(
+                transforms=[
+                    m.FrameTransform(
+                        timestamp=stamp,
+                        parent_frame_id="world",
+                        child_frame_id="object",
+                        translation=m.Vector3(x=0, y=0, z=0),
+                        rotation=m.Quaternion(x=0, y=0, z=0, w=1),
+                    )
+                ]
+            ),
+            log_time,
+        )
         if scene.vertices is None:
             return
         assert scene.faces is not None and scene.rim_points is not None  # the scene sets them with the vertices
         points = [m.Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in scene.vertices.tolist()]
-        mesh = m.TriangleListPrimitive(pose=_pose(m, (0, 0, 0)), points=points, color=_colour(m, sc.OBJECT_COLOUR),
-                                       indices=[int(i) for i in scene.faces.ravel().tolist()])
+        mesh = m.TriangleListPrimitive(
+            pose=_pose(m, (0, 0, 0)),
+            points=points,
+            color=_colour(m, sc.OBJECT_COLOUR),
+            indices=[int(i) for i in scene.faces.ravel().tolist()],
+        )
         size = m.Vector3(x=2 * sc.RIM_RADIUS, y=2 * sc.RIM_RADIUS, z=2 * sc.RIM_RADIUS)
         rim = _colour(m, sc.RIM_COLOUR)
         rims = [m.SpherePrimitive(pose=_pose(m, p), size=size, color=rim) for p in scene.rim_points.tolist()]
-        self._scene_update("/scene/object", [
-            m.SceneEntity(timestamp=stamp, frame_id="object", id="object", triangles=[mesh]),
-            m.SceneEntity(timestamp=stamp, frame_id="object", id="rim_points", spheres=rims),
-        ], log_time)
+        self._scene_update(
+            "/scene/object",
+            [
+                m.SceneEntity(timestamp=stamp, frame_id="object", id="object", triangles=[mesh]),
+                m.SceneEntity(timestamp=stamp, frame_id="object", id="rim_points", spheres=rims),
+            ],
+            log_time,
+        )
 
     def run_payload(self, topic: str, payload: Mapping[str, Any], log_time: int) -> None:
         """``/run/config`` or ``/run/summary`` as recorded (JSON, kamlog's schema)."""
         self._log(self._run[topic], topic, _jsonable(payload), log_time)
 
-    def batch(self, scene: RunScene, b: IterationBatch, log_times: Sequence[int], *, window_ns: int,
-              latest_only: bool = False) -> None:
+    def batch(
+        self, scene: RunScene, b: IterationBatch, log_times: Sequence[int], *, window_ns: int, latest_only: bool = False
+    ) -> None:
         """Every per-iteration message of the batch.
 
         Args:
@@ -196,8 +221,11 @@ class FoxgloveAdapter:
         chain_colour = _colour(m, sc.CHAIN_COLOUR)
         hand = scene.hand
         if hand is not None and b.fingers is not None:
-            palm = m.CubePrimitive(pose=_pose(m, hand.palm_centre), size=_vector(m, 2 * hand.palm_half_sizes),
-                                   color=_colour(m, sc.PALM_COLOUR))
+            palm = m.CubePrimitive(
+                pose=_pose(m, hand.palm_centre),
+                size=_vector(m, 2 * hand.palm_half_sizes),
+                color=_colour(m, sc.PALM_COLOUR),
+            )
         starts = np.concatenate([[0], np.cumsum(b.contact_counts)]) if b.contact_counts is not None else None
         if starts is not None:
             # _contacts sets every contact column with the counts.
@@ -212,42 +240,107 @@ class FoxgloveAdapter:
             current = not latest_only or i == last
             radius = float(b.radii[i])
             size = m.Vector3(x=2 * radius, y=2 * radius, z=2 * radius)
-            self._scene_update("/scene/proposals", [m.SceneEntity(
-                timestamp=stamp, frame_id="object", id=f"proposal/{j}", lifetime=forever if b.feasible[i] else lifetime,
-                spheres=[m.SpherePrimitive(pose=_pose(m, b.positions[i]), size=size, color=colours[i])])], t)
+            self._scene_update(
+                "/scene/proposals",
+                [
+                    m.SceneEntity(
+                        timestamp=stamp,
+                        frame_id="object",
+                        id=f"proposal/{j}",
+                        lifetime=forever if b.feasible[i] else lifetime,
+                        spheres=[m.SpherePrimitive(pose=_pose(m, b.positions[i]), size=size, color=colours[i])],
+                    )
+                ],
+                t,
+            )
             if b.accepted[i]:
                 a, c = b.before[i], b.states[i]
-                self._scene_update("/scene/chain", [m.SceneEntity(
-                    timestamp=stamp, frame_id="object", id=f"chain/{j}", lifetime=lifetime,
-                    lines=[m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=_pose(m, (0, 0, 0)),
-                                           thickness=2 * sc.CHAIN_RADIUS * scale, color=chain_colour,
-                                           points=[m.Point3(x=float(a[0]), y=float(a[1]), z=float(a[2])),
-                                                   m.Point3(x=float(c[0]), y=float(c[1]), z=float(c[2]))])])], t)
+                self._scene_update(
+                    "/scene/chain",
+                    [
+                        m.SceneEntity(
+                            timestamp=stamp,
+                            frame_id="object",
+                            id=f"chain/{j}",
+                            lifetime=lifetime,
+                            lines=[
+                                m.LinePrimitive(
+                                    type=m.LinePrimitiveLineType.LineStrip,
+                                    pose=_pose(m, (0, 0, 0)),
+                                    thickness=2 * sc.CHAIN_RADIUS * scale,
+                                    color=chain_colour,
+                                    points=[
+                                        m.Point3(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                                        m.Point3(x=float(c[0]), y=float(c[1]), z=float(c[2])),
+                                    ],
+                                )
+                            ],
+                        )
+                    ],
+                    t,
+                )
             series = {"iteration": int(j), **{k: _finite_or_none(v[i]) for k, v in b.series.items()}}
             self._log(self._series, "/series", series, t)
             if not current:
                 continue
-            self._log(self._poses["/poses/proposal"], "/poses/proposal", m.PosesInFrame(
-                timestamp=stamp, frame_id="object", poses=[_pose(m, b.positions[i], proposal_q[i])]), t)
-            self._log(self._poses["/poses/chain"], "/poses/chain", m.PosesInFrame(
-                timestamp=stamp, frame_id="object", poses=[_pose(m, b.states[i], state_q[i])]), t)
+            self._log(
+                self._poses["/poses/proposal"],
+                "/poses/proposal",
+                m.PosesInFrame(timestamp=stamp, frame_id="object", poses=[_pose(m, b.positions[i], proposal_q[i])]),
+                t,
+            )
+            self._log(
+                self._poses["/poses/chain"],
+                "/poses/chain",
+                m.PosesInFrame(timestamp=stamp, frame_id="object", poses=[_pose(m, b.states[i], state_q[i])]),
+                t,
+            )
             if hand is not None and b.fingers is not None:
                 # _hand sets the palm transforms, visibility and finger colours with the fingers.
                 assert b.palm_translation is not None and b.palm_quaternion is not None
                 assert b.hand_visible is not None and b.finger_colours is not None
-                self._log(self._tf, "/tf", m.FrameTransforms(transforms=[m.FrameTransform(
-                    timestamp=stamp, parent_frame_id="object", child_frame_id="hand",
-                    translation=_vector(m, b.palm_translation[i]),
-                    rotation=_quaternion(m, b.palm_quaternion[i]))]), t)
+                self._log(
+                    self._tf,
+                    "/tf",
+                    m.FrameTransforms(
+                        transforms=[
+                            m.FrameTransform(
+                                timestamp=stamp,
+                                parent_frame_id="object",
+                                child_frame_id="hand",
+                                translation=_vector(m, b.palm_translation[i]),
+                                rotation=_quaternion(m, b.palm_quaternion[i]),
+                            )
+                        ]
+                    ),
+                    t,
+                )
                 fingers = []
                 if b.hand_visible[i]:
                     finger_colour = _colour(m, b.finger_colours[i])
-                    fingers = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=_pose(m, (0, 0, 0)),
-                                               thickness=2 * sc.FINGER_RADIUS, color=finger_colour,
-                                               points=[m.Point3(x=p[0], y=p[1], z=p[2]) for p in finger.tolist()])
-                               for finger in b.fingers[i]]
-                self._scene_update("/scene/hand", [m.SceneEntity(
-                    timestamp=stamp, frame_id="hand", id="hand", cubes=[palm] if b.hand_visible[i] else [], lines=fingers)], t)
+                    fingers = [
+                        m.LinePrimitive(
+                            type=m.LinePrimitiveLineType.LineStrip,
+                            pose=_pose(m, (0, 0, 0)),
+                            thickness=2 * sc.FINGER_RADIUS,
+                            color=finger_colour,
+                            points=[m.Point3(x=p[0], y=p[1], z=p[2]) for p in finger.tolist()],
+                        )
+                        for finger in b.fingers[i]
+                    ]
+                self._scene_update(
+                    "/scene/hand",
+                    [
+                        m.SceneEntity(
+                            timestamp=stamp,
+                            frame_id="hand",
+                            id="hand",
+                            cubes=[palm] if b.hand_visible[i] else [],
+                            lines=fingers,
+                        )
+                    ],
+                    t,
+                )
             if starts is not None:
                 # _contacts sets every contact column with the counts.
                 assert b.contact_colours is not None
@@ -258,16 +351,34 @@ class FoxgloveAdapter:
                     colour = _colour(m, b.contact_colours[k])
                     length = float(arrow_length[k])
                     tail = b.contact_positions[k] - b.contact_vectors[k]
-                    arrows.append(m.ArrowPrimitive(pose=_pose(m, tail, arrow_q[k]), shaft_length=0.75 * length,
-                                                   shaft_diameter=2 * sc.ARROW_RADIUS, head_length=0.25 * length,
-                                                   head_diameter=4 * sc.ARROW_RADIUS, color=colour))
-                    spheres.append(m.SpherePrimitive(pose=_pose(m, b.contact_positions[k]), size=contact_size, color=colour))
-                self._scene_update("/scene/contacts", [m.SceneEntity(
-                    timestamp=stamp, frame_id="object", id="contacts", arrows=arrows, spheres=spheres)], t)
+                    arrows.append(
+                        m.ArrowPrimitive(
+                            pose=_pose(m, tail, arrow_q[k]),
+                            shaft_length=0.75 * length,
+                            shaft_diameter=2 * sc.ARROW_RADIUS,
+                            head_length=0.25 * length,
+                            head_diameter=4 * sc.ARROW_RADIUS,
+                            color=colour,
+                        )
+                    )
+                    spheres.append(
+                        m.SpherePrimitive(pose=_pose(m, b.contact_positions[k]), size=contact_size, color=colour)
+                    )
+                self._scene_update(
+                    "/scene/contacts",
+                    [m.SceneEntity(timestamp=stamp, frame_id="object", id="contacts", arrows=arrows, spheres=spheres)],
+                    t,
+                )
         for event in b.frozen:
             t = int(log_times[int(np.searchsorted(b.iterations, event.iteration))]) if len(b) else 0
-            self._log(self._poses["/poses/subsample"], "/poses/subsample", m.PosesInFrame(
-                timestamp=_timestamp(m, t), frame_id="object", poses=[_pose(m, p) for p in event.positions.tolist()]), t)
+            self._log(
+                self._poses["/poses/subsample"],
+                "/poses/subsample",
+                m.PosesInFrame(
+                    timestamp=_timestamp(m, t), frame_id="object", poses=[_pose(m, p) for p in event.positions.tolist()]
+                ),
+                t,
+            )
 
 
 def _jsonable(value):
@@ -296,7 +407,9 @@ def _start_ns(config_payload: Mapping[str, Any]) -> int:
         return 0
 
 
-def export(path: str | os.PathLike, out: str | os.PathLike | None = None, *, force: bool = False) -> tuple[Path, dict[str, int]]:
+def export(
+    path: str | os.PathLike, out: str | os.PathLike | None = None, *, force: bool = False
+) -> tuple[Path, dict[str, int]]:
     """``kamlog replay RUN.mcap --to foxglove``: the run's scene as an MCAP file in Foxglove's schemas.
 
     Args:
@@ -366,36 +479,65 @@ def layout():
     import foxglove.layouts as fl
 
     shown = fl.BaseRendererSceneUpdateTopicSettings(visible=True)
-    three_d = fl.ThreeDeePanel(title="Grasps", config=fl.ThreeDeeConfig(
-        follow_tf="object",
-        topics={
-            "/scene/object": shown, "/scene/hand": shown, "/scene/proposals": shown, "/scene/chain": shown,
-            "/scene/contacts": shown,
-            "/poses/proposal": fl.BaseRendererPosesTopicSettings(visible=False),
-            "/poses/chain": fl.BaseRendererPosesTopicSettings(visible=True, type="axis", axis_scale=0.05),
-            "/poses/subsample": fl.BaseRendererPosesTopicSettings(visible=False),
-        },
-        camera_state=fl.ThreeDeeCameraState(distance=0.9, perspective=True, phi=55.0, theta_offset=35.0,
-                                            target_offset=(0.0, 0.0, 0.0)),
-    ))
+    three_d = fl.ThreeDeePanel(
+        title="Grasps",
+        config=fl.ThreeDeeConfig(
+            follow_tf="object",
+            topics={
+                "/scene/object": shown,
+                "/scene/hand": shown,
+                "/scene/proposals": shown,
+                "/scene/chain": shown,
+                "/scene/contacts": shown,
+                "/poses/proposal": fl.BaseRendererPosesTopicSettings(visible=False),
+                "/poses/chain": fl.BaseRendererPosesTopicSettings(visible=True, type="axis", axis_scale=0.05),
+                "/poses/subsample": fl.BaseRendererPosesTopicSettings(visible=False),
+            },
+            camera_state=fl.ThreeDeeCameraState(
+                distance=0.9, perspective=True, phi=55.0, theta_offset=35.0, target_offset=(0.0, 0.0, 0.0)
+            ),
+        ),
+    )
 
     def plot(title: str, *fields: tuple[str, str]):
-        return fl.PlotPanel(title=title, config=fl.PlotConfig(
-            paths=[fl.PlotSeries(value=f"/series.{field}", label=label, timestamp_method="receiveTime") for field, label in fields],
-            show_legend=len(fields) > 1))
+        return fl.PlotPanel(
+            title=title,
+            config=fl.PlotConfig(
+                paths=[
+                    fl.PlotSeries(value=f"/series.{field}", label=label, timestamp_method="receiveTime")
+                    for field, label in fields
+                ],
+                show_legend=len(fields) > 1,
+            ),
+        )
 
-    plots = fl.SplitContainer(direction="column", items=[
-        fl.SplitItem(proportion=1, content=plot("Temperature T", ("temperature", "T"))),
-        fl.SplitItem(proportion=1, content=plot("log π", ("chain_log_density", "chain"), ("proposal_log_density", "proposal"))),
-        fl.SplitItem(proportion=1, content=plot("Acceptance rate", ("acceptance_rate", "acceptance rate"))),
-        fl.SplitItem(proportion=1, content=plot("Feasible proposals", ("feasible_count", "feasible"))),
-    ])
-    raw = fl.TabContainer(tabs=[
-        fl.TabItem(title="Run", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/run/config"))),
-        fl.TabItem(title="Summary", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/run/summary"))),
-        fl.TabItem(title="Series", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/series"))),
-    ])
-    side = fl.SplitContainer(direction="column", items=[fl.SplitItem(proportion=3, content=plots),
-                                                        fl.SplitItem(proportion=1, content=raw)])
-    return fl.Layout(content=fl.SplitContainer(direction="row", items=[fl.SplitItem(proportion=3, content=three_d),
-                                                                       fl.SplitItem(proportion=2, content=side)]))
+    plots = fl.SplitContainer(
+        direction="column",
+        items=[
+            fl.SplitItem(proportion=1, content=plot("Temperature T", ("temperature", "T"))),
+            fl.SplitItem(
+                proportion=1,
+                content=plot("log π", ("chain_log_density", "chain"), ("proposal_log_density", "proposal")),
+            ),
+            fl.SplitItem(proportion=1, content=plot("Acceptance rate", ("acceptance_rate", "acceptance rate"))),
+            fl.SplitItem(proportion=1, content=plot("Feasible proposals", ("feasible_count", "feasible"))),
+        ],
+    )
+    raw = fl.TabContainer(
+        tabs=[
+            fl.TabItem(title="Run", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/run/config"))),
+            fl.TabItem(
+                title="Summary", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/run/summary"))
+            ),
+            fl.TabItem(title="Series", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/series"))),
+        ]
+    )
+    side = fl.SplitContainer(
+        direction="column", items=[fl.SplitItem(proportion=3, content=plots), fl.SplitItem(proportion=1, content=raw)]
+    )
+    return fl.Layout(
+        content=fl.SplitContainer(
+            direction="row",
+            items=[fl.SplitItem(proportion=3, content=three_d), fl.SplitItem(proportion=2, content=side)],
+        )
+    )

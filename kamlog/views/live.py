@@ -60,7 +60,9 @@ class LiveView:
 
     # The recorder's calls, as the run makes them (kamlog.recording.Sink) -------------------------
 
-    def write(self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write(
+        self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         if self.failed:
             return
         if topic in STATIC_TOPICS or topic == "/run/summary":
@@ -68,7 +70,9 @@ class LiveView:
         else:
             self.write_many([(topic, payload)], log_time_ns=log_time_ns)
 
-    def write_many(self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write_many(
+        self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         if not self.failed:
             self._pending.append((messages, log_time_ns if log_time_ns is not None else time.time_ns()))
 
@@ -112,8 +116,13 @@ class LiveView:
                 initial = self._static.get("/chain/initial", {})
                 run = dict(config.get("config") or {})
                 name = str(run.get("object") if run.get("target", "grasp") == "grasp" else run.get("target"))
-                self._scene = sc.run_scene(name, config, self._static.get("/object/model"), status="running",
-                                           initial_states=initial.get("states"))
+                self._scene = sc.run_scene(
+                    name,
+                    config,
+                    self._static.get("/object/model"),
+                    status="running",
+                    initial_states=initial.get("states"),
+                )
                 self._builder = sc.SceneBuilder(self._scene)
                 self.start(self._scene)
             assert self._builder is not None  # made with the scene, above
@@ -213,7 +222,9 @@ class FoxgloveLive(LiveView):
 
         self._resend = False
         try:
-            self.server = fg.start_server(name="kamlog", host=host, port=port, context=self.context, server_listener=Listener())
+            self.server = fg.start_server(
+                name="kamlog", host=host, port=port, context=self.context, server_listener=Listener()
+            )
         except Exception as exc:  # e.g. the port is taken: bad input, before the run starts
             raise KamlogError(f"--view foxglove: cannot listen on {host}:{port} ({exc})") from None
         self.adapter = FoxgloveAdapter(self.context)
@@ -230,7 +241,9 @@ class FoxgloveLive(LiveView):
             self.adapter.static(scene, int(log_times[0]) if log_times else time.time_ns())
         # The recent window in wall-clock time: 200 iterations at this batch's pace.
         spacing = (log_times[-1] - log_times[0]) / (len(log_times) - 1) if len(log_times) > 1 else 1e6
-        self.adapter.batch(scene, batch, log_times, window_ns=int(sc.RECENT_ITERATIONS * max(spacing, 1e5)), latest_only=True)
+        self.adapter.batch(
+            scene, batch, log_times, window_ns=int(sc.RECENT_ITERATIONS * max(spacing, 1e5)), latest_only=True
+        )
 
     def finish(self, scene: sc.RunScene, summary: Mapping[str, Any]) -> None:
         self.adapter.run_payload("/run/summary", summary, time.time_ns())
@@ -281,8 +294,12 @@ def open_view(spec: str) -> LiveView | None:
             except ValueError:
                 raise KamlogError(f"--view {spec}: the port must be a number (foxglove:PORT)") from None
         view = FoxgloveLive(port=port)
-        print(f"kamlog: live view: Foxglove WebSocket server at {view.address} "
-              "(in Foxglove: Open connection → Foxglove WebSocket)", file=sys.stderr, flush=True)
+        print(
+            f"kamlog: live view: Foxglove WebSocket server at {view.address} "
+            "(in Foxglove: Open connection → Foxglove WebSocket)",
+            file=sys.stderr,
+            flush=True,
+        )
         return view
     if spec == "rerun" or spec.startswith(("rerun+http://", "rerun+https://")):
         # rerun's own log lines would be a second trace of a viewer that goes away; our warning says it.
@@ -294,8 +311,10 @@ def open_view(spec: str) -> LiveView | None:
 
         stream = new_stream(f"live-{time.strftime('%Y%m%dT%H%M%S')}")
         if spec == "rerun" and not _listening(DEFAULT_RERUN_PORT) and not _display():
-            _warn("live view: no display to open a Rerun viewer in (DISPLAY is not set); the run goes on without it "
-                  "(a viewer elsewhere: --view rerun+http://HOST:PORT/proxy)")
+            _warn(
+                "live view: no display to open a Rerun viewer in (DISPLAY is not set); the run goes on without it "
+                "(a viewer elsewhere: --view rerun+http://HOST:PORT/proxy)"
+            )
             return None
         try:
             if spec == "rerun":

@@ -69,14 +69,34 @@ class RerunAdapter:
         self._count("/run/config", 1)
         if scene.vertices is not None:
             assert scene.rim_points is not None  # the scene sets the rim points with the vertices
-            log("/object/model/mesh", rr.Mesh3D(vertex_positions=scene.vertices, triangle_indices=scene.faces,
-                                               vertex_normals=scene.normals, albedo_factor=list(sc.OBJECT_COLOUR)), static=True)
-            log("/object/model/rim_points", rr.Points3D(scene.rim_points, radii=sc.RIM_RADIUS, colors=[sc.RIM_COLOUR]), static=True)
+            log(
+                "/object/model/mesh",
+                rr.Mesh3D(
+                    vertex_positions=scene.vertices,
+                    triangle_indices=scene.faces,
+                    vertex_normals=scene.normals,
+                    albedo_factor=list(sc.OBJECT_COLOUR),
+                ),
+                static=True,
+            )
+            log(
+                "/object/model/rim_points",
+                rr.Points3D(scene.rim_points, radii=sc.RIM_RADIUS, colors=[sc.RIM_COLOUR]),
+                static=True,
+            )
             self._count("/object/model/mesh", 1)
             self._count("/object/model/rim_points", 1)
         if scene.hand is not None:
-            log("/sim/evaluation/hand/palm", rr.Boxes3D(half_sizes=[scene.hand.palm_half_sizes], centers=[scene.hand.palm_centre],
-                                                        colors=[sc.PALM_COLOUR], fill_mode=rr.components.FillMode.Solid), static=True)
+            log(
+                "/sim/evaluation/hand/palm",
+                rr.Boxes3D(
+                    half_sizes=[scene.hand.palm_half_sizes],
+                    centers=[scene.hand.palm_centre],
+                    colors=[sc.PALM_COLOUR],
+                    fill_mode=rr.components.FillMode.Solid,
+                ),
+                static=True,
+            )
             self._count("/sim/evaluation/hand/palm", 1)
         for name, (entity, label) in SERIES.items():
             if name != "feasible_count" or scene.grasp:
@@ -99,15 +119,29 @@ class RerunAdapter:
 
         columns("/sampler/proposal", rr.Points3D.columns(positions=b.positions, colors=b.colours, radii=b.radii))
         if scene.grasp:
-            columns("/sampler/proposal/feasible", rr.Points3D.columns(
-                positions=b.positions[b.feasible], colors=b.colours[b.feasible], radii=b.radii[b.feasible],
-            ).partition(b.feasible.astype(np.int32)))
-        columns("/sampler/acceptance/chain", [
-            *rr.LineStrips3D.columns(strips=b.segments).partition(b.accepted.astype(np.int32)),
-            *rr.LineStrips3D.columns(colors=np.tile(sc.CHAIN_COLOUR, (n, 1)), radii=np.full(n, sc.CHAIN_RADIUS * scale)),
-        ])
-        columns("/sampler/acceptance/current", rr.Points3D.columns(
-            positions=b.states, colors=np.tile(sc.STATE_COLOUR, (n, 1)), radii=np.full(n, sc.STATE_RADIUS * scale)))
+            columns(
+                "/sampler/proposal/feasible",
+                rr.Points3D.columns(
+                    positions=b.positions[b.feasible],
+                    colors=b.colours[b.feasible],
+                    radii=b.radii[b.feasible],
+                ).partition(b.feasible.astype(np.int32)),
+            )
+        columns(
+            "/sampler/acceptance/chain",
+            [
+                *rr.LineStrips3D.columns(strips=b.segments).partition(b.accepted.astype(np.int32)),
+                *rr.LineStrips3D.columns(
+                    colors=np.tile(sc.CHAIN_COLOUR, (n, 1)), radii=np.full(n, sc.CHAIN_RADIUS * scale)
+                ),
+            ],
+        )
+        columns(
+            "/sampler/acceptance/current",
+            rr.Points3D.columns(
+                positions=b.states, colors=np.tile(sc.STATE_COLOUR, (n, 1)), radii=np.full(n, sc.STATE_RADIUS * scale)
+            ),
+        )
         for name, values in b.series.items():
             columns(SERIES[name][0], rr.Scalars.columns(scalars=values))
         if b.fingers is not None:
@@ -115,27 +149,49 @@ class RerunAdapter:
             assert b.hand_visible is not None and b.finger_colours is not None
             # A proposal that was no pose (a zero quaternion) hides the hand at that iteration.
             visible = np.where(b.hand_visible, 1.0, 0.0)[:, None].repeat(3, axis=1)
-            columns("/sim/evaluation/hand", rr.Transform3D.columns(
-                translation=b.palm_translation, quaternion=b.palm_quaternion, scale=visible))
-            columns("/sim/evaluation/hand/fingers", [*rr.LineStrips3D.columns(
-                strips=b.fingers.reshape(n * 3, 4, 3), colors=np.repeat(b.finger_colours, 3, axis=0),
-                radii=np.full(n * 3, sc.FINGER_RADIUS)).partition(np.full(n, 3))])
+            columns(
+                "/sim/evaluation/hand",
+                rr.Transform3D.columns(translation=b.palm_translation, quaternion=b.palm_quaternion, scale=visible),
+            )
+            columns(
+                "/sim/evaluation/hand/fingers",
+                [
+                    *rr.LineStrips3D.columns(
+                        strips=b.fingers.reshape(n * 3, 4, 3),
+                        colors=np.repeat(b.finger_colours, 3, axis=0),
+                        radii=np.full(n * 3, sc.FINGER_RADIUS),
+                    ).partition(np.full(n, 3))
+                ],
+            )
         if b.contact_counts is not None:
             # _contacts sets every contact column with the counts.
             assert b.contact_positions is not None and b.contact_vectors is not None
             m = len(b.contact_positions)
-            columns("/sim/contacts/points", rr.Points3D.columns(
-                positions=b.contact_positions, colors=b.contact_colours, radii=np.full(m, sc.CONTACT_RADIUS)).partition(b.contact_counts))
+            columns(
+                "/sim/contacts/points",
+                rr.Points3D.columns(
+                    positions=b.contact_positions, colors=b.contact_colours, radii=np.full(m, sc.CONTACT_RADIUS)
+                ).partition(b.contact_counts),
+            )
             # The arrow ends at the contact: the finger's push, drawn on the hand's side of the surface.
-            columns("/sim/contacts/forces", rr.Arrows3D.columns(
-                origins=b.contact_positions - b.contact_vectors, vectors=b.contact_vectors, colors=b.contact_colours,
-                radii=np.full(m, sc.ARROW_RADIUS)).partition(b.contact_counts))
+            columns(
+                "/sim/contacts/forces",
+                rr.Arrows3D.columns(
+                    origins=b.contact_positions - b.contact_vectors,
+                    vectors=b.contact_vectors,
+                    colors=b.contact_colours,
+                    radii=np.full(m, sc.ARROW_RADIUS),
+                ).partition(b.contact_counts),
+            )
         for event in b.frozen:
             self.stream.set_time(TIMELINE, sequence=event.iteration)
             self.stream.log("/sampler/subsample", rr.TextLog(event.text, level=rr.TextLogLevel.INFO))
             self._count("/sampler/subsample", 1)
             if len(event.positions):
-                self.stream.log("/sampler/subsample/z", rr.Points3D(event.positions, radii=sc.Z_RADIUS * scale, colors=[sc.Z_COLOUR]))
+                self.stream.log(
+                    "/sampler/subsample/z",
+                    rr.Points3D(event.positions, radii=sc.Z_RADIUS * scale, colors=[sc.Z_COLOUR]),
+                )
                 self._count("/sampler/subsample/z", 1)
             self.stream.reset_time()
 
@@ -149,15 +205,22 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
     """
     import rerun.blueprint as rrb
 
-    recent = rrb.VisibleTimeRanges(timeline=TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seq=-(sc.RECENT_ITERATIONS - 1)),
-                                   end=rrb.TimeRangeBoundary.cursor_relative())
-    history = rrb.VisibleTimeRanges(timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative())
+    recent = rrb.VisibleTimeRanges(
+        timeline=TIMELINE,
+        start=rrb.TimeRangeBoundary.cursor_relative(seq=-(sc.RECENT_ITERATIONS - 1)),
+        end=rrb.TimeRangeBoundary.cursor_relative(),
+    )
+    history = rrb.VisibleTimeRanges(
+        timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
+    )
     whole = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
     contents = ["+ /sampler/**", "+ /sim/**", "+ /object/**"] if scene.grasp else ["+ /sampler/**"]
     eye = None
     if scene.eye_position is not None:
         assert scene.look_target is not None  # the scene sets the look target with the eye position
-        eye = rrb.EyeControls3D(position=scene.eye_position.tolist(), look_target=scene.look_target.tolist(), eye_up=[0, 0, 1])
+        eye = rrb.EyeControls3D(
+            position=scene.eye_position.tolist(), look_target=scene.look_target.tolist(), eye_up=[0, 0, 1]
+        )
 
     def view(name: str, window, contents) -> rrb.Spatial3DView:
         overrides: Mapping = {"/sampler/proposal": window, "/sampler/acceptance/chain": window}
@@ -166,27 +229,62 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
         return rrb.Spatial3DView(name=name, origin="/", contents=contents, overrides=overrides, eye_controls=eye)
 
     # The frozen z (200 states) would crowd the grasps; it is shown with the whole history.
-    main = view("Grasps (last %d iterations)" % sc.RECENT_ITERATIONS if scene.grasp else "Chain (first 3 coordinates)", recent,
-                [*contents, "- /sampler/subsample/**"] if scene.grasp else contents)
+    main = view(
+        "Grasps (last %d iterations)" % sc.RECENT_ITERATIONS if scene.grasp else "Chain (first 3 coordinates)",
+        recent,
+        [*contents, "- /sampler/subsample/**"] if scene.grasp else contents,
+    )
     everything = view("All proposals", history, contents)
     legend = rrb.PlotLegend(visible=False)
     # The x axis spans the whole run (else the plots scroll with the cursor, showing ~1000 iterations).
-    x_axis = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()))
+    x_axis = rrb.TimeAxis(
+        view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+    )
     log_axis = rrb.ScalarAxis(range=log_density_range) if log_density_range is not None else None
     plots = [
-        rrb.TimeSeriesView(name="Temperature T", origin="/sampler/temperature", time_ranges=whole, axis_x=x_axis, plot_legend=legend),
-        rrb.TimeSeriesView(name="log π (blue: chain, grey: proposal)", contents=["+ /sampler/acceptance/log_density", "+ /sim/evaluation/log_density"],
-                           time_ranges=whole, axis_x=x_axis, axis_y=log_axis, plot_legend=legend),
-        rrb.TimeSeriesView(name="Acceptance rate", origin="/sampler/acceptance/rate", time_ranges=whole, axis_x=x_axis, plot_legend=legend),
+        rrb.TimeSeriesView(
+            name="Temperature T", origin="/sampler/temperature", time_ranges=whole, axis_x=x_axis, plot_legend=legend
+        ),
+        rrb.TimeSeriesView(
+            name="log π (blue: chain, grey: proposal)",
+            contents=["+ /sampler/acceptance/log_density", "+ /sim/evaluation/log_density"],
+            time_ranges=whole,
+            axis_x=x_axis,
+            axis_y=log_axis,
+            plot_legend=legend,
+        ),
+        rrb.TimeSeriesView(
+            name="Acceptance rate",
+            origin="/sampler/acceptance/rate",
+            time_ranges=whole,
+            axis_x=x_axis,
+            plot_legend=legend,
+        ),
     ]
     if scene.grasp:
-        plots.append(rrb.TimeSeriesView(name="Feasible proposals", origin="/sim/evaluation/feasible_count", time_ranges=whole, axis_x=x_axis, plot_legend=legend))
-    side = rrb.Vertical(*plots, rrb.Tabs(rrb.TextDocumentView(name="Run", origin="/run/config"),
-                                         rrb.TextLogView(name="Events", origin="/sampler/subsample")))
+        plots.append(
+            rrb.TimeSeriesView(
+                name="Feasible proposals",
+                origin="/sim/evaluation/feasible_count",
+                time_ranges=whole,
+                axis_x=x_axis,
+                plot_legend=legend,
+            )
+        )
+    side = rrb.Vertical(
+        *plots,
+        rrb.Tabs(
+            rrb.TextDocumentView(name="Run", origin="/run/config"),
+            rrb.TextLogView(name="Events", origin="/sampler/subsample"),
+        ),
+    )
     # "Following": the time cursor opens at the last iteration (a file) and follows new ones (a live run).
     time_panel = rrb.TimePanel(timeline=TIMELINE, play_state="following", state="collapsed")
-    return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(main, everything, active_tab=0), side, column_shares=[3, 2]), time_panel,
-                         collapse_panels=True)
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Tabs(main, everything, active_tab=0), side, column_shares=[3, 2]),
+        time_panel,
+        collapse_panels=True,
+    )
 
 
 def new_stream(name: str):

@@ -52,10 +52,18 @@ RIM_COLOUR = (220, 30, 30, 255)
 PALM_COLOUR = (110, 110, 125, 255)
 FINGER_COLOUR = (150, 150, 165, 255)
 FINGER_FEASIBLE_COLOUR = (40, 180, 90, 255)
-FINGER_COLOURS = {"thumb": (230, 80, 60), "finger_1": (60, 140, 230), "finger_2": (240, 180, 40), "palm": (160, 160, 160)}
+FINGER_COLOURS = {
+    "thumb": (230, 80, 60),
+    "finger_1": (60, 140, 230),
+    "finger_2": (240, 180, 40),
+    "palm": (160, 160, 160),
+}
 SERIES_COLOURS = {
-    "temperature": (230, 120, 30), "chain_log_density": (60, 120, 230), "proposal_log_density": (140, 140, 150),
-    "acceptance_rate": (120, 60, 200), "feasible_count": (20, 170, 70),
+    "temperature": (230, 120, 30),
+    "chain_log_density": (60, 120, 230),
+    "proposal_log_density": (140, 140, 150),
+    "acceptance_rate": (120, 60, 200),
+    "feasible_count": (20, 170, 70),
 }
 
 # Sizes (m) for grasp runs; analytic runs scale them by the spread of their states.
@@ -191,8 +199,21 @@ def _float(values: Iterable, missing: float) -> np.ndarray:
     return np.array([missing if v is None else float(v) for v in values], float)
 
 
-COLUMNS = ("iteration", "current", "proposed", "proposed_pose", "feasible", "reason", "epsilon",
-           "proposal_log_density", "joint_angles", "accepted", "state", "log_density", "temperature")
+COLUMNS = (
+    "iteration",
+    "current",
+    "proposed",
+    "proposed_pose",
+    "feasible",
+    "reason",
+    "epsilon",
+    "proposal_log_density",
+    "joint_angles",
+    "accepted",
+    "state",
+    "log_density",
+    "temperature",
+)
 """The per-iteration fields a batch is built from (proposal, evaluation, acceptance, temperature)."""
 
 
@@ -215,7 +236,11 @@ def columns_from_messages(iterations: Iterable[Sequence[tuple[str, Mapping[str, 
         if proposal is None:
             continue
         if "/sampler/subsample" in by_topic:  # indices and the freeze may share an iteration
-            finals += [payload for topic, payload in messages if topic == "/sampler/subsample" and payload.get("kind") == "final"]
+            finals += [
+                payload
+                for topic, payload in messages
+                if topic == "/sampler/subsample" and payload.get("kind") == "final"
+            ]
         evaluation = by_topic.get("/sim/evaluation", {})
         acceptance = by_topic.get("/sampler/acceptance", {})
         j = int(proposal["iteration"])
@@ -243,12 +268,23 @@ def columns_from_recording(recording) -> tuple[dict[str, list], dict[int, list],
 
     proposal = recording["/sampler/proposal"].select("iteration", "current", "proposed", "proposed_pose")
     evaluation = recording["/sim/evaluation"].select(
-        "iteration", "feasible", "reason", "epsilon", pl.col("log_density").alias("proposal_log_density"), "joint_angles"
+        "iteration",
+        "feasible",
+        "reason",
+        "epsilon",
+        pl.col("log_density").alias("proposal_log_density"),
+        "joint_angles",
     )
-    acceptance = recording["/sampler/acceptance"].select("iteration", "accepted", pl.col("current").alias("state"), "log_density")
+    acceptance = recording["/sampler/acceptance"].select(
+        "iteration", "accepted", pl.col("current").alias("state"), "log_density"
+    )
     temperature = recording["/sampler/temperature"].select("iteration", "temperature")
     frame = proposal.join(evaluation, on="iteration", how="left")
-    frame = frame.join(acceptance, on="iteration", how="left").join(temperature, on="iteration", how="left").sort("iteration")
+    frame = (
+        frame.join(acceptance, on="iteration", how="left")
+        .join(temperature, on="iteration", how="left")
+        .sort("iteration")
+    )
     columns = {name: frame[name].to_list() for name in COLUMNS}
     contacts: dict[int, list] = {}
     if "/sim/contacts" in recording and not recording["/sim/contacts"].is_empty():
@@ -332,9 +368,16 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return (normals / np.where(length > 0, length, 1.0)).astype(np.float32)
 
 
-def run_scene(name: str, config_payload: Mapping[str, Any], model: Mapping[str, Any] | None, *,
-              status: str = "running", summary: Mapping[str, Any] | None = None, hand: bool = True,
-              initial_states: np.ndarray | None = None) -> RunScene:
+def run_scene(
+    name: str,
+    config_payload: Mapping[str, Any],
+    model: Mapping[str, Any] | None,
+    *,
+    status: str = "running",
+    summary: Mapping[str, Any] | None = None,
+    hand: bool = True,
+    initial_states: np.ndarray | None = None,
+) -> RunScene:
     """The static scene of a run from its ``/run/config`` and ``/object/model`` payloads.
 
     Args:
@@ -348,8 +391,13 @@ def run_scene(name: str, config_payload: Mapping[str, Any], model: Mapping[str, 
     """
     config = _parse(config_payload.get("config"))
     grasp = config.get("target", "grasp") == "grasp"
-    scene = RunScene(grasp=grasp, name=name, text=describe(name, config_payload, status), config=dict(config_payload),
-                     summary=None if summary is None else dict(summary))
+    scene = RunScene(
+        grasp=grasp,
+        name=name,
+        text=describe(name, config_payload, status),
+        config=dict(config_payload),
+        summary=None if summary is None else dict(summary),
+    )
     if grasp and model:
         vertices = np.asarray(model["vertices"], np.float32).reshape(-1, 3)
         faces = np.asarray(model["faces"], np.uint32).reshape(-1, 3)
@@ -384,7 +432,9 @@ def scene_from_recording(recording) -> tuple[RunScene, "IterationBatch"]:
         if "/seed/history" in recording:
             raise KamlogError(f"{recording.path}: a kamlog seed file, not a run recording")
         if recording.truncated:
-            raise KamlogError(f"{recording.path}: a recording truncated before its first complete chunk (no /run/config): nothing to replay")
+            raise KamlogError(
+                f"{recording.path}: a recording truncated before its first complete chunk (no /run/config): nothing to replay"
+            )
         raise KamlogError(f"{recording.path}: a kamlog recording without /run/config (not a run recording)")
     if "/sampler/proposal" not in recording or recording["/sampler/proposal"].is_empty():
         raise KamlogError(f"{recording.path}: the recording holds no iterations (no /sampler/proposal messages)")
@@ -480,8 +530,12 @@ class SceneBuilder:
         self.accepted = 0
         self.feasible = 0
 
-    def batch(self, columns: Mapping[str, Sequence], contacts: Mapping[int, list] | None = None,
-              finals: Sequence[Mapping[str, Any]] = ()) -> IterationBatch:
+    def batch(
+        self,
+        columns: Mapping[str, Sequence],
+        contacts: Mapping[int, list] | None = None,
+        finals: Sequence[Mapping[str, Any]] = (),
+    ) -> IterationBatch:
         """One batch from per-iteration columns (:data:`COLUMNS`), contacts by iteration and frozen-z payloads."""
         grasp, scale = self.scene.grasp, self.scene.scale
         iterations = np.asarray(columns["iteration"], np.int64)
@@ -525,9 +579,21 @@ class SceneBuilder:
         }
         if grasp:
             series["feasible_count"] = feasible_total.astype(float)
-        out = IterationBatch(iterations=iterations, positions=positions, poses=poses, feasible=feasible, diverged=diverged,
-                             epsilon=epsilon, colours=colours, radii=radii, accepted=accepted, before=before, states=after,
-                             state_poses=state if grasp else np.full((n, 7), np.nan), series=series)
+        out = IterationBatch(
+            iterations=iterations,
+            positions=positions,
+            poses=poses,
+            feasible=feasible,
+            diverged=diverged,
+            epsilon=epsilon,
+            colours=colours,
+            radii=radii,
+            accepted=accepted,
+            before=before,
+            states=after,
+            state_poses=state if grasp else np.full((n, 7), np.nan),
+            series=series,
+        )
         if grasp and self.scene.hand is not None:
             self._hand(out, columns)
         if grasp:
@@ -536,8 +602,10 @@ class SceneBuilder:
             states = row.get("states")
             z = np.asarray(states if states is not None else [], float)
             z = z.reshape(len(z), -1) if z.size else np.zeros((0, 3))
-            text = (f"z frozen at iteration {row['iteration']}: {len(z)} states, kernel width "
-                    f"{row['kernel_width']:.4g}, ν² {row['nu2']:.4g}")
+            text = (
+                f"z frozen at iteration {row['iteration']}: {len(z)} states, kernel width "
+                f"{row['kernel_width']:.4g}, ν² {row['nu2']:.4g}"
+            )
             out.frozen.append(FrozenZ(int(row["iteration"]), xyz(z), text))
         self.done += n
         self.accepted += int(accepted.sum())
@@ -573,7 +641,9 @@ class SceneBuilder:
         out.contact_forces = np.asarray(forces, float)
         length = np.clip(out.contact_forces * FORCE_ARROW_M_PER_N, *FORCE_ARROW_RANGE)
         out.contact_vectors = out.contact_normals * length[:, None]
-        out.contact_colours = np.array([FINGER_COLOURS.get(f, (200, 200, 200)) for f in fingers], np.uint8).reshape(-1, 3)
+        out.contact_colours = np.array([FINGER_COLOURS.get(f, (200, 200, 200)) for f in fingers], np.uint8).reshape(
+            -1, 3
+        )
         out.contact_fingers = fingers
 
 
