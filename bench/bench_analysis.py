@@ -26,12 +26,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from grasp_like import write_grasp_like  # noqa: E402
+from grasp_like import write_grasp_like
 
-from kamlog.analysis.replay import replay  # noqa: E402
-from kamlog.analysis.stats import layout, stats_table, summarise  # noqa: E402
-from kamlog.config import RunConfig  # noqa: E402
-from kamlog.runner import run  # noqa: E402
+from kamlog.analysis.replay import replay
+from kamlog.analysis.stats import layout, stats_table, summarise
+from kamlog.config import RunConfig
+from kamlog.runner import run
 
 
 def _timed(fn, repeats: int) -> tuple[list[float], object]:

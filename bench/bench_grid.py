@@ -130,7 +130,8 @@ def overhead(tasks_n: int, repeat: int) -> None:
                     warm.append(timed(grid, executor="ray", jobs=1)[0])
             print(
                 f"per-task overhead, {tasks_n} tasks of {iterations} iterations ({size / 1e6:.2f} MB recordings), "
-                f"one at a time, best of {repeat}: inline {min(inline):.2f} s ({1000 * min(inline) / tasks_n:.1f} ms/task)"
+                f"one at a time, best of {repeat}: inline {min(inline):.2f} s ({1000 * min(inline) / tasks_n:.1f} "
+                f"ms/task)"
             )
             print(
                 f"  local jobs=1 {local:.2f} s: {1000 * (local - min(inline)) / tasks_n:+.1f} ms/task over inline "

@@ -35,9 +35,8 @@ import time
 from pathlib import Path
 from typing import ClassVar
 
-import numpy as np
-
 import mcap
+import numpy as np
 import orjson
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter

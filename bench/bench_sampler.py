@@ -20,8 +20,7 @@ import numpy as np
 from scipy.stats import vonmises_fisher
 
 from kamlog.evaluation import Evaluation
-from kamlog.sampler import ChainSettings, init, make_rngs, step
-from kamlog.sampler import vmf
+from kamlog.sampler import ChainSettings, init, make_rngs, step, vmf
 from kamlog.sampler.kameleon import build_proposal
 
 

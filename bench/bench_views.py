@@ -8,7 +8,8 @@ Usage:
    connected to a headless receiver (``rerun --serve-grpc`` in its own process: it takes what a viewer
    would), one without a view, in one warmed-up subprocess, the order inside a pair alternating (ABBA).
    The whole ``run()`` call is timed as wall time, process CPU time (the view's worker thread and
-   rerun's own threads count) and the CPU time of the run's thread (what the chain itself spends). The overhead is the median and the mean of the per-pair ratios (mean ± 2 standard errors).
+   rerun's own threads count) and the CPU time of the run's thread (what the chain itself spends). The overhead is
+   the median and the mean of the per-pair ratios (mean ± 2 standard errors).
    The same for ``view="foxglove:PORT"`` (a WebSocket server with no client, then the per-message
    serialisation is skipped by foxglove-sdk; with a client it is paid) when foxglove-sdk is installed.
 2. Replay of one 5000-iteration recording to ``.rrd``, and its export to Foxglove (``--to foxglove``),
@@ -121,7 +122,7 @@ def receiver(port: int) -> subprocess.Popen:
             return proc
         except OSError:
             if time.monotonic() > deadline:
-                raise SystemExit("rerun --serve-grpc did not start")
+                raise SystemExit("rerun --serve-grpc did not start") from None
             time.sleep(0.1)
 
 
@@ -131,8 +132,9 @@ def report(label: str, pairs: list[dict]) -> None:
         view = [p["view"][key] for p in pairs]
         none = [p["none"][key] for p in pairs]
         print(
-            f"    {name}: with view {statistics.median(view):.2f} s, without {statistics.median(none):.2f} s (medians); "
-            f"{ratio_summary([v / n for v, n in zip(view, none)])}"
+            f"    {name}: with view {statistics.median(view):.2f} s, without {statistics.median(none):.2f} s "
+            f"(medians); "
+            f"{ratio_summary([v / n for v, n in zip(view, none, strict=False)])}"
         )
 
 

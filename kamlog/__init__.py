@@ -16,11 +16,11 @@ reader, frames), ``analysis/`` (stats, replay, the reproduction grid), ``runner`
 
 __version__ = "0.1.0"
 
-import os  # noqa: E402
-from typing import TYPE_CHECKING  # noqa: E402
+import os
+from typing import TYPE_CHECKING
 
-from kamlog.config import RunConfig  # noqa: E402
-from kamlog.errors import KamlogError, RecordingError  # noqa: E402
+from kamlog.config import RunConfig
+from kamlog.errors import KamlogError, RecordingError
 
 if TYPE_CHECKING:  # the recording module (and polars) load on the first read, not on `import kamlog`
     from kamlog.recording import Recording
@@ -33,4 +33,4 @@ def read(path: str | os.PathLike[str]) -> "Recording":
     return _read(path)
 
 
-__all__ = ["RunConfig", "KamlogError", "RecordingError", "read", "__version__"]
+__all__ = ["KamlogError", "RecordingError", "RunConfig", "__version__", "read"]

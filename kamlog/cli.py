@@ -10,7 +10,7 @@ import functools
 import sys
 import warnings
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import typer.core
@@ -39,7 +39,7 @@ class _OneLineUsageErrors(typer.core.TyperGroup):
         except _click.exceptions.ClickException as exc:
             exc.show()
             sys.exit(exc.exit_code)
-        except _click.exceptions.Abort if hasattr(_click.exceptions, "Abort") else typer.Abort:
+        except _click.exceptions.Abort:
             typer.echo("kamlog: interrupted", err=True)
             sys.exit(130)
         sys.exit(code if isinstance(code, int) else 0)
@@ -132,34 +132,34 @@ def _check_run_options(given: dict, config, out: str | None) -> None:
 @user_errors
 def run(
     object: Annotated[
-        Optional[str],
+        str | None,
         typer.Option("--object", help="Catalogue name (plate, pan, pitcher, ...) or a mesh path (.stl/.obj/.ply)."),
     ] = None,
-    sampler: Annotated[Optional[str], typer.Option(help="kameleon (MCMC Kameleon) or rw (random-walk MH).")] = None,
-    iterations: Annotated[Optional[int], typer.Option(help="N, the number of MH iterations [5000].")] = None,
+    sampler: Annotated[str | None, typer.Option(help="kameleon (MCMC Kameleon) or rw (random-walk MH).")] = None,
+    iterations: Annotated[int | None, typer.Option(help="N, the number of MH iterations [5000].")] = None,
     burn_in: Annotated[
-        Optional[int], typer.Option("--burn-in", help="Kameleon burn-in (z adapts, then freezes) [1000].")
+        int | None, typer.Option("--burn-in", help="Kameleon burn-in (z adapts, then freezes) [1000].")
     ] = None,
     prior: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(help="random, an earlier RUN.mcap (its chain is the initial history), or a seed file."),
     ] = None,
     seed_file: Annotated[
-        Optional[Path],
+        Path | None,
         typer.Option("--seed-file", help="A seed file from 'kamlog seed-from' (transfer rows [b, c] and [0, z])."),
     ] = None,
     rng_seed: Annotated[
-        Optional[int], typer.Option("--rng-seed", help="Seed of the run's random numbers (default: fresh, recorded).")
+        int | None, typer.Option("--rng-seed", help="Seed of the run's random numbers (default: fresh, recorded).")
     ] = None,
     out: Annotated[
-        Optional[str], typer.Option("--out", "-o", help="Recording path or folder (DIR/) [recordings/<name>.mcap].")
+        str | None, typer.Option("--out", "-o", help="Recording path or folder (DIR/) [recordings/<name>.mcap].")
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing recording.")] = False,
     annealing: Annotated[
-        Optional[str], typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")
+        str | None, typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")
     ] = None,
     adapt_nu: Annotated[
-        Optional[bool],
+        bool | None,
         typer.Option(
             "--adapt-nu/--no-adapt-nu",
             help="Learn nu^2 towards acceptance 0.234 during burn-in "
@@ -167,76 +167,75 @@ def run(
         ),
     ] = None,
     hold_test: Annotated[
-        Optional[bool],
+        bool | None,
         typer.Option("--hold-test/--no-hold-test", help="Simulate gravity and a disturbance for feasible grasps."),
     ] = None,
-    preshape: Annotated[Optional[str], typer.Option(help="Hand preshape: centric, parallel or cylindrical.")] = None,
-    gamma: Annotated[Optional[float], typer.Option(help="Kameleon gamma (covariance gamma^2 I) [1e-4].")] = None,
-    nu: Annotated[Optional[float], typer.Option(help="Kameleon nu (covariance nu^2 M H M^T) [2.38/sqrt(6)].")] = None,
-    n_subsample: Annotated[
-        Optional[int], typer.Option("--n-subsample", help="Size n of the subsample z [200].")
-    ] = None,
+    preshape: Annotated[str | None, typer.Option(help="Hand preshape: centric, parallel or cylindrical.")] = None,
+    gamma: Annotated[float | None, typer.Option(help="Kameleon gamma (covariance gamma^2 I) [1e-4].")] = None,
+    nu: Annotated[float | None, typer.Option(help="Kameleon nu (covariance nu^2 M H M^T) [2.38/sqrt(6)].")] = None,
+    n_subsample: Annotated[int | None, typer.Option("--n-subsample", help="Size n of the subsample z [200].")] = None,
     kernel_width: Annotated[
-        Optional[float], typer.Option("--kernel-width", help="Gaussian kernel width sigma [median heuristic].")
+        float | None, typer.Option("--kernel-width", help="Gaussian kernel width sigma [median heuristic].")
     ] = None,
-    t0: Annotated[Optional[float], typer.Option("--t0", help="Initial temperature T0 [1.0].")] = None,
-    tn: Annotated[Optional[float], typer.Option("--tn", help="Final temperature TN [0.05].")] = None,
-    start: Annotated[Optional[str], typer.Option(help="auto, random (a random history element) or last.")] = None,
+    t0: Annotated[float | None, typer.Option("--t0", help="Initial temperature T0 [1.0].")] = None,
+    tn: Annotated[float | None, typer.Option("--tn", help="Final temperature TN [0.05].")] = None,
+    start: Annotated[str | None, typer.Option(help="auto, random (a random history element) or last.")] = None,
     target: Annotated[
-        Optional[str], typer.Option(help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.")
+        str | None, typer.Option(help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.")
     ] = None,
     hold_profile: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(
             "--hold-profile",
             help="lift (RobWork's 10 cm lift, the paper's simulator) or strict (gravity and six pushes) [lift].",
         ),
     ] = None,
     feasible_outcomes: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(
             "--feasible-outcomes", help="Lift outcomes that are feasible: success+slipped or success [success+slipped]."
         ),
     ] = None,
     rim_angle: Annotated[
-        Optional[str],
+        str | None,
         typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim]."),
     ] = None,
     contact_model: Annotated[
-        Optional[str],
+        str | None,
         typer.Option("--contact-model", help="Contacts in epsilon: point or soft (torsional friction) [point]."),
     ] = None,
     grasp_contacts: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(
             "--grasp-contacts",
             help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].",
         ),
     ] = None,
     np_history: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(
             "--np-history",
             help="Random initial history: uniform (poses in the reach box) or walk (a random-walk chain) [uniform].",
         ),
     ] = None,
-    mu: Annotated[Optional[float], typer.Option("--mu", help="Hand-object friction coefficient [1.0].")] = None,
-    mass_scale: Annotated[
-        Optional[float], typer.Option("--mass-scale", help="Factor on the object's mass [1.0].")
-    ] = None,
+    mu: Annotated[float | None, typer.Option("--mu", help="Hand-object friction coefficient [1.0].")] = None,
+    mass_scale: Annotated[float | None, typer.Option("--mass-scale", help="Factor on the object's mass [1.0].")] = None,
     local_moves: Annotated[
-        Optional[float],
+        float | None,
         typer.Option("--local-moves", help="Probability of a local move from a feasible state (beyond the paper) [0]."),
     ] = None,
     config: Annotated[
-        Optional[Path], typer.Option("--config", help="TOML file with the same keys as these options.")
+        Path | None, typer.Option("--config", help="TOML file with the same keys as these options.")
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display; print only the summary.")] = False,
     view: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(
             "--view",
-            help="Watch the run live: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT (a WebSocket server).",
+            help=(
+                "Watch the run live: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy, foxglove or "
+                "foxglove:PORT (a WebSocket server)."
+            ),
         ),
     ] = None,
 ) -> None:
@@ -291,15 +290,15 @@ def run(
 @user_errors
 def stats(
     paths: Annotated[
-        Optional[list[Path]],
+        list[Path] | None,
         typer.Argument(help="Run recordings or folders (searched recursively for *.mcap) [recordings/]."),
     ] = None,
     by: Annotated[
-        Optional[list[str]],
+        list[str] | None,
         typer.Option("--by", help="Group runs by this column (repeatable); shows mean ± sd over the rest (seeds)."),
     ] = None,
     layout: Annotated[
-        Optional[str],
+        str | None,
         typer.Option("--layout", help="table2 or table3: the paper's layout, rows configurations, columns objects."),
     ] = None,
     value: Annotated[str, typer.Option("--value", help="The column a --layout shows.")] = "feasible",
@@ -311,10 +310,10 @@ def stats(
         ),
     ] = "runs",
     figure: Annotated[
-        Optional[Path], typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")
+        Path | None, typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")
     ] = None,
     fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
-    out_arg: Annotated[Optional[str], typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
 ) -> None:
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
@@ -369,7 +368,7 @@ def seed_from(
         ),
     ] = "chain",
     out: Annotated[
-        Optional[str],
+        str | None,
         typer.Option("--out", "-o", help="The seed file or folder (DIR/) [<run>_<kind>.seed.mcap next to the run]."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing seed file.")] = False,
@@ -379,7 +378,8 @@ def seed_from(
 ) -> None:
     """Extract a chain history or the final subsample z of a run into a seed file for 'kamlog run --seed-file'."""
     from kamlog.arguments import output_path
-    from kamlog.seeds import default_seed_path, describe_seed, seed_from as make_seed
+    from kamlog.seeds import default_seed_path, describe_seed
+    from kamlog.seeds import seed_from as make_seed
 
     target = output_path(out, default_seed_path(run_path, kind).name)
     seed, path = make_seed(run_path, kind, target, force=force, allow_damaged=allow_damaged)
@@ -391,7 +391,7 @@ def seed_from(
 def replay(
     run_path: Annotated[Path, typer.Argument(metavar="RUN.mcap", help="The run recording to replay.")],
     out: Annotated[
-        Optional[str],
+        str | None,
         typer.Option("--out", "-o", help="The .rrd file or folder (DIR/) [RUN.rrd next to the recording]."),
     ] = None,
     spawn: Annotated[
@@ -414,7 +414,8 @@ def replay(
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
     import time
 
-    from kamlog.analysis.replay import default_output, replay as do_replay
+    from kamlog.analysis.replay import default_output
+    from kamlog.analysis.replay import replay as do_replay
     from kamlog.arguments import check_not_input, output_path
 
     default = run_path.with_suffix(".foxglove.mcap") if to == "foxglove" else default_output(run_path)
@@ -451,7 +452,7 @@ def replay(
 def reproduce(
     which: Annotated[str, typer.Argument(help="table2, table3 or all.")] = "all",
     out: Annotated[
-        Optional[Path],
+        Path | None,
         typer.Option(
             "--out",
             "-o",
@@ -475,25 +476,28 @@ def reproduce(
         ),
     ] = 1.0,
     jobs: Annotated[
-        Optional[int],
+        int | None,
         typer.Option("--jobs", "-j", help="Tasks at once (default: the CPUs; with ray, the cluster's CPUs)."),
     ] = None,
     executor: Annotated[
         str, typer.Option(help="local (processes), ray, or inline (this process, for debugging).")
     ] = "local",
     ray_address: Annotated[
-        Optional[str],
+        str | None,
         typer.Option("--ray-address", help="Ray cluster address (default: an existing local cluster, or a new one)."),
     ] = None,
     ray_shared_fs: Annotated[
         bool,
         typer.Option(
             "--ray-shared-fs",
-            help="Every Ray node mounts --out at the same path: tasks write there themselves (default: recordings come home as bytes).",
+            help=(
+                "Every Ray node mounts --out at the same path: tasks write there themselves (default: recordings "
+                "come home as bytes)."
+            ),
         ),
     ] = False,
     ray_resources: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(
             "--ray-resources",
             help="Custom Ray resources per task, JSON as for ray start --resources, e.g. '{\"kamlog\": 1}'.",
@@ -514,7 +518,7 @@ def reproduce(
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
     config: Annotated[
-        Optional[Path],
+        Path | None,
         typer.Option(
             "--config",
             help="TOML file of method options for every run (e.g. local_moves = 0.5); "

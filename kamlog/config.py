@@ -152,7 +152,7 @@ class RunConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, values: dict[str, Any], *, source: str = "config") -> "RunConfig":
+    def from_dict(cls, values: dict[str, Any], *, source: str = "config") -> RunConfig:
         """Build from a mapping (TOML file, CLI options, a recording's /run/config), rejecting unknown keys."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
@@ -163,7 +163,7 @@ class RunConfig:
             raise KamlogError(f"{source}: " + "; ".join(wrong))
         return cls(**values)
 
-    def replace(self, **changes: Any) -> "RunConfig":
+    def replace(self, **changes: Any) -> RunConfig:
         return dataclasses.replace(self, **changes)
 
 

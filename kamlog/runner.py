@@ -27,11 +27,12 @@ import os
 import secrets
 import signal
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -245,9 +246,7 @@ def object_payload(obj) -> dict[str, Any]:
         "name": obj.name,
         "vertices": np.asarray(obj.vertices, float),
         "faces": np.asarray(obj.faces, np.int64),
-        "pieces": [
-            {"n_vertices": int(len(p)), "centroid": np.asarray(p, float).mean(axis=0).tolist()} for p in obj.pieces
-        ]
+        "pieces": [{"n_vertices": len(p), "centroid": np.asarray(p, float).mean(axis=0).tolist()} for p in obj.pieces]
         + [{"primitive": g.get("type", "?")} for g in obj.extra_geoms],
         "rim_points": np.asarray(obj.rim_points, float).reshape(-1, 3),
         "rim_zeta": float(obj.rim_zeta),
@@ -512,7 +511,7 @@ def run(
         "seed_entropy": str(config.rng_seed),
         "object": None if obj is None else {"name": obj.name, "source": obj.source, "mesh_sha256": obj.mesh_sha256},
         "prior": prior.provenance,
-        "started_at": datetime.now(timezone.utc).isoformat(),
+        "started_at": datetime.now(UTC).isoformat(),
     }
     metadata = {
         "kamlog.config": {k: "" if v is None else str(v) for k, v in config.to_dict().items()},

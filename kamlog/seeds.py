@@ -23,10 +23,11 @@ import contextvars
 import json
 import os
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +40,10 @@ from kamlog.recording.scanner import scan
 SEED_TOPIC = "/seed/history"
 SEED_KINDS = ("chain", "subsample")
 
-_local_copies: contextvars.ContextVar[Mapping[str, Path]] = contextvars.ContextVar("kamlog_local_copies", default={})
+_local_copies: contextvars.ContextVar[Mapping[str, Path]] = contextvars.ContextVar(
+    "kamlog_local_copies",
+    default=MappingProxyType({}),  # read-only: a shared default must not be mutated
+)
 
 
 @contextlib.contextmanager

@@ -275,7 +275,7 @@ def test_two_runs_on_one_path_at_once_the_second_is_refused(tmp_path):
         assert first.poll() is None, "the first run ended before the second started: the test proves nothing"
     finally:
         first.send_signal(signal.SIGINT)
-        _, err = first.communicate(timeout=120)
+        _, _err = first.communicate(timeout=120)
     assert second.returncode == 2, second.stderr
     assert second.stderr.strip().splitlines() == [
         f"kamlog: error: {path}: another kamlog process is writing it; not writing it twice"

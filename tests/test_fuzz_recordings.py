@@ -217,7 +217,7 @@ def _huge_length(rng, s):
 def _huge_inner_length(rng, s):
     """A huge field inside a chunk's records, the chunk recompressed and its CRC fixed (the data CRC is not)."""
     k = rng.randrange(len(s.chunks))
-    pos, start, end, _ = s.chunks[k]
+    _pos, start, end, _ = s.chunks[k]
     records = bytearray(zstandard.ZstdDecompressor().decompress(s.data[start:end]))
     i = rng.randrange(0, max(1, len(records) - 8))
     struct.pack_into("<Q", records, i, rng.choice([2**64 - 1, 2**62, rng.randrange(2**64)]))
@@ -235,7 +235,7 @@ def _edit_in_chunk_fixed_crc(rng, s):
 
 def _replace_chunk(s: Source, k: int, records: bytes) -> bytes:
     """Chunk ``k`` with other records: recompressed, its CRC and lengths fixed; nothing else changed."""
-    pos, start, end, _ = s.chunks[k]
+    pos, _start, end, _ = s.chunks[k]
     d = s.data
     start_ns, end_ns, _, _ = struct.unpack_from("<QQQI", d, pos + 9)
     compressed = zstandard.ZstdCompressor(level=1).compress(records)
@@ -523,7 +523,7 @@ def test_replay_and_seed_from_refuse_damaged_input_unless_allowed(sources, tmp_p
         assert result.exit_code == 2, result.output
         assert "damaged" in result.output and "lost" in result.output and "--allow-damaged" in result.output
         assert not Path(args[-1]).exists()
-        result = runner.invoke(app, args + ["--allow-damaged"])
+        result = runner.invoke(app, [*args, "--allow-damaged"])
         assert result.exit_code == 0, result.output
         assert Path(args[-1]).exists()
     result = runner.invoke(app, ["stats", str(path), "--format", "csv"])

@@ -17,11 +17,11 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_grasp import DESIGNED, PAN_HANDLE, PLATE_LIP_CENTRIC
 
 from kamlog.errors import KamlogError
 from kamlog.sim.grasp import LIFT_SUCCESS_SLIP, MIN_GWS, GraspEvaluator
 from kamlog.sim.objects import load_object
-from test_grasp import DESIGNED, PAN_HANDLE, PLATE_LIP_CENTRIC
 
 
 def heavier(name: str, factor: float):

@@ -20,6 +20,7 @@ are not available.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import os
@@ -161,7 +162,7 @@ class Cluster:
         """Start ``ray start --block`` (it stays the parent of the node's processes); returns its temp folder."""
         folder = self.root / name
         (folder / "cwd").mkdir(parents=True)
-        log = open(folder / "log", "w")
+        log = open(folder / "log", "w")  # noqa: SIM115 (the node's log stays open while it runs)
         command = ["ray", "start", "--block", "--temp-dir", str(folder / "t"), "--disable-usage-stats", *args]
         subprocess.Popen(
             self.inside(*command, mount_hidden=mount_hidden),
@@ -228,10 +229,8 @@ class Cluster:
             if not members:
                 break
             for pid in members:
-                try:
+                with contextlib.suppress(OSError):
                     os.kill(pid, signal.SIGKILL)
-                except OSError:
-                    pass
             time.sleep(0.1)
         self.holder.kill()
         self.holder.wait()

@@ -376,10 +376,9 @@ def test_flush_interval_zero_flushes_every_write_and_flush_is_explicit(tmp_path)
 
 def test_finish_is_idempotent_and_runs_on_error(tmp_path):
     path = tmp_path / "a.mcap"
-    with pytest.raises(ZeroDivisionError):
-        with Writer(path) as writer:
-            writer.write("/sampler/temperature", {"iteration": 0, "temperature": 1.0})
-            raise ZeroDivisionError("a failure inside the with block")
+    with pytest.raises(ZeroDivisionError), Writer(path) as writer:
+        writer.write("/sampler/temperature", {"iteration": 0, "temperature": 1.0})
+        raise ZeroDivisionError("a failure inside the with block")
     writer.finish()
     writer.close()
     rec = read(path)

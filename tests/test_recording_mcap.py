@@ -29,12 +29,12 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Messa
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
+from test_recording import METADATA, message_stream
 
 import kamlog
 from kamlog import recording
 from kamlog.errors import RecordingError
 from kamlog.recording import PROFILE, Writer, encode, load_schemas, read
-from test_recording import METADATA, message_stream
 
 LATE_METADATA = {"note": {"written": "after messages"}}
 

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pytest
+from grasp_like import cut, write_grasp_like
 from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
-from grasp_like import cut, write_grasp_like
 from kamlog.analysis.replay import HandModel, _palm_transforms, replay
 from kamlog.cli import app
 from kamlog.config import RunConfig
@@ -359,7 +359,9 @@ def test_the_layout_reads_at_a_glance(grasp_rrd):
     model = _raw(path, "/object/model")[0]
     vertices = np.asarray(model["vertices"])
     centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
-    for (_, target), (_, eye) in zip(values["EyeControls3D:look_target"], values["EyeControls3D:position"]):
+    for (_, target), (_, eye) in zip(
+        values["EyeControls3D:look_target"], values["EyeControls3D:position"], strict=False
+    ):
         np.testing.assert_allclose(target[0], centre, atol=1e-6)
         assert 0.3 < np.linalg.norm(np.array(eye[0]) - centre) < 1.5
     assert [v for _, v in values["TimePanelBlueprint:play_state"]] == [[3]]  # "following": opens at the last iteration

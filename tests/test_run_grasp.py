@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from kamlog import runner
 from kamlog.config import RunConfig
 from kamlog.recording import iter_messages, read, validate
-from kamlog import runner
 from kamlog.runner import run
 
 TIMING_FIELDS = {"eval_seconds", "wall_seconds", "started_at"}

@@ -145,7 +145,7 @@ def test_hand_never_collides_with_itself(hand):
     model, data = hand
     mujoco.mj_resetData(model, data)
     # centric, fully curled: fingertips pass through each other near the palm axis
-    set_joints(model, data, {"knuckle": math.pi / 3, "finger_21": math.pi / 3, **{n: 1.2 for n in HINGES[2:]}})
+    set_joints(model, data, {"knuckle": math.pi / 3, "finger_21": math.pi / 3, **dict.fromkeys(HINGES[2:], 1.2)})
     mujoco.mj_forward(model, data)
     assert data.ncon == 0
 

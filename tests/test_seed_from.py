@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from grasp_like import cut, write_grasp_like
 from typer.testing import CliRunner
 
-from grasp_like import cut, write_grasp_like
 from kamlog.analysis.stats import run_row
 from kamlog.cli import app
 from kamlog.config import RunConfig

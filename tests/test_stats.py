@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import polars as pl
 import pytest
+from grasp_like import cut, write_grasp_like
 from typer.testing import CliRunner
 
-from grasp_like import cut, write_grasp_like
 from kamlog.analysis.stats import (
     TABLE2_ROWS,
     format_table,

@@ -13,9 +13,9 @@ from collections import Counter
 import numpy as np
 import polars as pl
 import pytest
+from grasp_like import write_grasp_like
 from typer.testing import CliRunner
 
-from grasp_like import write_grasp_like
 from kamlog.analysis import breakdown
 from kamlog.analysis.stats import RULE_COUNTS, run_row, stats_table
 from kamlog.cli import app

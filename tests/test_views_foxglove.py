@@ -12,9 +12,9 @@ import sys
 
 import numpy as np
 import pytest
+from grasp_like import write_grasp_like
 from typer.testing import CliRunner
 
-from grasp_like import write_grasp_like
 from kamlog.cli import app
 from kamlog.errors import KamlogError
 from kamlog.recording import iter_messages
@@ -137,7 +137,7 @@ def test_the_entities_hold_the_run(exported):
     assert [len(e.arrows) for e in drawn] == [len(contacts.get(j, [])) for j in range(ITERATIONS)]
     assert sum(len(e.arrows) for e in drawn) > 50
     j = next(j for j, c in contacts.items() if c)
-    for arrow, sphere, contact in zip(drawn[j].arrows, drawn[j].spheres, contacts[j]):
+    for arrow, sphere, contact in zip(drawn[j].arrows, drawn[j].spheres, contacts[j], strict=False):
         # The arrow points along the contact normal (its +x axis) and ends at the contact.
         rot = Rotation.from_quat(
             [arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z, arrow.pose.orientation.w]

@@ -27,9 +27,9 @@ recording is counted up to its last complete chunk). Pure functions over recordi
 from __future__ import annotations
 
 import os
-from typing import Any, cast
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import polars as pl

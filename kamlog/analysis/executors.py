@@ -566,7 +566,7 @@ class _Inline:
 
 def _warm_worker() -> None:
     """Import the run loop once per worker process, not once per task."""
-    import kamlog.runner  # noqa: F401
+    import kamlog.runner
     import kamlog.seeds  # noqa: F401
 
 
@@ -772,7 +772,7 @@ def _ray_task(task: Task, input_paths: tuple[str, ...], *input_bytes: bytes) -> 
     root = Path(context.get_temp_dir()) / "kamlog"
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"task-{task.name.replace('/', '_')}-", dir=root) as scratch:
-        outcome, data = run_task_elsewhere(task, Path(scratch), dict(zip(input_paths, input_bytes)))
+        outcome, data = run_task_elsewhere(task, Path(scratch), dict(zip(input_paths, input_bytes, strict=False)))
     return dataclasses.replace(outcome, node=context.get_node_id()), data
 
 

@@ -284,7 +284,7 @@ _FIGURES = {
     "feasible": pl.Int64,
     "feasible_sampling": pl.Int64,
     "distinct_feasible_accepted": pl.Int64,
-    **{name: pl.Int64 for name in RULE_COUNTS},
+    **dict.fromkeys(RULE_COUNTS, pl.Int64),
     "best_epsilon": pl.Float64,
     "acceptance_burn_in": pl.Float64,
     "acceptance_sampling": pl.Float64,

@@ -2,7 +2,8 @@
 
 An output is refused before any work when it exists (without ``force``), or is not a regular file (a
 folder, or a device such as /dev/null, which the rename below would replace). A missing folder is
-created right before the file is written (as ``kamlog run`` and ``seed-from`` do). It is then written to a hidden temporary file beside it and renamed into place, so a reader never sees a
+created right before the file is written (as ``kamlog run`` and ``seed-from`` do). It is then written to a hidden
+temporary file beside it and renamed into place, so a reader never sees a
 partial file and a failed write (a full disk) leaves nothing behind.
 """
 

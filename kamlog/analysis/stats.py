@@ -136,7 +136,7 @@ _ROW_SCHEMA = {
     **CONFIG_COLUMNS,
     "feasible": pl.Int64,
     "feasible_sampling": pl.Int64,
-    **{name: pl.Int64 for name in RULE_COUNTS},
+    **dict.fromkeys(RULE_COUNTS, pl.Int64),
     "distinct_feasible_accepted": pl.Int64,
     "best_epsilon": pl.Float64,
     "acceptance_burn_in": pl.Float64,
@@ -170,7 +170,7 @@ def _load(path: Path) -> _RunMessages:
     Raises:
         RecordingError: not an MCAP file, or not written by kamlog.
     """
-    topics = TOPICS + (SEED_TOPIC,)
+    topics = (*TOPICS, SEED_TOPIC)
     found = scan(path, set(topics))
     by_topic: dict[str, list[Any]] = {topic: [] for topic in topics}
     for channel_id, channel in sorted(found.channels.items()):
@@ -636,7 +636,7 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
     data = {"configuration": configurations}
     for obj in objects:
         data[obj] = [cells.get((c, obj), "–") for c in configurations]
-    return pl.DataFrame(data, schema={name: pl.String for name in data})
+    return pl.DataFrame(data, schema=dict.fromkeys(data, pl.String))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -768,23 +768,23 @@ def format_table(
 
 
 __all__ = [
+    "CONFIG_COLUMNS",
     "FORMATS",
-    "check_output",
-    "report",
     "LAYOUTS",
     "NUMERIC",
     "RULE_COUNTS",
-    "CONFIG_COLUMNS",
-    "config_columns",
-    "rule_counts",
     "TABLE2_ROWS",
     "TABLE3_ROWS",
+    "check_output",
+    "config_columns",
     "configuration_label",
     "display_frame",
     "format_table",
     "layout",
     "prior_kind",
     "recording_paths",
+    "report",
+    "rule_counts",
     "run_row",
     "stats_table",
     "summarise",

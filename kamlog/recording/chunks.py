@@ -127,7 +127,7 @@ class Split:
     def data(self, rows: np.ndarray) -> list[bytes]:
         """The message data of ``rows`` (indices into the message arrays)."""
         records = self.records
-        return [records[a:b] for a, b in zip(self.starts[rows].tolist(), self.ends[rows].tolist())]
+        return [records[a:b] for a, b in zip(self.starts[rows].tolist(), self.ends[rows].tolist(), strict=False)]
 
 
 def _gather(as_bytes: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:

@@ -82,7 +82,7 @@ def lost_iterations(contents: Contents) -> list[tuple[int, int]]:
     breaks = np.flatnonzero(np.diff(missing) != 1)
     firsts = np.concatenate([missing[:1], missing[breaks + 1]])
     lasts = np.concatenate([missing[breaks], missing[-1:]])
-    return [(int(a), int(b)) for a, b in zip(firsts, lasts)]
+    return [(int(a), int(b)) for a, b in zip(firsts, lasts, strict=False)]
 
 
 def iter_messages(

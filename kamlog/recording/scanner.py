@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
 import struct
 import zlib
 from pathlib import Path
@@ -112,7 +113,7 @@ def _parse(record_type, data: bytes, body: int, end: int):
         raise ValueError(type(exc).__name__) from None
 
 
-def scan(path: str | Path, topics: set[str] | None = None, *, stream: bool = False) -> Contents:
+def scan(path: str | os.PathLike, topics: set[str] | None = None, *, stream: bool = False) -> Contents:
     """Read and verify a kamlog recording (see the module docstring).
 
     Args:
@@ -174,7 +175,8 @@ class _Pass:
             raise RecordingError(f"{self.path}: an MCAP file without a readable header") from None
         if header.profile != PROFILE:
             raise RecordingError(
-                f"{self.path}: an MCAP file not written by kamlog (profile {header.profile!r}, library {header.library!r})"
+                f"{self.path}: an MCAP file not written by kamlog (profile {header.profile!r}, library "
+                f"{header.library!r})"
             )
         return header, end
 
@@ -353,7 +355,7 @@ class _Pass:
         data, found = self.data, self.found
         number = len(self.chunk_offsets_seen) + 1
         self.chunk_offsets_seen.append(pos)
-        indexes: list[tuple[int, np.ndarray]] = []
+        indexes: list[tuple[int, np.ndarray]] | None = []
         after = end
         while after + _HEAD.size <= limit:
             opcode, length = _HEAD.unpack_from(data, after)
@@ -438,12 +440,12 @@ class _Pass:
         raw newline, and the frames parse messages as NDJSON), so that the intact chunks can be read."""
         found, loads = self.found, orjson.loads
         kept = []
-        for number, (pos, split) in enumerate(self.chunks, 1):
+        for _number, (pos, split) in enumerate(self.chunks, 1):
             records = split.records
             try:
                 ok = all(
                     type(loads(data := records[a:b])) is dict and b"\n" not in data
-                    for a, b in zip(split.starts.tolist(), split.ends.tolist())
+                    for a, b in zip(split.starts.tolist(), split.ends.tolist(), strict=False)
                 )
             except orjson.JSONDecodeError:
                 ok = False
@@ -498,7 +500,7 @@ class _Pass:
             rows, owners = row_of[mask], chunk_of[mask]
             # Consecutive runs of one chunk: slice each chunk's messages in one go.
             cuts = np.flatnonzero(np.diff(owners)) + 1
-            for piece_rows, piece_owner in zip(np.split(rows, cuts), np.split(owners, cuts)):
+            for piece_rows, piece_owner in zip(np.split(rows, cuts), np.split(owners, cuts), strict=False):
                 out.extend(splits[int(piece_owner[0])].data(piece_rows))
         if self.keep_stream:
             wanted = np.isin(ids, np.fromiter(found.data, np.int64, len(found.data)))
@@ -507,7 +509,11 @@ class _Pass:
             found.stream = [
                 (cid, splits[k].records[starts[k][r] : ends[k][r]], lt)
                 for cid, k, r, lt in zip(
-                    ids[wanted].tolist(), chunk_of[wanted].tolist(), row_of[wanted].tolist(), log_times[wanted].tolist()
+                    ids[wanted].tolist(),
+                    chunk_of[wanted].tolist(),
+                    row_of[wanted].tolist(),
+                    log_times[wanted].tolist(),
+                    strict=False,
                 )
             ]
         if found.expected_counts is not None and not found.lost_chunks:
@@ -515,6 +521,7 @@ class _Pass:
             if all(s.counts is not None for s in splits):  # only wanted channels were split out
                 read = {}
                 for s in splits:
+                    assert s.counts is not None  # checked just above
                     for cid, n in s.counts.items():
                         read[cid] = read.get(cid, 0) + n
             expected = {cid: n for cid, n in found.expected_counts.items() if n}

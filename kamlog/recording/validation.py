@@ -40,7 +40,7 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
         label = str(source)
         scan = scan_file(source, stream=True)
 
-        def wire() -> Iterator[tuple[str, Any]]:
+        def wire() -> Iterator[tuple[Any, Any]]:  # (channel id, message bytes)
             for channel_id, data, _ in scan.stream or ():
                 yield channel_id, data
 

@@ -208,11 +208,11 @@ class Writer(_SinkBase):
         try:
             if overwrite:
                 try:  # opened without truncating: a file another run is writing must stay untouched
-                    file = open(self.path, "r+b")
+                    file = open(self.path, "r+b")  # noqa: SIM115 (the Writer owns the file until finish())
                 except FileNotFoundError:
-                    file = open(self.path, "xb")
+                    file = open(self.path, "xb")  # noqa: SIM115 (the Writer owns the file until finish())
             else:
-                file = open(self.path, "xb")
+                file = open(self.path, "xb")  # noqa: SIM115 (the Writer owns the file until finish())
         except FileExistsError:
             raise KamlogError(
                 f"{self.path}: already exists; not overwriting it without --force (overwrite=True)"

@@ -30,8 +30,9 @@ targets), ``diagnostics`` (ESS and autocorrelation time).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

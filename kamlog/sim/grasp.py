@@ -87,9 +87,10 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterator
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -280,7 +281,7 @@ class GraspEvaluator:
 
     def __init__(
         self,
-        object_model: "ObjectModel",
+        object_model: ObjectModel,
         *,
         preshape: str = "centric",
         hold_test: bool = True,

@@ -86,7 +86,7 @@ def _coacd_pieces(mesh: trimesh.Trimesh, path: Path, sha: str, cache_dir: Path) 
         try:
             with np.load(cache) as stored:
                 return [stored[f"piece_{k}"] for k in range(int(stored["count"]))]
-        except Exception:  # noqa: BLE001 - an unreadable cache (cut, foreign) is a miss: decompose again
+        except Exception:
             pass
     import coacd
 

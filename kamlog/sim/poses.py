@@ -69,7 +69,7 @@ def random_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
     return q
 
 
-def random_poses(rng: np.random.Generator, n: int, object_model: "ObjectModel") -> np.ndarray:
+def random_poses(rng: np.random.Generator, n: int, object_model: ObjectModel) -> np.ndarray:
     """``n`` poses: positions uniform in ``object_model.reach_box``, uniform random orientations.
 
     Args:
@@ -88,7 +88,7 @@ def random_poses(rng: np.random.Generator, n: int, object_model: "ObjectModel") 
 def random_walk_poses(
     rng: np.random.Generator,
     n: int,
-    object_model: "ObjectModel",
+    object_model: ObjectModel,
     *,
     position_variance: float = 0.01,
     kappa: float = 5.0,

@@ -133,7 +133,7 @@ _GEOM_TYPES = {
 }
 
 
-def _add_object(spec: mujoco.MjSpec, obj: "ObjectModel") -> None:
+def _add_object(spec: mujoco.MjSpec, obj: ObjectModel) -> None:
     """Add the object as a free body; mass is split over its geoms by volume unless an inertia is given."""
     body = spec.worldbody.add_body(name="object")
     body.add_freejoint(name="object")
@@ -189,7 +189,7 @@ def _hand_geom_tables(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     return finger, link
 
 
-def build_scene(obj: "ObjectModel", *, mu: float = 1.0) -> Scene:
+def build_scene(obj: ObjectModel, *, mu: float = 1.0) -> Scene:
     """Compile the SDH and ``obj`` into one scene.
 
     Args:

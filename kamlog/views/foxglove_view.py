@@ -25,9 +25,10 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -58,7 +59,7 @@ def require_foxglove():
     """The foxglove-sdk module, or a KamlogError saying in one line how to install it."""
     try:
         import foxglove
-        import foxglove.messages  # noqa: F401
+        import foxglove.messages
     except ImportError:
         raise KamlogError(INSTALL_HINT) from None
     return foxglove
@@ -234,7 +235,7 @@ class FoxgloveAdapter:
                 arrow_q = _x_to(b.contact_normals)
                 arrow_length = np.linalg.norm(b.contact_vectors, axis=1)
         last = len(b) - 1
-        for i, (j, t) in enumerate(zip(b.iterations.tolist(), log_times)):
+        for i, (j, t) in enumerate(zip(b.iterations.tolist(), log_times, strict=False)):
             t = int(t)
             stamp = _timestamp(m, t)
             current = not latest_only or i == last

@@ -19,7 +19,8 @@ import os
 import sys
 import threading
 import time
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from kamlog.errors import KamlogError
 from kamlog.views import scene as sc

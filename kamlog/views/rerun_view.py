@@ -24,7 +24,7 @@ shows the whole history. Plots span the whole run.
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -230,7 +230,7 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
 
     # The frozen z (200 states) would crowd the grasps; it is shown with the whole history.
     main = view(
-        "Grasps (last %d iterations)" % sc.RECENT_ITERATIONS if scene.grasp else "Chain (first 3 coordinates)",
+        f"Grasps (last {sc.RECENT_ITERATIONS} iterations)" if scene.grasp else "Chain (first 3 coordinates)",
         recent,
         [*contents, "- /sampler/subsample/**"] if scene.grasp else contents,
     )
@@ -288,7 +288,8 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
 
 
 def new_stream(name: str):
-    """A recording stream on the ``iteration`` timeline only (no wall-clock stamps: a recording always replays the same)."""
+    """A recording stream on the ``iteration`` timeline only (no wall-clock stamps: a recording always replays the "
+    "same)."""
     import rerun as rr
 
     stream = rr.RecordingStream("kamlog", recording_id=name)

@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -289,7 +290,7 @@ def columns_from_recording(recording) -> tuple[dict[str, list], dict[int, list],
     contacts: dict[int, list] = {}
     if "/sim/contacts" in recording and not recording["/sim/contacts"].is_empty():
         table = recording["/sim/contacts"]
-        contacts = dict(zip(table["iteration"].to_list(), table["contacts"].to_list()))
+        contacts = dict(zip(table["iteration"].to_list(), table["contacts"].to_list(), strict=False))
     finals: list[dict] = []
     if "/sampler/subsample" in recording and not recording["/sampler/subsample"].is_empty():
         finals = recording["/sampler/subsample"].filter(pl.col("kind") == "final").to_dicts()
@@ -421,7 +422,7 @@ def run_scene(
     return scene
 
 
-def scene_from_recording(recording) -> tuple[RunScene, "IterationBatch"]:
+def scene_from_recording(recording) -> tuple[RunScene, IterationBatch]:
     """The whole scene of a recording: its static part and one batch of all its iterations."""
     from pathlib import Path
 
@@ -433,7 +434,8 @@ def scene_from_recording(recording) -> tuple[RunScene, "IterationBatch"]:
             raise KamlogError(f"{recording.path}: a kamlog seed file, not a run recording")
         if recording.truncated:
             raise KamlogError(
-                f"{recording.path}: a recording truncated before its first complete chunk (no /run/config): nothing to replay"
+                f"{recording.path}: a recording truncated before its first complete chunk (no /run/config): nothing "
+                f"to replay"
             )
         raise KamlogError(f"{recording.path}: a kamlog recording without /run/config (not a run recording)")
     if "/sampler/proposal" not in recording or recording["/sampler/proposal"].is_empty():
@@ -547,7 +549,9 @@ class SceneBuilder:
         positions[valid] = poses[valid, :3]
         positions = np.nan_to_num(positions)
         reason = list(columns["reason"])
-        feasible = np.array([bool(f) and r != "analytic" for f, r in zip(columns["feasible"], reason)], bool)
+        feasible = np.array(
+            [bool(f) and r != "analytic" for f, r in zip(columns["feasible"], reason, strict=False)], bool
+        )
         epsilon = _float(columns["epsilon"], 0.0)
         proposal_log_density = _float(columns["proposal_log_density"], -math.inf)
         accepted = np.array([bool(a) for a in columns["accepted"]], bool)
