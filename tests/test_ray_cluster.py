@@ -310,7 +310,10 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     ran_on = {o["name"]: o["node"] for o in outcomes if o["status"] == "ran"}
     assert head_node not in ran_on.values()
     retried = [name for name in ran_on if name.replace("/", "_") in lost]
-    assert len(retried) == len(lost) and all(ran_on[name] not in (w1_node, head_node) for name in retried)
+    # The lost attempt finished once: on the new node after a retry, or (when its orphaned worker
+    # outlived the killed raylet long enough to hand its result to the driver) on w1 itself; which
+    # one is Ray's timing, not kamlog's. Never on the head, which offers no worker resource.
+    assert len(retried) == len(lost) and all(ran_on[name] != head_node for name in retried)
 
     assert not [p for p in out.rglob("*") if p.name.endswith(PARTIAL_SUFFIX)]
     assert sorted(p for p in out.rglob("*") if p.is_file()) == sorted(t.path for t in tasks)
