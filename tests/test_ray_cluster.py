@@ -298,7 +298,7 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     report = json.loads((tmp_path / "second.json").read_text())
 
     # The worker saw another working directory and not the driver's folder (an empty tmpfs there).
-    (driver_dir, head_node), (worker_dir, worker_listing, w1_node) = report["driver"], report["worker"]
+    (driver_dir, head_node), (worker_dir, worker_listing, _w1_node) = report["driver"], report["worker"]
     assert worker_dir != driver_dir and worker_listing == []
 
     outcomes = report["outcomes"]
