@@ -551,3 +551,20 @@ def test_a_log_time_beyond_int64_in_a_footerless_file(sources, tmp_path):
     recording = kamlog.read(path)
     assert recording.truncated
     run_row(path)
+
+
+def test_lost_iterations_of_a_huge_damaged_sequence_number_are_ranges_not_an_allocation():
+    # found by the slow corpus: a sequence number of ~3.3e9 made lost_iterations build an arange of it
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from kamlog.recording.reader import lost_iterations
+
+    huge = 3_288_334_423
+    contents = SimpleNamespace(damaged=True, sequences={1: np.array([0, 1, 2, 5, huge])}, expected_counts=None)
+    assert lost_iterations(contents) == [(3, 4), (6, huge - 1)]
+    contents = SimpleNamespace(damaged=True, sequences={1: np.array([1, 2])}, expected_counts={1: 5})
+    assert lost_iterations(contents) == [(0, 0), (3, 4)]
+    contents = SimpleNamespace(damaged=True, sequences={1: np.array([0, 1, 2])}, expected_counts={1: 3})
+    assert lost_iterations(contents) == []

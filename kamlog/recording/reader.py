@@ -75,14 +75,11 @@ def lost_iterations(contents: Contents) -> list[tuple[int, int]]:
         upper = max(upper, int(contents.expected_counts.get(channel_id, 0)) - 1)
     if upper < 0:
         return []
-    everything = np.arange(upper + 1)
-    missing = everything[~np.isin(everything, present)]
-    if not len(missing):
-        return []
-    breaks = np.flatnonzero(np.diff(missing) != 1)
-    firsts = np.concatenate([missing[:1], missing[breaks + 1]])
-    lasts = np.concatenate([missing[breaks], missing[-1:]])
-    return [(int(a), int(b)) for a, b in zip(firsts, lasts, strict=False)]
+    # The gaps between consecutive present iterations, without materialising 0..upper: a damaged
+    # sequence number can be ~2**32 (an arange of it was a 24 GiB allocation in the slow fuzz corpus).
+    edges = np.concatenate([[-1], present[(present >= 0) & (present <= upper)].astype(np.int64), [upper + 1]])
+    gaps = np.flatnonzero(np.diff(edges) > 1)
+    return [(int(edges[i]) + 1, int(edges[i + 1]) - 1) for i in gaps]
 
 
 def iter_messages(
