@@ -11,6 +11,23 @@ from typing import Protocol
 
 import numpy as np
 
+REASONS = (
+    "invalid_pose",
+    "outside_reach_box",
+    "out_of_reach",
+    "collision",
+    "no_contact",
+    "non_fingertip_contact",
+    "too_few_fingers",
+    "low_quality",
+    "dropped",
+    "slipped",
+    "diverged",
+    "feasible",
+    "analytic",
+)
+"""Every ``Evaluation.reason``, in the order the simulator's checks reach them (:mod:`kamlog.sim.grasp`)."""
+
 
 @dataclass(frozen=True, slots=True)
 class Contact:

@@ -28,6 +28,7 @@ from scipy.spatial.transform import Rotation
 
 import kamlog.sim.grasp as grasp_module
 from kamlog.errors import KamlogError
+from kamlog.evaluation import REASONS as EVALUATION_REASONS
 from kamlog.sim.grasp import MIN_GWS, GraspEvaluator
 from kamlog.sim.objects import load_object
 from kamlog.sim.poses import normalise_pose, random_poses
@@ -55,19 +56,7 @@ DESIGNED = [
     ("pan", "parallel", PAN_HANDLE),
     ("pan", "centric", PAN_HANDLE_TRIPOD),
 ]
-REASONS = {
-    "feasible",
-    "invalid_pose",
-    "outside_reach_box",
-    "out_of_reach",
-    "collision",
-    "no_contact",
-    "non_fingertip_contact",
-    "too_few_fingers",
-    "low_quality",
-    "dropped",
-    "diverged",
-}
+REASONS = set(EVALUATION_REASONS) - {"analytic"}  # what a grasp evaluation may give
 
 _EVALUATORS: dict[tuple[str, str], GraspEvaluator] = {}
 

@@ -36,26 +36,13 @@ import polars as pl
 
 from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError
+from kamlog.evaluation import REASONS
 
 PHASES = ("burn_in", "sampling")
 KINDS = ("proposal", "accepted", "state")
 QUANTILES = (10, 25, 50, 75, 90)
 """The rim-distance quantiles (per cent) of :func:`rim_table`."""
-REASON_ORDER = (
-    "invalid_pose",
-    "outside_reach_box",
-    "out_of_reach",
-    "collision",
-    "no_contact",
-    "non_fingertip_contact",
-    "too_few_fingers",
-    "low_quality",
-    "dropped",
-    "slipped",
-    "diverged",
-    "feasible",
-    "analytic",
-)
+REASON_ORDER = REASONS
 """Reasons in the order the simulator's checks reach them (unknown reasons follow, alphabetically)."""
 RUN_GROUP = ("run", "path")
 """The grouping of a per-run view: the run's name, and its path (two folders may hold equal names)."""
