@@ -4,12 +4,14 @@ Usage:
     python bench/bench_views.py               # the default run (plate, Kameleon [1000, np], 5000 it.), 6 pairs
     python bench/bench_views.py --pairs 10
 
-1. Live view overhead: ``--pairs`` pairs of the default run, one with ``view="rerun+http://…/proxy"``
-   connected to a headless receiver (``rerun --serve-grpc`` in its own process: it takes what a viewer
-   would), one without a view, in one warmed-up subprocess, the order inside a pair alternating (ABBA).
-   The whole ``run()`` call is timed as wall time, process CPU time (the view's worker thread and
-   rerun's own threads count) and the CPU time of the run's thread (what the chain itself spends). The overhead is
-   the median and the mean of the per-pair ratios (mean ± 2 standard errors).
+1. Live view overhead: ``--pairs`` rounds of the default run without a view, with the live view
+   ``view="rerun+http://…/proxy"`` in its own process (the default), and with it in a thread of the
+   run's process, all connected to a headless receiver (``rerun --serve-grpc`` in its own process: it
+   takes what a viewer would), in one warmed-up subprocess, the order inside a round alternating.
+   The whole ``run()`` call, opening and closing the view included, is timed as wall time, this
+   process's CPU time (a view process's CPU is not in it) and the CPU time of the run's thread (what the
+   chain itself spends). The overhead is the median and the mean of the per-round ratios to the run
+   without a view (mean ± 2 standard errors).
    The same for ``view="foxglove:PORT"`` (a WebSocket server with no client, then the per-message
    serialisation is skipped by foxglove-sdk; with a client it is paid) when foxglove-sdk is installed.
 2. Replay of one 5000-iteration recording to ``.rrd``, and its export to Foxglove (``--to foxglove``),
@@ -34,19 +36,23 @@ PAIRS = r"""
 import gc, json, sys, time
 from kamlog.config import RunConfig
 from kamlog.runner import run
+from kamlog.views.live import open_view
 args = json.loads(sys.argv[1])
 config = RunConfig(**args["config"])
-run(config, args["out"], force=True)  # warm-up: imports, object build, caches
-run(config, args["out"], force=True, view=args["view"])  # and the view's imports
+kinds = args["kinds"]  # "none", "process" (the default: the view in its own process), "thread"
+def view(kind):
+    return None if kind == "none" else open_view(args["view"], process=kind == "process")
+for kind in kinds:  # warm-up: imports, object build, caches, the view's imports
+    run(config, args["out"], force=True, view=view(kind))
 rows = []
 for i in range(args["pairs"]):
-    pair = {}
-    for kind in (("view", "none") if i % 2 == 0 else ("none", "view")):
+    row = {}
+    for kind in (kinds if i % 2 == 0 else kinds[::-1]):
         gc.collect()
         wall, cpu, main = time.perf_counter(), time.process_time(), time.thread_time()
-        run(config, args["out"], force=True, view=args["view"] if kind == "view" else None)
-        pair[kind] = {"wall": time.perf_counter() - wall, "cpu": time.process_time() - cpu, "main": time.thread_time() - main}
-    rows.append(pair)
+        run(config, args["out"], force=True, view=view(kind))
+        row[kind] = {"wall": time.perf_counter() - wall, "cpu": time.process_time() - cpu, "main": time.thread_time() - main}
+    rows.append(row)
 print(json.dumps(rows))
 """
 
@@ -126,15 +132,19 @@ def receiver(port: int) -> subprocess.Popen:
             time.sleep(0.1)
 
 
-def report(label: str, pairs: list[dict]) -> None:
-    print(f"{label}, {len(pairs)} pairs in one process:")
-    for key, name in (("wall", "wall time"), ("cpu", "CPU time, all threads"), ("main", "CPU time, the run's thread")):
-        view = [p["view"][key] for p in pairs]
-        none = [p["none"][key] for p in pairs]
+def report(label: str, rows: list[dict], kind: str) -> None:
+    print(f"{label}, {len(rows)} rounds in one process:")
+    for key, name in (
+        ("wall", "wall time"),
+        ("cpu", "CPU time of this process"),
+        ("main", "CPU time, the run's thread"),
+    ):
+        view = [r[kind][key] for r in rows]
+        none = [r["none"][key] for r in rows]
         print(
             f"    {name}: with view {statistics.median(view):.2f} s, without {statistics.median(none):.2f} s "
             f"(medians); "
-            f"{ratio_summary([v / n for v, n in zip(view, none, strict=False)])}"
+            f"{ratio_summary([v / n for v, n in zip(view, none, strict=True)])}"
         )
 
 
@@ -163,17 +173,38 @@ def main() -> None:
         port = free_port()
         server = receiver(port)
         try:
-            pairs = child(
+            rows = child(
                 PAIRS,
-                {"config": config, "out": out, "pairs": args.pairs, "view": f"rerun+http://127.0.0.1:{port}/proxy"},
+                {
+                    "config": config,
+                    "out": out,
+                    "pairs": args.pairs,
+                    "view": f"rerun+http://127.0.0.1:{port}/proxy",
+                    "kinds": ["none", "process", "thread"],
+                },
             )
         finally:
             server.kill()
             server.wait()
-        report("live Rerun view (headless rerun --serve-grpc receiver) against no view (goal <= 5 %)", pairs)
+        receiver_note = "a headless rerun --serve-grpc receiver"
+        report(
+            f"live Rerun view in its own process (the default; {receiver_note}) against no view (goal <= 5 %)",
+            rows,
+            "process",
+        )
+        report(f"live Rerun view in a thread of the run's process ({receiver_note}) against no view", rows, "thread")
         if not args.skip_foxglove and "export" in offline:
-            pairs = child(PAIRS, {"config": config, "out": out, "pairs": args.pairs, "view": f"foxglove:{free_port()}"})
-            report("live Foxglove server (no client connected) against no view", pairs)
+            rows = child(
+                PAIRS,
+                {
+                    "config": config,
+                    "out": out,
+                    "pairs": args.pairs,
+                    "view": f"foxglove:{free_port()}",
+                    "kinds": ["none", "process"],
+                },
+            )
+            report("live Foxglove server in its own process (no client connected) against no view", rows, "process")
 
 
 if __name__ == "__main__":

@@ -2,4 +2,5 @@
 
 from kamlog.cli import app
 
-app(prog_name="kamlog")
+if __name__ == "__main__":  # not when a spawned child (a live view's process) imports it
+    app(prog_name="kamlog")

@@ -84,6 +84,55 @@ def test_live_rerun_sends_the_replays_entities_and_rows(tmp_path):
         np.testing.assert_allclose(np.concatenate(a), np.concatenate(b), err_msg=entity)
 
 
+def _in_child(monkeypatch, factory: str, *args, what: str = "test viewer"):
+    """A live view in its own process made by ``tests/live_factories.py``."""
+    from kamlog.views.live_process import ProcessView
+
+    here = str(Path(__file__).resolve().parent)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p))
+    return ProcessView(f"live_factories:{factory}", args, what)
+
+
+def test_live_rerun_in_its_own_process_sends_the_replays_rows(tmp_path, monkeypatch):
+    from kamlog.analysis.replay import replay
+
+    live = tmp_path / "live.rrd"
+    view = _in_child(monkeypatch, "rerun_to_file", str(live))
+    result = run(CONFIG, tmp_path / "live.mcap", view=view)
+    assert view.join(30) and not view.failed and view.batches >= 1
+    assert result.status == "completed"
+    replayed = replay(result.path, tmp_path / "replay.rrd")
+    assert _rows(live) == _rows(replayed)
+    a = _column(live, "/sampler/proposal", "Points3D:positions")
+    b = _column(replayed, "/sampler/proposal", "Points3D:positions")
+    np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float))
+
+
+@pytest.mark.parametrize(
+    ("factory", "trace"),
+    [
+        ("dies", "live view: test viewer stopped (its process ended with exit code 3)"),
+        ("hangs", "live view: test viewer stopped (its process did not show the end of the run within 0.5 s)"),
+        ("refuses", "live view: --view test: cannot reach a test viewer (connection refused)"),
+    ],
+)
+def test_a_view_process_that_dies_hangs_or_cannot_start_is_one_warning(tmp_path, monkeypatch, capsys, factory, trace):
+    import kamlog.views.live as live
+
+    monkeypatch.setattr(live, "CLOSE_SECONDS", 0.5)
+    config = RunConfig(target="banana", iterations=4000, burn_in=200, rng_seed=3, initial_history_size=200)
+    view = _in_child(monkeypatch, factory)
+    watched = run(config, tmp_path / "w.mcap", view=view)
+    plain = run(config, tmp_path / "p.mcap")
+    assert watched.status == plain.status == "completed" and view.failed
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"kamlog: warning: {trace}; the run goes on, the recording is unaffected"
+    ]
+    assert _payloads(tmp_path / "w.mcap") == _payloads(tmp_path / "p.mcap")
+    view.join(5)
+    assert view._process.poll() is not None  # the child has ended (exited or killed)
+
+
 def _payloads(path):
     return [(t, {k: v for k, v in p.items() if k not in TIMING_FIELDS}) for t, p, _ in iter_messages(path)]
 
@@ -385,3 +434,24 @@ def test_ctrl_c_with_a_live_view_finishes_the_recording(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("kamlog: live view: Foxglove WebSocket server at ws://127.0.0.1:"), (
         stderr
     )
+
+
+def test_a_foxglove_port_in_use_is_one_warning_and_the_run_goes_on(tmp_path):
+    pytest.importorskip("foxglove")
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        args = ["run", "--target", "banana", "--iterations", "3000", "--burn-in", "50", "-q"]
+        result = CliRunner().invoke(app, [*args, "-o", str(tmp_path / "f.mcap"), "--view", f"foxglove:{port}"])
+    assert result.exit_code == 0, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"kamlog: warning: live view: --view foxglove:{port}: cannot listen on 127.0.0.1:{port} (")
+    assert line.endswith("; the run goes on, the recording is unaffected")
+    assert read_summary(tmp_path / "f.mcap")["status"] == "completed"
+
+
+def read_summary(path):
+    from kamlog.recording import read
+
+    return read(path)["/run/summary"].row(0, named=True)

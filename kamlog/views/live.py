@@ -49,6 +49,8 @@ class LiveView:
         self.what = what
         self.failed = False
         self.batches = 0
+        self.report = _warn
+        """Where the one warning line goes (a view process hands it to the run's process)."""
         self._static: dict[str, Mapping[str, Any]] = {}
         self._pending: collections.deque = collections.deque()  # appended by the run, popped by the worker
         self._scene: sc.RunScene | None = None
@@ -106,7 +108,7 @@ class LiveView:
                 self.failed = True
                 self._pending.clear()
                 reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-                _warn(f"live view: {self.what} stopped ({reason}); the run goes on, the recording is unaffected")
+                self.report(f"live view: {self.what} stopped ({reason}); the run goes on, the recording is unaffected")
 
     def _flush(self, final: bool = False) -> None:
         with self._lock:
@@ -227,7 +229,7 @@ class FoxgloveLive(LiveView):
                 name="kamlog", host=host, port=port, context=self.context, server_listener=Listener()
             )
         except Exception as exc:  # e.g. the port is taken: bad input, before the run starts
-            raise KamlogError(f"--view foxglove: cannot listen on {host}:{port} ({exc})") from None
+            raise KamlogError(f"--view foxglove:{port}: cannot listen on {host}:{port} ({exc})") from None
         self.adapter = FoxgloveAdapter(self.context)
         self.address = f"ws://{host}:{self.server.port}"
         super().__init__(f"Foxglove server at {self.address}")
@@ -273,62 +275,113 @@ def _display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or os.environ.get("WAYLAND_SOCKET"))
 
 
-def open_view(spec: str) -> LiveView | None:
+def _foxglove_port(spec: str) -> int:
+    if spec == "foxglove":
+        return 8765
+    try:
+        return int(spec.split(":", 1)[1])
+    except ValueError:
+        raise KamlogError(f"--view {spec}: the port must be a number (foxglove:PORT)") from None
+
+
+def describe_view(spec: str) -> str | None:
+    """Check ``--view SPEC`` without opening anything: the viewer's name for messages, or None.
+
+    Returns:
+        ``"Rerun viewer at rerun+http://..."`` and the like, or None (with a warning line) for ``rerun``
+        where no viewer can open (no display and none listening).
+
+    Raises:
+        KamlogError: an unknown spec, a bad port, or foxglove-sdk missing.
+    """
+    if spec == "foxglove" or spec.startswith("foxglove:"):
+        port = _foxglove_port(spec)
+        from kamlog.views.foxglove_view import require_foxglove
+
+        require_foxglove()
+        return f"Foxglove server at ws://127.0.0.1:{port}"
+    if spec == "rerun":
+        if not _listening(DEFAULT_RERUN_PORT) and not _display():
+            _warn(
+                "live view: no display to open a Rerun viewer in (DISPLAY is not set); the run goes on without it "
+                "(a viewer elsewhere: --view rerun+http://HOST:PORT/proxy)"
+            )
+            return None
+        return "Rerun viewer"
+    if spec.startswith(("rerun+http://", "rerun+https://")):
+        return f"Rerun viewer at {spec}"
+    raise KamlogError(f"--view {spec}: choose rerun, rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT")
+
+
+def make_view(spec: str) -> LiveView:
+    """The live view for a checked ``--view SPEC`` (:func:`describe_view`), in this process.
+
+    Raises:
+        KamlogError: the viewer cannot be reached or the server cannot listen.
+    """
+    if spec == "foxglove" or spec.startswith("foxglove:"):
+        return FoxgloveLive(port=_foxglove_port(spec))
+    # rerun's own log lines would be a second trace of a viewer that goes away; our warning says it.
+    if "rerun" not in sys.modules:
+        os.environ.setdefault("RUST_LOG", "off")
+    from kamlog.views.rerun_view import new_stream
+
+    stream = new_stream(f"live-{time.strftime('%Y%m%dT%H%M%S')}")
+    what = describe_view(spec) or "Rerun viewer"
+    try:
+        if spec == "rerun":
+            stream.spawn(port=DEFAULT_RERUN_PORT, connect=True)
+        else:
+            stream.connect_grpc(spec)
+    except Exception as exc:
+        raise KamlogError(f"--view {spec}: cannot reach a Rerun viewer ({exc})") from None
+    return RerunLive(stream, what)
+
+
+def open_view(spec: str, *, process: bool = True):
     """The live view ``kamlog run --view SPEC`` asks for.
 
     Args:
         spec: ``rerun`` (spawn a native viewer, or use the one already listening on the default port),
             ``rerun+http://HOST:PORT/proxy`` (a running viewer or gRPC server), ``foxglove`` (a WebSocket
             server on 127.0.0.1:8765) or ``foxglove:PORT``.
+        process: run the view in its own process (:class:`kamlog.views.live_process.ProcessView`), the
+            default: the run's process then only pickles batches. False: a thread of this process
+            (what ``bench/bench_views.py`` compares it with).
 
     Returns:
         The view, or None (with a warning line) for ``rerun`` where no viewer can open (no display).
 
     Raises:
-        KamlogError: an unknown spec, or foxglove-sdk missing.
+        KamlogError: an unknown spec, or foxglove-sdk missing; in a thread also a viewer that cannot be
+            reached (in a process that is a warning line, and the run goes on).
     """
-    if spec == "foxglove" or spec.startswith("foxglove:"):
-        port = 8765
-        if spec != "foxglove":
-            try:
-                port = int(spec.split(":", 1)[1])
-            except ValueError:
-                raise KamlogError(f"--view {spec}: the port must be a number (foxglove:PORT)") from None
-        view = FoxgloveLive(port=port)
-        print(
-            f"kamlog: live view: Foxglove WebSocket server at {view.address} "
-            "(in Foxglove: Open connection → Foxglove WebSocket)",
-            file=sys.stderr,
-            flush=True,
-        )
+    what = describe_view(spec)
+    if what is None:
+        return None
+    if not process:
+        view = make_view(spec)
+        if isinstance(view, FoxgloveLive):
+            _announce(view.address)
         return view
-    if spec == "rerun" or spec.startswith(("rerun+http://", "rerun+https://")):
-        # rerun's own log lines would be a second trace of a viewer that goes away; our warning says it.
-        if "rerun" not in sys.modules:
-            os.environ.setdefault("RUST_LOG", "off")
-        import rerun as rr
+    from kamlog.views.live_process import ProcessView
 
-        from kamlog.views.rerun_view import new_stream
+    return ProcessView("kamlog.views.live:_make_view_in_child", (spec,), what)
 
-        stream = new_stream(f"live-{time.strftime('%Y%m%dT%H%M%S')}")
-        if spec == "rerun" and not _listening(DEFAULT_RERUN_PORT) and not _display():
-            _warn(
-                "live view: no display to open a Rerun viewer in (DISPLAY is not set); the run goes on without it "
-                "(a viewer elsewhere: --view rerun+http://HOST:PORT/proxy)"
-            )
-            return None
-        try:
-            if spec == "rerun":
-                stream.spawn(port=DEFAULT_RERUN_PORT, connect=True)
-                what = "Rerun viewer"
-            else:
-                stream.connect_grpc(spec)
-                what = f"Rerun viewer at {spec}"
-        except Exception as exc:
-            raise KamlogError(f"--view {spec}: cannot reach a Rerun viewer ({exc})") from None
-        del rr
-        return RerunLive(stream, what)
-    raise KamlogError(f"--view {spec}: choose rerun, rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT")
+
+def _announce(address: str) -> None:
+    print(
+        f"kamlog: live view: Foxglove WebSocket server at {address} "
+        "(in Foxglove: Open connection → Foxglove WebSocket)",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _make_view_in_child(spec: str) -> tuple[LiveView, str | None]:
+    """:func:`make_view` for a view process: the view, and the line announcing it (Foxglove's address)."""
+    view = make_view(spec)
+    return view, (view.address if isinstance(view, FoxgloveLive) else None)
 
 
 class ObservedSink:

@@ -1,0 +1,249 @@
+"""A live view in a process of its own: the run's process only pickles what it hands the view.
+
+Why a process: in a thread, the view's work (the scene batches, rerun's and foxglove-sdk's
+serialisation) holds the GIL that the sampler and the MuJoCo bindings need. That cost the default run
++16 % wall time with a headless Rerun receiver; in a process the run keeps its interpreter to itself
+(``bench/bench_views.py`` measures both, in one invocation).
+
+The run's thread appends each call to a list; a feeder thread pickles the list every
+:data:`~kamlog.views.live.FLUSH_SECONDS` (the payloads of a 5000-iteration run pickle in ~0.03 s) and
+writes it to the child's stdin. The child (``python -m kamlog.views.live_process``, a fresh interpreter
+that never imports the caller's script) makes the in-process view (:func:`kamlog.views.live.make_view`)
+and replays the calls into it. The child is in a session of its own, so Ctrl-C reaches only the run,
+which finishes its recording first and then closes the view.
+
+Messages from the child are ``("ready", announcement)``, ``("failed", warning line)``, ``("ending", None)``
+(it has the end of the run) and ``("closed", batches)``. A child that fails, dies or cannot start costs
+one warning line printed here, and the run goes on. The run's end waits for "closed" (~10 ms after
+"ending"), not for the child's exit; a child that has not closed within
+:data:`~kamlog.views.live.CLOSE_SECONDS` is killed.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import importlib
+import os
+import pickle
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from kamlog.views import live
+
+_HEADER = struct.Struct("<Q")
+
+
+def _write_frame(stream: IO[bytes], data: bytes) -> None:
+    stream.write(_HEADER.pack(len(data)))
+    stream.write(data)
+    stream.flush()
+
+
+def _read_frame(stream: IO[bytes]) -> bytes | None:
+    """One frame, or None at the end of the stream."""
+    header = stream.read(_HEADER.size)
+    if len(header) < _HEADER.size:
+        return None
+    (size,) = _HEADER.unpack(header)
+    data = stream.read(size)
+    return data if len(data) == size else None
+
+
+class ProcessView:
+    """The observer a run calls with its recorder's calls (as :class:`~kamlog.views.live.LiveView`),
+    feeding a view that lives in a child process.
+
+    Args:
+        factory: ``"module:function"``; the child calls it with ``args`` and gets the in-process view and
+            a line to announce (e.g. Foxglove's address), or None.
+        args: its arguments (picklable).
+        what: the viewer, for the warning line.
+    """
+
+    def __init__(self, factory: str, args: tuple, what: str) -> None:
+        self.what = what
+        self.failed = False
+        self.batches = 0
+        self.announcement: str | None = None
+        self._pending: collections.deque = collections.deque()  # appended by the run, popped by the feeder
+        self._ending = threading.Event()  # the child has the end of the run
+        self._closed = threading.Event()  # the child has closed its view
+        self._warned = threading.Lock()
+        package_root = str(Path(__file__).resolve().parents[2])  # the kamlog this process runs
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p),
+            "RUST_LOG": os.environ.get("RUST_LOG", "off"),  # rerun's own lines would be a second trace
+        }
+        self._process = subprocess.Popen(
+            [sys.executable, "-m", "kamlog.views.live_process"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,  # Ctrl-C reaches the run, not the view: the run closes the view after
+        )
+        assert self._process.stdin is not None and self._process.stdout is not None
+        self._to_child, self._from_child = self._process.stdin, self._process.stdout
+        self._done = threading.Event()
+        self._reader = threading.Thread(target=self._read, name="kamlog-live-read", daemon=True)
+        self._feeder = threading.Thread(target=self._feed, name="kamlog-live-feed", daemon=True)
+        self._send_bytes(pickle.dumps((factory, args)))
+        self._reader.start()
+        self._feeder.start()
+
+    # The recorder's calls, as the run makes them ----------------------------------------------
+
+    def write(
+        self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
+        if not self.failed:
+            self._pending.append(("write", topic, payload, log_time_ns))
+
+    def write_many(
+        self, messages: Sequence[tuple[str, Mapping[str, Any]]], *, log_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
+        if not self.failed:
+            self._pending.append(("many", messages, log_time_ns if log_time_ns is not None else time.time_ns()))
+
+    def close(self) -> None:
+        """Hand the child what is left; return once it has shown it (bounded by ``CLOSE_SECONDS``).
+
+        A failure in showing the end is reported before this returns. The child's exit (its
+        interpreter's teardown, ~0.2 s) is not waited for; :meth:`join` does. A child that has not
+        shown the end within ``CLOSE_SECONDS`` is killed.
+        """
+        if self._done.is_set():
+            return
+        self._done.set()
+        self._feeder.join(live.CLOSE_SECONDS)
+        if self.failed or not self._closed.wait(live.CLOSE_SECONDS):
+            self._kill()
+        threading.Thread(target=self._process.wait, name="kamlog-live-reap", daemon=True).start()
+
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait until the child has closed its view and ended; whether it has."""
+        try:
+            self._process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return False
+        self._reader.join(1.0)
+        return self._closed.is_set()
+
+    def _kill(self) -> None:
+        if self._process.poll() is None:  # hung, e.g. on a viewer that takes data and never answers
+            self._process.kill()
+        self._process.wait()
+        self._reader.join(1.0)
+        self._feeder.join(1.0)  # a write blocked on a full pipe has ended with the child
+        if not self.failed and not self._closed.is_set():
+            self._fail(f"its process did not show the end of the run within {live.CLOSE_SECONDS:g} s")
+
+    # The feeder and reader threads -----------------------------------------------------------
+
+    def _feed(self) -> None:
+        while not self._done.wait(live.FLUSH_SECONDS):
+            self._send()
+        self._send()
+        self._send_bytes(pickle.dumps(None))  # the end: the child closes its view and says "closed"
+
+    def _send(self) -> None:
+        if self.failed:
+            self._pending.clear()
+            return
+        pop = self._pending.popleft
+        items = [pop() for _ in range(len(self._pending))]
+        if items:
+            self._send_bytes(pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def _send_bytes(self, data: bytes) -> None:
+        if self.failed:
+            return
+        try:
+            _write_frame(self._to_child, data)
+        except (OSError, ValueError):  # the child is gone; the reader says why if it said so
+            if self._reader.is_alive():
+                self._reader.join(1.0)
+            self._fail(f"its process ended with exit code {self._process.poll()}")
+
+    def _read(self) -> None:
+        while (data := _read_frame(self._from_child)) is not None:
+            kind, value = pickle.loads(data)
+            if kind == "ready" and value:
+                self.announcement = value
+                live._announce(value)
+            elif kind == "failed":
+                self._fail(value, line=True)
+            elif kind == "ending":
+                self._ending.set()
+            elif kind == "closed":
+                self.batches = value
+                self._closed.set()
+        if not self._ending.is_set() and not self.failed:
+            self._fail(f"its process ended with exit code {self._process.wait()}")
+
+    def _fail(self, reason: str, *, line: bool = False) -> None:
+        with self._warned:
+            if self.failed:
+                return
+            self.failed = True
+        self._pending.clear()
+        live._warn(
+            reason
+            if line
+            else f"live view: {self.what} stopped ({reason}); the run goes on, the recording is unaffected"
+        )
+
+
+def main() -> None:
+    """The child: make the view, replay the run's calls into it until the end or the view fails."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the run, which then closes the view
+    to_parent = os.fdopen(os.dup(1), "wb")  # the protocol's; whatever a library prints goes nowhere
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the life of this process
+    from_parent = sys.stdin.buffer
+    lock = threading.Lock()  # the view's worker thread reports failures, this thread the rest
+
+    def send(message: tuple) -> None:
+        with lock, contextlib.suppress(OSError, ValueError):  # the run's process has exited: nobody to tell
+            _write_frame(to_parent, pickle.dumps(message))
+
+    first = _read_frame(from_parent)
+    if first is None:
+        return
+    factory, args = pickle.loads(first)
+    module, name = factory.split(":")
+    try:
+        view, announcement = getattr(importlib.import_module(module), name)(*args)
+    except Exception as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        send(("failed", f"live view: {reason}; the run goes on, the recording is unaffected"))
+        return
+    view.report = lambda line: send(("failed", line))
+    send(("ready", announcement))
+    while not view.failed and (data := _read_frame(from_parent)) is not None:
+        items = pickle.loads(data)
+        if items is None:
+            send(("ending", None))
+            break
+        for item in items:
+            if item[0] == "write":
+                view.write(item[1], item[2], log_time_ns=item[3])
+            else:
+                view.write_many(item[1], log_time_ns=item[2])
+    view.close()
+    send(("closed", view.batches))
+    os._exit(0)  # the view is closed and the parent told; the interpreter's teardown would only cost CPU
+
+
+if __name__ == "__main__":
+    main()
