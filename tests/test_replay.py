@@ -368,7 +368,7 @@ def test_the_layout_reads_at_a_glance(grasp_rrd):
 
 
 def test_feasible_proposals_stand_out_and_the_rest_are_small_and_light(grasp_rrd):
-    from kamlog.views.scene import EPSILON_SCALE, FEASIBLE_RADIUS, INFEASIBLE_COLOUR, PROPOSAL_RADIUS, epsilon_colours
+    from kamlog.views.style import EPSILON_SCALE, FEASIBLE_RADIUS, INFEASIBLE_COLOUR, PROPOSAL_RADIUS, epsilon_colours
 
     path, rrd_path = grasp_rrd
     rrd = Rrd(rrd_path)

@@ -122,6 +122,7 @@ def test_a_view_process_that_dies_hangs_or_cannot_start_is_one_warning(tmp_path,
     monkeypatch.setattr(live, "CLOSE_SECONDS", 0.5)
     config = RunConfig(target="banana", iterations=4000, burn_in=200, rng_seed=3, initial_history_size=200)
     view = _in_child(monkeypatch, factory)
+    assert view.ready(60) == (factory != "refuses")  # the child has started, so it fails as designed
     watched = run(config, tmp_path / "w.mcap", view=view)
     plain = run(config, tmp_path / "p.mcap")
     assert watched.status == plain.status == "completed" and view.failed

@@ -34,6 +34,7 @@ import numpy as np
 
 from kamlog.errors import KamlogError
 from kamlog.views import scene as sc
+from kamlog.views import style as st
 from kamlog.views.scene import IterationBatch, RunScene
 
 INSTALL_HINT = "foxglove-sdk is not installed; install it with: pip install 'kamlog[foxglove]'"
@@ -179,11 +180,11 @@ class FoxgloveAdapter:
         mesh = m.TriangleListPrimitive(
             pose=_pose(m, (0, 0, 0)),
             points=points,
-            color=_colour(m, sc.OBJECT_COLOUR),
+            color=_colour(m, st.OBJECT_COLOUR),
             indices=[int(i) for i in scene.faces.ravel().tolist()],
         )
-        size = m.Vector3(x=2 * sc.RIM_RADIUS, y=2 * sc.RIM_RADIUS, z=2 * sc.RIM_RADIUS)
-        rim = _colour(m, sc.RIM_COLOUR)
+        size = m.Vector3(x=2 * st.RIM_RADIUS, y=2 * st.RIM_RADIUS, z=2 * st.RIM_RADIUS)
+        rim = _colour(m, st.RIM_COLOUR)
         rims = [m.SpherePrimitive(pose=_pose(m, p), size=size, color=rim) for p in scene.rim_points.tolist()]
         self._scene_update(
             "/scene/object",
@@ -219,13 +220,13 @@ class FoxgloveAdapter:
         proposal_q = _pose_quaternions(b.poses) if scene.grasp else np.tile([0, 0, 0, 1.0], (len(b), 1))
         state_q = _pose_quaternions(b.state_poses) if scene.grasp else proposal_q
         colours = [_colour(m, c) for c in b.colours.tolist()]
-        chain_colour = _colour(m, sc.CHAIN_COLOUR)
+        chain_colour = _colour(m, st.CHAIN_COLOUR)
         hand = scene.hand
         if hand is not None and b.fingers is not None:
             palm = m.CubePrimitive(
                 pose=_pose(m, hand.palm_centre),
                 size=_vector(m, 2 * hand.palm_half_sizes),
-                color=_colour(m, sc.PALM_COLOUR),
+                color=_colour(m, st.PALM_COLOUR),
             )
         starts = np.concatenate([[0], np.cumsum(b.contact_counts)]) if b.contact_counts is not None else None
         if starts is not None:
@@ -268,7 +269,7 @@ class FoxgloveAdapter:
                                 m.LinePrimitive(
                                     type=m.LinePrimitiveLineType.LineStrip,
                                     pose=_pose(m, (0, 0, 0)),
-                                    thickness=2 * sc.CHAIN_RADIUS * scale,
+                                    thickness=2 * st.CHAIN_RADIUS * scale,
                                     color=chain_colour,
                                     points=[
                                         m.Point3(x=float(a[0]), y=float(a[1]), z=float(a[2])),
@@ -323,7 +324,7 @@ class FoxgloveAdapter:
                         m.LinePrimitive(
                             type=m.LinePrimitiveLineType.LineStrip,
                             pose=_pose(m, (0, 0, 0)),
-                            thickness=2 * sc.FINGER_RADIUS,
+                            thickness=2 * st.FINGER_RADIUS,
                             color=finger_colour,
                             points=[m.Point3(x=p[0], y=p[1], z=p[2]) for p in finger.tolist()],
                         )
@@ -347,7 +348,7 @@ class FoxgloveAdapter:
                 assert b.contact_colours is not None
                 assert b.contact_positions is not None and b.contact_vectors is not None
                 arrows, spheres = [], []
-                contact_size = m.Vector3(x=2 * sc.CONTACT_RADIUS, y=2 * sc.CONTACT_RADIUS, z=2 * sc.CONTACT_RADIUS)
+                contact_size = m.Vector3(x=2 * st.CONTACT_RADIUS, y=2 * st.CONTACT_RADIUS, z=2 * st.CONTACT_RADIUS)
                 for k in range(starts[i], starts[i + 1]):
                     colour = _colour(m, b.contact_colours[k])
                     length = float(arrow_length[k])
@@ -356,9 +357,9 @@ class FoxgloveAdapter:
                         m.ArrowPrimitive(
                             pose=_pose(m, tail, arrow_q[k]),
                             shaft_length=0.75 * length,
-                            shaft_diameter=2 * sc.ARROW_RADIUS,
+                            shaft_diameter=2 * st.ARROW_RADIUS,
                             head_length=0.25 * length,
-                            head_diameter=4 * sc.ARROW_RADIUS,
+                            head_diameter=4 * st.ARROW_RADIUS,
                             color=colour,
                         )
                     )

@@ -74,6 +74,7 @@ class ProcessView:
         self.batches = 0
         self.announcement: str | None = None
         self._pending: collections.deque = collections.deque()  # appended by the run, popped by the feeder
+        self._ready = threading.Event()  # the child has made its view, or failed
         self._ending = threading.Event()  # the child has the end of the run
         self._closed = threading.Event()  # the child has closed its view
         self._warned = threading.Lock()
@@ -129,6 +130,11 @@ class ProcessView:
             self._kill()
         threading.Thread(target=self._process.wait, name="kamlog-live-reap", daemon=True).start()
 
+    def ready(self, timeout: float | None = None) -> bool:
+        """Wait until the child has made its view (or failed); whether it is ready."""
+        self._ready.wait(timeout)
+        return self._ready.is_set() and not self.failed
+
     def join(self, timeout: float | None = None) -> bool:
         """Wait until the child has closed its view and ended; whether it has."""
         try:
@@ -177,9 +183,11 @@ class ProcessView:
     def _read(self) -> None:
         while (data := _read_frame(self._from_child)) is not None:
             kind, value = pickle.loads(data)
-            if kind == "ready" and value:
-                self.announcement = value
-                live._announce(value)
+            if kind == "ready":
+                if value:
+                    self.announcement = value
+                    live._announce(value)
+                self._ready.set()
             elif kind == "failed":
                 self._fail(value, line=True)
             elif kind == "ending":
@@ -195,6 +203,7 @@ class ProcessView:
             if self.failed:
                 return
             self.failed = True
+        self._ready.set()
         self._pending.clear()
         live._warn(
             reason

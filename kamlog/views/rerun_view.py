@@ -29,6 +29,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from kamlog.views import scene as sc
+from kamlog.views import style as st
 from kamlog.views.scene import TIMELINE, IterationBatch, RunScene
 
 SERIES = {
@@ -75,13 +76,13 @@ class RerunAdapter:
                     vertex_positions=scene.vertices,
                     triangle_indices=scene.faces,
                     vertex_normals=scene.normals,
-                    albedo_factor=list(sc.OBJECT_COLOUR),
+                    albedo_factor=list(st.OBJECT_COLOUR),
                 ),
                 static=True,
             )
             log(
                 "/object/model/rim_points",
-                rr.Points3D(scene.rim_points, radii=sc.RIM_RADIUS, colors=[sc.RIM_COLOUR]),
+                rr.Points3D(scene.rim_points, radii=st.RIM_RADIUS, colors=[st.RIM_COLOUR]),
                 static=True,
             )
             self._count("/object/model/mesh", 1)
@@ -92,7 +93,7 @@ class RerunAdapter:
                 rr.Boxes3D(
                     half_sizes=[scene.hand.palm_half_sizes],
                     centers=[scene.hand.palm_centre],
-                    colors=[sc.PALM_COLOUR],
+                    colors=[st.PALM_COLOUR],
                     fill_mode=rr.components.FillMode.Solid,
                 ),
                 static=True,
@@ -100,7 +101,7 @@ class RerunAdapter:
             self._count("/sim/evaluation/hand/palm", 1)
         for name, (entity, label) in SERIES.items():
             if name != "feasible_count" or scene.grasp:
-                log(entity, rr.SeriesLines(names=label, colors=[sc.SERIES_COLOURS[name]]), static=True)
+                log(entity, rr.SeriesLines(names=label, colors=[st.SERIES_COLOURS[name]]), static=True)
 
     def batch(self, scene: RunScene, b: IterationBatch) -> None:
         """Every per-iteration entity for the batch's iterations, in whole columns."""
@@ -132,14 +133,14 @@ class RerunAdapter:
             [
                 *rr.LineStrips3D.columns(strips=b.segments).partition(b.accepted.astype(np.int32)),
                 *rr.LineStrips3D.columns(
-                    colors=np.tile(sc.CHAIN_COLOUR, (n, 1)), radii=np.full(n, sc.CHAIN_RADIUS * scale)
+                    colors=np.tile(st.CHAIN_COLOUR, (n, 1)), radii=np.full(n, st.CHAIN_RADIUS * scale)
                 ),
             ],
         )
         columns(
             "/sampler/acceptance/current",
             rr.Points3D.columns(
-                positions=b.states, colors=np.tile(sc.STATE_COLOUR, (n, 1)), radii=np.full(n, sc.STATE_RADIUS * scale)
+                positions=b.states, colors=np.tile(st.STATE_COLOUR, (n, 1)), radii=np.full(n, st.STATE_RADIUS * scale)
             ),
         )
         for name, values in b.series.items():
@@ -159,7 +160,7 @@ class RerunAdapter:
                     *rr.LineStrips3D.columns(
                         strips=b.fingers.reshape(n * 3, 4, 3),
                         colors=np.repeat(b.finger_colours, 3, axis=0),
-                        radii=np.full(n * 3, sc.FINGER_RADIUS),
+                        radii=np.full(n * 3, st.FINGER_RADIUS),
                     ).partition(np.full(n, 3))
                 ],
             )
@@ -170,7 +171,7 @@ class RerunAdapter:
             columns(
                 "/sim/contacts/points",
                 rr.Points3D.columns(
-                    positions=b.contact_positions, colors=b.contact_colours, radii=np.full(m, sc.CONTACT_RADIUS)
+                    positions=b.contact_positions, colors=b.contact_colours, radii=np.full(m, st.CONTACT_RADIUS)
                 ).partition(b.contact_counts),
             )
             # The arrow ends at the contact: the finger's push, drawn on the hand's side of the surface.
@@ -180,7 +181,7 @@ class RerunAdapter:
                     origins=b.contact_positions - b.contact_vectors,
                     vectors=b.contact_vectors,
                     colors=b.contact_colours,
-                    radii=np.full(m, sc.ARROW_RADIUS),
+                    radii=np.full(m, st.ARROW_RADIUS),
                 ).partition(b.contact_counts),
             )
         for event in b.frozen:
@@ -190,7 +191,7 @@ class RerunAdapter:
             if len(event.positions):
                 self.stream.log(
                     "/sampler/subsample/z",
-                    rr.Points3D(event.positions, radii=sc.Z_RADIUS * scale, colors=[sc.Z_COLOUR]),
+                    rr.Points3D(event.positions, radii=st.Z_RADIUS * scale, colors=[st.Z_COLOUR]),
                 )
                 self._count("/sampler/subsample/z", 1)
             self.stream.reset_time()
