@@ -91,11 +91,16 @@ class LiveView:
         if not self._worker.is_alive():
             self._guard(self.stop)
 
+    def nudge(self) -> None:
+        """Send what is pending now rather than at the next tick (a view process, on each batch it gets)."""
+        self._wake.set()
+
     # The worker --------------------------------------------------------------------------------
 
     def _loop(self) -> None:
         while not self._done.is_set() and not self.failed:
             self._wake.wait(FLUSH_SECONDS)
+            self._wake.clear()
             if self._done.is_set():
                 return
             self._guard(self._flush)

@@ -249,6 +249,7 @@ def main() -> None:
                 view.write(item[1], item[2], log_time_ns=item[3])
             else:
                 view.write_many(item[1], log_time_ns=item[2])
+        view.nudge()  # the run's process already waited its FLUSH_SECONDS
     view.close()
     send(("closed", view.batches))
     os._exit(0)  # the view is closed and the parent told; the interpreter's teardown would only cost CPU
