@@ -331,17 +331,23 @@ def stats(
             raise KamlogError(
                 "--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one"
             )
-        table = breakdown.view_report(paths or [Path("recordings")], view, by=by, figure=figure, force=force)
+        table, runs = breakdown.view_report(paths or [Path("recordings")], view, by=by, figure=figure, force=force)
         text = st.format_table(breakdown.display(view, table) if fmt == "table" else table, fmt, out, force=force)
         if text is not None:
             typer.echo(text, nl=False)
         if figure is not None:
             typer.echo(f"wrote {figure}", err=True)
+        _damage_notes(runs)
         return
     shown, runs = st.report(paths or [Path("recordings")], by=by, layout_kind=layout, value=value)
     text = st.format_table(st.display_frame(shown) if fmt == "table" else shown, fmt, out, force=force)
     if text is not None:
         typer.echo(text, nl=False)
+    _damage_notes(runs)
+
+
+def _damage_notes(runs) -> None:
+    """One note line per kind of damage among the runs a table was built from (damage is never silent)."""
     if (runs["status"] == "damaged").any():
         typer.echo(
             f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "

@@ -281,3 +281,28 @@ def test_views_on_the_command_line_with_figures(grasp_runs, tmp_path):
     assert bad.exit_code == 2 and "--view" in bad.stderr and not (tmp_path / "x.png").exists()
     with pytest.raises(KamlogError, match="--by"):
         breakdown.reasons_table([folder], by="no_such_column")
+
+
+def test_the_views_say_when_a_recording_is_truncated_or_damaged(tmp_path):
+    from mcap.reader import make_reader
+
+    source = run(RunConfig(object="plate", sampler="rw", iterations=2000, burn_in=0, rng_seed=5), tmp_path / "rw.mcap")
+    data = source.path.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) * 3 // 4])  # no footer: truncated
+    with open(source.path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) >= 3, "a run of several chunks"
+    middle = chunks[len(chunks) // 2]
+    start = middle.chunk_start_offset + middle.chunk_length // 2  # inside a middle chunk: the file is damaged
+    damaged = bytearray(data)
+    damaged[start : start + 40] = bytes(40)
+    (tmp_path / "zeroed.mcap").write_bytes(bytes(damaged))
+    cli = CliRunner()
+    for name, note in (
+        ("cut.mcap", "kamlog: note: 1 truncated recording(s) counted up to their last complete chunk"),
+        ("zeroed.mcap", "kamlog: note: 1 damaged recording(s) counted from their intact chunks only"),
+    ):
+        for view in ("runs", "reasons", "rim"):
+            result = cli.invoke(app, ["stats", str(tmp_path / name), "--view", view])
+            assert result.exit_code == 0, result.output
+            assert note in result.stderr, (name, view, result.stderr)

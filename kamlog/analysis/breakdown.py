@@ -140,6 +140,11 @@ def evaluation_frame(
     Raises:
         KamlogError: as :func:`stats_table`, or an unknown ``by`` column.
     """
+    return _evaluations(paths, by)[0]
+
+
+def _evaluations(paths, by: Sequence[str] | None) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """:func:`evaluation_frame` and the stats table of the runs it read (their status says any damage)."""
     from kamlog.analysis.stats import stats_table
 
     runs = stats_table([paths] if isinstance(paths, (str, os.PathLike)) else paths)  # one path is not its characters
@@ -150,7 +155,7 @@ def evaluation_frame(
     labels = runs.select(list(dict.fromkeys([*RUN_GROUP, *by])))
     frames = [_run_evaluations(row["path"], row["burn_in"] or 0) for row in runs.iter_rows(named=True)]
     rows = pl.concat(frames) if frames else pl.DataFrame(schema=_EVALUATION_FRAME)
-    return labels.join(rows, on="path", how="inner", maintain_order="left")
+    return labels.join(rows, on="path", how="inner", maintain_order="left"), runs
 
 
 def _group(by: Sequence[str] | str | None) -> list[str]:
@@ -521,8 +526,12 @@ FIGURES = {"reasons": reasons_figure, "rim": rim_figure}
 
 def view_report(
     paths, view: str, *, by: Sequence[str] | None = None, figure: str | os.PathLike | None = None, force: bool = False
-) -> pl.DataFrame:
+) -> tuple[pl.DataFrame, pl.DataFrame]:
     """What ``kamlog stats --view reasons|rim`` shows: the view's table, and its figure when ``figure`` is given.
+
+    Returns:
+        The view's table, and the stats table of the runs it read (``status`` and ``truncated`` say which
+        were damaged or truncated, for the caller to say so).
 
     Raises:
         KamlogError: an unknown view, ``figure`` in the way (without ``force``), or as :func:`evaluation_frame`.
@@ -530,11 +539,12 @@ def view_report(
     if view not in VIEWS:
         raise KamlogError(f"--view: must be runs, {' or '.join(VIEWS)} (got {view!r})")
     check_output(figure, force=force)  # before reading anything
-    table = VIEWS[view](paths, by or None)
+    evaluations, runs = _evaluations(paths, _group(by or None))
+    table = VIEWS[view](evaluations, by or None)
     if figure is not None:
         title = {"reasons": "Why proposals ended as they did, per phase", "rim": "Rim distance d per phase"}[view]
         FIGURES[view](table, figure, force=force, title=title)
-    return table
+    return table, runs
 
 
 __all__ = [
