@@ -371,7 +371,10 @@ def open_view(spec: str, *, process: bool = True):
         return view
     from kamlog.views.live_process import ProcessView
 
-    return ProcessView("kamlog.views.live:_make_view_in_child", (spec,), what)
+    address = None
+    if spec.startswith("foxglove") and _foxglove_port(spec):
+        address = f"ws://127.0.0.1:{_foxglove_port(spec)}"
+    return ProcessView("kamlog.views.live:_make_view_in_child", (spec,), what, announcement=address)
 
 
 def _announce(address: str) -> None:

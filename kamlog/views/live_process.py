@@ -66,13 +66,17 @@ class ProcessView:
             a line to announce (e.g. Foxglove's address), or None.
         args: its arguments (picklable).
         what: the viewer, for the warning line.
+        announcement: what the child will announce, when it is known here (a Foxglove address with its
+            port given): printed at once, so a user can connect while the child starts.
     """
 
-    def __init__(self, factory: str, args: tuple, what: str) -> None:
+    def __init__(self, factory: str, args: tuple, what: str, announcement: str | None = None) -> None:
         self.what = what
         self.failed = False
         self.batches = 0
-        self.announcement: str | None = None
+        self.announcement = announcement
+        if announcement:
+            live._announce(announcement)
         self._pending: collections.deque = collections.deque()  # appended by the run, popped by the feeder
         self._ready = threading.Event()  # the child has made its view, or failed
         self._ending = threading.Event()  # the child has the end of the run
@@ -184,7 +188,7 @@ class ProcessView:
         while (data := _read_frame(self._from_child)) is not None:
             kind, value = pickle.loads(data)
             if kind == "ready":
-                if value:
+                if value and value != self.announcement:
                     self.announcement = value
                     live._announce(value)
                 self._ready.set()
