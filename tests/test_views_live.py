@@ -437,7 +437,7 @@ def test_ctrl_c_with_a_live_view_finishes_the_recording(tmp_path):
     )
 
 
-def test_a_foxglove_port_in_use_is_one_warning_and_the_run_goes_on(tmp_path):
+def test_a_foxglove_port_in_use_is_one_error_line_before_the_run(tmp_path):
     pytest.importorskip("foxglove")
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
@@ -445,14 +445,8 @@ def test_a_foxglove_port_in_use_is_one_warning_and_the_run_goes_on(tmp_path):
         port = taken.getsockname()[1]
         args = ["run", "--target", "banana", "--iterations", "3000", "--burn-in", "50", "-q"]
         result = CliRunner().invoke(app, [*args, "-o", str(tmp_path / "f.mcap"), "--view", f"foxglove:{port}"])
-    assert result.exit_code == 0, result.stderr
-    (line,) = result.stderr.strip().splitlines()
-    assert line.startswith(f"kamlog: warning: live view: --view foxglove:{port}: cannot listen on 127.0.0.1:{port} (")
-    assert line.endswith("; the run goes on, the recording is unaffected")
-    assert read_summary(tmp_path / "f.mcap")["status"] == "completed"
-
-
-def read_summary(path):
-    from kamlog.recording import read
-
-    return read(path)["/run/summary"].row(0, named=True)
+    assert result.exit_code == 2
+    assert result.stderr.strip() == (
+        f"kamlog: error: --view foxglove:{port}: cannot listen on 127.0.0.1:{port} (Address already in use)"
+    )
+    assert not list(tmp_path.iterdir())  # nothing recorded

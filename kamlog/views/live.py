@@ -289,6 +289,19 @@ def _foxglove_port(spec: str) -> int:
         raise KamlogError(f"--view {spec}: the port must be a number (foxglove:PORT)") from None
 
 
+def _check_free(spec: str, port: int) -> None:
+    """A port another program listens on is bad input, said before the run (the view's process would
+    only find out after the run has started)."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as servers bind: TIME_WAIT is no obstacle
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise KamlogError(f"--view {spec}: cannot listen on 127.0.0.1:{port} ({exc.strerror or exc})") from None
+
+
 def describe_view(spec: str) -> str | None:
     """Check ``--view SPEC`` without opening anything: the viewer's name for messages, or None.
 
@@ -304,6 +317,7 @@ def describe_view(spec: str) -> str | None:
         from kamlog.views.foxglove_view import require_foxglove
 
         require_foxglove()
+        _check_free(spec, port)
         return f"Foxglove server at ws://127.0.0.1:{port}"
     if spec == "rerun":
         if not _listening(DEFAULT_RERUN_PORT) and not _display():
