@@ -110,12 +110,14 @@ def replayed_physics_seconds(ev: GraspEvaluator, mix: np.ndarray) -> float:
         calls.append((state, n))
         step(n)
 
-    ev._step = recording_step
+    # the evaluator's own phases call ev._step; its hold stage holds the same function as its _step
+    ev._step = ev._hold._step = recording_step
     try:
         for x in mix:
             ev.evaluate(x)
     finally:
         del ev._step
+        ev._hold._step = step
     seconds = 0.0
     for state, n in calls:
         mujoco.mj_setState(m, d, state, spec)
@@ -130,10 +132,11 @@ def time_breakdown(ev: GraspEvaluator, mix: np.ndarray) -> dict[str, float]:
     """Where the mix's time goes: seconds in ``mj_step``, in the other MuJoCo calls, in the ε hull,
     in the KD-tree queries (μ' and the out-of-reach check), and the rest (Python, numpy).
 
-    Timing wrappers go around the module-level names the evaluator calls (``grasp.mujoco``, the
-    hull behind ``quality.epsilon_l1``, the evaluator's two KD trees) and are removed afterwards.
+    Timing wrappers go around the module-level names the evaluator calls (``mujoco`` in ``grasp``,
+    ``contacts`` and ``hold``, the hull behind ``quality.epsilon_l1``, the evaluator's two KD trees)
+    and are removed afterwards.
     """
-    from kamlog.sim import grasp, quality
+    from kamlog.sim import contacts, grasp, hold, quality
 
     spent = collections.Counter()
 
@@ -160,8 +163,11 @@ def time_breakdown(ev: GraspEvaluator, mix: np.ndarray) -> dict[str, float]:
         def __init__(self, tree):
             self.data, self.query = tree.data, timed(tree.query, "KD-tree queries")
 
-    saved = grasp.mujoco, quality._hull_offsets, ev._surface, ev._rim
-    grasp.mujoco, quality._hull_offsets = MujocoProxy(), timed(quality._hull_offsets, "ε hulls")
+    modules = (grasp, contacts, hold)
+    saved = quality._hull_offsets, ev._surface, ev._rim
+    for module in modules:
+        module.mujoco = MujocoProxy()
+    quality._hull_offsets = timed(quality._hull_offsets, "ε hulls")
     ev._surface, ev._rim = TreeProxy(ev._surface), TreeProxy(ev._rim)
     try:
         t = time.perf_counter()
@@ -169,7 +175,9 @@ def time_breakdown(ev: GraspEvaluator, mix: np.ndarray) -> dict[str, float]:
             ev.evaluate(x)
         total = time.perf_counter() - t
     finally:
-        grasp.mujoco, quality._hull_offsets, ev._surface, ev._rim = saved
+        for module in modules:
+            module.mujoco = mujoco
+        quality._hull_offsets, ev._surface, ev._rim = saved
     spent["the rest (Python, numpy)"] = total - sum(spent.values())
     return {key: value / total for key, value in spent.items()}
 

@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 import kamlog.sim.grasp as grasp_module
 from kamlog.errors import KamlogError
 from kamlog.evaluation import REASONS as EVALUATION_REASONS
+from kamlog.sim.contacts import FORCE_THRESHOLD
 from kamlog.sim.grasp import MIN_GWS, GraspEvaluator
 from kamlog.sim.objects import load_object
 from kamlog.sim.poses import normalise_pose, random_poses
@@ -83,7 +84,7 @@ def test_designed_precision_grasp_is_feasible_and_holds(name, preshape, pose):
     assert len({c.finger for c in result.contacts}) >= 2
     for c in result.contacts:
         assert np.linalg.norm(c.normal) == pytest.approx(1.0)
-        assert c.normal_force >= grasp_module.FORCE_THRESHOLD
+        assert c.normal_force >= FORCE_THRESHOLD
     assert np.linalg.norm(result.pose[3:]) == pytest.approx(1.0) and result.pose[3] >= 0
 
 

@@ -1,7 +1,7 @@
 """The paper's grasp execution (RobWork's lift) and the readings of θ, on designed grasps and
 hand-computed poses.
 
-The lift classes (``kamlog.sim.grasp.GraspEvaluator._lift``) are checked on the designed precision
+The lift classes (``kamlog.sim.hold.HoldStage.lift``) are checked on the designed precision
 grasps of ``test_grasp``: each holds at the catalogue mass (``success``); the pan-handle pinch, made
 3× heavier, turns in the pinch by centimetres while the pads keep touching it (``slipped``); made 8×
 heavier it falls out of the hand (``dropped``). The masses were chosen by the physics of the pinch
@@ -20,7 +20,8 @@ from scipy.spatial.transform import Rotation
 from test_grasp import DESIGNED, PAN_HANDLE, PLATE_LIP_CENTRIC
 
 from kamlog.errors import KamlogError
-from kamlog.sim.grasp import LIFT_SUCCESS_SLIP, MIN_GWS, GraspEvaluator
+from kamlog.sim.grasp import MIN_GWS, GraspEvaluator
+from kamlog.sim.hold import LIFT_SUCCESS_SLIP
 from kamlog.sim.objects import load_object
 
 

@@ -32,9 +32,9 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
    force-limited servos press with a bounded torque and the thumb does not lose to the two opposing
    fingers and push the object away (reference/sim-measurements.md). Then the hand settles until
    hand and object rest.
-5. The contact set: hand–object contacts with a normal force of at least ``FORCE_THRESHOLD``
-   (weaker ones are seam artefacts between convex pieces); contacts of one hand link within
-   ``MERGE_RADIUS`` are one contact (see :meth:`GraspEvaluator._contact_set`); positions and
+5. The contact set (:meth:`kamlog.sim.contacts.ContactScan.contact_set`): hand–object contacts with
+   a normal force of at least ``FORCE_THRESHOLD`` (weaker ones are seam artefacts between convex
+   pieces); contacts of one hand link within ``MERGE_RADIUS`` are one contact; positions and
    normals (hand → object) in the object frame. ``no_contact``: empty. With ``grasp_contacts="any"``
    (the default: RobWork's GraspTaskSimulator, the paper's simulator, does not look at which links
    touch) ``too_few_fingers``: fewer than 2 fingers touch. With ``"fingertip"`` (precision grasps
@@ -43,22 +43,20 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
 6. ε = :func:`kamlog.sim.quality.epsilon_l1` over the contact set, every contact a unit-normal-force
    point contact with an 8-edge friction cone of the simulation's μ (``contact_model="soft"`` adds
    the fingertips' torsional friction, ``TORSION``); ``low_quality``: ε < min_GWS.
-7. Hold stage (unless disabled), by ``hold_profile``; with ``record_both`` (default) the other
-   profile's test also runs from the same post-closing state (MuJoCo's integration state and
-   warm start are saved and restored), so that one recording counts under either rule:
+7. Hold stage (unless disabled), by ``hold_profile`` (:mod:`kamlog.sim.hold`); with ``record_both``
+   (default) the other profile's test also runs from the same post-closing state (MuJoCo's
+   integration state and warm start are saved and restored), so that one recording counts under
+   either rule:
    - ``lift`` (default; RobWork's GraspTaskSimulator, ``reference/robwork.md``): the hand rises
-     10 cm on RobWork's ramp with the object under gravity (:meth:`GraspEvaluator._lift`); the
-     outcome is ``success`` (slip < 1 cm), ``slipped`` (still touching) or ``dropped`` (no contact).
-     ``feasible_outcomes`` says which are feasible (default success and slipped, as RobWork's
-     documentation counts them); an infeasible outcome is the reason (``slipped``, ``dropped``).
-   - ``strict``: the object's weight acts on it (gravity along the object's −z, the
-     object frame being upright in the world) for 0.04–0.3 s, then ``DISTURBANCE_WEIGHTS`` × its
-     weight pushes along ±x, ±y, ±z in turn for 0.02–0.1 s each; each phase ends early once the
-     object rests in the hand. ``dropped`` when, at any check, the object point that sat at the grasp
-     frame origin after closing has moved ≥ 2 cm, or the object has turned ≥ 15°, relative to the
-     hand. DexGraspBench pushes with 10× the weight, which no fingertip pinch of a plate survives; 1×
-     moved the best prototype pinch by 15 mm (reference/sim-measurements.md). kamlog pushes with 0.5×
-     the weight on top of gravity: a real disturbance, sized for fingertip grasps.
+     10 cm on RobWork's ramp with the object under gravity; the outcome is ``success`` (slip
+     < 1 cm), ``slipped`` (still touching) or ``dropped`` (no contact). ``feasible_outcomes`` says
+     which are feasible (default success and slipped, as RobWork's documentation counts them); an
+     infeasible outcome is the reason (``slipped``, ``dropped``).
+   - ``strict``: the object's weight (gravity along the object's −z, the object frame being upright
+     in the world), then 0.5 × its weight pushing along ±x, ±y, ±z in turn; ``dropped`` when the
+     object slips ≥ 2 cm or turns ≥ 15° relative to the hand. DexGraspBench pushes with 10× the
+     weight, which no fingertip pinch of a plate survives; 1× moved the best prototype pinch by
+     15 mm (reference/sim-measurements.md): 0.5× is a real disturbance, sized for fingertip grasps.
 8. ``diverged``: MuJoCo raised a warning (e.g. bad qacc) or the state became non-finite. The
    evaluation is returned (not raised) with log π = −inf and ``feasible=False``, so that the chain
    rejects the pose and the recorder keeps the pose and the step count with the reason.
@@ -97,20 +95,27 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from kamlog.errors import KamlogError
-from kamlog.evaluation import Contact, Evaluation
+from kamlog.evaluation import Evaluation
 from kamlog.sim import quality
+from kamlog.sim.contacts import ContactScan
+from kamlog.sim.hold import (
+    FEASIBLE_OUTCOMES,
+    HOLD_BLOCK_STEPS,
+    HOLD_PROFILES,
+    REST_SPEED,
+    REST_SPIN,
+    Diverged,
+    HoldStage,
+    norm,
+)
 from kamlog.sim.poses import normalise_pose, quat_to_matrix
-from kamlog.sim.scene import FINGERS, GRASP_FRAME_OFFSET, LINKS, Scene, build_scene
+from kamlog.sim.scene import FINGERS, GRASP_FRAME_OFFSET, Scene, build_scene
 
 if TYPE_CHECKING:
     from kamlog.sim.objects import ObjectModel
 
 MIN_GWS = 0.01
 """min_GWS of the paper: the lowest tolerable ε, and the scale of the rim heuristic μ'."""
-FORCE_THRESHOLD = 0.05
-"""Contacts with a smaller normal force (N) are not part of the contact set."""
-MERGE_RADIUS = 0.005
-"""Contacts of one hand link closer than this (m) to a stronger one are merged into it."""
 REACH_MARGIN = 0.01
 """Slack (m) of the out-of-reach pre-check for the spacing of the object's surface cloud."""
 
@@ -128,26 +133,6 @@ SETTLE_STEPS = (5, 20)
 REST_JOINT_SPEED = 0.05
 """Hinge speed (rad/s) below which the hand rests."""
 
-HOLD_MAX_DISPLACEMENT = 0.02
-HOLD_MAX_ROTATION = math.radians(15.0)
-HOLD_STEPS = (10, 75)
-"""(least, most) steps of the gravity phase of the hold test: 0.04–0.3 s at dt = 0.004."""
-DISTURBANCE_WEIGHTS = 0.5
-"""Disturbance force in units of the object's weight, applied on top of gravity."""
-DISTURBANCE_STEPS = (5, 25)
-"""(least, most) steps of each of the 6 disturbance phases: 0.02–0.1 s."""
-HOLD_BLOCK_STEPS = 5
-REST_SPEED = 0.002
-"""Object speed (m/s) below which it rests in the hand (a 2 cm slip would take 10 s)."""
-REST_SPIN = 0.02
-"""Object angular speed (rad/s) below which it rests in the hand."""
-GRAVITY = 9.81
-
-HOLD_PROFILES = ("lift", "strict")
-"""Hold stages: RobWork's lift (the paper's simulator) and kamlog's strict push test."""
-FEASIBLE_OUTCOMES = {"success": ("success",), "success+slipped": ("success", "slipped")}
-"""Which lift outcomes count as feasible: RobWork's ``Success`` alone, or with ``ObjectSlipped``
-(RobWork's documentation counts both as successes)."""
 RIM_ANGLES = ("from_rim", "to_rim")
 """The two readings of θ in μ' (the paper's Fig. 2): the angle between the approach direction and
 p − r (``from_rim``) or r − p (``to_rim``)."""
@@ -159,16 +144,6 @@ CONTACT_MODELS = ("point", "soft")
 """ε's contact model: point contacts, or soft fingers that also resist torsion (``TORSION``)."""
 TORSION = 0.005
 """Torsional friction (m) of a soft-finger contact: the fingertip geoms' own (``assets/sdh.xml``)."""
-LIFT_HEIGHT = 0.10
-LIFT_SPEED = 0.5
-LIFT_ACCELERATION = 1.0
-"""RobWork's retract for the SDH (+10 cm along world z) on its default base ramp (0.5 m/s, 1 m/s²)."""
-LIFT_SETTLE_STEPS = 6
-"""Steps after the lift before the outcome is read: RobWork's 5 steps of 0.005 s."""
-LIFT_SUCCESS_SLIP = 0.01
-"""RobWork's ``(0.02 − slippage)·50 > 0.5``: success below 1 cm of slip."""
-LIFT_LOST_SLIP = 0.05
-"""Slip (m) past which a lift that has lost every contact ends early as dropped."""
 QUAT_NORM_SD = 0.1
 """Scale of the radial factor h(‖q‖) that keeps the chain's quaternion near unit length."""
 
@@ -203,35 +178,9 @@ PRESHAPES = {
 }
 
 
-class _Diverged(Exception):
-    """Raised inside a physics phase when MuJoCo warned or the state is not finite."""
-
-
 _ACTUATOR_ROWS = np.array([2, 0, 1])
 """Row of each finger (:data:`FINGERS` order) in the (3, 2) blocks of finger actuators and finger joints,
 which ACTUATORS and HINGES list as finger_1, finger_2, thumb."""
-
-
-def _norm(v: np.ndarray) -> float:
-    """``float(np.linalg.norm(v))`` of a contiguous 1-D float vector without the argument handling:
-    numpy computes exactly ``sqrt(v.dot(v))`` there (``numpy/linalg/_linalg.py``), so the value is
-    the same bit for bit. The hold test and the settling take three norms per block of steps."""
-    return math.sqrt(v.dot(v))
-
-
-def _merge_groups(key: np.ndarray, pos: np.ndarray, force: np.ndarray) -> list[np.ndarray]:
-    """Greedy clusters: each unclaimed contact, strongest first, claims the unclaimed contacts with
-    the same ``key`` within ``MERGE_RADIUS`` of it. Deterministic (ties keep MuJoCo's order)."""
-    order = np.argsort(-force, kind="stable")
-    free = np.ones(len(force), dtype=bool)
-    groups = []
-    for i in order:
-        if not free[i]:
-            continue
-        near = free & (key == key[i]) & (np.linalg.norm(pos - pos[i], axis=1) <= MERGE_RADIUS)
-        free &= ~near
-        groups.append(np.flatnonzero(near))
-    return groups
 
 
 _HULL_WORKERS: dict[int, ThreadPoolExecutor] = {}
@@ -245,10 +194,6 @@ def _hull_worker() -> ThreadPoolExecutor:
     return _HULL_WORKERS[pid]
 
 
-def _rotation_angle(q1: np.ndarray, q2: np.ndarray) -> float:
-    return 2.0 * math.acos(min(1.0, abs(float(np.dot(q1, q2)))))
-
-
 class GraspEvaluator:
     """Scores grasp poses of the SDH on one object (implements :class:`kamlog.evaluation.Target`).
 
@@ -256,8 +201,9 @@ class GraspEvaluator:
         object_model: the object (see :mod:`kamlog.sim.objects`).
         preshape: ``"centric"`` (default), ``"parallel"`` or ``"cylindrical"`` (:data:`PRESHAPES`).
         hold_test: run the hold stage for otherwise feasible grasps.
-        hold_profile: ``"lift"`` (RobWork's lift, see :meth:`_lift`) or ``"strict"`` (gravity and a
-            6-direction push, :meth:`_strict`): which one decides feasibility.
+        hold_profile: ``"lift"`` (RobWork's lift, :meth:`kamlog.sim.hold.HoldStage.lift`) or ``"strict"``
+            (gravity and a 6-direction push, :meth:`~kamlog.sim.hold.HoldStage.strict`): which one
+            decides feasibility.
         feasible_outcomes: the lift outcomes that count as feasible (:data:`FEASIBLE_OUTCOMES`).
         record_both: also run the other profile's test from the same post-closing state, so that
             one recording can be counted under either rule (it never changes π).
@@ -329,7 +275,6 @@ class GraspEvaluator:
         self._rim = cKDTree(rim) if len(rim) else self._surface
         self._com = np.asarray(object_model.com, float)
         self._max_radius = float(object_model.max_radius)
-        self._weight = self.scene.object_mass * GRAVITY
         self._close_blocks = max(1, round(CLOSE_SECONDS / (BLOCK_STEPS * self.model.opt.timestep)))
         self._open = np.array(self.preshape.open)
         self._span = np.array(self.preshape.closed) - self._open
@@ -345,17 +290,9 @@ class GraspEvaluator:
         self._probe_angles = [self._ramp(s) for s in self._probes]
         self._reach_centre, self.reach_radius = self._reach_sphere()
         self._box_low, self._box_high = (np.asarray(b, float) for b in object_model.reach_box)
-        # Per geom pair: the hand geom of a hand–object pair (else −1), and its finger when that is
-        # a finger (else −1, also for the palm). One table lookup per contact instead of a chain of
-        # masks: the contact scan runs after every block of steps and every sweep probe.
-        finger = sc.geom_finger
-        hand, obj = finger >= -1, finger == -2
-        ng = len(finger)
-        self._pair_hand = np.full((ng, ng), -1, dtype=np.int64)
-        hg, og = np.meshgrid(np.flatnonzero(hand), np.flatnonzero(obj), indexing="ij")
-        self._pair_hand[hg, og] = hg
-        self._pair_hand[og, hg] = hg
-        self._pair_finger = np.where(self._pair_hand >= 0, finger[self._pair_hand], -1)
+        self._contacts = ContactScan(sc)
+        self._pair_hand = self._contacts.pair_hand  # the open-hand collision check reads it directly
+        self._hold = HoldStage(sc, self._step, self._contacts.hand_object_pairs)
         # live views into the one MjData (its arrays never move)
         self._qpos, self._warnings = self.data.qpos, self.data.warning.number
         # qpos and ctrl of the open preshape after a reset, written whole in every evaluation
@@ -365,9 +302,6 @@ class GraspEvaluator:
         self._set_hand(self._ramp(0.0), qpos=True)
         self._open_qpos, self._open_ctrl = self.data.qpos.copy(), self.data.ctrl.copy()
         mujoco.mj_resetData(self.model, self.data)
-        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION | mujoco.mjtState.mjSTATE_WARMSTART
-        self._saved = np.empty(mujoco.mj_stateSize(self.model, self._state_spec))
-        self._anchor_body = sc.object_body
 
     # ------------------------------------------------------------------ hand state
 
@@ -480,7 +414,8 @@ class GraspEvaluator:
                 return infeasible("no_contact", joint_angles=joints, sim_steps=self._steps, simulated=self._steps > 0)
             self._settle()
             joints = tuple(qpos[sc.hinge_qpos].tolist())
-            contacts, fingers, non_tip = self._contact_set()  # fingers with distal contacts
+            # fingers with distal contacts; anchor: the hand body the lift measures slip at
+            contacts, fingers, non_tip, anchor = self._contacts.contact_set()
             common: dict[str, Any] = {"joint_angles": joints, "simulated": True, "contacts": contacts}
             if not contacts:
                 return infeasible("no_contact", sim_steps=self._steps, **common)
@@ -494,7 +429,7 @@ class GraspEvaluator:
             normals = np.array([c.normal for c in contacts])
             holds: dict[str, tuple] = {}
             if self.hold_test and self.overlap_quality:
-                epsilon, hold = self._quality_during_hold(positions, normals)
+                epsilon, hold = self._quality_during_hold(positions, normals, anchor)
                 if not epsilon >= MIN_GWS:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 holds = hold()
@@ -505,7 +440,8 @@ class GraspEvaluator:
                 if not epsilon >= MIN_GWS:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 if self.hold_test:
-                    holds = self._holds() or {}  # None only for a stopped test, and this one has no stop
+                    # None only for a stopped test, and this one has no stop
+                    holds = self._hold.run(self.hold_profile, anchor, record_both=self.record_both) or {}
             lift, strict = holds.get("lift"), holds.get("strict")
             if lift is not None:
                 common.update(lift_outcome=lift[0], lift_slip=lift[1], lift_rotation=lift[2])
@@ -522,7 +458,7 @@ class GraspEvaluator:
                     return infeasible(outcome[0], epsilon=epsilon, sim_steps=self._steps, **common)
                 if self.hold_profile == "strict" and not outcome[0]:
                     return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
-        except _Diverged:
+        except Diverged:
             return Evaluation(
                 log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple, sim_steps=self._steps
             )
@@ -536,14 +472,14 @@ class GraspEvaluator:
             **common,
         )
 
-    def _quality_during_hold(self, positions: np.ndarray, normals: np.ndarray):
+    def _quality_during_hold(self, positions: np.ndarray, normals: np.ndarray, anchor: int):
         """ε, with its 6-D hull on a worker thread while the hold test runs (``overlap_quality``).
 
         Qhull and ``mj_step`` both release the GIL, so on a second core the hull costs no wall time
         next to the hold test. The hold test runs speculatively: when ε turns out below min_GWS it
         is stopped at its next block and forgotten (its steps are not counted), so the evaluation is
         the sequential one bit for bit. Returns ε and a function that yields the hold test's result
-        or raises :class:`_Diverged` as the sequential hold test would have.
+        or raises :class:`Diverged` as the sequential hold test would have.
         """
         wrenches = quality.closure_candidate(
             positions, normals, self._com, self._max_radius, self.mu, torsion=self.torsion
@@ -553,9 +489,14 @@ class GraspEvaluator:
         future = _hull_worker().submit(quality.epsilon_from_wrenches, wrenches)
         steps = self._steps
         try:
-            outcome = self._holds(stop=lambda: future.done() and not future.result() >= MIN_GWS)
+            outcome = self._hold.run(
+                self.hold_profile,
+                anchor,
+                record_both=self.record_both,
+                stop=lambda: future.done() and not future.result() >= MIN_GWS,
+            )
             diverged = False
-        except _Diverged:
+        except Diverged:
             outcome, diverged = None, True
         epsilon = float(future.result())
         if not epsilon >= MIN_GWS:
@@ -564,7 +505,7 @@ class GraspEvaluator:
 
         def hold() -> dict[str, tuple]:
             if diverged:
-                raise _Diverged
+                raise Diverged
             assert outcome is not None  # stopped only once ε < min_GWS, which returned above
             return outcome
 
@@ -577,30 +518,7 @@ class GraspEvaluator:
         self._steps += n
         # count_nonzero: the cheapest "any warning" test (a third of ndarray.any), run every block
         if np.count_nonzero(self._warnings) or not np.isfinite(self._qpos).all():
-            raise _Diverged
-
-    def _hand_object_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Indices of the hand–object contacts, their hand geom, and whether geom[0] is the hand."""
-        d = self.data
-        if d.ncon == 0:
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty, np.zeros(0, dtype=bool)
-        geom = d.contact.geom
-        hand = self._pair_hand[geom[:, 0], geom[:, 1]]
-        idx = np.flatnonzero(hand >= 0)
-        hand = hand[idx]
-        return idx, hand, geom[idx, 0] == hand
-
-    def _touching(self) -> set[int]:
-        """The fingers (indices into :data:`FINGERS`) that penetrate the object."""
-        d = self.data
-        if d.ncon == 0:
-            return set()
-        contact = d.contact
-        geom = contact.geom[contact.dist < 0]
-        touching = set(self._pair_finger[geom[:, 0], geom[:, 1]].tolist())
-        touching.discard(-1)  # palm contacts and pairs that are not hand–object
-        return touching
+            raise Diverged
 
     def _free_progress(self) -> float | None:
         """Kinematic sweep of the closing ramp against the resting object.
@@ -612,12 +530,13 @@ class GraspEvaluator:
         them is missed. Returns that progress, or None when no probe touches the object.
         """
         m, d, qpos, joints = self.model, self.data, self._qpos, self._finger_joints
+        touching = self._contacts.touching
         free = 0.0
         for s, angles in zip(self._probes, self._probe_angles, strict=True):
             qpos[joints] = angles
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            if d.ncon and self._touching():
+            if d.ncon and touching():
                 return free
             free = s
         return None
@@ -627,7 +546,7 @@ class GraspEvaluator:
         start = self._free_progress()
         if start is None:
             return False
-        d = self.data
+        d, fingers_touching = self.data, self._contacts.touching
         # Start the ramp at the block just before the last contact-free probe, hand at rest there.
         first = int(start * self._close_blocks)
         progress = first / self._close_blocks
@@ -642,7 +561,7 @@ class GraspEvaluator:
             progress = min(1.0, progress + step)
             d.ctrl[closing_ctrl] = self._ramp(progress)
             self._step(BLOCK_STEPS)
-            touching = self._touching()
+            touching = fingers_touching()
             newly = [f for f in closing if f in touching]
             if newly:  # hold them OVERSHOOT past their contact angles
                 d.ctrl[self._finger_ctrl[newly]] = d.qpos[self._finger_joints[newly]] + OVERSHOOT[newly]
@@ -664,187 +583,7 @@ class GraspEvaluator:
             if (
                 done >= least
                 and np.abs(v[hinges]).max() < REST_JOINT_SPEED
-                and _norm(speed) < REST_SPEED
-                and _norm(spin) < REST_SPIN
+                and norm(speed) < REST_SPEED
+                and norm(spin) < REST_SPIN
             ):
                 break
-
-    def _contact_set(self) -> tuple[tuple[Contact, ...], int, bool]:
-        """The contact set in the object frame, the number of fingers with distal contacts, and
-        whether any contact is off the distal links.
-
-        MuJoCo contacts of one hand link within ``MERGE_RADIUS`` of a stronger one are one physical
-        contact split over neighbouring convex pieces, or multi-point (multiccd) duplicates: they are
-        merged into one contact at the force-weighted mean position with the force-weighted mean
-        normal, the summed forces and the largest depth. Contacts farther apart on one link (the two
-        ends of a pad lying along a wall) stay separate. This is the rule ε is computed with.
-        """
-        m, d, sc = self.model, self.data, self.scene
-        idx, hand_geom, hand_first = self._hand_object_pairs()
-        force = np.zeros((idx.size, 6))
-        for k, i in enumerate(idx.tolist()):
-            mujoco.mj_contactForce(m, d, i, force[k])
-        keep = force[:, 0] >= FORCE_THRESHOLD
-        if not keep.any():
-            return (), 0, False
-        idx, hand_geom, hand_first, force = idx[keep], hand_geom[keep], hand_first[keep], force[keep]
-        rot = d.xmat[sc.object_body].reshape(3, 3)
-        pos = (d.contact.pos[idx] - d.xpos[sc.object_body]) @ rot
-        normal = (d.contact.frame[idx, :3] * np.where(hand_first, 1.0, -1.0)[:, None]) @ rot
-        depth = -d.contact.dist[idx]
-        normal_force, friction = force[:, 0], np.linalg.norm(force[:, 1:3], axis=1)
-        finger, link = sc.geom_finger[hand_geom], sc.geom_link[hand_geom]
-        # the lift measures slip at the hand link that presses hardest (RobWork: a contacting link)
-        self._anchor_body = int(m.geom_bodyid[hand_geom[int(np.argmax(normal_force))]])
-        contacts = []
-        for group in _merge_groups(finger * len(LINKS) + link, pos, normal_force):
-            w = normal_force[group] / normal_force[group].sum()
-            n = w @ normal[group]
-            f = finger[group[0]]
-            contacts.append(
-                Contact(
-                    finger="palm" if f < 0 else FINGERS[f],
-                    link=LINKS[link[group[0]]],
-                    position=tuple((w @ pos[group]).tolist()),
-                    normal=tuple((n / np.linalg.norm(n)).tolist()),
-                    normal_force=float(normal_force[group].sum()),
-                    friction_force=float(friction[group].sum()),
-                    depth=float(depth[group].max()),
-                )
-            )
-        distal = link == LINKS.index("distal")
-        return tuple(contacts), len(set(finger[distal].tolist())), bool((~distal).any())
-
-    def _object_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        d, b = self.data, self.scene.object_body
-        return d.xpos[b].copy(), d.xquat[b].copy(), d.xmat[b].reshape(3, 3).copy()
-
-    def _holds(self, stop=None) -> dict[str, tuple] | None:
-        """The profile's hold test, then (``record_both``) the other one from the same post-closing
-        state; ``{"lift": (outcome, slip, rotation), "strict": (held, slip, rotation)}``.
-
-        ``stop`` as in :meth:`_strict`; None when it abandoned a test. A divergence of the second test
-        only leaves its entry out (the first decided the evaluation already).
-        """
-        m, d = self.model, self.data
-        tests = {"lift": self._lift, "strict": self._strict}
-        first = self.hold_profile
-        if self.record_both:
-            mujoco.mj_getState(m, d, self._saved, self._state_spec)
-        # Positions (xpos, site_xpos) lag the state by one step after mj_step; both tests start from
-        # positions computed from the state itself, so that either gives the same result run first.
-        mujoco.mj_forward(m, d)
-        result = tests[first](stop)
-        if result is None:
-            return None
-        results = {first: result}
-        if self.record_both:
-            mujoco.mj_setState(m, d, self._saved, self._state_spec)
-            mujoco.mj_forward(m, d)
-            second = "strict" if first == "lift" else "lift"
-            try:
-                other = tests[second](stop)
-            except _Diverged:
-                other = None
-            if other is None and stop is not None and stop():
-                return None
-            if other is not None:
-                results[second] = other
-        return results
-
-    def _lift(self, stop=None) -> tuple[str, float, float] | None:
-        """RobWork's lift (``GraspTaskSimulator``'s LIFTING stage): ``(outcome, slip, rotation)``.
-
-        The hand base rises ``LIFT_HEIGHT`` along world z on RobWork's ramp (accelerate at
-        ``LIFT_ACCELERATION``, capped at ``LIFT_SPEED``, decelerate), the object under gravity, then
-        ``LIFT_SETTLE_STEPS`` more steps. The hand only translates, so in the hand's frame the lift is
-        exactly a change of the object's apparent weight, m (g + a(t)): kamlog applies that force
-        and keeps the mocap still, which steps in blocks without moving a kinematic body every step
-        (the fingers' own inertial load, ≤ 0.17 kg × 1 m/s², is left out: they are servo-held and
-        gravity-free in this model). Outcome as RobWork: no hand–object contact at the end →
-        ``dropped``; otherwise slip — how far the hand link of the strongest contact moved in the
-        object frame — below ``LIFT_SUCCESS_SLIP`` → ``success``, else ``slipped``. Rotation (of the
-        object relative to the hand) is recorded; RobWork sets no limit on it. A lift that has lost
-        every contact with a slip past ``LIFT_LOST_SLIP`` ends early as dropped (the object falls
-        freely; nothing can catch it again).
-        """
-        d, sc = self.data, self.scene
-        b = sc.object_body
-        dt = self.model.opt.timestep
-        pos0, quat0, rot0 = self._object_pose()
-        link = d.xpos[self._anchor_body].copy()
-        anchor = rot0.T @ (link - pos0)
-        t_acc = min(LIFT_SPEED / LIFT_ACCELERATION, math.sqrt(LIFT_HEIGHT / LIFT_ACCELERATION))
-        t_cruise = max(0.0, (LIFT_HEIGHT - LIFT_ACCELERATION * t_acc**2) / LIFT_SPEED)
-        n_acc, n_cruise = round(t_acc / dt), round(t_cruise / dt)
-        weight = self._weight
-        mass = weight / GRAVITY
-        phases = [
-            (-(weight + mass * LIFT_ACCELERATION), n_acc),
-            (-weight, n_cruise),
-            (-(weight - mass * LIFT_ACCELERATION), n_acc),
-            (-weight, LIFT_SETTLE_STEPS),
-        ]
-        pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
-        anchor_now = d.xpos[self._anchor_body]
-        slip = 0.0
-        for force, steps in phases:
-            d.xfrc_applied[b, :3] = (0.0, 0.0, force)
-            done = 0
-            while done < steps:
-                n = min(HOLD_BLOCK_STEPS, steps - done)
-                self._step(n)
-                done += n
-                slip = _norm(rot.T @ (anchor_now - pos) - anchor)
-                if slip > LIFT_LOST_SLIP and not self._hand_object_pairs()[0].size:
-                    return "dropped", slip, _rotation_angle(quat, quat0)
-                if stop is not None and stop():
-                    return None
-        turn = _rotation_angle(quat, quat0)
-        if not self._hand_object_pairs()[0].size:
-            return "dropped", slip, turn
-        return ("success" if slip < LIFT_SUCCESS_SLIP else "slipped"), slip, turn
-
-    def _strict(self, stop=None) -> tuple[bool, float, float] | None:
-        """Weight, then the 6-direction disturbance; returns (held, max slip, max rotation).
-
-        Each load phase runs in blocks of ``HOLD_BLOCK_STEPS`` and ends early once the object rests
-        in the hand (speed below ``REST_SPEED`` and ``REST_SPIN`` after its least number of steps):
-        under a constant load a grasp at static equilibrium stays there, so stepping on would repeat
-        the same state. A slipping object keeps moving and runs the phase to its full length.
-        ``stop``, when given, is asked after every block whether to abandon the test (returns None).
-        """
-        d, sc = self.data, self.scene
-        b, dof = sc.object_body, sc.object_dof
-        pos0, quat0, rot0 = self._object_pose()
-        # Slip is measured at the object point that sat at the grasp frame origin after closing: a
-        # small pivot of a long object moves its base-centre origin far without any slip.
-        grasp = d.site_xpos[sc.grasp_site].copy()
-        anchor = rot0.T @ (grasp - pos0)
-        weight = np.array([0.0, 0.0, -self._weight])
-        phases = [(weight, HOLD_STEPS)]
-        for axis in range(3):
-            for sign in (1.0, -1.0):
-                push = weight.copy()
-                push[axis] += sign * DISTURBANCE_WEIGHTS * self._weight
-                phases.append((push, DISTURBANCE_STEPS))
-        # live views into the one MjData, taken once: each step updates them in place
-        pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
-        speed, spin = d.qvel[dof : dof + 3], d.qvel[dof + 3 : dof + 6]
-        worst_slip = worst_turn = 0.0
-        for force, (least, most) in phases:
-            d.xfrc_applied[b, :3] = force
-            done = 0
-            while done < most:
-                n = min(HOLD_BLOCK_STEPS, most - done)
-                self._step(n)
-                done += n
-                worst_slip = max(worst_slip, _norm(pos + rot @ anchor - grasp))
-                worst_turn = max(worst_turn, _rotation_angle(quat, quat0))
-                if worst_slip >= HOLD_MAX_DISPLACEMENT or worst_turn >= HOLD_MAX_ROTATION:
-                    return False, worst_slip, worst_turn
-                if stop is not None and stop():
-                    return None
-                if done >= least and _norm(speed) < REST_SPEED and _norm(spin) < REST_SPIN:
-                    break
-        return True, worst_slip, worst_turn
