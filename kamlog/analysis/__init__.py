@@ -17,8 +17,11 @@ The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``r
 
 Modules: ``stats`` (one row per run, summaries, the paper's table layouts), ``replay`` (a recording in
 Rerun), ``experiments`` (the paper's protocol as a grid of tasks: ``kamlog reproduce``), ``executors``
-(running a grid in local processes or on Ray, resumably), ``paper`` (the paper's published numbers
-and our tables beside them), ``outputs`` (output files written whole, never overwritten silently).
+(running a grid resumably: resume, scheduling, the local and inline backends), ``tasks`` (one task of a
+grid: what it is, running it in a worker, its outcome), ``ray_backend`` (the grid on a Ray cluster),
+``breakdown`` (why proposals failed and their rim distances, per phase: ``kamlog stats --view``),
+``claims`` (the paper's claims tested over seeds), ``paper`` (the paper's published numbers and our
+tables beside them), ``outputs`` (output files written whole, never overwritten silently).
 Seeds for transfer runs live in :mod:`kamlog.seeds`, reading in :mod:`kamlog.recording`.
 """
 

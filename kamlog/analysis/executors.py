@@ -1,9 +1,8 @@
 """Experiment grids: tasks with dependencies, run in local processes, in-process, or on a Ray cluster.
 
-A grid is a list of :class:`Task`\\ s. A task is one ordinary recording: a run (a ``RunConfig`` and an
-output path) or a seed extraction (``kamlog.seeds.extract_seed`` of an earlier task's recording,
-written with ``write_seed``), plus the names of the tasks it needs first (DESIGN.md, "Scale": one run
-is a sequential chain, the grid is parallel).
+A grid is a list of :class:`~kamlog.analysis.tasks.Task`\\ s (:mod:`kamlog.analysis.tasks`: one
+ordinary recording each, a run or a seed extraction, plus the names of the tasks it needs first;
+DESIGN.md, "Scale": one run is a sequential chain, the grid is parallel).
 
 :func:`execute` runs a grid:
 
@@ -21,119 +20,50 @@ is a sequential chain, the grid is parallel).
 4. *No completed-looking partial files.* A task writes ``<path>.partial`` and renames it to
    ``<path>`` only when the run completed (``os.replace`` is atomic), so a crash, a kill or a failed
    run never leaves a file at the final name; the ``.partial`` file stays for inspection and is
-   overwritten by the next attempt. On Ray without a shared file system the task records on its
-   own node and this process writes the finished bytes the same way.
+   overwritten by the next attempt (:func:`kamlog.analysis.tasks.run_task`). On Ray without a
+   shared file system the task records on its own node and this process writes the finished bytes
+   the same way.
 
 Executors: ``local`` (``concurrent.futures.ProcessPoolExecutor`` with the ``forkserver`` start
 method — a fresh interpreter per worker, never a fork of a process holding MuJoCo state), ``ray``
-(the same task function as a ``ray.remote`` task on a Ray cluster; ``ray`` is imported only here and
-only then; :class:`_Ray` says what travels where and what is retried) and ``inline`` (in this
-process, one at a time: for debugging and for measuring overheads).
+(the same task function as a ``ray.remote`` task on a Ray cluster, :mod:`kamlog.analysis.ray_backend`;
+``ray`` is imported only then) and ``inline`` (in this process, one at a time: for debugging and for
+measuring overheads). A backend has ``capacity``, ``submit(task) -> handle``, ``wait(handles) ->
+[(handle, outcome)]`` for at least one finished task, and ``close()``.
+
+``Task``, ``TaskOutcome``, ``run_task``, ``PARTIAL_SUFFIX`` (:mod:`kamlog.analysis.tasks`) and the Ray
+backend's names are importable from here as before the split.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import functools
-import io
 import multiprocessing
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from kamlog.analysis.ray_backend import RAY_EXTRA_HINT, RAY_MAX_RETRIES, RayBackend
+from kamlog.analysis.tasks import (
+    PARTIAL_SUFFIX,
+    Task,
+    TaskOutcome,
+    partial_path,
+    run_task,
+    run_task_elsewhere,
+    task_inputs,
+    write_home,
+)
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
 
 EXECUTORS = ("local", "ray", "inline")
-PARTIAL_SUFFIX = ".partial"
-RAY_EXTRA_HINT = "the ray executor needs `pip install 'kamlog[ray]'`"
-RAY_MAX_RETRIES = 3
-"""Retries of a Ray task whose worker process or node died (application errors are not retried)."""
-
-
-@dataclass(frozen=True)
-class Task:
-    """One recording of a grid.
-
-    Attributes:
-        name: unique key, e.g. ``table2/plate/kameleon_b1000_p/seed0``.
-        path: the output file (a run recording or a seed file).
-        config: the run's configuration (a run task), or None (a seed task).
-        seed_source: the recording to extract a seed from (a seed task).
-        seed_kind: ``"chain"`` or ``"subsample"`` (a seed task).
-        deps: names of the tasks that must succeed first (their outputs are this task's inputs).
-        labels: free metadata for the analysis (table, object, configuration, seed index, ...).
-    """
-
-    name: str
-    path: Path
-    config: RunConfig | None = None
-    seed_source: Path | None = None
-    seed_kind: str | None = None
-    deps: tuple[str, ...] = ()
-    labels: Mapping[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if (self.config is None) == (self.seed_source is None):
-            raise ValueError(f"task {self.name}: give either a config (a run) or a seed_source (a seed)")
-        if self.seed_source is not None and self.seed_kind is None:
-            raise ValueError(f"task {self.name}: a seed task needs its seed_kind")
-
-    @property
-    def kind(self) -> str:
-        return "run" if self.config is not None else "seed"
-
-    @property
-    def cost(self) -> int:
-        """Work estimate for scheduling: a run's iterations; a seed extraction counts as 1."""
-        return self.config.iterations if self.config is not None else 1
-
-
-@dataclass(frozen=True)
-class TaskOutcome:
-    """What became of one task.
-
-    Attributes:
-        name: the task's name.
-        status: ``ran`` (ran and succeeded), ``kept`` (complete from an earlier invocation),
-            ``failed`` or ``skipped`` (a dependency failed or was skipped).
-        path: the task's output.
-        seconds: wall time of the task (0 for kept and skipped).
-        cpu_seconds: CPU time of the worker process during the task (below ``seconds`` when the
-            task waited for a CPU).
-        error: the one-line error (failed), or which dependency failed (skipped).
-        log: what the task wrote to stderr (e.g. the transfer warning of a [b, c] run).
-        node: the Ray node that ran it, last (its node id; empty for the local executors).
-    """
-
-    name: str
-    status: str
-    path: Path
-    seconds: float = 0.0
-    error: str | None = None
-    log: str = ""
-    cpu_seconds: float = 0.0
-    node: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status in ("ran", "kept")
-
-    def line(self) -> str:
-        """One line for a terminal."""
-        if self.status == "failed":
-            return f"failed  {self.name}: {self.error}"
-        if self.status == "skipped":
-            return f"skipped {self.name}: {self.error}"
-        if self.status == "kept":
-            return f"kept    {self.name} ({self.path})"
-        return f"ran     {self.name} in {self.seconds:.1f} s"
 
 
 @dataclass(frozen=True)
@@ -185,124 +115,6 @@ class Report:
             f"{len(self.outcomes)} tasks: {self.ran} ran, {self.kept} kept, {len(self.failed)} failed, "
             f"{len(self.skipped)} skipped in {self.wall_seconds:.1f} s ({self.executor} executor)"
         )
-
-
-# --------------------------------------------------------------------------------------------------
-# One task (runs in a worker)
-# --------------------------------------------------------------------------------------------------
-
-
-def partial_path(path: Path) -> Path:
-    return path.with_name(path.name + PARTIAL_SUFFIX)
-
-
-def run_task(task: Task, *, scratch: Path | None = None) -> TaskOutcome:
-    """Run one task and return its outcome; never raises for a task's own failure.
-
-    The output is written to ``<path>.partial`` and renamed to ``<path>`` once it is complete. With
-    ``scratch`` (a node-local folder: the Ray executor without a shared file system) it is written
-    to ``scratch/<name>.partial`` and left there for the caller to send home; messages still name
-    ``<path>``, where the driver puts it.
-    """
-    t0, cpu0 = time.perf_counter(), time.process_time()
-    log = io.StringIO()
-    status, error = "ran", None
-    partial = partial_path(task.path if scratch is None else scratch / task.path.name)
-    final = task.path if scratch is None else None
-    try:
-        with contextlib.redirect_stderr(log):
-            if task.config is not None:
-                _run(task, partial, final)
-            else:
-                _seed(task, partial, final)
-    except (KamlogError, _TaskFailed) as exc:
-        status, error = "failed", str(exc)
-    except Exception as exc:  # a bug or a simulator crash: report it, let the grid go on
-        status, error = "failed", f"{type(exc).__name__}: {exc}"
-    return TaskOutcome(
-        task.name,
-        status,
-        task.path,
-        time.perf_counter() - t0,
-        error=None if error is None else " ".join(error.split()),  # one line, whatever the exception said
-        log=log.getvalue(),
-        cpu_seconds=time.process_time() - cpu0,
-    )
-
-
-class _TaskFailed(Exception):
-    pass
-
-
-def _run(task: Task, partial: Path, final: Path | None) -> None:
-    from kamlog.runner import run
-
-    assert task.config is not None  # a run task (Task.__post_init__)
-    # Grid tasks run side by side on every core: no second thread for ε (it only helps latency).
-    result = run(task.config, partial, force=True, overlap_quality=False)
-    if result.status != "completed":
-        kept = partial_path(task.path)
-        raise _TaskFailed(f"the run was {result.status} after {result.iterations_completed} iterations; kept {kept}")
-    if final is not None:
-        os.replace(partial, final)
-
-
-def _seed(task: Task, partial: Path, final: Path | None) -> None:
-    from kamlog.seeds import extract_seed, write_seed
-
-    assert task.seed_source is not None and task.seed_kind is not None  # a seed task (Task.__post_init__)
-    seed = extract_seed(task.seed_source, task.seed_kind)
-    write_seed(seed, partial, force=True)
-    if final is not None:
-        os.replace(partial, final)
-
-
-def task_inputs(task: Task) -> tuple[Path, ...]:
-    """The files a task reads: a run's prior (unless random), a seed task's source recording."""
-    if task.config is None:
-        assert task.seed_source is not None  # a seed task (Task.__post_init__)
-        return (Path(task.seed_source),)
-    return () if task.config.prior == "random" else (Path(task.config.prior),)
-
-
-def run_task_elsewhere(task: Task, scratch: Path, inputs: Mapping[str, bytes]) -> tuple[TaskOutcome, bytes | None]:
-    """Run a task on a node that does not see the driver's files.
-
-    Its inputs arrive as bytes, keyed by the path the task names them by, and are read from copies
-    in ``scratch``; the output is recorded in ``scratch`` and returned as bytes (a failed run's
-    partial recording too, for inspection), and the driver writes it at the task's path. The
-    recordings name the original paths, so they hold what the same task run locally records.
-
-    Returns:
-        ``(outcome, bytes)``: the finished output when ``outcome.status == "ran"``, a failed run's
-        partial recording, or None (nothing was written).
-    """
-    from kamlog.seeds import local_copies
-
-    copies = {}
-    for i, (path, data) in enumerate(inputs.items()):
-        copy = scratch / "inputs" / f"{i}-{Path(path).name}"
-        copy.parent.mkdir(parents=True, exist_ok=True)
-        copy.write_bytes(data)
-        copies[path] = copy
-    with local_copies(copies):
-        outcome = run_task(task, scratch=scratch)
-    if outcome.error is not None:  # name the driver's files, not this node's copies
-        error = outcome.error
-        for path, copy in copies.items():
-            error = error.replace(str(copy), path)
-        outcome = dataclasses.replace(outcome, error=error)
-    written = partial_path(scratch / task.path.name)
-    return outcome, written.read_bytes() if written.is_file() else None
-
-
-def write_home(path: Path, data: bytes) -> None:
-    """Write a task's output on the driver as the local executor does: ``<path>.partial``, then an
-    atomic rename, so no file at ``path`` is ever half-written."""
-    partial = partial_path(path)
-    partial.parent.mkdir(parents=True, exist_ok=True)
-    partial.write_bytes(data)
-    os.replace(partial, path)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -535,7 +347,11 @@ def _backend(executor: str, jobs: int | None, ray_address: str | None, ray_share
     if executor == "inline":
         yield _Inline()
         return
-    backend = _Local(jobs or _cpus()) if executor == "local" else _Ray(jobs, ray_address, ray_shared_fs, ray_resources)
+    backend: _Local | RayBackend
+    if executor == "local":
+        backend = _Local(jobs or _cpus())
+    else:
+        backend = RayBackend(jobs, ray_address, ray_shared_fs, ray_resources)
     try:
         yield backend
     finally:
@@ -621,180 +437,20 @@ class _Local:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _check_reachable(address: str, timeout: float = 5.0) -> None:
-    """Fail fast on an address nothing listens on (``ray.init`` retries such an address for minutes)."""
-    import socket
-
-    host, _, port = address.removeprefix("ray://").rpartition(":")
-    if not host or not port.isdigit():
-        return  # "auto", "local" and the like: Ray resolves those itself
-    try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
-    except OSError as exc:
-        raise KamlogError(
-            f"--ray-address {address}: nothing answers at {host}:{port} ({exc.strerror or exc})"
-        ) from None
-
-
-class _Ray:
-    """Grid tasks as Ray tasks; the driver (this process) schedules them by ``ray.wait``.
-
-    Without a shared file system (the default) a task gets its inputs (a prior recording, a seed
-    source) as bytes through the object store, records into a folder under its node's Ray temp
-    folder and returns the finished recording as bytes; this process writes it at the task's path
-    (:func:`write_home`). Nothing of a task is written on the driver's file system until it
-    completed, so a task that is retried after its node died leaves no second or half-written
-    file. With ``shared_fs`` the task reads and writes the driver's paths itself (``.partial``,
-    then a rename), which needs the output folder mounted at the same path on every node.
-
-    System failures — the task's worker process or its node dies — are retried up to
-    :data:`RAY_MAX_RETRIES` times, on whichever node has room. Application errors are not:
-    :func:`run_task` turns them into a failed outcome, so Ray never sees them raise. Each task is
-    named after the grid task in Ray's dashboard.
-    """
-
-    def __init__(
-        self, jobs: int | None, address: str | None, shared_fs: bool, resources: Mapping[str, float] | None
-    ) -> None:
-        try:
-            import ray
-        except ImportError:
-            raise KamlogError(RAY_EXTRA_HINT) from None
-        self._ray = ray
-        self._started = False
-        self._tasks: dict[Any, Task] = {}
-        self._inputs: dict[Any, list[str]] = {}  # task handle -> the input paths it holds in the object store
-        self._stored: dict[str, tuple[Any, int]] = {}  # input path -> (object ref, tasks in flight using it)
-        resources = dict(resources or {})
-        if not ray.is_initialized():
-            if address:
-                _check_reachable(address)
-            try:
-                if address:
-                    ray.init(address=address, log_to_driver=False)
-                else:
-                    ray.init(log_to_driver=False, include_dashboard=False)
-            except (ConnectionError, ValueError, RuntimeError) as exc:
-                raise KamlogError(f"--ray-address {address or '(local)'}: cannot start or reach Ray ({exc})") from None
-            self._started = True
-        try:
-            self.capacity = jobs or _ray_capacity(ray.cluster_resources(), resources)
-        except KamlogError:
-            self.close()
-            raise
-        self._shared_fs = shared_fs
-        options: dict[str, Any] = dict(
-            num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False, resources=resources or None
-        )
-        # Any: one handle for two task functions of different arity, which ray's overloads cannot express
-        self._remote: Any = ray.remote(**options)(_ray_task_shared_fs if shared_fs else _ray_task)
-
-    def submit(self, task: Task):
-        remote = self._remote.options(name=task.name)  # the name Ray's dashboard shows
-        if self._shared_fs:
-            ref = remote.remote(task)
-        else:
-            held = {str(p): self._hold(str(p)) for p in task_inputs(task) if p.is_file()}
-            held = {path: ref for path, ref in held.items() if ref is not None}  # a missing one: the task says so
-            # Object refs as top-level arguments: Ray hands the task their bytes.
-            ref = remote.remote(task, tuple(held), *held.values())
-            self._inputs[ref] = list(held)
-        self._tasks[ref] = task
-        return ref
-
-    def _hold(self, path: str):
-        """One copy in the object store per input, shared by the tasks in flight that read it."""
-        ref, users = self._stored.get(path, (None, 0))
-        if ref is None:
-            try:
-                ref = self._ray.put(Path(path).read_bytes())
-            except OSError:
-                return None  # unreadable here: the task reports it in its own words
-        self._stored[path] = (ref, users + 1)
-        return ref
-
-    def _release(self, handle) -> None:
-        for path in self._inputs.pop(handle, ()):
-            ref, users = self._stored[path]
-            if users > 1:
-                self._stored[path] = (ref, users - 1)
-            else:
-                del self._stored[path]
-
-    def wait(self, handles):
-        ray = self._ray
-        done, rest = ray.wait(handles, num_returns=1)
-        if rest:  # whatever else is ready too, without waiting
-            done += ray.wait(rest, num_returns=len(rest), timeout=0)[0]
-        return [(ref, self._collect(ref)) for ref in done]
-
-    def _collect(self, ref) -> TaskOutcome:
-        task = self._tasks.pop(ref)
-        try:
-            result = self._ray.get(ref)
-        except self._ray.exceptions.RayTaskError as exc:  # raised outside run_task: e.g. kamlog missing on the node
-            cause = exc.cause if exc.cause is not None else exc
-            return TaskOutcome(task.name, "failed", task.path, error=_one_line(cause)[:300])
-        except self._ray.exceptions.RayError as exc:  # the worker or node died more often than retried, or Ray lost it
-            why = f"Ray gave up after {RAY_MAX_RETRIES} retries or lost it ({_one_line(exc)})"
-            return TaskOutcome(task.name, "failed", task.path, error=why[:300])
-        finally:
-            self._release(ref)
-        if self._shared_fs:
-            return result
-        outcome, data = result
-        if data is None:
-            return outcome
-        try:
-            if outcome.status == "ran":
-                write_home(task.path, data)
-            else:  # a failed run's partial recording, for inspection, where the local executor keeps it
-                partial_path(task.path).parent.mkdir(parents=True, exist_ok=True)
-                partial_path(task.path).write_bytes(data)
-        except OSError as exc:
-            return dataclasses.replace(outcome, status="failed", error=_one_line(exc))
-        return outcome
-
-    def close(self) -> None:
-        self._stored.clear()
-        if self._started:
-            self._ray.shutdown()
-
-
-def _ray_task(task: Task, input_paths: tuple[str, ...], *input_bytes: bytes) -> tuple[TaskOutcome, bytes | None]:
-    """The Ray task without a shared file system: :func:`run_task_elsewhere` in a scratch folder of
-    this node's Ray temp folder (removed afterwards; a killed attempt's goes with the Ray session)."""
-    import tempfile
-
-    import ray
-
-    context = ray.get_runtime_context()
-    root = Path(context.get_temp_dir()) / "kamlog"
-    root.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f"task-{task.name.replace('/', '_')}-", dir=root) as scratch:
-        outcome, data = run_task_elsewhere(task, Path(scratch), dict(zip(input_paths, input_bytes, strict=False)))
-    return dataclasses.replace(outcome, node=context.get_node_id()), data
-
-
-def _ray_task_shared_fs(task: Task) -> TaskOutcome:
-    """The Ray task with a shared file system: :func:`run_task` at the task's own paths."""
-    import ray
-
-    return dataclasses.replace(run_task(task), node=ray.get_runtime_context().get_node_id())
-
-
-def _ray_capacity(cluster: Mapping[str, float], resources: Mapping[str, float]) -> int:
-    """How many tasks the cluster runs at once: its CPUs, or fewer when a custom resource allows fewer."""
-    capacity = int(cluster.get("CPU", 1))
-    for name, amount in resources.items():
-        if cluster.get(name, 0) < amount:
-            raise KamlogError(
-                f"--ray-resources: no node of the cluster offers {amount:g} {name!r} "
-                "(start nodes with `ray start --resources`, or give --jobs)"
-            )
-        capacity = min(capacity, int(cluster[name] // amount))
-    return max(1, capacity)
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(f"{type(exc).__name__}: {exc}".split())  # Ray's messages span lines
+__all__ = [
+    "EXECUTORS",
+    "PARTIAL_SUFFIX",
+    "RAY_EXTRA_HINT",
+    "RAY_MAX_RETRIES",
+    "Report",
+    "Task",
+    "TaskOutcome",
+    "check_grid",
+    "execute",
+    "output_state",
+    "partial_path",
+    "run_task",
+    "run_task_elsewhere",
+    "task_inputs",
+    "write_home",
+]
