@@ -17,8 +17,11 @@ ANALYSIS_MODULES = [
     "kamlog.analysis.experiments",
     "kamlog.analysis.outputs",
     "kamlog.analysis.paper",
+    "kamlog.analysis.ray_backend",
     "kamlog.analysis.replay",
+    "kamlog.analysis.run_rows",
     "kamlog.analysis.stats",
+    "kamlog.analysis.tasks",
 ]
 
 

@@ -15,7 +15,8 @@ The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``r
     seed, path = seed_from(rec.path, "subsample")        # a [0, z] seed file next to the run
     replay(rec.path)                                     # run.rrd next to the recording
 
-Modules: ``stats`` (one row per run, summaries, the paper's table layouts), ``replay`` (a recording in
+Modules: ``run_rows`` (one row per run: the feasible-proposal count and every other column), ``stats``
+(summaries over seeds, the paper's table layouts, text and file output), ``replay`` (a recording in
 Rerun), ``experiments`` (the paper's protocol as a grid of tasks: ``kamlog reproduce``), ``executors``
 (running a grid resumably: resume, scheduling, the local and inline backends), ``tasks`` (one task of a
 grid: what it is, running it in a worker, its outcome), ``ray_backend`` (the grid on a Ray cluster),
@@ -27,7 +28,8 @@ Seeds for transfer runs live in :mod:`kamlog.seeds`, reading in :mod:`kamlog.rec
 
 from kamlog.analysis.breakdown import evaluation_frame, reasons_figure, reasons_table, rim_figure, rim_table
 from kamlog.analysis.replay import log_recording, replay
-from kamlog.analysis.stats import format_table, layout, run_row, stats_table, summarise
+from kamlog.analysis.run_rows import run_row, stats_table
+from kamlog.analysis.stats import format_table, layout, summarise
 from kamlog.recording import iter_messages, read
 from kamlog.seeds import extract_seed, read_seed, seed_from, write_seed
 

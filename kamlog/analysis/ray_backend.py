@@ -88,7 +88,8 @@ class RayBackend:
         # Any: one handle for two task functions of different arity, which ray's overloads cannot express
         self._remote: Any = ray.remote(**options)(_ray_task_shared_fs if shared_fs else _ray_task)
 
-    def submit(self, task: Task):
+    def submit(self, task: Task) -> Any:
+        """Start ``task`` on the cluster; its handle is the Ray object ref of its result."""
         remote = self._remote.options(name=task.name)  # the name Ray's dashboard shows
         if self._shared_fs:
             ref = remote.remote(task)
@@ -120,7 +121,8 @@ class RayBackend:
             else:
                 del self._stored[path]
 
-    def wait(self, handles):
+    def wait(self, handles: list[Any]) -> list[tuple[Any, TaskOutcome]]:
+        """Wait for at least one of ``handles``; the outcomes of every one finished by then."""
         ray = self._ray
         done, rest = ray.wait(handles, num_returns=1)
         if rest:  # whatever else is ready too, without waiting

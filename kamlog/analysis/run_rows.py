@@ -1,0 +1,447 @@
+"""Run rows: the statistics of one recording, and a table of one row per run.
+
+The quantity the paper reports (Zech, Xiong, Piater, Tables II and III) is the "number of sampled
+gripper poses yielding feasible grasps". DESIGN.md makes it precise: the number of proposals g*
+whose evaluation was feasible. :func:`run_row` counts it from the ``/sim/evaluation`` messages
+themselves (not from ``/run/summary``), so a truncated recording is counted up to its last complete
+chunk; it is reported for the whole run and for the sampling phase (iterations j ≥ burn-in), with the
+distinct feasible accepted states and the best ε beside it. Analytic targets (``--target gaussian``)
+evaluate no grasps: their evaluations carry reason ``"analytic"`` and count 0, as in the run loop.
+:func:`rule_counts` counts the same proposals under each hold rule, :func:`config_columns` shows the
+run's readings of the paper as columns.
+
+Other columns: acceptance rate per phase (mean of ``/sampler/acceptance.accepted``), the effective
+sample size of the chain's log π in the sampling phase (:func:`kamlog.sampler.diagnostics.
+effective_sample_size`; null when the chain is too short to trust), evaluations per second of wall
+time and the wall time (``/run/summary``, or the span of message log times for a truncated file).
+
+The prior kind is the paper's row label, taken from the ``/run/config.prior`` provenance: a random
+history → ``np`` (``rw`` for an RW run), the chain of a run on the same object → ``p``, the chain of
+a run on another object (directly or through a chain seed file) → ``c``, a subsample seed → ``z``.
+
+Speed. Statistics over a folder of runs read only four channels, in one verified pass over each
+file (:func:`kamlog.recording.scanner.scan`, every intact chunk); only the wanted messages' JSON
+bytes are handed to polars' NDJSON parser.
+
+Summaries over seeds and the paper's layouts of these rows: :mod:`kamlog.analysis.stats`.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import warnings
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import orjson
+import polars as pl
+
+from kamlog.errors import KamlogError, RecordingError
+from kamlog.recording.frames import describe_lost
+from kamlog.recording.guard import guarded
+from kamlog.recording.reader import lost_iterations
+from kamlog.recording.scanner import scan
+from kamlog.sampler.diagnostics import ChainTooShortError, effective_sample_size
+
+SEED_TOPIC = "/seed/history"
+TOPICS = ("/run/config", "/run/summary", "/sim/evaluation", "/sampler/acceptance")
+"""The channels a stats row is computed from."""
+
+# The fields of the per-iteration channels that the statistics use (a subset of their schemas).
+_EVALUATION = {"iteration": pl.Int64, "feasible": pl.Boolean, "reason": pl.String, "epsilon": pl.Float64}
+_ACCEPTANCE = {"iteration": pl.Int64, "accepted": pl.Boolean, "log_density": pl.Float64}
+
+RULE_COUNTS = (
+    "feasible_strict",
+    "feasible_strict_sampling",
+    "feasible_lift_success",
+    "feasible_lift_success_sampling",
+    "feasible_lift_any",
+    "feasible_lift_any_sampling",
+)
+"""Feasible proposals counted under each hold rule from one recording (:func:`rule_counts`)."""
+CONFIG_COLUMNS = {
+    "hold_profile": pl.String,
+    "feasible_outcomes": pl.String,
+    "rim_angle": pl.String,
+    "contact_model": pl.String,
+    "grasp_contacts": pl.String,
+    "np_history": pl.String,
+    "local_moves": pl.Float64,
+    "mu": pl.Float64,
+    "mass_scale": pl.Float64,
+}
+"""Settings of ``/run/config`` shown as plain columns (null when a recording predates them)."""
+
+_ROW_SCHEMA = {
+    "run": pl.String,
+    "path": pl.String,
+    "object": pl.String,
+    "target": pl.String,
+    "sampler": pl.String,
+    "burn_in": pl.Int64,
+    "prior_kind": pl.String,
+    "configuration": pl.String,
+    "source_run": pl.String,
+    "source_object": pl.String,
+    "source_burn_in": pl.Int64,
+    "iterations": pl.Int64,
+    "iterations_completed": pl.Int64,
+    "rng_seed": pl.Int64,
+    "status": pl.String,
+    "truncated": pl.Boolean,
+    **CONFIG_COLUMNS,
+    "feasible": pl.Int64,
+    "feasible_sampling": pl.Int64,
+    **dict.fromkeys(RULE_COUNTS, pl.Int64),
+    "distinct_feasible_accepted": pl.Int64,
+    "best_epsilon": pl.Float64,
+    "acceptance_burn_in": pl.Float64,
+    "acceptance_sampling": pl.Float64,
+    "ess_log_density": pl.Float64,
+    "evals_per_second": pl.Float64,
+    "wall_seconds": pl.Float64,
+}
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading the four channels
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _RunMessages:
+    """The messages of one recording that the statistics need (raw JSON bytes), and its state."""
+
+    messages: dict[str, list[Any]]
+    truncated: bool
+    damaged: str | None  # what was lost and why, for a damaged recording
+    first_ns: int | None
+    last_ns: int | None
+    seed_file: bool
+
+
+def _load(path: Path) -> _RunMessages:
+    """The wanted channels' messages from every intact chunk (one verified pass over the file).
+
+    Raises:
+        RecordingError: not an MCAP file, or not written by kamlog.
+    """
+    topics = (*TOPICS, SEED_TOPIC)
+    found = scan(path, set(topics))
+    by_topic: dict[str, list[Any]] = {topic: [] for topic in topics}
+    for channel_id, channel in sorted(found.channels.items()):
+        if channel.topic in by_topic:
+            by_topic[channel.topic].extend(found.data.get(channel_id, ()))
+    all_topics = {ch.topic for ch in found.channels.values()}
+    damaged = None
+    if found.damaged:
+        damaged = f"{describe_lost(lost_iterations(found))}; " + "; ".join(found.problems)
+    return _RunMessages(
+        by_topic,
+        found.truncated,
+        damaged,
+        found.first_ns,
+        found.last_ns,
+        seed_file=SEED_TOPIC in all_topics and "/run/config" not in all_topics,
+    )
+
+
+class _SeedFile(RecordingError):
+    """A seed file where a run recording was expected."""
+
+
+def _payload(message: Any) -> dict[str, Any]:
+    return orjson.loads(message) if isinstance(message, (bytes, bytearray, memoryview)) else message
+
+
+def _frame(messages: list[Any], schema: dict[str, type[pl.DataType]]) -> pl.DataFrame:
+    if not messages:
+        return pl.DataFrame(schema=schema)
+    if isinstance(messages[0], (bytes, bytearray)):
+        # The NDJSON reader parses in Rust and keeps only the schema's fields.
+        return pl.read_ndjson(io.BytesIO(b"\n".join(messages)), schema=schema)
+    return pl.DataFrame([{k: m.get(k) for k in schema} for m in messages], schema=schema, orient="row")
+
+
+# --------------------------------------------------------------------------------------------------
+# One row per run
+# --------------------------------------------------------------------------------------------------
+
+
+def configuration_label(sampler: str, burn_in: int, prior_kind: str, source_burn_in: int | None = None) -> str:
+    """The paper's row label of a run: ``RW MCMC``, ``MCMC Kameleon [1000,np]``, ``[0,z from 1000]`` ..."""
+    if sampler == "rw":
+        return "RW MCMC" if prior_kind in ("rw", "np") else f"RW MCMC [{prior_kind}]"
+    if prior_kind == "z":
+        return f"MCMC Kameleon [{burn_in},z" + (f" from {source_burn_in}]" if source_burn_in is not None else "]")
+    return f"MCMC Kameleon [{burn_in},{prior_kind}]"
+
+
+def prior_kind(config: dict[str, Any], prior: dict[str, Any], object_name: str) -> str:
+    """The paper's prior label (np, p, c, z; rw for an RW run from a random start) of a run."""
+    kind = prior.get("kind", "random")
+    if kind == "random":
+        return "rw" if config.get("sampler") == "rw" else "np"
+    if kind == "seed-subsample":
+        return "z"
+    return "c" if prior.get("source_object") not in (None, object_name) else "p"
+
+
+def _as_int(value: Any) -> int | None:
+    try:
+        return None if value is None else int(value)
+    except (TypeError, ValueError):
+        return None
+
+
+def _distinct(currents: Iterable[Sequence[float]]) -> int:
+    return len({tuple(c) for c in currents})
+
+
+def run_row(path: str | os.PathLike) -> dict[str, Any]:
+    """The statistics of one run recording (see the module docstring for every column).
+
+    Args:
+        path: a kamlog run recording (finished or truncated).
+
+    Returns:
+        A dict with the columns of :func:`stats_table`.
+
+    Raises:
+        RecordingError: not an MCAP file, not kamlog's, a seed file, or a recording without ``/run/config``.
+    """
+    path = Path(path)
+    with guarded(path, "count it"):
+        return _run_row(path)
+
+
+def _run_row(path: Path) -> dict[str, Any]:
+    loaded = _load(path)
+    if loaded.seed_file:
+        raise _SeedFile(f"{path}: a kamlog seed file, not a run recording")
+    configs = loaded.messages["/run/config"]
+    if not configs:
+        if loaded.damaged:
+            raise RecordingError(
+                f"{path}: damaged, and its /run/config was in a lost chunk: nothing to count ({loaded.damaged})"
+            )
+        if loaded.truncated:
+            raise RecordingError(
+                f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to count"
+            )
+        raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
+    head = _payload(configs[0])
+    config = head.get("config")
+    config = orjson.loads(config) if isinstance(config, str) else config or {}
+    prior = head.get("prior")
+    prior = orjson.loads(prior) if isinstance(prior, str) else prior or {}
+    obj = head.get("object") or {}
+    target = config.get("target", "grasp")
+    object_name = str(obj.get("name") if obj else target)
+    sampler = str(config.get("sampler"))
+    burn_in = int(config.get("burn_in") or 0)
+    kind = prior_kind(config, prior, object_name)
+    source_burn_in = _as_int(prior.get("source_burn_in"))
+
+    ev = _frame(loaded.messages["/sim/evaluation"], _EVALUATION)
+    acc_messages = loaded.messages["/sampler/acceptance"]
+    acc = _frame(acc_messages, _ACCEPTANCE).with_columns(pl.col("log_density").fill_null(-math.inf))
+    summaries = loaded.messages["/run/summary"]
+    summary = _payload(summaries[-1]) if summaries else None
+
+    feasible = ev["feasible"].fill_null(False) & (ev["reason"] != "analytic")
+    sampling = ev["iteration"] >= burn_in
+    n_feasible = int(feasible.sum())
+    n_feasible_sampling = int((feasible & sampling).sum())
+    best = cast("float | None", ev["epsilon"].filter(feasible).max()) if n_feasible else None
+
+    # An accepted feasible proposal becomes the state: count the distinct ones.
+    feasible_iterations = set(ev["iteration"].filter(feasible).to_list())
+    accepted_rows = np.flatnonzero(acc["accepted"].fill_null(False).to_numpy())
+    wanted = [r for r in accepted_rows.tolist() if acc["iteration"][r] in feasible_iterations]
+    distinct = _distinct(_payload(acc_messages[r])["current"] for r in wanted)
+
+    acc = acc.sort("iteration")
+    accepted = acc["accepted"].cast(pl.Float64)
+    in_burn_in = acc["iteration"] < burn_in
+    rate_burn = accepted.filter(in_burn_in).mean() if burn_in and in_burn_in.any() else None
+    rate_sampling = accepted.filter(~in_burn_in).mean() if (~in_burn_in).any() else None
+    ess = _ess(acc["log_density"].filter(~in_burn_in).to_numpy())
+
+    completed = len(acc)
+    if loaded.damaged:
+        status = "damaged"  # counted from the intact chunks only
+    elif summary is not None and not loaded.truncated:
+        status = str(summary.get("status"))
+        completed = int(summary.get("iterations_completed", completed))
+    else:
+        status = "truncated"
+    wall = summary.get("wall_seconds") if summary is not None else None
+    if wall is None and loaded.first_ns is not None and loaded.last_ns is not None:
+        wall = (loaded.last_ns - loaded.first_ns) / 1e9
+    return {
+        "run": path.stem,
+        "path": str(path),
+        "object": object_name,
+        "target": target,
+        "sampler": sampler,
+        "burn_in": burn_in,
+        "prior_kind": kind,
+        "configuration": configuration_label(sampler, burn_in, kind, source_burn_in),
+        "source_run": prior.get("source_run"),
+        "source_object": prior.get("source_object"),
+        "source_burn_in": source_burn_in,
+        "iterations": _as_int(config.get("iterations")),
+        "iterations_completed": completed,
+        "rng_seed": _as_int(config.get("rng_seed")),
+        "status": status,  # completed, interrupted, failed (as the run wrote it), truncated or damaged
+        "truncated": loaded.truncated,
+        **config_columns(config),
+        "feasible": n_feasible,
+        "feasible_sampling": n_feasible_sampling,
+        **rule_counts(loaded.messages["/sim/evaluation"], burn_in),
+        "distinct_feasible_accepted": distinct,
+        "best_epsilon": None if best is None else float(best),
+        "acceptance_burn_in": rate_burn,
+        "acceptance_sampling": rate_sampling,
+        "ess_log_density": ess,
+        "evals_per_second": len(ev) / wall if wall else None,
+        "wall_seconds": None if wall is None else float(wall),
+    }
+
+
+# The fields of /sim/evaluation that say how a candidate grasp fared in each hold test (newer recordings).
+_OUTCOMES = {"iteration": pl.Int64, "lift_outcome": pl.String, "strict_outcome": pl.String}
+_RULES = {  # column -> (the outcome field, the outcomes that count as feasible under that rule)
+    "feasible_strict": ("strict_outcome", ("held",)),
+    "feasible_lift_success": ("lift_outcome", ("success",)),
+    "feasible_lift_any": ("lift_outcome", ("success", "slipped")),
+}
+
+
+def _has_field(messages: list[Any], name: str) -> bool:
+    """Whether the recording's evaluations carry ``name`` at all (a null value still counts as carried)."""
+    if not messages:
+        return False
+    first = messages[0]
+    if isinstance(first, (bytes, bytearray, memoryview)):
+        return b'"' + name.encode() + b'":' in bytes(first)
+    return name in first
+
+
+def rule_counts(evaluations: list[Any], burn_in: int) -> dict[str, int | None]:
+    """Feasible proposals under each hold rule, for the whole run and for the sampling phase.
+
+    ``feasible_strict`` counts ``strict_outcome == "held"`` (the six-push test), ``feasible_lift_success``
+    ``lift_outcome == "success"`` (RobWork's lift, slip under 1 cm) and ``feasible_lift_any`` success or
+    slipped (RobWork's documentation merges slipped into the successes). A proposal that failed before
+    the hold stage has null outcomes and counts under no rule; ``feasible`` stays the run's own rule.
+
+    Args:
+        evaluations: the ``/sim/evaluation`` messages (raw JSON or decoded dicts).
+        burn_in: iterations j < burn_in are the burn-in phase.
+
+    Returns:
+        The :data:`RULE_COUNTS` columns; a rule's two columns are null (not 0) when the recording's
+        evaluations lack its field (recordings made before the field existed).
+    """
+    frame = _frame(evaluations, _OUTCOMES)
+    sampling = frame["iteration"] >= burn_in
+    counts: dict[str, int | None] = {}
+    for column, (field, outcomes) in _RULES.items():
+        if not _has_field(evaluations, field):
+            counts[column] = counts[f"{column}_sampling"] = None
+            continue
+        hit = frame[field].is_in(outcomes).fill_null(False)
+        counts[column] = int(hit.sum())
+        counts[f"{column}_sampling"] = int((hit & sampling).sum())
+    return counts
+
+
+def config_columns(config: dict[str, Any]) -> dict[str, Any]:
+    """The :data:`CONFIG_COLUMNS` settings of a run's config (null where the config lacks them)."""
+    out: dict[str, Any] = {}
+    for key, dtype in CONFIG_COLUMNS.items():
+        value = config.get(key)
+        if dtype == pl.Float64:
+            try:
+                value = None if value is None else float(value)
+            except (TypeError, ValueError):
+                value = None
+        out[key] = None if value is None else value if dtype == pl.Float64 else str(value)
+    return out
+
+
+def _ess(log_density: np.ndarray) -> float | None:
+    """ESS of log π, or None when the diagnostics refuse the chain (too short, stuck, or −inf in it)."""
+    if len(log_density) == 0 or not np.all(np.isfinite(log_density)):
+        return None
+    try:
+        return float(effective_sample_size(log_density))
+    except ChainTooShortError:
+        return None
+
+
+def recording_paths(paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """The ``*.mcap`` files named by ``paths`` (files, or folders searched recursively), sorted per folder.
+
+    Raises:
+        KamlogError: a path does not exist.
+    """
+    found: list[Path] = []
+    for given in paths:
+        path = Path(given)
+        if path.is_dir():
+            found.extend(sorted(p for p in path.rglob("*.mcap") if p.is_file()))
+        elif path.is_file():
+            found.append(path)
+        else:
+            raise KamlogError(f"{path}: no such file or folder")
+    unique: dict[Path, Path] = {}
+    for p in found:
+        unique.setdefault(p.resolve(), p)  # a file named twice (directly and by its folder) counts once
+    return list(unique.values())
+
+
+def stats_table(paths: Iterable[str | os.PathLike]) -> pl.DataFrame:
+    """One row per run recording under ``paths`` (files or folders; seed files are skipped).
+
+    Args:
+        paths: recordings and/or folders (searched recursively for ``*.mcap``).
+
+    Returns:
+        A polars DataFrame with the columns of :func:`run_row`, in path order.
+
+    Raises:
+        KamlogError: a path is missing, a file named in ``paths`` is not a kamlog run recording, or no
+            run recording was found. An unusable file found in a folder is skipped with a warning.
+    """
+    paths = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
+    named = {Path(p).resolve() for p in paths if Path(p).is_file()}
+    rows = []
+    for path in recording_paths(paths):
+        try:
+            rows.append(row := run_row(path))
+            if row["status"] == "damaged":
+                warnings.warn(
+                    f"{path}: damaged; counted from its intact chunks only ({_load(path).damaged})", stacklevel=2
+                )
+        except _SeedFile:
+            if path.resolve() in named:
+                raise
+            continue  # seed files live next to the recordings they came from
+        except RecordingError as exc:
+            if path.resolve() in named:
+                raise
+            # Found in a folder: one unusable file (e.g. a run killed in its first second) must not
+            # hide the others' counts; say so and go on.
+            warnings.warn(f"{exc}; skipped", stacklevel=2)
+    if not rows:
+        raise KamlogError(f"{', '.join(map(str, paths)) or '(no paths)'}: no run recordings (*.mcap) found")
+    return pl.DataFrame(rows, schema=_ROW_SCHEMA, orient="row")
