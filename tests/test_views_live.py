@@ -109,17 +109,20 @@ def test_live_rerun_in_its_own_process_sends_the_replays_rows(tmp_path, monkeypa
 
 
 @pytest.mark.parametrize(
-    ("factory", "trace"),
+    ("factory", "close_seconds", "trace"),
     [
-        ("dies", "live view: test viewer stopped (its process ended with exit code 3)"),
-        ("hangs", "live view: test viewer stopped (its process did not show the end of the run within 0.5 s)"),
-        ("refuses", "live view: --view test: cannot reach a test viewer (connection refused)"),
+        ("dies", 60.0, "live view: test viewer stopped (its process ended with exit code 3)"),
+        ("hangs", 0.5, "live view: test viewer stopped (its process did not show the end of the run within 0.5 s)"),
+        ("refuses", 60.0, "live view: --view test: cannot reach a test viewer (connection refused)"),
     ],
 )
-def test_a_view_process_that_dies_hangs_or_cannot_start_is_one_warning(tmp_path, monkeypatch, capsys, factory, trace):
+def test_a_view_process_that_dies_hangs_or_cannot_start_is_one_warning(
+    tmp_path, monkeypatch, capsys, factory, close_seconds, trace
+):
     import kamlog.views.live as live
 
-    monkeypatch.setattr(live, "CLOSE_SECONDS", 0.5)
+    # Long enough for a dying child to die on a loaded machine; short for the one that hangs.
+    monkeypatch.setattr(live, "CLOSE_SECONDS", close_seconds)
     config = RunConfig(target="banana", iterations=4000, burn_in=200, rng_seed=3, initial_history_size=200)
     view = _in_child(monkeypatch, factory)
     assert view.ready(60) == (factory != "refuses")  # the child has started, so it fails as designed
