@@ -112,17 +112,15 @@ def test_live_rerun_in_its_own_process_sends_the_replays_rows(tmp_path, monkeypa
     ("factory", "close_seconds", "trace"),
     [
         ("dies", 60.0, "live view: test viewer stopped (its process ended with exit code 3)"),
-        ("hangs", 0.5, "live view: test viewer stopped (its process did not show the end of the run within 0.5 s)"),
         ("refuses", 60.0, "live view: --view test: cannot reach a test viewer (connection refused)"),
     ],
 )
-def test_a_view_process_that_dies_hangs_or_cannot_start_is_one_warning(
+def test_a_view_process_that_dies_or_cannot_start_is_one_warning(
     tmp_path, monkeypatch, capsys, factory, close_seconds, trace
 ):
     import kamlog.views.live as live
 
-    # Long enough for a dying child to die on a loaded machine; short for the one that hangs.
-    monkeypatch.setattr(live, "CLOSE_SECONDS", close_seconds)
+    monkeypatch.setattr(live, "CLOSE_SECONDS", close_seconds)  # long enough for a dying child to die under load
     config = RunConfig(target="banana", iterations=4000, burn_in=200, rng_seed=3, initial_history_size=200)
     view = _in_child(monkeypatch, factory)
     assert view.ready(60) == (factory != "refuses")  # the child has started, so it fails as designed
@@ -134,7 +132,28 @@ def test_a_view_process_that_dies_hangs_or_cannot_start_is_one_warning(
     ]
     assert _payloads(tmp_path / "w.mcap") == _payloads(tmp_path / "p.mcap")
     view.join(5)
-    assert view._process.poll() is not None  # the child has ended (exited or killed)
+    assert view._process.poll() is not None  # the child has ended
+
+
+def test_a_view_process_still_drawing_at_the_end_is_one_note_and_left_to_finish(tmp_path, monkeypatch, capsys):
+    import kamlog.views.live as live
+
+    monkeypatch.setattr(live, "CLOSE_SECONDS", 0.5)
+    config = RunConfig(target="banana", iterations=4000, burn_in=200, rng_seed=3, initial_history_size=200)
+    view = _in_child(monkeypatch, "hangs")
+    assert view.ready(60)
+    try:
+        watched = run(config, tmp_path / "w.mcap", view=view)
+        plain = run(config, tmp_path / "p.mcap")
+        assert watched.status == plain.status == "completed" and not view.failed
+        assert capsys.readouterr().err.strip().splitlines() == [
+            "kamlog: note: live view: test viewer is still drawing the end of the run; it finishes on its own "
+            "(within 60 s)"
+        ]
+        assert _payloads(tmp_path / "w.mcap") == _payloads(tmp_path / "p.mcap")
+        assert view._process.poll() is None  # not killed: left to finish (this one never will; its watchdog ends it)
+    finally:
+        view._process.kill()
 
 
 def _payloads(path):
@@ -270,7 +289,7 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
         "--object",
         "plate",
         "--iterations",
-        "3000",
+        "12000",
         "--burn-in",
         "500",
         "--rng-seed",
@@ -293,9 +312,10 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
             text=True,
             env=env,
         )
-        # Kill the viewer while the run samples: once the recording has flushed its first chunks.
+        # Kill the viewer while the run samples, well after the view has connected (its process starts in
+        # about a second; a viewer gone before that only times the connection out, in 5 s).
         deadline = time.monotonic() + 60
-        while not (tmp_path / "watched.mcap").exists() or (tmp_path / "watched.mcap").stat().st_size < 150_000:
+        while not (tmp_path / "watched.mcap").exists() or (tmp_path / "watched.mcap").stat().st_size < 3_000_000:
             assert watched.poll() is None, watched.stderr.read()
             assert time.monotonic() < deadline
             time.sleep(0.02)
@@ -308,7 +328,7 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
         [*base, "-o", str(tmp_path / "plain.mcap")], capture_output=True, text=True, env=env, timeout=120
     )
     assert watched.returncode == 0 and plain.returncode == 0, err
-    assert "status completed: 3000/3000" in out
+    assert "status completed: 12000/12000" in out
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("kamlog: warning: live view: Rerun viewer at rerun+http://"), err
     assert "the run goes on" in lines[0]

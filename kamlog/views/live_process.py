@@ -1,22 +1,25 @@
 """A live view in a process of its own: the run's process only pickles what it hands the view.
 
 Why a process: in a thread, the view's work (the scene batches, rerun's and foxglove-sdk's
-serialisation) holds the GIL that the sampler and the MuJoCo bindings need. That cost the default run
-+16 % wall time with a headless Rerun receiver; in a process the run keeps its interpreter to itself
-(``bench/bench_views.py`` measures both, in one invocation).
+serialisation) holds the GIL that the sampler and the MuJoCo bindings need, and competes with the run
+for the CPU at the same priority. In a process the run keeps its interpreter to itself, and the view
+yields the CPU to it (``bench/bench_views.py`` measures both, in one invocation).
 
 The run's thread appends each call to a list; a feeder thread pickles the list every
 :data:`~kamlog.views.live.FLUSH_SECONDS` (the payloads of a 5000-iteration run pickle in ~0.03 s) and
 writes it to the child's stdin. The child (``python -m kamlog.views.live_process``, a fresh interpreter
 that never imports the caller's script) makes the in-process view (:func:`kamlog.views.live.make_view`)
-and replays the calls into it. The child is in a session of its own, so Ctrl-C reaches only the run,
-which finishes its recording first and then closes the view.
+and replays the calls into it. The child is in a process group of its own, so Ctrl-C reaches only the
+run, which finishes its recording first and then closes the view; it runs at niceness
+:data:`VIEW_NICENESS`, so where it competes with the run for a core the run wins.
 
-Messages from the child are ``("ready", announcement)``, ``("failed", warning line)``, ``("ending", None)``
-(it has the end of the run) and ``("closed", batches)``. A child that fails, dies or cannot start costs
-one warning line printed here, and the run goes on. The run's end waits for "closed" (~10 ms after
-"ending"), not for the child's exit; a child that has not closed within
-:data:`~kamlog.views.live.CLOSE_SECONDS` is killed.
+Messages from the child are ``("ready", announcement)``, ``("failed", warning line)``,
+``("progress", batches)``, ``("ending", None)`` (it has the end of the run) and ``("closed", batches)``.
+A child that fails, dies or cannot start costs one warning line printed here, and the run goes on.
+The run's end waits for "closed" (~10 ms after "ending" on an idle machine), up to
+:data:`~kamlog.views.live.CLOSE_SECONDS`, not for the child's exit. A child still drawing then has
+fallen behind (a busy machine: it yields to runs); it finishes on its own, and ends at the latest
+:data:`~kamlog.views.live.CLOSE_LIMIT_SECONDS` after the run.
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ from typing import IO, Any
 from kamlog.views import live
 
 _HEADER = struct.Struct("<Q")
+VIEW_NICENESS = 10
+"""The view process's niceness: where it competes with the run for a core, the run wins (a view must
+never slow the run it shows)."""
 
 
 def _write_frame(stream: IO[bytes], data: bytes) -> None:
@@ -94,7 +100,10 @@ class ProcessView:
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
             env=env,
-            start_new_session=True,  # Ctrl-C reaches the run, not the view: the run closes the view after
+            # A process group of its own: the terminal's Ctrl-C reaches the run, not the view (the run
+            # closes the view after its recording). The same session, so the same scheduling group as the
+            # run (Linux autogroups are per session), where the view's lower priority counts.
+            process_group=0,
         )
         assert self._process.stdin is not None and self._process.stdout is not None
         self._to_child, self._from_child = self._process.stdin, self._process.stdout
@@ -120,18 +129,27 @@ class ProcessView:
             self._pending.append(("many", messages, log_time_ns if log_time_ns is not None else time.time_ns()))
 
     def close(self) -> None:
-        """Hand the child what is left; return once it has shown it (bounded by ``CLOSE_SECONDS``).
+        """Hand the child what is left; wait up to ``CLOSE_SECONDS`` for it to show the end.
 
-        A failure in showing the end is reported before this returns. The child's exit (its
-        interpreter's teardown, ~0.2 s) is not waited for; :meth:`join` does. A child that has not
-        shown the end within ``CLOSE_SECONDS`` is killed.
+        A failure in showing the end within that time is reported here. A child still drawing then (one
+        that has fallen behind on a busy machine: it yields the CPU to runs) finishes on its own, with
+        one note line; it ends at the latest ``CLOSE_LIMIT_SECONDS`` after the run. :meth:`join` waits
+        for it.
         """
         if self._done.is_set():
             return
         self._done.set()
+        deadline = time.monotonic() + live.CLOSE_SECONDS
         self._feeder.join(live.CLOSE_SECONDS)
-        if self.failed or not self._closed.wait(live.CLOSE_SECONDS):
-            self._kill()
+        while not self._closed.wait(0.02) and not self.failed and time.monotonic() < deadline:
+            if self._process.poll() is not None:  # ended without "closed": the reader says why
+                self._reader.join(1.0)
+                break
+        if not self._closed.is_set() and not self.failed and self._process.poll() is None:
+            doing = "is still drawing the end of the run" if self._ready.is_set() else "has not connected yet"
+            live._note(
+                f"live view: {self.what} {doing}; it finishes on its own (within {live.CLOSE_LIMIT_SECONDS:g} s)"
+            )
         threading.Thread(target=self._process.wait, name="kamlog-live-reap", daemon=True).start()
 
     def ready(self, timeout: float | None = None) -> bool:
@@ -147,15 +165,6 @@ class ProcessView:
             return False
         self._reader.join(1.0)
         return self._closed.is_set()
-
-    def _kill(self) -> None:
-        if self._process.poll() is None:  # hung, e.g. on a viewer that takes data and never answers
-            self._process.kill()
-        self._process.wait()
-        self._reader.join(1.0)
-        self._feeder.join(1.0)  # a write blocked on a full pipe has ended with the child
-        if not self.failed and not self._closed.is_set():
-            self._fail(f"its process did not show the end of the run within {live.CLOSE_SECONDS:g} s")
 
     # The feeder and reader threads -----------------------------------------------------------
 
@@ -194,6 +203,8 @@ class ProcessView:
                 self._ready.set()
             elif kind == "failed":
                 self._fail(value, line=True)
+            elif kind == "progress":
+                self.batches = value
             elif kind == "ending":
                 self._ending.set()
             elif kind == "closed":
@@ -219,6 +230,8 @@ class ProcessView:
 def main() -> None:
     """The child: make the view, replay the run's calls into it until the end or the view fails."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the run, which then closes the view
+    with contextlib.suppress(OSError, AttributeError):  # where the OS has no nice, the view shares the CPU
+        os.nice(VIEW_NICENESS)  # before any thread starts: rerun's and the view's threads inherit it
     to_parent = os.fdopen(os.dup(1), "wb")  # the protocol's; whatever a library prints goes nowhere
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
@@ -242,6 +255,8 @@ def main() -> None:
         send(("failed", f"live view: {reason}; the run goes on, the recording is unaffected"))
         return
     view.report = lambda line: send(("failed", line))
+    view.on_batch = lambda batches: send(("progress", batches))
+    live.CLOSE_SECONDS = live.CLOSE_LIMIT_SECONDS  # a view that has fallen behind may take its time ...
     send(("ready", announcement))
     while not view.failed and (data := _read_frame(from_parent)) is not None:
         items = pickle.loads(data)
@@ -254,6 +269,10 @@ def main() -> None:
             else:
                 view.write_many(item[1], log_time_ns=item[2])
         view.nudge()  # the run's process already waited its FLUSH_SECONDS
+    # ... but not more: from the end of the run (or the run's process gone), this process ends within the limit.
+    watchdog = threading.Timer(live.CLOSE_LIMIT_SECONDS, os._exit, args=(0,))
+    watchdog.daemon = True
+    watchdog.start()
     view.close()
     send(("closed", view.batches))
     os._exit(0)  # the view is closed and the parent told; the interpreter's teardown would only cost CPU
