@@ -337,46 +337,15 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
 
 def test_view_specs_are_checked_and_a_missing_sdk_is_one_line(tmp_path, monkeypatch):
     runner = CliRunner()
-    result = runner.invoke(
-        app,
-        [
-            "run",
-            "--target",
-            "banana",
-            "--iterations",
-            "20",
-            "--burn-in",
-            "5",
-            "-q",
-            "-o",
-            str(tmp_path / "a.mcap"),
-            "--view",
-            "vlc",
-        ],
-    )
+    args = ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q"]
+    result = runner.invoke(app, [*args, "-o", str(tmp_path / "a.mcap"), "--view", "vlc"])
     assert result.exit_code == 2
     assert (
         result.stderr.strip()
         == "kamlog: error: --view vlc: choose rerun, rerun+http://HOST:PORT/proxy, foxglove or foxglove:PORT"
     )
     monkeypatch.setitem(sys.modules, "foxglove", None)  # as if foxglove-sdk were not installed
-    result = runner.invoke(
-        app,
-        [
-            "run",
-            "--target",
-            "banana",
-            "--iterations",
-            "20",
-            "--burn-in",
-            "5",
-            "-q",
-            "-o",
-            str(tmp_path / "b.mcap"),
-            "--view",
-            "foxglove",
-        ],
-    )
+    result = runner.invoke(app, [*args, "-o", str(tmp_path / "b.mcap"), "--view", "foxglove"])
     assert result.exit_code == 2
     assert (
         result.stderr.strip()
@@ -384,9 +353,7 @@ def test_view_specs_are_checked_and_a_missing_sdk_is_one_line(tmp_path, monkeypa
     )
     assert not list(tmp_path.iterdir())  # nothing recorded
     # ... and a run without --view does not need it.
-    result = runner.invoke(
-        app, ["run", "--target", "banana", "--iterations", "20", "--burn-in", "5", "-q", "-o", str(tmp_path / "c.mcap")]
-    )
+    result = runner.invoke(app, [*args, "-o", str(tmp_path / "c.mcap")])
     assert result.exit_code == 0 and (tmp_path / "c.mcap").exists()
 
 
