@@ -95,9 +95,10 @@ print(json.dumps({"pairs": rows, "instrumented": instrumented}))
 
 
 def child(script: str, payload: dict) -> object:
-    proc = subprocess.run(
-        [sys.executable, "-c", script, json.dumps(payload)], capture_output=True, text=True, check=True
-    )
+    """Run ``script`` in a fresh interpreter with ``payload`` as its argument; its last stdout line as JSON."""
+    proc = subprocess.run([sys.executable, "-c", script, json.dumps(payload)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(proc.stderr)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 

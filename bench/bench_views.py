@@ -23,14 +23,14 @@ Prints figures, asserts nothing.
 from __future__ import annotations
 
 import argparse
-import json
 import socket
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench_run import child, ratio_summary  # the same pairs-in-a-child machinery
 
 PAIRS = r"""
 import gc, json, sys, time
@@ -82,22 +82,6 @@ except Exception as exc:
     result["export_error"] = str(exc)
 print(json.dumps(result))
 """
-
-
-def child(script: str, payload: dict) -> object:
-    proc = subprocess.run([sys.executable, "-c", script, json.dumps(payload)], capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise SystemExit(proc.stderr)
-    return json.loads(proc.stdout.strip().splitlines()[-1])
-
-
-def ratio_summary(ratios: list[float]) -> str:
-    mean = statistics.fmean(ratios)
-    se = statistics.stdev(ratios) / len(ratios) ** 0.5 if len(ratios) > 1 else float("nan")
-    return (
-        f"median {100 * (statistics.median(ratios) - 1):+.1f} %, mean {100 * (mean - 1):+.1f} % "
-        f"± {200 * se:.1f} %  (pairs: {', '.join(f'{100 * (r - 1):+.1f}' for r in ratios)})"
-    )
 
 
 def free_port() -> int:

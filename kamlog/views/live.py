@@ -19,7 +19,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from kamlog.errors import KamlogError
@@ -31,8 +31,6 @@ CLOSE_SECONDS = 3.0
 """The longest the end of a run waits for a view to send its last batch."""
 CLOSE_LIMIT_SECONDS = 60.0
 """A view process still drawing when the run has ended ends at the latest this long after it."""
-BATCH_ITERATIONS = 1000
-"""At most this many iterations go into one batch (a view that has fallen behind catches up in steps)."""
 STATIC_TOPICS = ("/run/config", "/object/model", "/chain/initial")
 
 
@@ -59,8 +57,6 @@ class LiveView:
         self.batches = 0
         self.report = _warn
         """Where the one warning line goes (a view process hands it to the run's process)."""
-        self.on_batch: Callable[[int], None] | None = None
-        """Called with :attr:`batches` after each batch sent (a view process reports its progress)."""
         self._static: dict[str, Mapping[str, Any]] = {}
         self._pending: collections.deque = collections.deque()  # appended by the run, popped by the worker
         self._scene: sc.RunScene | None = None
@@ -145,16 +141,13 @@ class LiveView:
                 self.start(self._scene)
             assert self._builder is not None  # made with the scene, above
             pop = self._pending.popleft
-            while self._pending and not self.failed:
-                pending = [pop() for _ in range(min(len(self._pending), BATCH_ITERATIONS))]
-                pending = [(m, t) for m, t in pending if any(topic == "/sampler/proposal" for topic, _ in m)]
-                iterations, times = [m for m, _ in pending], [t for _, t in pending]
-                if iterations:
-                    columns, contacts, finals = sc.columns_from_messages(iterations)
-                    self.send(self._scene, self._builder.batch(columns, contacts, finals), times)
-                    self.batches += 1
-                    if self.on_batch is not None:
-                        self.on_batch(self.batches)
+            pending = [pop() for _ in range(len(self._pending))]
+            pending = [(m, t) for m, t in pending if any(topic == "/sampler/proposal" for topic, _ in m)]
+            iterations, times = [m for m, _ in pending], [t for _, t in pending]
+            if iterations:
+                columns, contacts, finals = sc.columns_from_messages(iterations)
+                self.send(self._scene, self._builder.batch(columns, contacts, finals), times)
+                self.batches += 1
             if final and "/run/summary" in self._static:
                 self.finish(self._scene, self._static["/run/summary"])
 

@@ -14,7 +14,7 @@ run, which finishes its recording first and then closes the view; it runs at nic
 :data:`VIEW_NICENESS`, so where it competes with the run for a core the run wins.
 
 Messages from the child are ``("ready", announcement)``, ``("failed", warning line)``,
-``("progress", batches)``, ``("ending", None)`` (it has the end of the run) and ``("closed", batches)``.
+``("ending", None)`` (it has the end of the run) and ``("closed", batches)``.
 A child that fails, dies or cannot start costs one warning line printed here, and the run goes on.
 The run's end waits for "closed" (~10 ms after "ending" on an idle machine), up to
 :data:`~kamlog.views.live.CLOSE_SECONDS`, not for the child's exit. A child still drawing then has
@@ -145,7 +145,9 @@ class ProcessView:
             if self._process.poll() is not None:  # ended without "closed": the reader says why
                 self._reader.join(1.0)
                 break
-        if not self._closed.is_set() and not self.failed and self._process.poll() is None:
+        if not self._closed.is_set() and not self.failed and self._process.poll() is not None:
+            self._fail(f"its process ended with exit code {self._process.returncode} before showing the end")
+        if not self._closed.is_set() and not self.failed:
             doing = "is still drawing the end of the run" if self._ready.is_set() else "has not connected yet"
             live._note(
                 f"live view: {self.what} {doing}; it finishes on its own (within {live.CLOSE_LIMIT_SECONDS:g} s)"
@@ -191,7 +193,14 @@ class ProcessView:
         except (OSError, ValueError):  # the child is gone; the reader says why if it said so
             if self._reader.is_alive():
                 self._reader.join(1.0)
-            self._fail(f"its process ended with exit code {self._process.poll()}")
+            self._fail(f"its process ended with exit code {self._exit_code()}")
+
+    def _exit_code(self) -> int | None:
+        """The child's exit code; a broken pipe comes a moment before the exit can be collected."""
+        try:
+            return self._process.wait(1.0)
+        except subprocess.TimeoutExpired:
+            return None
 
     def _read(self) -> None:
         while (data := _read_frame(self._from_child)) is not None:
@@ -203,8 +212,6 @@ class ProcessView:
                 self._ready.set()
             elif kind == "failed":
                 self._fail(value, line=True)
-            elif kind == "progress":
-                self.batches = value
             elif kind == "ending":
                 self._ending.set()
             elif kind == "closed":
@@ -255,7 +262,6 @@ def main() -> None:
         send(("failed", f"live view: {reason}; the run goes on, the recording is unaffected"))
         return
     view.report = lambda line: send(("failed", line))
-    view.on_batch = lambda batches: send(("progress", batches))
     live.CLOSE_SECONDS = live.CLOSE_LIMIT_SECONDS  # a view that has fallen behind may take its time ...
     send(("ready", announcement))
     while not view.failed and (data := _read_frame(from_parent)) is not None:
