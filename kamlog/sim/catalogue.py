@@ -55,11 +55,13 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import trimesh
 from scipy.spatial import ConvexHull
+
+if TYPE_CHECKING:
+    import trimesh
 
 SECTORS = 32
 VISUAL_SECTIONS = 64
@@ -350,6 +352,8 @@ def _sector_pieces(quads: list[np.ndarray], sectors: int = SECTORS) -> list[np.n
 
 
 def _capsule_mesh(a: np.ndarray, b: np.ndarray, rho: float) -> trimesh.Trimesh:
+    import trimesh  # imported where a model is built, not when a cached one is used
+
     axis = b - a
     length = float(np.linalg.norm(axis))
     mesh = trimesh.creation.capsule(height=length, radius=rho, count=[16, 16])
@@ -429,6 +433,8 @@ class Build:
 
 def build(name: str) -> Build:
     """Build the parts of the catalogue object ``name`` (a key of :data:`CATALOGUE`)."""
+    import trimesh
+
     entry = CATALOGUE[name]
     design = _design(entry)
     parts = _wall(design)

@@ -18,12 +18,14 @@ import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import trimesh
 
 from kamlog.errors import KamlogError
+
+if TYPE_CHECKING:
+    import trimesh
 
 COACD_THRESHOLD = 0.05
 MESH_SUFFIXES = (".stl", ".obj", ".ply")
@@ -38,6 +40,8 @@ def default_cache_dir() -> Path:
 
 
 def _read_mesh(path: Path) -> tuple[trimesh.Trimesh, str]:
+    import trimesh  # only for users' meshes (catalogue models come from their own cache)
+
     if not path.is_file():
         raise KamlogError(f"object mesh {path}: no such file")
     if path.suffix.lower() not in MESH_SUFFIXES:

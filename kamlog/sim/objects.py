@@ -32,13 +32,12 @@ import functools
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
-import trimesh
 
 from kamlog.errors import KamlogError
-from kamlog.sim import catalogue, mesh_import, rims
+from kamlog.sim import catalogue, mesh_import, model_cache, rims
 from kamlog.sim.catalogue import (
     ALUMINIUM,
     CATALOGUE,
@@ -62,6 +61,9 @@ from kamlog.sim.mesh_import import (
     default_cache_dir,
     write_cached_pieces,
 )
+
+if TYPE_CHECKING:
+    import trimesh
 
 __all__ = [
     "ALUMINIUM",
@@ -171,6 +173,8 @@ class ObjectModel:
 
 def _sample(meshes: list[trimesh.Trimesh], outside, n_points: int | None):
     """Evenly spaced surface samples of the union of closed parts, with outward normals."""
+    import trimesh  # only when a model is built: a cached catalogue model needs no trimesh
+
     combined = cast(trimesh.Trimesh, trimesh.util.concatenate(meshes))  # typed as the Geometry base
     if n_points is None:
         n_points = int(np.clip(round(combined.area / POINT_SPACING**2), MIN_POINTS, MAX_POINTS))
@@ -191,7 +195,8 @@ def _sample(meshes: list[trimesh.Trimesh], outside, n_points: int | None):
     return points, combined.face_normals[face], combined
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
+def frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only contiguous copy of ``a`` (model arrays are shared, so nobody may write them)."""
     a = np.ascontiguousarray(a)
     a.setflags(write=False)
     return a
@@ -223,20 +228,20 @@ def _finish(
         name=name,
         source=source,
         mesh_sha256=sha,
-        vertices=_frozen(vertices),
-        faces=_frozen(np.asarray(mesh.faces, np.int64)),
-        pieces=tuple(_frozen(np.asarray(p, float)) for p in pieces),
+        vertices=frozen(vertices),
+        faces=frozen(np.asarray(mesh.faces, np.int64)),
+        pieces=tuple(frozen(np.asarray(p, float)) for p in pieces),
         extra_geoms=tuple(extra_geoms),
         mass=float(mass),
-        com=_frozen(np.asarray(com, float)),
-        inertia=_frozen(np.asarray(inertia, float)),
+        com=frozen(np.asarray(com, float)),
+        inertia=frozen(np.asarray(inertia, float)),
         max_radius=float(np.linalg.norm(vertices - com, axis=1).max()),
-        points=_frozen(points),
-        normals=_frozen(normals),
-        rim_points=_frozen(points[mask]),
+        points=frozen(points),
+        normals=frozen(normals),
+        rim_points=frozen(points[mask]),
         rim_zeta=zeta,
         rim_radius=r,
-        reach_box=(_frozen(low), _frozen(high)),
+        reach_box=(frozen(low), frozen(high)),
         watertight=watertight,
         densities=densities,
     )
@@ -244,6 +249,12 @@ def _finish(
 
 @functools.lru_cache(maxsize=32)
 def _catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> ObjectModel:
+    return model_cache.cached_model(
+        name, rim_radius, rim_zeta, n_points, lambda: _build_catalogue_object(name, rim_radius, rim_zeta, n_points)
+    )
+
+
+def _build_catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> ObjectModel:
     parts = catalogue.build(name)
     points, normals, mesh = _sample(parts.meshes, parts.outside, n_points)
     return _finish(
@@ -310,7 +321,8 @@ def load_object(
         density: kg/m³ for user meshes (catalogue objects use their materials).
 
     Returns:
-        The object model. Catalogue models are memoised (their arrays are read-only).
+        The object model. Catalogue models are memoised (their arrays are read-only) and cached on disk
+        (:mod:`kamlog.sim.model_cache`).
 
     Raises:
         KamlogError: unknown name, or a mesh that cannot be used (the message says why).

@@ -1,0 +1,127 @@
+"""A disk cache of built catalogue object models (mesh, pieces, surface cloud, rims).
+
+Building a catalogue object (revolving its profile, sampling and thinning its surface, finding its rims)
+costs a few tenths of a second and imports trimesh; reading the cached arrays costs milliseconds. An entry
+is keyed by the object's name and rim parameters, the kamlog version, the numpy and trimesh versions and
+the source of the modules that build models, so any change to how a model is made is a miss. Entries are
+written atomically; one that cannot be read, or whose key does not match, is rebuilt. Reading uses
+``np.load(allow_pickle=False)``: a cache file never executes code.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import orjson
+
+import kamlog
+
+if TYPE_CHECKING:
+    from kamlog.sim.objects import ObjectModel
+
+# The modules whose code decides a catalogue model's content.
+_SOURCES = ("catalogue.py", "objects.py", "rims.py", "model_cache.py")
+_ARRAYS = ("vertices", "faces", "com", "inertia", "points", "normals", "rim_points")
+
+
+def cache_dir() -> Path:
+    """``$KAMLOG_CACHE/objects`` if set, else ``~/.cache/kamlog/objects``."""
+    env = os.environ.get("KAMLOG_CACHE")
+    return (Path(env) if env else Path.home() / ".cache" / "kamlog") / "objects"
+
+
+def _version(package: str) -> str:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "none"
+
+
+def cache_key(name: str, rim_radius, rim_zeta, n_points) -> str:
+    """The sha256 naming one catalogue model under these parameters and this code."""
+    here = Path(__file__).parent
+    code = hashlib.sha256(b"".join((here / f).read_bytes() for f in _SOURCES)).hexdigest()
+    parts = [name, rim_radius, rim_zeta, n_points, kamlog.__version__, np.__version__, _version("trimesh"), code]
+    return hashlib.sha256(orjson.dumps(parts)).hexdigest()
+
+
+def _write(path: Path, model: ObjectModel, key: str) -> None:
+    meta = {
+        "key": key,
+        "name": model.name,
+        "source": model.source,
+        "mass": model.mass,
+        "max_radius": model.max_radius,
+        "rim_zeta": model.rim_zeta,
+        "rim_radius": model.rim_radius,
+        "extra_geoms": list(model.extra_geoms),
+        "densities": model.densities,
+        "watertight": model.watertight,
+        "n_pieces": len(model.pieces),
+    }
+    arrays = {a: getattr(model, a) for a in _ARRAYS}
+    arrays |= {f"piece{i}": p for i, p in enumerate(model.pieces)}
+    arrays |= {"reach_low": model.reach_box[0], "reach_high": model.reach_box[1]}
+    arrays["meta"] = np.frombuffer(orjson.dumps(meta), dtype=np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _read(path: Path, key: str) -> ObjectModel | None:
+    from kamlog.sim.objects import ObjectModel, frozen
+
+    try:
+        with np.load(path, allow_pickle=False) as stored:
+            meta = orjson.loads(stored["meta"].tobytes())
+            if meta.get("key") != key:
+                return None
+            arrays = {a: frozen(stored[a]) for a in _ARRAYS}
+            pieces = tuple(frozen(stored[f"piece{i}"]) for i in range(meta["n_pieces"]))
+            reach = (frozen(stored["reach_low"]), frozen(stored["reach_high"]))
+        return ObjectModel(
+            name=meta["name"],
+            source=meta["source"],
+            mesh_sha256=None,
+            pieces=pieces,
+            extra_geoms=tuple(meta["extra_geoms"]),
+            mass=float(meta["mass"]),
+            max_radius=float(meta["max_radius"]),
+            rim_zeta=float(meta["rim_zeta"]),
+            rim_radius=float(meta["rim_radius"]),
+            reach_box=reach,
+            watertight=bool(meta["watertight"]),
+            densities=dict(meta["densities"]),
+            **arrays,
+        )
+    except Exception:  # a damaged or foreign file of any kind is a miss: the model is rebuilt
+        return None
+
+
+def cached_model(name: str, rim_radius, rim_zeta, n_points, build: Callable[[], ObjectModel]) -> ObjectModel:
+    """The catalogue model from the disk cache, or ``build()`` and store it (a cache that cannot be
+    written, e.g. a read-only home, only costs the build next time)."""
+    try:
+        key = cache_key(name, rim_radius, rim_zeta, n_points)
+        path = cache_dir() / f"{name}-{key[:32]}.npz"
+    except (OSError, RuntimeError):  # no readable source or no home directory: no cache
+        return build()
+    if path.is_file():
+        model = _read(path, key)
+        if model is not None:
+            return model
+    model = build()
+    with contextlib.suppress(OSError):
+        _write(path, model, key)
+    return model
