@@ -213,3 +213,84 @@ def _clock(seconds: float | None) -> str:
         if seconds >= 3600
         else f"{seconds // 60}:{seconds % 60:02d}"
     )
+
+
+def run_chains_with_progress(config, chains: int, *, out=None, force=False, quiet=False) -> list:
+    """``kamlog.multichain.run_chains`` with one progress display over all chains and a summary."""
+    from kamlog.multichain import run_chains, with_seed
+
+    config = with_seed(config)
+    total = chains * config.iterations
+    failures: list[str] = []
+
+    def failed(outcome) -> None:
+        line = f"kamlog: chain {outcome.index} (--rng-seed {outcome.seed}) failed: {outcome.error}"
+        failures.append(line)
+        print(line, file=sys.stderr, flush=True)
+
+    t_start = time.perf_counter()
+    if quiet or not sys.stderr.isatty():
+        step = max(1, total // 10)
+        shown = [0]
+
+        def plain(done, feasible):
+            n = sum(done.values())
+            if not quiet and (n - shown[0] >= step or n == total):
+                shown[0] = n
+                elapsed = time.perf_counter() - t_start
+                print(
+                    f"  {n}/{total} it over {chains} chains  {n / elapsed if elapsed else 0:.0f} it/s  "
+                    f"feasible {sum(feasible.values())}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+
+        outcomes = run_chains(config, chains, out=out, force=force, on_progress=plain, on_failure=failed)
+    else:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        columns = (
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("feasible {task.fields[feasible]}"),
+            TimeRemainingColumn(),
+        )
+        with Progress(*columns, transient=False) as bar:
+            task = bar.add_task(f"{chains} chains", total=total, feasible=0)
+
+            def rich_progress(done, feasible):
+                bar.update(task, completed=sum(done.values()), feasible=sum(feasible.values()))
+
+            outcomes = run_chains(config, chains, out=out, force=force, on_progress=rich_progress, on_failure=failed)
+    wall = time.perf_counter() - t_start
+    print(_chains_summary(outcomes, config, wall))
+    return outcomes
+
+
+def _chains_summary(outcomes, config, wall: float) -> str:
+    lines = []
+    for o in outcomes:
+        head = f"chain {o.index} --rng-seed {o.seed}: {o.path or '(no file)'}"
+        if o.status == "failed":
+            lines.append(f"{head}\n  failed: {o.error}")
+        else:
+            grasp = (
+                f"feasible grasps {o.feasible}, best epsilon {o.best_epsilon:.4f}, " if config.target == "grasp" else ""
+            )
+            rate = o.accepted / o.iterations if o.iterations else 0.0
+            lines.append(
+                f"{head}\n  status {o.status}: {o.iterations}/{config.iterations} iterations, "
+                f"{grasp}acceptance {rate:.3f}"
+            )
+    finished = [o for o in outcomes if o.status != "failed"]
+    iterations = sum(o.iterations for o in finished)
+    line = (
+        f"{len(outcomes)} chains (seeds derived from --rng-seed {config.rng_seed}): {len(finished)} finished, "
+        f"{iterations} iterations in {wall:.1f} s ({iterations / wall if wall > 0 else 0:.0f} it/s)"
+    )
+    if config.target == "grasp":
+        best = max((o.best_epsilon for o in finished), default=0.0)
+        line += f", feasible grasps {sum(o.feasible for o in finished)}, best epsilon {best:.4f}"
+    lines.append(line)
+    return "\n".join(lines)

@@ -1,0 +1,97 @@
+"""K chains of one configuration: each recording is the single run of its seed; failures and signals."""
+
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import orjson
+from mcap.reader import make_reader
+
+import kamlog
+from kamlog.config import RunConfig
+from kamlog.multichain import chain_outputs, chain_seeds, run_chains
+from kamlog.runner import run
+
+TIMING = {"eval_seconds", "wall_seconds", "started_at"}
+
+
+def payloads(path):
+    with open(path, "rb") as f:
+        out = []
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            payload = orjson.loads(message.data)
+            out.append((channel.topic, {k: v for k, v in payload.items() if k not in TIMING}))
+        return out
+
+
+def test_chain_seeds_are_distinct_reproducible_and_in_range():
+    seeds = chain_seeds(12345, 8)
+    assert seeds == chain_seeds(12345, 8) and len(set(seeds)) == 8
+    assert chain_seeds(12345, 3) == seeds[:3]  # chain k's seed does not depend on K
+    assert chain_seeds(12346, 8) != seeds
+    assert all(0 <= s < 2**63 for s in seeds)
+
+
+def test_chain_outputs():
+    assert chain_outputs(None, 2) == [None, None]
+    assert chain_outputs("runs/", 2) == ["runs/", "runs/"]
+    assert chain_outputs("x/run.mcap", 2) == ["x/run_chain0.mcap", "x/run_chain1.mcap"]
+
+
+def test_each_chain_is_the_single_run_of_its_seed(tmp_path):
+    config = RunConfig(object="pan", iterations=120, burn_in=40, rng_seed=3)
+    outcomes = run_chains(config, 2, out=tmp_path / "chains" / "run.mcap")
+    assert [o.status for o in outcomes] == ["completed", "completed"]
+    assert [o.seed for o in outcomes] == chain_seeds(3, 2)
+    for o in outcomes:
+        single = run(config.replace(rng_seed=o.seed), out=tmp_path / f"single{o.index}.mcap")
+        assert payloads(o.path) == payloads(single.path)
+        assert (o.iterations, o.feasible, o.accepted) == (120, single.feasible_proposals, single.accepted)
+    assert payloads(outcomes[0].path) != payloads(outcomes[1].path)
+
+
+def test_a_failed_chain_is_reported_and_the_others_finish(tmp_path):
+    (tmp_path / "run_chain1.mcap").write_bytes(b"someone else's file")
+    failures = []
+    config = RunConfig(target="banana", iterations=300, burn_in=50, rng_seed=1)
+    outcomes = run_chains(config, 3, out=tmp_path / "run.mcap", on_failure=failures.append)
+    assert [o.status for o in outcomes] == ["completed", "failed", "completed"]
+    assert failures == [outcomes[1]] and "exists" in outcomes[1].error
+    assert (tmp_path / "run_chain1.mcap").read_bytes() == b"someone else's file"
+    for k in (0, 2):
+        assert kamlog.read(outcomes[k].path)["/sampler/acceptance"].height == 300
+
+
+def test_sigterm_finishes_every_recording(tmp_path):
+    script = textwrap.dedent(
+        f"""
+        import sys
+        from kamlog.config import RunConfig
+        from kamlog.multichain import run_chains
+        def progress(done, feasible):
+            if all(v > 0 for v in done.values()):
+                print("running", flush=True)
+        outcomes = run_chains(RunConfig(target="banana", iterations=10**6, burn_in=10, rng_seed=2), 2,
+                              out={str(tmp_path / "run.mcap")!r}, on_progress=progress)
+        print(" ".join(o.status for o in outcomes), flush=True)
+        """
+    )
+    child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None
+    deadline = time.monotonic() + 60
+    while child.stdout.readline().strip() != "running":
+        assert time.monotonic() < deadline and child.poll() is None
+    child.send_signal(signal.SIGTERM)
+    rest, _ = child.communicate(timeout=60)
+    assert rest.strip().splitlines()[-1] == "interrupted interrupted"
+    for k in (0, 1):
+        recording = kamlog.read(Path(tmp_path / f"run_chain{k}.mcap"))
+        assert recording.integrity == "intact"
+        summary = recording["/run/summary"]
+        assert summary["status"].to_list() == ["interrupted"]
+        assert 0 < recording["/sampler/acceptance"].height < 10**6
+        assert np.all(np.diff(recording["/sampler/acceptance"]["iteration"].to_numpy()) == 1)
