@@ -29,7 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from grasp_like import write_grasp_like
 
 from kamlog.analysis.replay import replay
-from kamlog.analysis.stats import layout, stats_table, summarise
+from kamlog.analysis.run_rows import stats_table
+from kamlog.analysis.stats import layout, summarise
 from kamlog.config import RunConfig
 from kamlog.runner import run
 

@@ -25,8 +25,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from kamlog.analysis.executors import Task, execute
+from kamlog.analysis.executors import execute
 from kamlog.analysis.experiments import protocol
+from kamlog.analysis.tasks import Task
 from kamlog.config import RunConfig
 
 OBJECTS = ("plate", "pan", "pitcher")

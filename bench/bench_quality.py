@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from kamlog.sim import objects, quality, rims
+from kamlog.sim import catalogue, objects, quality, rims
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -70,7 +70,7 @@ def main() -> None:
 
     print("\nobject build (first load, no memo)   s     points  rims   r (mm)  rim scoring s")
     build = objects._catalogue_object.__wrapped__
-    for name in objects.CATALOGUE:
+    for name in catalogue.CATALOGUE:
         t = time.perf_counter()
         obj = build(name, None, None, None)
         built = time.perf_counter() - t

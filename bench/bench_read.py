@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 _TIMER = r"""
 import json, sys, time
 import kamlog
-from kamlog.analysis.stats import run_row
+from kamlog.analysis.run_rows import run_row
 from kamlog.recording import iter_messages
 path, repeats = sys.argv[1], int(sys.argv[2])
 out = {"kamlog": kamlog.__file__}

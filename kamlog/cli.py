@@ -7,10 +7,11 @@ stderr and exit code 2 (no traceback unless ``--debug``).
 from __future__ import annotations
 
 import functools
+import inspect
 import sys
 import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 import typer.core
@@ -98,20 +99,7 @@ def user_errors(func):
     return wrapper
 
 
-def _load_toml(path: Path) -> dict:
-    import tomllib
-
-    try:
-        with open(path, "rb") as f:
-            values = tomllib.load(f)
-    except FileNotFoundError:
-        raise KamlogError(f"--config {path}: no such file") from None
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise KamlogError(f"--config {path}: not a readable TOML file ({' '.join(str(exc).split())[:200]})") from None
-    return {key.replace("-", "_"): value for key, value in values.items()}
-
-
-def _check_run_options(given: dict, config, out: str | None) -> None:
+def _check_run_options(given: dict, config, out: str | None, *, seed_file: bool) -> None:
     """Refuse options that do not apply (or warn in one line), a run recording as --seed-file, -o = an input."""
     from kamlog.arguments import check_not_input, run_option_problems
     from kamlog.seeds import require_seed_file
@@ -122,108 +110,49 @@ def _check_run_options(given: dict, config, out: str | None) -> None:
     for note in notes:
         warnings.warn(note, stacklevel=2)
     if given.get("prior") not in (None, "random"):
-        if given.get("_seed_file"):
+        if seed_file:
             require_seed_file(given["prior"])
         if out is not None:
             check_not_input(Path(out), [given["prior"]], "initial history")
 
 
+def _with_run_options(func):
+    """Give ``func`` (taking ``**options``) one ``--option`` per CLI option of the run options' table.
+
+    typer reads a command's options from its signature; this one is the command's own parameters
+    followed by the table's, each ``None`` unless given (so that a ``--config`` file's key is kept).
+    """
+    from kamlog.config import OPTIONS
+
+    own = [p for p in inspect.signature(func, eval_str=True).parameters.values() if p.kind is not p.VAR_KEYWORD]
+    declared = [
+        inspect.Parameter(
+            o.name,
+            inspect.Parameter.KEYWORD_ONLY,
+            default=None,
+            annotation=Annotated[
+                o.kind | None, typer.Option(f"{o.flag}/--no-{o.flag[2:]}" if o.kind is bool else o.flag, help=o.help)
+            ],
+        )
+        for o in OPTIONS
+        if o.cli
+    ]
+    func.__signature__ = inspect.Signature([*declared, *(p.replace(kind=p.KEYWORD_ONLY) for p in own)])
+    return func
+
+
 @app.command()
 @user_errors
+@_with_run_options
 def run(
-    object: Annotated[
-        str | None,
-        typer.Option("--object", help="Catalogue name (plate, pan, pitcher, ...) or a mesh path (.stl/.obj/.ply)."),
-    ] = None,
-    sampler: Annotated[str | None, typer.Option(help="kameleon (MCMC Kameleon) or rw (random-walk MH).")] = None,
-    iterations: Annotated[int | None, typer.Option(help="N, the number of MH iterations [5000].")] = None,
-    burn_in: Annotated[
-        int | None, typer.Option("--burn-in", help="Kameleon burn-in (z adapts, then freezes) [1000].")
-    ] = None,
-    prior: Annotated[
-        str | None,
-        typer.Option(help="random, an earlier RUN.mcap (its chain is the initial history), or a seed file."),
-    ] = None,
     seed_file: Annotated[
         Path | None,
         typer.Option("--seed-file", help="A seed file from 'kamlog seed-from' (transfer rows [b, c] and [0, z])."),
-    ] = None,
-    rng_seed: Annotated[
-        int | None, typer.Option("--rng-seed", help="Seed of the run's random numbers (default: fresh, recorded).")
     ] = None,
     out: Annotated[
         str | None, typer.Option("--out", "-o", help="Recording path or folder (DIR/) [recordings/<name>.mcap].")
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing recording.")] = False,
-    annealing: Annotated[
-        str | None, typer.Option(help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).")
-    ] = None,
-    adapt_nu: Annotated[
-        bool | None,
-        typer.Option(
-            "--adapt-nu/--no-adapt-nu",
-            help="Learn nu^2 towards acceptance 0.234 during burn-in "
-            "[on]; --no-adapt-nu is the paper's literal fixed nu.",
-        ),
-    ] = None,
-    hold_test: Annotated[
-        bool | None,
-        typer.Option("--hold-test/--no-hold-test", help="Simulate gravity and a disturbance for feasible grasps."),
-    ] = None,
-    preshape: Annotated[str | None, typer.Option(help="Hand preshape: centric, parallel or cylindrical.")] = None,
-    gamma: Annotated[float | None, typer.Option(help="Kameleon gamma (covariance gamma^2 I) [1e-4].")] = None,
-    nu: Annotated[float | None, typer.Option(help="Kameleon nu (covariance nu^2 M H M^T) [2.38/sqrt(6)].")] = None,
-    n_subsample: Annotated[int | None, typer.Option("--n-subsample", help="Size n of the subsample z [200].")] = None,
-    kernel_width: Annotated[
-        float | None, typer.Option("--kernel-width", help="Gaussian kernel width sigma [median heuristic].")
-    ] = None,
-    t0: Annotated[float | None, typer.Option("--t0", help="Initial temperature T0 [1.0].")] = None,
-    tn: Annotated[float | None, typer.Option("--tn", help="Final temperature TN [0.05].")] = None,
-    start: Annotated[str | None, typer.Option(help="auto, random (a random history element) or last.")] = None,
-    target: Annotated[
-        str | None, typer.Option(help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.")
-    ] = None,
-    hold_profile: Annotated[
-        str | None,
-        typer.Option(
-            "--hold-profile",
-            help="lift (RobWork's 10 cm lift, the paper's simulator) or strict (gravity and six pushes) [lift].",
-        ),
-    ] = None,
-    feasible_outcomes: Annotated[
-        str | None,
-        typer.Option(
-            "--feasible-outcomes", help="Lift outcomes that are feasible: success+slipped or success [success+slipped]."
-        ),
-    ] = None,
-    rim_angle: Annotated[
-        str | None,
-        typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim]."),
-    ] = None,
-    contact_model: Annotated[
-        str | None,
-        typer.Option("--contact-model", help="Contacts in epsilon: point or soft (torsional friction) [point]."),
-    ] = None,
-    grasp_contacts: Annotated[
-        str | None,
-        typer.Option(
-            "--grasp-contacts",
-            help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].",
-        ),
-    ] = None,
-    np_history: Annotated[
-        str | None,
-        typer.Option(
-            "--np-history",
-            help="Random initial history: uniform (poses in the reach box) or walk (a random-walk chain) [uniform].",
-        ),
-    ] = None,
-    mu: Annotated[float | None, typer.Option("--mu", help="Hand-object friction coefficient [1.0].")] = None,
-    mass_scale: Annotated[float | None, typer.Option("--mass-scale", help="Factor on the object's mass [1.0].")] = None,
-    local_moves: Annotated[
-        float | None,
-        typer.Option("--local-moves", help="Probability of a local move from a feasible state (beyond the paper) [0]."),
-    ] = None,
     config: Annotated[
         Path | None, typer.Option("--config", help="TOML file with the same keys as these options.")
     ] = None,
@@ -238,49 +167,19 @@ def run(
             ),
         ),
     ] = None,
+    **options: Any,
 ) -> None:
     """Sample grasp poses for an object and record every step into an MCAP file."""
-    from kamlog.config import RunConfig
+    from kamlog.config import resolve
     from kamlog.progress import run_with_progress
 
-    if seed_file is not None and prior is not None:
-        raise KamlogError("--seed-file and --prior both name an initial history; give one")
-    values = _load_toml(config) if config is not None else {}
-    given = {
-        "object": object,
-        "sampler": sampler,
-        "iterations": iterations,
-        "burn_in": burn_in,
-        "prior": str(seed_file) if seed_file is not None else prior,
-        "rng_seed": rng_seed,
-        "annealing": annealing,
-        "adapt_nu": adapt_nu,
-        "hold_test": hold_test,
-        "preshape": preshape,
-        "gamma": gamma,
-        "nu": nu,
-        "n_subsample": n_subsample,
-        "kernel_width": kernel_width,
-        "t0": t0,
-        "tn": tn,
-        "start": start,
-        "target": target,
-        "hold_profile": hold_profile,
-        "feasible_outcomes": feasible_outcomes,
-        "rim_angle": rim_angle,
-        "contact_model": contact_model,
-        "grasp_contacts": grasp_contacts,
-        "np_history": np_history,
-        "mu": mu,
-        "mass_scale": mass_scale,
-        "local_moves": local_moves,
-    }
-    values.update({key: value for key, value in given.items() if value is not None})
-    set_by_user = dict(values, _seed_file=seed_file is not None)
-    if values.get("sampler") == "rw" and "burn_in" not in values:
-        values["burn_in"] = 0  # RW does not adapt; its whole chain is the "sampling" phase
-    run_config = RunConfig.from_dict(values, source=str(config) if config else "options")
-    _check_run_options(set_by_user, run_config, out)
+    given = {key: value for key, value in options.items() if value is not None}
+    if seed_file is not None:
+        if "prior" in given:
+            raise KamlogError("--seed-file and --prior both name an initial history; give one")
+        given["prior"] = str(seed_file)
+    run_config, set_by_user = resolve(given, config)
+    _check_run_options(set_by_user, run_config, out, seed_file=seed_file is not None)
     result = run_with_progress(run_config, out=out, force=force, quiet=quiet, view=view)
     if result.status == "interrupted":
         raise typer.Exit(130)
@@ -319,11 +218,13 @@ def stats(
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
     from kamlog.analysis import stats as st
+    from kamlog.analysis.outputs import check_output
+    from kamlog.analysis.run_rows import recording_paths
     from kamlog.arguments import check_not_input, output_path
 
     out = output_path(out_arg, None)
-    st.check_output(out, force=force)
-    check_not_input(out, list(paths or []) + st.recording_paths(paths or [Path("recordings")]), "input")
+    check_output(out, force=force)
+    check_not_input(out, list(paths or []) + recording_paths(paths or [Path("recordings")]), "input")
     if view != "runs" or figure is not None:
         from kamlog.analysis import breakdown
 
@@ -536,11 +437,11 @@ def reproduce(
     claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
     from kamlog.arguments import check_folder_output
-    from kamlog.config import RunConfig
+    from kamlog.config import RunConfig, read_toml
     from kamlog.progress import GridProgress
 
     check_folder_output(out)
-    values = _load_toml(config) if config is not None else {}
+    values = read_toml(config) if config is not None else {}
     fixed = sorted(set(values) & {"object", "sampler", "iterations", "burn_in", "prior", "rng_seed", "start", "target"})
     if fixed:
         raise KamlogError(f"--config {config}: the protocol sets {', '.join(fixed)} itself; remove them")

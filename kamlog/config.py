@@ -1,164 +1,237 @@
-"""Run configuration with the paper's Table I defaults (see DESIGN.md, "The method").
+"""Run configuration with the paper's Table I defaults: the table of run options.
 
 One frozen dataclass holds everything a run needs; it is written whole to ``/run/config`` so that a
-recording alone explains its run. CLI options and ``--config`` TOML files use the same keys.
+recording alone explains its run. Every field is declared with :func:`kamlog.options.option` (help,
+consumer, allowed values or range), and :data:`OPTIONS` reads the declarations back: ``kamlog run``'s
+options, the ``--config`` TOML keys, the checks below, ``ChainSettings`` and the grasp evaluator's
+arguments all follow from it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from pathlib import Path
+from typing import Any
 
-from kamlog.arguments import config_problems
 from kamlog.errors import KamlogError
+from kamlog.options import NON_NEGATIVE, POSITIVE, Consumer, Option, Range, option, table
 
-SamplerName = Literal["kameleon", "rw"]
-AnnealingRule = Literal["tempered", "paper"]
+SEED_LIMIT = 2**63
+"""Seeds are integers in [0, SEED_LIMIT): numpy's SeedSequence takes any, but stats store seeds as Int64."""
+MAX_ITERATIONS = 10**8
+"""More iterations than any experiment needs (the paper runs 5000); the bound keeps typos out."""
+_STATE_BYTES = 7 * 8 * 2  # a 7-d float64 history row, times 2 for the growable buffer's doubling
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    """A fully resolved run configuration.
+    """A fully resolved run configuration: one field per run option (each one's ``help`` says what it is).
 
-    Attributes:
-        target: ``"grasp"`` (MuJoCo SDH) or an analytic target ``"gaussian"`` / ``"banana"``.
-        object: catalogue name or mesh path (grasp target only).
-        sampler: ``"kameleon"`` (MCMC Kameleon) or ``"rw"`` (random-walk MH).
-        iterations: N, the number of MH iterations.
-        burn_in: iterations during which Kameleon adapts z (and optionally ν²); 0 freezes from the start.
-        prior: ``"random"`` (a random initial history) or the path of a recording or seed file.
-        rng_seed: the run's seed; None draws fresh entropy (recorded either way).
-        annealing: ``"tempered"`` (temper the target only) or ``"paper"`` (Eq. 3, whole ratio^T).
-        t0, tn: initial and final temperature of the schedule.
-        gamma: γ of the Kameleon proposal (the covariance carries γ²I).
-        nu: ν of the Kameleon proposal (covariance ν² M H Mᵀ).
-        n_subsample: n, the size of the subsample z.
-        kernel_width: σ of the Gaussian kernel; None = median heuristic on the initial history.
-        adapt_nu: learn ν² towards acceptance 0.234 during burn-in, starting from ν (on by default;
-            ``False`` is the paper's literal fixed ν). With Table I's fixed ν and the median-heuristic
-            kernel width the proposal's steps are metres long (ν² M H Mᵀ ≈ (4ν²n/σ⁴)·Σ̂_z, about
-            900 Σ̂_z on the plate): every proposal leaves the reach box and the chain accepts nothing
-            (measured: 0 of 5000 on plate, pan and pitcher, seeds 0 and 1). The reference
-            implementation learns ν² for the same reason (reference/kameleon.md §1, §3).
-        rw_position_variance: RW position proposal variance (Σ = v·I₃).
-        rw_kappa: RW von Mises–Fisher concentration on S³.
-        initial_history_size: size of the random initial history (Kameleon "np" rows).
-        hold_test: run the hold stage for otherwise feasible grasps.
-        hold_profile: which hold test decides feasibility: ``"lift"`` (RobWork's GraspTaskSimulator,
-            the paper's simulator: lift 10 cm, outcome success / slipped / dropped) or ``"strict"``
-            (gravity and six pushes of half the weight, < 2 cm and < 15°). Both are recorded.
-        feasible_outcomes: the lift outcomes that are feasible: ``"success+slipped"`` (RobWork's
-            documentation counts ObjectSlipped as a success) or ``"success"``.
-        rim_angle: θ of μ' between the approach direction and p − r (``"from_rim"``) or r − p
-            (``"to_rim"``): the two readings of the paper's Fig. 2.
-        contact_model: ε with ``"point"`` contacts or ``"soft"`` fingers (torsional friction).
-        grasp_contacts: ``"fingertip"`` (only distal links may touch: precision grasps) or ``"any"``
-            (any link, at least two fingers touching, as RobWork's simulator judges a grasp).
-        np_history: the random initial history of np rows: ``"uniform"`` (positions uniform in the reach
-            box, uniform quaternions) or ``"walk"`` (a random-walk chain with the RW sampler's steps,
-            every step accepted, from a uniform start).
-        local_moves: probability of a local move from a feasible state (kamlog's method beyond the
-            paper, see :mod:`kamlog.sampler.chain`); 0 is the paper's sampler.
-        mu: friction coefficient of hand–object contacts (simulation and ε).
-        mass_scale: factor on the catalogue object's mass and inertia.
-        preshape: ``"centric"``, ``"parallel"`` or ``"cylindrical"``.
-        start: where the chain starts: ``"random"`` (a random element of the initial history), ``"last"``
-            (its last element) or ``"auto"`` (last for a subsample seed — the paper's [0, z] rows —
-            random otherwise).
+    A few notes the help texts leave out:
+
+    - ``adapt_nu`` is on by default; off is the paper's literal fixed ν. With Table I's fixed ν and the
+      median-heuristic kernel width the proposal's steps are metres long (ν² M H Mᵀ ≈ (4ν²n/σ⁴)·Σ̂_z,
+      about 900 Σ̂_z on the plate): every proposal leaves the reach box and the chain accepts nothing
+      (measured: 0 of 5000 on plate, pan and pitcher, seeds 0 and 1). The Kameleon reference
+      implementation learns ν² for the same reason.
+    - ``hold_profile``: both hold tests are recorded whichever one decides feasibility.
+    - ``start="auto"`` is ``last`` for a subsample seed (the paper's [0, z] rows), ``random`` otherwise.
+    - ``rng_seed=None`` draws fresh entropy; the seed used is recorded either way.
     """
 
-    target: str = "grasp"
-    object: str = "plate"
-    sampler: SamplerName = "kameleon"
-    iterations: int = 5000
-    burn_in: int = 1000
-    prior: str = "random"
-    rng_seed: int | None = None
-    annealing: AnnealingRule = "tempered"
-    t0: float = 1.0
-    tn: float = 0.05
-    gamma: float = 1e-4
-    nu: float = 2.38 / math.sqrt(6)
-    n_subsample: int = 200
-    kernel_width: float | None = None
-    adapt_nu: bool = True
-    rw_position_variance: float = 0.01
-    rw_kappa: float = 5.0
-    initial_history_size: int = 5000
-    hold_test: bool = True
-    hold_profile: str = "lift"
-    feasible_outcomes: str = "success+slipped"
-    rim_angle: str = "from_rim"
-    contact_model: str = "point"
-    grasp_contacts: str = "any"
-    np_history: str = "uniform"
-    local_moves: float = 0.0
-    mu: float = 1.0
-    mass_scale: float = 1.0
-    preshape: str = "centric"
-    start: str = "auto"
+    target: str = option(
+        "grasp",
+        help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.",
+        consumer="run",
+        choices=("grasp", "gaussian", "banana"),
+    )
+    object: str = option(
+        "plate",
+        help="Catalogue name (plate, pan, pitcher, ...) or a mesh path (.stl/.obj/.ply).",
+        consumer="run",
+        scope="grasp",
+    )
+    sampler: str = option(
+        "kameleon",
+        help="kameleon (MCMC Kameleon) or rw (random-walk MH).",
+        consumer="chain",
+        choices=("kameleon", "rw"),
+        setting="method",
+    )
+    iterations: int = option(5000, help="N, the number of MH iterations [5000].", consumer="chain", range=POSITIVE)
+    burn_in: int = option(
+        1000, help="Kameleon burn-in (z adapts, then freezes) [1000].", consumer="chain", range=NON_NEGATIVE
+    )
+    prior: str = option(
+        "random",
+        help="random, an earlier RUN.mcap (its chain is the initial history), or a seed file.",
+        consumer="run",
+    )
+    rng_seed: int | None = option(
+        None,
+        help="Seed of the run's random numbers (default: fresh, recorded).",
+        consumer="run",
+        range=Range(0, SEED_LIMIT, text="[0, 2**63)"),
+    )
+    annealing: str = option(
+        "tempered",
+        help="tempered (temper the target) or paper (Eq. 3, whole ratio^T).",
+        consumer="chain",
+        choices=("tempered", "paper"),
+    )
+    t0: float = option(1.0, help="Initial temperature T0 [1.0].", consumer="chain", range=POSITIVE)
+    tn: float = option(0.05, help="Final temperature TN [0.05].", consumer="chain", range=POSITIVE)
+    gamma: float = option(
+        1e-4, help="Kameleon gamma (covariance gamma^2 I) [1e-4].", consumer="chain", range=POSITIVE, scope="kameleon"
+    )
+    nu: float = option(
+        2.38 / math.sqrt(6),
+        help="Kameleon nu (covariance nu^2 M H M^T) [2.38/sqrt(6)].",
+        consumer="chain",
+        range=POSITIVE,
+        scope="kameleon",
+    )
+    n_subsample: int = option(
+        200, help="Size n of the subsample z [200].", consumer="chain", range=POSITIVE, scope="kameleon"
+    )
+    kernel_width: float | None = option(
+        None,
+        help="Gaussian kernel width sigma [median heuristic].",
+        consumer="chain",
+        range=POSITIVE,
+        scope="kameleon",
+    )
+    adapt_nu: bool = option(
+        True,
+        help="Learn nu^2 towards acceptance 0.234 during burn-in [on]; --no-adapt-nu is the paper's literal fixed nu.",
+        consumer="chain",
+        scope="kameleon",
+    )
+    rw_position_variance: float = option(
+        0.01, help="RW position proposal variance v (Sigma = v I3).", consumer="chain", range=POSITIVE, cli=False
+    )
+    rw_kappa: float = option(
+        5.0, help="RW von Mises-Fisher concentration kappa on S^3.", consumer="chain", range=POSITIVE, cli=False
+    )
+    initial_history_size: int = option(
+        5000,
+        help="Size of the random initial history (Kameleon's np rows).",
+        consumer="run",
+        range=POSITIVE,
+        cli=False,
+    )
+    hold_test: bool = option(
+        True, help="Simulate gravity and a disturbance for feasible grasps.", consumer="evaluator", scope="grasp"
+    )
+    hold_profile: str = option(
+        "lift",
+        help="lift (RobWork's 10 cm lift, the paper's simulator) or strict (gravity and six pushes) [lift].",
+        consumer="evaluator",
+        choices=("lift", "strict"),
+        scope="grasp",
+    )
+    feasible_outcomes: str = option(
+        "success+slipped",
+        help="Lift outcomes that are feasible: success+slipped or success [success+slipped].",
+        consumer="evaluator",
+        choices=("success+slipped", "success"),
+        scope="grasp",
+    )
+    rim_angle: str = option(
+        "from_rim",
+        help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim].",
+        consumer="evaluator",
+        choices=("from_rim", "to_rim"),
+        scope="grasp",
+    )
+    contact_model: str = option(
+        "point",
+        help="Contacts in epsilon: point or soft (torsional friction) [point].",
+        consumer="evaluator",
+        choices=("point", "soft"),
+        scope="grasp",
+    )
+    grasp_contacts: str = option(
+        "any",
+        help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].",
+        consumer="evaluator",
+        choices=("fingertip", "any"),
+        scope="grasp",
+    )
+    np_history: str = option(
+        "uniform",
+        help="Random initial history: uniform (poses in the reach box) or walk (a random-walk chain) [uniform].",
+        consumer="run",
+        choices=("uniform", "walk"),
+    )
+    local_moves: float = option(
+        0.0,
+        help="Probability of a local move from a feasible state (beyond the paper) [0].",
+        consumer="chain",
+        range=Range(0, 1),
+    )
+    mu: float = option(
+        1.0, help="Hand-object friction coefficient [1.0].", consumer="evaluator", range=POSITIVE, scope="grasp"
+    )
+    mass_scale: float = option(
+        1.0, help="Factor on the object's mass [1.0].", consumer="run", range=POSITIVE, scope="grasp"
+    )
+    preshape: str = option(
+        "centric",
+        help="Hand preshape: centric, parallel or cylindrical.",
+        consumer="evaluator",
+        choices=("centric", "parallel", "cylindrical"),
+        scope="grasp",
+    )
+    start: str = option(
+        "auto",
+        help="auto, random (a random history element) or last.",
+        consumer="run",
+        choices=("auto", "random", "last"),
+    )
 
     def __post_init__(self) -> None:
-        problems = []
-        if self.iterations <= 0:
-            problems.append(f"iterations must be positive (got {self.iterations})")
-        if self.burn_in < 0:
-            problems.append(f"burn_in must be ≥ 0 (got {self.burn_in})")
-        elif self.iterations > 0 and self.burn_in >= self.iterations:
+        failing = {o.name: p for o in OPTIONS if (p := o.value_problem(getattr(self, o.name)))}
+        problems, bad = list(failing.values()), set(failing)
+        if not bad & {"iterations", "burn_in"} and self.burn_in >= self.iterations:
             problems.append(f"burn_in ({self.burn_in}) must be smaller than iterations ({self.iterations})")
-        for name in ("gamma", "nu", "t0", "tn", "rw_position_variance", "rw_kappa", "mu", "mass_scale"):
-            value = getattr(self, name)
-            if not (value > 0 and math.isfinite(value)):
-                problems.append(f"{name} must be a positive number (got {value})")
-        if self.t0 > 0 and self.tn > self.t0:
+        if not bad & {"t0", "tn"} and self.tn > self.t0:
             problems.append(
                 f"tn ({self.tn}) must not exceed t0 ({self.t0}): annealing lowers the temperature from t0 to tn"
             )
-        if not 0.0 <= self.local_moves < 1.0:
-            problems.append(f"local_moves must be a probability in [0, 1) (got {self.local_moves})")
-        if self.n_subsample <= 0:
-            problems.append(f"n_subsample must be positive (got {self.n_subsample})")
-        if self.initial_history_size <= 0:
-            problems.append(f"initial_history_size must be positive (got {self.initial_history_size})")
-        if self.kernel_width is not None and not self.kernel_width > 0:
-            problems.append(f"kernel_width must be positive (got {self.kernel_width})")
-        if self.sampler not in ("kameleon", "rw"):
-            problems.append(f"sampler must be 'kameleon' or 'rw' (got {self.sampler!r})")
-        if self.annealing not in ("tempered", "paper"):
-            problems.append(f"annealing must be 'tempered' or 'paper' (got {self.annealing!r})")
-        if self.target not in ("grasp", "gaussian", "banana"):
-            problems.append(f"target must be 'grasp', 'gaussian' or 'banana' (got {self.target!r})")
-        if self.preshape not in ("centric", "parallel", "cylindrical"):
-            problems.append(f"preshape must be centric, parallel or cylindrical (got {self.preshape!r})")
-        for name, known in (
-            ("hold_profile", ("lift", "strict")),
-            ("feasible_outcomes", ("success+slipped", "success")),
-            ("rim_angle", ("from_rim", "to_rim")),
-            ("contact_model", ("point", "soft")),
-            ("grasp_contacts", ("fingertip", "any")),
-            ("np_history", ("uniform", "walk")),
-        ):
-            if getattr(self, name) not in known:
-                problems.append(f"{name} must be {' or '.join(known)} (got {getattr(self, name)!r})")
-        if self.start not in ("auto", "random", "last"):
-            problems.append(f"start must be auto, random or last (got {self.start!r})")
-        problems.extend(config_problems(self))  # ranges: seeds, iteration bound and memory, finite squares
+        for o in OPTIONS:  # the proposal uses γ², ν², σ², and so on: a positive number's square must be finite
+            value = getattr(self, o.name)
+            if (
+                o.kind is float
+                and o.name not in bad
+                and value is not None
+                and not math.isfinite(float(value) * float(value))
+            ):
+                problems.append(f"{o.name} must be a number whose square is finite (got {value})")
+        problems.extend(_size_problems(self))
         if problems:
             raise KamlogError("config: " + "; ".join(problems))
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    def arguments(self, consumer: Consumer) -> dict[str, Any]:
+        """The options one consumer takes, under the names it takes them (e.g. ``ChainSettings``'s)."""
+        return {o.setting or o.name: getattr(self, o.name) for o in OPTIONS if o.consumer == consumer}
+
     @classmethod
-    def from_dict(cls, values: dict[str, Any], *, source: str = "config") -> RunConfig:
+    def from_dict(cls, values: Mapping[str, Any], *, source: str = "config") -> RunConfig:
         """Build from a mapping (TOML file, CLI options, a recording's /run/config), rejecting unknown keys."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
+        known = {o.name: o for o in OPTIONS}
+        unknown = sorted(set(values) - set(known))
         if unknown:
             raise KamlogError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        wrong = [problem for key, value in values.items() if (problem := _type_problem(key, value))]
+        wrong = [problem for key, value in values.items() if (problem := known[key].type_problem(value))]
         if wrong:
             raise KamlogError(f"{source}: " + "; ".join(wrong))
         return cls(**values)
@@ -167,20 +240,72 @@ class RunConfig:
         return dataclasses.replace(self, **changes)
 
 
-# The type each key takes (TOML and JSON give ints for whole floats, which are fine as floats).
-_OPTIONAL_TYPES = {"rng_seed": int, "kernel_width": float}
-_TYPE_NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+OPTIONS: tuple[Option, ...] = table(RunConfig)
+"""The run options, in ``RunConfig``'s field order."""
 
 
-def _type_problem(key: str, value: Any) -> str | None:
-    field = next(f for f in dataclasses.fields(RunConfig) if f.name == key)
-    want = _OPTIONAL_TYPES.get(key) or type(field.default)
-    if value is None and key in _OPTIONAL_TYPES:
+def _memory_bytes() -> int | None:
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
         return None
-    if isinstance(value, bool) != (want is bool):  # bool is an int in Python; not here
-        ok = False
-    elif want is float:
-        ok = isinstance(value, (int, float))
-    else:
-        ok = isinstance(value, want)
-    return None if ok else f"{key} must be {_TYPE_NAMES[want]} (got {value!r})"
+
+
+def _size_problems(config: RunConfig) -> list[str]:
+    """Sizes beyond one option's range: the iteration bound and the memory the history needs, z against it."""
+    problems = []
+    iterations, history = config.iterations, config.initial_history_size
+    if iterations > MAX_ITERATIONS:
+        problems.append(f"iterations must be at most {MAX_ITERATIONS:.0e} (got {iterations})")
+    elif iterations > 0:
+        need, have = (iterations + max(history, 0)) * _STATE_BYTES, _memory_bytes()
+        if have is not None and need > have // 2:
+            problems.append(
+                f"iterations {iterations}: the chain history alone needs {need / 2**30:.1f} GiB, "
+                f"more than half of this machine's {have / 2**30:.1f} GiB"
+            )
+    if config.n_subsample > history + iterations > 0:
+        problems.append(
+            f"n_subsample ({config.n_subsample}) is larger than the chain history can ever be "
+            f"({history} initial states + {iterations} iterations)"
+        )
+    if history > MAX_ITERATIONS:
+        problems.append(f"initial_history_size must be at most {MAX_ITERATIONS:.0e} (got {history})")
+    return problems
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """The keys of a ``--config`` TOML file (``burn-in`` and ``burn_in`` alike), not yet checked.
+
+    Raises:
+        KamlogError: the file is missing or not TOML.
+    """
+    try:
+        with open(path, "rb") as f:
+            values = tomllib.load(f)
+    except FileNotFoundError:
+        raise KamlogError(f"--config {path}: no such file") from None
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise KamlogError(f"--config {path}: not a readable TOML file ({' '.join(str(exc).split())[:200]})") from None
+    return {key.replace("-", "_"): value for key, value in values.items()}
+
+
+def resolve(given: Mapping[str, Any], config_file: Path | None = None) -> tuple[RunConfig, dict[str, Any]]:
+    """The configuration of ``kamlog run``: a ``--config`` file's keys, overridden by the options given.
+
+    Args:
+        given: the options set on the command line (None values left out).
+        config_file: the ``--config`` TOML file, if any.
+
+    Returns:
+        ``(config, set_by_user)``: the checked configuration and every key the user set (file or option).
+
+    Raises:
+        KamlogError: an unknown key, a value of the wrong type or out of range, naming it.
+    """
+    values = read_toml(config_file) if config_file is not None else {}
+    values.update(given)
+    set_by_user = dict(values)
+    if values.get("sampler") == "rw" and "burn_in" not in values:
+        values["burn_in"] = 0  # RW does not adapt; its whole chain is the "sampling" phase
+    return RunConfig.from_dict(values, source=str(config_file) if config_file else "options"), set_by_user

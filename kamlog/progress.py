@@ -20,7 +20,7 @@ from kamlog.runner import RunResult, run
 if TYPE_CHECKING:
     from rich.progress import Progress
 
-    from kamlog.analysis.executors import Task, TaskOutcome
+    from kamlog.analysis.tasks import Task, TaskOutcome
 
 
 def _summary(result: RunResult) -> str:

@@ -14,7 +14,7 @@ way. Order of work, so that bad input leaves nothing behind (DESIGN.md, "Errors"
    ``failed``, and the MCAP footer.
 
 Randomness: one ``SeedSequence(rng_seed)`` per run, spawned into the chain's generators (proposal,
-acceptance, subsample), the initial-history draw, the start-point draw and the simulator. A run without
+acceptance, subsample), the initial-history draw and the start-point draw. A run without
 ``rng_seed`` draws one and records it in the config, so every recording can be reproduced.
 """
 
@@ -165,7 +165,7 @@ def spare_core() -> bool:
         return (os.cpu_count() or 1) >= 2
 
 
-def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_quality: bool | None = None):
+def make_target(config: RunConfig, *, overlap_quality: bool | None = None):
     """The target of a run and the object model (None for analytic targets).
 
     ``overlap_quality`` (default: :func:`spare_core`) computes a feasible grasp's ε hull on a
@@ -186,15 +186,7 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
             )
         evaluator = GraspEvaluator(
             obj,
-            preshape=config.preshape,
-            hold_test=config.hold_test,
-            hold_profile=config.hold_profile,
-            feasible_outcomes=config.feasible_outcomes,
-            rim_angle=config.rim_angle,
-            contact_model=config.contact_model,
-            grasp_contacts=config.grasp_contacts,
-            mu=config.mu,
-            rng=np.random.default_rng(seeds),
+            **config.arguments("evaluator"),
             overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
         return evaluator, obj
@@ -216,28 +208,12 @@ def _random_history(config: RunConfig, obj, rng: np.random.Generator, size: int)
 
 
 def chain_settings(config: RunConfig, *, freeze_from_start: bool) -> chain.ChainSettings:
+    """The chain's settings: the options declared for the chain, and two the run derives."""
     return chain.ChainSettings(
-        method=config.sampler,
-        iterations=config.iterations,
-        burn_in=config.burn_in,
-        t0=config.t0,
-        tn=config.tn,
-        annealing=config.annealing,
-        gamma=config.gamma,
-        nu=config.nu,
-        n_subsample=config.n_subsample,
-        kernel_width=config.kernel_width,
-        adapt_nu=config.adapt_nu,
+        **config.arguments("chain"),
         freeze_from_start=freeze_from_start,
         pose=config.sampler == "rw" and config.target == "grasp",
-        rw_position_variance=config.rw_position_variance,
-        rw_kappa=config.rw_kappa,
-        local_moves=config.local_moves,
     )
-
-
-def _list(x: np.ndarray | None) -> list | None:
-    return None if x is None else np.asarray(x, dtype=float).tolist()
 
 
 def object_payload(obj) -> dict[str, Any]:
@@ -444,8 +420,8 @@ def prepare(
     if config.rng_seed is None:
         config = config.replace(rng_seed=secrets.randbelow(2**31))
     root = np.random.SeedSequence(config.rng_seed)
-    chain_seq, history_seq, start_seq, sim_seq = root.spawn(4)
-    target, obj = make_target(config, sim_seq, overlap_quality=overlap_quality)
+    chain_seq, history_seq, start_seq = root.spawn(3)  # the simulator is deterministic: it draws nothing
+    target, obj = make_target(config, overlap_quality=overlap_quality)
     history_rng = np.random.default_rng(history_seq)
     prior = resolve_prior(
         config,

@@ -9,7 +9,7 @@ from scipy.stats import mannwhitneyu
 
 from kamlog.analysis import claims as cl
 from kamlog.analysis import paper
-from kamlog.sim.objects import SIMILAR
+from kamlog.sim.catalogue import SIMILAR
 
 RESAMPLES = 2000  # fewer than reproduce's 10 000: the tests check the logic, not the third digit
 

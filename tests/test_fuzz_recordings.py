@@ -35,7 +35,7 @@ from mcap.writer import Writer as McapWriter
 from typer.testing import CliRunner
 
 import kamlog
-from kamlog.analysis.stats import run_row
+from kamlog.analysis.run_rows import run_row
 from kamlog.cli import app
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError

@@ -10,8 +10,9 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 from kamlog.errors import KamlogError
-from kamlog.sim import catalogue, objects
-from kamlog.sim.objects import CATALOGUE, LEARNING_OBJECTS, REACH, SIMILAR, TRANSFER_OBJECTS, load_object
+from kamlog.sim import catalogue, mesh_import, objects
+from kamlog.sim.catalogue import CATALOGUE, LEARNING_OBJECTS, SIMILAR, TRANSFER_OBJECTS
+from kamlog.sim.objects import REACH, load_object
 
 
 def _wall_profile(name):
@@ -88,7 +89,7 @@ def test_plate_mass_matches_density_times_volume():
     obj = load_object("plate")
     body = trimesh.Trimesh(obj.vertices, obj.faces)
     assert body.is_watertight  # no handle: the visual mesh is the revolved wall alone
-    assert obj.mass == pytest.approx(objects.MELAMINE * body.volume, rel=1e-9)
+    assert obj.mass == pytest.approx(catalogue.MELAMINE * body.volume, rel=1e-9)
     np.testing.assert_allclose(obj.com, body.center_mass, atol=1e-9)
 
 
@@ -109,13 +110,13 @@ def test_collision_pieces_match_the_wall(name):
     obj = load_object(name)
     profile = _wall_profile(name)
     rng = np.random.default_rng(0)
-    chord = CATALOGUE[name].radius * (1 - np.cos(np.pi / objects.SECTORS))
+    chord = CATALOGUE[name].radius * (1 - np.cos(np.pi / catalogue.SECTORS))
     for piece in obj.pieces:
         hull = ConvexHull(piece)
         assert hull.volume > 0
         w = rng.dirichlet(np.ones(len(piece)) * 0.3, size=50)
         inside = w @ piece
-        assert _polygon_distance(profile, _rz(inside)).max() <= objects.PIECE_TOLERANCE + chord + 1e-6
+        assert _polygon_distance(profile, _rz(inside)).max() <= catalogue.PIECE_TOLERANCE + chord + 1e-6
     # Points 1 mm under the wall surface must be inside some piece or primitive.
     extra = obj.extra_geoms
     assert extra[0]["type"] == "cylinder"
@@ -246,8 +247,8 @@ def test_open_mesh_warns_and_uses_the_hull(tmp_path):
     # CoACD needs ~2 minutes to remesh an open mesh; seed the cache with the closed box's (real,
     # single-piece) decomposition so this test exercises the cache hit and the open-mesh rules.
     sha = hashlib.sha256(path.read_bytes()).hexdigest()
-    objects.write_cached_pieces(
-        objects.cache_file(tmp_path, sha), [trimesh.creation.box(extents=(0.05, 0.04, 0.03)).vertices]
+    mesh_import.write_cached_pieces(
+        mesh_import.cache_file(tmp_path, sha), [trimesh.creation.box(extents=(0.05, 0.04, 0.03)).vertices]
     )
     with pytest.warns(UserWarning, match="not watertight"):
         obj = load_object(path, cache_dir=tmp_path)

@@ -35,7 +35,8 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from kamlog.analysis.executors import PARTIAL_SUFFIX, execute, output_state
+from kamlog.analysis.executors import execute, output_state
+from kamlog.analysis.tasks import PARTIAL_SUFFIX
 
 # Also slow: it starts three Ray nodes and kills two processes on a schedule; on a loaded 2-core
 # machine its timing assertions (which attempts died with the node) failed once in three runs, so the
@@ -49,7 +50,7 @@ SLOW = "slow/gaussian/seed0"
 # 1/100 of its iterations, plus one independent 12000-iteration run (a few seconds, a 3 MB recording)
 # that is surely still running when the test kills the node it runs on.
 GRID = """
-from kamlog.analysis.executors import Task
+from kamlog.analysis.tasks import Task
 from kamlog.analysis.experiments import protocol
 from kamlog.config import RunConfig
 

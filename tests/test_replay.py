@@ -14,12 +14,13 @@ from grasp_like import cut, write_grasp_like
 from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
-from kamlog.analysis.replay import HandModel, _palm_transforms, replay
+from kamlog.analysis.replay import replay
 from kamlog.cli import app
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 from kamlog.recording import iter_messages
 from kamlog.runner import run
+from kamlog.views.hand import HandModel, palm_transforms
 
 PER_ITERATION = {
     "/sampler/proposal",
@@ -161,7 +162,7 @@ def test_hand_kinematics_matches_the_sdh_numbers():
     # Closing the proximal joints of all fingers by 0.5 rad brings the tips towards the palm axis.
     bent = hand.finger_points(np.array([[np.pi / 3, np.pi / 3, 0.5, 0, 0.5, 0, 0.5, 0]]))[0]
     assert np.all(np.linalg.norm(bent[:, 3, :2], axis=1) < np.linalg.norm(straight[:, 3, :2], axis=1))
-    translation, _ = _palm_transforms(np.array([[0.1, 0.2, 0.3, 1, 0, 0, 0.0]]), hand.grasp_offset)
+    translation, _ = palm_transforms(np.array([[0.1, 0.2, 0.3, 1, 0, 0, 0.0]]), hand.grasp_offset)
     np.testing.assert_allclose(translation[0], [0.1, 0.2, 0.15])
 
 
@@ -297,7 +298,8 @@ def test_outputs_that_are_not_regular_files_are_refused_even_with_force(tmp_path
     # The write-then-rename would replace the device itself (and kamlog may run as root).
     import stat
 
-    from kamlog.analysis.stats import format_table, stats_table
+    from kamlog.analysis.run_rows import stats_table
+    from kamlog.analysis.stats import format_table
 
     path = write_grasp_like(tmp_path / "r.mcap", iterations=30, burn_in=10)
     with pytest.raises(KamlogError, match="/dev/null: is not a regular file"):

@@ -19,7 +19,7 @@ import pytest
 from typer.testing import CliRunner
 
 from kamlog.analysis import paper
-from kamlog.analysis.executors import PARTIAL_SUFFIX, Task, execute, output_state, run_task
+from kamlog.analysis.executors import execute, output_state
 from kamlog.analysis.experiments import (
     DEFAULT_OUT,
     Z_ITERATIONS,
@@ -29,11 +29,12 @@ from kamlog.analysis.experiments import (
     reproduce,
     summarise_runs,
 )
+from kamlog.analysis.tasks import PARTIAL_SUFFIX, Task, run_task
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 from kamlog.recording import read
 from kamlog.seeds import read_seed
-from kamlog.sim.objects import LEARNING_OBJECTS, SIMILAR, TRANSFER_OBJECTS
+from kamlog.sim.catalogue import LEARNING_OBJECTS, SIMILAR, TRANSFER_OBJECTS
 
 BASE = RunConfig(target="gaussian", kernel_width=1.0)
 QUICK = 0.01

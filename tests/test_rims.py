@@ -7,7 +7,8 @@ import pytest
 import trimesh
 
 from kamlog.sim import catalogue, objects, rims
-from kamlog.sim.objects import CATALOGUE, load_object
+from kamlog.sim.catalogue import CATALOGUE
+from kamlog.sim.objects import load_object
 
 
 def naive_scores(points, radius):

@@ -100,7 +100,7 @@ def test_prior_from_another_target_warns_and_is_recorded(tmp_path, capsys):
         (["--iterations", "50", "--burn-in", "-1"], "burn_in must be ≥ 0"),
         (["--gamma", "-1"], "gamma must be a positive number"),
         (["--n-subsample", "0"], "n_subsample must be positive"),
-        (["--sampler", "hmc"], "sampler must be 'kameleon' or 'rw'"),
+        (["--sampler", "hmc"], "sampler must be kameleon or rw (got 'hmc')"),
         (["--prior", "missing.mcap"], "missing.mcap: no such file"),
         (["--prior", "notmcap.bin"], "not an MCAP file"),
         (["--config", "missing.toml"], "missing.toml: no such file"),

@@ -12,7 +12,7 @@ import pytest
 from grasp_like import cut, write_grasp_like
 from typer.testing import CliRunner
 
-from kamlog.analysis.stats import run_row
+from kamlog.analysis.run_rows import run_row
 from kamlog.cli import app
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError

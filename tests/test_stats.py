@@ -8,14 +8,8 @@ import pytest
 from grasp_like import cut, write_grasp_like
 from typer.testing import CliRunner
 
-from kamlog.analysis.stats import (
-    TABLE2_ROWS,
-    format_table,
-    layout,
-    run_row,
-    stats_table,
-    summarise,
-)
+from kamlog.analysis.run_rows import run_row, stats_table
+from kamlog.analysis.stats import TABLE2_ROWS, format_table, layout, summarise
 from kamlog.cli import app
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
@@ -209,7 +203,7 @@ def test_layouts_put_configurations_and_objects_in_the_paper_order(tmp_path):
 
 
 def test_the_paper_row_labels():
-    from kamlog.analysis.stats import configuration_label
+    from kamlog.analysis.run_rows import configuration_label
 
     assert [configuration_label("rw", 0, "rw")] + [
         configuration_label("kameleon", b, k) for b in (1000, 2000) for k in ("np", "p")

@@ -17,7 +17,7 @@ from grasp_like import write_grasp_like
 from typer.testing import CliRunner
 
 from kamlog.analysis import breakdown
-from kamlog.analysis.stats import RULE_COUNTS, run_row, stats_table
+from kamlog.analysis.run_rows import RULE_COUNTS, run_row, stats_table
 from kamlog.cli import app
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError

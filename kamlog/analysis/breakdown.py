@@ -145,7 +145,7 @@ def evaluation_frame(
 
 def _evaluations(paths, by: Sequence[str] | None) -> tuple[pl.DataFrame, pl.DataFrame]:
     """:func:`evaluation_frame` and the stats table of the runs it read (their status says any damage)."""
-    from kamlog.analysis.stats import stats_table
+    from kamlog.analysis.run_rows import stats_table
 
     runs = stats_table([paths] if isinstance(paths, (str, os.PathLike)) else paths)  # one path is not its characters
     by = _group(by)

@@ -78,7 +78,7 @@ class Pairing:
 
 
 def _similar() -> dict[str, str]:
-    from kamlog.sim.objects import SIMILAR
+    from kamlog.sim.catalogue import SIMILAR
 
     return dict(SIMILAR)
 

@@ -30,9 +30,6 @@ method — a fresh interpreter per worker, never a fork of a process holding MuJ
 ``ray`` is imported only then) and ``inline`` (in this process, one at a time: for debugging and for
 measuring overheads). A backend has ``capacity``, ``submit(task) -> handle``, ``wait(handles) ->
 [(handle, outcome)]`` for at least one finished task, and ``close()``.
-
-``Task``, ``TaskOutcome``, ``run_task``, ``PARTIAL_SUFFIX`` (:mod:`kamlog.analysis.tasks`) and the Ray
-backend's names are importable from here as before the split.
 """
 
 from __future__ import annotations
@@ -49,17 +46,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from kamlog.analysis.ray_backend import RAY_EXTRA_HINT, RAY_MAX_RETRIES, RayBackend
-from kamlog.analysis.tasks import (
-    PARTIAL_SUFFIX,
-    Task,
-    TaskOutcome,
-    partial_path,
-    run_task,
-    run_task_elsewhere,
-    task_inputs,
-    write_home,
-)
+from kamlog.analysis.ray_backend import RayBackend
+from kamlog.analysis.tasks import Task, TaskOutcome, run_task
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
 
@@ -437,20 +425,4 @@ class _Local:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-__all__ = [
-    "EXECUTORS",
-    "PARTIAL_SUFFIX",
-    "RAY_EXTRA_HINT",
-    "RAY_MAX_RETRIES",
-    "Report",
-    "Task",
-    "TaskOutcome",
-    "check_grid",
-    "execute",
-    "output_state",
-    "partial_path",
-    "run_task",
-    "run_task_elsewhere",
-    "task_inputs",
-    "write_home",
-]
+__all__ = ["EXECUTORS", "Report", "check_grid", "execute", "output_state"]

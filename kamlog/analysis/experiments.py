@@ -50,8 +50,9 @@ import numpy as np
 import polars as pl
 
 from kamlog.analysis import paper
-from kamlog.analysis.executors import Report, Task, TaskOutcome, execute
-from kamlog.analysis.stats import RULE_COUNTS
+from kamlog.analysis.executors import Report, execute
+from kamlog.analysis.run_rows import RULE_COUNTS
+from kamlog.analysis.tasks import Task, TaskOutcome
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 
@@ -138,7 +139,7 @@ def protocol(
         KamlogError: bad arguments.
     """
     _check(which, rng_seeds, iterations_scale, transfer_source, first_seed)
-    from kamlog.sim.objects import SIMILAR
+    from kamlog.sim.catalogue import SIMILAR
 
     base = base or RunConfig()
     out = Path(
@@ -301,7 +302,7 @@ def run_table(tasks: Sequence[Task], report: Report) -> pl.DataFrame:
     object and configuration are the grid's labels, which stay the paper's cells also on an analytic
     target, where every run's "object" is the target and a transfer prior counts as ``p``.
     """
-    from kamlog.analysis.stats import stats_table
+    from kamlog.analysis.run_rows import stats_table
 
     done = [t for t in tasks if t.config is not None and "table" in t.labels and report[t.name].ok]
     labels = pl.DataFrame(

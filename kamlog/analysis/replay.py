@@ -21,11 +21,9 @@ from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError
 from kamlog.recording import Recording, read
 from kamlog.recording.guard import guarded
-from kamlog.views.hand import HandModel
-from kamlog.views.hand import palm_transforms as _palm_transforms  # noqa: F401 (the former private name)
 from kamlog.views.rerun_view import RerunAdapter, new_stream
 from kamlog.views.rerun_view import blueprint as _blueprint
-from kamlog.views.scene import TIMELINE, log_density_range, scene_from_recording  # noqa: F401 (TIMELINE: API)
+from kamlog.views.scene import log_density_range, scene_from_recording
 
 if TYPE_CHECKING:  # rerun is imported where it is used: importing kamlog.analysis stays cheap
     import rerun as rr
@@ -135,4 +133,4 @@ def replay(
     return target
 
 
-__all__ = ["HandModel", "blueprint", "default_output", "log_recording", "replay"]
+__all__ = ["blueprint", "default_output", "log_recording", "replay"]

@@ -1,7 +1,7 @@
 """Run statistics over seeds, and the paper's Table II/III layouts, from a table of run rows.
 
 The rows, one per recording, are :mod:`kamlog.analysis.run_rows`'s (:func:`stats_table`, :func:`run_row`:
-the feasible-proposal count of the paper's tables and every other column; importable from here too).
+the feasible-proposal count of the paper's tables and every other column).
 This module groups them: :func:`summarise` gives mean, sd and n over the runs (seeds) of each group,
 in the paper's object and configuration order; :func:`layout` pivots them into the paper's Table II
 (learning: RW MCMC, Kameleon [b, np] and [b, p]) or Table III (transfer: [b, c] and [0, z]) with
@@ -22,17 +22,7 @@ import orjson
 import polars as pl
 
 from kamlog.analysis.outputs import check_output, write_whole
-from kamlog.analysis.run_rows import (
-    CONFIG_COLUMNS,
-    RULE_COUNTS,
-    config_columns,
-    configuration_label,
-    prior_kind,
-    recording_paths,
-    rule_counts,
-    run_row,
-    stats_table,
-)
+from kamlog.analysis.run_rows import RULE_COUNTS, stats_table
 from kamlog.errors import KamlogError
 
 TABLE2_ROWS = (
@@ -78,7 +68,7 @@ LAYOUTS = ("table2", "table3")
 
 def _object_order(kind: str) -> tuple[str, ...]:
     try:
-        from kamlog.sim.objects import LEARNING_OBJECTS, SIMILAR, TRANSFER_OBJECTS
+        from kamlog.sim.catalogue import LEARNING_OBJECTS, SIMILAR, TRANSFER_OBJECTS
     except ImportError:  # the simulator is optional for analysis; fall back to the paper's names
         return TABLE2_OBJECTS_FALLBACK if kind == "table2" else ()
     learning = tuple(name for name in TABLE2_OBJECTS_FALLBACK if name in LEARNING_OBJECTS)
@@ -88,11 +78,6 @@ def _object_order(kind: str) -> tuple[str, ...]:
     # Table III's columns are grouped by the learning object they are similar to.
     rank = {name: i for i, name in enumerate(learning)}
     return tuple(sorted(TRANSFER_OBJECTS, key=lambda n: rank.get(SIMILAR.get(n, ""), len(rank))))
-
-
-def _rank(values: Iterable[str], order: Sequence[str]) -> dict[str, tuple[int, str]]:
-    index = {name: i for i, name in enumerate(order)}
-    return {v: (index.get(v, len(index)), v) for v in values}
 
 
 def _configuration_order() -> tuple[str, ...]:
@@ -354,24 +339,14 @@ def format_table(
 
 
 __all__ = [
-    "CONFIG_COLUMNS",
     "FORMATS",
     "LAYOUTS",
     "NUMERIC",
-    "RULE_COUNTS",
     "TABLE2_ROWS",
     "TABLE3_ROWS",
-    "check_output",
-    "config_columns",
-    "configuration_label",
     "display_frame",
     "format_table",
     "layout",
-    "prior_kind",
-    "recording_paths",
     "report",
-    "rule_counts",
-    "run_row",
-    "stats_table",
     "summarise",
 ]

@@ -211,7 +211,6 @@ class GraspEvaluator:
         contact_model: ``"point"`` or ``"soft"`` contacts in ε (:data:`CONTACT_MODELS`).
         grasp_contacts: ``"fingertip"`` or ``"any"`` (:data:`GRASP_CONTACTS`).
         mu: friction coefficient of hand–object contacts, in the simulation and in ε.
-        rng: accepted for simulator noise; the evaluation is deterministic and draws nothing from it.
         overlap_quality: compute the 6-D ε hull on a worker thread while the hold test runs
             speculatively (see :meth:`_quality_during_hold`): the same evaluations, less wall time
             when a second core is free; off by default, since with every core busy (parallel
@@ -238,7 +237,6 @@ class GraspEvaluator:
         contact_model: str = "point",
         grasp_contacts: str = "any",
         mu: float = 1.0,
-        rng: np.random.Generator | None = None,
         overlap_quality: bool = False,
     ) -> None:
         if preshape not in PRESHAPES:
@@ -265,7 +263,6 @@ class GraspEvaluator:
         self.hold_test = bool(hold_test)
         self.overlap_quality = bool(overlap_quality)
         self.mu = float(mu)
-        self.rng = rng
         self.scene: Scene = build_scene(object_model, mu=self.mu)
         self.model = self.scene.model
         self.data = self.scene.data

@@ -3,8 +3,7 @@
 Where the parts come from: :mod:`kamlog.sim.catalogue` builds the catalogue of DESIGN.md ("Objects") as
 revolved wall profiles plus handles; :mod:`kamlog.sim.mesh_import` reads a user's mesh and decomposes it
 with CoACD (cached on disk). This module samples the surface, finds the rims and freezes the result;
-:func:`load_object` is the entry point for both. The catalogue's and the mesh import's public names are
-importable from here too.
+:func:`load_object` is the entry point for both.
 
 Point cloud: ``n_points`` roughly evenly spaced points on the surface (default: one per
 ``POINT_SPACING``² = (5 mm)² of surface, so the rim defaults mean the same on every object), from a fixed
@@ -39,58 +38,10 @@ import trimesh
 
 from kamlog.errors import KamlogError
 from kamlog.sim import catalogue, mesh_import, rims
-from kamlog.sim.catalogue import (
-    ALUMINIUM,
-    CATALOGUE,
-    LEARNING_OBJECTS,
-    MELAMINE,
-    PHENOLIC,
-    PIECE_TOLERANCE,
-    PLASTIC,
-    SECTORS,
-    SIMILAR,
-    TRANSFER_OBJECTS,
-    VISUAL_SECTIONS,
-    CatalogueEntry,
-)
-from kamlog.sim.mesh_import import (
-    COACD_THRESHOLD,
-    MAX_EXTENT,
-    MESH_SUFFIXES,
-    MIN_EXTENT,
-    cache_file,
-    default_cache_dir,
-    write_cached_pieces,
-)
+from kamlog.sim.catalogue import CATALOGUE
+from kamlog.sim.mesh_import import MESH_SUFFIXES, default_cache_dir
 
-__all__ = [
-    "ALUMINIUM",
-    "CATALOGUE",
-    "COACD_THRESHOLD",
-    "LEARNING_OBJECTS",
-    "MAX_EXTENT",
-    "MAX_POINTS",
-    "MELAMINE",
-    "MESH_SUFFIXES",
-    "MIN_EXTENT",
-    "MIN_POINTS",
-    "PHENOLIC",
-    "PIECE_TOLERANCE",
-    "PLASTIC",
-    "POINT_SEED",
-    "POINT_SPACING",
-    "REACH",
-    "SECTORS",
-    "SIMILAR",
-    "TRANSFER_OBJECTS",
-    "VISUAL_SECTIONS",
-    "CatalogueEntry",
-    "ObjectModel",
-    "cache_file",
-    "default_cache_dir",
-    "load_object",
-    "write_cached_pieces",
-]
+__all__ = ["MAX_POINTS", "MIN_POINTS", "POINT_SEED", "POINT_SPACING", "REACH", "ObjectModel", "load_object"]
 
 REACH = 0.15
 POINT_SEED = 20240607
