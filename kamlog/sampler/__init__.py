@@ -8,7 +8,7 @@ Notebook API::
 
     from kamlog.sampler import sample
     result = sample(log_density, initial_history, method="kameleon", iterations=5000, burn_in=1000,
-                    seed=0, adapt_nu=True)
+                    seed=0, adapt_nu=True)    # keywords: ChainSettings fields (or pass settings=)
     result.states[result.burn_in:]          # post-burn-in chain
 
 Step-level API (what the recorder drives)::
@@ -29,7 +29,7 @@ targets), ``diagnostics`` (ESS and autocorrelation time).
 
 from __future__ import annotations
 
-import math
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -99,26 +99,12 @@ class SampleResult:
 def sample(
     log_density_or_target: Callable[[np.ndarray], float] | Any,
     initial_history: np.ndarray,
+    settings: ChainSettings | None = None,
     *,
-    method: str = "kameleon",
-    iterations: int,
-    burn_in: int = 0,
     seed: int | np.random.SeedSequence | None = None,
-    t0: float = 1.0,
-    tn: float = 1.0,
-    annealing: str = "tempered",
-    gamma: float = 1e-4,
-    nu: float = 2.38 / math.sqrt(6),
-    n_subsample: int = 200,
-    kernel_width: float | None = None,
-    adapt_nu: bool = False,
-    rw_scale: float | None = None,
-    pose: bool = False,
-    rw_position_variance: float = 0.01,
-    rw_kappa: float = 5.0,
     start: np.ndarray | None = None,
-    freeze_from_start: bool = False,
     callback: Callable[[Info], None] | None = None,
+    **changes: Any,
 ) -> SampleResult:
     """Run random-walk MH or MCMC Kameleon on any log density on R^d.
 
@@ -126,25 +112,16 @@ def sample(
         log_density_or_target: ``log_density(x) -> float`` (−inf allowed) or a Target with
             ``evaluate(x) -> Evaluation``.
         initial_history: the initial chain history, shape (m, d), or one point of shape (d,).
-        method: ``"kameleon"`` or ``"rw"``.
-        iterations: N.
-        burn_in: Kameleon adapts z (and ν²) during iterations j < burn_in, then freezes them.
+        settings: the chain's :class:`ChainSettings` (default ``ChainSettings()``: Kameleon, no
+            burn-in, no annealing).
         seed: an int, a SeedSequence or None (fresh entropy, see ``seed_entropy``).
-        t0, tn: the annealing schedule T_j = max(T_N, T_0 (T_N/T_0)^(j/N)); 1, 1 = no annealing.
-        annealing: ``"tempered"`` (temper the target only) or ``"paper"`` (Eq. 3: the whole ratio^T).
-        gamma: Kameleon's γ. The default is Table I's literal 1e-4, which suits the grasp space; for
-            other targets pick γ at ~0.1–0.2 of the target's scale.
-        nu: Kameleon's initial ν. The default is Table I's 2.38/√6; it is badly scaled for a Gaussian
-            kernel (see ``adaptive_metropolis_nu``), so set ``adapt_nu`` or rescale it.
-        n_subsample: n, the size of z.
-        kernel_width: σ; None = median heuristic on the initial history (needs ≥ 2 distinct states).
-        adapt_nu: learn ν² towards acceptance 0.234 during burn-in.
-        rw_scale: the Gaussian RW step's standard deviation (default 2.38/√d).
-        pose: RW: use the grasp-pose walk (Gaussian position, vMF quaternion) on 7-D poses.
-        rw_position_variance, rw_kappa: the pose walk's Σ = v·I₃ and κ.
         start: the first state (default: the last row of ``initial_history``).
-        freeze_from_start: transfer row [0, z]: ``initial_history`` is z, frozen from iteration 0.
         callback: called with every iteration's :class:`Info`.
+        **changes: :class:`ChainSettings` fields to set on ``settings``, e.g. ``method="rw"``,
+            ``iterations=5000``, ``burn_in=1000``, ``adapt_nu=True``. Kameleon's ``gamma`` defaults to
+            Table I's 1e-4, which suits the grasp space; for other targets pick γ at ~0.1–0.2 of the
+            target's scale. Its ``nu`` defaults to Table I's 2.38/√6, badly scaled for a Gaussian
+            kernel (see ``adaptive_metropolis_nu``): set ``adapt_nu`` or rescale it.
 
     Returns:
         A :class:`SampleResult`.
@@ -152,24 +129,11 @@ def sample(
     Raises:
         KamlogError: on bad input (named in the message).
     """
-    settings = ChainSettings(
-        method=method,
-        iterations=iterations,
-        burn_in=burn_in,
-        t0=t0,
-        tn=tn,
-        annealing=annealing,
-        gamma=gamma,
-        nu=nu,
-        n_subsample=n_subsample,
-        kernel_width=kernel_width,
-        adapt_nu=adapt_nu,
-        freeze_from_start=freeze_from_start,
-        pose=pose,
-        rw_scale=rw_scale,
-        rw_position_variance=rw_position_variance,
-        rw_kappa=rw_kappa,
-    )
+    known = {f.name for f in dataclasses.fields(ChainSettings)}
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise KamlogError(f"sample: unknown setting(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    settings = dataclasses.replace(settings or ChainSettings(), **changes)
     seed_sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     rngs = make_rngs(seed_sequence)
     history = np.asarray(initial_history, dtype=float)
@@ -181,7 +145,7 @@ def sample(
     state = init(target, history, settings, rngs, start=start)
     start_x, start_log_density = state.position, state.log_density
 
-    n, d = iterations, state.position.shape[0]
+    n, d, burn_in = settings.iterations, state.position.shape[0], settings.burn_in
     states = np.empty((n, d))
     proposals = np.empty((n, d))
     log_densities = np.empty(n)
@@ -191,7 +155,7 @@ def sample(
     log_alpha = np.empty(n)
     temperatures = np.empty(n)
     accepted = np.empty(n, dtype=bool)
-    nu2 = np.empty(n) if method == "kameleon" else None
+    nu2 = np.empty(n) if settings.method == "kameleon" else None
     for j in range(n):
         state, info = step(state, target, rngs)
         states[j] = info.position
@@ -228,7 +192,7 @@ def sample(
             "sampling": rate(accepted[burn_in:]),
             "all": rate(accepted),
         },
-        method=method,
+        method=settings.method,
         burn_in=burn_in,
         kernel_width=ad.kernel_width if ad is not None else None,
         z=ad.z if ad is not None else None,
