@@ -208,7 +208,6 @@ __all__ = [
     "ChainSettings",
     "History",
     "Info",
-    "KamlogError",
     "Rngs",
     "SampleResult",
     "State",
