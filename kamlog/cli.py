@@ -167,11 +167,17 @@ def run(
             ),
         ),
     ] = None,
+    chains: Annotated[
+        int,
+        typer.Option(
+            "--chains",
+            help="Run K independent chains of this configuration, one process each (seeds derived from --rng-seed).",
+        ),
+    ] = 1,
     **options: Any,
 ) -> None:
     """Sample grasp poses for an object and record every step into an MCAP file."""
     from kamlog.config import resolve
-    from kamlog.progress import run_with_progress
 
     given = {key: value for key, value in options.items() if value is not None}
     if seed_file is not None:
@@ -180,6 +186,21 @@ def run(
         given["prior"] = str(seed_file)
     run_config, set_by_user = resolve(given, config)
     _check_run_options(set_by_user, run_config, out, seed_file=seed_file is not None)
+    if not 1 <= chains <= 1024:
+        raise KamlogError(f"--chains must be an integer in [1, 1024] (got {chains})")
+    if chains > 1:
+        if view is not None:
+            raise KamlogError("--view watches one chain: give it without --chains")
+        from kamlog.progress import run_chains_with_progress
+
+        outcomes = run_chains_with_progress(run_config, chains, out=out, force=force, quiet=quiet)
+        if any(o.status == "interrupted" for o in outcomes):
+            raise typer.Exit(130)
+        if any(o.status == "failed" for o in outcomes):
+            raise typer.Exit(1)
+        return
+    from kamlog.progress import run_with_progress
+
     result = run_with_progress(run_config, out=out, force=force, quiet=quiet, view=view)
     if result.status == "interrupted":
         raise typer.Exit(130)

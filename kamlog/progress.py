@@ -235,7 +235,7 @@ def run_chains_with_progress(config, chains: int, *, out=None, force=False, quie
 
         def plain(done, feasible):
             n = sum(done.values())
-            if not quiet and (n - shown[0] >= step or n == total):
+            if not quiet and (n - shown[0] >= step or (n == total and shown[0] != total)):
                 shown[0] = n
                 elapsed = time.perf_counter() - t_start
                 print(

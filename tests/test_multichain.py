@@ -95,3 +95,37 @@ def test_sigterm_finishes_every_recording(tmp_path):
         assert summary["status"].to_list() == ["interrupted"]
         assert 0 < recording["/sampler/acceptance"].height < 10**6
         assert np.all(np.diff(recording["/sampler/acceptance"]["iteration"].to_numpy()) == 1)
+
+
+def test_the_cli_runs_k_chains_and_names_their_seeds(tmp_path, cli):
+    done = cli(
+        "run",
+        "--target",
+        "banana",
+        "--iterations",
+        "200",
+        "--burn-in",
+        "20",
+        "--rng-seed",
+        "9",
+        "--chains",
+        "2",
+        "-q",
+        "-o",
+        f"{tmp_path}/",
+    )
+    assert done.returncode == 0, done.stderr
+    seeds = chain_seeds(9, 2)
+    for k, seed in enumerate(seeds):
+        assert f"chain {k} --rng-seed {seed}:" in done.stdout
+        assert len(list(tmp_path.glob(f"*seed{seed}.mcap"))) == 1
+    assert "2 chains (seeds derived from --rng-seed 9): 2 finished, 400 iterations" in done.stdout
+
+
+def test_the_cli_refuses_a_view_of_several_chains(tmp_path, cli):
+    done = cli("run", "--target", "banana", "--chains", "2", "--view", "rerun", "-o", f"{tmp_path}/")
+    assert (
+        done.returncode == 2
+        and done.stderr.strip() == "kamlog: error: --view watches one chain: give it without --chains"
+    )
+    assert not list(tmp_path.iterdir())
