@@ -1,39 +1,16 @@
-"""The MH chain as ``init`` + a ``step`` over an explicit, frozen state (STYLE.md items 1–3).
+"""The MH chain as ``init`` + a pure ``step`` over an explicit, frozen state.
 
-One iteration j of N (paper Sec. IV-C, "Complete learning method"; DESIGN.md "The method"):
+One iteration j of N (paper Sec. IV-C, "Complete learning method"): the proposer's adaptation step
+(Kameleon: z redrawn during burn-in, frozen at j = burn_in; :mod:`kamlog.sampler.kameleon`); a draw
+x* from the chain's :class:`~kamlog.sampler.moves.Mixture` with log q both ways; the target at x* (a
+``TargetDivergence`` counts as log π = −inf, reason "diverged"); log α at temperature T_j
+(:mod:`kamlog.sampler.annealing`); the proposer's learning step (Kameleon's ν², burn-in only); the
+new state appended to the history. Local moves (``local_moves`` = p > 0, beyond the paper) make the
+mixture (local move, the sampler's move) with weights (p, 1 − p) at a feasible state, (0, 1) elsewhere.
 
-1. Kameleon only — adaptation. During burn-in (j < burn_in) redraw the subsample z as
-   min(n, |history|) rows of the history uniformly without replacement; the history is the initial
-   history followed by the state after every iteration so far (repeats included). At the first
-   iteration j ≥ burn_in, z (with σ and ν²) is frozen; that iteration's Info reports the freeze.
-2. Propose x* ~ q(· | x): Kameleon's N(x, γ²I + ν² M H Mᵀ), the grasp-pose random walk, or a
-   Gaussian random walk; log q(x* | x) and log q(x | x*) are computed with the same z.
-3. Evaluate the target at x* (a ``TargetDivergence`` counts as log π = −inf, reason "diverged").
-4. Accept with log α from :func:`kamlog.sampler.annealing.log_accept_ratio` at temperature T_j.
-5. Kameleon with ``adapt_nu``, burn-in only: log ν² += (α_j − 0.234)/√(j + 1).
-6. Append the new state to the history.
-
-Local moves (``local_moves`` = p > 0; kamlog's method beyond the paper, off by default): from a
-*feasible* state x the step is, with probability p, a small symmetric Gaussian move
-N(x, diag(s_x² I₃, s_q² I₄)) instead of the sampler's own proposal (probability 1 − p). From an
-infeasible state the sampler's proposal is always used. The choice depends on the state, so the MH
-ratio carries the choice probabilities: a local move x → x* is accepted with
-log α = min(0, Δlog π/T + log p(x*) − log p(x)), where p(x*) = 0 for an infeasible x* (a local move
-never leaves the feasible set), and a sampler move carries log(1 − p(x*)) − log(1 − p(x)). With these
-factors every component satisfies detailed balance with π^(1/T), so the chain keeps its target. Once
-a chain has found a feasible grasp it explores that grasp's neighbourhood at the scale of a
-fingertip, where the frozen Kameleon proposal (median position step ≈ 12 cm) cannot.
-
-``step`` does not mutate its input state; the only shared mutable object is the append-only
-:class:`History` buffer, and a state records how many of its rows belong to it, so stepping an old
-state again is detected instead of silently corrupting the history.
-
-After burn-in the proposal built at the current state is cached in the state (z, σ and ν² are
-frozen), so a step builds one proposal instead of two.
-
-Randomness: three independent generators (:class:`Rngs`) spawned from one ``SeedSequence``:
-proposal noise, the acceptance uniforms and the subsample draws. Each step consumes a fixed amount
-of each, so one seed gives one chain.
+Three generators (:class:`Rngs`) from one ``SeedSequence``: proposal noise (with the mixture's
+choice), the acceptance uniforms, the subsample draws. ``step`` never mutates its input state; a
+state owns a prefix of the append-only :class:`History`, so stepping an old state again is refused.
 """
 
 from __future__ import annotations
@@ -49,15 +26,9 @@ import numpy as np
 from kamlog.errors import KamlogError, TargetDivergence
 from kamlog.evaluation import Evaluation
 from kamlog.sampler.annealing import ANNEALING_RULES, log_accept_ratio, temperature
-from kamlog.sampler.kameleon import (
-    Adaptation,
-    GaussianProposal,
-    build_proposal,
-    draw_subsample,
-    median_heuristic,
-    update_nu2,
-)
-from kamlog.sampler.rw import GaussianRandomWalk, PoseRandomWalk
+from kamlog.sampler.kameleon import Adaptation, AdaptiveKameleon, draw_subsample, median_heuristic
+from kamlog.sampler.moves import FeasibleLocal, Fixed, Mixture, Proposer
+from kamlog.sampler.rw import DiagonalGaussianWalk, GaussianRandomWalk, PoseRandomWalk
 
 METHODS = ("kameleon", "rw")
 
@@ -233,11 +204,11 @@ class State:
         evaluation: the target's Evaluation of x.
         iteration: j, the index of the next iteration to run (0 after ``init``).
         settings: the chain's static settings.
-        adaptation: Kameleon's adaptation state (None for RW).
+        proposer: the sampler's own move and its adaptation (``moves.Proposer``).
         history: the shared append-only chain history buffer.
         history_length: how many history rows belong to this state (initial history + iteration).
-        walk: the random-walk proposal (None for Kameleon).
-        proposal_cache: after the freeze, the Kameleon proposal built at ``position`` (else None).
+        moves: the mixture the last step proposed from (None before the first step of a chain whose
+            move needs its first adaptation).
     """
 
     position: np.ndarray
@@ -245,11 +216,15 @@ class State:
     evaluation: Evaluation
     iteration: int
     settings: ChainSettings
-    adaptation: Adaptation | None
+    proposer: Proposer
     history: History
     history_length: int
-    walk: GaussianRandomWalk | PoseRandomWalk | None = None
-    proposal_cache: GaussianProposal | None = None
+    moves: Mixture | None = None
+
+    @property
+    def adaptation(self) -> Adaptation | None:
+        """Kameleon's adaptation state (z, σ, ν², frozen), None for RW."""
+        return self.proposer.adaptation
 
 
 @dataclass(frozen=True, slots=True)
@@ -393,32 +368,64 @@ def init(
     target = as_target(target, d)
     evaluation = _evaluate(target, _readonly(start_x.copy()))
     history = History(history_array, capacity=m + settings.iterations)
-
-    adaptation = None
-    walk: PoseRandomWalk | GaussianRandomWalk | None = None
-    if settings.method == "kameleon":
-        width = settings.kernel_width
-        if width is None:
-            width = median_heuristic(history_array, rngs.subsample)
-        z_indices = z = None
-        if settings.freeze_from_start:
-            z_indices, z = draw_subsample(history.view(), m, rngs.subsample)  # all of it
-        adaptation = Adaptation(z_indices=z_indices, z=z, kernel_width=float(width), nu2=settings.nu**2)
-    elif settings.pose:
-        walk = PoseRandomWalk(position_variance=settings.rw_position_variance, kappa=settings.rw_kappa)
-    else:
-        walk = GaussianRandomWalk(scale=settings.rw_scale if settings.rw_scale is not None else 2.38 / math.sqrt(d))
+    proposer = _PROPOSERS[settings.method](settings, history, rngs)
     return State(
         position=_readonly(start_x),
         log_density=float(evaluation.log_density),
         evaluation=evaluation,
         iteration=0,
         settings=settings,
-        adaptation=adaptation,
+        proposer=proposer,
         history=history,
         history_length=m,
-        walk=walk,
+        moves=None if proposer.move is None else _mixture(settings, d, proposer),
     )
+
+
+def _kameleon(settings: ChainSettings, history: History, rngs: Rngs) -> Proposer:
+    initial = history.view()
+    width = settings.kernel_width
+    if width is None:
+        width = median_heuristic(initial, rngs.subsample)
+    z_indices = z = None
+    if settings.freeze_from_start:
+        z_indices, z = draw_subsample(initial, initial.shape[0], rngs.subsample)  # all of it
+    adaptation = Adaptation(z_indices=z_indices, z=z, kernel_width=float(width), nu2=settings.nu**2)
+    return AdaptiveKameleon.start(
+        adaptation,
+        gamma=settings.gamma,
+        burn_in=settings.burn_in,
+        n_subsample=settings.n_subsample,
+        adapt_nu=settings.adapt_nu,
+    )
+
+
+def _random_walk(settings: ChainSettings, history: History, rngs: Rngs) -> Proposer:
+    if settings.pose:
+        return Fixed(PoseRandomWalk(position_variance=settings.rw_position_variance, kappa=settings.rw_kappa))
+    scale = settings.rw_scale if settings.rw_scale is not None else 2.38 / math.sqrt(history.dim)
+    return Fixed(GaussianRandomWalk(scale=scale))
+
+
+_PROPOSERS: dict[str, Callable[[ChainSettings, History, Rngs], Proposer]] = {
+    "kameleon": _kameleon,
+    "rw": _random_walk,
+}
+"""The sampler's own proposer for each of ``METHODS``, made once per chain by ``init``."""
+
+SAMPLER, LOCAL = "sampler", "local"
+"""The mixture's move names as ``Info.move`` records them."""
+
+
+def _mixture(settings: ChainSettings, dim: int, proposer: Proposer) -> Mixture:
+    """The chain's moves: the sampler's alone, or with local moves the mixture (local, sampler)."""
+    move = proposer.move
+    assert move is not None  # called once the proposer has its move
+    if settings.local_moves == 0.0:
+        return Mixture.single(SAMPLER, move)
+    scale = np.empty(dim)
+    scale[:3], scale[3:] = settings.local_position_sd, settings.local_quaternion_sd
+    return Mixture((LOCAL, SAMPLER), (DiagonalGaussianWalk(scale), move), FeasibleLocal(settings.local_moves))
 
 
 def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
@@ -445,73 +452,21 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         target = CallableTarget(target, x.shape[0])
     t_j = temperature(j, s.iterations, s.t0, s.tn)
 
-    subsample_indices = None
-    frozen_now = False
-    ad = state.adaptation
-    if s.method == "kameleon":
-        assert ad is not None  # init gives every Kameleon chain an adaptation state
-        if not ad.frozen and (j < s.burn_in or ad.z is None):
-            subsample_indices, z = draw_subsample(history.view(), s.n_subsample, rngs.subsample)
-            ad = Adaptation(subsample_indices, z, ad.kernel_width, ad.nu2, False)
-        if not ad.frozen and j >= s.burn_in:
-            ad = Adaptation(ad.z_indices, ad.z, ad.kernel_width, ad.nu2, True)
-            frozen_now = True
-    # a local move only from a feasible state, and only drawn for when local moves are on, so that
-    # the proposal stream of the paper's sampler is untouched
-    p_here = s.local_moves if state.evaluation.feasible else 0.0
-    local = p_here > 0.0 and float(rngs.proposal.random()) < p_here
-    forward = None
-    if local:
-        scale = np.empty_like(x)
-        scale[:3], scale[3:] = s.local_position_sd, s.local_quaternion_sd
-        proposed = x + scale * rngs.proposal.standard_normal(x.shape[0])
-        _readonly(proposed)
-        evaluation = _evaluate(target, proposed)
-        log_q = (
-            -0.5 * float(np.sum(((proposed - x) / scale) ** 2))
-            - float(np.sum(np.log(scale)))
-            - 0.5 * x.shape[0] * math.log(2 * math.pi)
-        )
-        p_there = s.local_moves if evaluation.feasible else 0.0
-        log_q_forward = math.log(p_here) + log_q
-        log_q_backward = (math.log(p_there) if p_there > 0 else -math.inf) + log_q
-    elif s.method == "kameleon":
-        assert ad is not None and ad.z is not None  # z is drawn above unless frozen, and a frozen z is never None
-        forward = state.proposal_cache
-        if forward is None:
-            forward = build_proposal(x, ad.z, ad.kernel_width, s.gamma, ad.nu2)
-        proposed, log_q_forward = forward.sample(rngs.proposal)
-        _readonly(proposed)
-        evaluation = _evaluate(target, proposed)
-        backward = build_proposal(proposed, ad.z, ad.kernel_width, s.gamma, ad.nu2)
-        log_q_backward = backward.log_pdf(x)
-    else:
-        assert state.walk is not None  # init gives every RW chain its walk
-        proposed, log_q_forward, log_q_backward = state.walk.propose(x, rngs.proposal)
-        _readonly(proposed)
-        evaluation = _evaluate(target, proposed)
-    if not local and s.local_moves > 0.0:  # the choice probabilities of a sampler move
-        p_there = s.local_moves if evaluation.feasible else 0.0
-        log_q_forward += math.log1p(-p_here)
-        log_q_backward += math.log1p(-p_there)
+    proposer, adapted = state.proposer.adapt(j, history.view, rngs.subsample)
+    own = proposer.move
+    assert own is not None  # every proposer has its move after its first adaptation
+    moves = state.moves.with_move(SAMPLER, own) if state.moves is not None else _mixture(s, x.shape[0], proposer)
+    draw = moves.propose(x, state.evaluation, rngs.proposal)
+    proposed = _readonly(draw.position)
+    evaluation = _evaluate(target, proposed)
+    log_q_forward, log_q_backward = moves.log_q(draw, x, state.evaluation, evaluation)
 
     log_pi_new = float(evaluation.log_density)
     log_alpha = log_accept_ratio(log_pi_new, state.log_density, log_q_backward, log_q_forward, t_j, s.annealing)
     u = float(rngs.accept.random())
     accepted = (math.log(u) if u > 0.0 else -math.inf) < log_alpha
-
-    nu2_used = None
-    cache = None
-    if s.method == "kameleon":
-        assert ad is not None
-        nu2_used = ad.nu2
-        if s.adapt_nu and not ad.frozen and not local:
-            ad = Adaptation(ad.z_indices, ad.z, ad.kernel_width, update_nu2(ad.nu2, log_alpha, j), False)
-        if ad.frozen:
-            if local:  # the cached proposal is built at x: still valid while the chain stays at x
-                cache = None if accepted else state.proposal_cache
-            else:
-                cache = backward if accepted else forward
+    if moves.moves[draw.index] is own:  # the proposer learns from its own proposals only
+        proposer = proposer.learn(j, log_alpha)
 
     if accepted:
         new_x, new_log_density, new_evaluation = proposed, log_pi_new, evaluation
@@ -525,11 +480,10 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         evaluation=new_evaluation,
         iteration=j + 1,
         settings=s,
-        adaptation=ad,
+        proposer=proposer,
         history=history,
         history_length=state.history_length + 1,
-        walk=state.walk,
-        proposal_cache=cache,
+        moves=moves,
     )
     info = Info(
         iteration=j,
@@ -539,17 +493,17 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         evaluation=evaluation,
         log_q_forward=log_q_forward,
         log_q_backward=log_q_backward,
-        kernel_width=ad.kernel_width if ad is not None else None,
-        nu2=nu2_used,
+        kernel_width=adapted.kernel_width,
+        nu2=adapted.nu2,
         temperature=t_j,
         log_alpha=log_alpha,
         u=u,
         accepted=accepted,
         position=new_x,
         log_density=new_log_density,
-        subsample_indices=subsample_indices,
-        subsample_frozen_now=frozen_now,
-        subsample_states=ad.z if frozen_now and ad is not None else None,
-        move="local" if local else "sampler",
+        subsample_indices=adapted.subsample_indices,
+        subsample_frozen_now=adapted.frozen_now,
+        subsample_states=adapted.subsample_states,
+        move=moves.names[draw.index],
     )
     return new_state, info

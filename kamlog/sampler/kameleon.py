@@ -27,13 +27,15 @@ Scale of ν: M has units 1/length, so ν² carries length⁴. In the large-σ li
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtrs
 from scipy.spatial.distance import pdist
 
 from kamlog.errors import KamlogError
+from kamlog.sampler.moves import Adapted
 
 _LOG_2PI = math.log(2.0 * math.pi)
 TARGET_ACCEPTANCE = 0.234
@@ -75,13 +77,6 @@ class GaussianProposal:
     def covariance(self) -> np.ndarray:
         """LLᵀ (including any jitter)."""
         return self.chol @ self.chol.T
-
-
-def gradient_matrix(y: np.ndarray, z: np.ndarray, kernel_width: float) -> np.ndarray:
-    """Mᵀ of the paper as an n × d array: row i is (2/σ²) k(y, z_i) (z_i − y)."""
-    diff = z - y
-    k = np.exp(np.einsum("ij,ij->i", diff, diff) * (-0.5 / kernel_width**2))
-    return (2.0 / kernel_width**2) * k[:, None] * diff
 
 
 def proposal_covariance(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma: float, nu2: float) -> np.ndarray:
@@ -229,3 +224,118 @@ def draw_subsample(history: np.ndarray, n: int, rng: np.random.Generator) -> tup
     indices.flags.writeable = False
     z.flags.writeable = False
     return indices, z
+
+
+@dataclass(frozen=True)
+class KameleonMove:
+    """The Kameleon proposal as a move: q_z(· | y) at whatever y, with z, σ, γ and ν² fixed.
+
+    Both densities use the same z, so log q(x | x*) − log q(x* | x) is the asymmetric MH correction.
+    The proposals built in the last ``propose`` are kept (keyed by the identity of the read-only
+    point they are centred on): after the freeze the same move serves every step, and the next
+    step starts from x (rejected) or x* (accepted), so each step builds one proposal, not two.
+
+    Attributes:
+        z: the subsample, shape (n, d).
+        kernel_width: σ.
+        gamma: γ.
+        nu2: ν².
+    """
+
+    z: np.ndarray
+    kernel_width: float
+    gamma: float
+    nu2: float
+    _built: list[tuple[np.ndarray, GaussianProposal]] = field(
+        default_factory=list, init=False, repr=False, compare=False
+    )
+
+    def at(self, y: np.ndarray) -> GaussianProposal:
+        """q_z(· | y), factorised (reused when y is a point this move proposed from or to last)."""
+        for mean, proposal in self._built:
+            if mean is y:
+                return proposal
+        return build_proposal(y, self.z, self.kernel_width, self.gamma, self.nu2)
+
+    def propose(self, x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
+        """Draw x* ~ q_z(· | x) (read-only); returns (x*, log q(x* | x), log q(x | x*))."""
+        forward = self.at(x)
+        x_new, log_q_forward = forward.sample(rng)
+        x_new.flags.writeable = False
+        backward = build_proposal(x_new, self.z, self.kernel_width, self.gamma, self.nu2)
+        self._built[:] = ((x, forward), (x_new, backward))
+        return x_new, log_q_forward, backward.log_pdf(x)
+
+
+@dataclass(frozen=True)
+class AdaptiveKameleon:
+    """Kameleon's move with its burn-in adaptation as explicit steps (a ``moves.Proposer``).
+
+    ``adapt`` (before iteration j's proposal): during burn-in (j < burn_in) redraw z from the
+    history; at the first j ≥ burn_in freeze z, σ and ν². ``learn`` (after the decision on a
+    Kameleon proposal, burn-in only, with ``adapt_nu``): log ν² += (α_j − 0.234)/√(j + 1). A frozen
+    proposer never changes again, so its move (and the proposals that move keeps) serves every step.
+
+    Attributes:
+        adaptation: z, σ, ν² and whether they are frozen.
+        move: the Kameleon move with this adaptation's z, σ and ν².
+        gamma: γ.
+        burn_in: the number of iterations that adapt.
+        n_subsample: n, the size of z.
+        adapt_nu: learn ν² during burn-in.
+    """
+
+    adaptation: Adaptation
+    move: KameleonMove | None
+    gamma: float
+    burn_in: int
+    n_subsample: int
+    adapt_nu: bool
+
+    @classmethod
+    def start(
+        cls, adaptation: Adaptation, *, gamma: float, burn_in: int, n_subsample: int, adapt_nu: bool
+    ) -> AdaptiveKameleon:
+        """The proposer before iteration 0 (its move exists once z does)."""
+        return cls(adaptation, _move(adaptation, gamma), gamma, burn_in, n_subsample, adapt_nu)
+
+    def _with(self, adaptation: Adaptation) -> AdaptiveKameleon:
+        return AdaptiveKameleon(
+            adaptation, _move(adaptation, self.gamma), self.gamma, self.burn_in, self.n_subsample, self.adapt_nu
+        )
+
+    def adapt(
+        self, j: int, history: Callable[[], np.ndarray], rng: np.random.Generator
+    ) -> tuple[AdaptiveKameleon, Adapted]:
+        """Redraw z during burn-in (or when there is none yet), freeze at the first j ≥ burn_in."""
+        ad = self.adaptation
+        if ad.frozen:
+            return self, Adapted(kernel_width=ad.kernel_width, nu2=ad.nu2)
+        indices = None
+        if j < self.burn_in or ad.z is None:
+            indices, z = draw_subsample(history(), self.n_subsample, rng)
+            ad = Adaptation(indices, z, ad.kernel_width, ad.nu2, False)
+        frozen_now = j >= self.burn_in
+        if frozen_now:
+            ad = Adaptation(ad.z_indices, ad.z, ad.kernel_width, ad.nu2, True)
+        adapted = Adapted(
+            kernel_width=ad.kernel_width,
+            nu2=ad.nu2,
+            subsample_indices=indices,
+            frozen_now=frozen_now,
+            subsample_states=ad.z if frozen_now else None,
+        )
+        return (self if ad is self.adaptation else self._with(ad)), adapted
+
+    def learn(self, j: int, log_alpha: float) -> AdaptiveKameleon:
+        """ν² towards acceptance 0.234 after a Kameleon proposal, during burn-in with ``adapt_nu``."""
+        ad = self.adaptation
+        if not self.adapt_nu or ad.frozen:
+            return self
+        return self._with(Adaptation(ad.z_indices, ad.z, ad.kernel_width, update_nu2(ad.nu2, log_alpha, j), False))
+
+
+def _move(adaptation: Adaptation, gamma: float) -> KameleonMove | None:
+    if adaptation.z is None:
+        return None
+    return KameleonMove(adaptation.z, adaptation.kernel_width, gamma, adaptation.nu2)

@@ -9,8 +9,9 @@ Two symmetric proposals:
   N(pos*; pos, vI) · C₄(κ) exp(κ q̂ᵀq*), which is symmetric in (g, g*) once both quaternions are
   unit vectors; the target must be defined with respect to the same measure.
 * :class:`GaussianRandomWalk` on R^d: x* = x + s·ε, ε ~ N(0, I).
+* :class:`DiagonalGaussianWalk` on R^d: x* = x + s ⊙ ε with one s per coordinate (the local move).
 
-Both return log q(x*|x) and log q(x|x*) (equal) so that the chain treats every proposal alike.
+Each is a :class:`kamlog.sampler.moves.Move`: it returns log q(x*|x) and log q(x|x*) (equal).
 """
 
 from __future__ import annotations
@@ -50,6 +51,38 @@ class GaussianRandomWalk:
         eps = rng.standard_normal(d)
         x_new = x + self.scale * eps
         log_q = -0.5 * float(eps @ eps) - d * math.log(self.scale) - 0.5 * d * _LOG_2PI
+        return x_new, log_q, log_q
+
+
+@dataclass(frozen=True)
+class DiagonalGaussianWalk:
+    """x* = x + scale ⊙ ε with ε ~ N(0, I_d): N(x, diag(scale²)).
+
+    Attributes:
+        scale: the standard deviation of each coordinate's step, shape (d,), all > 0.
+    """
+
+    scale: np.ndarray
+    _sum_log_scale: float = field(init=False, repr=False, compare=False)
+    _half_d_log_2pi: float = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        scale = np.array(self.scale, dtype=float)
+        if scale.ndim != 1 or not (np.isfinite(scale).all() and (scale > 0).all()):
+            raise KamlogError(f"local move scale must be positive numbers (got {self.scale})")
+        scale.flags.writeable = False
+        object.__setattr__(self, "scale", scale)
+        object.__setattr__(self, "_sum_log_scale", float(np.sum(np.log(scale))))
+        object.__setattr__(self, "_half_d_log_2pi", 0.5 * scale.shape[0] * _LOG_2PI)
+
+    def propose(self, x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
+        """Draw x* given x (shape (d,)).
+
+        Returns:
+            (x*, log q(x*|x), log q(x|x*)); the two densities are equal.
+        """
+        x_new = x + self.scale * rng.standard_normal(x.shape[0])
+        log_q = -0.5 * float(np.sum(((x_new - x) / self.scale) ** 2)) - self._sum_log_scale - self._half_d_log_2pi
         return x_new, log_q, log_q
 
 

@@ -105,6 +105,7 @@ from kamlog.sim.hold import (
     REST_SPEED,
     REST_SPIN,
     Diverged,
+    Holds,
     HoldStage,
     norm,
 )
@@ -427,7 +428,7 @@ class GraspEvaluator:
                 return infeasible("too_few_fingers", sim_steps=self._steps, **common)
             positions = np.array([c.position for c in contacts])
             normals = np.array([c.normal for c in contacts])
-            holds: dict[str, tuple] = {}
+            holds = Holds()
             if self.hold_test and self.overlap_quality:
                 epsilon, hold = self._quality_during_hold(positions, normals, anchor)
                 if not epsilon >= MIN_GWS:
@@ -441,23 +442,25 @@ class GraspEvaluator:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 if self.hold_test:
                     # None only for a stopped test, and this one has no stop
-                    holds = self._hold.run(self.hold_profile, anchor, record_both=self.record_both) or {}
-            lift, strict = holds.get("lift"), holds.get("strict")
+                    holds = self._hold.run(self.hold_profile, anchor, record_both=self.record_both) or Holds()
+            lift, strict = holds.lift, holds.strict
             if lift is not None:
-                common.update(lift_outcome=lift[0], lift_slip=lift[1], lift_rotation=lift[2])
+                common.update(lift_outcome=lift.outcome, lift_slip=lift.slip, lift_rotation=lift.rotation)
             if strict is not None:
                 common.update(
-                    strict_outcome="held" if strict[0] else "dropped",
-                    hold_displacement=strict[1],
-                    hold_rotation=strict[2],
+                    strict_outcome="held" if strict.held else "dropped",
+                    hold_displacement=strict.slip,
+                    hold_rotation=strict.rotation,
                 )
-            if self.hold_test:
-                outcome = lift if self.hold_profile == "lift" else strict
-                assert outcome is not None  # the hold profile's own test always runs (HOLD_PROFILES: lift, strict)
-                if self.hold_profile == "lift" and outcome[0] not in self.feasible_outcomes:
-                    return infeasible(outcome[0], epsilon=epsilon, sim_steps=self._steps, **common)
-                if self.hold_profile == "strict" and not outcome[0]:
-                    return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
+            if self.hold_test:  # the hold profile's own test always runs (HOLD_PROFILES: lift, strict)
+                if self.hold_profile == "lift":
+                    assert lift is not None
+                    if lift.outcome not in self.feasible_outcomes:
+                        return infeasible(lift.outcome, epsilon=epsilon, sim_steps=self._steps, **common)
+                else:
+                    assert strict is not None
+                    if not strict.held:
+                        return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
         except Diverged:
             return Evaluation(
                 log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple, sim_steps=self._steps
@@ -503,7 +506,7 @@ class GraspEvaluator:
             self._steps = steps
             return epsilon, None
 
-        def hold() -> dict[str, tuple]:
+        def hold() -> Holds:
             if diverged:
                 raise Diverged
             assert outcome is not None  # stopped only once ε < min_GWS, which returned above

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -61,10 +63,48 @@ LIFT_SUCCESS_SLIP = 0.01
 LIFT_LOST_SLIP = 0.05
 """Slip (m) past which a lift that has lost every contact ends early as dropped."""
 
-LiftResult = tuple[str, float, float]
-"""``(outcome, slip, rotation)`` of a lift: outcome ``success``, ``slipped`` or ``dropped``."""
-StrictResult = tuple[bool, float, float]
-"""``(held, max slip, max rotation)`` of the strict push test."""
+
+class LiftResult(NamedTuple):
+    """What a lift did.
+
+    Attributes:
+        outcome: ``"success"``, ``"slipped"`` or ``"dropped"``.
+        slip: how far the anchor hand link moved in the object frame (m).
+        rotation: the object's rotation relative to the hand (rad).
+    """
+
+    outcome: str
+    slip: float
+    rotation: float
+
+
+class StrictResult(NamedTuple):
+    """What the strict push test did.
+
+    Attributes:
+        held: whether the object stayed within ``HOLD_MAX_DISPLACEMENT`` and ``HOLD_MAX_ROTATION``.
+        slip: the largest slip of the grasp point in the hand (m).
+        rotation: the largest rotation of the object relative to the hand (rad).
+    """
+
+    held: bool
+    slip: float
+    rotation: float
+
+
+@dataclass(frozen=True, slots=True)
+class Holds:
+    """The hold tests run on one grasp (None: not run, or the second test diverged).
+
+    Attributes:
+        lift: the lift's result.
+        strict: the strict push test's result.
+    """
+
+    lift: LiftResult | None = None
+    strict: StrictResult | None = None
+
+
 Stop = Callable[[], bool]
 """Asked after every block of steps whether to abandon a test (the speculative hold, see grasp.py)."""
 
@@ -144,11 +184,9 @@ class HoldStage:
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION | mujoco.mjtState.mjSTATE_WARMSTART
         self._saved = np.empty(mujoco.mj_stateSize(self.model, self._state_spec))
 
-    def run(
-        self, profile: str, anchor_body: int, *, record_both: bool, stop: Stop | None = None
-    ) -> dict[str, tuple] | None:
+    def run(self, profile: str, anchor_body: int, *, record_both: bool, stop: Stop | None = None) -> Holds | None:
         """The ``profile``'s hold test, then (``record_both``) the other one from the same post-closing
-        state; ``{"lift": (outcome, slip, rotation), "strict": (held, slip, rotation)}``.
+        state.
 
         ``anchor_body`` is the hand body whose slip the lift measures. ``stop`` as in :meth:`strict`;
         None when it abandoned a test. A divergence of the first test raises :class:`Diverged`; one of
@@ -164,7 +202,7 @@ class HoldStage:
         result = self._test(profile, anchor_body, stop)
         if result is None:
             return None
-        results: dict[str, tuple] = {profile: result}
+        results = {profile: result}
         if record_both:
             mujoco.mj_setState(m, d, self._saved, self._state_spec)
             mujoco.mj_forward(m, d)
@@ -176,9 +214,9 @@ class HoldStage:
                 return None
             if other is not None:
                 results[second] = other
-        return results
+        return Holds(**results)  # type: ignore[arg-type]  # keys are HOLD_PROFILES, values their results
 
-    def _test(self, profile: str, anchor_body: int, stop: Stop | None) -> tuple | None:
+    def _test(self, profile: str, anchor_body: int, stop: Stop | None) -> LiftResult | StrictResult | None:
         return self.lift(anchor_body, stop) if profile == "lift" else self.strict(stop)
 
     def _object_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -219,13 +257,13 @@ class HoldStage:
                 done += n
                 slip = norm(rot.T @ (anchor_now - pos) - anchor)
                 if slip > LIFT_LOST_SLIP and not pairs()[0].size:
-                    return "dropped", slip, rotation_angle(quat, quat0)
+                    return LiftResult("dropped", slip, rotation_angle(quat, quat0))
                 if stop is not None and stop():
                     return None
         turn = rotation_angle(quat, quat0)
         if not pairs()[0].size:
-            return "dropped", slip, turn
-        return ("success" if slip < LIFT_SUCCESS_SLIP else "slipped"), slip, turn
+            return LiftResult("dropped", slip, turn)
+        return LiftResult("success" if slip < LIFT_SUCCESS_SLIP else "slipped", slip, turn)
 
     def strict(self, stop: Stop | None = None) -> StrictResult | None:
         """Weight, then the 6-direction disturbance (:func:`strict_loads`); (held, max slip, max rotation).
@@ -258,9 +296,9 @@ class HoldStage:
                 worst_slip = max(worst_slip, norm(pos + rot @ anchor - grasp))
                 worst_turn = max(worst_turn, rotation_angle(quat, quat0))
                 if worst_slip >= HOLD_MAX_DISPLACEMENT or worst_turn >= HOLD_MAX_ROTATION:
-                    return False, worst_slip, worst_turn
+                    return StrictResult(False, worst_slip, worst_turn)
                 if stop is not None and stop():
                     return None
                 if done >= least and norm(speed) < REST_SPEED and norm(spin) < REST_SPIN:
                     break
-        return True, worst_slip, worst_turn
+        return StrictResult(True, worst_slip, worst_turn)
