@@ -21,7 +21,8 @@ Step-level API (what the recorder drives)::
 The sampler knows nothing of MuJoCo: a target is any ``log_density(x) -> float`` on R^d or an
 object with ``evaluate(x) -> Evaluation`` (``kamlog.evaluation.Target``).
 
-Modules: ``chain`` (the state, ``init`` and the pure ``step``), ``rw`` (random-walk proposals),
+Modules: ``chain`` (the state, ``init`` and the pure ``step``), ``moves`` (the move protocol, the
+mixture, proposers), ``rw`` (random-walk proposals),
 ``vmf`` (von Mises–Fisher draws on S³), ``kameleon`` (the Kameleon proposal and kernel width),
 ``annealing`` (temperatures and the acceptance rules), ``targets`` (analytic Gaussian and banana
 targets), ``diagnostics`` (ESS and autocorrelation time).
@@ -244,7 +245,6 @@ __all__ = [
     "ChainSettings",
     "History",
     "Info",
-    "KamlogError",
     "Rngs",
     "SampleResult",
     "State",

@@ -73,11 +73,6 @@ class GaussianProposal:
         w, _ = dtrtrs(self.chol, x - self.mean, lower=1)
         return self.log_norm - 0.5 * float(w @ w)
 
-    @property
-    def covariance(self) -> np.ndarray:
-        """LLᵀ (including any jitter)."""
-        return self.chol @ self.chol.T
-
 
 def proposal_covariance(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma: float, nu2: float) -> np.ndarray:
     """R = γ²I + ν² M_cᵀM_c in O(n d²) (M_c: the column-centred n × d gradient matrix).
@@ -291,6 +286,11 @@ class AdaptiveKameleon:
     burn_in: int
     n_subsample: int
     adapt_nu: bool
+    _steady: Adapted = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # what every step after the freeze reports (made once: the frozen proposer serves every step)
+        object.__setattr__(self, "_steady", Adapted(kernel_width=self.adaptation.kernel_width, nu2=self.adaptation.nu2))
 
     @classmethod
     def start(
@@ -310,7 +310,7 @@ class AdaptiveKameleon:
         """Redraw z during burn-in (or when there is none yet), freeze at the first j ≥ burn_in."""
         ad = self.adaptation
         if ad.frozen:
-            return self, Adapted(kernel_width=ad.kernel_width, nu2=ad.nu2)
+            return self, self._steady
         indices = None
         if j < self.burn_in or ad.z is None:
             indices, z = draw_subsample(history(), self.n_subsample, rng)
