@@ -108,9 +108,11 @@ class Mixture:
 
     The chosen move is part of the proposal and the reverse step is taken to use the same move, so
     the MH ratio carries log q(x* | x) = log w_k(x) + log q_k(x* | x) and log q(x | x*) =
-    log w_k(x*) + log q_k(x | x*) (Green 1995; Tierney 1998): each move then satisfies detailed
-    balance with the target on its own, whatever the weights' dependence on the state, and only the
-    chosen move's densities are needed. A move with w_k(x*) = 0 cannot come back and is rejected.
+    log w_k(x*) + log q_k(x | x*), as the move probabilities j_m(x) enter the ratio in Green (1995),
+    "Reversible jump MCMC computation and Bayesian model determination", Biometrika 82(4). Each move
+    then satisfies detailed balance with the target on its own, whatever the weights' dependence on
+    the state, and only the chosen move's densities are needed (not log Σ_k w_k(x) q_k(x* | x)). A
+    move with w_k(x*) = 0 cannot come back, so its proposal is rejected.
 
     Attributes:
         names: one name per move, recorded as ``Info.move``.
