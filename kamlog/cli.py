@@ -432,10 +432,11 @@ def replay(
 
         if spawn or serve:
             raise KamlogError("--to foxglove writes a file; --spawn and --serve are for Rerun")
+        from kamlog.channels import RUN_CONFIG
         from kamlog.recording import read
         from kamlog.recording.guard import guarded
 
-        read(run_path, topics=["/run/config"]).check_usable("replay --to foxglove", allow_damaged=allow_damaged)
+        read(run_path, topics=[RUN_CONFIG.topic]).check_usable("replay --to foxglove", allow_damaged=allow_damaged)
         with guarded(run_path, "export it"):
             typer.echo(f"wrote {export(run_path, target, force=force)[0]}")
         return

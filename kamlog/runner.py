@@ -30,19 +30,20 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kamlog import __version__
+from kamlog import channels
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
-from kamlog.evaluation import Evaluation
-from kamlog.recording import MemorySink, NullSink, Sink, Writer, load_schemas
+from kamlog.recording import MemorySink, NullSink, Sink, Writer
 from kamlog.sampler import chain
-from kamlog.seeds import SEED_TOPIC, InitialHistory, resolve_prior
+from kamlog.seeds import InitialHistory, resolve_prior
+
+if TYPE_CHECKING:
+    from kamlog.sim.objects import ObjectModel
 
 DEFAULT_FOLDER = Path("recordings")
 ANALYTIC_DIM = 7
@@ -236,68 +237,6 @@ def chain_settings(config: RunConfig, *, freeze_from_start: bool) -> chain.Chain
     )
 
 
-def _list(x: np.ndarray | None) -> list | None:
-    return None if x is None else np.asarray(x, dtype=float).tolist()
-
-
-def object_payload(obj) -> dict[str, Any]:
-    low, high = obj.reach_box
-    return {
-        "name": obj.name,
-        "vertices": np.asarray(obj.vertices, float),
-        "faces": np.asarray(obj.faces, np.int64),
-        "pieces": [{"n_vertices": len(p), "centroid": np.asarray(p, float).mean(axis=0).tolist()} for p in obj.pieces]
-        + [{"primitive": g.get("type", "?")} for g in obj.extra_geoms],
-        "rim_points": np.asarray(obj.rim_points, float).reshape(-1, 3),
-        "rim_zeta": float(obj.rim_zeta),
-        "rim_radius": float(obj.rim_radius),
-        "com": np.asarray(obj.com, float),
-        "max_radius": float(obj.max_radius),
-        "mass": float(obj.mass),
-        "reach_box": {"low": np.asarray(low, float), "high": np.asarray(high, float)},
-    }
-
-
-def evaluation_payload(j: int, ev: Evaluation, seconds: float) -> dict[str, Any]:
-    return {
-        "iteration": j,
-        "feasible": bool(ev.feasible),
-        "reason": ev.reason,
-        "epsilon": float(ev.epsilon),
-        "mu_prime": ev.mu_prime,
-        "rim_distance": ev.rim_distance,
-        "rim_angle": ev.rim_angle,
-        "log_density": float(ev.log_density),
-        "joint_angles": list(ev.joint_angles),
-        "sim_steps": int(ev.sim_steps),
-        "hold_displacement": ev.hold_displacement,
-        "hold_rotation": ev.hold_rotation,
-        "lift_outcome": ev.lift_outcome,
-        "lift_slip": ev.lift_slip,
-        "lift_rotation": ev.lift_rotation,
-        "strict_outcome": ev.strict_outcome,
-        "eval_seconds": seconds,
-    }
-
-
-def contacts_payload(j: int, ev: Evaluation) -> dict[str, Any]:
-    return {
-        "iteration": j,
-        "contacts": [
-            {
-                "finger": c.finger,
-                "link": c.link,
-                "position": list(c.position),
-                "normal": list(c.normal),
-                "normal_force": float(c.normal_force),
-                "friction_force": float(c.friction_force),
-                "depth": float(c.depth),
-            }
-            for c in ev.contacts
-        ],
-    }
-
-
 class _Tally:
     """Running counts for the summary and the progress display."""
 
@@ -364,82 +303,41 @@ class _IterationBuffer:
             pending.popleft()
 
 
-def _write_iteration(buffer: _IterationBuffer, info: chain.Info, seconds: float) -> None:
-    """One iteration's messages, to be written in one call: they share a log time (the iteration's instant)."""
-    j = info.iteration
-    ev = info.evaluation
-    messages = [
-        (
-            "/sampler/proposal",
-            {
-                "iteration": j,
-                "phase": info.phase,
-                "current": info.current,
-                "proposed": info.proposed,
-                "proposed_pose": None if ev.pose is None else list(ev.pose),
-                "log_q_forward": info.log_q_forward,
-                "log_q_backward": info.log_q_backward,
-                "kernel_width": info.kernel_width,
-                "nu2": info.nu2,
-                "move": info.move,
-            },
-        ),
-        ("/sim/evaluation", evaluation_payload(j, ev, seconds)),
-    ]
-    if ev.simulated:
-        messages.append(("/sim/contacts", contacts_payload(j, ev)))
-    messages.append(
-        (
-            "/sampler/acceptance",
-            {
-                "iteration": j,
-                "log_alpha": info.log_alpha,
-                "u": info.u,
-                "accepted": bool(info.accepted),
-                "current": info.position,
-                "log_density": info.log_density,
-            },
-        )
-    )
-    messages.append(("/sampler/temperature", {"iteration": j, "temperature": info.temperature}))
-    if info.subsample_indices is not None:
-        messages.append(
-            (
-                "/sampler/subsample",
-                {
-                    "iteration": j,
-                    "kind": "indices",
-                    "indices": np.asarray(info.subsample_indices, np.int64),
-                    "states": None,
-                    "kernel_width": info.kernel_width,
-                    "nu2": info.nu2,
-                },
-            )
-        )
-    if info.subsample_frozen_now:
-        messages.append(
-            (
-                "/sampler/subsample",
-                {
-                    "iteration": j,
-                    "kind": "final",
-                    "indices": None,
-                    "states": np.asarray(info.subsample_states, float),
-                    "kernel_width": info.kernel_width,
-                    "nu2": info.nu2,
-                },
-            )
-        )
-    buffer.add(messages, j)
+@dataclass(frozen=True)
+class Prepared:
+    """A run's inputs, resolved and checked; nothing is written yet.
+
+    Attributes:
+        config: the configuration, with the seed that will be used.
+        target: what the chain samples (a ``GraspEvaluator`` or an analytic target).
+        obj: the object model (None for analytic targets).
+        prior: the initial history.
+        path: the recording's path (None when the sink is not a file).
+        rngs: the chain's generators (proposal, acceptance, subsample).
+        state: the chain's initial state.
+        start_index: the row of the initial history the chain starts at (None: its own start).
+        start: the start state.
+    """
+
+    config: RunConfig
+    target: Any
+    obj: ObjectModel | None
+    prior: InitialHistory
+    path: Path | None
+    rngs: chain.Rngs
+    state: chain.State
+    start_index: int | None
+    start: np.ndarray
 
 
 def prepare(
     config: RunConfig, out=None, *, force: bool = False, sink: str = "mcap", overlap_quality: bool | None = None
-):
-    """Resolve a run's inputs without writing anything (bad input fails here).
+) -> Prepared:
+    """Resolve a run's inputs and the chain's initial state without writing anything (bad input fails here).
 
-    Returns:
-        ``(config, target, obj, prior, path, seeds)``; ``config`` carries the seed that will be used.
+    Raises:
+        KamlogError: bad input: the object, the prior, the output path, or an initial history the
+            sampler refuses (e.g. one that gives no kernel width).
     """
     if config.rng_seed is None:
         config = config.replace(rng_seed=secrets.randbelow(2**31))
@@ -454,7 +352,64 @@ def prepare(
         random_history=lambda n: _random_history(config, obj, history_rng, n),
     )
     path = resolve_output(out, config, prior, force=force) if sink == "mcap" else None
-    return config, target, obj, prior, path, (chain_seq, start_seq)
+    settings = chain_settings(config, freeze_from_start=prior.freeze)
+    if prior.kernel_width is not None and config.kernel_width is None:
+        settings = dataclasses.replace(settings, kernel_width=prior.kernel_width)
+    if prior.nu2 is not None:
+        settings = dataclasses.replace(settings, nu=math.sqrt(prior.nu2))
+    rngs = chain.make_rngs(chain_seq)
+    start_index = prior.start_index(np.random.default_rng(start_seq), config.start)
+    start = prior.states[start_index] if start_index is not None else prior.start
+    # Before the writer opens: an initial history that gives no kernel width (or any other refusal of
+    # the sampler's) is bad input and must leave no file, nor replace one under --force.
+    try:
+        state = chain.init(target, prior.states, settings, rngs, start=start)
+    except KamlogError as exc:
+        raise KamlogError(f"initial history ({prior.source}): {exc}") from None
+    return Prepared(config, target, obj, prior, path, rngs, state, start_index, start)
+
+
+def _open_sink(prepared: Prepared, sink: str, *, force: bool) -> Sink:
+    """The recorder: an MCAP file (created here, the first write of a run), memory, or nothing."""
+    metadata = channels.run_metadata(prepared.config)
+    if sink == "mcap":
+        assert prepared.path is not None  # prepare resolves it for a file sink
+        return Writer(prepared.path, metadata=metadata, overwrite=force, parents=True, topics=channels.RUN_TOPICS)
+    if sink == "memory":
+        return MemorySink(metadata=metadata)
+    return NullSink()
+
+
+def _loop(
+    prepared: Prepared,
+    writer: Sink,
+    tally: _Tally,
+    progress: Callable[[int, _Tally, float], None] | None,
+) -> str:
+    """The static messages, then the chain's iterations until done or signalled; the run's status."""
+    p = prepared
+    iterations = _IterationBuffer(writer)
+    try:
+        with _stop_on_signals() as stop:
+            writer.write(channels.RUN_CONFIG.topic, channels.RUN_CONFIG.build(p.config, p.obj, p.prior))
+            if p.obj is not None:
+                writer.write(channels.OBJECT_MODEL.topic, channels.OBJECT_MODEL.build(p.obj))
+            writer.write(channels.CHAIN_INITIAL.topic, channels.CHAIN_INITIAL.build(p.prior, p.start_index, p.start))
+            state, target, rngs = p.state, p.target, p.rngs
+            for _ in range(p.config.iterations):
+                if stop.raised:
+                    break
+                t0 = time.perf_counter()
+                state, info = chain.step(state, target, rngs)
+                seconds = time.perf_counter() - t0
+                # One iteration's messages share a log time (the iteration's instant).
+                iterations.add(channels.iteration_messages(info, seconds), info.iteration)
+                tally.add(info)
+                if progress is not None:
+                    progress(tally.iterations, tally, info.temperature)
+    finally:
+        iterations.drain()  # every iteration is handed over before the summary, also after a signal
+    return "interrupted" if tally.iterations < p.config.iterations else "completed"
 
 
 def run(
@@ -487,83 +442,21 @@ def run(
     Raises:
         KamlogError: bad input (nothing is written then).
     """
-    config, target, obj, prior, path, (chain_seq, start_seq) = prepare(
-        config, out, force=force, sink=sink, overlap_quality=overlap_quality
-    )
-    settings = chain_settings(config, freeze_from_start=prior.freeze)
-    if prior.kernel_width is not None and config.kernel_width is None:
-        settings = dataclasses.replace(settings, kernel_width=prior.kernel_width)
-    if prior.nu2 is not None:
-        settings = dataclasses.replace(settings, nu=math.sqrt(prior.nu2))
-    rngs = chain.make_rngs(chain_seq)
-    start_index = prior.start_index(np.random.default_rng(start_seq), config.start)
-    start = prior.states[start_index] if start_index is not None else prior.start
-    # Before the writer opens: an initial history that gives no kernel width (or any other refusal of
-    # the sampler's) is bad input and must leave no file, nor replace one under --force.
-    try:
-        state = chain.init(target, prior.states, settings, rngs, start=start)
-    except KamlogError as exc:
-        raise KamlogError(f"initial history ({prior.source}): {exc}") from None
-
-    config_payload = {
-        "kamlog_version": __version__,
-        "config": config.to_dict(),
-        "seed_entropy": str(config.rng_seed),
-        "object": None if obj is None else {"name": obj.name, "source": obj.source, "mesh_sha256": obj.mesh_sha256},
-        "prior": prior.provenance,
-        "started_at": datetime.now(UTC).isoformat(),
-    }
-    metadata = {
-        "kamlog.config": {k: "" if v is None else str(v) for k, v in config.to_dict().items()},
-        "kamlog.run": {"kamlog_version": __version__, "seed_entropy": str(config.rng_seed)},
-    }
+    prepared = prepare(config, out, force=force, sink=sink, overlap_quality=overlap_quality)
     live = None
     if view is not None:  # opened before the recording: a view that cannot start leaves no file
         from kamlog.views.live import ObservedSink, open_view
 
         live = open_view(view) if isinstance(view, str) else view
-    writer: Sink
-    if sink == "mcap":
-        topics = [topic for topic in load_schemas() if topic != SEED_TOPIC]
-        writer = Writer(path, metadata=metadata, overwrite=force, parents=True, topics=topics)
-    elif sink == "memory":
-        writer = MemorySink(metadata=metadata)
-    else:
-        writer = NullSink()
-    recorder = writer
-    if live is not None:  # the live view sees the recorder's calls; the recording is unchanged
-        writer = ObservedSink(writer, live)
+    recorder = _open_sink(prepared, sink, force=force)
+    # The live view sees the recorder's calls; the recording is unchanged.
+    writer = recorder if live is None else ObservedSink(recorder, live)
 
-    tally = _Tally(config.burn_in)
-    iterations = _IterationBuffer(writer)
+    tally = _Tally(prepared.config.burn_in)
     status, error = "failed", None
     t_start = time.perf_counter()
     try:
-        with _stop_on_signals() as stop:
-            writer.write("/run/config", config_payload)
-            if obj is not None:
-                writer.write("/object/model", object_payload(obj))
-            writer.write(
-                "/chain/initial",
-                {
-                    "kind": prior.kind,
-                    "source": prior.source,
-                    "states": prior.states,
-                    "start_index": start_index,
-                    "start": np.asarray(start, float),
-                },
-            )
-            for _ in range(config.iterations):
-                if stop.raised:
-                    break
-                t0 = time.perf_counter()
-                state, info = chain.step(state, target, rngs)
-                seconds = time.perf_counter() - t0
-                _write_iteration(iterations, info, seconds)
-                tally.add(info)
-                if progress is not None:
-                    progress(tally.iterations, tally, info.temperature)
-            status = "interrupted" if tally.iterations < config.iterations else "completed"
+        status = _loop(prepared, writer, tally, progress)
     except (KeyboardInterrupt, _Interrupted):
         status = "interrupted"
     except KamlogError as exc:
@@ -575,18 +468,12 @@ def run(
     finally:
         wall = time.perf_counter() - t_start
         try:
-            try:
-                iterations.drain()
-            finally:
-                writer.write(
-                    "/run/summary",
-                    {"status": status, **tally.counts(), "wall_seconds": wall, "error": error},
-                )
+            writer.write(channels.RUN_SUMMARY.topic, channels.RUN_SUMMARY.build(status, tally.counts(), wall, error))
         finally:
             writer.finish()
     return RunResult(
-        path=path,
-        config=config,
+        path=prepared.path,
+        config=prepared.config,
         status=status,
         **tally.counts(),
         wall_seconds=wall,

@@ -31,13 +31,13 @@ from typing import Any
 
 import numpy as np
 
+from kamlog.channels import ACCEPTANCE, PROPOSAL, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY, SUBSAMPLE
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording import Writer, read
 from kamlog.recording.guard import guarded
 from kamlog.recording.scanner import scan
 
-SEED_TOPIC = "/seed/history"
 SEED_KINDS = ("chain", "subsample")
 
 _local_copies: contextvars.ContextVar[Mapping[str, Path]] = contextvars.ContextVar(
@@ -97,20 +97,8 @@ class Seed:
     status: str
 
     def payload(self) -> dict[str, Any]:
-        return {
-            "kind": self.kind,
-            "states": np.asarray(self.states, float),
-            "source_path": self.source_path,
-            "source_run": self.source_run,
-            "source_config": self.source_config,
-            "object": self.object,
-            "sampler": self.sampler,
-            "burn_in": int(self.burn_in),
-            "iterations": int(self.iterations),
-            "kernel_width": self.kernel_width,
-            "nu2": self.nu2,
-            "status": self.status,
-        }
+        """The ``/seed/history`` message of this seed."""
+        return SEED_HISTORY.build(self)
 
 
 def _json(value: str | None) -> Any:
@@ -118,15 +106,15 @@ def _json(value: str | None) -> Any:
 
 
 def _run_config(recording, path) -> tuple[dict, dict]:
-    frame = recording.get("/run/config") if "/run/config" in recording else None
+    frame = recording.get(RUN_CONFIG.topic) if RUN_CONFIG.topic in recording else None
     if frame is None or len(frame) == 0:
-        if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
+        if SEED_HISTORY.topic in recording and len(recording[SEED_HISTORY.topic]):
             raise RecordingError(f"{path}: a kamlog seed file, not a run recording")
         if recording.truncated:
             raise RecordingError(
-                f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to use"
+                f"{path}: a recording truncated before its first complete chunk (no {RUN_CONFIG.topic}): nothing to use"
             )
-        raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
+        raise RecordingError(f"{path}: a kamlog recording without {RUN_CONFIG.topic} (not a run recording)")
     row = frame.row(0, named=True)
     return _json(row["config"]), _json(row["object"]) or {}
 
@@ -136,15 +124,15 @@ def _run_status(recording) -> str:
         return "damaged"
     if recording.truncated:
         return "truncated"
-    frame = recording.get("/run/summary") if "/run/summary" in recording else None
+    frame = recording.get(RUN_SUMMARY.topic) if RUN_SUMMARY.topic in recording else None
     return frame["status"][-1] if frame is not None and len(frame) else "truncated"
 
 
 def chain_of(recording, path) -> np.ndarray:
     """The chain states of a run recording (the state after each iteration), shape (iterations, d)."""
-    frame = recording.get("/sampler/acceptance")
+    frame = recording.get(ACCEPTANCE.topic)
     if frame is None or len(frame) == 0:
-        raise KamlogError(f"{path}: the recording holds no iterations (no /sampler/acceptance messages)")
+        raise KamlogError(f"{path}: the recording holds no iterations (no {ACCEPTANCE.topic} messages)")
     return np.asarray(frame["current"].to_list(), dtype=float)
 
 
@@ -175,7 +163,7 @@ def _extract_seed(path: Path, kind: str, allow_damaged: bool) -> Seed:
     kernel_width = nu2 = None
     if kind == "chain":
         states = chain_of(recording, path)
-        acceptance = recording["/sampler/proposal"]
+        acceptance = recording[PROPOSAL.topic]
         widths = acceptance["kernel_width"].drop_nulls()
         kernel_width = float(widths[-1]) if len(widths) else None
     else:
@@ -183,7 +171,7 @@ def _extract_seed(path: Path, kind: str, allow_damaged: bool) -> Seed:
             raise KamlogError(f"{path}: a {config.get('sampler')} run has no subsample z (only Kameleon runs do)")
         if int(config.get("burn_in", 0)) == 0:
             raise KamlogError(f"{path}: the run has no burn-in, so it has no z from a last burn-in iteration")
-        sub = recording.get("/sampler/subsample")
+        sub = recording.get(SUBSAMPLE.topic)
         final = None if sub is None else sub.filter(sub["kind"] == "final")
         if final is None or len(final) == 0:
             if recording.truncated:
@@ -214,8 +202,8 @@ def _extract_seed(path: Path, kind: str, allow_damaged: bool) -> Seed:
 def write_seed(seed: Seed, out: str | os.PathLike, *, force: bool = False) -> Path:
     """Write a seed file (MCAP with one ``/seed/history`` message). Refuses to overwrite without ``force``."""
     out = Path(out)
-    with Writer(out, topics=[SEED_TOPIC], overwrite=force, parents=True) as writer:
-        writer.write(SEED_TOPIC, seed.payload())
+    with Writer(out, topics=[SEED_HISTORY.topic], overwrite=force, parents=True) as writer:
+        writer.write(SEED_HISTORY.topic, SEED_HISTORY.build(seed))
     return out
 
 
@@ -290,9 +278,9 @@ def require_seed_file(path: str | os.PathLike) -> None:
     if not _where(path).is_file():
         raise KamlogError(f"--seed-file {path}: no such file")
     with guarded(path, "read it as a seed file"):
-        found = scan(_where(path), {SEED_TOPIC})
+        found = scan(_where(path), {SEED_HISTORY.topic})
     topics = {channel.topic for channel in found.channels.values()}
-    if "/run/config" in topics or SEED_TOPIC not in topics:
+    if RUN_CONFIG.topic in topics or SEED_HISTORY.topic not in topics:
         raise KamlogError(
             f"--seed-file {path}: a run recording, not a seed file (use --prior {path} for its chain, "
             f"or make a seed file with 'kamlog seed-from')"
@@ -308,9 +296,9 @@ def read_seed(path: str | os.PathLike) -> Seed:
 def _read_seed(path: str | os.PathLike) -> Seed:
     recording = read(_where(path))
     recording.check_usable("a seed file")
-    frame = recording.get(SEED_TOPIC) if SEED_TOPIC in recording else None
+    frame = recording.get(SEED_HISTORY.topic) if SEED_HISTORY.topic in recording else None
     if frame is None or len(frame) == 0:
-        raise RecordingError(f"{path}: not a kamlog seed file (no {SEED_TOPIC} message)")
+        raise RecordingError(f"{path}: not a kamlog seed file (no {SEED_HISTORY.topic} message)")
     row = frame.row(0, named=True)
     return Seed(
         kind=row["kind"],
@@ -405,7 +393,7 @@ def resolve_prior(
         recording.check_usable("--prior")
         warnings: list[str] = []
         seed_kernel_width = seed_nu2 = None
-        if SEED_TOPIC in recording and len(recording[SEED_TOPIC]):
+        if SEED_HISTORY.topic in recording and len(recording[SEED_HISTORY.topic]):
             seed = read_seed(path)
             kind, states, source_object = seed.kind, seed.states, seed.object
             seed_kernel_width, seed_nu2 = seed.kernel_width, seed.nu2

@@ -35,6 +35,7 @@ import numpy as np
 import polars as pl
 
 from kamlog.analysis.outputs import check_output, write_whole
+from kamlog.channels import ACCEPTANCE, EVALUATION, OBJECT_MODEL, PROPOSAL
 from kamlog.errors import KamlogError
 from kamlog.evaluation import REASONS
 
@@ -81,17 +82,17 @@ def _run_evaluations(path: str, burn_in: int) -> pl.DataFrame:
     """The per-evaluation rows of one recording (see :func:`evaluation_frame`)."""
     from kamlog.recording import read
 
-    rec = read(path, topics=["/object/model", "/sim/evaluation", "/sampler/proposal", "/sampler/acceptance"])
-    model = rec.get("/object/model")
+    rec = read(path, topics=[OBJECT_MODEL.topic, EVALUATION.topic, PROPOSAL.topic, ACCEPTANCE.topic])
+    model = rec.get(OBJECT_MODEL.topic)
     rims = None
     if model is not None and model.height and "rim_points" in model.columns and model["rim_points"][0] is not None:
         rims = np.array(model["rim_points"][0].to_list(), dtype=float).reshape(-1, 3)
-    ev = rec.get("/sim/evaluation")
+    ev = rec.get(EVALUATION.topic)
     if ev is None or ev.is_empty():
         return pl.DataFrame(schema=_EVALUATION_FRAME)
     ev = ev.select("iteration", "reason")
-    proposals = rec.get("/sampler/proposal")
-    acceptance = rec.get("/sampler/acceptance")
+    proposals = rec.get(PROPOSAL.topic)
+    acceptance = rec.get(ACCEPTANCE.topic)
     proposal = pl.DataFrame(schema={"iteration": pl.Int64, "proposal_rim_distance": pl.Float64})
     if proposals is not None and proposals.height:
         proposal = pl.DataFrame(

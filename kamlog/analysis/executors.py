@@ -60,6 +60,7 @@ from kamlog.analysis.tasks import (
     task_inputs,
     write_home,
 )
+from kamlog.channels import RUN_CONFIG, RUN_SUMMARY
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
 
@@ -137,12 +138,12 @@ def output_state(task: Task) -> str:
             return _seed_state(task)
         from kamlog.recording import read
 
-        recording = read(path, topics=["/run/config", "/run/summary"])
+        recording = read(path, topics=[RUN_CONFIG.topic, RUN_SUMMARY.topic])
     except RecordingError:
         return "unreadable"
     if recording.truncated:
         return "truncated"
-    summary = recording.get("/run/summary")
+    summary = recording.get(RUN_SUMMARY.topic)
     if summary is None or len(summary) == 0:
         return "truncated"
     status = summary["status"][-1]
@@ -150,7 +151,7 @@ def output_state(task: Task) -> str:
         return str(status)
     import json
 
-    recorded = json.loads(recording["/run/config"]["config"][0])
+    recorded = json.loads(recording[RUN_CONFIG.topic]["config"][0])
     differences = _config_differences(recorded, task.config)
     return "complete" if not differences else "different: " + ", ".join(differences)
 

@@ -41,6 +41,7 @@ import numpy as np
 import orjson
 import polars as pl
 
+from kamlog.channels import ACCEPTANCE, EVALUATION, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording.frames import describe_lost
 from kamlog.recording.guard import guarded
@@ -48,8 +49,7 @@ from kamlog.recording.reader import lost_iterations
 from kamlog.recording.scanner import scan
 from kamlog.sampler.diagnostics import ChainTooShortError, effective_sample_size
 
-SEED_TOPIC = "/seed/history"
-TOPICS = ("/run/config", "/run/summary", "/sim/evaluation", "/sampler/acceptance")
+TOPICS = (RUN_CONFIG.topic, RUN_SUMMARY.topic, EVALUATION.topic, ACCEPTANCE.topic)
 """The channels a stats row is computed from."""
 
 # The fields of the per-iteration channels that the statistics use (a subset of their schemas).
@@ -132,7 +132,7 @@ def _load(path: Path) -> _RunMessages:
     Raises:
         RecordingError: not an MCAP file, or not written by kamlog.
     """
-    topics = (*TOPICS, SEED_TOPIC)
+    topics = (*TOPICS, SEED_HISTORY.topic)
     found = scan(path, set(topics))
     by_topic: dict[str, list[Any]] = {topic: [] for topic in topics}
     for channel_id, channel in sorted(found.channels.items()):
@@ -148,7 +148,7 @@ def _load(path: Path) -> _RunMessages:
         damaged,
         found.first_ns,
         found.last_ns,
-        seed_file=SEED_TOPIC in all_topics and "/run/config" not in all_topics,
+        seed_file=SEED_HISTORY.topic in all_topics and RUN_CONFIG.topic not in all_topics,
     )
 
 
@@ -225,17 +225,18 @@ def _run_row(path: Path) -> dict[str, Any]:
     loaded = _load(path)
     if loaded.seed_file:
         raise _SeedFile(f"{path}: a kamlog seed file, not a run recording")
-    configs = loaded.messages["/run/config"]
+    configs = loaded.messages[RUN_CONFIG.topic]
     if not configs:
         if loaded.damaged:
             raise RecordingError(
-                f"{path}: damaged, and its /run/config was in a lost chunk: nothing to count ({loaded.damaged})"
+                f"{path}: damaged, and its {RUN_CONFIG.topic} was in a lost chunk: nothing to count ({loaded.damaged})"
             )
         if loaded.truncated:
             raise RecordingError(
-                f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to count"
+                f"{path}: a recording truncated before its first complete chunk (no {RUN_CONFIG.topic}): "
+                "nothing to count"
             )
-        raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
+        raise RecordingError(f"{path}: a kamlog recording without {RUN_CONFIG.topic} (not a run recording)")
     head = _payload(configs[0])
     config = head.get("config")
     config = orjson.loads(config) if isinstance(config, str) else config or {}
@@ -249,10 +250,10 @@ def _run_row(path: Path) -> dict[str, Any]:
     kind = prior_kind(config, prior, object_name)
     source_burn_in = _as_int(prior.get("source_burn_in"))
 
-    ev = _frame(loaded.messages["/sim/evaluation"], _EVALUATION)
-    acc_messages = loaded.messages["/sampler/acceptance"]
+    ev = _frame(loaded.messages[EVALUATION.topic], _EVALUATION)
+    acc_messages = loaded.messages[ACCEPTANCE.topic]
     acc = _frame(acc_messages, _ACCEPTANCE).with_columns(pl.col("log_density").fill_null(-math.inf))
-    summaries = loaded.messages["/run/summary"]
+    summaries = loaded.messages[RUN_SUMMARY.topic]
     summary = _payload(summaries[-1]) if summaries else None
 
     feasible = ev["feasible"].fill_null(False) & (ev["reason"] != "analytic")
@@ -305,7 +306,7 @@ def _run_row(path: Path) -> dict[str, Any]:
         **config_columns(config),
         "feasible": n_feasible,
         "feasible_sampling": n_feasible_sampling,
-        **rule_counts(loaded.messages["/sim/evaluation"], burn_in),
+        **rule_counts(loaded.messages[EVALUATION.topic], burn_in),
         "distinct_feasible_accepted": distinct,
         "best_epsilon": None if best is None else float(best),
         "acceptance_burn_in": rate_burn,

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from kamlog import channels
 from kamlog.errors import KamlogError
 from kamlog.views import scene as sc
 from kamlog.views import style as st
@@ -131,18 +132,27 @@ class FoxgloveAdapter:
 
         self.m = fg.messages
         self.counts: dict[str, int] = {}
-        scene = ("/scene/object", "/scene/hand", "/scene/proposals", "/scene/chain", "/scene/contacts")
+        scene = (
+            channels.SCENE_OBJECT,
+            channels.SCENE_HAND,
+            channels.SCENE_PROPOSALS,
+            channels.SCENE_CHAIN,
+            channels.SCENE_CONTACTS,
+        )
         self._scene = {t: ch.SceneUpdateChannel(t, context=context) for t in scene}
-        self._tf = ch.FrameTransformsChannel("/tf", context=context)
+        self._tf = ch.FrameTransformsChannel(channels.TRANSFORMS, context=context)
         self._poses = {
             t: ch.PosesInFrameChannel(t, context=context)
-            for t in ("/poses/proposal", "/poses/chain", "/poses/subsample")
+            for t in (channels.POSES_PROPOSAL, channels.POSES_CHAIN, channels.POSES_SUBSAMPLE)
         }
-        self._series = fg.Channel("/series", schema=SERIES_SCHEMA, context=context)
+        self._series = fg.Channel(channels.SERIES, schema=SERIES_SCHEMA, context=context)
         from kamlog.recording import load_schemas
 
         schemas = load_schemas()
-        self._run = {t: fg.Channel(t, schema=schemas[t], context=context) for t in ("/run/config", "/run/summary")}
+        self._run = {
+            t: fg.Channel(t, schema=schemas[t], context=context)
+            for t in (channels.RUN_CONFIG.topic, channels.RUN_SUMMARY.topic)
+        }
         self._recent = None
 
     def _log(self, channel, topic: str, message, log_time: int) -> None:
@@ -155,11 +165,11 @@ class FoxgloveAdapter:
     def static(self, scene: RunScene, log_time: int) -> None:
         """The run's config, the frames, the object and its rims."""
         m = self.m
-        self.run_payload("/run/config", scene.config, log_time)
+        self.run_payload(channels.RUN_CONFIG.topic, scene.config, log_time)
         stamp = _timestamp(m, log_time)
         self._log(
             self._tf,
-            "/tf",
+            channels.TRANSFORMS,
             m.FrameTransforms(
                 transforms=[
                     m.FrameTransform(
@@ -187,7 +197,7 @@ class FoxgloveAdapter:
         rim = _colour(m, st.RIM_COLOUR)
         rims = [m.SpherePrimitive(pose=_pose(m, p), size=size, color=rim) for p in scene.rim_points.tolist()]
         self._scene_update(
-            "/scene/object",
+            channels.SCENE_OBJECT,
             [
                 m.SceneEntity(timestamp=stamp, frame_id="object", id="object", triangles=[mesh]),
                 m.SceneEntity(timestamp=stamp, frame_id="object", id="rim_points", spheres=rims),
@@ -243,7 +253,7 @@ class FoxgloveAdapter:
             radius = float(b.radii[i])
             size = m.Vector3(x=2 * radius, y=2 * radius, z=2 * radius)
             self._scene_update(
-                "/scene/proposals",
+                channels.SCENE_PROPOSALS,
                 [
                     m.SceneEntity(
                         timestamp=stamp,
@@ -258,7 +268,7 @@ class FoxgloveAdapter:
             if b.accepted[i]:
                 a, c = b.before[i], b.states[i]
                 self._scene_update(
-                    "/scene/chain",
+                    channels.SCENE_CHAIN,
                     [
                         m.SceneEntity(
                             timestamp=stamp,
@@ -282,18 +292,18 @@ class FoxgloveAdapter:
                     t,
                 )
             series = {"iteration": int(j), **{k: _finite_or_none(v[i]) for k, v in b.series.items()}}
-            self._log(self._series, "/series", series, t)
+            self._log(self._series, channels.SERIES, series, t)
             if not current:
                 continue
             self._log(
-                self._poses["/poses/proposal"],
-                "/poses/proposal",
+                self._poses[channels.POSES_PROPOSAL],
+                channels.POSES_PROPOSAL,
                 m.PosesInFrame(timestamp=stamp, frame_id="object", poses=[_pose(m, b.positions[i], proposal_q[i])]),
                 t,
             )
             self._log(
-                self._poses["/poses/chain"],
-                "/poses/chain",
+                self._poses[channels.POSES_CHAIN],
+                channels.POSES_CHAIN,
                 m.PosesInFrame(timestamp=stamp, frame_id="object", poses=[_pose(m, b.states[i], state_q[i])]),
                 t,
             )
@@ -303,7 +313,7 @@ class FoxgloveAdapter:
                 assert b.hand_visible is not None and b.finger_colours is not None
                 self._log(
                     self._tf,
-                    "/tf",
+                    channels.TRANSFORMS,
                     m.FrameTransforms(
                         transforms=[
                             m.FrameTransform(
@@ -331,7 +341,7 @@ class FoxgloveAdapter:
                         for finger in b.fingers[i]
                     ]
                 self._scene_update(
-                    "/scene/hand",
+                    channels.SCENE_HAND,
                     [
                         m.SceneEntity(
                             timestamp=stamp,
@@ -367,15 +377,15 @@ class FoxgloveAdapter:
                         m.SpherePrimitive(pose=_pose(m, b.contact_positions[k]), size=contact_size, color=colour)
                     )
                 self._scene_update(
-                    "/scene/contacts",
+                    channels.SCENE_CONTACTS,
                     [m.SceneEntity(timestamp=stamp, frame_id="object", id="contacts", arrows=arrows, spheres=spheres)],
                     t,
                 )
         for event in b.frozen:
             t = int(log_times[int(np.searchsorted(b.iterations, event.iteration))]) if len(b) else 0
             self._log(
-                self._poses["/poses/subsample"],
-                "/poses/subsample",
+                self._poses[channels.POSES_SUBSAMPLE],
+                channels.POSES_SUBSAMPLE,
                 m.PosesInFrame(
                     timestamp=_timestamp(m, t), frame_id="object", poses=[_pose(m, p) for p in event.positions.tolist()]
                 ),
@@ -440,8 +450,11 @@ def export(
     check_output(target, force=force)
     recording = read(path)
     scene, batch = scene_from_recording(recording)
-    raw = {topic: payload for topic, payload, _ in iter_messages(path, ["/run/config", "/run/summary"])}
-    scene.config = raw.get("/run/config", scene.config)
+    raw = {
+        topic: payload
+        for topic, payload, _ in iter_messages(path, [channels.RUN_CONFIG.topic, channels.RUN_SUMMARY.topic])
+    }
+    scene.config = raw.get(channels.RUN_CONFIG.topic, scene.config)
     start = _start_ns(scene.config)
     times = start + (batch.iterations + 1) * ITERATION_NS
 
@@ -455,8 +468,10 @@ def export(
                 writer.write_metadata(name, {str(k): str(v) for k, v in dict(values).items()})
             adapter.static(scene, start)
             adapter.batch(scene, batch, times.tolist(), window_ns=sc.RECENT_ITERATIONS * ITERATION_NS)
-            if "/run/summary" in raw:
-                adapter.run_payload("/run/summary", raw["/run/summary"], int(times[-1]) + ITERATION_NS)
+            if channels.RUN_SUMMARY.topic in raw:
+                adapter.run_payload(
+                    channels.RUN_SUMMARY.topic, raw[channels.RUN_SUMMARY.topic], int(times[-1]) + ITERATION_NS
+                )
         os.replace(partial, target)
     except OSError as exc:
         partial.unlink(missing_ok=True)
@@ -486,14 +501,14 @@ def layout():
         config=fl.ThreeDeeConfig(
             follow_tf="object",
             topics={
-                "/scene/object": shown,
-                "/scene/hand": shown,
-                "/scene/proposals": shown,
-                "/scene/chain": shown,
-                "/scene/contacts": shown,
-                "/poses/proposal": fl.BaseRendererPosesTopicSettings(visible=False),
-                "/poses/chain": fl.BaseRendererPosesTopicSettings(visible=True, type="axis", axis_scale=0.05),
-                "/poses/subsample": fl.BaseRendererPosesTopicSettings(visible=False),
+                channels.SCENE_OBJECT: shown,
+                channels.SCENE_HAND: shown,
+                channels.SCENE_PROPOSALS: shown,
+                channels.SCENE_CHAIN: shown,
+                channels.SCENE_CONTACTS: shown,
+                channels.POSES_PROPOSAL: fl.BaseRendererPosesTopicSettings(visible=False),
+                channels.POSES_CHAIN: fl.BaseRendererPosesTopicSettings(visible=True, type="axis", axis_scale=0.05),
+                channels.POSES_SUBSAMPLE: fl.BaseRendererPosesTopicSettings(visible=False),
             },
             camera_state=fl.ThreeDeeCameraState(
                 distance=0.9, perspective=True, phi=55.0, theta_offset=35.0, target_offset=(0.0, 0.0, 0.0)
@@ -506,7 +521,7 @@ def layout():
             title=title,
             config=fl.PlotConfig(
                 paths=[
-                    fl.PlotSeries(value=f"/series.{field}", label=label, timestamp_method="receiveTime")
+                    fl.PlotSeries(value=f"{channels.SERIES}.{field}", label=label, timestamp_method="receiveTime")
                     for field, label in fields
                 ],
                 show_legend=len(fields) > 1,
@@ -527,11 +542,17 @@ def layout():
     )
     raw = fl.TabContainer(
         tabs=[
-            fl.TabItem(title="Run", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/run/config"))),
             fl.TabItem(
-                title="Summary", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/run/summary"))
+                title="Run",
+                content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path=channels.RUN_CONFIG.topic)),
             ),
-            fl.TabItem(title="Series", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path="/series"))),
+            fl.TabItem(
+                title="Summary",
+                content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path=channels.RUN_SUMMARY.topic)),
+            ),
+            fl.TabItem(
+                title="Series", content=fl.RawMessagesPanel(config=fl.RawMessagesConfig(topic_path=channels.SERIES))
+            ),
         ]
     )
     side = fl.SplitContainer(

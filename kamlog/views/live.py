@@ -22,6 +22,7 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from kamlog import channels
 from kamlog.errors import KamlogError
 from kamlog.views import scene as sc
 
@@ -31,7 +32,7 @@ CLOSE_SECONDS = 3.0
 """The longest the end of a run waits for a view to send its last batch."""
 CLOSE_LIMIT_SECONDS = 60.0
 """A view process still drawing when the run has ended ends at the latest this long after it."""
-STATIC_TOPICS = ("/run/config", "/object/model", "/chain/initial")
+STATIC_TOPICS = channels.STATIC_TOPICS
 
 
 def _warn(message: str) -> None:
@@ -74,7 +75,7 @@ class LiveView:
     ) -> None:
         if self.failed:
             return
-        if topic in STATIC_TOPICS or topic == "/run/summary":
+        if topic in STATIC_TOPICS or topic == channels.RUN_SUMMARY.topic:
             self._static[topic] = payload
         else:
             self.write_many([(topic, payload)], log_time_ns=log_time_ns)
@@ -124,16 +125,16 @@ class LiveView:
     def _flush(self, final: bool = False) -> None:
         with self._lock:
             if self._scene is None:
-                if "/run/config" not in self._static:
+                if channels.RUN_CONFIG.topic not in self._static:
                     return
-                config = self._static["/run/config"]
-                initial = self._static.get("/chain/initial", {})
+                config = self._static[channels.RUN_CONFIG.topic]
+                initial = self._static.get(channels.CHAIN_INITIAL.topic, {})
                 run = dict(config.get("config") or {})
                 name = str(run.get("object") if run.get("target", "grasp") == "grasp" else run.get("target"))
                 self._scene = sc.run_scene(
                     name,
                     config,
-                    self._static.get("/object/model"),
+                    self._static.get(channels.OBJECT_MODEL.topic),
                     status="running",
                     initial_states=initial.get("states"),
                 )
@@ -142,14 +143,14 @@ class LiveView:
             assert self._builder is not None  # made with the scene, above
             pop = self._pending.popleft
             pending = [pop() for _ in range(len(self._pending))]
-            pending = [(m, t) for m, t in pending if any(topic == "/sampler/proposal" for topic, _ in m)]
+            pending = [(m, t) for m, t in pending if any(topic == channels.PROPOSAL.topic for topic, _ in m)]
             iterations, times = [m for m, _ in pending], [t for _, t in pending]
             if iterations:
                 columns, contacts, finals = sc.columns_from_messages(iterations)
                 self.send(self._scene, self._builder.batch(columns, contacts, finals), times)
                 self.batches += 1
-            if final and "/run/summary" in self._static:
-                self.finish(self._scene, self._static["/run/summary"])
+            if final and channels.RUN_SUMMARY.topic in self._static:
+                self.finish(self._scene, self._static[channels.RUN_SUMMARY.topic])
 
     # What a viewer implements --------------------------------------------------------------------
 
@@ -231,7 +232,7 @@ class FoxgloveLive(LiveView):
 
         class Listener:
             def on_subscribe(self, client, channel) -> None:  # a late client needs the object again
-                if channel.topic in ("/scene/object", "/run/config", "/tf"):
+                if channel.topic in (channels.SCENE_OBJECT, channels.RUN_CONFIG.topic, channels.TRANSFORMS):
                     view._resend = True
 
         self._resend = False
@@ -260,7 +261,7 @@ class FoxgloveLive(LiveView):
         )
 
     def finish(self, scene: sc.RunScene, summary: Mapping[str, Any]) -> None:
-        self.adapter.run_payload("/run/summary", summary, time.time_ns())
+        self.adapter.run_payload(channels.RUN_SUMMARY.topic, summary, time.time_ns())
 
     def stop(self) -> None:
         self.server.stop()

@@ -28,16 +28,17 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from kamlog import channels
 from kamlog.views import scene as sc
 from kamlog.views import style as st
 from kamlog.views.scene import TIMELINE, IterationBatch, RunScene
 
 SERIES = {
-    "temperature": ("/sampler/temperature", "T"),
-    "chain_log_density": ("/sampler/acceptance/log_density", "log π (chain)"),
-    "proposal_log_density": ("/sim/evaluation/log_density", "log π (proposal)"),
-    "acceptance_rate": ("/sampler/acceptance/rate", "acceptance rate"),
-    "feasible_count": ("/sim/evaluation/feasible_count", "feasible proposals"),
+    "temperature": (channels.TEMPERATURE.topic, "T"),
+    "chain_log_density": (channels.ACCEPTANCE.path("log_density"), "log π (chain)"),
+    "proposal_log_density": (channels.EVALUATION.path("log_density"), "log π (proposal)"),
+    "acceptance_rate": (channels.ACCEPTANCE.path("rate"), "acceptance rate"),
+    "feasible_count": (channels.EVALUATION.path("feasible_count"), "feasible proposals"),
 }
 """Scene series → (entity, legend name)."""
 
@@ -65,13 +66,13 @@ class RerunAdapter:
 
         log = self.stream.log
         log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        log("/run/config", rr.TextDocument(scene.text, media_type=rr.MediaType.MARKDOWN), static=True)
+        log(channels.RUN_CONFIG.topic, rr.TextDocument(scene.text, media_type=rr.MediaType.MARKDOWN), static=True)
         self._count("/", 1)
-        self._count("/run/config", 1)
+        self._count(channels.RUN_CONFIG.topic, 1)
         if scene.vertices is not None:
             assert scene.rim_points is not None  # the scene sets the rim points with the vertices
             log(
-                "/object/model/mesh",
+                channels.OBJECT_MODEL.path("mesh"),
                 rr.Mesh3D(
                     vertex_positions=scene.vertices,
                     triangle_indices=scene.faces,
@@ -81,15 +82,15 @@ class RerunAdapter:
                 static=True,
             )
             log(
-                "/object/model/rim_points",
+                channels.OBJECT_MODEL.path("rim_points"),
                 rr.Points3D(scene.rim_points, radii=st.RIM_RADIUS, colors=[st.RIM_COLOUR]),
                 static=True,
             )
-            self._count("/object/model/mesh", 1)
-            self._count("/object/model/rim_points", 1)
+            self._count(channels.OBJECT_MODEL.path("mesh"), 1)
+            self._count(channels.OBJECT_MODEL.path("rim_points"), 1)
         if scene.hand is not None:
             log(
-                "/sim/evaluation/hand/palm",
+                channels.EVALUATION.path("hand", "palm"),
                 rr.Boxes3D(
                     half_sizes=[scene.hand.palm_half_sizes],
                     centers=[scene.hand.palm_centre],
@@ -98,7 +99,7 @@ class RerunAdapter:
                 ),
                 static=True,
             )
-            self._count("/sim/evaluation/hand/palm", 1)
+            self._count(channels.EVALUATION.path("hand", "palm"), 1)
         for name, (entity, label) in SERIES.items():
             if name != "feasible_count" or scene.grasp:
                 log(entity, rr.SeriesLines(names=label, colors=[st.SERIES_COLOURS[name]]), static=True)
@@ -118,10 +119,10 @@ class RerunAdapter:
             send(entity, indexes=index, columns=cols)
             self._count(entity, n)
 
-        columns("/sampler/proposal", rr.Points3D.columns(positions=b.positions, colors=b.colours, radii=b.radii))
+        columns(channels.PROPOSAL.topic, rr.Points3D.columns(positions=b.positions, colors=b.colours, radii=b.radii))
         if scene.grasp:
             columns(
-                "/sampler/proposal/feasible",
+                channels.PROPOSAL.path("feasible"),
                 rr.Points3D.columns(
                     positions=b.positions[b.feasible],
                     colors=b.colours[b.feasible],
@@ -129,7 +130,7 @@ class RerunAdapter:
                 ).partition(b.feasible.astype(np.int32)),
             )
         columns(
-            "/sampler/acceptance/chain",
+            channels.ACCEPTANCE.path("chain"),
             [
                 *rr.LineStrips3D.columns(strips=b.segments).partition(b.accepted.astype(np.int32)),
                 *rr.LineStrips3D.columns(
@@ -138,7 +139,7 @@ class RerunAdapter:
             ],
         )
         columns(
-            "/sampler/acceptance/current",
+            channels.ACCEPTANCE.path("current"),
             rr.Points3D.columns(
                 positions=b.states, colors=np.tile(st.STATE_COLOUR, (n, 1)), radii=np.full(n, st.STATE_RADIUS * scale)
             ),
@@ -151,11 +152,11 @@ class RerunAdapter:
             # A proposal that was no pose (a zero quaternion) hides the hand at that iteration.
             visible = np.where(b.hand_visible, 1.0, 0.0)[:, None].repeat(3, axis=1)
             columns(
-                "/sim/evaluation/hand",
+                channels.EVALUATION.path("hand"),
                 rr.Transform3D.columns(translation=b.palm_translation, quaternion=b.palm_quaternion, scale=visible),
             )
             columns(
-                "/sim/evaluation/hand/fingers",
+                channels.EVALUATION.path("hand", "fingers"),
                 [
                     *rr.LineStrips3D.columns(
                         strips=b.fingers.reshape(n * 3, 4, 3),
@@ -169,14 +170,14 @@ class RerunAdapter:
             assert b.contact_positions is not None and b.contact_vectors is not None
             m = len(b.contact_positions)
             columns(
-                "/sim/contacts/points",
+                channels.CONTACTS.path("points"),
                 rr.Points3D.columns(
                     positions=b.contact_positions, colors=b.contact_colours, radii=np.full(m, st.CONTACT_RADIUS)
                 ).partition(b.contact_counts),
             )
             # The arrow ends at the contact: the finger's push, drawn on the hand's side of the surface.
             columns(
-                "/sim/contacts/forces",
+                channels.CONTACTS.path("forces"),
                 rr.Arrows3D.columns(
                     origins=b.contact_positions - b.contact_vectors,
                     vectors=b.contact_vectors,
@@ -186,14 +187,14 @@ class RerunAdapter:
             )
         for event in b.frozen:
             self.stream.set_time(TIMELINE, sequence=event.iteration)
-            self.stream.log("/sampler/subsample", rr.TextLog(event.text, level=rr.TextLogLevel.INFO))
-            self._count("/sampler/subsample", 1)
+            self.stream.log(channels.SUBSAMPLE.topic, rr.TextLog(event.text, level=rr.TextLogLevel.INFO))
+            self._count(channels.SUBSAMPLE.topic, 1)
             if len(event.positions):
                 self.stream.log(
-                    "/sampler/subsample/z",
+                    channels.SUBSAMPLE.path("z"),
                     rr.Points3D(event.positions, radii=st.Z_RADIUS * scale, colors=[st.Z_COLOUR]),
                 )
-                self._count("/sampler/subsample/z", 1)
+                self._count(channels.SUBSAMPLE.path("z"), 1)
             self.stream.reset_time()
 
 
@@ -215,7 +216,8 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
         timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
     )
     whole = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
-    contents = ["+ /sampler/**", "+ /sim/**", "+ /object/**"] if scene.grasp else ["+ /sampler/**"]
+    sampler, sim, obj = (f"+ {c.namespace}/**" for c in (channels.PROPOSAL, channels.EVALUATION, channels.OBJECT_MODEL))
+    contents = [sampler, sim, obj] if scene.grasp else [sampler]
     eye = None
     if scene.eye_position is not None:
         assert scene.look_target is not None  # the scene sets the look target with the eye position
@@ -224,16 +226,16 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
         )
 
     def view(name: str, window, contents) -> rrb.Spatial3DView:
-        overrides: Mapping = {"/sampler/proposal": window, "/sampler/acceptance/chain": window}
+        overrides: Mapping = {channels.PROPOSAL.topic: window, channels.ACCEPTANCE.path("chain"): window}
         if scene.grasp:
-            overrides = {**overrides, "/sampler/proposal/feasible": history}
+            overrides = {**overrides, channels.PROPOSAL.path("feasible"): history}
         return rrb.Spatial3DView(name=name, origin="/", contents=contents, overrides=overrides, eye_controls=eye)
 
     # The frozen z (200 states) would crowd the grasps; it is shown with the whole history.
     main = view(
         f"Grasps (last {sc.RECENT_ITERATIONS} iterations)" if scene.grasp else "Chain (first 3 coordinates)",
         recent,
-        [*contents, "- /sampler/subsample/**"] if scene.grasp else contents,
+        [*contents, f"- {channels.SUBSAMPLE.topic}/**"] if scene.grasp else contents,
     )
     everything = view("All proposals", history, contents)
     legend = rrb.PlotLegend(visible=False)
@@ -244,11 +246,15 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
     log_axis = rrb.ScalarAxis(range=log_density_range) if log_density_range is not None else None
     plots = [
         rrb.TimeSeriesView(
-            name="Temperature T", origin="/sampler/temperature", time_ranges=whole, axis_x=x_axis, plot_legend=legend
+            name="Temperature T",
+            origin=channels.TEMPERATURE.topic,
+            time_ranges=whole,
+            axis_x=x_axis,
+            plot_legend=legend,
         ),
         rrb.TimeSeriesView(
             name="log π (blue: chain, grey: proposal)",
-            contents=["+ /sampler/acceptance/log_density", "+ /sim/evaluation/log_density"],
+            contents=[f"+ {SERIES['chain_log_density'][0]}", f"+ {SERIES['proposal_log_density'][0]}"],
             time_ranges=whole,
             axis_x=x_axis,
             axis_y=log_axis,
@@ -256,7 +262,7 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
         ),
         rrb.TimeSeriesView(
             name="Acceptance rate",
-            origin="/sampler/acceptance/rate",
+            origin=channels.ACCEPTANCE.path("rate"),
             time_ranges=whole,
             axis_x=x_axis,
             plot_legend=legend,
@@ -266,7 +272,7 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
         plots.append(
             rrb.TimeSeriesView(
                 name="Feasible proposals",
-                origin="/sim/evaluation/feasible_count",
+                origin=channels.EVALUATION.path("feasible_count"),
                 time_ranges=whole,
                 axis_x=x_axis,
                 plot_legend=legend,
@@ -275,8 +281,8 @@ def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = N
     side = rrb.Vertical(
         *plots,
         rrb.Tabs(
-            rrb.TextDocumentView(name="Run", origin="/run/config"),
-            rrb.TextLogView(name="Events", origin="/sampler/subsample"),
+            rrb.TextDocumentView(name="Run", origin=channels.RUN_CONFIG.topic),
+            rrb.TextLogView(name="Events", origin=channels.SUBSAMPLE.topic),
         ),
     )
     # "Following": the time cursor opens at the last iteration (a file) and follows new ones (a live run).

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from kamlog import channels
 from kamlog.views.hand import HandModel, palm_transforms
 from kamlog.views.style import (
     ACCEPTED_COLOUR,
@@ -116,17 +117,17 @@ def columns_from_messages(iterations: Iterable[Sequence[tuple[str, Mapping[str, 
     append = {name: column.append for name, column in columns.items()}
     for messages in iterations:
         by_topic = dict(messages)
-        proposal = by_topic.get("/sampler/proposal")
+        proposal = by_topic.get(channels.PROPOSAL.topic)
         if proposal is None:
             continue
-        if "/sampler/subsample" in by_topic:  # indices and the freeze may share an iteration
+        if channels.SUBSAMPLE.topic in by_topic:  # indices and the freeze may share an iteration
             finals += [
                 payload
                 for topic, payload in messages
-                if topic == "/sampler/subsample" and payload.get("kind") == "final"
+                if topic == channels.SUBSAMPLE.topic and payload.get("kind") == "final"
             ]
-        evaluation = by_topic.get("/sim/evaluation", {})
-        acceptance = by_topic.get("/sampler/acceptance", {})
+        evaluation = by_topic.get(channels.EVALUATION.topic, {})
+        acceptance = by_topic.get(channels.ACCEPTANCE.topic, {})
         j = int(proposal["iteration"])
         append["iteration"](j)
         append["current"](proposal.get("current"))
@@ -140,9 +141,9 @@ def columns_from_messages(iterations: Iterable[Sequence[tuple[str, Mapping[str, 
         append["accepted"](acceptance.get("accepted"))
         append["state"](acceptance.get("current"))
         append["log_density"](acceptance.get("log_density"))
-        append["temperature"](by_topic.get("/sampler/temperature", {}).get("temperature"))
-        if "/sim/contacts" in by_topic:
-            contacts[j] = by_topic["/sim/contacts"].get("contacts") or []
+        append["temperature"](by_topic.get(channels.TEMPERATURE.topic, {}).get("temperature"))
+        if channels.CONTACTS.topic in by_topic:
+            contacts[j] = by_topic[channels.CONTACTS.topic].get("contacts") or []
     return columns, contacts, finals
 
 
@@ -150,8 +151,8 @@ def columns_from_recording(recording) -> tuple[dict[str, list], dict[int, list],
     """The same columns for a whole recording read with :func:`kamlog.recording.read`."""
     import polars as pl
 
-    proposal = recording["/sampler/proposal"].select("iteration", "current", "proposed", "proposed_pose")
-    evaluation = recording["/sim/evaluation"].select(
+    proposal = recording[channels.PROPOSAL.topic].select("iteration", "current", "proposed", "proposed_pose")
+    evaluation = recording[channels.EVALUATION.topic].select(
         "iteration",
         "feasible",
         "reason",
@@ -159,10 +160,10 @@ def columns_from_recording(recording) -> tuple[dict[str, list], dict[int, list],
         pl.col("log_density").alias("proposal_log_density"),
         "joint_angles",
     )
-    acceptance = recording["/sampler/acceptance"].select(
+    acceptance = recording[channels.ACCEPTANCE.topic].select(
         "iteration", "accepted", pl.col("current").alias("state"), "log_density"
     )
-    temperature = recording["/sampler/temperature"].select("iteration", "temperature")
+    temperature = recording[channels.TEMPERATURE.topic].select("iteration", "temperature")
     frame = proposal.join(evaluation, on="iteration", how="left")
     frame = (
         frame.join(acceptance, on="iteration", how="left")
@@ -171,12 +172,12 @@ def columns_from_recording(recording) -> tuple[dict[str, list], dict[int, list],
     )
     columns = {name: frame[name].to_list() for name in COLUMNS}
     contacts: dict[int, list] = {}
-    if "/sim/contacts" in recording and not recording["/sim/contacts"].is_empty():
-        table = recording["/sim/contacts"]
+    if channels.CONTACTS.topic in recording and not recording[channels.CONTACTS.topic].is_empty():
+        table = recording[channels.CONTACTS.topic]
         contacts = dict(zip(table["iteration"].to_list(), table["contacts"].to_list(), strict=False))
     finals: list[dict] = []
-    if "/sampler/subsample" in recording and not recording["/sampler/subsample"].is_empty():
-        finals = recording["/sampler/subsample"].filter(pl.col("kind") == "final").to_dicts()
+    if channels.SUBSAMPLE.topic in recording and not recording[channels.SUBSAMPLE.topic].is_empty():
+        finals = recording[channels.SUBSAMPLE.topic].filter(pl.col("kind") == "final").to_dicts()
     return columns, contacts, finals
 
 
@@ -311,25 +312,29 @@ def scene_from_recording(recording) -> tuple[RunScene, IterationBatch]:
 
     from kamlog.errors import KamlogError
 
-    frame = recording.get("/run/config") if "/run/config" in recording else None
+    frame = recording.get(channels.RUN_CONFIG.topic) if channels.RUN_CONFIG.topic in recording else None
     if frame is None or frame.is_empty():
-        if "/seed/history" in recording:
+        if channels.SEED_HISTORY.topic in recording:
             raise KamlogError(f"{recording.path}: a kamlog seed file, not a run recording")
         if recording.truncated:
             raise KamlogError(
-                f"{recording.path}: a recording truncated before its first complete chunk (no /run/config): nothing "
-                f"to replay"
+                f"{recording.path}: a recording truncated before its first complete chunk "
+                f"(no {channels.RUN_CONFIG.topic}): nothing to replay"
             )
-        raise KamlogError(f"{recording.path}: a kamlog recording without /run/config (not a run recording)")
-    if "/sampler/proposal" not in recording or recording["/sampler/proposal"].is_empty():
-        raise KamlogError(f"{recording.path}: the recording holds no iterations (no /sampler/proposal messages)")
+        raise KamlogError(
+            f"{recording.path}: a kamlog recording without {channels.RUN_CONFIG.topic} (not a run recording)"
+        )
+    if channels.PROPOSAL.topic not in recording or recording[channels.PROPOSAL.topic].is_empty():
+        raise KamlogError(
+            f"{recording.path}: the recording holds no iterations (no {channels.PROPOSAL.topic} messages)"
+        )
     config_payload = frame.row(0, named=True)
-    summary_frame = recording.get("/run/summary")
+    summary_frame = recording.get(channels.RUN_SUMMARY.topic)
     summary = None if summary_frame is None or summary_frame.is_empty() else summary_frame.row(-1, named=True)
     status = "truncated" if recording.truncated or summary is None else summary["status"]
-    model_frame = recording.get("/object/model")
+    model_frame = recording.get(channels.OBJECT_MODEL.topic)
     model = None if model_frame is None or model_frame.is_empty() else model_frame.row(0, named=True)
-    initial = recording.get("/chain/initial")
+    initial = recording.get(channels.CHAIN_INITIAL.topic)
     states = None
     if initial is not None and not initial.is_empty() and initial["states"][0] is not None:
         states = np.asarray(initial["states"][0].to_list(), float)
