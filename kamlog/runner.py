@@ -369,15 +369,26 @@ def prepare(
     return Prepared(config, target, obj, prior, path, rngs, state, start_index, start)
 
 
-def _open_sink(prepared: Prepared, sink: str, *, force: bool) -> Sink:
-    """The recorder: an MCAP file (created here, the first write of a run), memory, or nothing."""
+def _open_sink(prepared: Prepared, sink: str, *, force: bool, view) -> tuple[Sink, Sink]:
+    """The recorder (an MCAP file, created here: a run's first write; memory; or nothing), and what the
+    run writes to: the recorder, its calls teed to the live view if there is one.
+    """
+    live = None
+    if view is not None:  # opened before the recording: a view that cannot start leaves no file
+        from kamlog.views.live import ObservedSink, open_view
+
+        live = open_view(view) if isinstance(view, str) else view
     metadata = channels.run_metadata(prepared.config)
+    recorder: Sink
     if sink == "mcap":
         assert prepared.path is not None  # prepare resolves it for a file sink
-        return Writer(prepared.path, metadata=metadata, overwrite=force, parents=True, topics=channels.RUN_TOPICS)
-    if sink == "memory":
-        return MemorySink(metadata=metadata)
-    return NullSink()
+        recorder = Writer(prepared.path, metadata=metadata, overwrite=force, parents=True, topics=channels.RUN_TOPICS)
+    elif sink == "memory":
+        recorder = MemorySink(metadata=metadata)
+    else:
+        recorder = NullSink()
+    # The live view sees the recorder's calls; the recording is unchanged.
+    return recorder, recorder if live is None else ObservedSink(recorder, live)
 
 
 def _loop(
@@ -443,15 +454,7 @@ def run(
         KamlogError: bad input (nothing is written then).
     """
     prepared = prepare(config, out, force=force, sink=sink, overlap_quality=overlap_quality)
-    live = None
-    if view is not None:  # opened before the recording: a view that cannot start leaves no file
-        from kamlog.views.live import ObservedSink, open_view
-
-        live = open_view(view) if isinstance(view, str) else view
-    recorder = _open_sink(prepared, sink, force=force)
-    # The live view sees the recorder's calls; the recording is unchanged.
-    writer = recorder if live is None else ObservedSink(recorder, live)
-
+    recorder, writer = _open_sink(prepared, sink, force=force, view=view)
     tally = _Tally(prepared.config.burn_in)
     status, error = "failed", None
     t_start = time.perf_counter()
