@@ -48,6 +48,7 @@ from typing import Any
 
 from kamlog.analysis.ray_backend import RayBackend
 from kamlog.analysis.tasks import Task, TaskOutcome, run_task
+from kamlog.channels import RUN_CONFIG, RUN_SUMMARY
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
 
@@ -125,12 +126,12 @@ def output_state(task: Task) -> str:
             return _seed_state(task)
         from kamlog.recording import read
 
-        recording = read(path, topics=["/run/config", "/run/summary"])
+        recording = read(path, topics=[RUN_CONFIG.topic, RUN_SUMMARY.topic])
     except RecordingError:
         return "unreadable"
     if recording.truncated:
         return "truncated"
-    summary = recording.get("/run/summary")
+    summary = recording.get(RUN_SUMMARY.topic)
     if summary is None or len(summary) == 0:
         return "truncated"
     status = summary["status"][-1]
@@ -138,7 +139,7 @@ def output_state(task: Task) -> str:
         return str(status)
     import json
 
-    recorded = json.loads(recording["/run/config"]["config"][0])
+    recorded = json.loads(recording[RUN_CONFIG.topic]["config"][0])
     differences = _config_differences(recorded, task.config)
     return "complete" if not differences else "different: " + ", ".join(differences)
 
