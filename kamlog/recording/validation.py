@@ -10,6 +10,7 @@ import orjson
 
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording.encoding import encode
+from kamlog.recording.guard import guarded
 from kamlog.recording.scanner import scan as scan_file
 from kamlog.recording.schemas import load_schemas
 
@@ -50,10 +51,14 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
         def validator_for(key):
             if key not in validators:
                 channel = scan.channels[key]
-                validators[key] = (
-                    channel.topic,
-                    _validator(jsonschema, orjson.loads(scan.schemas[channel.schema_id].data)),
-                )
+                schema = scan.schemas.get(channel.schema_id)
+                if schema is None:
+                    raise RecordingError(f"{label}: channel {channel.topic} has no schema in the file")
+                try:
+                    parsed = orjson.loads(schema.data)
+                except orjson.JSONDecodeError:
+                    raise RecordingError(f"{label}: the schema of channel {channel.topic} is not valid JSON") from None
+                validators[key] = (channel.topic, _validator(jsonschema, parsed, f"{label}: channel {channel.topic}"))
             return validators[key]
     else:
         schemas = load_schemas()
@@ -64,21 +69,30 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
             if key not in validators:
                 if key not in schemas:
                     raise RecordingError(f"{label}: unknown topic {key!r}")
-                validators[key] = (key, _validator(jsonschema, schemas[key]))
+                validators[key] = (key, _validator(jsonschema, schemas[key], f"{label}: channel {key}"))
             return validators[key]
 
     problems: list[str] = []
     failed = count = 0
-    for index, (key, data) in enumerate(stream):
-        topic, check = validator_for(key)
-        error = jsonschema.exceptions.best_match(check.iter_errors(orjson.loads(data)))
-        count += 1
-        if error is None:
-            continue
-        failed += 1
-        if len(problems) < max_errors:
-            where = "/".join(str(p) for p in error.absolute_path) or "(message)"
-            problems.append(f"message {index} on {topic} at {where}: {error.message}")
+    with guarded(label, "validate it"):  # the boundary for what jsonschema may raise on hostile input
+        for index, (key, data) in enumerate(stream):
+            topic, check = validator_for(key)
+            count += 1
+            try:
+                # A recording whose payload bytes were edited (its chunk CRC fixed, or in a footerless file
+                # that no data-section CRC covers) can hold a message that is not JSON: a misfit, not a crash.
+                payload = orjson.loads(data)
+            except orjson.JSONDecodeError as exc:
+                problem = f"message {index} on {topic}: not valid JSON ({exc})"
+            else:
+                error = jsonschema.exceptions.best_match(check.iter_errors(payload))
+                if error is None:
+                    continue
+                where = "/".join(str(p) for p in error.absolute_path) or "(message)"
+                problem = f"message {index} on {topic} at {where}: {error.message}"
+            failed += 1
+            if len(problems) < max_errors:
+                problems.append(problem)
     if failed:
         more = f"; and {failed - len(problems)} more" if failed > len(problems) else ""
         raise RecordingError(
@@ -87,7 +101,13 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
     return count
 
 
-def _validator(jsonschema, schema: Mapping[str, Any]):
-    cls = jsonschema.validators.validator_for(schema)
-    cls.check_schema(schema)
+def _validator(jsonschema, schema: Any, where: str):
+    """A validator for ``schema``; RecordingError when the schema itself is not a valid JSON Schema."""
+    if not isinstance(schema, Mapping):
+        raise RecordingError(f"{where}: its schema is not a JSON object")
+    try:
+        cls = jsonschema.validators.validator_for(schema)
+        cls.check_schema(schema)
+    except jsonschema.exceptions.SchemaError as exc:
+        raise RecordingError(f"{where}: its schema is not a valid JSON Schema ({exc.message})") from None
     return cls(schema)
