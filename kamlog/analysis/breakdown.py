@@ -176,9 +176,9 @@ def _frame_for(source, by: list[str]) -> pl.DataFrame:
 def _ordered(table: pl.DataFrame, frame: pl.DataFrame, by: list[str], then: list[pl.Expr]) -> pl.DataFrame:
     """Sort the groups of ``table`` like :func:`kamlog.analysis.stats.summarise` (the paper's objects and
     rows first; otherwise, and for runs, in the order they first appear in ``frame``)."""
-    from kamlog.analysis.stats import _configuration_key, _object_order
+    from kamlog.analysis.stats import configuration_key, table_objects
 
-    objects = {name: i for i, name in enumerate(_object_order("table2") + _object_order("table3"))}
+    objects = {name: i for i, name in enumerate(table_objects("table2") + table_objects("table3"))}
     groups = frame.select(by).unique(maintain_order=True)
 
     def key(row: dict) -> tuple:
@@ -188,7 +188,7 @@ def _ordered(table: pl.DataFrame, frame: pl.DataFrame, by: list[str], then: list
             if column == "object":
                 parts.append((objects.get(value, len(objects)), str(value)))
             elif column == "configuration":
-                parts.append(_configuration_key(str(value)))
+                parts.append(configuration_key(str(value)))
             elif column in RUN_GROUP:
                 parts.append((0, 0))  # runs keep the stats table's (path) order
             else:

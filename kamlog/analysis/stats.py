@@ -76,7 +76,8 @@ LAYOUTS = ("table2", "table3")
 # --------------------------------------------------------------------------------------------------
 
 
-def _object_order(kind: str) -> tuple[str, ...]:
+def table_objects(kind: str) -> tuple[str, ...]:
+    """The objects of ``"table2"`` (learning set) or ``"table3"`` (transfer set) in the paper's column order."""
     try:
         from kamlog.sim.objects import LEARNING_OBJECTS, SIMILAR, TRANSFER_OBJECTS
     except ImportError:  # the simulator is optional for analysis; fall back to the paper's names
@@ -102,7 +103,7 @@ def _configuration_order() -> tuple[str, ...]:
 _PRIOR_ORDER = ("rw", "np", "p", "c", "z")
 
 
-def _configuration_key(label: str) -> tuple:
+def configuration_key(label: str) -> tuple:
     """Sort key: the paper's rows first, in order; then other labels by sampler, burn-in and prior."""
     order = _configuration_order()
     if label in order:
@@ -146,7 +147,7 @@ def summarise(table: pl.DataFrame, by: Sequence[str] = ("object", "configuration
         values = pl.col(column).cast(pl.Float64)
         aggregates += [values.mean().alias(f"{column}_mean"), values.std(ddof=1).alias(f"{column}_sd")]
     out = table.group_by(by, maintain_order=True).agg(aggregates)
-    object_order = _object_order("table2") + _object_order("table3")
+    object_order = table_objects("table2") + table_objects("table3")
     object_key = {name: i for i, name in enumerate(object_order)}
 
     def key(row: dict) -> tuple:
@@ -156,7 +157,7 @@ def summarise(table: pl.DataFrame, by: Sequence[str] = ("object", "configuration
             if column == "object":
                 parts.append((object_key.get(value, len(object_key)), str(value)))
             elif column == "configuration":
-                parts.append(_configuration_key(str(value)))
+                parts.append(configuration_key(str(value)))
             else:
                 parts.append((value is None, value if value is not None else 0))
         return tuple(parts)
@@ -210,9 +211,9 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
         label = "RW MCMC / Kameleon [b,np] / [b,p]" if kind == "table2" else "Kameleon [b,c] / [0,z]"
         raise KamlogError(f"--layout {kind}: none of the {len(table)} run(s) is a {label} run")
     groups = summarise(rows, by=("object", "configuration"))
-    objects = [o for o in _object_order(kind) if o in set(groups["object"])]
+    objects = [o for o in table_objects(kind) if o in set(groups["object"])]
     objects += sorted(set(groups["object"]) - set(objects))
-    configurations = sorted(set(groups["configuration"]), key=_configuration_key)
+    configurations = sorted(set(groups["configuration"]), key=configuration_key)
     integer = table.schema[value].is_integer()
     cells: dict[tuple[str, str], str] = {}
     for g in groups.iter_rows(named=True):
