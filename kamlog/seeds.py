@@ -35,7 +35,7 @@ from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording import Writer, read
 from kamlog.recording.guard import guarded
-from kamlog.recording.scanner import scan
+from kamlog.recording.reader import scan
 
 SEED_TOPIC = "/seed/history"
 SEED_KINDS = ("chain", "subsample")

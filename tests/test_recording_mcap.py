@@ -111,7 +111,7 @@ def test_bytes_equal_mcaps_own_writer(tmp_path, stream, monkeypatch):
     the same sizes and flushes, message indexes in first-message order, metadata where it was added,
     the same summary groups; kamlog also fills the data-section CRC (mcap's enable_data_crcs).
     """
-    monkeypatch.setattr(recording.writer, "_ZSTD_LEVEL", 3)
+    monkeypatch.setattr(recording.writer, "ZSTD_LEVEL", 3)
     ours, theirs = tmp_path / "ours.mcap", tmp_path / "theirs.mcap"
     for chunk_size in (4096, 1 << 20):
         write_kamlog(ours, stream, chunk_size=chunk_size, overwrite=True)

@@ -322,10 +322,12 @@ def test_a_full_disk_mid_run_is_one_error_and_leaves_the_flushed_iterations_read
 
     from kamlog import runner
     from kamlog.errors import RecordingWriteError
-    from kamlog.recording import Writer
+    from kamlog.recording import Writer, writer
 
-    opened = Writer._open
-    monkeypatch.setattr(Writer, "_open", lambda self, **kw: _DiskFillsUp(opened(self, **kw), capacity=150_000))
+    opened = writer.open_for_writing
+    monkeypatch.setattr(
+        writer, "open_for_writing", lambda path, **kw: _DiskFillsUp(opened(path, **kw), capacity=150_000)
+    )
     monkeypatch.setattr(
         runner, "Writer", functools.partial(Writer, chunk_size=1 << 16)
     )  # a chunk every ~100 iterations

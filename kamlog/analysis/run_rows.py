@@ -20,7 +20,7 @@ history → ``np`` (``rw`` for an RW run), the chain of a run on the same object
 a run on another object (directly or through a chain seed file) → ``c``, a subsample seed → ``z``.
 
 Speed. Statistics over a folder of runs read only four channels, in one verified pass over each
-file (:func:`kamlog.recording.scanner.scan`, every intact chunk); only the wanted messages' JSON
+file (:func:`kamlog.recording.reader.scan`, every intact chunk); only the wanted messages' JSON
 bytes are handed to polars' NDJSON parser.
 
 Summaries over seeds and the paper's layouts of these rows: :mod:`kamlog.analysis.stats`.
@@ -44,8 +44,7 @@ import polars as pl
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording.frames import describe_lost
 from kamlog.recording.guard import guarded
-from kamlog.recording.reader import lost_iterations
-from kamlog.recording.scanner import scan
+from kamlog.recording.reader import lost_iterations, scan
 from kamlog.sampler.diagnostics import ChainTooShortError, effective_sample_size
 
 SEED_TOPIC = "/seed/history"

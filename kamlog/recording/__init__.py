@@ -22,9 +22,10 @@ Everything public is importable from ``kamlog.recording`` itself.
 """
 
 from kamlog.recording.encoding import NEG_INF, encode
+from kamlog.recording.format.records import MAGIC
 from kamlog.recording.frames import Recording
 from kamlog.recording.reader import Indexed, iter_messages, read, read_indexed
-from kamlog.recording.schemas import MAGIC, PROFILE, load_schemas, schema_dir
+from kamlog.recording.schemas import PROFILE, load_schemas, schema_dir
 from kamlog.recording.sinks import MemorySink, NullSink, Sink
 from kamlog.recording.validation import validate
 from kamlog.recording.writer import Writer

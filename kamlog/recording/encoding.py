@@ -19,12 +19,13 @@ from typing import Any
 import orjson
 
 NEG_INF = float("-inf")
-_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
+ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
+"""The orjson options of every payload (the writer and ``MemorySink`` call orjson with these)."""
 
 
-def _default(value: Any) -> Any:
-    # orjson calls this only for what it cannot encode natively: non-C-contiguous arrays and
-    # numpy types outside OPT_SERIALIZE_NUMPY.
+def json_default(value: Any) -> Any:
+    """orjson's ``default``: the JSON value of what orjson cannot encode natively."""
+    # orjson calls this only for non-C-contiguous arrays and numpy types outside OPT_SERIALIZE_NUMPY.
     tolist = getattr(value, "tolist", None)
     if tolist is not None:
         return tolist()
@@ -35,10 +36,11 @@ def _default(value: Any) -> Any:
 
 def encode(payload: Mapping[str, Any]) -> bytes:
     """The JSON bytes of one payload as the recorder writes them (non-finite floats → ``null``)."""
-    return orjson.dumps(payload, default=_default, option=_ORJSON_OPTIONS)
+    return orjson.dumps(payload, default=json_default, option=ORJSON_OPTIONS)
 
 
-def _decoder(neg_inf: tuple[str, ...]):
+def decoder(neg_inf: tuple[str, ...]):
+    """The payload decoder of a channel whose fields ``neg_inf`` encode −inf as ``null``."""
     if not neg_inf:
         return orjson.loads
 
@@ -52,8 +54,17 @@ def _decoder(neg_inf: tuple[str, ...]):
     return decode
 
 
-def _metadata_strings(name: str, data: Mapping[str, Any]) -> dict[str, str]:
-    # MCAP metadata values are strings; anything else is stored as its JSON text.
+def is_json_object_line(data: bytes) -> bool:
+    """Whether ``data`` is what the recorder writes: one JSON object on one line (orjson never writes a
+    raw newline, and the frames parse messages as NDJSON)."""
+    try:
+        return type(orjson.loads(data)) is dict and b"\n" not in data
+    except orjson.JSONDecodeError:
+        return False
+
+
+def metadata_strings(name: str, data: Mapping[str, Any]) -> dict[str, str]:
+    """One MCAP metadata record's map: values are strings, anything else is stored as its JSON text."""
     if not isinstance(name, str):
         raise TypeError(f"metadata name must be a str, got {type(name).__name__}")
     return {str(k): v if isinstance(v, str) else encode(v).decode() for k, v in data.items()} if data else {}

@@ -20,7 +20,7 @@ import polars as pl
 
 from kamlog.errors import RecordingError
 from kamlog.recording.encoding import NEG_INF
-from kamlog.recording.schemas import _neg_inf_fields
+from kamlog.recording.schemas import neg_inf_fields
 
 
 class Recording(Mapping[str, pl.DataFrame]):
@@ -113,7 +113,7 @@ def describe_lost(ranges) -> str:
     return f"{count} iteration(s) lost ({', '.join(shown)}{more})"
 
 
-def _build_recording(
+def build_recording(
     raw: dict[str, list[bytes]],
     schemas: dict[str, list[dict[str, Any]]],
     *,
@@ -159,7 +159,7 @@ def _frame(topic: str, schema: Mapping[str, Any], messages: list[bytes], path: P
         raise RecordingError(
             f"{where}: {topic}: {len(messages)} messages gave {len(frame)} rows (not one JSON object each)"
         )
-    neg_inf = _neg_inf_fields(schema)
+    neg_inf = neg_inf_fields(schema)
     # A required field that cannot be null but reads as null was absent or of the wrong type (polars
     # reads a mismatched value as null): the payload does not fit its schema. null_count is O(1).
     for name in schema.get("required", ()):

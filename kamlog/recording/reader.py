@@ -22,10 +22,23 @@ from mcap.records import Channel, Header, Schema
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from kamlog.errors import RecordingError
-from kamlog.recording.encoding import _decoder
-from kamlog.recording.frames import Recording, _build_recording
-from kamlog.recording.scanner import Contents, scan
-from kamlog.recording.schemas import _neg_inf_fields
+from kamlog.recording.encoding import decoder, is_json_object_line
+from kamlog.recording.format import scanner
+from kamlog.recording.format.scanner import Contents
+from kamlog.recording.frames import Recording, build_recording
+from kamlog.recording.schemas import PROFILE, neg_inf_fields
+
+
+def scan(path: str | os.PathLike, topics: set[str] | None = None, *, stream: bool = False) -> Contents:
+    """One verified pass over a kamlog recording (:func:`kamlog.recording.format.scanner.scan`).
+
+    The file must carry kamlog's profile; in a file found damaged, a chunk holding a message that is
+    not one JSON object on one line is dropped (its bytes were edited with its CRC fixed).
+
+    Raises:
+        RecordingError: the file cannot be opened, is not an MCAP file or not written by kamlog.
+    """
+    return scanner.scan(path, topics, stream=stream, profile=PROFILE, message_ok=is_json_object_line)
 
 
 def _wanted(topics: Iterable[str] | str | None) -> set[str] | None:
@@ -105,10 +118,10 @@ def iter_messages(
         if decode is None:
             schema = contents.schemas.get(channel.schema_id)
             try:
-                neg_inf = _neg_inf_fields(orjson.loads(schema.data)) if schema else ()
+                neg_inf = neg_inf_fields(orjson.loads(schema.data)) if schema else ()
             except orjson.JSONDecodeError:
                 neg_inf = ()
-            decode = decoders[channel_id] = _decoder(neg_inf)
+            decode = decoders[channel_id] = decoder(neg_inf)
         try:
             payload = decode(data)
         except (orjson.JSONDecodeError, TypeError) as exc:
@@ -144,7 +157,7 @@ def read(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> R
     for channel in sorted(contents.channels.values(), key=lambda c: c.id):
         if channel.topic in data:
             data[channel.topic].extend(contents.data.get(channel.id, ()))
-    return _build_recording(
+    return build_recording(
         data,
         by_topic,
         path=contents.path,

@@ -20,8 +20,6 @@ from kamlog.errors import KamlogError
 PROFILE = "kamlog"
 """MCAP header profile of every kamlog recording; the reader refuses files without it."""
 
-MAGIC = b"\x89MCAP0\r\n"
-
 
 def schema_dir() -> Path:
     """The folder holding the channel schemas.
@@ -37,7 +35,8 @@ def schema_dir() -> Path:
 
 
 @functools.cache
-def _load_schemas_cached(folder: str) -> dict[str, dict[str, Any]]:
+def cached_schemas(folder: str) -> dict[str, dict[str, Any]]:
+    """The schemas of ``folder`` as :func:`load_schemas` returns them, read once; shared: do not modify."""
     schemas: dict[str, dict[str, Any]] = {}
     files = sorted(Path(folder).glob("*.json"))
     if not files:
@@ -67,10 +66,10 @@ def load_schemas() -> dict[str, dict[str, Any]]:
     Raises:
         KamlogError: the schema folder is missing or a schema file is malformed.
     """
-    return copy.deepcopy(_load_schemas_cached(str(schema_dir())))
+    return copy.deepcopy(cached_schemas(str(schema_dir())))
 
 
-def _neg_inf_fields(schema: Mapping[str, Any]) -> tuple[str, ...]:
+def neg_inf_fields(schema: Mapping[str, Any]) -> tuple[str, ...]:
     """Top-level properties where ``null`` encodes −inf."""
     properties = schema.get("properties") if isinstance(schema, Mapping) else None
     if not isinstance(properties, Mapping):
@@ -79,7 +78,8 @@ def _neg_inf_fields(schema: Mapping[str, Any]) -> tuple[str, ...]:
 
 
 @functools.cache
-def _kamlog_version() -> str:
+def kamlog_version() -> str:
+    """kamlog's version (imported late: ``kamlog/__init__`` imports this package)."""
     from kamlog import __version__
 
     return __version__

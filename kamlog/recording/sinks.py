@@ -14,9 +14,9 @@ from typing import Any, Protocol
 import orjson
 
 from kamlog.errors import RecordingError
-from kamlog.recording.encoding import _ORJSON_OPTIONS, _decoder, _default, _metadata_strings
-from kamlog.recording.frames import Recording, _build_recording
-from kamlog.recording.schemas import _kamlog_version, _neg_inf_fields, load_schemas
+from kamlog.recording.encoding import ORJSON_OPTIONS, decoder, json_default, metadata_strings
+from kamlog.recording.frames import Recording, build_recording
+from kamlog.recording.schemas import kamlog_version, load_schemas, neg_inf_fields
 
 
 class Sink(Protocol):
@@ -40,7 +40,7 @@ class Sink(Protocol):
     def close(self) -> None: ...
 
 
-class _SinkBase:
+class SinkBase:
     """Context-manager plumbing shared by the sinks; ``finish`` runs on exit, also after an error."""
 
     messages_written: int
@@ -60,7 +60,7 @@ class _SinkBase:
         raise NotImplementedError
 
 
-class MemorySink(_SinkBase):
+class MemorySink(SinkBase):
     """In-memory twin of ``Writer`` (STYLE.md item 7): same interface, no file.
 
     Payloads go through the same JSON encoding and decoding as a recording, so ``messages`` equals
@@ -73,7 +73,7 @@ class MemorySink(_SinkBase):
 
     def __init__(self, *, metadata: Mapping[str, Mapping[str, Any]] | None = None) -> None:
         self._schemas = load_schemas()
-        self._decoders = {topic: _decoder(_neg_inf_fields(s)) for topic, s in self._schemas.items()}
+        self._decoders = {topic: decoder(neg_inf_fields(s)) for topic, s in self._schemas.items()}
         self.metadata: dict[str, dict[str, str]] = {}
         self.messages: list[tuple[str, dict[str, Any]]] = []
         self._raw: list[tuple[str, bytes]] = []
@@ -83,7 +83,7 @@ class MemorySink(_SinkBase):
             self.add_metadata(name, data)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
-        self.metadata[name] = _metadata_strings(name, data)
+        self.metadata[name] = metadata_strings(name, data)
 
     def write(
         self, topic: str, payload: Mapping[str, Any], *, log_time_ns: int | None = None, sequence: int = 0
@@ -92,7 +92,7 @@ class MemorySink(_SinkBase):
         if decode is None:
             raise RecordingError(f"memory sink: unknown topic {topic!r}; known: {', '.join(self._schemas)}")
         try:
-            data = orjson.dumps(payload, default=_default, option=_ORJSON_OPTIONS)
+            data = orjson.dumps(payload, default=json_default, option=ORJSON_OPTIONS)
         except TypeError as exc:
             raise RecordingError(f"memory sink: cannot encode a {topic} message ({exc})") from None
         self._raw.append((topic, data))
@@ -122,17 +122,17 @@ class MemorySink(_SinkBase):
         raw: dict[str, list[bytes]] = {topic: [] for topic in self._schemas}
         for topic, data in self._raw:
             raw[topic].append(data)
-        return _build_recording(
+        return build_recording(
             raw,
             {topic: [s] for topic, s in self._schemas.items()},
             path=None,
             metadata=copy.deepcopy(self.metadata),
             truncated=False,
-            library=f"kamlog {_kamlog_version()} (memory)",
+            library=f"kamlog {kamlog_version()} (memory)",
         )
 
 
-class NullSink(_SinkBase):
+class NullSink(SinkBase):
     """Discards everything (for measuring the run loop without recording)."""
 
     def __init__(self) -> None:

@@ -11,7 +11,7 @@ import orjson
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording.encoding import encode
 from kamlog.recording.guard import guarded
-from kamlog.recording.scanner import scan as scan_file
+from kamlog.recording.reader import scan as scan_file
 from kamlog.recording.schemas import load_schemas
 
 

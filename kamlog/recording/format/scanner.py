@@ -1,4 +1,4 @@
-"""One verified pass over an MCAP file: every intact chunk's messages, and what was found wrong.
+"""One verified pass over an MCAP file's bytes: every intact chunk's messages, and what was found wrong.
 
 The pass walks the data section's records in file order (a recording has a few dozen top-level
 records: header, metadata, one Chunk plus its MessageIndex records per flush, DataEnd), so a finished
@@ -9,13 +9,13 @@ what was read, and to find the chunks again after damage. What is checked:
 - the data-section CRC in DataEnd. When it matches, the compressed chunks are as written, so the
   chunks' own CRCs (over the larger decompressed bytes) are skipped; otherwise every chunk is checked
   against its CRC-32 and a chunk that fails is lost, not the rest;
-- each chunk's framing, compression and message index (:mod:`kamlog.recording.chunks`);
+- each chunk's framing, compression and message index (:mod:`kamlog.recording.format.chunks`);
 - the summary against the data: the chunk index names the chunks read, and the statistics' message
   counts per channel equal the messages read;
 - the order of the messages: on every channel sequence numbers (the iteration) never decrease. An
   exact copy of an earlier chunk is dropped; chunks found out of order are put back in order;
-- in a file found damaged, that every message is a JSON object: a chunk whose bytes were edited
-  with its CRC fixed is dropped rather than failing the whole read.
+- in a file found damaged, that every message decodes (the caller's ``message_ok``): a chunk whose
+  bytes were edited with its CRC fixed is dropped rather than failing the whole read.
 
 A record whose length runs past the end of the file ends a cut file (``truncated``); anywhere else, or
 an opcode kamlog never writes, is damage, after which the pass resynchronises on the next chunk (the
@@ -26,31 +26,38 @@ problem becomes one sentence in ``Contents.problems``; a file with problems is `
 from __future__ import annotations
 
 import dataclasses
-import io
 import os
 import struct
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import orjson
 import zstandard
-from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
 from mcap.records import Channel, Header, Metadata, Schema, Statistics
 
 from kamlog.errors import RecordingError
-from kamlog.recording import chunks
-from kamlog.recording.chunks import ChunkError
-from kamlog.recording.schemas import MAGIC, PROFILE
+from kamlog.recording.format import chunks
+from kamlog.recording.format.chunks import ChunkError
+from kamlog.recording.format.records import MAGIC, RECORD_HEAD, parse_record
 
-_HEAD = struct.Struct("<BQ")
-OP_HEADER, OP_FOOTER, OP_DATA_END, OP_METADATA = 0x01, 0x02, 0x0F, 0x0C
-OP_CHUNK_INDEX, OP_STATISTICS = 0x08, 0x0B
+_HEAD = RECORD_HEAD
 _FOOTER_SIZE = _HEAD.size + 20  # summary start, summary offset start (u64), summary CRC (u32)
 _DATA_END_SIZE = _HEAD.size + 4
 # Opcodes that may stand in a data section (mcap allows attachments and summary-type records there).
-_SKIPPED = frozenset({0x08, 0x09, 0x0A, 0x0B, 0x0D, 0x0E})
+_SKIPPED = frozenset(
+    {
+        Opcode.CHUNK_INDEX,
+        Opcode.ATTACHMENT,
+        Opcode.ATTACHMENT_INDEX,
+        Opcode.STATISTICS,
+        Opcode.METADATA_INDEX,
+        Opcode.SUMMARY_OFFSET,
+    }
+)
+_CHUNK_OPCODE = bytes([Opcode.CHUNK])  # what a search for the next chunk looks for
 
 
 @dataclasses.dataclass
@@ -105,25 +112,27 @@ class _Summary:
     )  # (opcode, body, end) of schemas, channels
 
 
-def _parse(record_type, data: bytes, body: int, end: int):
-    """One small record through mcap's own parser; ValueError when it does not parse."""
-    try:
-        return record_type.read(ReadDataStream(io.BytesIO(data[body:end])))
-    except Exception as exc:  # struct.error, EndOfFile, UnicodeDecodeError: all mean "malformed"
-        raise ValueError(type(exc).__name__) from None
-
-
-def scan(path: str | os.PathLike, topics: set[str] | None = None, *, stream: bool = False) -> Contents:
-    """Read and verify a kamlog recording (see the module docstring).
+def scan(
+    path: str | os.PathLike,
+    topics: set[str] | None = None,
+    *,
+    stream: bool = False,
+    profile: str | None = None,
+    message_ok: Callable[[bytes], bool] | None = None,
+) -> Contents:
+    """Read and verify an MCAP file (see the module docstring).
 
     Args:
         path: the file.
         topics: keep the message data of these channels only (default: all).
         stream: also fill ``Contents.stream`` (every wanted message in write order, with its log time).
+        profile: the header profile the file must have (None: any).
+        message_ok: in a file found damaged, a chunk with a message for which this is False is
+            dropped (a chunk whose bytes were edited with its CRC fixed); None keeps every chunk.
 
     Raises:
-        RecordingError: the file cannot be opened, is not an MCAP file, has no readable header or is
-            not written by kamlog. Damage after the header is reported in ``Contents.problems``.
+        RecordingError: the file cannot be opened, is not an MCAP file, has no readable header or
+            another profile. Damage after the header is reported in ``Contents.problems``.
     """
     path = Path(path)
     try:
@@ -132,12 +141,21 @@ def scan(path: str | os.PathLike, topics: set[str] | None = None, *, stream: boo
         raise RecordingError(f"{path}: cannot open ({exc.strerror or exc})") from None
     except MemoryError:
         raise RecordingError(f"{path}: too large to read into memory") from None
-    return _Pass(path, data, topics, stream).run()
+    return _Pass(path, data, topics, stream, profile, message_ok).run()
 
 
 class _Pass:
-    def __init__(self, path: Path, data: bytes, topics: set[str] | None, stream: bool) -> None:
+    def __init__(
+        self,
+        path: Path,
+        data: bytes,
+        topics: set[str] | None,
+        stream: bool,
+        profile: str | None,
+        message_ok: Callable[[bytes], bool] | None,
+    ) -> None:
         self.path, self.data, self.topics, self.keep_stream = path, data, topics, stream
+        self.profile, self.message_ok = profile, message_ok
         self.size = len(data)
         self.chunks: list[tuple[int, chunks.Split]] = []  # (file offset, split) of the intact chunks
         self.chunk_offsets_seen: list[int] = []
@@ -165,17 +183,17 @@ class _Pass:
             raise RecordingError(f"{self.path}: an MCAP file cut before the end of its header")
         opcode, length = _HEAD.unpack_from(data, pos)
         end = pos + _HEAD.size + length
-        if opcode != OP_HEADER:
+        if opcode != Opcode.HEADER:
             raise RecordingError(f"{self.path}: an MCAP file without a readable header")
         if end > self.size:
             raise RecordingError(f"{self.path}: an MCAP file cut before the end of its header")
         try:
-            header = _parse(Header, data, pos + _HEAD.size, end)
+            header = parse_record(Header, data, pos + _HEAD.size, end)
         except ValueError:
             raise RecordingError(f"{self.path}: an MCAP file without a readable header") from None
-        if header.profile != PROFILE:
+        if self.profile is not None and header.profile != self.profile:
             raise RecordingError(
-                f"{self.path}: an MCAP file not written by kamlog (profile {header.profile!r}, library "
+                f"{self.path}: an MCAP file not written by {self.profile} (profile {header.profile!r}, library "
                 f"{header.library!r})"
             )
         return header, end
@@ -188,7 +206,7 @@ class _Pass:
             found.truncated = True
             return None, size
         opcode, length = _HEAD.unpack_from(data, footer)
-        if opcode != OP_FOOTER or length != 20:
+        if opcode != Opcode.FOOTER or length != 20:
             found.truncated = True  # ends in magic bytes by chance (e.g. cut right after a chunk full of them)
             return None, size
         summary_start, offsets_start, crc = struct.unpack_from("<QQI", data, footer + _HEAD.size)
@@ -219,11 +237,11 @@ class _Pass:
             body, record_end = pos + _HEAD.size, pos + _HEAD.size + length
             if record_end > end:
                 raise ValueError("a summary record longer than the summary")
-            if opcode in (chunks.OP_SCHEMA, chunks.OP_CHANNEL):
+            if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                 out.records.append((opcode, body, record_end))  # parsed only if the chunks lack them
-            elif opcode == OP_STATISTICS:
-                out.statistics = _parse(Statistics, data, body, record_end)
-            elif opcode == OP_CHUNK_INDEX:
+            elif opcode == Opcode.STATISTICS:
+                out.statistics = parse_record(Statistics, data, body, record_end)
+            elif opcode == Opcode.CHUNK_INDEX:
                 if length < 24:
                     raise ValueError("a chunk index record too short")
                 out.chunk_offsets.append(struct.unpack_from("<Q", data, body + 16)[0])  # after start and end time
@@ -235,11 +253,11 @@ class _Pass:
         found = self.found
         for opcode, body, end in summary.records:
             try:
-                record = _parse(Schema if opcode == chunks.OP_SCHEMA else Channel, self.data, body, end)
+                record = parse_record(Schema if opcode == Opcode.SCHEMA else Channel, self.data, body, end)
             except ValueError:
                 found.problems.append("a malformed schema or channel record in the summary (ignored)")
                 continue
-            (found.schemas if opcode == chunks.OP_SCHEMA else found.channels).setdefault(record.id, record)
+            (found.schemas if opcode == Opcode.SCHEMA else found.channels).setdefault(record.id, record)
 
     def _data_crc_ok(self, summary: _Summary | None, limit: int) -> bool:
         """Whether DataEnd (right before the summary) holds a data-section CRC that matches."""
@@ -249,7 +267,7 @@ class _Pass:
         if at < len(MAGIC):
             return False
         opcode, length = _HEAD.unpack_from(self.data, at)
-        if opcode != OP_DATA_END or length != 4:
+        if opcode != Opcode.DATA_END or length != 4:
             return False
         (crc,) = struct.unpack_from("<I", self.data, at + _HEAD.size)
         return bool(crc) and zlib.crc32(memoryview(self.data)[:at]) == crc
@@ -268,21 +286,21 @@ class _Pass:
             if end > limit:
                 pos = self._bad_record(pos, limit, known, "a record whose length runs past the end of the data")
                 continue
-            if opcode == chunks.OP_CHUNK:
+            if opcode == Opcode.CHUNK:
                 pos = self._chunk(pos, body, end, limit, check_crcs)
                 continue
-            if opcode == OP_DATA_END:
+            if opcode == Opcode.DATA_END:
                 data_end_seen = True
                 if length == 4 and not found.truncated:
                     (crc,) = struct.unpack_from("<I", data, body)
                     if crc and check_crcs and zlib.crc32(memoryview(data)[:pos]) != crc:
                         found.problems.append("the data section fails its CRC (DataEnd)")
                 break
-            if opcode in (chunks.OP_SCHEMA, chunks.OP_CHANNEL, OP_METADATA, chunks.OP_MESSAGE):
+            if opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.MESSAGE):
                 self._small_record(opcode, pos, body, end)
-            elif opcode in (chunks.OP_MESSAGE_INDEX, OP_HEADER) or opcode in _SKIPPED:
+            elif opcode in (Opcode.MESSAGE_INDEX, Opcode.HEADER) or opcode in _SKIPPED:
                 pass  # a message index without its chunk: the chunk was damaged (already reported)
-            elif opcode == OP_FOOTER:
+            elif opcode == Opcode.FOOTER:
                 break
             else:
                 pos = self._bad_record(pos, limit, known, f"an unknown record (opcode {opcode:#04x})")
@@ -314,16 +332,16 @@ class _Pass:
 
     def _chunk_candidates(self, start: int, limit: int):
         data = self.data
-        pos = data.find(b"\x06", start, limit)
+        pos = data.find(_CHUNK_OPCODE, start, limit)
         while pos != -1:
             yield pos
-            pos = data.find(b"\x06", pos + 1, limit)
+            pos = data.find(_CHUNK_OPCODE, pos + 1, limit)
 
     def _frames_a_chunk(self, pos: int, limit: int) -> bool:
         if pos + _HEAD.size > limit:
             return False
         opcode, length = _HEAD.unpack_from(self.data, pos)
-        if opcode != chunks.OP_CHUNK or pos + _HEAD.size + length > limit:
+        if opcode != Opcode.CHUNK or pos + _HEAD.size + length > limit:
             return False
         try:
             chunks.chunk_head(self.data, pos + _HEAD.size, pos + _HEAD.size + length)
@@ -333,19 +351,20 @@ class _Pass:
 
     def _small_record(self, opcode: int, pos: int, body: int, end: int) -> None:
         found = self.found
-        if opcode == chunks.OP_MESSAGE:
+        if opcode == Opcode.MESSAGE:
             # kamlog writes messages in chunks only; a foreign file may not: read it as a one-message chunk.
-            self._use_split(pos, chunks._split_linear(self.data[pos:end]))
+            self._use_split(pos, chunks.split_linear(self.data[pos:end]))
             return
-        kind = {chunks.OP_SCHEMA: Schema, chunks.OP_CHANNEL: Channel, OP_METADATA: Metadata}[opcode]
+        kinds: dict[int, type] = {Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata}
+        kind = kinds[opcode]
         try:
-            record = _parse(kind, self.data, body, end)
+            record = parse_record(kind, self.data, body, end)
         except ValueError:
             found.problems.append(f"byte {pos}: a malformed {kind.__name__.lower()} record (ignored)")
             return
-        if opcode == OP_METADATA:
+        if opcode == Opcode.METADATA:
             found.metadata[record.name] = dict(record.metadata)
-        elif opcode == chunks.OP_SCHEMA:
+        elif opcode == Opcode.SCHEMA:
             found.schemas.setdefault(record.id, record)
         else:
             found.channels.setdefault(record.id, record)
@@ -359,7 +378,7 @@ class _Pass:
         after = end
         while after + _HEAD.size <= limit:
             opcode, length = _HEAD.unpack_from(data, after)
-            if opcode != chunks.OP_MESSAGE_INDEX or after + _HEAD.size + length > limit or length < 6:
+            if opcode != Opcode.MESSAGE_INDEX or after + _HEAD.size + length > limit or length < 6:
                 break
             channel_id, pairs_length = struct.unpack_from("<HI", data, after + _HEAD.size)
             if 6 + pairs_length != length or pairs_length % 16:
@@ -434,34 +453,27 @@ class _Pass:
         if summary.statistics is not None:
             found.expected_counts = dict(summary.statistics.channel_message_counts)
 
-    def _drop_unparsable_chunks(self) -> None:
+    def _drop_unparsable_chunks(self, message_ok: Callable[[bytes], bool]) -> None:
         """In a damaged file, a chunk whose CRC matches may still hold edited bytes: drop any chunk
-        with a message that is not a one-line JSON object (the recorder's orjson output never holds a
-        raw newline, and the frames parse messages as NDJSON), so that the intact chunks can be read."""
-        found, loads = self.found, orjson.loads
+        with a message that ``message_ok`` refuses, so that the intact chunks can be read."""
+        found = self.found
         kept = []
-        for _number, (pos, split) in enumerate(self.chunks, 1):
+        for pos, split in self.chunks:
             records = split.records
-            try:
-                ok = all(
-                    type(loads(data := records[a:b])) is dict and b"\n" not in data
-                    for a, b in zip(split.starts.tolist(), split.ends.tolist(), strict=False)
-                )
-            except orjson.JSONDecodeError:
-                ok = False
+            ok = all(message_ok(records[a:b]) for a, b in zip(split.starts.tolist(), split.ends.tolist(), strict=False))
             if ok:
                 kept.append((pos, split))
             else:
                 found.problems.append(
-                    f"the chunk at byte {pos} holds messages that are not JSON objects; its messages are lost"
+                    f"the chunk at byte {pos} holds messages that do not decode; its messages are lost"
                 )
                 found.lost_chunks += 1
         self.chunks = kept
 
     def _assemble(self, summary: _Summary | None) -> None:
         found = self.found
-        if found.problems:
-            self._drop_unparsable_chunks()
+        if found.problems and self.message_ok is not None:
+            self._drop_unparsable_chunks(self.message_ok)
         splits = [split for _, split in self.chunks]
         if not splits:
             return

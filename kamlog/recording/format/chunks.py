@@ -22,10 +22,14 @@ import zlib
 import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
 from mcap.records import Channel, Schema
 
-OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 0x03, 0x04, 0x05, 0x06, 0x07
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length of the body that follows
+from kamlog.recording.format.records import RECORD_HEAD
+
+# Plain ints for the loops and numpy comparisons below (an enum member is slower to look up).
+_SCHEMA, _CHANNEL, _MESSAGE = int(Opcode.SCHEMA), int(Opcode.CHANNEL), int(Opcode.MESSAGE)
+_RECORD_HEAD = RECORD_HEAD
 _CHUNK_FIXED = struct.Struct("<QQQI")  # start time, end time, uncompressed size, uncompressed CRC
 _MESSAGE_FIXED = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 MESSAGE_HEAD = _RECORD_HEAD.size + _MESSAGE_FIXED.size  # 31 bytes before a message's data
@@ -154,7 +158,7 @@ def split(records: bytes, indexes: list[tuple[int, np.ndarray]] | None) -> Split
             if found is not None:
                 return found
             problem = "its message index disagrees with its records"
-    found = _split_linear(records)
+    found = split_linear(records)
     found.index_problem = None if indexes is None else problem
     return found
 
@@ -176,7 +180,7 @@ def split_trusted(records: bytes, indexes: list[tuple[int, np.ndarray]], wanted)
     if first > size:
         return None
     try:
-        head = _split_linear(records[:first])
+        head = split_linear(records[:first])
     except ChunkError:
         return None
     if len(head.channel_ids):
@@ -199,7 +203,7 @@ def split_trusted(records: bytes, indexes: list[tuple[int, np.ndarray]], wanted)
     lengths = _gather(as_bytes, starts + 1, 8)
     ends = starts + 9 + lengths
     if (
-        not np.all(as_bytes[starts] == OP_MESSAGE)
+        not np.all(as_bytes[starts] == _MESSAGE)
         or lengths.min() < _MESSAGE_FIXED.size
         or ends.max() > size
         or not np.all(ends[:-1] <= starts[1:])
@@ -238,7 +242,7 @@ def _split_indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]) -> Spl
     if starts[0] < 0 or starts[-1] + MESSAGE_HEAD > size:
         return None
     as_bytes = np.frombuffer(records, np.uint8)
-    if not np.all(as_bytes[starts] == OP_MESSAGE):
+    if not np.all(as_bytes[starts] == _MESSAGE):
         return None
     lengths = _gather(as_bytes, starts + 1, 8)
     if lengths.max() > size or lengths.min() < _MESSAGE_FIXED.size:
@@ -252,7 +256,7 @@ def _split_indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]) -> Spl
         return None
     log_times = pairs[order, 0].astype(np.int64)  # the index's times (used for wall time only)
     # Before the first message only Schema and Channel records (the first chunk opens with them).
-    head = _split_linear(records[: int(starts[0])])
+    head = split_linear(records[: int(starts[0])])
     if len(head.channel_ids):
         return None
     return Split(
@@ -267,7 +271,7 @@ def _split_indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]) -> Spl
     )
 
 
-def _split_linear(records: bytes) -> Split:
+def split_linear(records: bytes) -> Split:
     """Record by record; ChunkError when the records do not parse (a CRC-less damaged chunk)."""
     pos, size = 0, len(records)
     channel_ids: list[int] = []
@@ -285,7 +289,7 @@ def _split_linear(records: bytes) -> Split:
         end = pos + _RECORD_HEAD.size + length
         if end > size:
             raise ChunkError("its records end mid-record")
-        if opcode == OP_MESSAGE:
+        if opcode == _MESSAGE:
             if length < _MESSAGE_FIXED.size:
                 raise ChunkError("a message record too short for its fields")
             channel_id, sequence, log_time, _ = fixed(records, pos + 9)
@@ -294,15 +298,15 @@ def _split_linear(records: bytes) -> Split:
             log_times.append(log_time)
             starts.append(pos + MESSAGE_HEAD)
             ends.append(end)
-        elif opcode in (OP_SCHEMA, OP_CHANNEL):
+        elif opcode in (_SCHEMA, _CHANNEL):
             try:
                 stream = ReadDataStream(io.BytesIO(records[pos + 9 : end]))
-                (schemas if opcode == OP_SCHEMA else channels).append(
-                    (Schema if opcode == OP_SCHEMA else Channel).read(stream)
+                (schemas if opcode == _SCHEMA else channels).append(
+                    (Schema if opcode == _SCHEMA else Channel).read(stream)
                 )
             except Exception as exc:  # mcap's parsers raise struct, Unicode and EOF errors alike
                 raise ChunkError(
-                    f"a malformed {'schema' if opcode == OP_SCHEMA else 'channel'} record ({type(exc).__name__})"
+                    f"a malformed {'schema' if opcode == _SCHEMA else 'channel'} record ({type(exc).__name__})"
                 ) from None
         else:
             raise ChunkError(f"an unexpected record (opcode {opcode:#04x}) inside it")
