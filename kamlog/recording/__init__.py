@@ -1,25 +1,19 @@
 """MCAP recording: write every step of a run as JSON messages, read a recording back as polars frames.
 
-A recording is one MCAP file per run (DESIGN.md, "Recording (MCAP)"): one JSON Schema per channel,
-JSON messages in zstd chunks, the run configuration as MCAP metadata. What lives where:
+A recording is one MCAP file per run: one JSON Schema per channel, JSON messages in zstd chunks, the
+run configuration as MCAP metadata. The package has three layers, each importing only those below it:
 
-- ``schemas``: the channel schemas in ``schemas/`` (``load_schemas``, ``schema_dir``), the MCAP
-  profile ``PROFILE``.
-- ``encoding``: the JSON bytes of a payload (``encode``) and the ``null`` ↔ −inf convention.
-- ``writer``: ``Writer``, the MCAP writer with its timed flush on a worker thread (crash safety).
-- ``sinks``: the ``Sink`` protocol and the writer's twins ``MemorySink`` and ``NullSink``.
-- ``reader``: ``read`` and ``iter_messages`` (with the recording's status: intact, ``truncated`` or
-  ``damaged`` and what was lost), ``read_indexed`` for finished undamaged files.
-- ``scanner``: the one verified pass over a file's records (CRCs, summary against data, resync
-  after damage), for finished, footerless, cut and damaged files alike.
-- ``chunks``: one chunk decompressed, CRC-checked and split into messages through its index.
-- ``guard``: the boundary where any other failure while using a recording becomes a
-  ``RecordingError`` naming the file.
-- ``frames``: polars frame building from message bytes and the ``Recording`` mapping it returns.
-- ``validation``: ``validate``, messages against their JSON Schema (tests and tools).
+- ``format/``, the MCAP format on streams, knowing nothing of kamlog: ``stream_writer`` (the fast
+  chunked writer), ``scanner`` (one verified pass over a file, resynchronising after damage),
+  ``chunks`` (one chunk decompressed, checked, split), ``records`` (the framing they share).
+- ``files``, the file policy: opening, the lock, overwrite, the timed crash-safe flush.
+- kamlog's recordings: ``schemas`` (the channel schemas, ``PROFILE``), ``encoding`` (JSON bytes,
+  ``null`` ↔ −inf), ``frames`` (polars frames, ``Recording``), ``writer`` (``Writer``, joining the
+  layers), ``sinks`` (``Sink``, ``MemorySink``, ``NullSink``), ``reader`` (``read``,
+  ``iter_messages``, ``read_indexed``, ``scan``), ``validation`` (``validate``), ``guard`` (any
+  other failure while using a recording becomes a ``RecordingError`` naming the file).
 
-Everything public is importable from ``kamlog.recording`` itself.
-"""
+Everything public is importable from ``kamlog.recording`` itself."""
 
 from kamlog.recording.encoding import NEG_INF, encode
 from kamlog.recording.format.records import MAGIC

@@ -1,6 +1,6 @@
 """Reading a recording: ``read`` (polars frames), ``iter_messages`` (decoded payloads), with their status.
 
-Both go through one verified pass over the file (:mod:`kamlog.recording.scanner`): a finished, a
+Both go through one verified pass over the file (:mod:`kamlog.recording.format.scanner`): a finished, a
 footerless or cut, and a damaged file are read the same way, chunk by chunk, keeping every intact
 chunk. The recording says what it is: ``truncated`` (cut off: every complete chunk is there) or
 ``damaged`` (a chunk failed its CRC, the index disagreed with the data, ...; ``damage`` says what,

@@ -1,14 +1,12 @@
 """The MCAP writer of kamlog recordings: every step of a run as JSON messages in zstd chunks.
 
-``Writer`` joins the three layers of the package: kamlog's channel schemas and JSON encoding
-(``schemas``, ``encoding``), the file policy (``files``: opening, the lock, overwrite, the timed
-flush on a worker thread) and the MCAP format (``format.stream_writer``). It registers every
-channel schema once at start-up (``jsonschema`` schema encoding, ``json`` message encoding, the
-version in the channel metadata ``schema_version``) and writes the run configuration as MCAP
-metadata before any message. A chunk is closed whenever ``flush_interval`` seconds (default 1 s)
-have passed since the last flush, so after a kill every message written more than that (plus the
-milliseconds a chunk takes to compress) before the last ``write`` is on disk, and
-``flushed_messages`` says how many are. ``finish()`` writes the summary and footer; call it in ``finally``.
+``Writer`` joins the package's layers: kamlog's channel schemas and JSON encoding, the file policy
+(``files``: opening, the lock, overwrite, the timed flush) and the MCAP format
+(``format.stream_writer``). It registers every channel schema at start-up (``jsonschema`` schema
+encoding, ``json`` messages, the version in the channel metadata ``schema_version``) and writes the
+run configuration as metadata before any message. After a kill, every message written more than
+``flush_interval`` before the last ``write`` is on disk (``flushed_messages`` says how many);
+``finish()`` writes the summary and footer: call it in ``finally``.
 """
 
 from __future__ import annotations
@@ -90,7 +88,7 @@ class Writer(SinkBase):
             schemas = {topic: schemas[topic] for topic in topics}
         metadata_records = {name: metadata_strings(name, data) for name, data in (metadata or {}).items()}
         self._file = open_for_writing(self.path, overwrite=overwrite, parents=parents)
-        self._encode = encode  # a partial of orjson.dumps with keywords is slower per call (measured 3.3 vs 2.3 µs)
+        self._encode = encode  # a function: a functools.partial of orjson.dumps with keywords is slower per call
         self._mcap = StreamWriter(self._file, encode=self._encode, chunk_size=chunk_size, zstd_level=ZSTD_LEVEL)
         try:
             try:
