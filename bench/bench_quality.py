@@ -69,7 +69,7 @@ def main() -> None:
     print(f"  6-D hull alone, 6 contacts       {_median_ms(lambda: quality.epsilon_from_wrenches(w), 40):7.2f}")
 
     print("\nobject build (first load, no memo)   s     points  rims   r (mm)  rim scoring s")
-    build = objects._catalogue_object.__wrapped__
+    build = objects.catalogue_object.__wrapped__
     for name in objects.CATALOGUE:
         t = time.perf_counter()
         obj = build(name, None, None, None)

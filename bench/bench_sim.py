@@ -164,10 +164,10 @@ def time_breakdown(ev: GraspEvaluator, mix: np.ndarray) -> dict[str, float]:
             self.data, self.query = tree.data, timed(tree.query, "KD-tree queries")
 
     modules = (grasp, contacts, hold)
-    saved = quality._hull_offsets, ev._surface, ev._rim
+    saved = quality.hull_offsets, ev._surface, ev._rim
     for module in modules:
         module.mujoco = MujocoProxy()
-    quality._hull_offsets = timed(quality._hull_offsets, "ε hulls")
+    quality.hull_offsets = timed(quality.hull_offsets, "ε hulls")
     ev._surface, ev._rim = TreeProxy(ev._surface), TreeProxy(ev._rim)
     try:
         t = time.perf_counter()
@@ -177,7 +177,7 @@ def time_breakdown(ev: GraspEvaluator, mix: np.ndarray) -> dict[str, float]:
     finally:
         for module in modules:
             module.mujoco = mujoco
-        quality._hull_offsets, ev._surface, ev._rim = saved
+        quality.hull_offsets, ev._surface, ev._rim = saved
     spent["the rest (Python, numpy)"] = total - sum(spent.values())
     return {key: value / total for key, value in spent.items()}
 

@@ -94,10 +94,14 @@ def _sources() -> Iterator[tuple[Path, str, bool]]:
 
 
 def test_no_module_uses_another_modules_private_names():
+    """The package, its benchmarks and scripts (the tests may look inside the modules they test)."""
     found = []
     for path, module, is_package in _sources():
         if path.relative_to(PACKAGE).as_posix() not in PRIVATE_RULE_EXEMPT:
             found += private_uses(path.read_text(), module, is_package)
+    for folder in ("bench", "scripts"):
+        for path in sorted((PACKAGE.parent / folder).glob("*.py")):
+            found += private_uses(path.read_text(), f"{folder}.{path.stem}")
     assert not found, "give the shared helper a public name:\n" + "\n".join(found)
 
 

@@ -185,7 +185,7 @@ def test_point_cloud_on_surface_with_outward_normals(name):
 
 
 def test_catalogue_build_is_deterministic():
-    build = objects._catalogue_object.__wrapped__
+    build = objects.catalogue_object.__wrapped__
     a, b = build("pitcher", None, None, None), build("pitcher", None, None, None)
     np.testing.assert_array_equal(a.points, b.points)
     np.testing.assert_array_equal(a.rim_points, b.rim_points)

@@ -260,18 +260,18 @@ def test_hull_offsets_are_convexhulls_bit_for_bit():
     not move by a bit), and fails where ConvexHull fails."""
     from scipy.spatial import ConvexHull, QhullError
 
-    from kamlog.sim.quality import _hull_offsets
+    from kamlog.sim.quality import hull_offsets
 
     rng = np.random.default_rng(17)
     for k in (2, 3, 6, 9):
         p, n = _random_grasp(rng, k)
         w = contact_wrenches(p, n, np.zeros(3), 0.05)
         for points in (w, w[:, :3]):
-            assert np.array_equal(_hull_offsets(points), ConvexHull(points, qhull_options="QJ").equations[:, -1])
+            assert np.array_equal(hull_offsets(points), ConvexHull(points, qhull_options="QJ").equations[:, -1])
     flat = np.column_stack((rng.normal(size=(20, 2)), np.zeros(20)))
     for points in (flat[:3], np.zeros((10, 3))):
         outcomes = []
-        for fn in (_hull_offsets, lambda x: ConvexHull(x, qhull_options="QJ").equations[:, -1]):
+        for fn in (hull_offsets, lambda x: ConvexHull(x, qhull_options="QJ").equations[:, -1]):
             try:
                 outcomes.append(fn(points))
             except (QhullError, ValueError) as error:

@@ -47,7 +47,7 @@ class _CountingConvexHull:
 
 
 def _offsets_and_epsilons():
-    offsets = [quality._hull_offsets(w) for w in _wrench_sets()]
+    offsets = [quality.hull_offsets(w) for w in _wrench_sets()]
     epsilons = [quality.epsilon_l1(p, n, np.zeros(3), 0.05) for p, n in _grasps()]
     return offsets, epsilons
 

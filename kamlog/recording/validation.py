@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
@@ -28,7 +29,9 @@ def validate(source: str | os.PathLike[str] | Iterable[tuple], *, max_errors: in
         The number of messages validated.
 
     Raises:
-        RecordingError: some message does not fit its schema (the first ``max_errors`` are named).
+        RecordingError: some message is not JSON or does not fit its schema (the first ``max_errors``
+            are named); a channel's schema is missing, not JSON or not a JSON Schema; the file cannot
+            be read (as for ``read``).
         KamlogError: jsonschema is not installed (it comes with the ``test`` extra).
     """
     try:
@@ -106,8 +109,13 @@ def _validator(jsonschema, schema: Any, where: str):
     if not isinstance(schema, Mapping):
         raise RecordingError(f"{where}: its schema is not a JSON object")
     try:
-        cls = jsonschema.validators.validator_for(schema)
+        with warnings.catch_warnings():
+            # jsonschema only warns (for now) about a $schema it does not know, e.g. an edited one.
+            warnings.simplefilter("error", DeprecationWarning)
+            cls = jsonschema.validators.validator_for(schema)
         cls.check_schema(schema)
+    except DeprecationWarning:
+        raise RecordingError(f"{where}: its schema names an unknown $schema {schema.get('$schema')!r}") from None
     except jsonschema.exceptions.SchemaError as exc:
         raise RecordingError(f"{where}: its schema is not a valid JSON Schema ({exc.message})") from None
     return cls(schema)

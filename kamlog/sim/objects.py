@@ -243,7 +243,8 @@ def _finish(
 
 
 @functools.lru_cache(maxsize=32)
-def _catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> ObjectModel:
+def catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> ObjectModel:
+    """A catalogue object built, sampled and its rims found (cached: the benchmarks time it uncached)."""
     parts = catalogue.build(name)
     points, normals, mesh = _sample(parts.meshes, parts.outside, n_points)
     return _finish(
@@ -320,7 +321,7 @@ def load_object(
     n_points = None if n_points is None else int(n_points)
     name = os.fspath(spec)
     if name in CATALOGUE:
-        return _catalogue_object(name, rim_radius, rim_zeta, n_points)
+        return catalogue_object(name, rim_radius, rim_zeta, n_points)
     path = Path(name).expanduser()
     if path.suffix.lower() not in MESH_SUFFIXES and not path.exists():
         close = difflib.get_close_matches(name, list(CATALOGUE), n=3, cutoff=0.5)

@@ -154,7 +154,7 @@ def contact_wrenches(
     return np.concatenate((f, tau), axis=2).reshape(-1, 6)
 
 
-def _hull_offsets(points: np.ndarray) -> np.ndarray:
+def hull_offsets(points: np.ndarray) -> np.ndarray:
     """Offsets b of the facets n·x + b ≤ 0 of ``ConvexHull(points, qhull_options="QJ")``.
 
     The same Qhull run as ConvexHull (mode "i", options QJ plus the Qt ConvexHull requires, then
@@ -177,7 +177,7 @@ def _forces_positively_span(forces: np.ndarray) -> bool:
     They do iff the origin is strictly inside their convex hull.
     """
     try:
-        offsets = _hull_offsets(forces)
+        offsets = hull_offsets(forces)
     except (QhullError, ValueError):
         return False
     return bool(np.all(offsets < 0))
@@ -201,7 +201,7 @@ def epsilon_from_wrenches(wrenches: np.ndarray) -> float:
     if singular[-1] <= _RANK_TOL * max(singular[0], 1e-300):
         return 0.0  # flat hull: the origin cannot be strictly inside
     try:
-        offsets = _hull_offsets(w)
+        offsets = hull_offsets(w)
     except (QhullError, ValueError):
         return 0.0
     return float(max(0.0, np.min(-offsets)))
