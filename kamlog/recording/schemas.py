@@ -79,7 +79,7 @@ def neg_inf_fields(schema: Mapping[str, Any]) -> tuple[str, ...]:
 
 @functools.cache
 def kamlog_version() -> str:
-    """kamlog's version (imported late: ``kamlog/__init__`` imports this package)."""
+    """kamlog's version, written into every recording's header and ``MemorySink``'s library string."""
     from kamlog import __version__
 
     return __version__
