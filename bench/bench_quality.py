@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from kamlog.sim import catalogue, objects, quality, rims
+from kamlog.sim import objects, quality, rims
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -69,8 +69,8 @@ def main() -> None:
     print(f"  6-D hull alone, 6 contacts       {_median_ms(lambda: quality.epsilon_from_wrenches(w), 40):7.2f}")
 
     print("\nobject build (first load, no memo)   s     points  rims   r (mm)  rim scoring s")
-    build = objects._catalogue_object.__wrapped__
-    for name in catalogue.CATALOGUE:
+    build = objects.build_catalogue_object
+    for name in objects.CATALOGUE:
         t = time.perf_counter()
         obj = build(name, None, None, None)
         built = time.perf_counter() - t

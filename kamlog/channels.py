@@ -20,12 +20,14 @@ if TYPE_CHECKING:
     from kamlog.config import RunConfig
     from kamlog.evaluation import Evaluation
     from kamlog.sampler.chain import Info
-    from kamlog.seeds import InitialHistory, Seed
     from kamlog.sim.objects import ObjectModel
 
 P = ParamSpec("P")
 Payload = dict[str, Any]
 Message = tuple[str, Payload]
+# kamlog.seeds' InitialHistory and Seed, by name only: seeds reads its topics from this module.
+InitialHistory = Any
+Seed = Any
 
 
 @dataclass(frozen=True)

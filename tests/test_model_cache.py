@@ -22,7 +22,7 @@ def assert_same_model(a, b):
 
 @pytest.fixture(scope="module")
 def built():
-    return objects._build_catalogue_object("pan", None, None, None)
+    return objects.build_catalogue_object("pan", None, None, None)
 
 
 @pytest.fixture
@@ -32,23 +32,25 @@ def cache(tmp_path, monkeypatch):
 
 
 def test_a_hit_is_the_built_model(built, cache):
-    first = model_cache.cached_model("pan", None, None, None, lambda: built)
+    first = model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model)
     assert first is built and len(list(cache.glob("pan-*.npz"))) == 1
-    hit = model_cache.cached_model("pan", None, None, None, lambda: pytest.fail("a hit must not build"))
+    hit = model_cache.cached_model(
+        "pan", None, None, None, lambda: pytest.fail("a hit must not build"), objects.restore_model
+    )
     assert hit is not built
     assert_same_model(built, hit)
 
 
 def test_other_parameters_are_another_entry(built, cache):
-    model_cache.cached_model("pan", None, None, None, lambda: built)
+    model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model)
     calls = []
-    model_cache.cached_model("pan", 0.03, None, None, lambda: calls.append(1) or built)
+    model_cache.cached_model("pan", 0.03, None, None, lambda: calls.append(1) or built, objects.restore_model)
     assert calls == [1] and len(list(cache.glob("pan-*.npz"))) == 2
 
 
 def test_damaged_entries_are_rebuilt(built, cache):
     """Every cut and a spread of flipped bytes: never an error, never a wrong model."""
-    model_cache.cached_model("pan", None, None, None, lambda: built)
+    model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model)
     (path,) = cache.glob("pan-*.npz")
     original = path.read_bytes()
     rng = np.random.default_rng(0)
@@ -61,21 +63,23 @@ def test_damaged_entries_are_rebuilt(built, cache):
     for damaged in damages:
         path.write_bytes(damaged)
         calls: list[int] = []
-        model = model_cache.cached_model("pan", None, None, None, lambda calls=calls: calls.append(1) or built)
+        model = model_cache.cached_model(
+            "pan", None, None, None, lambda calls=calls: calls.append(1) or built, objects.restore_model
+        )
         rebuilt += len(calls)
         assert_same_model(built, model)
     assert rebuilt >= 40  # every cut at least is a miss (a flipped byte in padding may still read the same)
 
 
 def test_a_stale_key_is_a_miss(built, cache):
-    model_cache.cached_model("pan", None, None, None, lambda: built)
+    model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model)
     (path,) = cache.glob("pan-*.npz")
     with np.load(path) as stored:
         arrays = dict(stored)
     arrays["meta"] = np.frombuffer(bytes(arrays["meta"]).replace(b'"key":"', b'"key":"0'), dtype=np.uint8)
     np.savez(path, **arrays)
     calls = []
-    model_cache.cached_model("pan", None, None, None, lambda: calls.append(1) or built)
+    model_cache.cached_model("pan", None, None, None, lambda: calls.append(1) or built, objects.restore_model)
     assert calls == [1]
 
 
@@ -83,4 +87,4 @@ def test_an_unwritable_cache_only_costs_the_build(built, tmp_path, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     monkeypatch.setenv("KAMLOG_CACHE", str(blocker))
-    assert model_cache.cached_model("pan", None, None, None, lambda: built) is built
+    assert model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model) is built

@@ -13,14 +13,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from kamlog.evaluation import Evaluation
-
-if TYPE_CHECKING:
-    from kamlog.sampler.kameleon import Adaptation
 
 
 class Move(Protocol):
@@ -206,8 +203,9 @@ class Proposer(Protocol):
         ...
 
     @property
-    def adaptation(self) -> Adaptation | None:
-        """The adaptation state (Kameleon's z, σ, ν²), or None for a move that does not adapt."""
+    def adaptation(self) -> Any:
+        """The adaptation state (Kameleon's ``kameleon.Adaptation``: z, σ, ν²), or None for a move that does
+        not adapt (typed ``Any``: the protocol knows no particular sampler, and moves imports none)."""
         ...
 
     def adapt(self, j: int, history: Callable[[], np.ndarray], rng: np.random.Generator) -> tuple[Proposer, Adapted]:

@@ -16,15 +16,15 @@ import os
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any, TypeVar
 
 import numpy as np
 import orjson
 
 import kamlog
 
-if TYPE_CHECKING:
-    from kamlog.sim.objects import ObjectModel
+# An ObjectModel (kamlog.sim.objects), by duck type: objects imports this module, not the reverse.
+Model = TypeVar("Model")
 
 # The modules whose code decides a catalogue model's content.
 _SOURCES = ("catalogue.py", "objects.py", "rims.py", "model_cache.py")
@@ -52,7 +52,7 @@ def cache_key(name: str, rim_radius, rim_zeta, n_points) -> str:
     return hashlib.sha256(orjson.dumps(parts)).hexdigest()
 
 
-def _write(path: Path, model: ObjectModel, key: str) -> None:
+def _write(path: Path, model: Any, key: str) -> None:
     meta = {
         "key": key,
         "name": model.name,
@@ -79,18 +79,16 @@ def _write(path: Path, model: ObjectModel, key: str) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _read(path: Path, key: str) -> ObjectModel | None:
-    from kamlog.sim.objects import ObjectModel, frozen
-
+def _read(path: Path, key: str, restore: Callable[..., Model]) -> Model | None:
     try:
         with np.load(path, allow_pickle=False) as stored:
             meta = orjson.loads(stored["meta"].tobytes())
             if meta.get("key") != key:
                 return None
-            arrays = {a: frozen(stored[a]) for a in _ARRAYS}
-            pieces = tuple(frozen(stored[f"piece{i}"]) for i in range(meta["n_pieces"]))
-            reach = (frozen(stored["reach_low"]), frozen(stored["reach_high"]))
-        return ObjectModel(
+            arrays = {a: stored[a] for a in _ARRAYS}
+            pieces = tuple(stored[f"piece{i}"] for i in range(meta["n_pieces"]))
+            reach = (stored["reach_low"], stored["reach_high"])
+        return restore(
             name=meta["name"],
             source=meta["source"],
             mesh_sha256=None,
@@ -109,16 +107,19 @@ def _read(path: Path, key: str) -> ObjectModel | None:
         return None
 
 
-def cached_model(name: str, rim_radius, rim_zeta, n_points, build: Callable[[], ObjectModel]) -> ObjectModel:
+def cached_model(
+    name: str, rim_radius, rim_zeta, n_points, build: Callable[[], Model], restore: Callable[..., Model]
+) -> Model:
     """The catalogue model from the disk cache, or ``build()`` and store it (a cache that cannot be
-    written, e.g. a read-only home, only costs the build next time)."""
+    written, e.g. a read-only home, only costs the build next time). ``restore(**fields)`` makes the
+    model of a cached entry's fields (``ObjectModel``'s, with read-only arrays)."""
     try:
         key = cache_key(name, rim_radius, rim_zeta, n_points)
         path = cache_dir() / f"{name}-{key[:32]}.npz"
     except (OSError, RuntimeError):  # no readable source or no home directory: no cache
         return build()
     if path.is_file():
-        model = _read(path, key)
+        model = _read(path, key, restore)
         if model is not None:
             return model
     model = build()

@@ -199,13 +199,30 @@ def _finish(
 
 
 @functools.lru_cache(maxsize=32)
-def _catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> ObjectModel:
+def catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> ObjectModel:
+    """A catalogue object, memoised and cached on disk (:mod:`kamlog.sim.model_cache`)."""
     return model_cache.cached_model(
-        name, rim_radius, rim_zeta, n_points, lambda: _build_catalogue_object(name, rim_radius, rim_zeta, n_points)
+        name,
+        rim_radius,
+        rim_zeta,
+        n_points,
+        lambda: build_catalogue_object(name, rim_radius, rim_zeta, n_points),
+        restore_model,
     )
 
 
-def _build_catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> ObjectModel:
+def restore_model(**fields) -> ObjectModel:
+    """An ObjectModel of cached fields, its arrays frozen as a built model's are."""
+    for name, value in fields.items():
+        if isinstance(value, np.ndarray):
+            fields[name] = frozen(value)
+    fields["pieces"] = tuple(frozen(p) for p in fields["pieces"])
+    fields["reach_box"] = tuple(frozen(a) for a in fields["reach_box"])
+    return ObjectModel(**fields)
+
+
+def build_catalogue_object(name: str, rim_radius, rim_zeta, n_points: int | None) -> ObjectModel:
+    """A catalogue object built, sampled and its rims found, with no cache (the benchmarks time it)."""
     parts = catalogue.build(name)
     points, normals, mesh = _sample(parts.meshes, parts.outside, n_points)
     return _finish(
@@ -283,7 +300,7 @@ def load_object(
     n_points = None if n_points is None else int(n_points)
     name = os.fspath(spec)
     if name in CATALOGUE:
-        return _catalogue_object(name, rim_radius, rim_zeta, n_points)
+        return catalogue_object(name, rim_radius, rim_zeta, n_points)
     path = Path(name).expanduser()
     if path.suffix.lower() not in MESH_SUFFIXES and not path.exists():
         close = difflib.get_close_matches(name, list(CATALOGUE), n=3, cutoff=0.5)
