@@ -17,32 +17,58 @@ import typer.core
 
 from kamlog.errors import KamlogError
 
-# The click that typer runs on: vendored as typer._click in recent typer, the click package before.
-_click = getattr(typer.core, "_click", None) or __import__("click")
+INTERNAL_ERROR_HINT = "a bug in kamlog: run again with --debug for the traceback, and please report it"
 
 
 class _OneLineUsageErrors(typer.core.TyperGroup):
-    """Usage errors (unknown option, bad value, missing argument) as one line on stderr, exit code 2."""
+    """The command line's last guard: every way out of a command is one line on stderr and an exit code.
+
+    Usage errors (unknown option, bad value, missing argument) exit 2, Ctrl-C 130, and an exception
+    nothing else caught (a bug) is ``kamlog: internal error: <type>: <message>`` and exit 1; ``--debug``
+    re-raises it with its own traceback. Only typer's public API is used (``typer.TyperException``,
+    the base of its usage errors, is public since typer 0.28; ``pyproject.toml`` requires that).
+    """
+
+    def parse_args(self, ctx, args):
+        # No arguments: the help, on stderr and exit 2 (click's no_args_is_help error is not public).
+        if not args and not ctx.resilient_parsing:
+            typer.echo(ctx.get_help(), err=True)
+            ctx.exit(2)
+        return super().parse_args(ctx, args)
 
     def main(self, *args, **kwargs):
         kwargs["standalone_mode"] = False
         try:
             code = super().main(*args, **kwargs)
-        except _click.exceptions.NoArgsIsHelpError as exc:
-            exc.show()
-            sys.exit(exc.exit_code)
-        except _click.exceptions.UsageError as exc:
-            where = exc.ctx.command_path if exc.ctx is not None else "kamlog"
+        except typer.TyperException as exc:  # click's usage errors and the like: they say what was wrong
+            context = getattr(exc, "ctx", None)
+            where = context.command_path if context is not None else "kamlog"
             message = " ".join(exc.format_message().split())
-            typer.echo(f"kamlog: error: {where}: {message} (see {where} --help)", err=True)
+            usage = f" (see {where} --help)" if exc.exit_code == 2 else ""
+            typer.echo(f"kamlog: error: {where}: {message}{usage}", err=True)
             sys.exit(exc.exit_code)
-        except _click.exceptions.ClickException as exc:
-            exc.show()
-            sys.exit(exc.exit_code)
-        except _click.exceptions.Abort:
+        except (typer.Abort, KeyboardInterrupt):  # typer turns EOF on a prompt into Abort
             typer.echo("kamlog: interrupted", err=True)
             sys.exit(130)
+        except KamlogError as exc:  # raised outside a command body (commands word their own)
+            if _state["debug"]:
+                raise
+            typer.echo(f"kamlog: error: {exc}", err=True)
+            sys.exit(exc.exit_code)
+        except Exception as exc:  # a bug: one line and a way to the traceback, never a second traceback
+            if _state["debug"]:
+                raise
+            typer.echo(f"kamlog: internal error: {_one_line(exc)} ({INTERNAL_ERROR_HINT})", err=True)
+            sys.exit(1)
         sys.exit(code if isinstance(code, int) else 0)
+
+
+def _one_line(exc: BaseException) -> str:
+    """``Type: message`` of an exception on one line (the message's lines joined, at most 300 characters)."""
+    message = " ".join(str(exc).split())
+    if len(message) > 300:
+        message = message[:299] + "…"
+    return f"{type(exc).__name__}: {message}" if message else type(exc).__name__
 
 
 app = typer.Typer(
@@ -420,6 +446,10 @@ def replay(
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
     import time
 
+    if spawn and to == "rerun":  # first, in a fraction of a second: no display or no viewer is one line
+        from kamlog.views.live.spec import native_viewer
+
+        native_viewer("replay --spawn", elsewhere="write an .rrd: omit --spawn")
     from kamlog.analysis.replay import default_output
     from kamlog.analysis.replay import replay as do_replay
     from kamlog.arguments import check_not_input, output_path

@@ -1,6 +1,7 @@
-"""Views for a live view's process (``ProcessView("live_factories:NAME", ...)``) in the tests.
+"""Views for a live view's process (``ProcessView(functools.partial(live_factories.NAME, ...), ...)``) in the tests.
 
-The child imports this module by name, so the tests put this directory on its PYTHONPATH.
+The child unpickles the factory by reference, importing this module, so the tests put this directory on
+its PYTHONPATH.
 """
 
 from __future__ import annotations

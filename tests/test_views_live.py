@@ -84,13 +84,20 @@ def test_live_rerun_sends_the_replays_entities_and_rows(tmp_path):
         np.testing.assert_allclose(np.concatenate(a), np.concatenate(b), err_msg=entity)
 
 
-def _in_child(monkeypatch, factory: str, *args, what: str = "test viewer"):
-    """A live view in its own process made by ``tests/live_factories.py``."""
-    from kamlog.views.live_process import ProcessView
+def _in_child(monkeypatch, factory: str, *args, what: str = "test viewer", close_seconds: float | None = None):
+    """A live view in its own process made by ``tests/live_factories.py`` (pickled by reference)."""
+    import functools
+
+    import live_factories
+
+    from kamlog.views.live import ProcessView
 
     here = str(Path(__file__).resolve().parent)
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p))
-    return ProcessView(f"live_factories:{factory}", args, what)
+    view = ProcessView(functools.partial(getattr(live_factories, factory), *args), what)
+    if close_seconds is not None:
+        view.close_seconds = close_seconds
+    return view
 
 
 def test_live_rerun_in_its_own_process_sends_the_replays_rows(tmp_path, monkeypatch):
@@ -118,11 +125,9 @@ def test_live_rerun_in_its_own_process_sends_the_replays_rows(tmp_path, monkeypa
 def test_a_view_process_that_dies_or_cannot_start_is_one_warning(
     tmp_path, monkeypatch, capsys, factory, close_seconds, trace
 ):
-    import kamlog.views.live as live
-
-    monkeypatch.setattr(live, "CLOSE_SECONDS", close_seconds)  # long enough for a dying child to die under load
     config = RunConfig(target="banana", iterations=4000, burn_in=200, rng_seed=3, initial_history_size=200)
-    view = _in_child(monkeypatch, factory)
+    # close_seconds: long enough for a dying child to die under load.
+    view = _in_child(monkeypatch, factory, close_seconds=close_seconds)
     assert view.ready(60) == (factory != "refuses")  # the child has started, so it fails as designed
     watched = run(config, tmp_path / "w.mcap", view=view)
     plain = run(config, tmp_path / "p.mcap")
@@ -136,11 +141,8 @@ def test_a_view_process_that_dies_or_cannot_start_is_one_warning(
 
 
 def test_a_view_process_still_drawing_at_the_end_is_one_note_and_left_to_finish(tmp_path, monkeypatch, capsys):
-    import kamlog.views.live as live
-
-    monkeypatch.setattr(live, "CLOSE_SECONDS", 0.5)
     config = RunConfig(target="banana", iterations=4000, burn_in=200, rng_seed=3, initial_history_size=200)
-    view = _in_child(monkeypatch, "hangs")
+    view = _in_child(monkeypatch, "hangs", close_seconds=0.5)
     assert view.ready(60)
     try:
         watched = run(config, tmp_path / "w.mcap", view=view)

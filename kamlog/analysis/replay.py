@@ -23,6 +23,8 @@ from kamlog.recording import Recording, read
 from kamlog.recording.guard import guarded
 from kamlog.views.hand import HandModel
 from kamlog.views.hand import palm_transforms as _palm_transforms  # noqa: F401 (the former private name)
+from kamlog.views.live.rerun_live import connect_native
+from kamlog.views.live.spec import native_viewer
 from kamlog.views.rerun_view import RerunAdapter, new_stream
 from kamlog.views.rerun_view import blueprint as _blueprint
 from kamlog.views.scene import TIMELINE, log_density_range, scene_from_recording  # noqa: F401 (TIMELINE: API)
@@ -96,6 +98,8 @@ def replay(
         raise KamlogError("--spawn and --serve: choose one viewer")
     if (spawn or serve) and out is not None:
         raise KamlogError("-o and --spawn/--serve: write a file or open a viewer, not both")
+    # Before anything is read: Rerun's spawn would wait for a viewer that cannot open a window.
+    viewer = native_viewer("replay --spawn", elsewhere="write an .rrd: omit --spawn") if spawn else None
     path = Path(path)
     to_file = not (spawn or serve)
     target = Path(out) if out is not None else default_output(path)
@@ -110,8 +114,11 @@ def replay(
         bp = _blueprint(scene, log_density_range(batch.series))
     stream = new_stream(path.stem)
     url = None
-    if spawn:
-        stream.spawn(default_blueprint=bp)
+    if viewer is not None:
+        try:
+            connect_native(stream, viewer, default_blueprint=bp)
+        except RuntimeError as exc:
+            raise KamlogError(f"replay --spawn: cannot open a Rerun viewer ({' '.join(str(exc).split())})") from None
     elif serve:
         url = stream.serve_grpc(default_blueprint=bp)
         rr.serve_web_viewer(connect_to=url)

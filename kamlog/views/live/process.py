@@ -6,10 +6,10 @@ for the CPU at the same priority. In a process the run keeps its interpreter to 
 yields the CPU to it (``bench/bench_views.py`` measures both, in one invocation).
 
 The run's thread appends each call to a list; a feeder thread pickles the list every
-:data:`~kamlog.views.live.FLUSH_SECONDS` (the payloads of a 5000-iteration run pickle in ~0.03 s) and
-writes it to the child's stdin. The child (``python -m kamlog.views.live_process``, a fresh interpreter
-that never imports the caller's script) makes the in-process view (:func:`kamlog.views.live.make_view`)
-and replays the calls into it. The child is in a process group of its own, so Ctrl-C reaches only the
+:data:`~kamlog.views.live.base.FLUSH_SECONDS` (the payloads of a 5000-iteration run pickle in ~0.03 s) and
+writes it to the child's stdin. The child (:func:`main` in a fresh interpreter that never imports the
+caller's script) unpickles the factory it is given, calls it for the in-process view, and replays the
+calls into it. The child is in a process group of its own, so Ctrl-C reaches only the
 run, which finishes its recording first and then closes the view; it runs at niceness
 :data:`VIEW_NICENESS`, so where it competes with the run for a core the run wins.
 
@@ -17,16 +17,15 @@ Messages from the child are ``("ready", announcement)``, ``("failed", warning li
 ``("ending", None)`` (it has the end of the run) and ``("closed", batches)``.
 A child that fails, dies or cannot start costs one warning line printed here, and the run goes on.
 The run's end waits for "closed" (~10 ms after "ending" on an idle machine), up to
-:data:`~kamlog.views.live.CLOSE_SECONDS`, not for the child's exit. A child still drawing then has
+:attr:`ProcessView.close_seconds`, not for the child's exit. A child still drawing then has
 fallen behind (a busy machine: it yields to runs); it finishes on its own, and ends at the latest
-:data:`~kamlog.views.live.CLOSE_LIMIT_SECONDS` after the run.
+:data:`~kamlog.views.live.base.CLOSE_LIMIT_SECONDS` after the run.
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
-import importlib
 import os
 import pickle
 import signal
@@ -35,11 +34,16 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from kamlog.views import live
+from kamlog.views.live.base import CLOSE_LIMIT_SECONDS, CLOSE_SECONDS, FLUSH_SECONDS, LiveView
+from kamlog.views.live.lines import announce, note, warn
+
+ViewFactory = Callable[[], tuple[LiveView, "str | None"]]
+"""Makes the view in the child, and the line announcing it (Foxglove's address) or None. It must pickle:
+a module-level function, or a ``functools.partial`` of one over picklable arguments."""
 
 _HEADER = struct.Struct("<Q")
 VIEW_NICENESS = 10
@@ -64,25 +68,26 @@ def _read_frame(stream: IO[bytes]) -> bytes | None:
 
 
 class ProcessView:
-    """The observer a run calls with its recorder's calls (as :class:`~kamlog.views.live.LiveView`),
+    """The observer a run calls with its recorder's calls (as :class:`~kamlog.views.live.base.LiveView`),
     feeding a view that lives in a child process.
 
     Args:
-        factory: ``"module:function"``; the child calls it with ``args`` and gets the in-process view and
-            a line to announce (e.g. Foxglove's address), or None.
-        args: its arguments (picklable).
+        factory: a picklable :data:`ViewFactory`; the child calls it for the in-process view.
         what: the viewer, for the warning line.
         announcement: what the child will announce, when it is known here (a Foxglove address with its
             port given): printed at once, so a user can connect while the child starts.
     """
 
-    def __init__(self, factory: str, args: tuple, what: str, announcement: str | None = None) -> None:
+    def __init__(self, factory: ViewFactory, what: str, announcement: str | None = None) -> None:
         self.what = what
         self.failed = False
         self.batches = 0
         self.announcement = announcement
+        self.close_seconds = CLOSE_SECONDS
+        """How long :meth:`close` waits for the child to show the end of the run."""
+        request = pickle.dumps(factory)  # before the child starts: a factory that does not pickle is a bug here
         if announcement:
-            live._announce(announcement)
+            announce(announcement)
         self._pending: collections.deque = collections.deque()  # appended by the run, popped by the feeder
         self._ready = threading.Event()  # the child has made its view, or failed
         self._ending = threading.Event()  # the child has the end of the run
@@ -95,7 +100,7 @@ class ProcessView:
             "RUST_LOG": os.environ.get("RUST_LOG", "off"),  # rerun's own lines would be a second trace
         }
         self._process = subprocess.Popen(
-            [sys.executable, "-m", "kamlog.views.live_process"],
+            [sys.executable, "-c", f"from {__name__} import main; main()"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
@@ -110,7 +115,7 @@ class ProcessView:
         self._done = threading.Event()
         self._reader = threading.Thread(target=self._read, name="kamlog-live-read", daemon=True)
         self._feeder = threading.Thread(target=self._feed, name="kamlog-live-feed", daemon=True)
-        self._send_bytes(pickle.dumps((factory, args)))
+        self._send_bytes(request)
         self._reader.start()
         self._feeder.start()
 
@@ -129,7 +134,7 @@ class ProcessView:
             self._pending.append(("many", messages, log_time_ns if log_time_ns is not None else time.time_ns()))
 
     def close(self) -> None:
-        """Hand the child what is left; wait up to ``CLOSE_SECONDS`` for it to show the end.
+        """Hand the child what is left; wait up to :attr:`close_seconds` for it to show the end.
 
         A failure in showing the end within that time is reported here. A child still drawing then (one
         that has fallen behind on a busy machine: it yields the CPU to runs) finishes on its own, with
@@ -139,8 +144,8 @@ class ProcessView:
         if self._done.is_set():
             return
         self._done.set()
-        deadline = time.monotonic() + live.CLOSE_SECONDS
-        self._feeder.join(live.CLOSE_SECONDS)
+        deadline = time.monotonic() + self.close_seconds
+        self._feeder.join(self.close_seconds)
         while not self._closed.wait(0.02) and not self.failed and time.monotonic() < deadline:
             if self._process.poll() is not None:  # ended without "closed": the reader says why
                 self._reader.join(1.0)
@@ -149,9 +154,7 @@ class ProcessView:
             self._fail(f"its process ended with exit code {self._process.returncode} before showing the end")
         if not self._closed.is_set() and not self.failed:
             doing = "is still drawing the end of the run" if self._ready.is_set() else "has not connected yet"
-            live._note(
-                f"live view: {self.what} {doing}; it finishes on its own (within {live.CLOSE_LIMIT_SECONDS:g} s)"
-            )
+            note(f"live view: {self.what} {doing}; it finishes on its own (within {CLOSE_LIMIT_SECONDS:g} s)")
         threading.Thread(target=self._process.wait, name="kamlog-live-reap", daemon=True).start()
 
     def ready(self, timeout: float | None = None) -> bool:
@@ -171,7 +174,7 @@ class ProcessView:
     # The feeder and reader threads -----------------------------------------------------------
 
     def _feed(self) -> None:
-        while not self._done.wait(live.FLUSH_SECONDS):
+        while not self._done.wait(FLUSH_SECONDS):
             self._send()
         self._send()
         self._send_bytes(pickle.dumps(None))  # the end: the child closes its view and says "closed"
@@ -208,7 +211,7 @@ class ProcessView:
             if kind == "ready":
                 if value and value != self.announcement:
                     self.announcement = value
-                    live._announce(value)
+                    announce(value)
                 self._ready.set()
             elif kind == "failed":
                 self._fail(value, line=True)
@@ -227,7 +230,7 @@ class ProcessView:
             self.failed = True
         self._ready.set()
         self._pending.clear()
-        live._warn(
+        warn(
             reason
             if line
             else f"live view: {self.what} stopped ({reason}); the run goes on, the recording is unaffected"
@@ -253,16 +256,14 @@ def main() -> None:
     first = _read_frame(from_parent)
     if first is None:
         return
-    factory, args = pickle.loads(first)
-    module, name = factory.split(":")
     try:
-        view, announcement = getattr(importlib.import_module(module), name)(*args)
+        view, announcement = pickle.loads(first)()
     except Exception as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         send(("failed", f"live view: {reason}; the run goes on, the recording is unaffected"))
         return
     view.report = lambda line: send(("failed", line))
-    live.CLOSE_SECONDS = live.CLOSE_LIMIT_SECONDS  # a view that has fallen behind may take its time ...
+    view.close_seconds = CLOSE_LIMIT_SECONDS  # a view that has fallen behind may take its time ...
     send(("ready", announcement))
     while not view.failed and (data := _read_frame(from_parent)) is not None:
         items = pickle.loads(data)
@@ -276,13 +277,9 @@ def main() -> None:
                 view.write_many(item[1], log_time_ns=item[2])
         view.nudge()  # the run's process already waited its FLUSH_SECONDS
     # ... but not more: from the end of the run (or the run's process gone), this process ends within the limit.
-    watchdog = threading.Timer(live.CLOSE_LIMIT_SECONDS, os._exit, args=(0,))
+    watchdog = threading.Timer(CLOSE_LIMIT_SECONDS, os._exit, args=(0,))
     watchdog.daemon = True
     watchdog.start()
     view.close()
     send(("closed", view.batches))
     os._exit(0)  # the view is closed and the parent told; the interpreter's teardown would only cost CPU
-
-
-if __name__ == "__main__":
-    main()
