@@ -55,7 +55,9 @@ class _OneLineUsageErrors(typer.core.TyperGroup):
                 raise
             typer.echo(f"kamlog: error: {exc}", err=True)
             sys.exit(exc.exit_code)
-        except Exception as exc:  # a bug: one line and a way to the traceback, never a second traceback
+        except (SystemExit, GeneratorExit):
+            raise
+        except BaseException as exc:  # a bug (a Rust panic in a library is a BaseException): one line
             if _state["debug"]:
                 raise
             typer.echo(f"kamlog: internal error: {_one_line(exc)} ({INTERNAL_ERROR_HINT})", err=True)
@@ -341,6 +343,12 @@ def stats(
     fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
     out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
+    wide: Annotated[
+        bool, typer.Option("--wide", help="A table with every column and full run names, at any width.")
+    ] = False,
+    columns: Annotated[
+        str | None, typer.Option("--columns", help="A table of these columns only, e.g. run,feasible,status.")
+    ] = None,
 ) -> None:
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
@@ -349,6 +357,9 @@ def stats(
 
     out = output_path(out_arg, None)
     st.check_output(out, force=force)
+    picked = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
+    if (wide or picked) and fmt != "table":
+        raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
     check_not_input(out, list(paths or []) + st.recording_paths(paths or [Path("recordings")]), "input")
     if view != "runs" or figure is not None:
         from kamlog.analysis import breakdown
@@ -358,15 +369,17 @@ def stats(
                 "--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one"
             )
         table, runs = breakdown.view_report(paths or [Path("recordings")], view, by=by, figure=figure, force=force)
-        text = st.format_table(breakdown.display(view, table) if fmt == "table" else table, fmt, out, force=force)
+        shown = breakdown.terminal_table(view, table, wide=wide or bool(picked)) if fmt == "table" else table
+        text = st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked)
         if text is not None:
             typer.echo(text, nl=False)
         if figure is not None:
             typer.echo(f"wrote {figure}", err=True)
         _damage_notes(runs)
         return
-    shown, runs = st.report(paths or [Path("recordings")], by=by, layout_kind=layout, value=value)
-    text = st.format_table(st.display_frame(shown) if fmt == "table" else shown, fmt, out, force=force)
+    frame, runs = st.report(paths or [Path("recordings")], by=by, layout_kind=layout, value=value)
+    shown = st.terminal_table(frame, wide=wide or bool(picked)) if fmt == "table" else frame
+    text = st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked)
     if text is not None:
         typer.echo(text, nl=False)
     _damage_notes(runs)
@@ -553,6 +566,9 @@ def reproduce(
         bool, typer.Option("--force", help="Run everything again, overwriting completed recordings.")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only failures and the tables.")] = False,
+    wide: Annotated[
+        bool, typer.Option("--wide", help="Tables with every column, at any width (default: fit the terminal).")
+    ] = False,
     config: Annotated[
         Path | None,
         typer.Option(
@@ -591,7 +607,7 @@ def reproduce(
         ray_resources=_ray_resources(ray_resources),
         progress=GridProgress(quiet=quiet),
     )
-    typer.echo(result.text())
+    typer.echo(result.text(wide=wide))
     if not result.report.ok:
         raise typer.Exit(1)
 

@@ -272,7 +272,7 @@ def check_grid_outputs(result, out: Path, seeds: int) -> None:
         assert comparison["n"].to_list() == [seeds] * comparison.height
         assert result.figures[table].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert paper.markdown(result.tables[table]) in (out / f"{table}.md").read_text()
-        assert paper.markdown(result.tables[table]) in result.text()
+        assert all(f"│ {row} " in result.text(wide=True) for row in result.tables[table]["configuration"])
 
 
 def test_quick_grid_local_then_resume_runs_nothing_twice(tmp_path):
@@ -375,7 +375,7 @@ def test_cli_reports_a_failure_in_one_line_and_prints_the_tables(tmp_path):
     assert result.exit_code == 1, result.output
     failures = [line for line in result.stderr.splitlines() if "failed" in line]
     assert len(failures) == 1 and "table2/pan/kameleon_b2000_np/seed0" in failures[0]
-    assert "| MCMC Kameleon [2000,np] |" in result.stdout and "14 ran" in result.stdout
+    assert "│ MCMC Kameleon [2000,np] " in result.stdout and "14 ran" in result.stdout
     assert (out / "table2.png").is_file()
 
 

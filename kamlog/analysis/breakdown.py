@@ -35,6 +35,7 @@ import numpy as np
 import polars as pl
 
 from kamlog.analysis.outputs import check_output, write_whole
+from kamlog.analysis.terminal import TerminalTable, middle_ellipsis
 from kamlog.errors import KamlogError
 from kamlog.evaluation import REASONS
 
@@ -340,6 +341,25 @@ def display(view: str, table: pl.DataFrame) -> pl.DataFrame:
     return reasons_wide(table) if view == "reasons" else rim_display(table)
 
 
+RUN_LABEL = 24
+"""The longest run name a fitted view shows (the full name is in csv/json and with --wide)."""
+
+
+def terminal_table(view: str, table: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
+    """What ``kamlog stats --view VIEW`` prints: :func:`display`, its rows named by their group columns and
+    phase (and kind), fitted to the terminal; the reasons in their order of importance."""
+    shown = display(view, table)
+    keep = shown.columns.index("phase") + (2 if view == "rim" else 1)
+    notes: tuple[str, ...] = ()
+    if not wide and "run" in shown.columns:
+        names = shown["run"].to_list()
+        labels = [middle_ellipsis(str(name), RUN_LABEL) for name in names]
+        if labels != names and len(set(labels)) == len(set(names)):  # shortened, and still tell runs apart
+            shown = shown.with_columns(pl.Series("run", labels, dtype=pl.String))
+            notes = ("run: names shortened; full names: --wide",)
+    return TerminalTable(shown, keep=keep, notes=notes)
+
+
 def _reason_order(reasons: Iterable[str]) -> list[str]:
     reasons = set(reasons)
     return [r for r in REASON_ORDER if r in reasons] + sorted(reasons - set(REASON_ORDER))
@@ -561,5 +581,6 @@ __all__ = [
     "rim_display",
     "rim_figure",
     "rim_table",
+    "terminal_table",
     "view_report",
 ]

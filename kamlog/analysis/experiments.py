@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -52,6 +53,7 @@ import polars as pl
 from kamlog.analysis import paper
 from kamlog.analysis.executors import Report, Task, TaskOutcome, execute
 from kamlog.analysis.stats import RULE_COUNTS
+from kamlog.analysis.terminal import TerminalTable, terminal_width
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 
@@ -364,11 +366,14 @@ class Reproduction:
     out: Path
     claims: pl.DataFrame | None = None
 
-    def text(self) -> str:
-        """The tables and where everything is, for a terminal."""
+    def text(self, *, width: int | None = None, wide: bool = False) -> str:
+        """The tables (fitted to ``width``, default the terminal's; every column with ``wide``) and where
+        everything is, for a terminal."""
         parts = []
-        for table, wide in self.tables.items():
-            parts += [paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)", paper.markdown(wide), ""]
+        for table, frame in self.tables.items():
+            title = paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)"
+            parts += textwrap.wrap(title, width or terminal_width()) if not wide else [title]
+            parts.append(TerminalTable(frame, keep=1, columns_option=False).text(width=width, wide=wide))
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
         if self.claims is not None:
             verdicts = self.claims.filter(pl.col("object") == "pooled")["verdict"].to_list()

@@ -33,6 +33,7 @@ from kamlog.analysis.run_rows import (
     run_row,
     stats_table,
 )
+from kamlog.analysis.terminal import TerminalTable, middle_ellipsis
 from kamlog.errors import KamlogError
 
 TABLE2_ROWS = (
@@ -274,6 +275,20 @@ RUN_DISPLAY = (
     "evals_per_second",
 )
 """The columns of a run table shown on a terminal (the csv/json/parquet outputs hold all of them)."""
+RUN_PRIORITY = (
+    "feasible",
+    "rng_seed",
+    "feasible_sampling",
+    "best_epsilon",
+    "distinct_feasible_accepted",
+    "acceptance_sampling",
+    "status",
+    "acceptance_burn_in",
+    "iterations_completed",
+    "ess_log_density",
+    "evals_per_second",
+)
+"""Which of them a narrow terminal shows first, after run, object and configuration."""
 SUMMARY_DISPLAY = (
     "feasible",
     "feasible_sampling",
@@ -283,70 +298,122 @@ SUMMARY_DISPLAY = (
     "acceptance_sampling",
     "ess_log_density",
 )
+SHORT_LABEL = 16
+"""The longest run label a fitted table shows (the full name is in csv/json and with --wide)."""
 
 
-def display_frame(df: pl.DataFrame) -> pl.DataFrame:
-    """A narrower view for a terminal: key columns of a run table, ``mean ± sd`` cells of a summary."""
-    if "n" in df.columns and any(c.endswith("_mean") for c in df.columns):
+def _is_summary(df: pl.DataFrame) -> bool:
+    return "n" in df.columns and any(c.endswith("_mean") for c in df.columns)
+
+
+def display_frame(df: pl.DataFrame, *, wide: bool = False) -> pl.DataFrame:
+    """A terminal view: key columns of a run table with short run labels, ``mean ± sd`` cells of a summary.
+
+    With ``wide``: every column, full run names (a summary: every averaged column as ``mean ± sd``).
+    """
+    if _is_summary(df):
         by = [c for c in df.columns if c not in ("n", "n_truncated") and not c.endswith(("_mean", "_sd"))]
         columns: dict[str, list] = {c: df[c].to_list() for c in by}
         columns["n"] = df["n"].to_list()
         truncated = df["n_truncated"].to_list() if "n_truncated" in df.columns else [0] * len(df)
-        for name in SUMMARY_DISPLAY:
+        for name in NUMERIC if wide else SUMMARY_DISPLAY:
             if f"{name}_mean" not in df.columns:
                 continue
-            integer = name in ("feasible", "feasible_sampling", "distinct_feasible_accepted")
+            integer = name in ("feasible", "feasible_sampling", "distinct_feasible_accepted") or name in RULE_COUNTS
             columns[name] = [
                 _cell(m, s, n, t, integer)
                 for m, s, n, t in zip(df[f"{name}_mean"], df[f"{name}_sd"], df["n"], truncated, strict=True)
             ]
         return pl.DataFrame(columns)
     if "run" in df.columns and "feasible" in df.columns:
-        return df.select([c for c in RUN_DISPLAY if c in df.columns])
+        if wide:
+            return df
+        shown = df.select([c for c in RUN_DISPLAY if c in df.columns])
+        return shown.with_columns(pl.Series("run", short_run_labels(df), dtype=pl.String))
     return df
 
 
+def short_run_labels(runs: pl.DataFrame) -> list[str]:
+    """Run names of at most :data:`SHORT_LABEL` characters, for a table that shows object, configuration and seed.
+
+    A longer name loses the words those columns show: a default name (``plate_kameleon_b1000_np_n5000_seed7``)
+    repeats the object, the configuration and the seed, and what is left (``n5000``, a user's own word)
+    tells the runs apart. What is still too long loses its middle.
+    """
+    labels = []
+    for row in runs.iter_rows(named=True):
+        name = str(row["run"])
+        if len(name) <= SHORT_LABEL:
+            labels.append(name)
+            continue
+        shown = {str(row.get("object") or "").lower(), f"seed{row.get('rng_seed')}"}
+        words = set(re.split(r"[^0-9a-z]+", str(row.get("configuration") or "").lower())) - {""}
+        kept = [
+            token
+            for token in name.split("_")
+            if token.lower() not in shown and token.lower() not in words and token.lower().lstrip("b") not in words
+        ]
+        labels.append(middle_ellipsis("_".join(kept) or name, SHORT_LABEL))
+    return labels
+
+
+def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
+    """What ``kamlog stats`` prints for ``df`` (a run table, a summary or a layout): its view and how it fits."""
+    shown = display_frame(df, wide=wide)
+    if _is_summary(df):
+        return TerminalTable(shown, keep=shown.columns.index("n"), priority=("n", *SUMMARY_DISPLAY))
+    if "run" in df.columns and "feasible" in df.columns:
+        keep = sum(c in shown.columns for c in ("run", "object", "configuration"))
+        shortened = not wide and shown["run"].to_list() != df["run"].to_list()
+        note = ("run: names shortened (object, configuration and seed have columns); full names: --wide",) * shortened
+        return TerminalTable(shown, keep=keep, priority=RUN_PRIORITY, notes=note)
+    return TerminalTable(shown, keep=1)
+
+
 def format_table(
-    df: pl.DataFrame, fmt: str = "table", out: str | os.PathLike | None = None, *, force: bool = False
+    df: pl.DataFrame | TerminalTable,
+    fmt: str = "table",
+    out: str | os.PathLike | None = None,
+    *,
+    force: bool = False,
+    wide: bool = False,
+    columns: Sequence[str] | None = None,
+    width: int | None = None,
 ) -> str | None:
     """Render a stats frame as text, or write it to a file.
 
     Args:
-        df: any frame from this module.
-        fmt: ``table`` (aligned text), ``csv``, ``json`` (a list of row objects) or ``parquet``.
+        df: any frame from this module, or its :func:`terminal_table` for ``fmt="table"``.
+        fmt: ``table`` (aligned text that fits ``width``), ``csv``, ``json`` (a list of row objects) or
+            ``parquet``; the last three hold every column of a frame.
         out: the output file; None returns the text (``parquet`` needs a file).
         force: overwrite an existing ``out``.
+        wide, columns, width: for ``table``: every column; only these columns; the width to fit
+            (default: the terminal's, 100 when piped).
 
     Returns:
         The text when ``out`` is None, else None.
 
     Raises:
-        KamlogError: unknown format, parquet without a file, or ``out`` exists without ``force``;
+        KamlogError: unknown format or column, parquet without a file, or ``out`` exists without ``force``;
             ``RecordingWriteError`` when ``out`` cannot be written.
     """
     if fmt not in FORMATS:
         raise KamlogError(f"--format: must be one of {', '.join(FORMATS)} (got {fmt!r})")
     out = check_output(out, force=force)
+    frame = df.frame if isinstance(df, TerminalTable) else df
     if fmt == "parquet":
         if out is None:
             raise KamlogError("--format parquet: writes a binary file; give -o FILE")
-        write_whole(out, df.write_parquet)
+        write_whole(out, frame.write_parquet)
         return None
     if fmt == "csv":
-        text = df.write_csv()
+        text = frame.write_csv()
     elif fmt == "json":
-        text = orjson.dumps(df.to_dicts(), option=orjson.OPT_INDENT_2).decode() + "\n"
+        text = orjson.dumps(frame.to_dicts(), option=orjson.OPT_INDENT_2).decode() + "\n"
     else:
-        with pl.Config(
-            tbl_rows=-1,
-            tbl_cols=-1,
-            tbl_width_chars=10_000,
-            fmt_str_lengths=200,
-            tbl_hide_column_data_types=True,
-            tbl_hide_dataframe_shape=True,
-            float_precision=4,
-        ):
-            text = str(df) + "\n"
+        table = df if isinstance(df, TerminalTable) else TerminalTable(df, keep=1)
+        text = table.text(width=width, wide=wide, columns=columns)
     if out is None:
         return text
     write_whole(out, lambda tmp: tmp.write_text(text))
@@ -372,6 +439,8 @@ __all__ = [
     "report",
     "rule_counts",
     "run_row",
+    "short_run_labels",
     "stats_table",
     "summarise",
+    "terminal_table",
 ]
