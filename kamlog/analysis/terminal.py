@@ -93,18 +93,19 @@ def fit_table(
     others = [c for c in (priority or df.columns) if c in df.columns and c not in identifying]
     others += [c for c in df.columns if c not in identifying and c not in others]
     chosen = list(identifying)
-    while len(chosen) > 1 and text_width(render(df.select(chosen))) > width:
+    length = 200  # the longest string cell; shortened only when the first column alone is too wide
+
+    def fits(columns: list[str]) -> bool:
+        return text_width(render(df.select(columns), string_length=length)) <= width
+
+    while not fits(chosen[:1]) and length > 4:
+        length = length * 2 // 3
+    while len(chosen) > 1 and not fits(chosen):
         chosen.pop()
     for column in others:
-        trial = [c for c in df.columns if c in chosen or c == column]
-        if text_width(render(df.select(trial))) <= width:
+        if fits([c for c in df.columns if c in chosen or c == column]):
             chosen.append(column)
-    shown = df.select([c for c in df.columns if c in chosen])
-    text = render(shown)
-    length = 200
-    while text_width(text) > width and length > 4:  # one column wider than the terminal: shorten its cells
-        length = length * 2 // 3
-        text = render(shown, string_length=length)
+    text = render(df.select([c for c in df.columns if c in chosen]), string_length=length)
     left_out = [c for c in df.columns if c not in chosen]
     footer = list(notes)
     if left_out:
