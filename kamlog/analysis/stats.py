@@ -277,12 +277,12 @@ RUN_DISPLAY = (
 """The columns of a run table shown on a terminal (the csv/json/parquet outputs hold all of them)."""
 RUN_PRIORITY = (
     "feasible",
+    "status",
     "rng_seed",
     "feasible_sampling",
     "best_epsilon",
     "distinct_feasible_accepted",
     "acceptance_sampling",
-    "status",
     "acceptance_burn_in",
     "iterations_completed",
     "ess_log_density",
