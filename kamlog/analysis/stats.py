@@ -346,11 +346,13 @@ def short_run_labels(runs: pl.DataFrame) -> list[str]:
         if len(name) <= SHORT_LABEL:
             labels.append(name)
             continue
-        shown = {str(row.get("object") or "").lower(), f"seed{row.get('rng_seed')}"}
+        obj = str(row.get("object") or "").lower()
+        rest = name[len(obj) + 1 :] if obj and name.lower().startswith(obj + "_") else name  # plate_large_...
+        shown = {obj, f"seed{row.get('rng_seed')}"}
         words = set(re.split(r"[^0-9a-z]+", str(row.get("configuration") or "").lower())) - {""}
         kept = [
             token
-            for token in name.split("_")
+            for token in rest.split("_")
             if token.lower() not in shown and token.lower() not in words and token.lower().lstrip("b") not in words
         ]
         labels.append(middle_ellipsis("_".join(kept) or name, SHORT_LABEL))

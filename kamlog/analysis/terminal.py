@@ -3,9 +3,9 @@ naming the ones left out and how to see them.
 
 The width is ``shutil.get_terminal_size`` (``COLUMNS`` first, then the terminal; 100 when piped). A
 table keeps its identifying columns (``keep``), then adds the others in the order given (those with
-one value in every row last) while it fits; the shown columns keep the frame's order. ``--columns``
-picks columns by name and ``--wide`` shows every column at any width. Only the terminal text is
-fitted: csv, json and parquet hold every column.
+one value in every row last) until one does not fit; the shown columns keep the frame's order.
+``--columns`` picks columns by name and ``--wide`` shows every column at any width. Only the terminal
+text is fitted: csv, json and parquet hold every column.
 """
 
 from __future__ import annotations
@@ -105,9 +105,10 @@ def fit_table(
         length = length * 2 // 3
     while len(chosen) > 1 and not fits(chosen):
         chosen.pop()
-    for column in others:
-        if fits([c for c in df.columns if c in chosen or c == column]):
-            chosen.append(column)
+    for column in others:  # in order, up to the first that does not fit: what is shown is predictable
+        if not fits([c for c in df.columns if c in chosen or c == column]):
+            break
+        chosen.append(column)
     text = render(df.select([c for c in df.columns if c in chosen]), string_length=length)
     left_out = [c for c in df.columns if c not in chosen]
     footer = list(notes)
