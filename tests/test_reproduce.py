@@ -356,7 +356,7 @@ def test_failing_task_is_reported_and_others_continue(tmp_path):
 def test_cli_reports_a_failure_in_one_line_and_prints_the_tables(tmp_path):
     out = tmp_path / "grid"
     (out / "table2" / "pan" / "kameleon_b2000_np_seed0.mcap").mkdir(parents=True)  # the task cannot rename onto it
-    result = CliRunner().invoke(
+    result = CliRunner(env={"COLUMNS": "80"}).invoke(
         __import__("kamlog.cli", fromlist=["app"]).app,
         [
             "reproduce",
@@ -376,6 +376,7 @@ def test_cli_reports_a_failure_in_one_line_and_prints_the_tables(tmp_path):
     failures = [line for line in result.stderr.splitlines() if "failed" in line]
     assert len(failures) == 1 and "table2/pan/kameleon_b2000_np/seed0" in failures[0]
     assert "│ MCMC Kameleon [2000,np] " in result.stdout and "14 ran" in result.stdout
+    assert max(len(line) for line in result.stdout.splitlines()) <= 80, result.stdout  # fits the terminal
     assert (out / "table2.png").is_file()
 
 

@@ -369,10 +369,10 @@ class Reproduction:
     def text(self, *, width: int | None = None, wide: bool = False) -> str:
         """The tables (fitted to ``width``, default the terminal's; every column with ``wide``) and where
         everything is, for a terminal."""
+        width = width or terminal_width()
         parts = []
         for table, frame in self.tables.items():
-            title = paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)"
-            parts += textwrap.wrap(title, width or terminal_width()) if not wide else [title]
+            parts.append(paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)")
             parts.append(TerminalTable(frame, keep=1, columns_option=False).text(width=width, wide=wide))
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
         if self.claims is not None:
@@ -382,7 +382,11 @@ class Reproduction:
                 f"{len(verdicts)} comparisons supported at p < 0.05)"
             )
         parts.append(self.report.summary())
-        return "\n".join(parts)
+        if wide:
+            return "\n".join(parts)
+        # Lines that are not tables wrap at the width too (paths stay whole).
+        fold = lambda part: textwrap.fill(part, width, break_long_words=False, break_on_hyphens=False)  # noqa: E731
+        return "\n".join(part if part.startswith("┌") else "\n".join(map(fold, part.split("\n"))) for part in parts)
 
 
 def reproduce(

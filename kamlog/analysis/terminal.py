@@ -2,10 +2,10 @@
 naming the ones left out and how to see them.
 
 The width is ``shutil.get_terminal_size`` (``COLUMNS`` first, then the terminal; 100 when piped). A
-table keeps its identifying columns (``keep``), then adds the others in the order given (those with
-one value in every row last) until one does not fit; the shown columns keep the frame's order.
-``--columns`` picks columns by name and ``--wide`` shows every column at any width. Only the terminal
-text is fitted: csv, json and parquet hold every column.
+table keeps its identifying columns (``keep``), then adds the others in the order given (with a
+``priority``, those with one value in every row last) until one does not fit; the shown columns keep
+the frame's order. ``--columns`` picks columns by name and ``--wide`` shows every column at any
+width. Only the terminal text is fitted: csv, json and parquet hold every column.
 """
 
 from __future__ import annotations
@@ -93,8 +93,8 @@ def fit_table(
     identifying = list(df.columns[:keep])
     others = [c for c in (priority or df.columns) if c in df.columns and c not in identifying]
     others += [c for c in df.columns if c not in identifying and c not in others]
-    # A column with one value in every row says least about the rows: after the others (stable).
-    others.sort(key=lambda c: df.height > 1 and df[c].n_unique() == 1)
+    if priority:  # a column with one value in every row says least about the rows: after the others
+        others.sort(key=lambda c: df.height > 1 and df[c].n_unique() == 1)
     chosen = list(identifying)
     length = 200  # the longest string cell; shortened only when the first column alone is too wide
 
