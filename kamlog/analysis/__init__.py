@@ -16,7 +16,8 @@ The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``r
     replay(rec.path)                                     # run.rrd next to the recording
 
 Modules: ``run_rows`` (one row per run: the feasible-proposal count and every other column), ``stats``
-(summaries over seeds, the paper's table layouts, text and file output), ``replay`` (a recording in
+(summaries over seeds, the paper's table layouts, text and file output), ``terminal`` (tables that
+fit the terminal's width), ``replay`` (a recording in
 Rerun), ``experiments`` (the paper's protocol as a grid of tasks: ``kamlog reproduce``), ``executors``
 (running a grid resumably: resume, scheduling, the local and inline backends), ``tasks`` (one task of a
 grid: what it is, running it in a worker, its outcome), ``ray_backend`` (the grid on a Ray cluster),
