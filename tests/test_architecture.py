@@ -31,8 +31,6 @@ def test_the_check_sees_an_import_of_the_simulator():
 # --------------------------------------------------------------------------------------------------
 
 PACKAGE = Path(__file__).resolve().parent.parent / "kamlog"
-# The live views are being restructured into a subpackage (issue 19, item 5); drop this once they are.
-PRIVATE_RULE_EXEMPT = ("views/live.py", "views/live_process.py")
 
 
 def _module_name(path: Path) -> str:
@@ -97,8 +95,7 @@ def test_no_module_uses_another_modules_private_names():
     """The package, its benchmarks and scripts (the tests may look inside the modules they test)."""
     found = []
     for path, module, is_package in _sources():
-        if path.relative_to(PACKAGE).as_posix() not in PRIVATE_RULE_EXEMPT:
-            found += private_uses(path.read_text(), module, is_package)
+        found += private_uses(path.read_text(), module, is_package)
     for folder in ("bench", "scripts"):
         for path in sorted((PACKAGE.parent / folder).glob("*.py")):
             found += private_uses(path.read_text(), f"{folder}.{path.stem}")

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -53,6 +54,7 @@ from kamlog.analysis import paper
 from kamlog.analysis.executors import Report, execute
 from kamlog.analysis.run_rows import RULE_COUNTS
 from kamlog.analysis.tasks import Task, TaskOutcome
+from kamlog.analysis.terminal import TerminalTable, terminal_width
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 
@@ -365,11 +367,14 @@ class Reproduction:
     out: Path
     claims: pl.DataFrame | None = None
 
-    def text(self) -> str:
-        """The tables and where everything is, for a terminal."""
+    def text(self, *, width: int | None = None, wide: bool = False) -> str:
+        """The tables (fitted to ``width``, default the terminal's; every column with ``wide``) and where
+        everything is, for a terminal."""
+        width = width or terminal_width()
         parts = []
-        for table, wide in self.tables.items():
-            parts += [paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)", paper.markdown(wide), ""]
+        for table, frame in self.tables.items():
+            parts.append(paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)")
+            parts.append(TerminalTable(frame, keep=1, columns_option=False).text(width=width, wide=wide))
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
         if self.claims is not None:
             verdicts = self.claims.filter(pl.col("object") == "pooled")["verdict"].to_list()
@@ -378,7 +383,11 @@ class Reproduction:
                 f"{len(verdicts)} comparisons supported at p < 0.05)"
             )
         parts.append(self.report.summary())
-        return "\n".join(parts)
+        if wide:
+            return "\n".join(parts)
+        # Lines that are not tables wrap at the width too (paths stay whole).
+        fold = lambda part: textwrap.fill(part, width, break_long_words=False, break_on_hyphens=False)  # noqa: E731
+        return "\n".join(part if part.startswith("┌") else "\n".join(map(fold, part.split("\n"))) for part in parts)
 
 
 def reproduce(
