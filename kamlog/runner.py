@@ -1,7 +1,7 @@
 """One recorded run: resolve the inputs, run the chain, write every step to an MCAP file.
 
 ``run(config)`` is what ``kamlog run`` calls and what a notebook or an experiment grid calls the same
-way. Order of work, so that bad input leaves nothing behind (DESIGN.md, "Errors"):
+way. Order of work, so that bad input leaves nothing behind:
 
 1. resolve everything that can fail on user input — the object, the prior, the output path, the
    chain's initial state (a history may give no kernel width) — and only then create the recording;

@@ -1,6 +1,6 @@
 """Initial chain histories: random ones, the chain of an earlier run, and seed files for transfer.
 
-The paper's rows (DESIGN.md, "Chain histories and priors"):
+The paper's rows (docs/method.md, docs/reproduce.md):
 
 - ``np``: a random initial history (uniform poses in the reach box, uniform quaternions).
 - ``p``:  the chain of an earlier run on the same object (``--prior RUN.mcap``, e.g. an RW run).

@@ -2,7 +2,7 @@
 
 A grid is a list of :class:`~kamlog.analysis.tasks.Task`\\ s (:mod:`kamlog.analysis.tasks`: one
 ordinary recording each, a run or a seed extraction, plus the names of the tasks it needs first;
-DESIGN.md, "Scale": one run is a sequential chain, the grid is parallel).
+one run is a sequential chain, the grid is parallel).
 
 :func:`execute` runs a grid:
 

@@ -9,7 +9,7 @@ results corresponds to" the figure of the transfer objects, two rows of three). 
 name its objects; we map the upper half to the first transfer object of each kind in kamlog's
 catalogue (``pitcher_tall``, ``pan_small``, ``soup_plate``) and the lower half to the second
 (``pitcher_tall_wide``, ``pan_large``, ``plate_large``). Within a half the rows are [1000, c], [0, z],
-[2000, c], [0, z]; following the paper's text (DESIGN.md), the first [0, z] row is the z of the
+[2000, c], [0, z]; following the paper's text, the first [0, z] row is the z of the
 burn-in-1000 source run (4000 iterations) and the second that of the burn-in-2000 source (3000
 iterations) — the caption instead assigns 4000 iterations to the upper half and 3000 to the lower.
 """

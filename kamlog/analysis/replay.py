@@ -1,7 +1,8 @@
 """Replay a recording in Rerun: the object, the hand at every evaluated pose, proposals, chain, contacts, series.
 
-Rerun cannot decode kamlog's JSON channels (``reference/mcap-rerun.md`` §2), so the recording is
-mapped: :func:`kamlog.views.scene.scene_from_recording` describes what is drawn (the same description
+Rerun cannot decode kamlog's JSON channels (its viewer draws its own archetypes, not arbitrary
+JSON), so the recording is mapped: :func:`kamlog.views.scene.scene_from_recording` describes what
+is drawn (the same description
 the live views and the Foxglove export use) and :class:`kamlog.views.rerun_view.RerunAdapter` logs
 it, entities mirroring the MCAP topics on one ``iteration`` timeline (the entity list is in
 ``kamlog.views.rerun_view``). The blueprint is sent active, so both the native and the web viewer

@@ -4,7 +4,7 @@ The reader maps what it expects (damaged chunks, malformed records, payloads tha
 schema) to errors of its own. What else can go wrong on hostile input inside the code that uses a
 recording (a wrong-typed value met by numpy, polars or orjson deep in stats, replay or seed
 extraction) is caught here, at the boundary, and re-raised as one line naming the file, with the
-original exception chained for ``--debug`` (STYLE.md item 14).
+original exception chained for ``--debug``.
 """
 
 from __future__ import annotations

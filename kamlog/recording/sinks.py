@@ -1,6 +1,6 @@
 """What the run loop writes to: the ``Sink`` protocol, and the MCAP writer's twins ``MemorySink`` and ``NullSink``.
 
-``MemorySink`` is the in-memory twin of :class:`kamlog.recording.writer.Writer` (STYLE.md item 7):
+``MemorySink`` is the in-memory twin of :class:`kamlog.recording.writer.Writer`:
 the same interface and the same JSON encoding, so its messages equal what a recording of the same
 stream reads back. ``NullSink`` discards everything (for measuring the run loop without recording).
 """
@@ -61,7 +61,7 @@ class SinkBase:
 
 
 class MemorySink(SinkBase):
-    """In-memory twin of ``Writer`` (STYLE.md item 7): same interface, no file.
+    """In-memory twin of ``Writer``: same interface, no file.
 
     Payloads go through the same JSON encoding and decoding as a recording, so ``messages`` equals
     what ``iter_messages`` reads back from the MCAP file of the same stream.

@@ -4,7 +4,7 @@ It knows nothing of MCMC: :class:`kamlog.sim.grasp.GraspEvaluator` turns a pose 
 
 Modules:
     objects: ``ObjectModel`` and ``load_object``, the one entry point for a catalogue name or a mesh file.
-    catalogue: the named objects of DESIGN.md as revolved wall profiles plus handles.
+    catalogue: the named objects (docs/cli.md) as revolved wall profiles plus handles.
     mesh_import: users' meshes, checked, with CoACD convex pieces cached on disk.
     rims: the paper's rim points on a surface point cloud (s(o) > ζ).
     scene: the MjSpec of the SDH plus one object, compiled once per run (``assets/sdh.xml``).

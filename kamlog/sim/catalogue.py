@@ -1,4 +1,4 @@
-"""The catalogue of DESIGN.md ("Objects"): named objects built as revolved wall profiles plus handles.
+"""The catalogue: named objects built as revolved wall profiles plus handles.
 
 Catalogue objects are thin-walled solids of revolution in the canonical pose (object frame at the
 centre of the base, z up, symmetry axis z, handle along +x). Each is built from a *centreline*
@@ -31,7 +31,7 @@ Shapes (wall thickness; what the profile looks like):
 Handle capsules end where their spherical cap touches the wall's inner face from outside, so they
 fill the wall without poking into the object's interior.
 
-Sizes follow DESIGN.md exactly: after offsetting, the wall polygon is scaled in r and z separately
+Sizes follow the catalogue's specification exactly: after offsetting, the wall polygon is scaled in r and z separately
 so that its outer radius and its height are the catalogue's numbers (a < 2 % change of the wall
 thickness). Masses come from material densities and the exact polyhedral volume of the revolved
 wall; a handle's volume, centre of mass and inertia come from a 1 mm grid quadrature of the union
@@ -73,7 +73,7 @@ MELAMINE, ALUMINIUM, PHENOLIC, PLASTIC = 1500.0, 2700.0, 1300.0, 1050.0
 
 @dataclass(frozen=True)
 class CatalogueEntry:
-    """One catalogue object: its kind and the sizes DESIGN.md fixes (metres).
+    """One catalogue object: its kind and its sizes (metres).
 
     Attributes:
         kind: ``"plate"``, ``"pan"`` or ``"pitcher"``.

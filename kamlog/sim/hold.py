@@ -2,7 +2,8 @@
 
 After closing, a grasp that touches with at least two fingers and has ε ≥ min_GWS must still hold the
 object (Zech, Xiong, Piater, Sec. IV: a *feasible* grasp). The paper's simulator, RobWork's
-``GraspTaskSimulator`` (``reference/robwork.md``), lifts the hand and classifies what the object did;
+``GraspTaskSimulator`` (RobWorkSim ``GraspTaskSimulator.cpp``; docs/sources.md), lifts the hand and
+classifies what the object did;
 kamlog adds a stricter test. :class:`HoldStage` runs either from the post-closing state of the one
 MjData of an evaluator, and (``record_both``) the other one from the same state, so that one
 recording counts under either rule:

@@ -1,6 +1,6 @@
 """Objects to grasp, as one ``ObjectModel``: a name of the catalogue or a user's mesh file.
 
-Where the parts come from: :mod:`kamlog.sim.catalogue` builds the catalogue of DESIGN.md ("Objects") as
+Where the parts come from: :mod:`kamlog.sim.catalogue` builds the catalogue objects as
 revolved wall profiles plus handles; :mod:`kamlog.sim.mesh_import` reads a user's mesh and decomposes it
 with CoACD (cached on disk). This module samples the surface, finds the rims and freezes the result;
 :func:`load_object` is the entry point for both.

@@ -3,7 +3,7 @@
 The paper scores a feasible grasp by μ_GWS, "the radius of the largest 6D ball centered at the
 origin that is contained in the grasp wrench space" (Zech, Xiong, Piater, Sec. III-B, after
 Ferrari & Canny 1992). ε values are only comparable under one normalisation, so kamlog pins
-GraspIt!'s (``reference/grasp-quality.md``):
+GraspIt!'s (``src/quality/qualEpsilon.cpp``, ``src/contact/contact.cpp``; docs/sources.md):
 
 * every contact pushes with a **unit normal force**; its Coulomb friction cone is linearised by
   **8 edges** f_j = n + μ (cos(2πj/8) t₁ + sin(2πj/8) t₂), j = 0…7, with n the unit normal pointing

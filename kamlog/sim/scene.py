@@ -4,7 +4,7 @@ The paper executed grasps with a Schunk SDH in RobWork (Zech, Xiong, Piater, Sec
 executes them in MuJoCo. :func:`build_scene` loads the hand with :class:`mujoco.MjSpec`, adds the
 object as a free body whose collision geometry is the object's convex pieces (mesh geoms, MuJoCo
 collides each as its convex hull) plus its primitive extra geoms, sets the physics options that
-``reference/sim-measurements.md`` found to hold precision pinches, and compiles. Every name→id lookup
+were measured to hold precision pinches (DexGraspBench's hand values), and compiles. Every name→id lookup
 the grasp evaluator needs is computed here, once.
 
 Options (set explicitly: MuJoCo 4 still defaults to Euler and the pyramidal cone):

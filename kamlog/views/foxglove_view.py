@@ -1,6 +1,6 @@
 """The scene (``kamlog.views.scene``) in Foxglove's schemas, through foxglove-sdk: the export and the live server.
 
-Foxglove draws 3D only from its own message types (``reference/mcap-rerun.md`` §2), so the scene is
+Foxglove draws 3D only from its own message types (foxglove-sdk's schemas: the app renders SceneUpdate, FrameTransforms and PosesInFrame, not JSON), so the scene is
 written as (frames: ``world`` ⊃ ``object`` ⊃ ``hand``, the palm frame at the evaluated pose):
 
 | topic | type | when | content |

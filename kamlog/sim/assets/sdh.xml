@@ -1,6 +1,6 @@
 <!--
   Schunk Dexterous Hand (SDH), built from the URDF numbers of ipa320/schunk_modular_robotics
-  (schunk_description/urdf/sdh/sdh.urdf.xacro) as tabulated in reference/sdh.md. No public MJCF of the
+  (schunk_description/urdf/sdh/sdh.urdf.xacro) (ipa320/schunk_modular_robotics; docs/sources.md). No public MJCF of the
   SDH exists; the collision geometry below is a fast primitive approximation of the URDF meshes.
 
   Frames and names follow the URDF without its "sdh_" prefix:
@@ -8,7 +8,7 @@
     finger_11/12/13 knuckle, proximal, distal link of finger 1 (SDHLibrary finger 2, axes 0, 5, 6)
     finger_21/22/23 knuckle, proximal, distal link of finger 2 (SDHLibrary finger 0, axes 0, 1, 2)
     thumb_1/2/3     fixed knuckle, proximal, distal link of the thumb (SDHLibrary finger 1, axes 3, 4)
-    grasp_frame     site at 0 0 0.15 from the palm base (URDF grasp_link): the pose g of DESIGN.md
+    grasp_frame     site at 0 0 0.15 from the palm base (URDF grasp_link): the pose g of docs/method.md
     tip_frame       site at 0 0 0.22 (URDF tip_link)
   Joints: knuckle (axis 0 of the SDH) rotates finger_11 about +z; finger_21 rotates about -z and is
   coupled to it one-to-one (URDF mimic, multiplier 1) by a joint equality, so 8 hinges carry 7 DOF.
@@ -20,7 +20,7 @@
   before every grasp, and the pose of the grasp frame is then exact. Hand-hand collisions are off
   (hand geoms contype 1, conaffinity 0; objects use conaffinity 1).
 
-  Contact parameters follow reference/sim-measurements.md (DexGraspBench's hand values): condim 4
+  Contact parameters follow DexGraspBench's hand values (JYChen18/DexGraspBench, src/util/hand_util.py): condim 4
   (torsional friction), friction 1.0 (rubber fingers, GraspIt!'s table), solref 0.005 1,
   solimp 0.5 0.99 1e-4. Scene options (timestep, integrator, cone) are set in kamlog/sim/scene.py.
 
@@ -31,7 +31,7 @@
   limit; a compliant servo (kp 10) let a 1 kg pan pivot 8-14 degrees in a pinch that the stiff one
   holds within 5. Joint damping 0.3 N m s/rad keeps the servo near critical damping at dt = 0.004 s.
 
-  Masses and COMs are the URDF inertials (reference/sdh.md). The URDF gives no finger inertia tensors
+  Masses and COMs are the URDF inertials (schunk_description/urdf/sdh/sdh.urdf.xacro). The URDF gives no finger inertia tensors
   (and copies the proximal COM into the distal link): finger inertias are those of solid boxes of the
   links' measured mesh extents, and the distal COM is the centre of its mesh extent.
 -->
