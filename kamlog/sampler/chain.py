@@ -418,7 +418,8 @@ SAMPLER, LOCAL = "sampler", "local"
 
 
 def _mixture(settings: ChainSettings, dim: int, proposer: Proposer) -> Mixture:
-    """The chain's moves: the sampler's alone, or with local moves the mixture (local, sampler)."""
+    """The chain's moves: the sampler's alone, or with local moves the mixture (local, sampler); the
+    sampler's move comes last, which ``step`` relies on to see that it changed."""
     move = proposer.move
     assert move is not None  # called once the proposer has its move
     if settings.local_moves == 0.0:
@@ -455,7 +456,11 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
     proposer, adapted = state.proposer.adapt(j, history.view, rngs.subsample)
     own = proposer.move
     assert own is not None  # every proposer has its move after its first adaptation
-    moves = state.moves.with_move(SAMPLER, own) if state.moves is not None else _mixture(s, x.shape[0], proposer)
+    moves = state.moves
+    if moves is None:
+        moves = _mixture(s, x.shape[0], proposer)
+    elif moves.moves[-1] is not own:  # the proposer adapted (its move is the mixture's last: _mixture)
+        moves = moves.with_move(SAMPLER, own)
     draw = moves.propose(x, state.evaluation, rngs.proposal)
     proposed = _readonly(draw.position)
     evaluation = _evaluate(target, proposed)

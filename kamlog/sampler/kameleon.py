@@ -29,13 +29,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtrs
 from scipy.spatial.distance import pdist
 
 from kamlog.errors import KamlogError
-from kamlog.sampler.moves import Adapted
+from kamlog.sampler.moves import NOT_ADAPTED, Adapted
 
 _LOG_2PI = math.log(2.0 * math.pi)
 TARGET_ACCEPTANCE = 0.234
@@ -254,7 +255,13 @@ class KameleonMove:
 
     def propose(self, x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
         """Draw x* ~ q_z(· | x) (read-only); returns (x*, log q(x* | x), log q(x | x*))."""
-        forward = self.at(x)
+        built = self._built  # self.at(x), inline: this is every frozen step's hot path
+        if built and built[0][0] is x:
+            forward = built[0][1]
+        elif built and built[1][0] is x:
+            forward = built[1][1]
+        else:
+            forward = build_proposal(x, self.z, self.kernel_width, self.gamma, self.nu2)
         x_new, log_q_forward = forward.sample(rng)
         x_new.flags.writeable = False
         backward = build_proposal(x_new, self.z, self.kernel_width, self.gamma, self.nu2)
@@ -273,7 +280,6 @@ class AdaptiveKameleon:
 
     Attributes:
         adaptation: z, σ, ν² and whether they are frozen.
-        move: the Kameleon move with this adaptation's z, σ and ν².
         gamma: γ.
         burn_in: the number of iterations that adapt.
         n_subsample: n, the size of z.
@@ -281,28 +287,32 @@ class AdaptiveKameleon:
     """
 
     adaptation: Adaptation
-    move: KameleonMove | None
     gamma: float
     burn_in: int
     n_subsample: int
     adapt_nu: bool
-    _steady: Adapted = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        # what every step after the freeze reports (made once: the frozen proposer serves every step)
-        object.__setattr__(self, "_steady", Adapted(kernel_width=self.adaptation.kernel_width, nu2=self.adaptation.nu2))
+    _steady: Adapted = field(default=NOT_ADAPTED, repr=False, compare=False)
+    """What every step after the freeze reports (made once, at the freeze)."""
 
     @classmethod
     def start(
         cls, adaptation: Adaptation, *, gamma: float, burn_in: int, n_subsample: int, adapt_nu: bool
     ) -> AdaptiveKameleon:
-        """The proposer before iteration 0 (its move exists once z does)."""
-        return cls(adaptation, _move(adaptation, gamma), gamma, burn_in, n_subsample, adapt_nu)
+        """The proposer before iteration 0."""
+        return cls(adaptation, gamma, burn_in, n_subsample, adapt_nu)._with(adaptation)
+
+    @cached_property
+    def move(self) -> KameleonMove | None:
+        """The Kameleon move with this adaptation's z, σ and ν² (None before z is first drawn); made
+        when first asked for, since a proposer made by ``learn`` in burn-in is never proposed from."""
+        ad = self.adaptation
+        if ad.z is None:
+            return None
+        return KameleonMove(ad.z, ad.kernel_width, self.gamma, ad.nu2)
 
     def _with(self, adaptation: Adaptation) -> AdaptiveKameleon:
-        return AdaptiveKameleon(
-            adaptation, _move(adaptation, self.gamma), self.gamma, self.burn_in, self.n_subsample, self.adapt_nu
-        )
+        steady = Adapted(kernel_width=adaptation.kernel_width, nu2=adaptation.nu2) if adaptation.frozen else NOT_ADAPTED
+        return AdaptiveKameleon(adaptation, self.gamma, self.burn_in, self.n_subsample, self.adapt_nu, steady)
 
     def adapt(
         self, j: int, history: Callable[[], np.ndarray], rng: np.random.Generator
@@ -333,9 +343,3 @@ class AdaptiveKameleon:
         if not self.adapt_nu or ad.frozen:
             return self
         return self._with(Adaptation(ad.z_indices, ad.z, ad.kernel_width, update_nu2(ad.nu2, log_alpha, j), False))
-
-
-def _move(adaptation: Adaptation, gamma: float) -> KameleonMove | None:
-    if adaptation.z is None:
-        return None
-    return KameleonMove(adaptation.z, adaptation.kernel_width, gamma, adaptation.nu2)

@@ -159,7 +159,7 @@ class Mixture:
 
     def propose(self, x: np.ndarray, evaluation: Evaluation, rng: np.random.Generator) -> Draw:
         """Choose a move at x and draw x* with it (the choice first, then the move, from one ``rng``)."""
-        k = self.choose(x, evaluation, rng)
+        k = 0 if len(self.moves) == 1 else self.choose(x, evaluation, rng)
         x_new, log_q_forward, log_q_backward = self.moves[k].propose(x, rng)
         return Draw(k, x_new, log_q_forward, log_q_backward)
 
