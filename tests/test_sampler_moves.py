@@ -77,7 +77,10 @@ def test_kameleon_move_reuses_its_proposals_without_changing_a_number():
         fresh = KameleonMove(Z_KAMELEON, 1.2, 0.1, 0.8)  # builds both proposals every time
         got, want = kept.propose(x, a), fresh.propose(x, b)
         assert got[1:] == want[1:] and np.array_equal(got[0], want[0])
-        if j % 3:  # "accept" two of three: the next step starts from x* (else from x again)
+        if j % 5 == 4:  # a local move accepted: the next step starts from a point the move never saw
+            x = x + 0.01
+            x.flags.writeable = False
+        elif j % 3:  # "accept" two of three: the next step starts from x* (else from x again)
             x = got[0]
 
 

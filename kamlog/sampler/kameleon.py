@@ -246,16 +246,9 @@ class KameleonMove:
         default_factory=list, init=False, repr=False, compare=False
     )
 
-    def at(self, y: np.ndarray) -> GaussianProposal:
-        """q_z(· | y), factorised (reused when y is a point this move proposed from or to last)."""
-        for mean, proposal in self._built:
-            if mean is y:
-                return proposal
-        return build_proposal(y, self.z, self.kernel_width, self.gamma, self.nu2)
-
     def propose(self, x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
         """Draw x* ~ q_z(· | x) (read-only); returns (x*, log q(x* | x), log q(x | x*))."""
-        built = self._built  # self.at(x), inline: this is every frozen step's hot path
+        built = self._built  # (x, q(· | x)) and (x*, q(· | x*)) of the last propose
         if built and built[0][0] is x:
             forward = built[0][1]
         elif built and built[1][0] is x:
