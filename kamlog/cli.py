@@ -363,6 +363,54 @@ def _damage_notes(runs) -> None:
         )
 
 
+@app.command()
+@user_errors
+def grasps(
+    paths: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Run recordings or folders (searched recursively for *.mcap) [recordings/]."),
+    ] = None,
+    top: Annotated[int | None, typer.Option("--top", help="Keep the K best grasps (by ε) over all runs.")] = None,
+    min_epsilon: Annotated[float | None, typer.Option("--min-epsilon", help="Keep grasps with ε ≥ this.")] = None,
+    position_tolerance: Annotated[
+        float, typer.Option("--position-tolerance", help="One grasp: grasp-frame origins within this (m).")
+    ] = 0.01,
+    angle_tolerance: Annotated[
+        float, typer.Option("--angle-tolerance", help="One grasp: orientations within this (degrees).")
+    ] = 10.0,
+    fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
+    out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    seed_out: Annotated[
+        Path | None,
+        typer.Option("--seed-out", help="Also write the grasps as a seed file for 'kamlog run --seed-file'."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+) -> None:
+    """The distinct feasible grasps of runs: feasible evaluations clustered by pose, each cluster's best ε."""
+    from kamlog.analysis import grasps as gr
+    from kamlog.analysis import stats as st
+    from kamlog.arguments import check_not_input, output_path
+
+    inputs = paths or [Path("recordings")]
+    tolerance = gr.Tolerance(position_tolerance, angle_tolerance)
+    out = output_path(out_arg, None)
+    st.check_output(out, force=force)
+    st.check_output(seed_out, force=force)
+    for target in (out, seed_out):
+        check_not_input(target, list(paths or []) + st.recording_paths(inputs), "input")
+    table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon)
+    seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output
+    if fmt == "table":
+        typer.echo(f"{len(table)} distinct feasible grasp(s), clustered at {tolerance.describe()}")
+    text = st.format_table(gr.display_frame(table) if fmt == "table" else table, fmt, out, force=force)
+    if text is not None:
+        typer.echo(text, nl=False)
+    if seed is not None and seed_out is not None:
+        from kamlog.seeds import write_seed
+
+        typer.echo(f"wrote {write_seed(seed, seed_out, force=force)}: {len(table)} grasp(s) as a chain seed", err=True)
+
+
 @app.command("seed-from")
 @user_errors
 def seed_from(

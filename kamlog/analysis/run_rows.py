@@ -5,10 +5,12 @@ gripper poses yielding feasible grasps". DESIGN.md makes it precise: the number 
 whose evaluation was feasible. :func:`run_row` counts it from the ``/sim/evaluation`` messages
 themselves (not from ``/run/summary``), so a truncated recording is counted up to its last complete
 chunk; it is reported for the whole run and for the sampling phase (iterations j ≥ burn-in), with the
-distinct feasible accepted states and the best ε beside it. Analytic targets (``--target gaussian``)
-evaluate no grasps: their evaluations carry reason ``"analytic"`` and count 0, as in the run loop.
-:func:`rule_counts` counts the same proposals under each hold rule, :func:`config_columns` shows the
-run's readings of the paper as columns.
+distinct feasible accepted states and the best ε beside it. ``distinct_feasible`` counts the distinct
+feasible grasps: the feasible poses clustered by position and orientation, with the tolerance named in
+``distinct_tolerance`` (:mod:`kamlog.analysis.grasps`, the same clustering as ``kamlog grasps``).
+Analytic targets (``--target gaussian``) evaluate no grasps: their evaluations carry reason
+``"analytic"`` and count 0, as in the run loop. :func:`rule_counts` counts the same proposals under
+each hold rule, :func:`config_columns` shows the run's readings of the paper as columns.
 
 Other columns: acceptance rate per phase (mean of ``/sampler/acceptance.accepted``), the effective
 sample size of the chain's log π in the sampling phase (:func:`kamlog.sampler.diagnostics.
@@ -41,6 +43,7 @@ import numpy as np
 import orjson
 import polars as pl
 
+from kamlog.analysis.grasps import DEFAULT_TOLERANCE, distinct_count
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording.frames import describe_lost
 from kamlog.recording.guard import guarded
@@ -49,7 +52,7 @@ from kamlog.recording.scanner import scan
 from kamlog.sampler.diagnostics import ChainTooShortError, effective_sample_size
 
 SEED_TOPIC = "/seed/history"
-TOPICS = ("/run/config", "/run/summary", "/sim/evaluation", "/sampler/acceptance")
+TOPICS = ("/run/config", "/run/summary", "/sim/evaluation", "/sampler/acceptance", "/sampler/proposal")
 """The channels a stats row is computed from."""
 
 # The fields of the per-iteration channels that the statistics use (a subset of their schemas).
@@ -100,6 +103,8 @@ _ROW_SCHEMA = {
     "feasible_sampling": pl.Int64,
     **dict.fromkeys(RULE_COUNTS, pl.Int64),
     "distinct_feasible_accepted": pl.Int64,
+    "distinct_feasible": pl.Int64,
+    "distinct_tolerance": pl.String,
     "best_epsilon": pl.Float64,
     "acceptance_burn_in": pl.Float64,
     "acceptance_sampling": pl.Float64,
@@ -160,7 +165,7 @@ def _payload(message: Any) -> dict[str, Any]:
     return orjson.loads(message) if isinstance(message, (bytes, bytearray, memoryview)) else message
 
 
-def _frame(messages: list[Any], schema: dict[str, type[pl.DataType]]) -> pl.DataFrame:
+def _frame(messages: list[Any], schema: dict[str, Any]) -> pl.DataFrame:
     if not messages:
         return pl.DataFrame(schema=schema)
     if isinstance(messages[0], (bytes, bytearray)):
@@ -266,6 +271,7 @@ def _run_row(path: Path) -> dict[str, Any]:
     accepted_rows = np.flatnonzero(acc["accepted"].fill_null(False).to_numpy())
     wanted = [r for r in accepted_rows.tolist() if acc["iteration"][r] in feasible_iterations]
     distinct = _distinct(_payload(acc_messages[r])["current"] for r in wanted)
+    n_grasps = distinct_grasps(loaded.messages, feasible_iterations, ev)
 
     acc = acc.sort("iteration")
     accepted = acc["accepted"].cast(pl.Float64)
@@ -307,6 +313,8 @@ def _run_row(path: Path) -> dict[str, Any]:
         "feasible_sampling": n_feasible_sampling,
         **rule_counts(loaded.messages["/sim/evaluation"], burn_in),
         "distinct_feasible_accepted": distinct,
+        "distinct_feasible": n_grasps,
+        "distinct_tolerance": DEFAULT_TOLERANCE.describe(),
         "best_epsilon": None if best is None else float(best),
         "acceptance_burn_in": rate_burn,
         "acceptance_sampling": rate_sampling,
@@ -314,6 +322,25 @@ def _run_row(path: Path) -> dict[str, Any]:
         "evals_per_second": len(ev) / wall if wall else None,
         "wall_seconds": None if wall is None else float(wall),
     }
+
+
+def distinct_grasps(messages: dict[str, list[Any]], feasible_iterations: set[int], ev: pl.DataFrame) -> int:
+    """The distinct feasible grasps of a run (:func:`kamlog.analysis.grasps.distinct_count`, default tolerance):
+    the executed poses when the evaluations record them, else the proposed poses."""
+    if not feasible_iterations:
+        return 0
+    evaluations = messages["/sim/evaluation"]
+    if _has_field(evaluations, "executed_pose"):
+        poses = _frame(evaluations, {"iteration": pl.Int64, "executed_pose": pl.List(pl.Float64)})
+        poses = poses.rename({"executed_pose": "pose"})
+    else:
+        poses = _frame(messages["/sampler/proposal"], {"iteration": pl.Int64, "proposed_pose": pl.List(pl.Float64)})
+        poses = poses.rename({"proposed_pose": "pose"})
+    wanted = poses.filter(pl.col("iteration").is_in(sorted(feasible_iterations)) & (pl.col("pose").list.len() == 7))
+    wanted = wanted.join(ev.select("iteration", "epsilon"), on="iteration", how="left", maintain_order="left")
+    if len(wanted) == 0:
+        return 0
+    return distinct_count(np.asarray(wanted["pose"].to_list(), float), wanted["epsilon"].to_numpy())
 
 
 # The fields of /sim/evaluation that say how a candidate grasp fared in each hold test (newer recordings).
