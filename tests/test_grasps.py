@@ -126,11 +126,15 @@ def _turned(pose: np.ndarray, degrees: float, axis=(0.0, 0.0, 1.0)) -> np.ndarra
     return np.concatenate([pose[:3], turned])
 
 
+def _moved(pose: np.ndarray, dx: float) -> np.ndarray:
+    return pose + np.array([dx, 0, 0, 0, 0, 0, 0])
+
+
 def test_the_distinct_count_on_constructed_poses():
     base = np.array([0.1, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0])
-    shifted = base + [0.005, 0, 0, 0, 0, 0, 0]  # 5 mm: the same grasp
+    shifted = _moved(base, 0.005)  # 5 mm: the same grasp
     flipped = np.concatenate([base[:3], -_turned(base, 5.0)[3:]])  # −q of a 5° turn: the same grasp
-    far = base + [0.03, 0, 0, 0, 0, 0, 0]  # 3 cm: another grasp
+    far = _moved(base, 0.03)  # 3 cm: another grasp
     turned = _turned(base, 30.0, axis=(1.0, 0.0, 0.0))  # 30°: another grasp
     poses = np.stack([base, shifted, flipped, far, turned])
     epsilon = np.array([0.05, 0.04, 0.03, 0.02, 0.01])
@@ -139,12 +143,12 @@ def test_the_distinct_count_on_constructed_poses():
     # an unnormalised quaternion is the same rotation
     assert distinct_count(np.stack([base, base * [1, 1, 1, 3, 3, 3, 3]]), np.array([0.1, 0.2])) == 1
     # the tolerance decides: 4 mm apart is one grasp at 1 cm, two at 2 mm; 20° is one at 25°
-    assert distinct_count(np.stack([base, base + [0.004, 0, 0, 0, 0, 0, 0]]), np.array([1, 2])) == 1
-    assert distinct_count(np.stack([base, base + [0.004, 0, 0, 0, 0, 0, 0]]), np.array([1, 2]), Tolerance(0.002)) == 2
+    assert distinct_count(np.stack([base, _moved(base, 0.004)]), np.array([1, 2])) == 1
+    assert distinct_count(np.stack([base, _moved(base, 0.004)]), np.array([1, 2]), Tolerance(0.002)) == 2
     assert distinct_count(np.stack([base, _turned(base, 20.0)]), np.array([1, 2]), Tolerance(angle=25.0)) == 1
     assert distinct_count(np.stack([base, _turned(base, 20.0)]), np.array([1, 2])) == 2
     # a row of poses 8 mm apart does not chain into one grasp: each cluster stays within 1 cm of its leader
-    row = np.stack([base + [0.008 * i, 0, 0, 0, 0, 0, 0] for i in range(4)])
+    row = np.stack([_moved(base, 0.008 * i) for i in range(4)])
     assert cluster(row, np.array([0.4, 0.3, 0.2, 0.1])).tolist() == [0, 0, 1, 1]
     # the best pose leads: the same poses ranked the other way round cluster around the last one
     assert cluster(row, np.array([0.1, 0.2, 0.3, 0.4])).tolist() == [1, 1, 0, 0]
@@ -203,3 +207,21 @@ def test_truncated_damaged_and_foreign_inputs_behave_as_in_stats(tmp_path):
         grasps(tmp_path / "missing")
     result = CliRunner().invoke(app, ["grasps", str(tmp_path / "notes.mcap")])
     assert result.exit_code == 2 and "Traceback" not in result.output
+
+
+def test_the_reproduce_tables_show_the_distinct_count_as_a_second_value():
+    from kamlog.analysis import paper
+    from kamlog.analysis.experiments import summarise_runs
+
+    runs = pl.DataFrame(
+        {
+            "object": ["pan", "pan", "pan"],
+            "configuration": [paper.RW] * 3,
+            "seed_index": [0, 1, 2],
+            "feasible": [7, 1, 4],
+            "distinct_feasible": [3, 1, 2],
+        }
+    )
+    wide = paper.wide(paper.compare(summarise_runs(runs), "table2"), "table2")
+    assert wide.row(0, named=True)["pan"] == "4.0 ± 3.0 [2.0]"
+    assert "distinct feasible grasps at 1 cm, 10°" in paper.OURS

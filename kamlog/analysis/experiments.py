@@ -284,6 +284,7 @@ _FIGURES = {
     "feasible": pl.Int64,
     "feasible_sampling": pl.Int64,
     "distinct_feasible_accepted": pl.Int64,
+    "distinct_feasible": pl.Int64,
     **dict.fromkeys(RULE_COUNTS, pl.Int64),
     "best_epsilon": pl.Float64,
     "acceptance_burn_in": pl.Float64,
@@ -326,7 +327,9 @@ def run_table(tasks: Sequence[Task], report: Report) -> pl.DataFrame:
 
 
 def summarise_runs(runs: pl.DataFrame, column: str = "feasible") -> pl.DataFrame:
-    """Mean, sd (n − 1), n and the per-seed values of ``column`` per (object, configuration)."""
+    """Mean, sd (n − 1), n and the per-seed values of ``column`` per (object, configuration), and the
+    mean distinct feasible grasps (``distinct``, when the runs have ``distinct_feasible``)."""
+    distinct = [pl.col("distinct_feasible").cast(pl.Float64).mean().alias("distinct")]
     return (
         runs.sort("seed_index")
         .group_by("object", "configuration", maintain_order=True)
@@ -335,6 +338,7 @@ def summarise_runs(runs: pl.DataFrame, column: str = "feasible") -> pl.DataFrame
             pl.col(column).cast(pl.Float64).std(ddof=1).alias("sd"),
             pl.len().cast(pl.Int64).alias("n"),
             pl.col(column).alias("values"),
+            *(distinct if "distinct_feasible" in runs.columns and column != "distinct_feasible" else []),
         )
     )
 
@@ -368,7 +372,7 @@ class Reproduction:
         """The tables and where everything is, for a terminal."""
         parts = []
         for table, wide in self.tables.items():
-            parts += [paper.TITLES[table] + " (ours: mean ± sd over seeds; paper: one run)", paper.markdown(wide), ""]
+            parts += [paper.TITLES[table] + f" ({paper.OURS}; paper: one run)", paper.markdown(wide), ""]
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
         if self.claims is not None:
             verdicts = self.claims.filter(pl.col("object") == "pooled")["verdict"].to_list()
@@ -440,7 +444,7 @@ def reproduce(
         ours = summarise_runs(runs.filter(pl.col("table") == table))
         comparisons[table] = paper.compare(ours, table)
         tables[table] = paper.wide(comparisons[table], table)
-        (out / f"{table}.md").write_text(paper.markdown(tables[table]) + "\n")
+        (out / f"{table}.md").write_text(f"{paper.TITLES[table]} ({paper.OURS})\n\n{paper.markdown(tables[table])}\n")
         figures[table] = paper.figure(comparisons[table], table, out / f"{table}.png", subtitle=subtitle)
     tested = _write_claims(runs, out)
     return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested)

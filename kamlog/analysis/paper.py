@@ -21,6 +21,7 @@ from pathlib import Path
 
 import polars as pl
 
+from kamlog.analysis.grasps import DEFAULT_TOLERANCE
 from kamlog.analysis.stats import TABLE2_ROWS, TABLE3_ROWS  # one source for the row labels
 
 TABLES = ("table2", "table3")
@@ -86,8 +87,21 @@ def compare(ours: pl.DataFrame, table: str) -> pl.DataFrame:
         )
         .sort("_r", "_c")
         .drop("_r", "_c")
-        .select("configuration", "object", "mean", "sd", "n", "values", "paper")
+        .select(
+            "configuration",
+            "object",
+            "mean",
+            "sd",
+            "n",
+            "values",
+            *(["distinct"] * ("distinct" in ours.columns)),
+            "paper",
+        )
     )
+
+
+OURS = f"ours: mean ± sd over seeds [mean distinct feasible grasps at {DEFAULT_TOLERANCE.describe()}]"
+"""What our cells hold (the tables' captions)."""
 
 
 def cell(mean: float | None, sd: float | None, n: int) -> str:
@@ -107,6 +121,8 @@ def wide(comparison: pl.DataFrame, table: str) -> pl.DataFrame:
         row: dict[str, str] = {"configuration": configuration}
         for item in part.iter_rows(named=True):
             row[item["object"]] = cell(item["mean"], item["sd"], item["n"])
+            if item.get("distinct") is not None and item["n"]:  # the second value: distinct grasps
+                row[item["object"]] += f" [{item['distinct']:.1f}]"
             row[f"{item['object']} paper"] = str(item["paper"])
         rows.append(row)
     return pl.DataFrame(rows)
