@@ -58,6 +58,7 @@ NUMERIC = (
     "feasible_sampling",
     *RULE_COUNTS,
     "distinct_feasible_accepted",
+    "distinct_feasible",
     "best_epsilon",
     "acceptance_burn_in",
     "acceptance_sampling",
@@ -267,6 +268,7 @@ RUN_DISPLAY = (
     "feasible",
     "feasible_sampling",
     "distinct_feasible_accepted",
+    "distinct_feasible",
     "best_epsilon",
     "acceptance_burn_in",
     "acceptance_sampling",
@@ -278,6 +280,7 @@ SUMMARY_DISPLAY = (
     "feasible",
     "feasible_sampling",
     "distinct_feasible_accepted",
+    "distinct_feasible",
     "best_epsilon",
     "acceptance_burn_in",
     "acceptance_sampling",
@@ -295,15 +298,24 @@ def display_frame(df: pl.DataFrame) -> pl.DataFrame:
         for name in SUMMARY_DISPLAY:
             if f"{name}_mean" not in df.columns:
                 continue
-            integer = name in ("feasible", "feasible_sampling", "distinct_feasible_accepted")
+            integer = name in ("feasible", "feasible_sampling", "distinct_feasible_accepted", "distinct_feasible")
             columns[name] = [
                 _cell(m, s, n, t, integer)
                 for m, s, n, t in zip(df[f"{name}_mean"], df[f"{name}_sd"], df["n"], truncated, strict=True)
             ]
-        return pl.DataFrame(columns)
+        return _name_tolerance(pl.DataFrame(columns))
     if "run" in df.columns and "feasible" in df.columns:
-        return df.select([c for c in RUN_DISPLAY if c in df.columns])
+        return _name_tolerance(df.select([c for c in RUN_DISPLAY if c in df.columns]))
     return df
+
+
+def _name_tolerance(df: pl.DataFrame) -> pl.DataFrame:
+    """The distinct-grasp column's header names its clustering tolerance."""
+    from kamlog.analysis.grasps import DEFAULT_TOLERANCE
+
+    if "distinct_feasible" not in df.columns:
+        return df
+    return df.rename({"distinct_feasible": f"distinct_feasible ({DEFAULT_TOLERANCE.describe()})"})
 
 
 def format_table(
