@@ -306,15 +306,21 @@ def stats(
         str,
         typer.Option(
             "--view",
-            help="runs (counts), reasons (why proposals failed, per phase) or rim (rim-distance quantiles, per phase).",
+            help="runs (counts), reasons (why proposals failed, per phase), rim (rim-distance quantiles, per phase) "
+            "or mcmc (ArviZ's R-hat, ESS and MCSE over the runs of each configuration).",
         ),
     ] = "runs",
     figure: Annotated[
         Path | None, typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")
     ] = None,
-    fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
+    fmt: Annotated[
+        str, typer.Option("--format", help="table, csv, json, parquet, or netcdf (the runs as ArviZ data, -o FILE).")
+    ] = "table",
     out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
+    phase: Annotated[
+        str, typer.Option("--phase", help="With --format netcdf or --view mcmc: sampling, burn_in or all.")
+    ] = "sampling",
 ) -> None:
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
@@ -324,6 +330,9 @@ def stats(
     out = output_path(out_arg, None)
     st.check_output(out, force=force)
     check_not_input(out, list(paths or []) + st.recording_paths(paths or [Path("recordings")]), "input")
+    if fmt == "netcdf" or view == "mcmc":
+        _stats_arviz(paths or [Path("recordings")], view, fmt, out, force, phase, by=by, layout=layout, figure=figure)
+        return
     if view != "runs" or figure is not None:
         from kamlog.analysis import breakdown
 
@@ -344,6 +353,26 @@ def stats(
     if text is not None:
         typer.echo(text, nl=False)
     _damage_notes(runs)
+
+
+def _stats_arviz(paths, view, fmt, out, force, phase, *, by, layout, figure) -> None:
+    """``kamlog stats --format netcdf`` (the runs as an ArviZ DataTree) and ``--view mcmc`` (its summary)."""
+    from kamlog.analysis import datatree
+    from kamlog.analysis import stats as st
+
+    if by or layout or figure is not None:
+        raise KamlogError("--format netcdf and --view mcmc take no --by, --layout or --figure")
+    if fmt == "netcdf":
+        if view not in ("runs", "mcmc"):
+            raise KamlogError(f"--format netcdf writes the runs themselves; --view {view} is a table")
+        if out is None:
+            raise KamlogError("--format netcdf: writes a binary file; give -o FILE")
+        typer.echo(f"wrote {datatree.write_netcdf(datatree.to_datatree(paths, phase=phase), out)}")
+        return
+    summary = datatree.mcmc_summary(paths, phase=phase)
+    text = st.format_table(summary, fmt, out, force=force)
+    if text is not None:
+        typer.echo(text, nl=False)
 
 
 def _damage_notes(runs) -> None:
