@@ -7,6 +7,8 @@ The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``r
     rec = read("recordings/plate_kameleon_b1000_np_n5000_seed1.mcap")   # {topic: polars.DataFrame}
     rec["/sim/evaluation"].filter("feasible")
     table = stats_table(["recordings/"])                # one row per run
+    grasp_table(["recordings/"], top=10)                 # the distinct feasible grasps (kamlog grasps)
+    to_datatree(["recordings/"])                         # the runs as ArviZ data (xarray.DataTree; arviz extra)
     summarise(table, by=["object", "configuration"])     # mean, sd, n over seeds
     layout(table, "table2")                              # the paper's Table II layout
     reasons_table(["recordings/"], by="object")          # why proposals failed, per phase (reasons_figure)
@@ -22,11 +24,15 @@ Rerun), ``experiments`` (the paper's protocol as a grid of tasks: ``kamlog repro
 grid: what it is, running it in a worker, its outcome), ``ray_backend`` (the grid on a Ray cluster),
 ``breakdown`` (why proposals failed and their rim distances, per phase: ``kamlog stats --view``),
 ``claims`` (the paper's claims tested over seeds), ``paper`` (the paper's published numbers and our
-tables beside them), ``outputs`` (output files written whole, never overwritten silently).
+tables beside them), ``outputs`` (output files written whole, never overwritten silently),
+``grasps`` (the distinct feasible grasps: the clustering behind ``kamlog grasps`` and ``distinct_feasible``),
+``datatree`` (runs as ArviZ data), ``report`` (one self-contained HTML page of a folder of runs).
 Seeds for transfer runs live in :mod:`kamlog.seeds`, reading in :mod:`kamlog.recording`.
 """
 
 from kamlog.analysis.breakdown import evaluation_frame, reasons_figure, reasons_table, rim_figure, rim_table
+from kamlog.analysis.datatree import to_datatree
+from kamlog.analysis.grasps import grasps as grasp_table
 from kamlog.analysis.replay import log_recording, replay
 from kamlog.analysis.run_rows import run_row, stats_table
 from kamlog.analysis.stats import format_table, layout, summarise
@@ -37,6 +43,7 @@ __all__ = [
     "evaluation_frame",
     "extract_seed",
     "format_table",
+    "grasp_table",
     "iter_messages",
     "layout",
     "log_recording",
@@ -51,5 +58,6 @@ __all__ = [
     "seed_from",
     "stats_table",
     "summarise",
+    "to_datatree",
     "write_seed",
 ]

@@ -30,7 +30,7 @@ import os
 import warnings
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
@@ -38,13 +38,16 @@ import polars as pl
 
 from kamlog.errors import KamlogError, RecordingError
 
+if TYPE_CHECKING:  # xarray comes with the arviz extra; importing this module must not need it
+    import xarray
+
 PHASES = ("sampling", "burn_in", "all")
 POSE = ("x", "y", "z", "qw", "qx", "qy", "qz")
 TOPICS = ("/run/config", "/sampler/acceptance", "/sampler/temperature", "/sim/evaluation")
 HINT = "the ArviZ export needs the arviz extra: pip install 'kamlog[arviz]'"
 
 
-def require_arviz():
+def require_arviz() -> Any:
     """``arviz_base``, or a one-line ``KamlogError`` naming the extra to install."""
     try:
         import arviz_base
@@ -132,7 +135,7 @@ def _same_but_seed(configs: list[dict]) -> bool:
     return all(strip(c) == strip(configs[0]) for c in configs)
 
 
-def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: str = "sampling"):
+def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: str = "sampling") -> xarray.DataTree:
     """The runs under ``paths`` as an ``xarray.DataTree`` of ArviZ groups (see the module docstring).
 
     Args:
@@ -204,7 +207,7 @@ def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: s
     )
 
 
-def write_netcdf(tree, out: str | os.PathLike) -> Path:
+def write_netcdf(tree: xarray.DataTree, out: str | os.PathLike) -> Path:
     """Write a DataTree to a netCDF-4 file (h5netcdf engine), whole or not at all."""
     from kamlog.analysis.outputs import write_whole
 
@@ -247,7 +250,9 @@ def mcmc_summary(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: 
         chains = tree["posterior"].sizes["chain"]
         if chains < 2:
             raise KamlogError(f"{object_name}, {configuration}: one run; R-hat compares at least two runs of it")
-        names = [v for v in SUMMARY_VARIABLES if v in tree["posterior"]] or list(tree["posterior"].data_vars)
+        names = [v for v in SUMMARY_VARIABLES if v in tree["posterior"]] or [
+            str(v) for v in tree["posterior"].data_vars
+        ]
         summary = arviz_stats.summary(tree, var_names=names, kind="all", round_to="none")
         for variable, values in summary.iterrows():
             rows.append(
