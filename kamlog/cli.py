@@ -440,6 +440,19 @@ def grasps(
         typer.echo(f"wrote {write_seed(seed, seed_out, force=force)}: {len(table)} grasp(s) as a chain seed", err=True)
 
 
+@app.command()
+@user_errors
+def report(
+    folder: Annotated[Path, typer.Argument(metavar="DIR", help="A folder of runs, or a 'kamlog reproduce' output.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="The HTML file to write.")] = Path("report.html"),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing report.")] = False,
+) -> None:
+    """One self-contained HTML page of a folder of runs: runs table, Tables II/III, figures, best grasps."""
+    from kamlog.analysis.report import report as write_report
+
+    typer.echo(f"wrote {write_report(folder, out, force=force)}")
+
+
 @app.command("seed-from")
 @user_errors
 def seed_from(
