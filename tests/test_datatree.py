@@ -108,9 +108,15 @@ def test_what_the_export_refuses(grasp_runs, tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_four_banana_runs_without_annealing_agree(tmp_path):
     """Four Kameleon runs on the analytic banana at T = 1 throughout (t0 = tn = 1, so the target
-    never changes): R-hat of log π and every coordinate below 1.01."""
+    never changes): R-hat of log π and every coordinate below 1.01.
+
+    γ = 0.2 is the default of Sejdinovic et al.'s Kameleon code, made for targets of unit scale like
+    this one; kamlog's default 1e-4 is the paper's, for grasp poses in metres. With it one of four
+    chains left the subsample's support after burn-in and crept on with γ-sized steps (acceptance
+    0.98, R-hat 1.3), which says that γ matters, not that the export is wrong."""
     configs = [
-        RunConfig(target="banana", iterations=100_000, burn_in=10_000, t0=1.0, tn=1.0, rng_seed=k) for k in range(4)
+        RunConfig(target="banana", iterations=100_000, burn_in=10_000, t0=1.0, tn=1.0, gamma=0.2, rng_seed=k)
+        for k in range(4)
     ]
     paths = [run(config, tmp_path / f"b{config.rng_seed}.mcap").path for config in configs]
     summary = mcmc_summary(paths)

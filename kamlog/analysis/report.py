@@ -50,6 +50,7 @@ RUN_COLUMNS = (
     "ess_log_density",
     "wall_seconds",
 )
+CLAIM_COLUMNS = ("claim", "statement", "object", "a", "b", "n_a", "n_b", "mean_a", "mean_b", "ratio", "p", "verdict")
 GRASP_COLUMNS = ("run", "cluster", "first_iteration", "size", "epsilon", "lift_outcome", "lift_slip",
                  "x", "y", "z", "qw", "qx", "qy", "qz", "fingers")  # fmt: skip
 
@@ -143,6 +144,7 @@ def feasible_figure(runs: pl.DataFrame):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from kamlog.recording import read
 
@@ -160,6 +162,8 @@ def feasible_figure(runs: pl.DataFrame):
             found = np.cumsum(ev["feasible"].fill_null(False).to_numpy() & (ev["reason"] != "analytic").to_numpy())
             ax.plot(ev["iteration"].to_numpy(), found, lw=1.2, label=name)
         ax.set_title(f"{object_name}: {configuration}", fontsize=9)
+        ax.set_ylim(bottom=0, top=max(1.0, ax.get_ylim()[1]))
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("iteration", fontsize=8)
         ax.set_ylabel("feasible so far", fontsize=8)
         ax.tick_params(labelsize=7)
@@ -188,12 +192,28 @@ def _reproduction(folder: Path) -> str:
         parts.append(html_table(paper.wide(comparison, table)))
         parts.append(_file_png(lambda out, c=comparison, t=table: paper.figure(c, t, out), f"{table}.png"))
     tested = claims.claims(runs, "feasible")
-    shown = [
-        c for c in ("claim", "statement", "object", "a", "b", "verdict", "p", "mean_a", "mean_b") if c in tested.columns
-    ]
+    shown = [c for c in CLAIM_COLUMNS if c in tested.columns]
+    pooled = tested.filter(pl.col("object") == "pooled")
     parts.append("<h3>The paper's claims, tested over the seeds</h3>")
-    parts.append(html_table(tested.select(shown) if shown else tested, sortable=True))
+    parts.append(f'<p class="note">Pooled over the objects: {pooled["verdict"].to_list().count("supported")} of '
+                 f"{len(pooled)} comparisons supported at p &lt; 0.05 (feasible proposals per run).</p>")  # fmt: skip
+    parts.append(html_table(pooled.select(shown), sortable=True))
+    per_object = html_table(tested.filter(pl.col("object") != "pooled").select(shown), sortable=True)
+    parts.append(f"<details><summary>Per object</summary>{per_object}</details>")
     return "\n".join(parts)
+
+
+def _grid_labels(runs: pl.DataFrame, folder: Path) -> pl.DataFrame:
+    """A reproduction's runs under the grid's labels (the paper's rows: ``[1000,np]`` also in a grid
+    whose iterations are scaled), from its ``runs.csv``."""
+    grid = pl.read_csv(folder / "runs.csv", infer_schema_length=None, columns=["path", "object", "configuration"])
+    labels = {str(Path(p).resolve()): (o, c) for p, o, c in grid.iter_rows()}
+    keys = [str(Path(p).resolve()) for p in runs["path"].to_list()]
+    found = [labels.get(k, (o, c)) for k, o, c in zip(keys, runs["object"], runs["configuration"], strict=True)]
+    return runs.with_columns(
+        pl.Series("object", [f[0] for f in found], dtype=pl.String),
+        pl.Series("configuration", [f[1] for f in found], dtype=pl.String),
+    )
 
 
 def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = False) -> Path:
@@ -218,10 +238,13 @@ def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = F
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         runs = stats_table([folder])
+        reproduction = (folder / "reproduce.json").is_file() and (folder / "runs.csv").is_file()
+        if reproduction:
+            runs = _grid_labels(runs, folder)
         sections = [
             ("runs", "Runs", html_table(runs.select([c for c in RUN_COLUMNS if c in runs.columns]), sortable=True))
         ]
-        if (folder / "reproduce.json").is_file() and (folder / "runs.csv").is_file():
+        if reproduction:
             sections.append(("tables", "Tables II and III beside the paper", _reproduction(folder)))
         grasping = runs.filter(pl.col("target") == "grasp")
         if len(grasping):
