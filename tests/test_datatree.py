@@ -21,7 +21,7 @@ pytest.importorskip("arviz_base")
 xarray = pytest.importorskip("xarray")
 
 from kamlog.analysis import to_datatree  # noqa: E402
-from kamlog.analysis.datatree import POSE, mcmc_summary  # noqa: E402
+from kamlog.analysis.datatree import POSE, mcmc_summary, pose_variables  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +56,9 @@ def test_the_posterior_draws_are_the_recorded_chain_states(grasp_runs):
         np.testing.assert_array_equal(stats["temperature"].values[c], temps)
     configs = orjson.loads(tree.attrs["configs"])
     assert [c["rng_seed"] for c in configs] == [1, 2] and "config" in tree.attrs
+    # a state's quaternion is the unit one with w ≥ 0 (q and −q are one rotation)
+    pose = pose_variables(np.array([[0.1, 0.2, 0.3, -2.0, 0.0, 2.0, 0.0]]))
+    assert [pose[k][0] for k in POSE] == pytest.approx([0.1, 0.2, 0.3, 2**-0.5, 0.0, -(2**-0.5), 0.0])
     # the burn-in phase holds the other iterations
     assert list(to_datatree(grasp_runs, phase="burn_in")["posterior"]["draw"].values) == list(range(10))
 
