@@ -225,3 +225,43 @@ def test_the_reproduce_tables_show_the_distinct_count_as_a_second_value():
     wide = paper.wide(paper.compare(summarise_runs(runs), "table2"), "table2")
     assert wide.row(0, named=True)["pan"] == "4.0 ± 3.0 [2.0]"
     assert "distinct feasible grasps at 1 cm, 10°" in paper.OURS
+
+
+def test_the_executed_pose_is_clustered_where_the_evaluation_records_one(tmp_path, monkeypatch):
+    """A run with an approach stage records ``executed_pose`` in each evaluation (null where none
+    was executed): that pose is the grasp, in the listing and in the distinct count alike."""
+    import copy
+
+    from grasp_like import _topics
+
+    import kamlog.recording.writer as writer_module
+    from kamlog.recording import Writer, iter_messages
+
+    cached = writer_module._load_schemas_cached
+
+    def with_executed_pose(folder):  # the evaluation schema as a recording with an approach embeds it
+        schemas = copy.deepcopy(cached(folder))
+        pose = {"type": ["array", "null"], "items": {"type": "number"}}
+        schemas["/sim/evaluation"]["properties"]["executed_pose"] = pose
+        return schemas
+
+    source = write_grasp_like(tmp_path / "source.mcap", iterations=300, burn_in=50, seed=6)
+    proposed = {p["iteration"]: p["proposed_pose"] for t, p, _ in iter_messages(source) if t == "/sampler/proposal"}
+    shift = np.array([0.0, 0.0, 0.05, 0, 0, 0, 0])
+    monkeypatch.setattr(writer_module, "_load_schemas_cached", with_executed_pose)
+    with Writer(tmp_path / "approach.mcap", topics=_topics()) as writer:
+        for topic, payload, log_time in iter_messages(source):
+            if topic == "/sim/evaluation":
+                j = payload["iteration"]
+                # every other feasible evaluation moved 5 cm along z; the rest executed nowhere else (null)
+                moved = payload["feasible"] and j % 2 == 0
+                payload = {**payload, "executed_pose": list(np.add(proposed[j], shift)) if moved else None}
+            writer.write(topic, payload, log_time_ns=log_time)
+    monkeypatch.undo()
+    listed = grasps(tmp_path / "approach.mcap", tolerance=Tolerance(0.0, 0.0))  # every feasible pose its own grasp
+    assert set(listed["pose_source"]) == {"executed", "proposed"}
+    for row in listed.iter_rows(named=True):
+        expected = np.asarray(proposed[row["iteration"]]) + (shift if row["pose_source"] == "executed" else 0)
+        np.testing.assert_allclose([row[k] for k in ("x", "y", "z")], expected[:3])
+        assert (row["pose_source"] == "executed") == (row["iteration"] % 2 == 0)
+    assert run_row(tmp_path / "approach.mcap")["distinct_feasible"] == len(grasps(tmp_path / "approach.mcap"))

@@ -191,11 +191,21 @@ def feasible_evaluations(recording, path: Path) -> tuple[pl.DataFrame, dict[str,
     for column, dtype in (("lift_outcome", pl.String), ("lift_slip", pl.Float64)):
         if column not in ev.columns:  # recordings made before the lift test
             ev = ev.with_columns(pl.lit(None, dtype=dtype).alias(column))
-    if "executed_pose" in ev.columns:
-        poses = ev.select("iteration", pl.col("executed_pose").alias("pose"), pl.lit("executed").alias("pose_source"))
-    else:
-        proposals = recording["/sampler/proposal"].select("iteration", pl.col("proposed_pose").alias("pose"))
-        poses = proposals.with_columns(pl.lit("proposed").alias("pose_source"))
+    poses = recording["/sampler/proposal"].select("iteration", pl.col("proposed_pose").alias("pose"))
+    poses = poses.with_columns(pl.lit("proposed").alias("pose_source"))
+    if "executed_pose" in ev.columns:  # the executed pose where the evaluation records one
+        executed = ev.select("iteration", "executed_pose").filter(pl.col("executed_pose").list.len() == 7)
+        poses = (
+            poses.join(executed, on="iteration", how="left", maintain_order="left")
+            .with_columns(
+                pl.when(pl.col("executed_pose").is_not_null())
+                .then(pl.lit("executed"))
+                .otherwise(pl.col("pose_source"))
+                .alias("pose_source"),
+                pl.coalesce("executed_pose", "pose").alias("pose"),
+            )
+            .drop("executed_pose")
+        )
     frame = ev.select("iteration", "epsilon", "lift_outcome", "lift_slip", "joint_angles").join(
         poses, on="iteration", how="inner", maintain_order="left"
     )

@@ -330,12 +330,14 @@ def distinct_grasps(messages: dict[str, list[Any]], feasible_iterations: set[int
     if not feasible_iterations:
         return 0
     evaluations = messages["/sim/evaluation"]
-    if _has_field(evaluations, "executed_pose"):
-        poses = _frame(evaluations, {"iteration": pl.Int64, "executed_pose": pl.List(pl.Float64)})
-        poses = poses.rename({"executed_pose": "pose"})
-    else:
-        poses = _frame(messages["/sampler/proposal"], {"iteration": pl.Int64, "proposed_pose": pl.List(pl.Float64)})
-        poses = poses.rename({"proposed_pose": "pose"})
+    poses = _frame(messages["/sampler/proposal"], {"iteration": pl.Int64, "proposed_pose": pl.List(pl.Float64)})
+    poses = poses.rename({"proposed_pose": "pose"})
+    if _has_field(evaluations, "executed_pose"):  # the executed pose where the evaluation records one
+        executed = _frame(evaluations, {"iteration": pl.Int64, "executed_pose": pl.List(pl.Float64)})
+        executed = executed.filter(pl.col("executed_pose").list.len() == 7)
+        poses = poses.join(executed, on="iteration", how="left", maintain_order="left").select(
+            "iteration", pl.coalesce("executed_pose", "pose").alias("pose")
+        )
     wanted = poses.filter(pl.col("iteration").is_in(sorted(feasible_iterations)) & (pl.col("pose").list.len() == 7))
     wanted = wanted.join(ev.select("iteration", "epsilon"), on="iteration", how="left", maintain_order="left")
     if len(wanted) == 0:
