@@ -116,7 +116,9 @@ def test_four_banana_runs_without_annealing_agree(tmp_path):
     γ = 0.2 is the default of Sejdinovic et al.'s Kameleon code, made for targets of unit scale like
     this one; kamlog's default 1e-4 is the paper's, for grasp poses in metres. With it one of four
     chains left the subsample's support after burn-in and crept on with γ-sized steps (acceptance
-    0.98, R-hat 1.3), which says that γ matters, not that the export is wrong."""
+    0.98, R-hat 1.3), which says that γ matters, not that the export is wrong. Measured with γ = 0.2
+    (once, not tuned): R-hat 1.034 on x₀ (the wide direction, sd 10), 1.017 on x₁, ≤ 1.002 on the
+    rest: this test fails today (docs/results.md)."""
     configs = [
         RunConfig(target="banana", iterations=100_000, burn_in=10_000, t0=1.0, tn=1.0, gamma=0.2, rng_seed=k)
         for k in range(4)
