@@ -254,13 +254,16 @@ def stats(
         str,
         typer.Option(
             "--view",
-            help="runs (counts), reasons (why proposals failed, per phase) or rim (rim-distance quantiles, per phase).",
+            help="runs (counts), reasons (why proposals failed, per phase), rim (rim-distance quantiles, per phase) "
+            "or mcmc (ArviZ's R-hat, ESS and MCSE over the runs of each configuration).",
         ),
     ] = "runs",
     figure: Annotated[
         Path | None, typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")
     ] = None,
-    fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
+    fmt: Annotated[
+        str, typer.Option("--format", help="table, csv, json, parquet, or netcdf (the runs as ArviZ data, -o FILE).")
+    ] = "table",
     out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
     wide: Annotated[
@@ -269,6 +272,9 @@ def stats(
     columns: Annotated[
         str | None, typer.Option("--columns", help="A table of these columns only, e.g. run,feasible,status.")
     ] = None,
+    phase: Annotated[
+        str, typer.Option("--phase", help="With --format netcdf or --view mcmc: sampling, burn_in or all.")
+    ] = "sampling",
 ) -> None:
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
@@ -283,6 +289,9 @@ def stats(
     if (wide or picked) and fmt != "table":
         raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
     check_not_input(out, list(paths or []) + recording_paths(paths or [Path("recordings")]), "input")
+    if fmt == "netcdf" or view == "mcmc":
+        _stats_arviz(paths or [Path("recordings")], view, fmt, out, force, phase, by=by, layout=layout, figure=figure)
+        return
     if view != "runs" or figure is not None:
         from kamlog.analysis import breakdown
 
@@ -307,6 +316,26 @@ def stats(
     _damage_notes(runs)
 
 
+def _stats_arviz(paths, view, fmt, out, force, phase, *, by, layout, figure) -> None:
+    """``kamlog stats --format netcdf`` (the runs as an ArviZ DataTree) and ``--view mcmc`` (its summary)."""
+    from kamlog.analysis import datatree
+    from kamlog.analysis import stats as st
+
+    if by or layout or figure is not None:
+        raise KamlogError("--format netcdf and --view mcmc take no --by, --layout or --figure")
+    if fmt == "netcdf":
+        if view not in ("runs", "mcmc"):
+            raise KamlogError(f"--format netcdf writes the runs themselves; --view {view} is a table")
+        if out is None:
+            raise KamlogError("--format netcdf: writes a binary file; give -o FILE")
+        typer.echo(f"wrote {datatree.write_netcdf(datatree.to_datatree(paths, phase=phase), out)}")
+        return
+    summary = datatree.mcmc_summary(paths, phase=phase)
+    text = st.format_table(summary, fmt, out, force=force)
+    if text is not None:
+        typer.echo(text, nl=False)
+
+
 def _damage_notes(runs) -> None:
     """One note line per kind of damage among the runs a table was built from (damage is never silent)."""
     if (runs["status"] == "damaged").any():
@@ -322,6 +351,67 @@ def _damage_notes(runs) -> None:
             "(status truncated; † in layouts)",
             err=True,
         )
+
+
+@app.command()
+@user_errors
+def grasps(
+    paths: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Run recordings or folders (searched recursively for *.mcap) [recordings/]."),
+    ] = None,
+    top: Annotated[int | None, typer.Option("--top", help="Keep the K best grasps (by ε) over all runs.")] = None,
+    min_epsilon: Annotated[float | None, typer.Option("--min-epsilon", help="Keep grasps with ε ≥ this.")] = None,
+    position_tolerance: Annotated[
+        float, typer.Option("--position-tolerance", help="One grasp: grasp-frame origins within this (m).")
+    ] = 0.01,
+    angle_tolerance: Annotated[
+        float, typer.Option("--angle-tolerance", help="One grasp: orientations within this (degrees).")
+    ] = 10.0,
+    fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
+    out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    seed_out: Annotated[
+        Path | None,
+        typer.Option("--seed-out", help="Also write the grasps as a seed file for 'kamlog run --seed-file'."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+) -> None:
+    """The distinct feasible grasps of runs: feasible evaluations clustered by pose, each cluster's best ε."""
+    from kamlog.analysis import grasps as gr
+    from kamlog.analysis import stats as st
+    from kamlog.arguments import check_not_input, output_path
+
+    inputs = paths or [Path("recordings")]
+    tolerance = gr.Tolerance(position_tolerance, angle_tolerance)
+    out = output_path(out_arg, None)
+    st.check_output(out, force=force)
+    st.check_output(seed_out, force=force)
+    for target in (out, seed_out):
+        check_not_input(target, list(paths or []) + st.recording_paths(inputs), "input")
+    table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon)
+    seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output
+    if fmt == "table":
+        typer.echo(f"{len(table)} distinct feasible grasp(s), clustered at {tolerance.describe()}")
+    text = st.format_table(gr.display_frame(table) if fmt == "table" else table, fmt, out, force=force)
+    if text is not None:
+        typer.echo(text, nl=False)
+    if seed is not None and seed_out is not None:
+        from kamlog.seeds import write_seed
+
+        typer.echo(f"wrote {write_seed(seed, seed_out, force=force)}: {len(table)} grasp(s) as a chain seed", err=True)
+
+
+@app.command()
+@user_errors
+def report(
+    folder: Annotated[Path, typer.Argument(metavar="DIR", help="A folder of runs, or a 'kamlog reproduce' output.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="The HTML file to write.")] = Path("report.html"),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing report.")] = False,
+) -> None:
+    """One self-contained HTML page of a folder of runs: runs table, Tables II/III, figures, best grasps."""
+    from kamlog.analysis.report import report as write_report
+
+    typer.echo(f"wrote {write_report(folder, out, force=force)}")
 
 
 @app.command("seed-from")

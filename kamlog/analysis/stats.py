@@ -49,6 +49,7 @@ NUMERIC = (
     "feasible_sampling",
     *RULE_COUNTS,
     "distinct_feasible_accepted",
+    "distinct_feasible",
     "best_epsilon",
     "acceptance_burn_in",
     "acceptance_sampling",
@@ -254,6 +255,7 @@ RUN_DISPLAY = (
     "feasible",
     "feasible_sampling",
     "distinct_feasible_accepted",
+    "distinct_feasible",
     "best_epsilon",
     "acceptance_burn_in",
     "acceptance_sampling",
@@ -263,6 +265,7 @@ RUN_DISPLAY = (
 """The columns of a run table shown on a terminal (the csv/json/parquet outputs hold all of them)."""
 RUN_PRIORITY = (
     "feasible",
+    "distinct_feasible",
     "status",
     "rng_seed",
     "feasible_sampling",
@@ -279,6 +282,7 @@ SUMMARY_DISPLAY = (
     "feasible",
     "feasible_sampling",
     "distinct_feasible_accepted",
+    "distinct_feasible",
     "best_epsilon",
     "acceptance_burn_in",
     "acceptance_sampling",
@@ -305,7 +309,8 @@ def display_frame(df: pl.DataFrame, *, wide: bool = False) -> pl.DataFrame:
         for name in NUMERIC if wide else SUMMARY_DISPLAY:
             if f"{name}_mean" not in df.columns:
                 continue
-            integer = name in ("feasible", "feasible_sampling", "distinct_feasible_accepted") or name in RULE_COUNTS
+            integer = name in ("feasible", "feasible_sampling", "distinct_feasible_accepted", "distinct_feasible")
+            integer = integer or name in RULE_COUNTS
             columns[name] = [
                 _cell(m, s, n, t, integer)
                 for m, s, n, t in zip(df[f"{name}_mean"], df[f"{name}_sd"], df["n"], truncated, strict=True)
@@ -317,6 +322,15 @@ def display_frame(df: pl.DataFrame, *, wide: bool = False) -> pl.DataFrame:
         shown = df.select([c for c in RUN_DISPLAY if c in df.columns])
         return shown.with_columns(pl.Series("run", short_run_labels(df), dtype=pl.String))
     return df
+
+
+def _tolerance_note(shown: pl.DataFrame) -> tuple[str, ...]:
+    """The distinct-grasp column's clustering tolerance, named under the table."""
+    from kamlog.analysis.grasps import DEFAULT_TOLERANCE
+
+    if "distinct_feasible" not in shown.columns:
+        return ()
+    return (f"distinct_feasible: feasible grasps clustered within {DEFAULT_TOLERANCE.describe()}",)
 
 
 def short_run_labels(runs: pl.DataFrame) -> list[str]:
@@ -349,12 +363,14 @@ def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
     """What ``kamlog stats`` prints for ``df`` (a run table, a summary or a layout): its view and how it fits."""
     shown = display_frame(df, wide=wide)
     if _is_summary(df):
-        return TerminalTable(shown, keep=shown.columns.index("n"), priority=("n", *SUMMARY_DISPLAY))
+        return TerminalTable(
+            shown, keep=shown.columns.index("n"), priority=("n", *SUMMARY_DISPLAY), notes=_tolerance_note(shown)
+        )
     if "run" in df.columns and "feasible" in df.columns:
         keep = sum(c in shown.columns for c in ("run", "object", "configuration"))
         shortened = not wide and shown["run"].to_list() != df["run"].to_list()
         note = ("run: names shortened (object, configuration and seed have columns); full names: --wide",) * shortened
-        return TerminalTable(shown, keep=keep, priority=RUN_PRIORITY, notes=note)
+        return TerminalTable(shown, keep=keep, priority=RUN_PRIORITY, notes=note + _tolerance_note(shown))
     return TerminalTable(shown, keep=1)
 
 
