@@ -379,15 +379,17 @@ def grasps(
     """The distinct feasible grasps of runs: feasible evaluations clustered by pose, each cluster's best ε."""
     from kamlog.analysis import grasps as gr
     from kamlog.analysis import stats as st
+    from kamlog.analysis.outputs import check_output
+    from kamlog.analysis.run_rows import recording_paths
     from kamlog.arguments import check_not_input, output_path
 
     inputs = paths or [Path("recordings")]
     tolerance = gr.Tolerance(position_tolerance, angle_tolerance)
     out = output_path(out_arg, None)
-    st.check_output(out, force=force)
-    st.check_output(seed_out, force=force)
+    check_output(out, force=force)
+    check_output(seed_out, force=force)
     for target in (out, seed_out):
-        check_not_input(target, list(paths or []) + st.recording_paths(inputs), "input")
+        check_not_input(target, list(paths or []) + recording_paths(inputs), "input")
     table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon)
     seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output
     if fmt == "table":
