@@ -46,6 +46,8 @@ INJECT = {
         ["--target", "banana", "--iterations", "9", "--burn-in", "2", "-o", "{tmp}/r.mcap"],
     ),
     "stats": ("kamlog.analysis.stats", "report", ["{tmp}"]),
+    "grasps": ("kamlog.analysis.grasps", "grasps", ["{tmp}"]),
+    "report": ("kamlog.analysis.report", "report", ["{tmp}", "-o", "{tmp}/report.html"]),
     "seed-from": ("kamlog.seeds", "seed_from", ["{tmp}/r.mcap"]),
     "replay": ("kamlog.analysis.replay", "replay", ["{tmp}/r.mcap"]),
     "reproduce": ("kamlog.analysis.experiments", "reproduce", ["--target", "banana", "-o", "{tmp}/grid"]),

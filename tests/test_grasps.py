@@ -66,7 +66,7 @@ def test_listed_grasps_re_evaluate_to_the_listed_epsilon_and_outcome(fixture_run
     listed = grasps(fixture_run, tolerance=Tolerance(0.002, 2.0))
     assert len(listed) >= 3, "the fixture run should give several grasps"
     config = RunConfig.from_dict(orjson.loads(read(fixture_run)["/run/config"]["config"][0]))
-    evaluator, _ = make_target(config, np.random.SeedSequence(0), overlap_quality=False)
+    evaluator, _ = make_target(config, overlap_quality=False)
     for row in listed.iter_rows(named=True):
         pose = np.array([row[k] for k in ("x", "y", "z", "qw", "qx", "qy", "qz")])
         ev = evaluator.evaluate(pose)
@@ -237,7 +237,7 @@ def test_the_executed_pose_is_clustered_where_the_evaluation_records_one(tmp_pat
     import kamlog.recording.writer as writer_module
     from kamlog.recording import Writer, iter_messages
 
-    cached = writer_module._load_schemas_cached
+    cached = writer_module.cached_schemas
 
     def with_executed_pose(folder):  # the evaluation schema as a recording with an approach embeds it
         schemas = copy.deepcopy(cached(folder))
@@ -248,7 +248,7 @@ def test_the_executed_pose_is_clustered_where_the_evaluation_records_one(tmp_pat
     source = write_grasp_like(tmp_path / "source.mcap", iterations=300, burn_in=50, seed=6)
     proposed = {p["iteration"]: p["proposed_pose"] for t, p, _ in iter_messages(source) if t == "/sampler/proposal"}
     shift = np.array([0.0, 0.0, 0.05, 0, 0, 0, 0])
-    monkeypatch.setattr(writer_module, "_load_schemas_cached", with_executed_pose)
+    monkeypatch.setattr(writer_module, "cached_schemas", with_executed_pose)
     with Writer(tmp_path / "approach.mcap", topics=_topics()) as writer:
         for topic, payload, log_time in iter_messages(source):
             if topic == "/sim/evaluation":

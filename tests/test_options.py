@@ -29,7 +29,7 @@ from kamlog.sampler.annealing import ANNEALING_RULES
 from kamlog.sampler.chain import METHODS, ChainSettings
 from kamlog.sampler.targets import ANALYTIC_TARGETS
 
-RUN_OWN = {"seed_file", "out", "force", "config", "quiet", "view"}
+RUN_OWN = {"seed_file", "out", "force", "config", "quiet", "view", "chains"}
 """``kamlog run``'s parameters that are not run options (where to write, how to show, a file to read)."""
 CLI_OPTIONS = [o for o in OPTIONS if o.cli]
 

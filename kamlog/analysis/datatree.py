@@ -72,12 +72,14 @@ def _run_arrays(path: Path, phase: str) -> dict[str, Any]:
         recording = read(path, topics=TOPICS)
         recording.check_usable("the ArviZ export")  # refuses a damaged recording
         if channels.RUN_CONFIG.topic not in recording or len(recording[channels.RUN_CONFIG.topic]) == 0:
-            raise RecordingError(f"{path}: no /run/config (not a run recording, or truncated before it)")
+            raise RecordingError(
+                f"{path}: no {channels.RUN_CONFIG.topic} (not a run recording, or truncated before it)"
+            )
         head = recording[channels.RUN_CONFIG.topic].row(0, named=True)
         config = _json(head["config"]) or {}
         acc = recording.get(channels.ACCEPTANCE.topic)
         if acc is None or len(acc) == 0:
-            raise KamlogError(f"{path}: the recording holds no iterations (no /sampler/acceptance messages)")
+            raise KamlogError(f"{path}: the recording holds no iterations (no {channels.ACCEPTANCE.topic} messages)")
         acc = acc.sort("iteration")
         burn_in = int(config.get("burn_in") or 0)
         if phase == "sampling":

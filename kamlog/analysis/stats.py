@@ -265,9 +265,9 @@ RUN_DISPLAY = (
 """The columns of a run table shown on a terminal (the csv/json/parquet outputs hold all of them)."""
 RUN_PRIORITY = (
     "feasible",
-    "distinct_feasible",
     "status",
     "rng_seed",
+    "distinct_feasible",
     "feasible_sampling",
     "best_epsilon",
     "distinct_feasible_accepted",
