@@ -167,12 +167,14 @@ def feasible_evaluations(recording, path: Path) -> tuple[pl.DataFrame, dict[str,
     head = recording.get(channels.RUN_CONFIG.topic) if channels.RUN_CONFIG.topic in recording else None
     if head is None or len(head) == 0:
         if recording.damaged:
-            raise RecordingError(f"{path}: damaged, and its /run/config was in a lost chunk: nothing to list")
+            lost = channels.RUN_CONFIG.topic
+            raise RecordingError(f"{path}: damaged, and its {lost} was in a lost chunk: nothing to list")
         if recording.truncated:
             raise RecordingError(
-                f"{path}: a recording truncated before its first complete chunk (no /run/config): nothing to list"
+                f"{path}: a recording truncated before its first complete chunk (no {channels.RUN_CONFIG.topic}): "
+                "nothing to list"
             )
-        raise RecordingError(f"{path}: a kamlog recording without /run/config (not a run recording)")
+        raise RecordingError(f"{path}: a kamlog recording without {channels.RUN_CONFIG.topic} (not a run recording)")
     row = head.row(0, named=True)
     config = _json(row["config"]) or {}
     obj = _json(row.get("object")) or {}
