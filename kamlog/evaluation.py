@@ -28,6 +28,9 @@ REASONS = (
 )
 """Every ``Evaluation.reason``, in the order the simulator's checks reach them (:mod:`kamlog.sim.grasp`)."""
 
+MIN_GWS = 0.01
+"""The paper's min_GWS: the least ε of a feasible grasp, and the largest value of the rim heuristic μ'."""
+
 
 @dataclass(frozen=True, slots=True)
 class Contact:

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from kamlog import channels
+from kamlog.evaluation import MIN_GWS
 from kamlog.views.hand import HandModel, palm_transforms
 from kamlog.views.style import (
     ACCEPTED_COLOUR,
@@ -200,6 +201,8 @@ class RunScene:
         hand: the :class:`HandModel` (None for analytic runs).
         look_target, eye_position: a camera framing the object and a hand around it (grasp runs).
         scale: multiplier of the sizes (1 for grasp runs; the states' spread for analytic ones).
+        log_density_bounds: the range log π can take in a grasp run, known before the run (for a live
+            view's axis; see :func:`grasp_log_density_bounds`); None for analytic runs.
     """
 
     grasp: bool
@@ -215,6 +218,7 @@ class RunScene:
     look_target: np.ndarray | None = None
     eye_position: np.ndarray | None = None
     scale: float = 1.0
+    log_density_bounds: tuple[float, float] | None = None
 
 
 def _parse(value) -> dict:
@@ -295,6 +299,9 @@ def run_scene(
         reach = float(np.linalg.norm(high - low)) / 2 + 0.2
         direction = np.array([0.55, -0.75, 0.65])
         scene.look_target = centre.astype(float)
+        if "reach_box" in model:
+            box = model["reach_box"]
+            scene.log_density_bounds = grasp_log_density_bounds(np.asarray(box["low"]), np.asarray(box["high"]))
         scene.eye_position = centre + direction / np.linalg.norm(direction) * 1.5 * reach
     if grasp and hand:
         try:
@@ -530,6 +537,18 @@ class SceneBuilder:
             -1, 3
         )
         out.contact_fingers = fingers
+
+
+def grasp_log_density_bounds(low: np.ndarray, high: np.ndarray) -> tuple[float, float]:
+    """The log π axis of a grasp run, from the paper's bounds alone (a live view knows no quantile).
+
+    A feasible grasp has π = ε with min_GWS ≤ ε, and ε of unit contact forces stays below 1; an
+    infeasible one inside the reach box has μ' = min_GWS / (1 + d·(π − θ)) with d at most the box's
+    diagonal, so μ' ≥ min_GWS / (1 + diagonal·π). Outside the box π = 0 (not drawn). The chain's radial
+    factor on ‖q‖ lowers a value by a fraction of a nat near ‖q‖ = 1; the margin covers it.
+    """
+    diagonal = float(np.linalg.norm(np.asarray(high, float) - np.asarray(low, float)))
+    return math.log(MIN_GWS / (1.0 + diagonal * math.pi)) - 0.5, 0.25
 
 
 def log_density_range(series: Mapping[str, np.ndarray], quantile: float = 0.02) -> tuple[float, float] | None:

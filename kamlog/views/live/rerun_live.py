@@ -8,7 +8,10 @@ one already listening.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
+from typing import Any
 
+from kamlog import channels
 from kamlog.views import scene as sc
 from kamlog.views.live.base import LiveView
 from kamlog.views.live.spec import NativeViewer
@@ -52,8 +55,16 @@ class RerunLive(LiveView):
     def start(self, scene: sc.RunScene) -> None:
         from kamlog.views.rerun_view import blueprint
 
-        self.stream.send_blueprint(blueprint(scene), make_active=True, make_default=True)
+        # The replay clips log π at the run's 2 % quantile; a live view knows only the paper's bounds.
+        self.stream.send_blueprint(blueprint(scene, scene.log_density_bounds), make_active=True, make_default=True)
         self.adapter.static(scene)
+
+    def finish(self, scene: sc.RunScene, summary: Mapping[str, Any]) -> None:
+        """The description with the run's final status (completed, interrupted, failed) instead of "running"."""
+        import rerun as rr
+
+        text = sc.describe(scene.name, scene.config, str(summary.get("status", "ended")))
+        self.stream.log(channels.RUN_CONFIG.topic, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
     CHECK_SECONDS = 1.0
     """How often the connection is checked (a flush: it also cuts rerun's batches short, so not every batch)."""
