@@ -128,13 +128,20 @@ def test_claims_without_seed_index_are_unpaired_and_bad_columns_are_errors():
 def test_false_positive_rate_under_no_effect_stays_near_alpha():
     # 200 comparisons of independent draws from one distribution: a valid one-sided test calls at most
     # ~5 % of them supported (binomial: more than 20 of 200 has probability < 1e-3 at 5 %).
+    # The verdict is p < 0.05 (the literal level, not the module's constant), checked on every one, and
+    # some p-values fall between 0.05 and 0.10, where α = 0.10 would give another verdict.
     rng = np.random.default_rng(7)
     supported = {False: 0, True: 0}
+    between = 0
     for i in range(200):
         a, b = rng.negative_binomial(2, 0.3, (2, 10)).tolist()
         for paired in (False, True):
-            supported[paired] += cl.compare(a, b, paired=paired, key=str(i), resamples=50)["verdict"] == "supported"
+            result = cl.compare(a, b, paired=paired, key=str(i), resamples=50)
+            assert result["verdict"] == ("supported" if result["p"] < 0.05 else "unsupported"), result
+            supported[paired] += result["verdict"] == "supported"
+            between += 0.05 <= result["p"] < 0.10
     assert supported[False] <= 20 and supported[True] <= 20, supported
+    assert between >= 5
 
 
 def test_exact_signed_rank_p_equals_scipy():
@@ -149,3 +156,110 @@ def test_exact_signed_rank_p_equals_scipy():
         assert cl.signed_rank_p(d) == pytest.approx(wilcoxon(d, alternative="greater").pvalue, rel=1e-9), d
     no_ties = np.array([1.5, -0.2, 3.1, 2.2, -4.0, 0.7])
     assert cl.signed_rank_p(no_ties) == pytest.approx(wilcoxon(no_ties, alternative="greater", method="exact").pvalue)
+
+
+# --------------------------------------------------------------------------------------------------
+# The bootstrap intervals against references: scipy's bootstrap, and intervals computed by hand
+# --------------------------------------------------------------------------------------------------
+
+
+def _scipy_percentile_interval(samples, statistic, level=0.95):
+    from scipy.stats import bootstrap
+
+    result = bootstrap(
+        samples,
+        statistic,
+        n_resamples=20_000,
+        method="percentile",
+        confidence_level=level,
+        rng=np.random.default_rng(1),
+    )
+    return result.confidence_interval.low, result.confidence_interval.high
+
+
+def _near(interval, reference, where):
+    """Equal up to the Monte Carlo error of two 10 000-resample percentiles (~1 % of the width each):
+    4 % of the width; a 90 % interval's ends lie 8 % of the width inside the 95 % one's."""
+    width = reference[1] - reference[0]
+    assert width > 0
+    assert abs(interval[0] - reference[0]) < 0.04 * width, (where, interval, reference)
+    assert abs(interval[1] - reference[1]) < 0.04 * width, (where, interval, reference)
+
+
+def test_the_unpaired_interval_is_scipys_95_percent_percentile_interval_of_independent_resamples():
+    a = sorted(base_counts(15, 21))
+    b = [v - 3 for v in a]  # the same values in the same order: resampling both with one stream would pair them
+    result = cl.compare(a, b, key="independent")
+    reference = _scipy_percentile_interval((a, b), lambda x, y, axis: x.mean(axis) - y.mean(axis))
+    _near((result["ci_low"], result["ci_high"]), reference, "unpaired")
+    assert result["diff"] == pytest.approx(3)
+
+
+def test_the_paired_interval_is_the_percentile_interval_computed_by_hand():
+    # d = 4 of 20 differences of 20, the rest 0: a resample's mean is K ~ Binomial(20, 0.2). Its 2.5 %
+    # quantile is K = 1 (P(K ≤ 0) = 0.012, P(K ≤ 1) = 0.069), its 97.5 % one K = 8 (P(K ≤ 7) = 0.968,
+    # P(K ≤ 8) = 0.990); a 90 % interval would end at K = 7 (P(K ≤ 6) = 0.913).
+    b = list(range(20))
+    a = [v + (20 if k % 5 == 0 else 0) for k, v in enumerate(b)]
+    result = cl.compare(a, b, paired=True, key="hand")
+    assert (result["ci_low"], result["ci_high"]) == (1.0, 8.0)
+    assert result["diff"] == 4.0
+
+
+def test_the_bootstrap_resamples_within_strata():
+    # Constant within each stratum: a stratified resample always has the same mean, so the interval
+    # is the point estimate; pooling the strata would mix 0s and 100s in varying numbers.
+    a, strata_a = [0] * 6 + [100] * 4, ["x"] * 6 + ["y"] * 4
+    b, strata_b = [0] * 5 + [90] * 5, ["x"] * 5 + ["y"] * 5
+    result = cl.compare(a, b, key="strata", strata_a=strata_a, strata_b=strata_b)
+    assert result["ci_low"] == result["ci_high"] == pytest.approx(40 - 45)
+    # claims() passes the objects as strata to the pooled rows
+    table = runs_table(
+        {
+            ("plate", "RW MCMC"): [0] * 6,
+            ("pan", "RW MCMC"): [90] * 4,
+            ("plate", "MCMC Kameleon [1000,np]"): [10] * 5,
+            ("pan", "MCMC Kameleon [1000,np]"): [100] * 5,
+        }
+    )
+    pooled = cl.claims(table).filter(pl.col("object") == cl.POOLED).row(0, named=True)
+    assert pooled["ci_low"] == pooled["ci_high"] == pytest.approx(55 - 36)
+
+
+def test_mean_ci_is_scipys_percentile_interval_of_the_mean():
+    values = base_counts(25, 31)
+    _near(cl.mean_ci(values, "figure"), _scipy_percentile_interval((values,), np.mean), "95 %")
+    _near(cl.mean_ci(values, "figure", level=0.9), _scipy_percentile_interval((values,), np.mean, 0.9), "90 %")
+    assert cl.mean_ci([*values, None], "figure") == cl.mean_ci(values, "figure")  # missing runs left out
+    assert cl.mean_ci([0] * 16 + [20] * 4, "hand") == (1.0, 8.0)  # K ~ Binomial(20, 0.2), as above
+    assert cl.mean_ci([], "none") is None and cl.mean_ci([None], "none") is None
+    assert cl.mean_ci([3, 3, 3]) == (3.0, 3.0)
+
+
+def test_negative_controls_that_could_be_called_supported():
+    # Every claim reversed (A lower than B by as much as the effects above): a test of the wrong side,
+    # or a verdict from the size of a difference, calls them supported.
+    cells, seed = {}, 50
+    shift = {"RW MCMC": 12, "[1000,np]": 8, "[1000,p]": 4, "[2000,np]": 4, "[2000,p]": 0}
+    for obj in paper.COLUMNS["table2"]:
+        for row in paper.TABLE2_ROWS:
+            seed += 1
+            cells[obj, row] = [v + shift[row.replace("MCMC Kameleon ", "")] for v in base_counts(10, seed)]
+    for obj in paper.COLUMNS["table3"]:
+        for b in (1000, 2000):
+            seed += 1
+            c_values = base_counts(10, seed)
+            cells[obj, f"MCMC Kameleon [{b},c]"] = c_values
+            cells[obj, f"MCMC Kameleon [0,z from {b}]"] = [v + 10 for v in c_values]
+    reversed_ = cl.claims(runs_table(cells), resamples=RESAMPLES)
+    assert reversed_.height > 40 and (reversed_["verdict"] == "unsupported").all()
+    assert (reversed_.filter(pl.col("object") == cl.POOLED)["ci_high"] < 0).all()
+    # No effect, every cell an independent draw of one distribution: at most a few chance findings
+    # (α = 5 % of ~50 rows is 2.5 expected; 9 or more has probability ~1e-4).
+    seed = 100
+    for key in cells:
+        seed += 1
+        cells[key] = base_counts(10, seed)
+    null = cl.claims(runs_table(cells), resamples=RESAMPLES)
+    assert null.height > 40 and (null["verdict"] == "supported").sum() <= 8
+    assert (null["diff"] != 0).any()  # not the same counts everywhere: a verdict could go either way

@@ -9,17 +9,26 @@ variant, through ``kamlog.read``, ``iter_messages``, the stats row and seed extr
 
 - nothing raises but ``KamlogError``;
 - a result that is neither ``damaged`` nor ``truncated`` equals the original (for damage a CRC or
-  the index can detect);
-- damage inside one chunk's data is flagged ``damaged`` and every message of every other chunk is
-  returned exactly; a cut file returns every chunk that ends before the cut;
+  the index can detect); the same messages rewritten by mcap's own writer with other chunk sizes
+  (an equivalent file) must be read unflagged, so this check runs on every corpus;
+- damage inside one chunk's data is flagged ``damaged``, every message of every other chunk is
+  returned exactly, by ``iter_messages`` and in ``kamlog.read``'s tables, and ``lost_iterations``
+  covers the iterations that were only in that chunk and no other; a cut file returns every chunk
+  that ends before the cut, flagged or not;
 - the stats row says ``damaged`` or ``truncated`` when the read does.
 
 The fast suite runs a few hundred variants; ``-m slow`` runs thousands. The expectations are taken
-from the original files with mcap's own reader, not with the code under test.
+from the original files with mcap's own reader (the messages, the metadata) and a chunk parser of
+the test's own (which chunk holds which message), never with the code under test. The sources'
+timing fields (log times, ``eval_seconds``, ``wall_seconds``, ``started_at``) are set to fixed
+values when they are re-chunked, so one seed gives one corpus, byte for byte.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
+import math
 import random
 import struct
 import warnings
@@ -31,6 +40,7 @@ import orjson
 import pytest
 import zstandard
 from mcap.reader import make_reader
+from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from typer.testing import CliRunner
 
@@ -44,6 +54,9 @@ from kamlog.runner import run
 from kamlog.seeds import extract_seed
 
 MAGIC = b"\x89MCAP0\r\n"
+TIMING_FIELDS = {"eval_seconds": 0.001, "wall_seconds": 1.0, "started_at": "2026-01-01T00:00:00+00:00"}
+"""The payload fields that vary between two runs of one seed, and the fixed value each gets in a source."""
+FIRST_LOG_TIME = 1_767_225_600_000_000_000  # 2026-01-01, one ms per iteration from there
 FAST_VARIANTS = 300
 SLOW_VARIANTS = 3000
 
@@ -53,10 +66,21 @@ SLOW_VARIANTS = 3000
 # --------------------------------------------------------------------------------------------------
 
 
+def _fixed_timing(data: bytes) -> bytes:
+    """A payload with its timing fields set to fixed values (the others' bytes as they are)."""
+    if not any(f'"{name}"'.encode() in data for name in TIMING_FIELDS):
+        return data
+    payload = orjson.loads(data)
+    payload.update({k: v for k, v in TIMING_FIELDS.items() if k in payload})
+    return orjson.dumps(payload)
+
+
 def _rechunk(source: Path, out: Path, chunk_size: int, replace: dict[int, bytes] | None = None) -> None:
     """Write ``source``'s messages again through kamlog's Writer with small chunks (one write_many per iteration).
 
-    ``replace`` maps a message's index (in file order) to other JSON bytes (a wrong-typed payload).
+    Timing fields and log times get fixed values (:data:`TIMING_FIELDS`, one ms per write from
+    :data:`FIRST_LOG_TIME`), so that two runs of one seed give the same bytes. ``replace`` maps a
+    message's index (in file order) to other JSON bytes (a wrong-typed payload).
     """
     with open(source, "rb") as f:
         reader = make_reader(f)
@@ -65,17 +89,23 @@ def _rechunk(source: Path, out: Path, chunk_size: int, replace: dict[int, bytes]
         topics = [c.topic for c in sorted(reader.get_summary().channels.values(), key=lambda c: c.id)]
     with Writer(out, metadata=metadata, topics=topics, chunk_size=chunk_size, flush_interval=3600, overwrite=True) as w:
         group: list = []
+        writes = 0
+
+        def flush() -> None:
+            nonlocal writes
+            sequence = group[0][1].sequence
+            w.write_many([(t, p) for t, _, p in group], sequence=sequence, log_time_ns=FIRST_LOG_TIME + writes * 10**6)
+            writes += 1
+
         for k, (topic, m) in enumerate(messages):
-            data = (replace or {}).get(k, m.data)
+            data = (replace or {}).get(k, _fixed_timing(m.data))
             payload = orjson.Fragment(data)  # the bytes as they are (no re-encoding)
             if group and (group[0][1].sequence, group[0][1].log_time) != (m.sequence, m.log_time):
-                w.write_many(
-                    [(t, p) for t, _, p in group], sequence=group[0][1].sequence, log_time_ns=group[0][1].log_time
-                )
+                flush()
                 group = []
             group.append((topic, m, payload))
         if group:
-            w.write_many([(t, p) for t, _, p in group], sequence=group[0][1].sequence, log_time_ns=group[0][1].log_time)
+            flush()
 
 
 @dataclass
@@ -84,7 +114,11 @@ class Source:
     path: Path
     data: bytes
     records: list[tuple[int, int, int]]  # (offset, opcode, total length) of the top-level records
-    chunks: list[tuple[int, int, int, list[tuple[str, bytes]]]]  # (offset, data start, data end, messages)
+    # (offset, data start, data end, messages as (topic, data, sequence)) of each chunk
+    chunks: list[tuple[int, int, int, list[tuple[str, bytes, int]]]]
+    metadata: dict[str, dict[str, str]]  # by mcap's reader
+    messages: list[tuple[str, bytes, int, int]]  # (topic, data, sequence, log time) in file order, by mcap's reader
+    channels: list[tuple[str, str, str, bytes]]  # (topic, schema name, schema encoding, schema data) by channel id
 
 
 def _structure(path: Path) -> Source:
@@ -96,7 +130,20 @@ def _structure(path: Path) -> Source:
         records.append((pos, opcode, 9 + length))
         pos += 9 + length
     with open(path, "rb") as f:
-        channels = {c.id: c.topic for c in make_reader(f).get_summary().channels.values()}
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        channels = {c.id: c.topic for c in summary.channels.values()}
+        described = [
+            (
+                c.topic,
+                summary.schemas[c.schema_id].name,
+                summary.schemas[c.schema_id].encoding,
+                summary.schemas[c.schema_id].data,
+            )
+            for c in sorted(summary.channels.values(), key=lambda c: c.id)
+        ]
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        messages = [(c.topic, m.data, m.sequence, m.log_time) for _, c, m in reader.iter_messages(log_time_order=False)]
     chunks = []
     for pos, opcode, length in records:
         if opcode != 0x06:
@@ -108,12 +155,14 @@ def _structure(path: Path) -> Source:
         inner, at = [], 0
         while at < len(records_):  # the MCAP record layout: opcode, u64 length, body
             op, n = struct.unpack_from("<BQ", records_, at)
-            if op == 0x05:
-                (channel_id,) = struct.unpack_from("<H", records_, at + 9)
-                inner.append((channels[channel_id], records_[at + 31 : at + 9 + n]))
+            if op == 0x05:  # message: channel id u16, sequence u32, log time u64, publish time u64, data
+                channel_id, sequence = struct.unpack_from("<HI", records_, at + 9)
+                inner.append((channels[channel_id], records_[at + 31 : at + 9 + n], sequence))
             at += 9 + n
         chunks.append((pos, start, pos + length, inner))
-    return Source(path.stem, path, data, records, chunks)
+    # The test's chunk parser agrees with mcap's reader on every message.
+    assert [(t, d) for *_, inner in chunks for t, d, _ in inner] == [(t, d) for t, d, _, _ in messages]
+    return Source(path.stem, path, data, records, chunks, metadata, messages, described)
 
 
 @pytest.fixture(scope="module")
@@ -126,14 +175,18 @@ def sources(tmp_path_factory) -> list[Source]:
     }
     out = []
     for name, config in configs.items():
-        raw = folder / f"{name}_raw.mcap"
-        run(config, raw)
-        path = folder / f"{name}.mcap"
-        _rechunk(raw, path, chunk_size=24 * 1024)
-        source = _structure(path)
-        assert len(source.chunks) >= 4, (name, len(source.chunks))  # damage must be able to hit one of several
-        out.append(source)
+        out.append(_source(folder, name, config))
     return out
+
+
+def _source(folder: Path, name: str, config: RunConfig) -> Source:
+    raw = folder / f"{name}_raw.mcap"
+    run(config, raw)
+    path = folder / f"{name}.mcap"
+    _rechunk(raw, path, chunk_size=24 * 1024)
+    source = _structure(path)
+    assert len(source.chunks) >= 4, (name, len(source.chunks))  # damage must be able to hit one of several
+    return source
 
 
 # --------------------------------------------------------------------------------------------------
@@ -145,7 +198,8 @@ def sources(tmp_path_factory) -> list[Source]:
 class Variant:
     label: str
     data: bytes
-    expect: str  # "detect", "chunk" (damage inside chunk `chunk`), "cut" (cut at `cut`), "any"
+    # "detect", "chunk" (damage inside chunk `chunk`), "cut" (cut at `cut`), "same" (an equivalent file), "any"
+    expect: str
     chunk: int = -1
     cut: int = -1
 
@@ -256,7 +310,26 @@ def _cut_then_edit(rng, s):
     return Variant(f"footerless, byte {i} of chunk {k} set, CRC fixed", data[: new_end + rng.randrange(200)], "any")
 
 
+def _rewrite(rng, s):
+    """The same messages, metadata and channels written by mcap's own writer with other chunk sizes: the
+    same recording in other bytes, which must be read unflagged and equal to the original."""
+    out = io.BytesIO()
+    w = McapWriter(out, chunk_size=rng.choice([2048, 8192, 50_000, 10**6]), compression=CompressionType.ZSTD)
+    w.start(profile="kamlog", library="mcap-python (test rewrite)")
+    ids = []
+    for topic, schema_name, encoding, schema_data in s.channels:
+        ids.append(w.register_channel(topic, "json", w.register_schema(schema_name, encoding, schema_data)))
+    by_topic = {topic: ids[k] for k, (topic, *_) in enumerate(s.channels)}
+    for topic, data, sequence, log_time in s.messages:
+        w.add_message(by_topic[topic], log_time, data, log_time, sequence)
+    for name, values in s.metadata.items():
+        w.add_metadata(name, values)
+    w.finish()
+    return Variant("rewritten by mcap's writer", out.getvalue(), "same")
+
+
 KINDS = [
+    _rewrite,
     _flip_any,
     _flip_in_chunk,
     _zero_in_chunk,
@@ -293,6 +366,8 @@ class Tally:
     damaged: int = 0
     truncated: int = 0
     intact: int = 0
+    equivalent: int = 0
+    cuts_damaged: int = 0
 
 
 def _messages(path: Path) -> list[tuple[str, bytes]]:
@@ -300,16 +375,56 @@ def _messages(path: Path) -> list[tuple[str, bytes]]:
 
 
 def _expected_without(source: Source, lost: set[int]) -> list[tuple[str, bytes]]:
-    return [m for k, (_, _, _, inner) in enumerate(source.chunks) if k not in lost for m in inner]
+    return [(t, d) for k, (_, _, _, inner) in enumerate(source.chunks) if k not in lost for t, d, _ in inner]
 
 
-def check_variant(source: Source, variant: Variant, path: Path, originals: dict, tally: Tally) -> None:
+def _same_value(read, written) -> bool:
+    """A table cell against the JSON value mcap's reader gave: equal, or ``null`` read as −inf (the
+    −inf-encoded fields), or an object field kept as its JSON text (``/run/config``'s nested objects)."""
+    if isinstance(written, list) and isinstance(read, list):
+        return len(read) == len(written) and all(_same_value(a, b) for a, b in zip(read, written, strict=True))
+    if written is None and isinstance(read, float):
+        return read == -math.inf
+    if isinstance(written, dict | list) and isinstance(read, str):
+        return orjson.loads(read) == written
+    return (read == written and type(read) is type(written)) or (isinstance(read, float) and read == written)
+
+
+def _assert_tables(recording, expected: list[tuple[str, bytes]], topics: set[str] | None, where: str) -> None:
+    """``kamlog.read``'s tables hold exactly ``expected`` (messages as mcap's reader gives them), row by row.
+
+    ``topics``: the tables there must be (None for a partial file: those whose channel it still describes,
+    at least every one with an expected message).
+    """
+    assert set(recording) == topics if topics is not None else {t for t, _ in expected} <= set(recording), where
+    for topic in recording:
+        rows = recording[topic].to_dicts()
+        written = [orjson.loads(d) for t, d in expected if t == topic]
+        assert len(rows) == len(written), f"{where}: {topic} has {len(rows)} rows for {len(written)} messages"
+        for n, (row, payload) in enumerate(zip(rows, written, strict=True)):
+            bad = [k for k in payload if not _same_value(row.get(k), payload[k])]
+            assert not bad, f"{where}: {topic} row {n} differs in {bad}"
+            assert all(row[k] is None for k in row.keys() - payload.keys()), f"{where}: {topic} row {n}"
+
+
+def _assert_lost_iterations(recording, source: Source, chunk: int, where: str) -> None:
+    """The iterations only chunk ``chunk`` had are reported lost; none that it did not hold is."""
+    inside = {seq for _, _, seq in source.chunks[chunk][3]}
+    elsewhere = {seq for k, (*_, inner) in enumerate(source.chunks) if k != chunk for _, _, seq in inner}
+    lost = {j for a, b in recording.lost_iterations for j in range(a, b + 1)}
+    assert inside - elsewhere <= lost, f"{where}: iterations {sorted(inside - elsewhere - lost)[:5]} not reported lost"
+    assert lost <= inside, f"{where}: iterations {sorted(lost - inside)[:5]} reported lost, not in the lost chunk"
+
+
+def check_variant(source: Source, variant: Variant, path: Path, tally: Tally) -> None:
     path.write_bytes(variant.data)
     tally.variants += 1
     where = f"{source.name}: {variant.label}"
+    topics = {topic for topic, *_ in source.channels}
     try:
         recording = kamlog.read(path)
     except KamlogError:
+        assert variant.expect != "same", f"{where}: an equivalent file refused"
         tally.kamlog_errors += 1
         recording = None
     if recording is not None:
@@ -317,19 +432,25 @@ def check_variant(source: Source, variant: Variant, path: Path, originals: dict,
         tally.damaged += recording.damaged
         tally.truncated += recording.truncated and not recording.damaged
         tally.intact += not flagged
-        original = originals[source.name]
+        if variant.expect == "same":
+            assert not flagged, f"{where}: an equivalent file flagged: {recording.damage}"
+            tally.equivalent += 1
         if not flagged and variant.expect != "any":
-            assert set(recording) == set(original), where
-            for topic in original:
-                assert recording[topic].equals(original[topic]), f"{where}: {topic} differs without a flag"
+            _assert_tables(recording, [(t, d) for t, d, _, _ in source.messages], topics, where)
+            assert recording.metadata == source.metadata, where
+            assert recording.lost_iterations == (), where
         if variant.expect == "chunk":
             assert recording.damaged, f"{where}: not flagged damaged"
-            assert _messages(path) == _expected_without(source, {variant.chunk}), (
-                f"{where}: intact chunks not kept exactly"
-            )
-        if variant.expect == "cut" and not recording.damaged:
-            complete = {k for k, (_, _, end, _) in enumerate(source.chunks) if end > variant.cut}
-            assert _messages(path) == _expected_without(source, complete), f"{where}: complete chunks not kept"
+            expected = _expected_without(source, {variant.chunk})
+            assert _messages(path) == expected, f"{where}: intact chunks not kept exactly"
+            _assert_tables(recording, expected, None, where)
+            _assert_lost_iterations(recording, source, variant.chunk, where)
+        if variant.expect == "cut":
+            tally.cuts_damaged += recording.damaged
+            cut_off = {k for k, (_, _, end, _) in enumerate(source.chunks) if end > variant.cut}
+            expected = _expected_without(source, cut_off)
+            assert _messages(path) == expected, f"{where}: complete chunks not kept"
+            _assert_tables(recording, expected, None, where)
     try:
         row = run_row(path)
     except KamlogError:
@@ -351,14 +472,10 @@ def check_variant(source: Source, variant: Variant, path: Path, originals: dict,
 
 
 def _run_corpus(sources, count: int, seed: int, tmp_path: Path) -> Tally:
-    originals = {s.name: kamlog.read(s.path) for s in sources}
-    for s in sources:
-        original = originals[s.name]
-        assert not original.damaged and not original.truncated
     tally = Tally()
     path = tmp_path / "variant.mcap"
     for source, variant in variants(sources, count, seed):
-        check_variant(source, variant, path, originals, tally)
+        check_variant(source, variant, path, tally)
     return tally
 
 
@@ -367,6 +484,25 @@ def test_fuzz_corpus_fast(sources, tmp_path):
     print(f"\nfuzz corpus: {tally}")
     assert tally.variants >= 250
     assert tally.damaged > 50 and tally.truncated > 5  # the generator reaches both flags
+    assert tally.equivalent >= 20  # the unflagged-equals-original check ran
+
+
+def _corpus_digest(sources, count: int, seed: int) -> str:
+    digest = hashlib.sha256()
+    for source, variant in variants(sources, count, seed):
+        digest.update(f"{source.name}|{variant.label}|{variant.expect}|".encode() + variant.data)
+    return digest.hexdigest()
+
+
+def test_one_seed_gives_one_corpus(sources, tmp_path):
+    """A source made again from its run configuration (a new run: other wall-clock times) has the same
+    bytes, so the corpus of one seed is the same corpus, and a failure seen once is seen again."""
+    again = _source(
+        tmp_path, "gaussian_rw", RunConfig(target="gaussian", sampler="rw", iterations=300, burn_in=0, rng_seed=5)
+    )
+    first = next(s for s in sources if s.name == "gaussian_rw")
+    assert again.data == first.data
+    assert _corpus_digest([*sources[:2], again], 60, seed=12) == _corpus_digest(sources, 60, seed=12)
 
 
 @pytest.mark.slow
@@ -374,6 +510,7 @@ def test_fuzz_corpus_slow(sources, tmp_path):
     tally = _run_corpus(sources, SLOW_VARIANTS, seed=1012, tmp_path=tmp_path)
     print(f"\nfuzz corpus: {tally}")
     assert tally.variants >= 2500
+    assert tally.equivalent >= 200
 
 
 # --------------------------------------------------------------------------------------------------

@@ -53,6 +53,20 @@ def test_a_heavier_pan_slips_in_the_handle_pinch():
     assert result.strict_outcome == "dropped"  # the push test is harder than the lift
 
 
+def test_the_strict_profile_rejects_the_heavier_pan_that_the_lift_keeps():
+    """The pinch that slips 7.8 cm in the lift (feasible under success+slipped) fails the push test;
+    with ``hold_profile="strict"`` that decides the evaluation: infeasible, reason ``dropped``."""
+    pose = np.array(PAN_HANDLE)
+    strict = GraspEvaluator(heavier("pan", 3.0), preshape="parallel", hold_profile="strict").evaluate(pose)
+    assert strict.epsilon >= MIN_GWS  # a candidate until the hold stage
+    assert strict.strict_outcome == "dropped" and not strict.feasible and strict.reason == "dropped"
+    assert strict.lift_outcome == "slipped"  # recorded beside it: the lift alone would have kept it
+    assert strict.log_density == pytest.approx(math.log(strict.mu_prime))
+    alone = GraspEvaluator(heavier("pan", 3.0), preshape="parallel", hold_profile="strict", record_both=False)
+    result = alone.evaluate(pose)
+    assert not result.feasible and result.reason == "dropped" and result.lift_outcome is None
+
+
 def test_a_much_heavier_pan_is_dropped():
     result = GraspEvaluator(heavier("pan", 8.0), preshape="parallel", hold_profile="lift").evaluate(
         np.array(PAN_HANDLE)

@@ -1,26 +1,26 @@
 """The hold stage's loads as pure functions: RobWork's lift ramp and the strict test's pushes.
 
 The physics of both tests is checked on designed grasps in ``test_grasp_lift.py`` and ``test_grasp.py``;
-here the phases they step through are checked against their definitions, without MuJoCo.
+here the phases they step through are checked against their definitions, without MuJoCo. RobWork's
+numbers are written here as the literals they are (``GraspTaskSimulator``: a 10 cm retract on a base
+ramp of 0.5 m/s and 1 m/s²; kamlog's strict pushes of half the weight), not read from the module, so
+that a changed constant fails here instead of moving the expectation with it.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
-from kamlog.sim.hold import (
-    DISTURBANCE_STEPS,
-    DISTURBANCE_WEIGHTS,
-    GRAVITY,
-    HOLD_STEPS,
-    LIFT_ACCELERATION,
-    LIFT_HEIGHT,
-    LIFT_SETTLE_STEPS,
-    LIFT_SPEED,
-    lift_ramp,
-    strict_loads,
-)
+from kamlog.sim.hold import DISTURBANCE_STEPS, HOLD_STEPS, LIFT_SETTLE_STEPS, lift_ramp, strict_loads
+
+ROBWORK_LIFT_HEIGHT = 0.10  # m
+ROBWORK_LIFT_SPEED = 0.5  # m/s
+ROBWORK_LIFT_ACCELERATION = 1.0  # m/s²
+STRICT_PUSH_WEIGHTS = 0.5  # each push, in units of the object's weight
+G = 9.81  # m/s²
 
 
 @pytest.mark.parametrize("dt", [0.004, 0.001])
@@ -28,20 +28,33 @@ def test_the_lift_ramp_rises_the_lift_height_and_ends_at_rest(dt):
     """The force on the object is its apparent weight m (g + a): integrating the hand's a(t) gives the
     lift's height and speed, which must be RobWork's 10 cm, at most 0.5 m/s and 1 m/s², ending at rest."""
     mass = 0.7
-    weight = mass * GRAVITY
+    weight = mass * G
     phases = lift_ramp(weight, dt)
     assert phases[-1] == (-weight, LIFT_SETTLE_STEPS)
     z = v = top = 0.0
     for force, steps in phases:
         a = (-force - weight) / mass
-        assert abs(a) <= LIFT_ACCELERATION + 1e-12
+        assert abs(a) == pytest.approx(ROBWORK_LIFT_ACCELERATION, abs=1e-12) or a == 0
         for _ in range(steps):
             v += a * dt
             z += v * dt
             top = max(top, v)
     assert abs(v) < 1e-9  # as fast down as up: the hand stops
-    assert top <= LIFT_SPEED + 1e-12
-    assert z == pytest.approx(LIFT_HEIGHT, abs=top * dt)  # within one step of travel
+    assert top <= ROBWORK_LIFT_SPEED + 1e-12
+    # 10 cm at 1 m/s² is too short to reach 0.5 m/s: the ramp peaks at √(0.10 · 1) m/s half way
+    assert top == pytest.approx(math.sqrt(ROBWORK_LIFT_HEIGHT * ROBWORK_LIFT_ACCELERATION), abs=2 * dt)
+    assert z == pytest.approx(ROBWORK_LIFT_HEIGHT, abs=top * dt)  # within one step of travel
+
+
+def test_the_lift_ramp_phases_by_hand():
+    """Reaching 0.5 m/s at 1 m/s² takes 0.5 s and 0.125 m up plus as much down, more than 0.10 m: the
+    ramp never cruises, it accelerates √(0.10 / 1) = 0.316 s and decelerates as long; at dt = 0.004
+    that is 79 steps each."""
+    weight, dt = 2.0, 0.004
+    mass = weight / G
+    phases = lift_ramp(weight, dt)
+    assert [steps for _, steps in phases] == [79, 0, 79, LIFT_SETTLE_STEPS]
+    assert [force for force, _ in phases] == pytest.approx([-(weight + mass), -weight, -(weight - mass), -weight])
 
 
 def test_the_strict_loads_are_the_weight_then_six_pushes_of_half_of_it():
@@ -51,5 +64,6 @@ def test_the_strict_loads_are_the_weight_then_six_pushes_of_half_of_it():
     assert np.array_equal(phases[0][0], gravity) and phases[0][1] == HOLD_STEPS
     pushes = [force - gravity for force, _ in phases[1:]]
     assert [steps for _, steps in phases[1:]] == [DISTURBANCE_STEPS] * 6
-    expected = [sign * DISTURBANCE_WEIGHTS * weight * np.eye(3)[axis] for axis in range(3) for sign in (1.0, -1.0)]
+    expected = [sign * STRICT_PUSH_WEIGHTS * weight * np.eye(3)[axis] for axis in range(3) for sign in (1.0, -1.0)]
     assert np.allclose(pushes, expected, rtol=0, atol=1e-15)
+    assert np.allclose(pushes[0], [1.5, 0.0, 0.0]) and np.allclose(phases[-1][0], [0.0, 0.0, -4.5])  # by hand
