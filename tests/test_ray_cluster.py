@@ -10,9 +10,12 @@ namespace (the test process stays outside it).
 
 Scenario: a local-executor run of the grid is the reference. Then on the cluster: a first driver is
 killed once a few recordings are home; a second one resumes; while a task runs on the worker node,
-that node's raylet is killed and a new worker node started; the grid completes. Judged: every task
-once, no ``.partial`` file, recordings equal in payloads to the local run's (byte for byte but for
-the timing fields), and the task that was running on the lost node finished on the new one.
+that node is lost (every process of it killed at once: its raylet and its workers, so that no
+orphaned attempt can finish there) and a new worker node started; the grid completes. Judged: every
+task once, no ``.partial`` file, recordings equal in payloads to the local run's (byte for byte but
+for the timing fields), and each task that was running on the lost node (its scratch folder, looked
+for right after the kill) finished on the new node, whose id the driver reports; the slow task in
+two attempts, one on each node. With Ray's retries off the lost tasks fail, and so does this test.
 
 Needs Linux user and network namespaces (``unshare``/``nsenter`` from util-linux); skipped where they
 are not available.
@@ -94,6 +97,8 @@ with open(report, "w") as f:
         "driver": [os.getcwd(), ray.get_runtime_context().get_node_id()],
         "worker": seen,
         "outcomes": [dict(dataclasses.asdict(o), path=str(o.path)) for o in result.outcomes],
+        # every node the cluster has known, dead ones too; the object store socket lies in the node's temp folder
+        "nodes": [[n["NodeID"], n["Alive"], n["ObjectStoreSocketName"]] for n in ray.nodes()],
     }, f)
 """
 )
@@ -205,6 +210,24 @@ class Cluster:
             start_new_session=True,
         )
 
+    def kill_node(self, temp_dir: Path) -> None:
+        """Lose a node: SIGKILL every process of its mount namespace (``ray start``, the raylet, its
+        workers), repeated until none is left (a raylet may be starting a worker meanwhile)."""
+        namespace = os.stat(f"/proc/{self.raylet_of(temp_dir)}/ns/mnt").st_ino
+        for _ in range(50):
+            members = []
+            for pid in self._members():
+                with contextlib.suppress(OSError):
+                    if os.stat(f"/proc/{pid}/ns/mnt").st_ino == namespace:
+                        members.append(pid)
+            if not members:
+                return
+            for pid in members:
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signal.SIGKILL)
+            time.sleep(0.1)
+        raise AssertionError(f"the processes of {temp_dir} outlived 50 rounds of SIGKILL")
+
     def raylet_of(self, temp_dir: Path) -> int:
         for pid in self._members():
             cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
@@ -285,21 +308,43 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     complete_before = {t.name for t in tasks if output_state(t) == "complete"}
     assert 3 <= len(complete_before) < len(tasks), (tmp_path / "first.log").read_text()[-3000:]
 
-    # A second driver resumes; the worker node's raylet dies while the slow task runs there (its
-    # scratch folder exists until it returns); a new worker node comes.
+    # A second driver resumes; the worker node is lost while the slow task runs there (its scratch
+    # folder exists until it returns); a new worker node comes.
+    # The first driver's attempts that were killed with it may have left folders: not this driver's.
+    # (Its workers are killed by the node once the cluster has seen the driver die, within a second or so.)
+    time.sleep(3)
+    stale = set(glob.glob(str(w1 / "kamlog" / "task-*")))
     second = cluster.driver(out, tmp_path / "second.json", driver_cwd)
     slow = SLOW.replace("/", "_")
-    wait_until(lambda: glob.glob(str(w1 / "kamlog" / f"task-{slow}-*")), "the slow task running on the worker node")
-    os.kill(cluster.raylet_of(w1), signal.SIGKILL)
-    cluster.worker("w2")
-    lost = {Path(p).name.removeprefix("task-").rsplit("-", 1)[0] for p in glob.glob(str(w1 / "kamlog" / "task-*"))}
-    assert slow in lost  # the attempts that died with the node (a finished attempt removes its folder)
+    wait_until(
+        lambda: set(glob.glob(str(w1 / "kamlog" / f"task-{slow}-*"))) - stale,
+        "the slow task running on the worker node",
+    )
+    cluster.kill_node(w1)
+    # Right after the kill: the attempts that died with the node (a finished attempt removes its folder,
+    # and nothing of the node is left to remove one now).
+    died = set(glob.glob(str(w1 / "kamlog" / "task-*"))) - stale
+    lost = {Path(p).name.removeprefix("task-").rsplit("-", 1)[0] for p in died}
+    assert slow in lost and len(died) == len(lost), died
+    w2 = cluster.worker("w2")
+    # The slow task's second attempt, on the new node (its folder lives while it runs: seconds).
+    retry = wait_until(
+        lambda: glob.glob(str(w2 / "kamlog" / f"task-{slow}-*")) or second.poll() is not None,
+        "the slow task's second attempt on the new node",
+    )
     assert second.wait(timeout=180) == 0, (tmp_path / "second.log").read_text()[-3000:]
     report = json.loads((tmp_path / "second.json").read_text())
+    attempts = len({p for p in died if Path(p).name.startswith(f"task-{slow}-")}) + (retry is not True)
+    assert attempts == 2, (attempts, retry)  # one on the lost node, one on the new one
+    nodes = {node: (alive, socket) for node, alive, socket in report["nodes"]}
+    (w2_node,) = [node for node, (_, socket) in nodes.items() if socket.startswith(str(w2))]
+    assert nodes[w2_node][0]
 
     # The worker saw another working directory and not the driver's folder (an empty tmpfs there).
-    (driver_dir, head_node), (worker_dir, worker_listing, _w1_node) = report["driver"], report["worker"]
+    # The probe ran first, on the one worker node there was then: w1.
+    (driver_dir, head_node), (worker_dir, worker_listing, w1_node) = report["driver"], report["worker"]
     assert worker_dir != driver_dir and worker_listing == []
+    assert w1_node != w2_node and not nodes.get(w1_node, (False,))[0]  # the lost node is gone
 
     outcomes = report["outcomes"]
     assert sorted(o["name"] for o in outcomes) == sorted(t.name for t in tasks)  # every task once
@@ -310,10 +355,10 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     ran_on = {o["name"]: o["node"] for o in outcomes if o["status"] == "ran"}
     assert head_node not in ran_on.values()
     retried = [name for name in ran_on if name.replace("/", "_") in lost]
-    # The lost attempt finished once: on the new node after a retry, or (when its orphaned worker
-    # outlived the killed raylet long enough to hand its result to the driver) on w1 itself; which
-    # one is Ray's timing, not kamlog's. Never on the head, which offers no worker resource.
-    assert len(retried) == len(lost) and all(ran_on[name] != head_node for name in retried)
+    # Every attempt lost with the node was retried and finished on the new node (nothing of the lost
+    # node survived to finish it there); never on the head, which offers no worker resource.
+    assert len(retried) == len(lost) and {ran_on[name] for name in retried} == {w2_node}, (ran_on, w1_node, w2_node)
+    assert ran_on[SLOW] == w2_node
 
     assert not [p for p in out.rglob("*") if p.name.endswith(PARTIAL_SUFFIX)]
     assert sorted(p for p in out.rglob("*") if p.is_file()) == sorted(t.path for t in tasks)

@@ -163,17 +163,17 @@ def _payloads(path):
 class FoxgloveClient:
     """A minimal Foxglove WebSocket client: subscribes to topics, collects binary message frames."""
 
-    def __init__(self, port: int, topics: set[str]) -> None:
+    def __init__(self, port: int, topics: set[str], timeout: float = 10) -> None:
         from websockets.sync.client import connect
 
-        self._connection = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10)
+        self._connection = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=timeout)
         self.ws = self._connection.__enter__()
         self.channels: dict[int, dict] = {}
         self.received: dict[str, list[bytes]] = {}
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + timeout
         while not topics <= {c["topic"] for c in self.channels.values()}:
             assert time.monotonic() < deadline, "the server did not advertise the topics"
-            message = self.ws.recv(timeout=10)
+            message = self.ws.recv(timeout=timeout)
             if isinstance(message, str):
                 op = json.loads(message)
                 if op["op"] == "advertise":
@@ -273,6 +273,21 @@ def _rerun_binary() -> Path:
     return binary
 
 
+def _connected_to(port: int) -> bool:
+    """Whether an established TCP connection to 127.0.0.1:``port`` exists (Linux: /proc/net/tcp)."""
+    established = "01"
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            _, _local, remote, state, *_ = line.split()
+            if state == established and int(remote.rsplit(":", 1)[1], 16) == port:
+                return True
+    return False
+
+
 def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_path):
     port = _free_port()
     server = subprocess.Popen(
@@ -296,6 +311,7 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
         "7",
         "-q",
     ]
+    watched = None
     try:
         deadline = time.monotonic() + 20
         while True:  # the server is up when it accepts a connection
@@ -312,18 +328,27 @@ def test_a_viewer_killed_mid_run_leaves_the_recording_of_a_run_without_view(tmp_
             text=True,
             env=env,
         )
-        # Kill the viewer while the run samples, well after the view has connected (its process starts in
-        # about a second; a viewer gone before that only times the connection out, in 5 s).
-        deadline = time.monotonic() + 60
+        # Kill the viewer while the run samples, once the view has connected to it (a viewer gone before
+        # that only times the connection out, in 5 s: not the case under test) and data has flowed. The
+        # view's process runs at niceness 10: on a loaded machine it may take many seconds to connect.
+        deadline = time.monotonic() + 180
+        while not _connected_to(port):
+            assert watched.poll() is None, "the run ended before its view connected: " + watched.stderr.read()
+            assert time.monotonic() < deadline, "the view never connected to the viewer"
+            time.sleep(0.02)
         while not (tmp_path / "watched.mcap").exists() or (tmp_path / "watched.mcap").stat().st_size < 3_000_000:
             assert watched.poll() is None, watched.stderr.read()
             assert time.monotonic() < deadline
             time.sleep(0.02)
+        assert _connected_to(port), "the view's connection ended before the viewer was killed"
         server.kill()
-        out, err = watched.communicate(timeout=120)
+        out, err = watched.communicate(timeout=300)
     finally:
         server.kill()
         server.wait()
+        if watched is not None and watched.poll() is None:
+            watched.kill()
+            watched.wait()
     plain = subprocess.run(
         [*base, "-o", str(tmp_path / "plain.mcap")], capture_output=True, text=True, env=env, timeout=120
     )
@@ -440,3 +465,78 @@ def test_a_foxglove_port_in_use_is_one_error_line_before_the_run(tmp_path):
         f"kamlog: error: --view foxglove:{port}: cannot listen on 127.0.0.1:{port} (Address already in use)"
     )
     assert not list(tmp_path.iterdir())  # nothing recorded
+
+
+def test_the_default_view_process_of_the_cli_shows_a_client_the_run_to_its_end(tmp_path):
+    """``kamlog run --view foxglove:PORT`` (the view in its own process, as the CLI starts it by default):
+    a WebSocket client gets the iterations with the recording's values, up to the last one, and the
+    run's summary (the child's final flush). The run is stopped (SIGSTOP) while the client subscribes,
+    so that it cannot end before. (Not every iteration: the Foxglove server drops messages for a client
+    that falls behind, as a loaded machine can make this one.)"""
+    pytest.importorskip("foxglove")
+    import signal
+
+    port = _free_port()
+    iterations = 20_000
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    command = [sys.executable, "-m", "kamlog", "run", "--target", "banana", "--iterations", str(iterations)]
+    command += [
+        "--burn-in",
+        "200",
+        "--rng-seed",
+        "3",
+        "-q",
+        "-o",
+        str(tmp_path / "w.mcap"),
+        "--view",
+        f"foxglove:{port}",
+    ]
+    watched = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    client = None
+    try:
+        deadline = time.monotonic() + 180
+        while True:  # the view's process listens: stop the run while the client subscribes
+            assert watched.poll() is None, "the run ended before its view listened: " + watched.stderr.read()
+            assert time.monotonic() < deadline, "the view process never listened"
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+                break
+            except OSError:
+                time.sleep(0.02)
+        os.kill(watched.pid, signal.SIGSTOP)
+        try:
+            # generous: the view's process runs at niceness 10 and yields to every other process here
+            client = FoxgloveClient(port, {"/series", "/run/summary"}, timeout=180)
+            time.sleep(0.3)  # the subscription reaches the server before the run goes on
+        finally:
+            os.kill(watched.pid, signal.SIGCONT)
+        _, err = watched.communicate(timeout=300)
+        client.thread.join(120)  # the server closes the connection when the view has shown the end
+    finally:
+        if watched.poll() is None:
+            watched.kill()
+        if client is not None:
+            client.close()
+    assert watched.returncode == 0, err
+    assert not client.thread.is_alive(), "the view's server never closed the connection"
+    lines = err.strip().splitlines()
+    assert lines[0] == (
+        f"kamlog: live view: Foxglove WebSocket server at ws://127.0.0.1:{port} "
+        "(in Foxglove: Open connection → Foxglove WebSocket)"
+    )
+    # A view process that has fallen behind (niced, on a busy machine) finishes on its own: one note.
+    assert lines[1:] in (
+        [],
+        [
+            f"kamlog: note: live view: Foxglove server at ws://127.0.0.1:{port} is still drawing "
+            "the end of the run; it finishes on its own (within 60 s)"
+        ],
+    ), lines
+    series = client.decode("/series")
+    shown = [s["iteration"] for s in series]
+    assert shown and shown[-1] == iterations - 1, shown[-3:]  # the last iteration: the final flush
+    assert shown == sorted(set(shown)) and len(shown) > iterations // 2, len(shown)
+    temperatures = [p["temperature"] for _, p, _ in iter_messages(tmp_path / "w.mcap", ["/sampler/temperature"])]
+    np.testing.assert_allclose([s["temperature"] for s in series], [temperatures[j] for j in shown])
+    (summary,) = client.decode("/run/summary")
+    assert summary["status"] == "completed" and summary["iterations_completed"] == iterations
