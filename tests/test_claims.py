@@ -263,3 +263,24 @@ def test_negative_controls_that_could_be_called_supported():
     null = cl.claims(runs_table(cells), resamples=RESAMPLES)
     assert null.height > 40 and (null["verdict"] == "supported").sum() <= 8
     assert (null["diff"] != 0).any()  # not the same counts everywhere: a verdict could go either way
+
+
+def test_edge_cases_one_side_empty_or_of_one_run_and_lists():
+    assert cl.compare([1, 2], [], key="empty b")["verdict"] == "untested"
+    one = cl.compare([5, 6, 7], [1], key="one b")
+    assert one["verdict"] in ("supported", "unsupported") and one["n_b"] == 1 and one["diff"] == pytest.approx(5)
+    from scipy.stats import wilcoxon
+
+    d = [3, -1, 4, 1, 5, 9, -2, 6]  # a list, as the claims table gives it
+    assert cl.signed_rank_p(d) == pytest.approx(wilcoxon(d, alternative="greater").pvalue, rel=1e-9)
+
+
+def test_the_markdown_table_shows_the_figures():
+    result = cl.claims(runs_table(protocol_cells(effect=True)), resamples=RESAMPLES)
+    row = result.filter((pl.col("claim") == "a") & (pl.col("object") == cl.POOLED)).row(0, named=True)
+    text = cl.markdown(result)
+    expected = (
+        f"| {row['n_a']} | {row['n_b']} | {row['mean_a']:.1f} | {row['mean_b']:.1f} | "
+        f"{row['diff']:.1f} [{row['ci_low']:.1f}, {row['ci_high']:.1f}] | {row['ratio']:.2f} | {row['delta']:.2f} |"
+    )
+    assert expected in text

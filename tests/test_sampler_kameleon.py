@@ -20,6 +20,7 @@ from kamlog.sampler.kameleon import (
     adaptive_metropolis_nu,
     build_proposal,
     cholesky_with_jitter,
+    gradient_matrix,
     median_heuristic,
     proposal_covariance,
     update_nu2,
@@ -46,6 +47,20 @@ def test_fast_covariance_equals_the_naive_one(n, d):
     for sigma in (0.5, 1.5, 20.0):
         fast = proposal_covariance(y, z, sigma, 0.3, 1.7)
         np.testing.assert_allclose(fast, naive_covariance(y, z, sigma, 0.3, 1.7), rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("sigma", [0.7, 2.5])
+def test_gradient_matrix_is_twice_the_kernel_gradient_by_finite_differences(sigma):
+    rng = np.random.default_rng(5)
+    z = rng.standard_normal((6, 3))
+    y = rng.standard_normal(3) * 0.5
+
+    def kernel(x, zi):
+        return math.exp(-np.sum((x - zi) ** 2) / (2 * sigma**2))
+
+    h = 1e-6
+    numeric = np.array([[(kernel(y + h * e, zi) - kernel(y - h * e, zi)) / (2 * h) for e in np.eye(3)] for zi in z])
+    np.testing.assert_allclose(gradient_matrix(y, z, sigma), 2 * numeric, rtol=1e-6, atol=1e-9)
 
 
 def test_single_point_subsample_gives_the_isotropic_walk():

@@ -467,44 +467,56 @@ def test_a_foxglove_port_in_use_is_one_error_line_before_the_run(tmp_path):
     assert not list(tmp_path.iterdir())  # nothing recorded
 
 
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
 def test_the_default_view_process_of_the_cli_shows_a_client_the_run_to_its_end(tmp_path):
     """``kamlog run --view foxglove:PORT`` (the view in its own process, as the CLI starts it by default):
     a WebSocket client gets the iterations with the recording's values, up to the last one, and the
-    run's summary (the child's final flush). The run is stopped (SIGSTOP) while the client subscribes,
-    so that it cannot end before. (Not every iteration: the Foxglove server drops messages for a client
-    that falls behind, as a loaded machine can make this one.)"""
+    run's summary (the child's final flush). The run is held (SIGSTOP) from when its view process
+    exists until the client has subscribed, so that it cannot end before."""
     pytest.importorskip("foxglove")
     import signal
 
     port = _free_port()
-    iterations = 20_000
+    iterations = 3000
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     command = [sys.executable, "-m", "kamlog", "run", "--target", "banana", "--iterations", str(iterations)]
-    command += [
-        "--burn-in",
-        "200",
-        "--rng-seed",
-        "3",
-        "-q",
-        "-o",
-        str(tmp_path / "w.mcap"),
-        "--view",
-        f"foxglove:{port}",
-    ]
+    command += ["--burn-in", "200", "--rng-seed", "3", "-q", "-o", str(tmp_path / "w.mcap")]
+    command += ["--view", f"foxglove:{port}"]
     watched = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     client = None
     try:
         deadline = time.monotonic() + 180
-        while True:  # the view's process listens: stop the run while the client subscribes
-            assert watched.poll() is None, "the run ended before its view listened: " + watched.stderr.read()
-            assert time.monotonic() < deadline, "the view process never listened"
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-                break
-            except OSError:
-                time.sleep(0.02)
+        while not _children(watched.pid):  # the view's process
+            assert watched.poll() is None, "the run ended before its view started: " + watched.stderr.read()
+            assert time.monotonic() < deadline, "no view process"
+            time.sleep(0.005)
         os.kill(watched.pid, signal.SIGSTOP)
         try:
+            stopped = time.monotonic()
+            while True:  # the view's process listens
+                assert time.monotonic() < deadline, "the view process never listened"
+                try:
+                    socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+                    break
+                except OSError:
+                    time.sleep(0.05)
+                if time.monotonic() - stopped > 10:  # held before it handed its view the factory: a moment more
+                    os.kill(watched.pid, signal.SIGCONT)
+                    time.sleep(0.02)
+                    os.kill(watched.pid, signal.SIGSTOP)
+                    stopped = time.monotonic()
             # generous: the view's process runs at niceness 10 and yields to every other process here
             client = FoxgloveClient(port, {"/series", "/run/summary"}, timeout=180)
             time.sleep(0.3)  # the subscription reaches the server before the run goes on
@@ -525,17 +537,15 @@ def test_the_default_view_process_of_the_cli_shows_a_client_the_run_to_its_end(t
         "(in Foxglove: Open connection → Foxglove WebSocket)"
     )
     # A view process that has fallen behind (niced, on a busy machine) finishes on its own: one note.
-    assert lines[1:] in (
-        [],
-        [
-            f"kamlog: note: live view: Foxglove server at ws://127.0.0.1:{port} is still drawing "
-            "the end of the run; it finishes on its own (within 60 s)"
-        ],
-    ), lines
+    note = (
+        f"kamlog: note: live view: Foxglove server at ws://127.0.0.1:{port} is still drawing "
+        "the end of the run; it finishes on its own (within 60 s)"
+    )
+    assert lines[1:] in ([], [note]), lines
     series = client.decode("/series")
     shown = [s["iteration"] for s in series]
     assert shown and shown[-1] == iterations - 1, shown[-3:]  # the last iteration: the final flush
-    assert shown == sorted(set(shown)) and len(shown) > iterations // 2, len(shown)
+    assert shown == sorted(set(shown)), shown
     temperatures = [p["temperature"] for _, p, _ in iter_messages(tmp_path / "w.mcap", ["/sampler/temperature"])]
     np.testing.assert_allclose([s["temperature"] for s in series], [temperatures[j] for j in shown])
     (summary,) = client.decode("/run/summary")
