@@ -331,6 +331,7 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     retry = wait_until(
         lambda: glob.glob(str(w2 / "kamlog" / f"task-{slow}-*")) or second.poll() is not None,
         "the slow task's second attempt on the new node",
+        timeout=300,  # without retries there is none: then the driver ends, and the attempts say so below
     )
     assert second.wait(timeout=180) == 0, (tmp_path / "second.log").read_text()[-3000:]
     report = json.loads((tmp_path / "second.json").read_text())
