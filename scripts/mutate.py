@@ -288,14 +288,16 @@ def _copy_tree(into: Path) -> None:
 
 
 def run_tests(tree: Path, tests: tuple[str, ...], limit: float) -> tuple[str, float]:
-    """``passed``, ``failed`` or ``timeout`` of the tests in ``tree``, and the seconds taken."""
+    """``passed``, ``failed`` or ``timeout`` of the tests in ``tree``, and the seconds taken (the
+    output of the last run is in ``tree / "pytest.log"``)."""
     env = dict(os.environ, PYTHONPATH=str(tree), PYTHONDONTWRITEBYTECODE="1")
     command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *DESELECT, *tests]
     start = time.monotonic()
     try:
-        process = subprocess.Popen(
-            command, cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
-        )
+        with open(tree / "pytest.log", "w") as log:
+            process = subprocess.Popen(
+                command, cwd=tree, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+            )
         code = process.wait(timeout=limit)
     except subprocess.TimeoutExpired:
         os.killpg(process.pid, 9)  # the test run and whatever it started (its own session)
@@ -340,7 +342,8 @@ def main(argv: list[str] | None = None) -> int:
             original = path.read_text()
             status, seconds = run_tests(tree, target.tests, args.time_limit)
             if status != "passed":
-                print(f"{name}: the tests fail without a mutant ({status}); skipped", flush=True)
+                tail = (tree / "pytest.log").read_text().splitlines()[-15:]
+                print(f"{name}: the tests fail without a mutant ({status}); skipped", *tail, sep="\n", flush=True)
                 continue
             killed, survivors = 0, []
             for k, mutant in enumerate(chosen, 1):

@@ -181,8 +181,11 @@ class Cluster:
 
     def wait_started(self, temp_dir: Path) -> None:
         log = temp_dir.parent / "log"
-        wait_until(
-            lambda: "Ray runtime started" in log.read_text(), f"ray node {temp_dir.parent.name} to start", every=0.2
+        wait_until(  # generous: a node starts in seconds on an idle machine, in minutes on a loaded one
+            lambda: "Ray runtime started" in log.read_text(),
+            f"ray node {temp_dir.parent.name} to start",
+            timeout=400,
+            every=0.2,
         )
 
     def head(self) -> Path:
