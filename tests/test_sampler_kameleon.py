@@ -20,6 +20,7 @@ from kamlog.sampler.kameleon import (
     adaptive_metropolis_nu,
     build_proposal,
     cholesky_with_jitter,
+    draw_subsample,
     gradient_matrix,
     median_heuristic,
     proposal_covariance,
@@ -348,3 +349,24 @@ def test_a_dropped_asymmetric_correction_breaks_the_detailed_balance_check(monke
         mismatches += not math.isclose(info.log_alpha, expected, rel_tol=1e-9, abs_tol=1e-9)
         log_pi_current = info.log_density
     assert mismatches > 10
+
+
+def test_the_median_heuristic_subsamples_only_above_max_points():
+    from scipy.spatial.distance import pdist
+
+    x = np.random.default_rng(2).standard_normal((200, 3))
+    chosen = x[np.random.default_rng(3).choice(200, size=20, replace=False)]
+    sigma = median_heuristic(x, np.random.default_rng(3), max_points=20)
+    assert sigma == pytest.approx(float(np.median(pdist(chosen))) / math.sqrt(2))
+    assert sigma != pytest.approx(float(np.median(pdist(x))) / math.sqrt(2))
+    rng = np.random.default_rng(4)
+    assert median_heuristic(x[:20], rng, max_points=20) == pytest.approx(float(np.median(pdist(x[:20]))) / math.sqrt(2))
+    assert rng.random() == np.random.default_rng(4).random()  # at max_points exactly: no draw
+
+
+def test_the_subsample_is_read_only():
+    history = np.arange(30.0).reshape(10, 3)
+    for n in (4, 20):
+        indices, z = draw_subsample(history, n, np.random.default_rng(0))
+        assert not indices.flags.writeable and not z.flags.writeable
+        np.testing.assert_array_equal(z, history[indices])
