@@ -86,7 +86,12 @@ TARGETS = {
     "chain": Target(
         "kamlog/sampler/chain.py",
         ("init", "step", "_evaluate"),
-        ("tests/test_sampler_chain.py", "tests/test_sampler_kameleon.py", "tests/test_sampler_statistics.py"),
+        (
+            "tests/test_sampler_chain.py",
+            "tests/test_sampler_local.py",
+            "tests/test_sampler_kameleon.py",
+            "tests/test_sampler_statistics.py",
+        ),
     ),
     "kameleon": Target(
         "kamlog/sampler/kameleon.py",

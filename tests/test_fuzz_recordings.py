@@ -438,6 +438,8 @@ def check_variant(source: Source, variant: Variant, path: Path, tally: Tally) ->
         if not flagged and variant.expect != "any":
             _assert_tables(recording, [(t, d) for t, d, _, _ in source.messages], topics, where)
             assert recording.metadata == source.metadata, where
+            log_times = [(t, time) for t, _, time in iter_messages(path)]
+            assert log_times == [(t, time) for t, _, _, time in source.messages], f"{where}: log times differ"
             assert recording.lost_iterations == (), where
         if variant.expect == "chunk":
             assert recording.damaged, f"{where}: not flagged damaged"
