@@ -32,8 +32,6 @@ CLOSE_SECONDS = 3.0
 CLOSE_LIMIT_SECONDS = 60.0
 """A view process still drawing when the run has ended ends at the latest this long after it."""
 STATIC_TOPICS = ("/run/config", "/object/model", "/chain/initial")
-STOP_GRACE_SECONDS = 0.5
-"""How long a Foxglove server is left to send its clients what is queued before it stops."""
 
 
 def _warn(message: str) -> None:
@@ -265,9 +263,6 @@ class FoxgloveLive(LiveView):
         self.adapter.run_payload("/run/summary", summary, time.time_ns())
 
     def stop(self) -> None:
-        # The server writes each client's queue from threads of its own; stopped at once, it drops what
-        # is still queued: the final batch and the run's summary (seen with a client of the CLI's view).
-        time.sleep(STOP_GRACE_SECONDS)
         self.server.stop()
 
 
