@@ -487,6 +487,7 @@ def test_fuzz_corpus_fast(sources, tmp_path):
     assert tally.variants >= 250
     assert tally.damaged > 50 and tally.truncated > 5  # the generator reaches both flags
     assert tally.equivalent >= 20  # the unflagged-equals-original check ran
+    assert tally.cuts_damaged >= 1  # and the cut check on a cut file flagged damaged
 
 
 def _corpus_digest(sources, count: int, seed: int) -> str:
