@@ -20,6 +20,8 @@ from kamlog.sampler.kameleon import (
     adaptive_metropolis_nu,
     build_proposal,
     cholesky_with_jitter,
+    draw_subsample,
+    gradient_matrix,
     median_heuristic,
     proposal_covariance,
     update_nu2,
@@ -46,6 +48,20 @@ def test_fast_covariance_equals_the_naive_one(n, d):
     for sigma in (0.5, 1.5, 20.0):
         fast = proposal_covariance(y, z, sigma, 0.3, 1.7)
         np.testing.assert_allclose(fast, naive_covariance(y, z, sigma, 0.3, 1.7), rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("sigma", [0.7, 2.5])
+def test_gradient_matrix_is_twice_the_kernel_gradient_by_finite_differences(sigma):
+    rng = np.random.default_rng(5)
+    z = rng.standard_normal((6, 3))
+    y = rng.standard_normal(3) * 0.5
+
+    def kernel(x, zi):
+        return math.exp(-np.sum((x - zi) ** 2) / (2 * sigma**2))
+
+    h = 1e-6
+    numeric = np.array([[(kernel(y + h * e, zi) - kernel(y - h * e, zi)) / (2 * h) for e in np.eye(3)] for zi in z])
+    np.testing.assert_allclose(gradient_matrix(y, z, sigma), 2 * numeric, rtol=1e-6, atol=1e-9)
 
 
 def test_single_point_subsample_gives_the_isotropic_walk():
@@ -94,6 +110,17 @@ def test_cholesky_adds_jitter_only_when_needed():
     np.testing.assert_allclose(chol @ chol.T, singular + jitter * np.eye(3), atol=1e-12)
     with pytest.raises(FloatingPointError):
         cholesky_with_jitter(np.array([[np.nan, 0.0], [0.0, 1.0]]))
+
+
+def test_the_jitter_grows_tenfold_from_1e_12_of_the_mean_diagonal_up_to_10_times_it():
+    # Indefinite: eigenvalues 100 and -20, mean diagonal 40. The jitters tried are 40e-12 · 10^k; the
+    # first above 20 is 40 (k = 12, the last of the 13 tries), with which the factor exists.
+    indefinite = np.diag([100.0, -20.0])
+    chol, jitter = cholesky_with_jitter(indefinite)
+    assert jitter == pytest.approx(40.0, rel=1e-9)
+    np.testing.assert_allclose(chol @ chol.T, np.diag([140.0, 20.0]))
+    with pytest.raises(FloatingPointError):  # -50 needs more than the largest jitter, 25e-12 · 10^12 = 25
+        cholesky_with_jitter(np.diag([100.0, -50.0]))
 
 
 def test_tiny_gamma_and_rank_deficient_kernel_term_still_give_a_density():
@@ -322,3 +349,24 @@ def test_a_dropped_asymmetric_correction_breaks_the_detailed_balance_check(monke
         mismatches += not math.isclose(info.log_alpha, expected, rel_tol=1e-9, abs_tol=1e-9)
         log_pi_current = info.log_density
     assert mismatches > 10
+
+
+def test_the_median_heuristic_subsamples_only_above_max_points():
+    from scipy.spatial.distance import pdist
+
+    x = np.random.default_rng(2).standard_normal((200, 3))
+    chosen = x[np.random.default_rng(3).choice(200, size=20, replace=False)]
+    sigma = median_heuristic(x, np.random.default_rng(3), max_points=20)
+    assert sigma == pytest.approx(float(np.median(pdist(chosen))) / math.sqrt(2))
+    assert sigma != pytest.approx(float(np.median(pdist(x))) / math.sqrt(2))
+    rng = np.random.default_rng(4)
+    assert median_heuristic(x[:20], rng, max_points=20) == pytest.approx(float(np.median(pdist(x[:20]))) / math.sqrt(2))
+    assert rng.random() == np.random.default_rng(4).random()  # at max_points exactly: no draw
+
+
+def test_the_subsample_is_read_only():
+    history = np.arange(30.0).reshape(10, 3)
+    for n in (4, 20):
+        indices, z = draw_subsample(history, n, np.random.default_rng(0))
+        assert not indices.flags.writeable and not z.flags.writeable
+        np.testing.assert_array_equal(z, history[indices])
