@@ -62,18 +62,18 @@ TARGETS = {
     ),
     "claims": Target("kamlog/analysis/claims.py", None, ("tests/test_claims.py",)),
     "scanner": Target(
-        "kamlog/recording/scanner.py",
+        "kamlog/recording/format/scanner.py",
         None,
         ("tests/test_recording.py", "tests/test_recording_mcap.py", "tests/test_fuzz_recordings.py"),
     ),
     "chunks": Target(
-        "kamlog/recording/chunks.py",
+        "kamlog/recording/format/chunks.py",
         None,
         ("tests/test_recording.py", "tests/test_recording_mcap.py", "tests/test_fuzz_recordings.py"),
     ),
     # the view-process tests only (the killed-viewer and Ctrl-C tests take minutes; the latter fails under load)
     "live_process": Target(
-        "kamlog/views/live_process.py",
+        "kamlog/views/live/process.py",
         None,
         (
             "tests/test_views_live.py::test_live_rerun_in_its_own_process_sends_the_replays_rows",
