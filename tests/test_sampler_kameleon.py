@@ -21,7 +21,6 @@ from kamlog.sampler.kameleon import (
     build_proposal,
     cholesky_with_jitter,
     draw_subsample,
-    gradient_matrix,
     median_heuristic,
     proposal_covariance,
     update_nu2,
@@ -51,7 +50,9 @@ def test_fast_covariance_equals_the_naive_one(n, d):
 
 
 @pytest.mark.parametrize("sigma", [0.7, 2.5])
-def test_gradient_matrix_is_twice_the_kernel_gradient_by_finite_differences(sigma):
+def test_the_covariance_uses_twice_the_kernel_gradient_by_finite_differences(sigma):
+    """M built from a numerical gradient of k, independent of the closed form the code and
+    ``naive_covariance`` share, gives the proposal's covariance."""
     rng = np.random.default_rng(5)
     z = rng.standard_normal((6, 3))
     y = rng.standard_normal(3) * 0.5
@@ -61,7 +62,10 @@ def test_gradient_matrix_is_twice_the_kernel_gradient_by_finite_differences(sigm
 
     h = 1e-6
     numeric = np.array([[(kernel(y + h * e, zi) - kernel(y - h * e, zi)) / (2 * h) for e in np.eye(3)] for zi in z])
-    np.testing.assert_allclose(gradient_matrix(y, z, sigma), 2 * numeric, rtol=1e-6, atol=1e-9)
+    m = 2 * numeric.T  # d × n
+    centring = np.eye(len(z)) - np.ones((len(z), len(z))) / len(z)
+    expected = 0.3**2 * np.eye(3) + 1.7 * m @ centring @ m.T
+    np.testing.assert_allclose(proposal_covariance(y, z, sigma, 0.3, 1.7), expected, rtol=1e-6, atol=1e-12)
 
 
 def test_single_point_subsample_gives_the_isotropic_walk():
