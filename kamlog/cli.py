@@ -130,15 +130,20 @@ def user_errors(func):
 def _check_run_options(given: dict, config, out: str | None, *, seed_file: bool) -> None:
     """Refuse options that do not apply (or warn in one line), a run recording as --seed-file, -o = an input."""
     from kamlog.arguments import check_not_input, run_option_problems
-    from kamlog.seeds import require_seed_file
 
     refusals, notes = run_option_problems(given, config)
     if refusals:
         raise KamlogError("; ".join(refusals))
     for note in notes:
         warnings.warn(note, stacklevel=2)
+    mesh = Path(config.object)
+    if config.target == "grasp" and mesh.suffix.lower() in (".stl", ".obj", ".ply") and not mesh.is_file():
+        # before the simulator and the mesh libraries load: a mistyped path answers at once
+        raise KamlogError(f"object mesh {config.object}: no such file")
     if given.get("prior") not in (None, "random"):
         if seed_file:
+            from kamlog.seeds import require_seed_file
+
             require_seed_file(given["prior"])
         if out is not None:
             check_not_input(Path(out), [given["prior"]], "initial history")
