@@ -96,4 +96,4 @@ def test_the_live_description_ends_with_the_runs_status(tmp_path, ending):
     result, rrd = _live_run(tmp_path, progress)
     assert (result.status if result else "failed") == ending
     text = _description(rrd, tmp_path)
-    assert f"status: {ending}" in text and "status: running" not in text
+    assert f"status: **{ending}**" in text and "running" not in text

@@ -232,11 +232,12 @@ def describe(name: str, config_payload: Mapping[str, Any], status: str) -> str:
     lines = [
         f"# {name}",
         "",
+        f"- status: **{status}**",
         f"- object: **{obj.get('name', config.get('target'))}** (target {config.get('target')})",
         f"- sampler: {config.get('sampler')}, burn-in {config.get('burn_in')}, {config.get('iterations')} iterations",
         f"- prior: {prior.get('kind', 'random')}{source}",
         f"- annealing: {config.get('annealing')}, T0 {config.get('t0')}, TN {config.get('tn')}",
-        f"- seed: {config.get('rng_seed')}; status: {status}",
+        f"- seed: {config.get('rng_seed')}",
         "",
         "```json",
         json.dumps(config, indent=2),
