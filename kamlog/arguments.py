@@ -84,6 +84,10 @@ _GRASP_ONLY = (
     "rim_angle",
     "contact_model",
     "grasp_contacts",
+    "approach",
+    "approach_max_travel",
+    "approach_step",
+    "approach_standoff",
     "mu",
     "mass_scale",
 )

@@ -211,6 +211,24 @@ def run(
             help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].",
         ),
     ] = None,
+    approach: Annotated[
+        str | None,
+        typer.Option(
+            "--approach",
+            help="Where a proposal is executed: none (at g), forward (to just short of the first contact along "
+            "the approach axis) or contact (forward, and out of a collision backwards) [none].",
+        ),
+    ] = None,
+    approach_max_travel: Annotated[
+        float | None, typer.Option("--approach-max-travel", help="The approach's longest move (m) [0.3].")
+    ] = None,
+    approach_step: Annotated[
+        float | None, typer.Option("--approach-step", help="The approach's search step (m) [0.005].")
+    ] = None,
+    approach_standoff: Annotated[
+        float | None,
+        typer.Option("--approach-standoff", help="Distance (m) the approach stops short of the contact [0.002]."),
+    ] = None,
     np_history: Annotated[
         str | None,
         typer.Option(
@@ -270,6 +288,10 @@ def run(
         "rim_angle": rim_angle,
         "contact_model": contact_model,
         "grasp_contacts": grasp_contacts,
+        "approach": approach,
+        "approach_max_travel": approach_max_travel,
+        "approach_step": approach_step,
+        "approach_standoff": approach_standoff,
         "np_history": np_history,
         "mu": mu,
         "mass_scale": mass_scale,

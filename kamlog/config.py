@@ -56,6 +56,12 @@ class RunConfig:
         contact_model: ε with ``"point"`` contacts or ``"soft"`` fingers (torsional friction).
         grasp_contacts: ``"fingertip"`` (only distal links may touch: precision grasps) or ``"any"``
             (any link, at least two fingers touching, as RobWork's simulator judges a grasp).
+        approach: where a proposal is executed (:mod:`kamlog.sim.approach`): ``"none"`` (at g),
+            ``"forward"`` (moved along the approach axis to just short of the first contact) or
+            ``"contact"`` (forward, and a preshape colliding at g first retreats out of collision).
+        approach_max_travel: the approach's longest move (m), forward or back.
+        approach_step: the approach's search increment (m).
+        approach_standoff: distance (m) the approach stops short of the first contact.
         np_history: the random initial history of np rows: ``"uniform"`` (positions uniform in the reach
             box, uniform quaternions) or ``"walk"`` (a random-walk chain with the RW sampler's steps,
             every step accepted, from a uniform start).
@@ -93,6 +99,10 @@ class RunConfig:
     rim_angle: str = "from_rim"
     contact_model: str = "point"
     grasp_contacts: str = "any"
+    approach: str = "none"
+    approach_max_travel: float = 0.3
+    approach_step: float = 0.005
+    approach_standoff: float = 0.002
     np_history: str = "uniform"
     local_moves: float = 0.0
     mu: float = 1.0
@@ -108,7 +118,18 @@ class RunConfig:
             problems.append(f"burn_in must be ≥ 0 (got {self.burn_in})")
         elif self.iterations > 0 and self.burn_in >= self.iterations:
             problems.append(f"burn_in ({self.burn_in}) must be smaller than iterations ({self.iterations})")
-        for name in ("gamma", "nu", "t0", "tn", "rw_position_variance", "rw_kappa", "mu", "mass_scale"):
+        for name in (
+            "gamma",
+            "nu",
+            "t0",
+            "tn",
+            "rw_position_variance",
+            "rw_kappa",
+            "mu",
+            "mass_scale",
+            "approach_max_travel",
+            "approach_step",
+        ):
             value = getattr(self, name)
             if not (value > 0 and math.isfinite(value)):
                 problems.append(f"{name} must be a positive number (got {value})")
@@ -116,6 +137,8 @@ class RunConfig:
             problems.append(
                 f"tn ({self.tn}) must not exceed t0 ({self.t0}): annealing lowers the temperature from t0 to tn"
             )
+        if not (self.approach_standoff >= 0 and math.isfinite(self.approach_standoff)):
+            problems.append(f"approach_standoff must be a number ≥ 0 (got {self.approach_standoff})")
         if not 0.0 <= self.local_moves < 1.0:
             problems.append(f"local_moves must be a probability in [0, 1) (got {self.local_moves})")
         if self.n_subsample <= 0:
@@ -139,6 +162,7 @@ class RunConfig:
             ("contact_model", ("point", "soft")),
             ("grasp_contacts", ("fingertip", "any")),
             ("np_history", ("uniform", "walk")),
+            ("approach", ("none", "forward", "contact")),
         ):
             if getattr(self, name) not in known:
                 problems.append(f"{name} must be {' or '.join(known)} (got {getattr(self, name)!r})")

@@ -68,7 +68,10 @@ class Evaluation:
         rim_distance: d, distance from the grasp-frame origin to the nearest rim point (m), or None.
         rim_angle: θ in [0, π] between the approach direction and p − r (or r − p, by the run's
             ``rim_angle`` reading), or None.
-        pose: the normalised pose (x, y, z, qw, qx, qy, qz) with qw ≥ 0 that was simulated, or None.
+        pose: the normalised proposal (x, y, z, qw, qx, qy, qz) with qw ≥ 0, or None.
+        executed_pose: the pose the grasp was executed at, the proposal moved by the approach stage
+            (:mod:`kamlog.sim.approach`; equal to ``pose`` when not moved), or None.
+        approach_travel: the approach's signed move along the approach axis (m; + forward, − retreat).
         joint_angles: final hinge angles of the hand (rad), empty for analytic targets.
         sim_steps: number of physics steps taken.
         simulated: whether physics ran far enough to produce a contact set (→ a /sim/contacts message).
@@ -91,6 +94,8 @@ class Evaluation:
     rim_distance: float | None = None
     rim_angle: float | None = None
     pose: tuple[float, ...] | None = None
+    executed_pose: tuple[float, ...] | None = None
+    approach_travel: float = 0.0
     joint_angles: tuple[float, ...] = ()
     sim_steps: int = 0
     simulated: bool = False

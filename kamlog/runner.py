@@ -172,6 +172,7 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
     second thread during its hold test: the same evaluations, less wall time per grasp.
     """
     if config.target == "grasp":
+        from kamlog.sim.approach import ApproachSettings
         from kamlog.sim.grasp import GraspEvaluator
         from kamlog.sim.objects import load_object
 
@@ -194,6 +195,9 @@ def make_target(config: RunConfig, seeds: np.random.SeedSequence, *, overlap_qua
             contact_model=config.contact_model,
             grasp_contacts=config.grasp_contacts,
             mu=config.mu,
+            approach=ApproachSettings(
+                config.approach, config.approach_max_travel, config.approach_step, config.approach_standoff
+            ),
             rng=np.random.default_rng(seeds),
             overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
@@ -276,6 +280,8 @@ def evaluation_payload(j: int, ev: Evaluation, seconds: float) -> dict[str, Any]
         "lift_slip": ev.lift_slip,
         "lift_rotation": ev.lift_rotation,
         "strict_outcome": ev.strict_outcome,
+        "executed_pose": None if ev.executed_pose is None else list(ev.executed_pose),
+        "approach_travel": float(ev.approach_travel),
         "eval_seconds": seconds,
     }
 

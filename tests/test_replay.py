@@ -35,11 +35,18 @@ GRASP_PER_ITERATION = {
     "/sampler/proposal/feasible",
     "/sim/evaluation/hand",
     "/sim/evaluation/hand/fingers",
+    "/sim/evaluation/proposed_hand",
+    "/sim/evaluation/approach",
     "/sim/contacts/points",
     "/sim/contacts/forces",
 }
 STATIC = {"/", "/run/config"}
-GRASP_STATIC = {"/object/model/mesh", "/object/model/rim_points", "/sim/evaluation/hand/palm"}
+GRASP_STATIC = {
+    "/object/model/mesh",
+    "/object/model/rim_points",
+    "/sim/evaluation/hand/palm",
+    "/sim/evaluation/proposed_hand/palm",
+}
 
 
 class Rrd:

@@ -97,6 +97,7 @@ from scipy.spatial import cKDTree
 from kamlog.errors import KamlogError
 from kamlog.evaluation import Evaluation
 from kamlog.sim import quality
+from kamlog.sim.approach import ApproachSettings, approach_travel
 from kamlog.sim.contacts import ContactScan
 from kamlog.sim.hold import (
     FEASIBLE_OUTCOMES,
@@ -211,6 +212,7 @@ class GraspEvaluator:
         contact_model: ``"point"`` or ``"soft"`` contacts in ε (:data:`CONTACT_MODELS`).
         grasp_contacts: ``"fingertip"`` or ``"any"`` (:data:`GRASP_CONTACTS`).
         mu: friction coefficient of hand–object contacts, in the simulation and in ε.
+        approach: the approach stage (:mod:`kamlog.sim.approach`); None is ``none``, execution at g.
         rng: accepted for simulator noise; the evaluation is deterministic and draws nothing from it.
         overlap_quality: compute the 6-D ε hull on a worker thread while the hold test runs
             speculatively (see :meth:`_quality_during_hold`): the same evaluations, less wall time
@@ -238,6 +240,7 @@ class GraspEvaluator:
         contact_model: str = "point",
         grasp_contacts: str = "any",
         mu: float = 1.0,
+        approach: ApproachSettings | None = None,
         rng: np.random.Generator | None = None,
         overlap_quality: bool = False,
     ) -> None:
@@ -265,6 +268,7 @@ class GraspEvaluator:
         self.hold_test = bool(hold_test)
         self.overlap_quality = bool(overlap_quality)
         self.mu = float(mu)
+        self.approach = approach if approach is not None else ApproachSettings()
         self.rng = rng
         self.scene: Scene = build_scene(object_model, mu=self.mu)
         self.model = self.scene.model
@@ -373,10 +377,20 @@ class GraspEvaluator:
         pos, quat = pose
         pose_tuple = tuple(np.concatenate([pos, quat]).tolist())
         if (pos < self._box_low).any() or (pos > self._box_high).any():
-            return Evaluation(log_density=-math.inf, feasible=False, reason="outside_reach_box", pose=pose_tuple)
+            return Evaluation(
+                log_density=-math.inf,
+                feasible=False,
+                reason="outside_reach_box",
+                pose=pose_tuple,
+                executed_pose=pose_tuple,
+            )
         rot = quat_to_matrix(quat)
         mu_prime, rim_d, theta = self.rim_heuristic(pos, rot)
         log_radial = -0.5 * ((math.sqrt(float(np.dot(x[3:], x[3:]))) - 1.0) / QUAT_NORM_SD) ** 2
+
+        # μ' and d stay those of the proposal g (the chain's state), also after an approach: the paper
+        # motivates μ' by where g points, and the approach executes g along exactly that direction.
+        executed, travel = pose_tuple, 0.0
 
         def infeasible(reason: str, **fields) -> Evaluation:
             return Evaluation(
@@ -387,23 +401,36 @@ class GraspEvaluator:
                 rim_distance=rim_d,
                 rim_angle=theta,
                 pose=pose_tuple,
+                executed_pose=executed,
+                approach_travel=travel,
                 **fields,
             )
 
-        palm_pos = pos - GRASP_FRAME_OFFSET * rot[:, 2]
-        if self._surface.query(palm_pos + rot @ self._reach_centre)[0] > self.reach_radius + REACH_MARGIN:
+        axis = rot[:, 2]
+        palm_pos = pos - GRASP_FRAME_OFFSET * axis
+        moving = self.approach.kind != "none"
+        # with an approach, a hand that cannot touch the object even after its longest move is out of reach
+        slack = self.approach.max_travel if moving else 0.0
+        reach_gap = self._surface.query(palm_pos + rot @ self._reach_centre)[0] - self.reach_radius - REACH_MARGIN
+        if reach_gap > slack:
             return infeasible("out_of_reach")
 
         m, d, sc = self.model, self.data, self.scene
         mujoco.mj_resetData(m, d)
-        d.mocap_pos[sc.mocap] = palm_pos
         d.mocap_quat[sc.mocap] = quat
         qpos = self._qpos
         qpos[:] = self._open_qpos  # the open preshape, object at the identity (see __init__)
         d.ctrl[:] = self._open_ctrl
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
-        if d.ncon and (self._pair_hand[d.contact.geom[:, 0], d.contact.geom[:, 1]] >= 0).any():
+        if moving:
+            travel = approach_travel(self.approach, lambda s: self._open_collides(palm_pos + s * axis))
+            if travel != 0.0:
+                palm_pos = palm_pos + travel * axis
+                executed = tuple(np.concatenate([pos + travel * axis, quat]).tolist())
+                if self._surface.query(palm_pos + rot @ self._reach_centre)[0] > self.reach_radius + REACH_MARGIN:
+                    return infeasible("out_of_reach")
+            elif reach_gap > 0.0:
+                return infeasible("out_of_reach")
+        if self._open_collides(palm_pos):
             return infeasible("collision")
 
         self._steps = 0
@@ -460,7 +487,13 @@ class GraspEvaluator:
                     return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
         except Diverged:
             return Evaluation(
-                log_density=-math.inf, feasible=False, reason="diverged", pose=pose_tuple, sim_steps=self._steps
+                log_density=-math.inf,
+                feasible=False,
+                reason="diverged",
+                pose=pose_tuple,
+                executed_pose=executed,
+                approach_travel=travel,
+                sim_steps=self._steps,
             )
         return Evaluation(
             log_density=math.log(epsilon) + log_radial,
@@ -468,9 +501,20 @@ class GraspEvaluator:
             reason="feasible",
             epsilon=epsilon,
             pose=pose_tuple,
+            executed_pose=executed,
+            approach_travel=travel,
             sim_steps=self._steps,
             **common,
         )
+
+    def _open_collides(self, palm_pos: np.ndarray) -> bool:
+        """Whether the open preshape with its palm at ``palm_pos`` penetrates the object (kinematics
+        and collision detection only); the palm's orientation, qpos and ctrl are set by the caller."""
+        m, d = self.model, self.data
+        d.mocap_pos[self.scene.mocap] = palm_pos
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        return bool(d.ncon and (self._pair_hand[d.contact.geom[:, 0], d.contact.geom[:, 1]] >= 0).any())
 
     def _quality_during_hold(self, positions: np.ndarray, normals: np.ndarray, anchor: int):
         """ε, with its 6-D hull on a worker thread while the hold test runs (``overlap_quality``).

@@ -11,7 +11,10 @@ Entities:
 - ``/sampler/proposal`` (every proposal g*, coloured and sized by outcome) and
   ``/sampler/proposal/feasible`` (only the feasible ones, larger, coloured by ε);
 - ``/sampler/acceptance/chain`` (a segment per accepted move) and ``/sampler/acceptance/current``;
-- ``/sim/evaluation/hand`` (Transform3D of the palm) and ``/sim/evaluation/hand/fingers`` (LineStrips3D);
+- ``/sim/evaluation/hand`` (Transform3D of the palm at the executed pose) and ``/sim/evaluation/hand/fingers``
+  (LineStrips3D); ``/sim/evaluation/proposed_hand`` (Transform3D of the palm at the proposal, scaled
+  to nothing where the approach did not move the hand) with its static ``palm`` (Boxes3D, translucent),
+  and ``/sim/evaluation/approach`` (a line from the proposed to the executed grasp frame);
 - ``/sim/contacts/points`` and ``/sim/contacts/forces`` (Arrows3D ending at the contact);
 - series ``/sampler/temperature``, ``/sampler/acceptance/log_density``, ``/sim/evaluation/log_density``,
   ``/sampler/acceptance/rate``, ``/sim/evaluation/feasible_count``;
@@ -99,6 +102,17 @@ class RerunAdapter:
                 static=True,
             )
             self._count("/sim/evaluation/hand/palm", 1)
+            log(
+                "/sim/evaluation/proposed_hand/palm",
+                rr.Boxes3D(
+                    half_sizes=[scene.hand.palm_half_sizes],
+                    centers=[scene.hand.palm_centre],
+                    colors=[st.PROPOSED_PALM_COLOUR],
+                    fill_mode=rr.components.FillMode.MajorWireframe,
+                ),
+                static=True,
+            )
+            self._count("/sim/evaluation/proposed_hand/palm", 1)
         for name, (entity, label) in SERIES.items():
             if name != "feasible_count" or scene.grasp:
                 log(entity, rr.SeriesLines(names=label, colors=[st.SERIES_COLOURS[name]]), static=True)
@@ -154,6 +168,25 @@ class RerunAdapter:
                 "/sim/evaluation/hand",
                 rr.Transform3D.columns(translation=b.palm_translation, quaternion=b.palm_quaternion, scale=visible),
             )
+            if b.moved is not None and b.approach_strips is not None:
+                shown = np.where(b.moved, 1.0, 0.0)[:, None].repeat(3, axis=1)
+                columns(
+                    "/sim/evaluation/proposed_hand",
+                    rr.Transform3D.columns(
+                        translation=b.proposed_palm_translation, quaternion=b.proposed_palm_quaternion, scale=shown
+                    ),
+                )
+                k = len(b.approach_strips)
+                columns(
+                    "/sim/evaluation/approach",
+                    [
+                        *rr.LineStrips3D.columns(
+                            strips=b.approach_strips,
+                            colors=np.tile(st.APPROACH_COLOUR, (k, 1)),
+                            radii=np.full(k, st.APPROACH_RADIUS),
+                        ).partition(b.moved.astype(np.int32))
+                    ],
+                )
             columns(
                 "/sim/evaluation/hand/fingers",
                 [

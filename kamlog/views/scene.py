@@ -12,7 +12,11 @@ A run's scene has two parts (DESIGN.md, "Views"):
   polylines by MuJoCo forward kinematics on ``kamlog/sim/assets/sdh.xml`` at the evaluation's final
   joint angles), the contacts (points coloured by finger, force arrows ending at the contact along the
   normal, hand into object, 2 mm per newton), and the series T, log π of the chain and of the proposal,
-  the running acceptance rate and the cumulative feasible count.
+  the running acceptance rate and the cumulative feasible count. When the run's approach stage moved
+  the hand (``/sim/evaluation`` ``executed_pose`` differs from the proposal), the hand, its fingers and
+  the contacts are at the executed pose, and the proposed hand (its palm) and the approach (a line
+  from the proposed to the executed grasp frame) are drawn too; otherwise both coincide and only
+  the one hand is drawn.
 
 A replay builds one batch of the whole run; a live view builds a batch every few tenths of a second
 from the same messages the run hands its recorder. :class:`SceneBuilder` keeps the running counts
@@ -93,6 +97,7 @@ COLUMNS = (
     "epsilon",
     "proposal_log_density",
     "joint_angles",
+    "executed_pose",
     "accepted",
     "state",
     "log_density",
@@ -136,6 +141,7 @@ def columns_from_messages(iterations: Iterable[Sequence[tuple[str, Mapping[str, 
         append["reason"](evaluation.get("reason"))
         append["epsilon"](evaluation.get("epsilon"))
         append["joint_angles"](evaluation.get("joint_angles"))
+        append["executed_pose"](evaluation.get("executed_pose"))
         append["proposal_log_density"](evaluation.get("log_density"))
         append["accepted"](acceptance.get("accepted"))
         append["state"](acceptance.get("current"))
@@ -151,7 +157,11 @@ def columns_from_recording(recording) -> tuple[dict[str, list], dict[int, list],
     import polars as pl
 
     proposal = recording["/sampler/proposal"].select("iteration", "current", "proposed", "proposed_pose")
-    evaluation = recording["/sim/evaluation"].select(
+    table = recording["/sim/evaluation"]
+    if "executed_pose" not in table.columns:  # recorded before the approach stage: executed at the proposal
+        table = table.with_columns(pl.lit(None).alias("executed_pose"))
+    evaluation = table.select(
+        "executed_pose",
         "iteration",
         "feasible",
         "reason",
@@ -357,7 +367,10 @@ class IterationBatch:
     ``radii``; ``accepted`` and ``states`` (n, 3: the chain's state after the iteration); ``series``
     ``{name: (n,)}`` (−inf as NaN); the hand's ``palm_translation`` (n, 3), ``palm_quaternion``
     (n, 4, xyzw), ``hand_visible`` and ``fingers`` (n, 3, 4, 3, palm frame), ``finger_colours``
-    (n, 4). Per accepted move: ``segments`` (k, 2, 3). Per contact (m rows, grouped by iteration
+    (n, 4), all at the executed pose; ``moved`` (n,: the approach moved the hand),
+    ``proposed_palm_translation`` and ``proposed_palm_quaternion`` (n, 3 and n, 4: the palm at the
+    proposal) and ``approach_strips`` (k, 2, 3: proposed → executed grasp frame, one per moved row).
+    Per accepted move: ``segments`` (k, 2, 3). Per contact (m rows, grouped by iteration
     with ``contact_counts`` (n,)): ``contact_positions``, ``contact_normals``, ``contact_forces``,
     ``contact_vectors`` (the drawn arrows), ``contact_colours``, ``contact_fingers``. Then ``frozen``:
     the z freezes inside the batch.
@@ -379,6 +392,10 @@ class IterationBatch:
     palm_translation: np.ndarray | None = None
     palm_quaternion: np.ndarray | None = None
     hand_visible: np.ndarray | None = None
+    moved: np.ndarray | None = None
+    proposed_palm_translation: np.ndarray | None = None
+    proposed_palm_quaternion: np.ndarray | None = None
+    approach_strips: np.ndarray | None = None
     fingers: np.ndarray | None = None
     finger_colours: np.ndarray | None = None
     contact_counts: np.ndarray | None = None
@@ -497,7 +514,14 @@ class SceneBuilder:
         assert hand is not None  # batch() calls _hand only when the scene has a hand
         valid = np.isfinite(out.poses).all(axis=1)
         safe = np.where(valid[:, None], out.poses, [0, 0, 0, 1, 0, 0, 0])
-        out.palm_translation, out.palm_quaternion = palm_transforms(safe, hand.grasp_offset)
+        executed = matrix(columns.get("executed_pose", [None] * len(out)), 7)
+        known = valid & np.isfinite(executed).all(axis=1)
+        moved = known & (np.abs(executed - safe).max(axis=1) > 1e-9)
+        at = np.where(moved[:, None], executed, safe)  # the hand, its fingers and contacts: where executed
+        out.palm_translation, out.palm_quaternion = palm_transforms(at, hand.grasp_offset)
+        out.proposed_palm_translation, out.proposed_palm_quaternion = palm_transforms(safe, hand.grasp_offset)
+        out.moved = moved
+        out.approach_strips = np.stack([safe[moved, :3], executed[moved, :3]], axis=1).reshape(-1, 2, 3)
         out.hand_visible = valid
         angles = matrix(columns["joint_angles"], 8)
         angles[~np.isfinite(angles).all(axis=1)] = hand.open_angles
