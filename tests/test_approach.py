@@ -166,7 +166,9 @@ def test_replay_draws_the_hand_where_executed_and_the_proposed_hand_where_propos
     from kamlog.views.hand import palm_transforms
     from tests.test_replay import Rrd
 
-    config = RunConfig(sampler="rw", iterations=150, burn_in=0, rng_seed=4, initial_history_size=300, approach="forward")
+    config = RunConfig(
+        sampler="rw", iterations=150, burn_in=0, rng_seed=4, initial_history_size=300, approach="forward"
+    )
     path = run(config, tmp_path / "forward.mcap").path
     rec = read(path)
     evaluations = rec["/sim/evaluation"]
