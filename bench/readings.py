@@ -24,14 +24,15 @@ from multiprocessing import Pool
 
 import numpy as np
 
+# The approach decision (README, --approach and --rim-angle rows; seeds 100-104): the previous
+# defaults, the forward approach under either θ reading (the last is today's default), the retreat.
+# The earlier rows of the table were measured with the defaults of their time (approach none,
+# from_rim): {"approach": "none", "rim_angle": "from_rim", ...} reproduces them.
 VARIANTS = [
-    {"grasp_contacts": "fingertip"},
-    {"grasp_contacts": "fingertip", "rim_angle": "to_rim"},
-    {"grasp_contacts": "fingertip", "contact_model": "soft"},
+    {"approach": "none", "rim_angle": "from_rim"},
+    {"rim_angle": "from_rim"},
     {},
-    {"contact_model": "soft"},
-    {"rim_angle": "to_rim"},
-    {"np_history": "walk"},
+    {"approach": "contact"},
 ]
 
 

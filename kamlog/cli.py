@@ -198,7 +198,7 @@ def run(
     ] = None,
     rim_angle: Annotated[
         str | None,
-        typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim]."),
+        typer.Option("--rim-angle", help="theta of mu' against p - r (from_rim) or r - p (to_rim) [to_rim]."),
     ] = None,
     contact_model: Annotated[
         str | None,
@@ -216,7 +216,7 @@ def run(
         typer.Option(
             "--approach",
             help="Where a proposal is executed: none (at g), forward (to just short of the first contact along "
-            "the approach axis) or contact (forward, and out of a collision backwards) [none].",
+            "the approach axis) or contact (forward, and out of a collision backwards) [forward].",
         ),
     ] = None,
     approach_max_travel: Annotated[

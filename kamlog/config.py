@@ -96,10 +96,10 @@ class RunConfig:
     hold_test: bool = True
     hold_profile: str = "lift"
     feasible_outcomes: str = "success+slipped"
-    rim_angle: str = "from_rim"
+    rim_angle: str = "to_rim"
     contact_model: str = "point"
     grasp_contacts: str = "any"
-    approach: str = "none"
+    approach: str = "forward"
     approach_max_travel: float = 0.3
     approach_step: float = 0.005
     approach_standoff: float = 0.002

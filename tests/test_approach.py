@@ -140,7 +140,7 @@ def test_same_pose_always_gives_the_same_evaluation(kind):
 
 
 def test_none_records_the_proposal_as_executed_and_the_config_records_the_reading(tmp_path):
-    config = RunConfig(iterations=40, burn_in=10, rng_seed=5, initial_history_size=300)
+    config = RunConfig(iterations=40, burn_in=10, rng_seed=5, initial_history_size=300, approach="none")
     rec = read(run(config, tmp_path / "none.mcap").path)
     evaluations = rec["/sim/evaluation"]
     proposals = rec["/sampler/proposal"]["proposed_pose"].to_list()

@@ -19,6 +19,11 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
    log π = −inf. The box is the target's support. Without it π would be improper: μ' is
    min_GWS for a hand pointing at a rim point from *any* distance, and chains drifted metres
    away (measured: an RW chain ended 3.4 m from the plate, a ν-adapting Kameleon chain 21 m).
+   The approach stage (``approach``, :mod:`kamlog.sim.approach`) then moves the open hand along the
+   approach axis to where the grasp is executed (``Evaluation.executed_pose``, ``approach_travel``);
+   every check below runs at the executed pose, while μ', d and θ stay those of g: the paper motivates
+   μ' by the direction g points in, and the approach executes g along that very direction (at the
+   executed pose, the hand at the object, d would nearly vanish for every proposal that touched).
 2. ``out_of_reach``: no part of the hand can touch the object anywhere along the closing motion —
    the nearest point of the object's surface cloud is outside the hand's reach sphere (a sphere in
    the palm frame holding every hand geom over the whole closing path, computed once). No physics.
