@@ -162,9 +162,10 @@ def test_bad_approach_config_is_a_user_error(changes):
 
 
 def test_replay_draws_the_hand_where_executed_and_the_proposed_hand_where_proposed(tmp_path):
+    from test_replay import Rrd
+
     from kamlog.analysis import replay
     from kamlog.views.hand import palm_transforms
-    from test_replay import Rrd
 
     config = RunConfig(
         sampler="rw", iterations=150, burn_in=0, rng_seed=4, initial_history_size=300, approach="forward"
