@@ -75,8 +75,8 @@ def test_nothing_within_the_travel_or_never_free_leaves_the_pose():
     assert approach_travel(settings, wall(0.1001)) == 0.0  # the wall lies beyond the longest move
     assert approach_travel(settings, wall(-0.1001, 1.0)) == 0.0  # still colliding after the longest retreat
     calls: list = []
-    approach_travel(settings, wall(1.0, calls=calls))
-    assert max(calls) == pytest.approx(0.1)  # the last step is clipped to max_travel
+    approach_travel(ApproachSettings("forward", max_travel=0.1, step=0.03), wall(1.0, calls=calls))
+    assert calls[-1] == pytest.approx(0.1)  # the last step is clipped to max_travel (not 0.12)
 
 
 @pytest.mark.parametrize(
