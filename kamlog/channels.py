@@ -148,6 +148,8 @@ def _evaluation(j: int, ev: Evaluation, seconds: float) -> Payload:
         "lift_slip": ev.lift_slip,
         "lift_rotation": ev.lift_rotation,
         "strict_outcome": ev.strict_outcome,
+        "executed_pose": None if ev.executed_pose is None else list(ev.executed_pose),
+        "approach_travel": float(ev.approach_travel),
         "eval_seconds": seconds,
     }
 

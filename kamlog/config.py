@@ -143,8 +143,8 @@ class RunConfig:
         scope="grasp",
     )
     rim_angle: str = option(
-        "from_rim",
-        help="theta of mu' against p - r (from_rim) or r - p (to_rim) [from_rim].",
+        "to_rim",
+        help="theta of mu' against p - r (from_rim) or r - p (to_rim) [to_rim].",
         consumer="evaluator",
         choices=("from_rim", "to_rim"),
         scope="grasp",
@@ -161,6 +161,27 @@ class RunConfig:
         help="Links that may touch a feasible grasp: fingertip (precision grasps only) or any (RobWork) [any].",
         consumer="evaluator",
         choices=("fingertip", "any"),
+        scope="grasp",
+    )
+    approach: str = option(
+        "forward",
+        help="Where a proposal is executed: none (at g), forward (to just short of the first contact along "
+        "the approach axis) or contact (forward, and out of a collision backwards) [forward].",
+        consumer="run",
+        choices=("none", "forward", "contact"),
+        scope="grasp",
+    )
+    approach_max_travel: float = option(
+        0.3, help="The approach's longest move (m) [0.3].", consumer="run", range=POSITIVE, scope="grasp"
+    )
+    approach_step: float = option(
+        0.005, help="The approach's search step (m) [0.005].", consumer="run", range=POSITIVE, scope="grasp"
+    )
+    approach_standoff: float = option(
+        0.002,
+        help="Distance (m) the approach stops short of the contact [0.002].",
+        consumer="run",
+        range=NON_NEGATIVE,
         scope="grasp",
     )
     np_history: str = option(

@@ -173,6 +173,7 @@ def make_target(config: RunConfig, *, overlap_quality: bool | None = None):
     second thread during its hold test: the same evaluations, less wall time per grasp.
     """
     if config.target == "grasp":
+        from kamlog.sim.approach import ApproachSettings
         from kamlog.sim.grasp import GraspEvaluator
         from kamlog.sim.objects import load_object
 
@@ -188,6 +189,9 @@ def make_target(config: RunConfig, *, overlap_quality: bool | None = None):
         evaluator = GraspEvaluator(
             obj,
             **config.arguments("evaluator"),
+            approach=ApproachSettings(
+                config.approach, config.approach_max_travel, config.approach_step, config.approach_standoff
+            ),
             overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
         return evaluator, obj

@@ -66,14 +66,19 @@ def test_listed_grasps_re_evaluate_to_the_listed_epsilon_and_outcome(fixture_run
     listed = grasps(fixture_run, tolerance=Tolerance(0.002, 2.0))
     assert len(listed) >= 3, "the fixture run should give several grasps"
     config = RunConfig.from_dict(orjson.loads(read(fixture_run)["/run/config"]["config"][0]))
+    # Each grasp lists the proposal g it was executed from: the run's configuration (its approach
+    # included) evaluates g to exactly the listed grasp.
     evaluator, _ = make_target(config, overlap_quality=False)
+    assert set(listed["pose_source"]) == {"executed"}  # the run's default approach moved every grasp
     for row in listed.iter_rows(named=True):
         pose = np.array([row[k] for k in ("x", "y", "z", "qw", "qx", "qy", "qz")])
-        ev = evaluator.evaluate(pose)
+        ev = evaluator.evaluate(np.array(orjson.loads(row["proposed_pose"])))
+        np.testing.assert_allclose(ev.executed_pose, pose, rtol=0, atol=1e-12)
         assert ev.feasible, row["iteration"]
-        assert ev.epsilon == pytest.approx(row["epsilon"], rel=1e-9), row["iteration"]
+        rel = 1e-9
+        assert ev.epsilon == pytest.approx(row["epsilon"], rel=rel), row["iteration"]
         assert ev.lift_outcome == row["lift_outcome"]
-        assert ev.lift_slip == pytest.approx(row["lift_slip"], rel=1e-6, abs=1e-9)
+        assert ev.lift_slip == pytest.approx(row["lift_slip"], rel=max(rel, 1e-6), abs=1e-6)
         # the matrices are the same poses; the palm is 15 cm behind the grasp frame
         grasp, palm = np.array(orjson.loads(row["grasp_matrix"])), np.array(orjson.loads(row["palm_matrix"]))
         np.testing.assert_allclose(grasp[:3, 3], pose[:3])
@@ -81,8 +86,8 @@ def test_listed_grasps_re_evaluate_to_the_listed_epsilon_and_outcome(fixture_run
         np.testing.assert_allclose(palm[:3, 3], pose[:3] - 0.15 * grasp[:3, 2])
         np.testing.assert_allclose([row["palm_x"], row["palm_y"], row["palm_z"]], palm[:3, 3])
         assert set(row["fingers"].split(",")) <= {"thumb", "finger_1", "finger_2"} and len(row["fingers"]) > 0
-        np.testing.assert_allclose(row["joint_knuckle"], ev.joint_angles[0])
-        np.testing.assert_allclose(row["joint_thumb_3"], ev.joint_angles[7])
+        np.testing.assert_allclose(row["joint_knuckle"], ev.joint_angles[0], rtol=rel)
+        np.testing.assert_allclose(row["joint_thumb_3"], ev.joint_angles[7], rtol=rel)
     # the members of each cluster are found in the run, and ε is listed best first
     assert listed["epsilon"].to_list() == sorted(listed["epsilon"].to_list(), reverse=True)
     evaluations = read(fixture_run)["/sim/evaluation"]

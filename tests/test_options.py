@@ -165,8 +165,14 @@ def test_evaluator_options_are_the_grasp_evaluator_s_arguments():
 
     parameters = inspect.signature(grasp.GraspEvaluator.__init__).parameters
     evaluator = {o.name: o for o in OPTIONS if o.consumer == "evaluator"}
-    for name, o in evaluator.items():
-        assert name in parameters and parameters[name].default == o.default, name
+    # Every evaluator option is a GraspEvaluator argument, passed explicitly by the runner
+    # (``config.arguments("evaluator")``). The evaluator's own defaults are the paper's simulator taken
+    # literally; a run's defaults are the readings chosen on development seeds, so only the names
+    # and the allowed values must agree.
+    for name in evaluator:
+        assert name in parameters, name
+    run_arguments = RunConfig().arguments("evaluator")
+    assert set(run_arguments) == set(evaluator)
     allowed = {
         "preshape": tuple(grasp.PRESHAPES),
         "rim_angle": grasp.RIM_ANGLES,

@@ -187,6 +187,7 @@ def feasible_evaluations(recording, path: Path) -> tuple[pl.DataFrame, dict[str,
             "lift_slip": pl.Float64,
             "pose": pl.List(pl.Float64),
             "pose_source": pl.String,
+            "proposed": pl.List(pl.Float64),
             "joint_angles": pl.List(pl.Float64),
             "contacts": pl.List(pl.String),
         }
@@ -200,7 +201,9 @@ def feasible_evaluations(recording, path: Path) -> tuple[pl.DataFrame, dict[str,
     for column, dtype in (("lift_outcome", pl.String), ("lift_slip", pl.Float64)):
         if column not in ev.columns:  # recordings made before the lift test
             ev = ev.with_columns(pl.lit(None, dtype=dtype).alias(column))
-    poses = recording[channels.PROPOSAL.topic].select("iteration", pl.col("proposed_pose").alias("pose"))
+    poses = recording[channels.PROPOSAL.topic].select(
+        "iteration", pl.col("proposed_pose").alias("pose"), pl.col("proposed_pose").alias("proposed")
+    )
     poses = poses.with_columns(pl.lit("proposed").alias("pose_source"))
     if "executed_pose" in ev.columns:  # the executed pose where the evaluation records one
         executed = ev.select("iteration", "executed_pose").filter(pl.col("executed_pose").list.len() == 7)
@@ -268,6 +271,7 @@ SCHEMA: dict[str, Any] = {
     "lift_outcome": pl.String,
     "lift_slip": pl.Float64,
     "pose_source": pl.String,
+    "proposed_pose": pl.String,
     **dict.fromkeys(("x", "y", "z", "qw", "qx", "qy", "qz"), pl.Float64),
     **dict.fromkeys(("palm_x", "palm_y", "palm_z", "palm_qw", "palm_qx", "palm_qy", "palm_qz"), pl.Float64),
     "grasp_matrix": pl.String,
@@ -315,6 +319,8 @@ def _run_grasps(path: Path, frame: pl.DataFrame, config: dict[str, Any], toleran
             "lift_outcome": frame["lift_outcome"][int(best)],
             "lift_slip": frame["lift_slip"][int(best)],
             "pose_source": frame["pose_source"][int(best)],
+            # the proposal g the grasp was executed from: the run's configuration re-evaluates it exactly
+            "proposed_pose": orjson.dumps(list(frame["proposed"][int(best)])).decode(),
             **dict(zip(("x", "y", "z", "qw", "qx", "qy", "qz"), pose.tolist(), strict=True)),
             **dict(
                 zip(
