@@ -1,13 +1,13 @@
 """The paper's protocol (Tables II and III) as a grid of tasks; ``kamlog reproduce`` runs and tabulates it.
 
-Protocol (DESIGN.md, "Chain histories and priors" and "Transfer"), for each seed index k:
+Protocol (docs/reproduce.md), for each seed index k:
 
 Table II, per learning object o (pitcher, pan, plate):
     ``rw``             RW MCMC, 5000 iterations, random start, no burn-in;
     ``kameleon_b{b}_np``  MCMC Kameleon [b, np], b ∈ {1000, 2000}: a random initial history;
     ``kameleon_b{b}_p``   MCMC Kameleon [b, p]: the initial history is the chain of o's ``rw`` run.
 Seeds, per learning object o and burn-in b, from o's Kameleon [b, s] run (s = ``transfer_source``,
-default ``p`` as DESIGN.md says; ``np`` selectable): a ``chain`` seed (its chain) and a
+default ``p``; ``np`` selectable): a ``chain`` seed (its chain) and a
 ``subsample`` seed (its z at the last burn-in iteration).
 Table III, per transfer object t with similar learning object o = ``SIMILAR[t]``:
     ``kameleon_b{b}_c_from_{s}``     [b, c]: initial history = the chain seed; random start; 5000 iterations;
@@ -65,7 +65,7 @@ DEFAULT_OUT = Path("recordings") / "reproduce"
 ITERATIONS = 5000
 BURN_INS = (1000, 2000)
 Z_ITERATIONS = {1000: 4000, 2000: 3000}
-"""[0, z] iterations by the burn-in of the run that produced z (the paper's text, DESIGN.md)."""
+"""[0, z] iterations by the burn-in of the run that produced z (the paper's text)."""
 
 
 def default_out(iterations_scale: float = 1.0, target: str = "grasp", first_seed: int = 0) -> Path:

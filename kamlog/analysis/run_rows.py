@@ -1,7 +1,7 @@
 """Run rows: the statistics of one recording, and a table of one row per run.
 
 The quantity the paper reports (Zech, Xiong, Piater, Tables II and III) is the "number of sampled
-gripper poses yielding feasible grasps". DESIGN.md makes it precise: the number of proposals g*
+gripper poses yielding feasible grasps". kamlog makes it precise (docs/method.md): the number of proposals g*
 whose evaluation was feasible. :func:`run_row` counts it from the ``/sim/evaluation`` messages
 themselves (not from ``/run/summary``), so a truncated recording is counted up to its last complete
 chunk; it is reported for the whole run and for the sampling phase (iterations j ≥ burn-in), with the

@@ -8,7 +8,7 @@ in the paper's object and configuration order; :func:`layout` pivots them into t
 ``mean ± sd`` cells; :func:`report` is what ``kamlog stats`` shows, :func:`display_frame` and
 :func:`format_table` how (aligned text, csv, json or parquet).
 
-All functions are pure functions of recordings or polars frames (STYLE.md item 10).
+All functions are pure functions of recordings or polars frames.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The samplers of the paper: random-walk MH and MCMC Kameleon, with simulated annealing.
 
 Zech, Xiong, Piater, "Active and Transfer Learning of Grasps by Kernel Adaptive MCMC", Secs. III–IV;
-Sejdinovic et al., "Kernel Adaptive Metropolis-Hastings" (ICML 2014). See DESIGN.md "The method" and
-``shared/reference/kameleon.md``.
+Sejdinovic et al., "Kernel Adaptive Metropolis-Hastings" (ICML 2014). See docs/method.md and
+docs/sources.md.
 
 Notebook API::
 

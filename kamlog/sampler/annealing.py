@@ -6,7 +6,7 @@ The paper (Zech, Xiong, Piater, Sec. IV-B, Eq. 3) cools the chain with
 
 (the paper prints ``(T_N/T_0)^(j/N)`` without the factor T_0; with its T_0 = 1 the two agree).
 
-Two acceptance rules are offered (DESIGN.md, "Simulated annealing"):
+Two acceptance rules are offered:
 
 * ``"tempered"`` (default, standard tempered MH): only the target is tempered,
   log α = min(0, (log π(x*) − log π(x)) / T + log q(x|x*) − log q(x*|x)).

@@ -1,4 +1,4 @@
-"""The MCMC Kameleon proposal (Sejdinovic et al. 2014; paper Sec. III; reference/kameleon.md).
+"""The MCMC Kameleon proposal (Sejdinovic et al. 2014; paper Sec. III; the authors' code karlnapf/kameleon-mcmc).
 
 Given a subsample z = {z_i}ᵢ₌₁ⁿ of the chain history, a Gaussian kernel
 k(x, x') = exp(−‖x − x'‖² / (2σ²)) and the current state y, the proposal is
@@ -186,7 +186,7 @@ def update_nu2(nu2: float, log_alpha: float, j: int) -> float:
 
 @dataclass(frozen=True)
 class Adaptation:
-    """Kameleon's adaptation state (STYLE.md item 3): updated only during burn-in, then frozen.
+    """Kameleon's adaptation state : updated only during burn-in, then frozen.
 
     Attributes:
         z_indices: the rows of the chain history (initial history first, then one row per

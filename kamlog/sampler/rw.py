@@ -1,4 +1,4 @@
-"""Random-walk Metropolis–Hastings proposals (paper Sec. IV-C; DESIGN.md "Random-walk MH").
+"""Random-walk Metropolis–Hastings proposals (paper Sec. IV-C).
 
 Two symmetric proposals:
 

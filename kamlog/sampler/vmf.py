@@ -1,8 +1,8 @@
 """The von Mises–Fisher distribution on the unit sphere S^{p−1} ⊂ R^p: density and sampling.
 
 vMF(μ, κ) has density C_p(κ) · exp(κ μᵀx) with respect to the surface measure of S^{p−1}, where
-C_p(κ) = κ^{p/2−1} / ((2π)^{p/2} I_{p/2−1}(κ)). The grasp random walk (paper Sec. IV-C, DESIGN.md
-"Random-walk MH") draws the orientation quaternion from vMF(q_t, κ = 5) on S³ (p = 4).
+C_p(κ) = κ^{p/2−1} / ((2π)^{p/2} I_{p/2−1}(κ)). The grasp random walk (paper Sec. IV-C) draws
+the orientation quaternion from vMF(q_t, κ = 5) on S³ (p = 4).
 
 Sampling follows Wood (1994), "Simulation of the von Mises Fisher distribution", Commun. Statist.
 Simul. 23(1): the component w = μᵀx is drawn by rejection from a Beta envelope, the tangent

@@ -10,7 +10,7 @@ direction a (the grasp frame's z axis) and p − r (``rim_angle="from_rim"``, th
 (a ∝ r − p) gives θ = π and the largest μ' = min_GWS at any distance; at a fixed angle off that line,
 μ' grows as the hand comes closer.
 
-One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure with a reason code:
+One evaluation (docs/method.md), cheapest checks first, each failure with a reason code:
 
 1. ``invalid_pose``: the quaternion has (near) zero length or an entry is not finite; no rotation,
    no approach direction, so no μ' either: log π = −inf.
@@ -35,7 +35,7 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
    from the open preshape takes ``CLOSE_SECONDS``); a finger's ramp stops at its first contact with
    the object and its targets are then held ``OVERSHOOT`` past the contact angles, so that the
    force-limited servos press with a bounded torque and the thumb does not lose to the two opposing
-   fingers and push the object away (reference/sim-measurements.md). Then the hand settles until
+   fingers and push the object away (measured on designed grasps). Then the hand settles until
    hand and object rest.
 5. The contact set (:meth:`kamlog.sim.contacts.ContactScan.contact_set`): hand–object contacts with
    a normal force of at least ``FORCE_THRESHOLD`` (weaker ones are seam artefacts between convex
@@ -52,7 +52,7 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
    (default) the other profile's test also runs from the same post-closing state (MuJoCo's
    integration state and warm start are saved and restored), so that one recording counts under
    either rule:
-   - ``lift`` (default; RobWork's GraspTaskSimulator, ``reference/robwork.md``): the hand rises
+   - ``lift`` (default; RobWork's GraspTaskSimulator, RobWorkSim ``GraspTaskSimulator.cpp``): the hand rises
      10 cm on RobWork's ramp with the object under gravity; the outcome is ``success`` (slip
      < 1 cm), ``slipped`` (still touching) or ``dropped`` (no contact). ``feasible_outcomes`` says
      which are feasible (default success and slipped, as RobWork's documentation counts them); an
@@ -61,7 +61,7 @@ One evaluation (DESIGN.md, "The method"), cheapest checks first, each failure wi
      in the world), then 0.5 × its weight pushing along ±x, ±y, ±z in turn; ``dropped`` when the
      object slips ≥ 2 cm or turns ≥ 15° relative to the hand. DexGraspBench pushes with 10× the
      weight, which no fingertip pinch of a plate survives; 1× moved the best prototype pinch by
-     15 mm (reference/sim-measurements.md): 0.5× is a real disturbance, sized for fingertip grasps.
+     15 mm (measured on designed grasps): 0.5× is a real disturbance, sized for fingertip grasps.
 8. ``diverged``: MuJoCo raised a warning (e.g. bad qacc) or the state became non-finite. The
    evaluation is returned (not raised) with log π = −inf and ``feasible=False``, so that the chain
    rejects the pose and the recorder keeps the pose and the step count with the reason.

@@ -1,6 +1,6 @@
 """The scene (``kamlog.views.scene``) in Rerun: the adapter that replay and the live view share.
 
-STYLE.md item 11: entity paths mirror the MCAP topics, everything per iteration sits on one
+Entity paths mirror the MCAP topics, everything per iteration sits on one
 ``iteration`` sequence timeline, static data is logged ``static=True``, per-iteration data goes in
 whole columns through ``send_columns`` (a replay is a few dozen calls; a live batch the same few).
 

@@ -1,7 +1,7 @@
 """What a view of a run draws, described once: every viewer adapter (Rerun replay, live Rerun, live
 Foxglove, the Foxglove export) turns these arrays into its own messages and nothing else.
 
-A run's scene has two parts (DESIGN.md, "Views"):
+A run's scene has two parts:
 
 - :class:`RunScene`, drawn once: the object mesh (vertices, faces, smooth normals), its rim points,
   the hand's static geometry (palm box), where a camera should look, and a text describing the run;
