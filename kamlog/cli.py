@@ -284,8 +284,8 @@ def stats(
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
     from kamlog.analysis import stats as st
+    from kamlog.analysis.inputs import recording_paths
     from kamlog.analysis.outputs import check_output
-    from kamlog.analysis.run_rows import recording_paths
     from kamlog.arguments import check_not_input, output_path
 
     out = output_path(out_arg, None)
@@ -384,8 +384,8 @@ def grasps(
     """The distinct feasible grasps of runs: feasible evaluations clustered by pose, each cluster's best ε."""
     from kamlog.analysis import grasps as gr
     from kamlog.analysis import stats as st
+    from kamlog.analysis.inputs import recording_paths
     from kamlog.analysis.outputs import check_output
-    from kamlog.analysis.run_rows import recording_paths
     from kamlog.arguments import check_not_input, output_path
 
     inputs = paths or [Path("recordings")]

@@ -17,7 +17,8 @@ The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``r
     seed, path = seed_from(rec.path, "subsample")        # a [0, z] seed file next to the run
     replay(rec.path)                                     # run.rrd next to the recording
 
-Modules: ``run_rows`` (one row per run: the feasible-proposal count and every other column), ``stats``
+Modules: ``inputs`` (the recordings that files and folders name), ``run_rows`` (one row per run: the
+feasible-proposal count and every other column), ``stats``
 (summaries over seeds, the paper's table layouts, text and file output), ``terminal`` (tables that
 fit the terminal's width), ``replay`` (a recording in
 Rerun), ``experiments`` (the paper's protocol as a grid of tasks: ``kamlog reproduce``), ``executors``

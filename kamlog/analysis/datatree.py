@@ -149,7 +149,7 @@ def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: s
         KamlogError: the arviz extra is missing, an unknown phase, no run recordings, a damaged
             recording, runs of both grasp and analytic targets, or a phase with no iterations.
     """
-    from kamlog.analysis.run_rows import recording_paths
+    from kamlog.analysis.inputs import recording_paths
 
     az = require_arviz()
     if phase not in PHASES:

@@ -377,7 +377,7 @@ def grasps(
             a usable run recording, or no run recording at all. A damaged recording is listed from
             its intact chunks with a warning; an unusable file found in a folder is skipped with one.
     """
-    from kamlog.analysis.run_rows import recording_paths
+    from kamlog.analysis.inputs import recording_paths
 
     if top is not None and top < 1:
         raise KamlogError(f"--top: must be at least 1 (got {top})")

@@ -45,6 +45,7 @@ import polars as pl
 
 from kamlog import channels
 from kamlog.analysis.grasps import DEFAULT_TOLERANCE, distinct_count
+from kamlog.analysis.inputs import recording_paths
 from kamlog.channels import ACCEPTANCE, EVALUATION, PROPOSAL, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY
 from kamlog.errors import KamlogError, RecordingError
 from kamlog.recording.frames import describe_lost
@@ -416,27 +417,6 @@ def _ess(log_density: np.ndarray) -> float | None:
         return float(effective_sample_size(log_density))
     except ChainTooShortError:
         return None
-
-
-def recording_paths(paths: Iterable[str | os.PathLike]) -> list[Path]:
-    """The ``*.mcap`` files named by ``paths`` (files, or folders searched recursively), sorted per folder.
-
-    Raises:
-        KamlogError: a path does not exist.
-    """
-    found: list[Path] = []
-    for given in paths:
-        path = Path(given)
-        if path.is_dir():
-            found.extend(sorted(p for p in path.rglob("*.mcap") if p.is_file()))
-        elif path.is_file():
-            found.append(path)
-        else:
-            raise KamlogError(f"{path}: no such file or folder")
-    unique: dict[Path, Path] = {}
-    for p in found:
-        unique.setdefault(p.resolve(), p)  # a file named twice (directly and by its folder) counts once
-    return list(unique.values())
 
 
 def stats_table(paths: Iterable[str | os.PathLike]) -> pl.DataFrame:

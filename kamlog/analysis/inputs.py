@@ -1,0 +1,30 @@
+"""The inputs of the analysis commands: the recordings a list of files and folders names."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+from kamlog.errors import KamlogError
+
+
+def recording_paths(paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """The ``*.mcap`` files named by ``paths`` (files, or folders searched recursively), sorted per folder.
+
+    Raises:
+        KamlogError: a path does not exist.
+    """
+    found: list[Path] = []
+    for given in paths:
+        path = Path(given)
+        if path.is_dir():
+            found.extend(sorted(p for p in path.rglob("*.mcap") if p.is_file()))
+        elif path.is_file():
+            found.append(path)
+        else:
+            raise KamlogError(f"{path}: no such file or folder")
+    unique: dict[Path, Path] = {}
+    for p in found:
+        unique.setdefault(p.resolve(), p)  # a file named twice (directly and by its folder) counts once
+    return list(unique.values())
