@@ -161,17 +161,11 @@ def run_chains(
             except InterruptedError:  # pragma: no cover - a signal during the wait
                 continue
             if message is not None:
-                kind, k = message[0], message[1]
-                if kind == "progress":
+                k = _record(message, outcomes, on_failure)
+                if message[0] == "progress":
                     done_iterations[k], feasible[k] = message[2], message[3]
-                elif kind == "done":
-                    o = outcomes[k]
-                    o.path, o.status, o.iterations, o.feasible, o.accepted, o.best_epsilon = message[2:]
-                    done_iterations[k], feasible[k] = o.iterations, o.feasible
-                elif kind == "failed":
-                    outcomes[k].status, outcomes[k].error = "failed", message[2]
-                    if on_failure is not None:
-                        on_failure(outcomes[k])
+                else:
+                    done_iterations[k], feasible[k] = outcomes[k].iterations, outcomes[k].feasible
                 if on_progress is not None:
                     on_progress(done_iterations, feasible)
             for k, process in list(running.items()):
@@ -193,6 +187,19 @@ def run_chains(
     return outcomes
 
 
+def _record(message: tuple, outcomes: list[ChainOutcome], on_failure) -> int:
+    """A chain's final message ("done" or "failed") into its outcome, once; returns the chain's index."""
+    kind, k = message[0], message[1]
+    o = outcomes[k]
+    if kind == "done" and o.status == "not started":
+        o.path, o.status, o.iterations, o.feasible, o.accepted, o.best_epsilon = message[2:]
+    elif kind == "failed" and o.status == "not started":
+        o.status, o.error = "failed", message[2]
+        if on_failure is not None:
+            on_failure(o)
+    return k
+
+
 def _drain(reports, outcomes: list[ChainOutcome], on_failure) -> None:
     """Outcomes still in the queue after their process ended."""
     while True:
@@ -200,11 +207,4 @@ def _drain(reports, outcomes: list[ChainOutcome], on_failure) -> None:
             message = reports.get(timeout=0.05)
         except queue.Empty:
             return
-        kind, k = message[0], message[1]
-        if kind == "done" and outcomes[k].status == "not started":
-            o = outcomes[k]
-            o.path, o.status, o.iterations, o.feasible, o.accepted, o.best_epsilon = message[2:]
-        elif kind == "failed" and outcomes[k].status == "not started":
-            outcomes[k].status, outcomes[k].error = "failed", message[2]
-            if on_failure is not None:
-                on_failure(outcomes[k])
+        _record(message, outcomes, on_failure)

@@ -92,28 +92,20 @@ class RerunAdapter:
             self._count(channels.OBJECT_MODEL.path("mesh"), 1)
             self._count(channels.OBJECT_MODEL.path("rim_points"), 1)
         if scene.hand is not None:
-            log(
-                channels.EVALUATION.path("hand", "palm"),
-                rr.Boxes3D(
+            # the executed hand's palm solid, the proposed one's a wire box (the approach moves between them)
+            for hand, colour, fill in (
+                ("hand", st.PALM_COLOUR, rr.components.FillMode.Solid),
+                ("proposed_hand", st.PROPOSED_PALM_COLOUR, rr.components.FillMode.MajorWireframe),
+            ):
+                entity = channels.EVALUATION.path(hand, "palm")
+                box = rr.Boxes3D(
                     half_sizes=[scene.hand.palm_half_sizes],
                     centers=[scene.hand.palm_centre],
-                    colors=[st.PALM_COLOUR],
-                    fill_mode=rr.components.FillMode.Solid,
-                ),
-                static=True,
-            )
-            self._count(channels.EVALUATION.path("hand", "palm"), 1)
-            log(
-                channels.EVALUATION.path("proposed_hand", "palm"),
-                rr.Boxes3D(
-                    half_sizes=[scene.hand.palm_half_sizes],
-                    centers=[scene.hand.palm_centre],
-                    colors=[st.PROPOSED_PALM_COLOUR],
-                    fill_mode=rr.components.FillMode.MajorWireframe,
-                ),
-                static=True,
-            )
-            self._count(channels.EVALUATION.path("proposed_hand", "palm"), 1)
+                    colors=[colour],
+                    fill_mode=fill,
+                )
+                log(entity, box, static=True)
+                self._count(entity, 1)
         for name, (entity, label) in SERIES.items():
             if name != "feasible_count" or scene.grasp:
                 log(entity, rr.SeriesLines(names=label, colors=[st.SERIES_COLOURS[name]]), static=True)
