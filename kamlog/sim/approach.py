@@ -1,29 +1,11 @@
-"""The approach stage: where along its approach axis a proposed grasp is executed.
+"""The approach stage: where along its approach axis (the grasp frame's +z) a proposed grasp is executed.
 
-The paper's rim heuristic μ' (Zech, Xiong, Piater, Sec. IV) rewards a proposal g* that "points into
-a direction where a feasible grasp could be found": it is maximal on the whole ray that aims the
-grasp frame's z axis at a rim point, from any distance. Executed where the hand stands, such a
-proposal mostly collides or closes on air a hand's length from the rim. Grasp simulators approach
-along that axis before closing: GraspIt!'s ``Hand::approachToContact`` moves the palm along the
-approach direction until the first contact, OpenRAVE's grasper moves straight until a hit, RobWork's
-``GraspTaskSimulator`` moves the hand from ``target · inverse(approach)`` to the target (an identity
-approach by default, which is ``none`` here). The paper does not say which its simulator used, so
-this is a named reading (``RunConfig.approach``):
-
-- ``none``: the grasp is executed at g (kamlog's execution before this stage).
-- ``forward``: from g, the open preshape moves along +z (the approach direction) in ``step``
-  increments up to ``max_travel`` until it first collides with the object; the contact distance is
-  then bisected to :data:`TOLERANCE` and the hand stops ``standoff`` short of it. A preshape that
-  already collides at g is not moved (the grasp fails with reason ``collision`` as before). When
-  nothing is hit within ``max_travel`` the grasp is executed at g.
-- ``contact``: ``forward``, and a preshape colliding at g first retreats along −z (same step, same
-  bound) to the first free position, bisected and backed off by ``standoff`` in the same way; one
-  that is still in collision after ``max_travel`` is not moved (``collision``).
-
-Only collision checks (kinematics and collision detection of the open preshape against the resting
-object), no physics. The result depends on g and the compiled model alone, so π(g) — the quality
-of the grasp executed from g — is a deterministic function of the chain's state, and every g on one
-ray before the first contact executes at the same pose. The chain's state stays g.
+:func:`approach_travel` returns the signed travel (m; + forward, − retreat) for :class:`ApproachSettings`
+(``none``: 0; ``forward``: to ``standoff`` short of the first collision within ``max_travel``, found
+in ``step`` increments and bisected to :data:`TOLERANCE`; ``contact``: also out of a collision at g
+backwards), 0 when nothing is hit or no free position is found. It needs only a collision predicate
+(no physics), so the result is a deterministic function of g and the compiled model. Invalid
+settings raise :class:`~kamlog.errors.KamlogError`. The reading and its sources: docs/simulation.md.
 """
 
 from __future__ import annotations

@@ -1,53 +1,12 @@
-"""The catalogue: named objects built as revolved wall profiles plus handles.
+"""The catalogue: named objects built as thin-walled revolved wall profiles plus capsule handles.
 
-Catalogue objects are thin-walled solids of revolution in the canonical pose (object frame at the
-centre of the base, z up, symmetry axis z, handle along +x). Each is built from a *centreline*
-profile in the (r, z) half-plane — a polyline with rounded (filleted) bends — offset by half the
-wall thickness to both sides. That gives
-
-* a closed, counter-clockwise (r, z) wall polygon, revolved with ``trimesh.creation.revolve`` into a
-  watertight visual mesh;
-* convex collision pieces: the wall polygon is cut into bands of consecutive segments whose
-  convex hull adds no sliver deeper than ``PIECE_TOLERANCE`` = 0.5 mm (a straight wall is one
-  band, a fillet usually joins its neighbours); each band revolved over one of ``SECTORS`` = 32
-  angular sectors gives one piece, the corners of the band at both sector angles (MuJoCo collides
-  a mesh as its hull). A sector's chord lies inside the true surface by r·(1 − cos(π/32)) ≤ 0.63 mm
-  at r = 0.13 m;
-* a flat floor disc (the first centreline segment starts on the axis) as one primitive cylinder
-  in ``extra_geoms``; the bend's miter leaves a sliver ≤ h·tan(α/2) < 1 mm uncovered under it;
-* handles as chains of capsules (``extra_geoms`` for collision, capsule meshes for the visual).
-
-Shapes (wall thickness; what the profile looks like):
-
-* plates (4 mm): a flat floor, then one gently curved slope (≤ 20° turns on 8–12 cm fillets) up
-  to a square lip at the outer radius; ``soup_plate`` has a small floor, a steep filleted well and
-  a narrow flat marli;
-* pans (5 mm): a flat floor, a 3 cm bottom fillet, a wall flared about 60° up to the rim, and a
-  straight capsule handle (radius 11 mm) rising 10° along +x from 0.7 × the height;
-* pitchers (3 mm): a flat floor, a 2 cm bottom fillet, a body widest at 0.3 × the height narrowing
-  to 0.92 × the radius at the open top (no spout), and a loop handle of five capsules (radius 9 mm)
-  on +x from 0.35 to 0.85 × the height, 5.8 cm out from the wall.
-
-Handle capsules end where their spherical cap touches the wall's inner face from outside, so they
-fill the wall without poking into the object's interior.
-
-Sizes follow the catalogue's specification exactly: after offsetting, the wall polygon is scaled in r and z separately
-so that its outer radius and its height are the catalogue's numbers (a < 2 % change of the wall
-thickness). Masses come from material densities and the exact polyhedral volume of the revolved
-wall; a handle's volume, centre of mass and inertia come from a 1 mm grid quadrature of the union
-of its capsules minus the wall (so overlaps are not counted twice):
-
-=========  ==========================  ===========
-object     material                    kg / m³
-=========  ==========================  ===========
-plates     melamine                    1500
-pans       aluminium body              2700
-           phenolic handle             1300
-pitchers   polystyrene / ABS plastic   1050
-=========  ==========================  ===========
-
-:func:`build` gives the parts of one object (meshes, convex pieces, primitive geoms, mass properties);
+:func:`build` gives the parts of one ``CATALOGUE`` entry in metres, in the canonical pose (object frame
+at the centre of the base, z up, handle along +x): a watertight visual mesh, convex collision pieces
+(wall bands over ``SECTORS`` sectors, each within ``PIECE_TOLERANCE`` of the wall), primitive
+``extra_geoms`` (floor disc, handle capsules), and mass properties (kg, from material densities).
+Outer radius and height match the entry exactly. An unknown kind raises ``ValueError``.
 :func:`kamlog.sim.objects.load_object` samples its surface, finds its rims and makes the ``ObjectModel``.
+Shapes, materials and the construction's tolerances: docs/simulation.md.
 """
 
 from __future__ import annotations

@@ -1,14 +1,11 @@
 """Hand–object contacts of the one MjData of a grasp evaluator, and the contact set ε is computed on.
 
-MuJoCo reports contacts per geom pair; the evaluator needs three views of them, each after a block of
-steps or a kinematic probe, so :class:`ContactScan` builds lookup tables once per scene:
-
-- :meth:`ContactScan.touching`: which fingers penetrate the object (closing stops a finger there);
-- :meth:`ContactScan.hand_object_pairs`: the hand–object contacts and their hand geoms (whether the
-  hand still holds anything in the lift);
-- :meth:`ContactScan.contact_set`: the grasp's contact set in the object frame (Zech, Xiong, Piater,
-  Sec. IV: the contacts whose wrenches span the grasp wrench space): contacts with a normal force of
-  at least ``FORCE_THRESHOLD``, those of one hand link within ``MERGE_RADIUS`` merged (:func:`merge_groups`).
+:class:`ContactScan` builds its lookup tables once per scene and reads three views after a block of
+steps or a kinematic probe: :meth:`~ContactScan.touching` (which fingers penetrate the object),
+:meth:`~ContactScan.hand_object_pairs` (the hand–object contacts and their hand geoms) and
+:meth:`~ContactScan.contact_set` (contacts with a normal force ≥ ``FORCE_THRESHOLD`` (N), those of one
+hand link within ``MERGE_RADIUS`` (m) merged, positions and hand → object normals in the object frame).
+It raises nothing. Why these thresholds: docs/simulation.md.
 """
 
 from __future__ import annotations

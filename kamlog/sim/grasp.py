@@ -1,89 +1,13 @@
-"""Grasp execution and the target π(g) of the paper on the MuJoCo SDH.
+"""The paper's target π(g) on the MuJoCo SDH: :class:`GraspEvaluator` executes and scores one grasp pose.
 
-Zech, Xiong, Piater, "Active and Transfer Learning of Grasps by Kernel Adaptive MCMC", Sec. IV:
-a grasp g = (x, y, z, qw, qx, qy, qz) is the pose of the hand's grasp frame in the object frame; its
-target is π(g) = μ_GWS = ε (Ferrari–Canny L1) when g is a feasible grasp, and otherwise the rim
-heuristic π(g) = μ' = min_GWS / (1 + d·(π − θ)), min_GWS = 0.01, where d is the distance from the
-grasp-frame origin p to the nearest rim point r and θ ∈ [0, π] the angle between the approach
-direction a (the grasp frame's z axis) and p − r (``rim_angle="from_rim"``, the default) or r − p
-(``"to_rim"``): the paper's Fig. 2 admits both. Under ``from_rim`` pointing at the nearest rim point
-(a ∝ r − p) gives θ = π and the largest μ' = min_GWS at any distance; at a fixed angle off that line,
-μ' grows as the hand comes closer.
-
-One evaluation (docs/method.md), cheapest checks first, each failure with a reason code:
-
-1. ``invalid_pose``: the quaternion has (near) zero length or an entry is not finite; no rotation,
-   no approach direction, so no μ' either: log π = −inf.
-   ``outside_reach_box``: the grasp-frame origin lies outside the object's reach box (its bounding
-   box grown by the fingertips' reach from the grasp frame, ``kamlog.sim.objects.REACH``): π = 0,
-   log π = −inf. The box is the target's support. Without it π would be improper: μ' is
-   min_GWS for a hand pointing at a rim point from *any* distance, and chains drifted metres
-   away (measured: an RW chain ended 3.4 m from the plate, a ν-adapting Kameleon chain 21 m).
-   The approach stage (``approach``, :mod:`kamlog.sim.approach`) then moves the open hand along the
-   approach axis to where the grasp is executed (``Evaluation.executed_pose``, ``approach_travel``);
-   every check below runs at the executed pose, while μ', d and θ stay those of g: the paper motivates
-   μ' by the direction g points in, and the approach executes g along that very direction (at the
-   executed pose, the hand at the object, d would nearly vanish for every proposal that touched).
-2. ``out_of_reach``: no part of the hand can touch the object anywhere along the closing motion —
-   the nearest point of the object's surface cloud is outside the hand's reach sphere (a sphere in
-   the palm frame holding every hand geom over the whole closing path, computed once). No physics.
-3. ``collision``: the open preshape penetrates the object (collision detection only, no stepping).
-4. Closing, with the palm held by the mocap and the object free and weightless. A kinematic sweep
-   of the closing motion against the resting object (no stepping) finds where the first finger
-   would touch; ``no_contact`` (with 0 steps) if none ever does. From just before that point, the
-   hand at rest, the position targets of each finger ramp towards the closed preshape (a full ramp
-   from the open preshape takes ``CLOSE_SECONDS``); a finger's ramp stops at its first contact with
-   the object and its targets are then held ``OVERSHOOT`` past the contact angles, so that the
-   force-limited servos press with a bounded torque and the thumb does not lose to the two opposing
-   fingers and push the object away (measured on designed grasps). Then the hand settles until
-   hand and object rest.
-5. The contact set (:meth:`kamlog.sim.contacts.ContactScan.contact_set`): hand–object contacts with
-   a normal force of at least ``FORCE_THRESHOLD`` (weaker ones are seam artefacts between convex
-   pieces); contacts of one hand link within ``MERGE_RADIUS`` are one contact; positions and
-   normals (hand → object) in the object frame. ``no_contact``: empty. With ``grasp_contacts="any"``
-   (the default: RobWork's GraspTaskSimulator, the paper's simulator, does not look at which links
-   touch) ``too_few_fingers``: fewer than 2 fingers touch. With ``"fingertip"`` (precision grasps
-   only) ``non_fingertip_contact``: any contact on the palm, a knuckle or a proximal link, and
-   ``too_few_fingers``: distal contacts from fewer than 2 fingers.
-6. ε = :func:`kamlog.sim.quality.epsilon_l1` over the contact set, every contact a unit-normal-force
-   point contact with an 8-edge friction cone of the simulation's μ (``contact_model="soft"`` adds
-   the fingertips' torsional friction, ``TORSION``); ``low_quality``: ε < min_GWS.
-7. Hold stage (unless disabled), by ``hold_profile`` (:mod:`kamlog.sim.hold`); with ``record_both``
-   (default) the other profile's test also runs from the same post-closing state (MuJoCo's
-   integration state and warm start are saved and restored), so that one recording counts under
-   either rule:
-   - ``lift`` (default; RobWork's GraspTaskSimulator, RobWorkSim ``GraspTaskSimulator.cpp``): the hand rises
-     10 cm on RobWork's ramp with the object under gravity; the outcome is ``success`` (slip
-     < 1 cm), ``slipped`` (still touching) or ``dropped`` (no contact). ``feasible_outcomes`` says
-     which are feasible (default success and slipped, as RobWork's documentation counts them); an
-     infeasible outcome is the reason (``slipped``, ``dropped``).
-   - ``strict``: the object's weight (gravity along the object's −z, the object frame being upright
-     in the world), then 0.5 × its weight pushing along ±x, ±y, ±z in turn; ``dropped`` when the
-     object slips ≥ 2 cm or turns ≥ 15° relative to the hand. DexGraspBench pushes with 10× the
-     weight, which no fingertip pinch of a plate survives; 1× moved the best prototype pinch by
-     15 mm (measured on designed grasps): 0.5× is a real disturbance, sized for fingertip grasps.
-8. ``diverged``: MuJoCo raised a warning (e.g. bad qacc) or the state became non-finite. The
-   evaluation is returned (not raised) with log π = −inf and ``feasible=False``, so that the chain
-   rejects the pose and the recorder keeps the pose and the step count with the reason.
-
-Every other infeasible evaluation carries μ' with its d and θ, and log π = log μ'.
-
-The chain's target on R⁷. The chain moves in R⁷ and the pose is (x, q/‖q‖); π depends on the
-direction of q only, so along ‖q‖ the target is flat and a Gaussian-proposal chain (Kameleon)
-drifts there without bound. Measured: ‖q‖ reached ~10, every kernel value k(x, z_i) of the unit
-quaternions in z fell below 0.01, the proposal shrank to γ²I (0.1 mm steps) and the chain froze.
-``Evaluation.log_density`` is therefore log π(pose) + log h(‖q‖) with the radial factor
-h(r) = exp(−(r − 1)² / (2 · ``QUAT_NORM_SD``²)). A factor of ‖q‖ alone leaves the distribution of
-the pose exactly π (in polar coordinates of q the density factorises into π(direction) and
-h(r)·r³), so the chain still samples the paper's target, tempered or not, while ‖q‖ stays near 1.
-For the RW sampler, whose von Mises–Fisher step keeps ‖q‖ = 1, h is 1. The model is
-compiled once per evaluator; every evaluation resets the one MjData, so the same pose always gives
-the same evaluation.
-
-Speed (``bench/bench_sim.py``): a feasible evaluation is mostly physics and the 6-D ε hull (5–10 ms
-for 6–8 contacts). With ``overlap_quality=True`` the hull runs on a worker thread while the hold
-test runs speculatively (abandoned, uncounted, when ε < min_GWS), which gives the same evaluations
-in less wall time when a second core is free.
+``evaluate(g)`` takes g = (x, y, z, qw, qx, qy, qz), the grasp frame in the object frame (m; any ‖q‖),
+and returns an :class:`~kamlog.evaluation.Evaluation`: feasible with log π = log ε (:mod:`.quality`),
+else a reason code with log π = log μ' = log(MIN_GWS / (1 + d·(π − θ))) (d in m, θ in rad), or −inf
+for ``invalid_pose``, ``outside_reach_box`` and ``diverged``; ``log_density`` adds log h(‖q‖), the
+radial factor (``QUAT_NORM_SD``). A MuJoCo divergence is returned as ``diverged``, never raised; bad
+settings raise :class:`~kamlog.errors.KamlogError` when the evaluator is built. The same pose always
+gives the same evaluation (one compiled model, its one MjData reset). The checks in order and the
+reasons for each: docs/simulation.md.
 """
 
 from __future__ import annotations

@@ -1,24 +1,12 @@
 """The hold stage of a grasp evaluation: RobWork's lift and kamlog's strict push test.
 
-After closing, a grasp that touches with at least two fingers and has ε ≥ min_GWS must still hold the
-object (Zech, Xiong, Piater, Sec. IV: a *feasible* grasp). The paper's simulator, RobWork's
-``GraspTaskSimulator`` (RobWorkSim ``GraspTaskSimulator.cpp``; docs/sources.md), lifts the hand and
-classifies what the object did;
-kamlog adds a stricter test. :class:`HoldStage` runs either from the post-closing state of the one
-MjData of an evaluator, and (``record_both``) the other one from the same state, so that one
-recording counts under either rule:
-
-- ``lift`` (:meth:`HoldStage.lift`): the hand rises ``LIFT_HEIGHT`` on RobWork's ramp
-  (:func:`lift_ramp`) with the object under gravity; the outcome is ``success`` (slip below
-  ``LIFT_SUCCESS_SLIP``), ``slipped`` (still touching) or ``dropped`` (no contact left).
-  :data:`FEASIBLE_OUTCOMES` says which count as feasible.
-- ``strict`` (:meth:`HoldStage.strict`): the object's weight, then ``DISTURBANCE_WEIGHTS`` × its
-  weight pushing along ±x, ±y, ±z (:func:`strict_loads`); it holds while it slips less than
-  ``HOLD_MAX_DISPLACEMENT`` and turns less than ``HOLD_MAX_ROTATION`` relative to the hand.
-
-Both step in blocks of ``HOLD_BLOCK_STEPS`` (one ``mj_step(nstep=k)`` call through the evaluator's
-step function, which counts the steps and raises :class:`Diverged`) and read the object's pose through
-live views of the MjData, so a block costs the same few Python operations as before the split.
+:class:`HoldStage` runs on the post-closing state of an evaluator's one MjData, either profile and (with
+``record_both``) the other from the same state. ``lift``: the hand rises ``LIFT_HEIGHT`` on RobWork's
+ramp with the object under gravity; outcome ``success`` (slip < ``LIFT_SUCCESS_SLIP``), ``slipped`` or
+``dropped``; :data:`FEASIBLE_OUTCOMES` says which are feasible. ``strict``: the weight, then
+``DISTURBANCE_WEIGHTS`` × the weight along ±x, ±y, ±z; held while the slip stays below
+``HOLD_MAX_DISPLACEMENT`` (m) and the rotation below ``HOLD_MAX_ROTATION`` (rad). A MuJoCo
+divergence raises :class:`Diverged` (the evaluator turns it into reason ``diverged``). Why: docs/simulation.md.
 """
 
 from __future__ import annotations

@@ -1,27 +1,12 @@
-"""Objects to grasp, as one ``ObjectModel``: a name of the catalogue or a user's mesh file.
+"""Objects to grasp, as one frozen ``ObjectModel``: a name of the catalogue or a user's mesh file.
 
-Where the parts come from: :mod:`kamlog.sim.catalogue` builds the catalogue objects as
-revolved wall profiles plus handles; :mod:`kamlog.sim.mesh_import` reads a user's mesh and decomposes it
-with CoACD (cached on disk). This module samples the surface, finds the rims and freezes the result;
-:func:`load_object` is the entry point for both.
-
-Point cloud: ``n_points`` roughly evenly spaced points on the surface (default: one per
-``POINT_SPACING``² = (5 mm)² of surface, so the rim defaults mean the same on every object), from a fixed
-internal seed (``POINT_SEED``): 8× as many area-weighted samples from a seeded generator, those
-inside another part dropped (a handle's capsule end inside the wall), then thinned with
-``trimesh.points.remove_close`` at the largest spacing ≤ √(area / 3n) (in steps of 7 %) that
-leaves at least n points, and the first n kept. Normals are the
-outward normals of the sampled faces. Rim points are found on this cloud by
-:mod:`kamlog.sim.rims` (the paper's s(o) > ζ), with its defaults unless r and ζ are given.
-
-The reach box is the mesh's bounding box grown by ``REACH`` = 0.15 m on every side. It is the
-support of the grasp target (a grasp frame outside it has π = 0, see :mod:`kamlog.sim.grasp`) and
-where random initial histories draw positions. 0.15 m is the hand's reach *from the grasp frame*
-for fingertip grasps: over the closing motion of every preshape no point of a distal link gets
-farther than 0.144 m from the grasp frame (bounding spheres of the link geoms; a test in
-``tests/test_grasp.py`` recomputes it from the model), so a grasp frame farther than that from the
-object cannot make a fingertip contact and no feasible grasp lies outside the box. (The open
-fingertips are 0.246 m from the palm base, but the chain's pose is the grasp frame's, 0.15 m out.)
+:func:`load_object` is the entry point for both: it takes the parts from :mod:`kamlog.sim.catalogue` or
+:mod:`kamlog.sim.mesh_import`, samples ``n_points`` evenly spaced surface points with outward normals
+(default one per ``POINT_SPACING``², fixed seed ``POINT_SEED``, so the same object always gives the
+same cloud), finds the rim points (:mod:`kamlog.sim.rims`) and sets the reach box, the mesh's bounding
+box grown by ``REACH`` (m): the grasp target's support. Lengths in metres. A name that is neither a
+catalogue object nor a mesh file, too few points or a non-positive density raise
+:class:`~kamlog.errors.KamlogError`. Sampling and the reach box's derivation: docs/simulation.md.
 """
 
 from __future__ import annotations

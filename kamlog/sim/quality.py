@@ -1,40 +1,12 @@
-"""Grasp quality: the Ferrari–Canny L1 epsilon of the grasp wrench space (the paper's μ_GWS).
+"""Grasp quality: the Ferrari–Canny L1 ε of the grasp wrench space (the paper's μ_GWS), GraspIt!'s normalisation.
 
-The paper scores a feasible grasp by μ_GWS, "the radius of the largest 6D ball centered at the
-origin that is contained in the grasp wrench space" (Zech, Xiong, Piater, Sec. III-B, after
-Ferrari & Canny 1992). ε values are only comparable under one normalisation, so kamlog pins
-GraspIt!'s (``src/quality/qualEpsilon.cpp``, ``src/contact/contact.cpp``; docs/sources.md):
-
-* every contact pushes with a **unit normal force**; its Coulomb friction cone is linearised by
-  **8 edges** f_j = n + μ (cos(2πj/8) t₁ + sin(2πj/8) t₂), j = 0…7, with n the unit normal pointing
-  **into** the object (the direction the finger pushes) and (t₁, t₂, n) right-handed;
-* the torque of an edge is τ_j = (p − c) × f_j about the object's centre of mass c, **divided by
-  ρ = the object's max radius** (largest distance from c to a vertex), so the wrench is
-  w_j = [f_j, τ_j / ρ] ∈ R⁶ and forces and torques have the same unit;
-* the grasp wrench space is the convex hull of all contacts' edge wrenches (the "L1" GWS: total
-  normal force ≤ 1); ε = the distance from the origin to the nearest hull facet when the origin
-  lies strictly inside, else 0 (no force closure). Qhull (``scipy.spatial.ConvexHull``, option
-  ``QJ``) gives facets n·x + b ≤ 0 with unit n, so ε = max(0, min_facets(−b)).
-
-Friction: μ = 1.0 by default, the rubber-fingertip value of GraspIt!'s table and the friction
-coefficient of the fingertip geoms in the simulation (``kamlog/sim/assets/sdh.xml``); pass the
-simulation's value if it differs.
-
-Tangent basis: the 8-edge pyramid depends on the choice of t₁. kamlog takes t₁ along the component
-of (p − c) tangent to the contact (falling back to a fixed axis when p − c is parallel to n), which
-makes ε exactly invariant under rigid motions and reflections of the whole contact set with its
-centre of mass, and under permutations of the contacts.
-
-Contacts are taken as given: grouping MuJoCo contacts (per geom pair, per finger) and dropping weak
-ones is the caller's rule (:mod:`kamlog.sim.grasp`). Contacts with a non-finite position or normal,
-or a zero normal, are dropped. Degenerate sets never raise: fewer than 2 contacts, wrenches that do
-not span R⁶ (e.g. 2 point contacts, or frictionless contacts through the centre) or a Qhull failure
-all give ε = 0. Bad parameters (μ < 0, ρ ≤ 0, edges < 3) are programming errors and raise.
-
-Speed: the 6-D hull dominates (≈ 1–2 ms for 3 contacts, 5–15 ms for 6–9); ``bench/bench_quality.py``
-prints the figures. A set whose forces cannot even positively span R³ (all normals in one open
-half-space, e.g. every finger pushing from the same side) is rejected before the hull by an exact
-3-D test that costs ~0.1 ms.
+:func:`epsilon_l1` takes contact positions and unit normals (object frame, normals pointing into the
+object), the centre of mass, the object's max radius ρ (m) and μ, and returns ε ≥ 0: unit normal
+forces, ``DEFAULT_EDGES``-edge friction cones, torques divided by ρ; 0 without force closure. ε is
+invariant under rigid motions and reflections of the contact set and under permutations of it.
+Degenerate sets never raise (invalid contacts are dropped; < 2 contacts, a wrench set that does not
+span R⁶ or a Qhull failure give 0); bad parameters (μ < 0, ρ ≤ 0, edges < 3) raise ``ValueError``.
+The normalisation, the tangent basis and the friction default: docs/simulation.md.
 """
 
 from __future__ import annotations
@@ -158,8 +130,8 @@ def hull_offsets(points: np.ndarray) -> np.ndarray:
     """Offsets b of the facets n·x + b ≤ 0 of ``ConvexHull(points, qhull_options="QJ")``.
 
     The same Qhull run as ConvexHull (mode "i", options QJ plus the Qt ConvexHull requires, then
-    triangulated), hence the same facets bit for bit; it skips ConvexHull's volume and area, about
-    10 % of the time of a 6-D hull. Raises QhullError or ValueError as ConvexHull does.
+    triangulated), hence the same facets bit for bit; it skips ConvexHull's volume and area (their share
+    of the time: docs/benchmarks.md). Raises QhullError or ValueError as ConvexHull does.
     """
     if _Qhull is None:
         return ConvexHull(points, qhull_options="QJ").equations[:, -1]

@@ -1,22 +1,11 @@
 """The MuJoCo scene of one run: the SDH hand (``assets/sdh.xml``) and one object, compiled once.
 
-The paper executed grasps with a Schunk SDH in RobWork (Zech, Xiong, Piater, Sec. VI); kamlog
-executes them in MuJoCo. :func:`build_scene` loads the hand with :class:`mujoco.MjSpec`, adds the
-object as a free body whose collision geometry is the object's convex pieces (mesh geoms, MuJoCo
-collides each as its convex hull) plus its primitive extra geoms, sets the physics options that
-were measured to hold precision pinches (DexGraspBench's hand values), and compiles. Every name→id lookup
-the grasp evaluator needs is computed here, once.
-
-Options (set explicitly: MuJoCo 4 still defaults to Euler and the pyramidal cone):
-    timestep 0.004 s, ``implicitfast`` integrator, elliptic friction cone, impratio 10; contacts take
-    the hand's parameters (hand geoms have a higher ``priority``): condim 4, sliding friction ``mu``,
-    solref (0.005, 1), solimp (0.5, 0.99, 1e-4). Gravity is 0 in the model: the hand is held by the
-    arm (mocap palm, gravity-free fingers) and the object's weight is applied as an external force
-    (``xfrc_applied``) only during the hold test, which is physically the same for the object and
-    keeps the compiled model constant across evaluations.
-
-The object frame is the world frame at reset: the object's free joint starts at the identity pose,
-so a grasp pose g given in the object frame is directly the pose of the ``grasp_frame`` site.
+:func:`build_scene` takes an ``ObjectModel`` and the friction μ and returns a :class:`Scene`: the
+compiled model, its MjData and every name → id lookup the evaluator needs. The object is a free body
+(its convex pieces and primitive geoms) whose frame is the world frame at reset, so a grasp pose in
+the object frame is the pose of the ``grasp_frame`` site. The physics options are set explicitly;
+gravity is 0 in the model (the hold stage applies the object's weight as a force). A hand geom not
+named ``<finger>_<link>`` raises ``ValueError``. The options and why: docs/simulation.md.
 """
 
 from __future__ import annotations
