@@ -1,31 +1,12 @@
-"""The samplers of the paper: random-walk MH and MCMC Kameleon, with simulated annealing.
+"""The samplers of the paper: random-walk MH and MCMC Kameleon, with simulated annealing, on any log density.
 
-Zech, Xiong, Piater, "Active and Transfer Learning of Grasps by Kernel Adaptive MCMC", Secs. III–IV;
-Sejdinovic et al., "Kernel Adaptive Metropolis-Hastings" (ICML 2014). See docs/method.md and
-docs/sources.md.
-
-Notebook API::
-
-    from kamlog.sampler import sample
-    result = sample(log_density, initial_history, method="kameleon", iterations=5000, burn_in=1000,
-                    seed=0, adapt_nu=True)    # keywords: ChainSettings fields (or pass settings=)
-    result.states[result.burn_in:]          # post-burn-in chain
-
-Step-level API (what the recorder drives)::
-
-    rngs = make_rngs(np.random.SeedSequence(seed))
-    state = init(target, initial_history, ChainSettings(...), rngs)
-    for _ in range(settings.iterations):
-        state, info = step(state, target, rngs)   # info: exactly what is recorded
-
-The sampler knows nothing of MuJoCo: a target is any ``log_density(x) -> float`` on R^d or an
-object with ``evaluate(x) -> Evaluation`` (``kamlog.evaluation.Target``).
-
-Modules: ``chain`` (the state, ``init`` and the pure ``step``), ``moves`` (the move protocol, the
-mixture, proposers), ``rw`` (random-walk proposals),
-``vmf`` (von Mises–Fisher draws on S³), ``kameleon`` (the Kameleon proposal and kernel width),
-``annealing`` (temperatures and the acceptance rules), ``targets`` (analytic Gaussian and banana
-targets), ``diagnostics`` (ESS and autocorrelation time).
+:func:`sample` runs a whole chain on a ``log_density(x) -> float`` on R^d or a ``Target`` (``evaluate(x)
+-> Evaluation``) from an (m, d) initial history and returns a :class:`SampleResult` (states, log densities,
+proposals, acceptance, temperatures, the burn-in); ``init`` / ``step`` / ``make_rngs`` drive it one
+iteration at a time. Same seed, same chain. Unknown settings or a malformed history raise
+:class:`~kamlog.errors.KamlogError`. Nothing here imports MuJoCo or :mod:`kamlog.sim`. Modules: ``chain``,
+``moves``, ``rw``, ``vmf``, ``kameleon``, ``annealing``, ``targets``, ``diagnostics``. Usage and the
+algorithms: docs/method.md ("The samplers in detail").
 """
 
 from __future__ import annotations

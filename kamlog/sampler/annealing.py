@@ -1,23 +1,11 @@
 """Simulated annealing for the MH samplers: the temperature schedule and the two acceptance rules.
 
-The paper (Zech, Xiong, Piater, Sec. IV-B, Eq. 3) cools the chain with
-
-    T_j = max(T_N, T_0 · (T_N / T_0)^(j / N))        for iteration j of N,
-
-(the paper prints ``(T_N/T_0)^(j/N)`` without the factor T_0; with its T_0 = 1 the two agree).
-
-Two acceptance rules are offered:
-
-* ``"tempered"`` (default, standard tempered MH): only the target is tempered,
-  log α = min(0, (log π(x*) − log π(x)) / T + log q(x|x*) − log q(x*|x)).
-  As T falls below 1 the chain concentrates on the modes of π.
-* ``"paper"`` (Eq. 3 literally): the whole MH ratio is raised to the power T,
-  log α = min(0, T · (log π(x*) − log π(x) + log q(x|x*) − log q(x*|x))).
-  For T < 1 this makes *more* proposals acceptable, not fewer; it is kept for reproduction.
-
-Everything is in log space. A proposal with log π(x*) = −inf is never accepted; a current state at
-log π(x) = −inf accepts any proposal with finite log π (so a chain started in a zero-density region
-escapes at its first finite proposal). Neither case produces NaN.
+:func:`temperature` gives T_j = max(T_N, T_0 (T_N / T_0)^(j / N)) (paper Sec. IV-B, Eq. 3);
+:func:`log_accept_ratio` gives log α ≤ 0 under ``"tempered"`` (the target tempered, the default) or
+``"paper"`` (the whole MH ratio raised to T). In log space: a proposal at log π = −inf is never
+accepted, a current state at −inf accepts any finite proposal, and no case yields NaN. Bad iterations,
+temperatures or rule names raise :class:`~kamlog.errors.KamlogError`; a NaN log density raises
+``ValueError``. The rules and why both are kept: docs/method.md.
 """
 
 from __future__ import annotations

@@ -1,16 +1,12 @@
 """The MH chain as ``init`` + a pure ``step`` over an explicit, frozen state.
 
-One iteration j of N (paper Sec. IV-C, "Complete learning method"): the proposer's adaptation step
-(Kameleon: z redrawn during burn-in, frozen at j = burn_in; :mod:`kamlog.sampler.kameleon`); a draw
-x* from the chain's :class:`~kamlog.sampler.moves.Mixture` with log q both ways; the target at x* (a
-``TargetDivergence`` counts as log π = −inf, reason "diverged"); log α at temperature T_j
-(:mod:`kamlog.sampler.annealing`); the proposer's learning step (Kameleon's ν², burn-in only); the
-new state appended to the history. Local moves (``local_moves`` = p > 0, beyond the paper) make the
-mixture (local move, the sampler's move) with weights (p, 1 − p) at a feasible state, (0, 1) elsewhere.
-
-Three generators (:class:`Rngs`) from one ``SeedSequence``: proposal noise (with the mixture's
-choice), the acceptance uniforms, the subsample draws. ``step`` never mutates its input state; a
-state owns a prefix of the append-only :class:`History`, so stepping an old state again is refused.
+``init(target, initial_history, settings, rngs)`` checks its inputs and returns the first
+:class:`State`; ``step(state, target, rngs)`` runs one iteration (adapt, propose, evaluate, accept
+at T_j, learn, append) and returns the next state and the :class:`Info` that is recorded. Three
+generators (:class:`Rngs`, :func:`make_rngs`) from one ``SeedSequence``: same seed, same chain. ``step``
+never mutates its input; stepping a state whose history has moved on raises ``RuntimeError``. Bad
+settings, targets or histories, and a log density that is NaN or +inf, raise
+:class:`~kamlog.errors.KamlogError`. One iteration in detail: docs/method.md.
 """
 
 from __future__ import annotations

@@ -1,15 +1,10 @@
-"""Chain diagnostics: autocorrelation, integrated autocorrelation time and effective sample size.
+"""Chain diagnostics: autocorrelation, integrated autocorrelation time τ and effective sample size N / τ.
 
-The integrated autocorrelation time τ = 1 + 2 Σ_{k≥1} ρ_k is estimated with Geyer's (1992) initial
-monotone sequence estimator: the sample autocorrelations ρ_k (FFT, biased normalisation) are summed in
-pairs Γ_m = ρ_{2m} + ρ_{2m+1}; the sum stops before the first negative Γ_m, and the Γ_m are made
-non-increasing (for a reversible chain the true Γ_m are positive and decreasing). τ = −1 + 2 Σ Γ_m
-and ESS = N / τ.
-
-Like emcee's ``autocorr.integrated_time``, these functions refuse chains too short to trust: the
-estimate is only used when N ≥ tol · τ (tol = 50 by default), when the pair sequence turned negative
-before the end of the chain, and when the chain moved at all. Otherwise they raise
-:class:`ChainTooShortError`.
+:func:`integrated_autocorr_time` and :func:`effective_sample_size` take a series (N,) or a chain (N, d)
+(one value per column) and use Geyer's (1992) initial monotone sequence estimator. They raise
+:class:`ChainTooShortError` (a ``KamlogError``) rather than return an estimate they cannot trust: fewer
+than ``MIN_LENGTH`` samples, a constant series, an autocorrelation that never dies out, or N < tol · τ.
+The estimator: docs/method.md.
 """
 
 from __future__ import annotations

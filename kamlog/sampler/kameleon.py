@@ -1,27 +1,12 @@
-"""The MCMC Kameleon proposal (Sejdinovic et al. 2014; paper Sec. III; the authors' code karlnapf/kameleon-mcmc).
+"""The MCMC Kameleon proposal (Sejdinovic et al. 2014; paper Sec. III): q_z(· | y) = N(y, γ²I + ν² M H Mᵀ).
 
-Given a subsample z = {z_i}ᵢ₌₁ⁿ of the chain history, a Gaussian kernel
-k(x, x') = exp(−‖x − x'‖² / (2σ²)) and the current state y, the proposal is
-
-    q_z(· | y) = N(y, γ²I + ν² M_{z,y} H M_{z,y}ᵀ),
-
-with M_{z,y} = 2η[∇ₓk(x, z₁)|ₓ₌ᵧ, …, ∇ₓk(x, zₙ)|ₓ₌ᵧ] (d × n; η = 1 because η only appears as ην),
-∇ₓk(x, z)|ₓ₌ᵧ = k(y, z)(z − y)/σ², and H = I − 11ᵀ/n the centring matrix. Since H is idempotent,
-M H Mᵀ = M_cᵀM_c with M_c the n × d matrix whose rows are (2/σ²)k(y, z_i)(z_i − y), column-centred.
-The covariance is therefore built in O(n d²) without the n × n matrix H.
-
-The covariance depends on y, so the proposal is not symmetric: the MH ratio needs
-log q(x | x*) − log q(x* | x), both computed with the same z (the chain does that). Densities are
-evaluated in log space from the Cholesky factor L of R = LLᵀ:
-log q(x | y) = −Σ log L_ii − ½‖L⁻¹(x − y)‖² − (d/2) log 2π.
-
-When R is numerically not positive definite (γ tiny and M H Mᵀ of low rank) a growing diagonal
-jitter is added until the factorisation succeeds; the jitter is recorded on the proposal.
-
-Scale of ν: M has units 1/length, so ν² carries length⁴. In the large-σ limit
-ν² M H Mᵀ ≈ (4ν²/σ⁴) n Σ̂_z, so the adaptive-Metropolis factor 2.38/√d corresponds to
-ν ≈ (2.38/√d) σ² / (2√n) (:func:`adaptive_metropolis_nu`); otherwise learn ν² during burn-in
-(:func:`update_nu2`, as the reference ``KameleonWindowLearnScale`` does).
+:func:`build_proposal` gives the Gaussian proposal at state y for a subsample z (n × d) of the history,
+kernel width σ, γ and ν², built in O(n d²), with its log density from a Cholesky factor (a diagonal
+jitter, recorded, when the covariance is numerically not positive definite; ``FloatingPointError``
+when none helps or it is not finite). :class:`KameleonMove` returns log q both ways with the same z;
+:class:`AdaptiveKameleon` redraws z during burn-in, learns ν² (:func:`update_nu2`) and freezes both
+at the end of burn-in. :func:`median_heuristic` sets σ and raises :class:`~kamlog.errors.KamlogError`
+on a history of < 2 states or of median pairwise distance 0. The formulas and the scale of ν: docs/method.md.
 """
 
 from __future__ import annotations

@@ -1,17 +1,10 @@
-"""Random-walk Metropolis–Hastings proposals (paper Sec. IV-C).
+"""Random-walk Metropolis–Hastings proposals (paper Sec. IV-C), each a :class:`kamlog.sampler.moves.Move`.
 
-Two symmetric proposals:
-
-* :class:`PoseRandomWalk`, the paper's grasp random walk on g = (x, y, z, qw, qx, qy, qz):
-  position* ~ N(position, v·I₃) with v = 0.01, and quaternion* ~ vMF(q̂, κ = 5) on S³, where q̂ is
-  the current quaternion normalised (a chain may start off the sphere; every proposal lies on it).
-  Its density, with respect to Lebesgue measure on R³ times the surface measure of S³, is
-  N(pos*; pos, vI) · C₄(κ) exp(κ q̂ᵀq*), which is symmetric in (g, g*) once both quaternions are
-  unit vectors; the target must be defined with respect to the same measure.
-* :class:`GaussianRandomWalk` on R^d: x* = x + s·ε, ε ~ N(0, I).
-* :class:`DiagonalGaussianWalk` on R^d: x* = x + s ⊙ ε with one s per coordinate (the local move).
-
-Each is a :class:`kamlog.sampler.moves.Move`: it returns log q(x*|x) and log q(x|x*) (equal).
+:class:`PoseRandomWalk` (the paper's grasp walk on (x, y, z, qw, qx, qy, qz): N(position, v·I₃) and
+vMF(q̂, κ) on S³), :class:`GaussianRandomWalk` (x + s·ε on R^d) and :class:`DiagonalGaussianWalk`
+(x + s ⊙ ε, the local move). All are symmetric: ``propose`` returns x* and log q(x*|x) = log q(x|x*).
+Non-positive scales, or a pose that is not 7-D or has a zero quaternion, raise
+:class:`~kamlog.errors.KamlogError`. The densities and their reference measure: docs/method.md.
 """
 
 from __future__ import annotations

@@ -1,14 +1,11 @@
-"""Analytic targets on R^d implementing the ``Target`` protocol (``kamlog.evaluation``).
+"""Analytic targets on R^d implementing the ``Target`` protocol (``kamlog.evaluation``), with known moments.
 
-They let the samplers, the recorder and ``kamlog run --target gaussian|banana`` work without the
-simulator, and give the statistical tests targets with known moments and exact samplers.
-
-* :class:`GaussianTarget`: N(μ, Σ) for any d; :func:`default_gaussian` gives the fixed correlated
-  2-D and 7-D cases used by the tests and the CLI.
-* :class:`BananaTarget`: Haario et al.'s (1999) twisted Gaussian as used by Sejdinovic et al. (2014):
-  x ~ N(0, diag(V, 1, …, 1)) pushed through φ(x) = (x₁, x₂ + b(x₁² − V), x₃, …, x_d). φ has unit
-  Jacobian, so log π(y) = log N(φ⁻¹(y); 0, diag(V, 1, …, 1)) with φ⁻¹(y)₂ = y₂ − b(y₁² − V).
-  Mean 0; Var(y₁) = V, Var(y₂) = 1 + 2b²V², the other coordinates are standard normal.
+:class:`GaussianTarget` (N(μ, Σ); :func:`default_gaussian` the fixed 2-D and 7-D cases) and
+:class:`BananaTarget` (Haario et al.'s twisted Gaussian) give ``log_density``, ``evaluate``, exact
+``sample`` draws, ``mean`` and ``variance``, for the samplers, the recorder and ``kamlog run --target``
+without the simulator. :func:`analytic_target` picks one by name; bad shapes, a non-symmetric or
+non-positive-definite Σ, bad banana parameters or an unknown name raise
+:class:`~kamlog.errors.KamlogError`. The banana's formula and moments: docs/method.md.
 """
 
 from __future__ import annotations

@@ -1,18 +1,10 @@
-"""The von Mises–Fisher distribution on the unit sphere S^{p−1} ⊂ R^p: density and sampling.
+"""The von Mises–Fisher distribution vMF(μ, κ) on the unit sphere S^{p−1} ⊂ R^p: density and sampling.
 
-vMF(μ, κ) has density C_p(κ) · exp(κ μᵀx) with respect to the surface measure of S^{p−1}, where
-C_p(κ) = κ^{p/2−1} / ((2π)^{p/2} I_{p/2−1}(κ)). The grasp random walk (paper Sec. IV-C) draws
-the orientation quaternion from vMF(q_t, κ = 5) on S³ (p = 4).
-
-Sampling follows Wood (1994), "Simulation of the von Mises Fisher distribution", Commun. Statist.
-Simul. 23(1): the component w = μᵀx is drawn by rejection from a Beta envelope, the tangent
-direction uniformly on S^{p−2}, and the frame e₁ ↦ μ by a Householder reflection (the law of x given
-w is invariant under reflections that fix μ, so a reflection is as good as a rotation).
-
-Why not ``scipy.stats.vonmises_fisher(mu, kappa).rvs``: it builds a frozen distribution and a
-rotation matrix on every call; one draw costs ≈ 90–110 µs (``bench/bench_sampler.py``), which
-dominates a random-walk step. This scalar implementation takes a few µs and is tested against
-scipy's logpdf and moments (``tests/test_sampler_rw.py``).
+:func:`logpdf` and :func:`log_normaliser` give the log density with respect to the surface measure;
+:func:`sample` / :func:`sample_many` draw unit vectors by Wood's (1994) rejection sampler from a
+unit mean direction μ and κ > 0 with a given ``numpy`` Generator (same generator state, same draws).
+The grasp random walk draws its quaternion from vMF(q_t, κ = 5) on S³. The algorithm and why not
+scipy's sampler: docs/method.md.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A disk cache of built catalogue object models (mesh, pieces, surface cloud, rims).
 
 Building a catalogue object (revolving its profile, sampling and thinning its surface, finding its rims)
-costs a few tenths of a second and imports trimesh; reading the cached arrays costs milliseconds. An entry
+imports trimesh and costs far more than reading the cached arrays (docs/benchmarks.md). An entry
 is keyed by the object's name and rim parameters, the kamlog version, the numpy and trimesh versions and
 the source of the modules that build models, so any change to how a model is made is a miss. Entries are
 written atomically; one that cannot be read, or whose key does not match, is rebuilt. Reading uses
