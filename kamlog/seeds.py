@@ -362,7 +362,7 @@ def _warn(message: str) -> None:
 def resolve_prior(
     config: RunConfig, *, object_name: str, dim: int, random_history: Callable[[int], np.ndarray]
 ) -> InitialHistory:
-    """Resolve ``config.prior`` into the run's initial history (see the module docstring).
+    """Resolve ``config.prior`` into the run's initial history (the kinds: docs/method.md).
 
     Args:
         config: the run's config.

@@ -1,35 +1,11 @@
 """Offline analysis of kamlog recordings: statistics, seeds for transfer runs, Rerun replay, experiment grids.
 
-The notebook API (the same functions the ``kamlog stats``, ``seed-from`` and ``replay`` commands call)::
-
-    from kamlog.analysis import read, stats_table, summarise, layout, seed_from, replay, claims
-
-    rec = read("recordings/plate_kameleon_b1000_np_n5000_seed1.mcap")   # {topic: polars.DataFrame}
-    rec["/sim/evaluation"].filter("feasible")
-    table = stats_table(["recordings/"])                # one row per run
-    grasp_table(["recordings/"], top=10)                 # the distinct feasible grasps (kamlog grasps)
-    to_datatree(["recordings/"])                         # the runs as ArviZ data (xarray.DataTree; arviz extra)
-    summarise(table, by=["object", "configuration"])     # mean, sd, n over seeds
-    layout(table, "table2")                              # the paper's Table II layout
-    reasons_table(["recordings/"], by="object")          # why proposals failed, per phase (reasons_figure)
-    rim_table(["recordings/"], by="object")              # rim-distance quantiles per phase (rim_figure)
-    claims.claims(table)                                 # the paper's claims over seeds (module kamlog.analysis.claims)
-    seed, path = seed_from(rec.path, "subsample")        # a [0, z] seed file next to the run
-    replay(rec.path)                                     # run.rrd next to the recording
-
-Modules: ``inputs`` (the recordings that files and folders name), ``run_rows`` (one row per run: the
-feasible-proposal count and every other column), ``stats``
-(summaries over seeds, the paper's table layouts, text and file output), ``terminal`` (tables that
-fit the terminal's width), ``replay`` (a recording in
-Rerun), ``experiments`` (the paper's protocol as a grid of tasks: ``kamlog reproduce``), ``executors``
-(running a grid resumably: resume, scheduling, the local and inline backends), ``tasks`` (one task of a
-grid: what it is, running it in a worker, its outcome), ``ray_backend`` (the grid on a Ray cluster),
-``breakdown`` (why proposals failed and their rim distances, per phase: ``kamlog stats --view``),
-``claims`` (the paper's claims tested over seeds), ``paper`` (the paper's published numbers and our
-tables beside them), ``outputs`` (output files written whole, never overwritten silently),
-``grasps`` (the distinct feasible grasps: the clustering behind ``kamlog grasps`` and ``distinct_feasible``),
-``datatree`` (runs as ArviZ data), ``report`` (one self-contained HTML page of a folder of runs).
-Seeds for transfer runs live in :mod:`kamlog.seeds`, reading in :mod:`kamlog.recording`.
+Provides the notebook API that ``kamlog stats``, ``grasps``, ``seed-from`` and ``replay`` call the same way:
+``read``, ``stats_table``, ``run_row``, ``summarise``, ``layout``, ``format_table``, ``grasp_table``,
+``to_datatree``, ``reasons_table``/``rim_table`` (and their figures), ``seed_from``, ``replay``; the claims
+are the module :mod:`kamlog.analysis.claims`. Inputs are recording files or folders (searched recursively)
+or polars frames, never a run's memory; every failure is a ``KamlogError``. The worked example and the
+map of the submodules are in docs/analysis.md.
 """
 
 from kamlog.analysis.breakdown import evaluation_frame, reasons_figure, reasons_table, rim_figure, rim_table

@@ -1,27 +1,12 @@
 """Where proposals fail: the reason breakdown and the rim-distance distribution, per phase, run or group.
 
-Two workbench views of ``kamlog stats --view``, each a polars table and a matplotlib figure:
-
-``reasons``
-    For every run (or group of runs, ``by``) and phase (``burn_in``: iterations j < burn-in;
-    ``sampling``: the rest), how many proposals ended with each ``/sim/evaluation.reason`` (the reason
-    under the run's own hold profile: ``feasible``, ``collision``, ``no_contact``, ``low_quality``,
-    ``dropped``, ``slipped`` ...), and that count's share of the phase's proposals.
-
-``rim``
-    Quantiles (10, 25, 50, 75, 90 %) of d, the distance from the grasp-frame origin to the nearest
-    rim point (the d of the paper's heuristic μ' = min_GWS / (1 + d·(π − θ))), for three sets per
-    phase: every ``proposal`` g*, the ``accepted`` proposals (each once), and the chain's ``state``
-    after every iteration (what the chain samples: an accepted pose counts once per iteration it is
-    kept). d is computed from the recorded poses (``/sampler/proposal.proposed`` and
-    ``/sampler/acceptance.current``, positions in the object frame) and the recorded rim points
-    (``/object/model.rim_points``), because ``/sim/evaluation.rim_distance`` is null for the
-    proposals the simulator never scored by μ' (outside the reach box, feasible, diverged); where it
-    is recorded the two agree. Chain states before the first acceptance are the start pose and are
-    included. Analytic targets have no rims: their distances are null and the table says n = 0.
-
-Counts come from ``/sim/evaluation`` like :func:`kamlog.analysis.stats.stats_table` (a truncated
-recording is counted up to its last complete chunk). Pure functions over recordings or polars frames.
+The two views of ``kamlog stats --view``, each a polars table and a matplotlib figure: :func:`reasons_table`
+(per run or ``by`` group and phase, the count and share of each ``/sim/evaluation.reason``) with
+:func:`reasons_figure`, and :func:`rim_table` (quantiles :data:`QUANTILES` of d, the grasp frame's distance
+to the nearest rim point, for every proposal, the accepted ones and the chain's state) with
+:func:`rim_figure`. d is computed from the recorded poses and rim points, so it exists where the recorded
+``rim_distance`` is null; analytic runs give n = 0. Counts as in ``stats_table`` (a truncated recording up to
+its last complete chunk). Pure functions over recordings or frames; the details: docs/analysis.md.
 """
 
 from __future__ import annotations
@@ -254,8 +239,8 @@ def rim_table(
         by: grouping columns of the stats table (default: per run).
 
     Returns:
-        Columns: the group columns, ``phase``, ``kind`` (``proposal``, ``accepted``, ``state``; see the
-        module docstring), ``runs``, ``n`` (values with a distance) and ``q10_cm`` … ``q90_cm`` (linear
+        Columns: the group columns, ``phase``, ``kind`` (``proposal``, ``accepted``, ``state``; see
+        docs/analysis.md), ``runs``, ``n`` (values with a distance) and ``q10_cm`` … ``q90_cm`` (linear
         interpolation; null when n = 0).
 
     Raises:

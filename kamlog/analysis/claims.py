@@ -1,39 +1,12 @@
 """The paper's qualitative claims tested over seeds: effect sizes, bootstrap intervals and rank tests.
 
-Zech, Xiong and Piater read their Tables II and III (one run per cell) as five claims. With several
-seed indices per cell each becomes a one-sided two-sample comparison of feasible-grasp counts, side A
-(claimed larger) against side B, per object and pooled over the objects:
-
-(a) Kameleon beats RW: every Kameleon Table II row vs RW MCMC, on the same learning object.
-(b) A longer burn-in finds more: [2000, x] vs [1000, x], x ∈ {np, p}.
-(c) Prior information helps: [b, p] vs [b, np], b ∈ {1000, 2000}.
-(d) [b, c] transfer works: [b, c] on a transfer object t vs [b, np] on t's similar learning object
-    ``SIMILAR[t]``. The protocol runs no learning from scratch on the transfer objects, so the
-    similar object's learning-from-scratch counts are the baseline: transfer "works" when a chain
-    learned elsewhere makes the new object at least as fruitful as a random history makes the old
-    one. (This compares two objects; an object that is simply easier would pass too.)
-(e) [0, z] finds fewer than [b, c]: [b, c] vs [0, z from b] on the same transfer object.
-
-Per comparison: n per side; the means and their difference A − B and ratio A / B (null when B's mean
-is 0); Cliff's δ = P(A > B) − P(A < B) over all n_A × n_B pairs of runs (over the matched pairs when
-paired), in [−1, 1]; a 95 % percentile bootstrap interval of the mean difference (10 000 resamples,
-seeded from the comparison's name, so the figures are deterministic and one comparison's do not move
-when another is added; pooled rows resample within each object so that every object keeps its
-weight); a one-sided p-value; the verdict ``supported`` (p < α = 0.05), ``unsupported``, or
-``untested`` (a side has no runs).
-
-Paired or not. Two rows are paired by seed index only where the protocol makes the runs of one seed
-index depend on a common run (:mod:`kamlog.analysis.experiments`): a [b, p] run and the RW run whose
-chain is its history ((a) for p rows), [1000, p] and [2000, p] (both from that RW chain, (b) for
-p), and [b, c] and [0, z from b] (the chain and the z of one source run, (e)). Their differences
-cancel the common run's luck, so they are tested with the Wilcoxon signed-rank test on the
-differences (exact, :func:`signed_rank_p`: zero differences dropped, p = 1 when all are zero). All
-other rows share only the seed index's number: every run's random streams are derived from the index
-*and* the run's name, so e.g. [b, p] and [b, np] of one index are independent draws, and pairing
-them would only pretend to a link. Those are tested with the Mann–Whitney U test (``method="auto"``,
-exact for small samples without ties). Without a ``seed_index`` column every comparison is unpaired.
-The pooled Mann–Whitney test ranks all objects' runs together (it does not stratify); the p-values
-are per comparison, not corrected for the many rows — read the pooled row of each claim first.
+:func:`claims` takes a stats table (one row per run, with ``object``, ``configuration`` and optionally
+``seed_index``) and returns one row per comparison of the claims (a)–(e) of :data:`STATEMENTS`, per object
+and pooled: n per side, means, difference and ratio, Cliff's δ, a 95 % bootstrap interval of the
+difference, a one-sided p-value (Wilcoxon signed-rank for rows the protocol pairs, Mann–Whitney U
+otherwise) and the verdict ``supported`` (p < :data:`ALPHA`), ``unsupported`` or ``untested``.
+:func:`markdown` renders it. Deterministic: each bootstrap is seeded from its comparison's name. Which
+rows are paired, and why: docs/reproduce.md ("How the claims are tested").
 """
 
 from __future__ import annotations
@@ -84,7 +57,7 @@ def _similar() -> dict[str, str]:
 
 
 def pairings(table: pl.DataFrame) -> list[Pairing]:
-    """The comparisons of claims (a)–(e) that ``table``'s objects and rows allow (see the module docstring)."""
+    """The comparisons of claims (a)–(e) that ``table``'s objects and rows allow (see docs/reproduce.md)."""
     present = set(zip(table["object"].to_list(), table["configuration"].to_list(), strict=True))
     objects = sorted({o for o, _ in present}, key=table["object"].to_list().index)
 
@@ -176,8 +149,8 @@ def signed_rank_p(d: Sequence[float]) -> float:
     Zero differences are dropped (``zero_method="wilcox"``), ties get mid-ranks, and the null
     distribution of T+ is counted exactly over all 2^n sign flips by a dynamic programme on the
     (doubled, hence integer) ranks. This is the value of ``scipy.stats.wilcoxon(d,
-    alternative="greater")`` (its ``method="auto"`` reaches it for tied counts by a permutation test
-    that is a hundred times slower). 1.0 when no difference is non-zero.
+    alternative="greater")`` (its ``method="auto"`` reaches it for tied counts by a much slower
+    permutation test; the figure is in docs/benchmarks.md). 1.0 when no difference is non-zero.
     """
     from scipy.stats import rankdata
 
@@ -209,7 +182,7 @@ def compare(
     strata_b: Sequence | None = None,
     resamples: int = RESAMPLES,
 ) -> dict:
-    """Effect size, bootstrap interval and one-sided test of "A > B" (see the module docstring).
+    """Effect size, bootstrap interval and one-sided test of "A > B" (see docs/reproduce.md).
 
     Args:
         a, b: the two sides' values (counts); equal lengths and matched by position when ``paired``.

@@ -1,26 +1,12 @@
 """Runs as ArviZ data: an ``xarray.DataTree`` with one chain per run (``kamlog stats --format netcdf``).
 
-ArviZ (1.x and its ``arviz-base`` / ``arviz-stats`` packages) is the common format of PyMC, NumPyro
-and BlackJAX users; :func:`to_datatree` builds its groups with ``arviz_base.from_dict``:
-
-- ``posterior``: dims (chain, draw), chain = the run's name, draw = the iteration. The chain state
-  after each iteration (``/sampler/acceptance.current``: the chain's own states, repeats included)
-  as the pose ``x, y, z`` and the unit quaternion ``qw, qx, qy, qz`` (normalised, w ≥ 0: the chain
-  moves in R⁷ and the pose is (x, q/‖q‖)), and ``log_pi``, log π of the state as the run computed
-  it (−inf where π = 0). An analytic target's state is the vector ``x`` (dim ``x_dim``).
-- ``sample_stats``: per iteration, of the proposal: ``accepted``, ``log_alpha`` (log acceptance
-  probability, −inf where it is 0), ``temperature`` T_j, ``feasible``, ``epsilon`` (ε, 0 for an
-  infeasible one) and ``reason`` (the evaluation's reason code).
-- attributes: on the root, the runs' names and paths, the phase, and each run's configuration
-  (``/run/config``) as JSON; ``config`` holds it once when all runs share it up to the seed.
-
-Chains must be rectangular: runs of different lengths (truncated recordings) are cut to the
-shortest, with a warning. A damaged recording is refused (a chain with lost iterations is not a
-chain). ``phase`` picks the iterations: ``sampling`` (j ≥ burn-in, the default), ``burn_in`` or ``all``.
-
-R-hat under annealing: see ``docs/arviz.md``. In short, until its schedule ends the chain samples a
-target that changes with T, so R-hat compares chains run on the same schedule; it is a check that
-they agree, not a proof that any of them has converged to π.
+:func:`to_datatree` builds, with ``arviz_base.from_dict``, the groups ``posterior`` (dims chain = run,
+draw = iteration: the chain's state after each iteration as the pose ``x y z qw qx qy qz`` with w ≥ 0,
+or ``x`` for an analytic target, and ``log_pi``) and ``sample_stats`` (the proposal's ``accepted``,
+``log_alpha``, ``temperature``, ``feasible``, ``epsilon``, ``reason``), with each run's configuration as
+attributes; ``phase`` picks ``sampling`` (j ≥ burn-in, the default), ``burn_in`` or ``all``. Runs of
+different lengths are cut to the shortest with a warning. ``KamlogError``: the arviz extra missing, a
+damaged recording, no runs. :func:`mcmc_summary` is ``--view mcmc``. R-hat under annealing: docs/exports.md.
 """
 
 from __future__ import annotations
@@ -139,7 +125,7 @@ def _same_but_seed(configs: list[dict]) -> bool:
 
 
 def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: str = "sampling") -> xarray.DataTree:
-    """The runs under ``paths`` as an ``xarray.DataTree`` of ArviZ groups (see the module docstring).
+    """The runs under ``paths`` as an ``xarray.DataTree`` of ArviZ groups (see docs/exports.md).
 
     Args:
         paths: run recordings and/or folders (searched recursively for ``*.mcap``; seed files skipped).

@@ -1,35 +1,12 @@
-"""Experiment grids: tasks with dependencies, run in local processes, in-process, or on a Ray cluster.
+r"""Running an experiment grid resumably: in local processes, in this process, or on a Ray cluster.
 
-A grid is a list of :class:`~kamlog.analysis.tasks.Task`\\ s (:mod:`kamlog.analysis.tasks`: one
-ordinary recording each, a run or a seed extraction, plus the names of the tasks it needs first;
-one run is a sequential chain, the grid is parallel).
-
-:func:`execute` runs a grid:
-
-1. *Resume.* A task is kept, not run, when its output is already complete — a run recording that
-   reads back with a footer, ``status == "completed"`` in ``/run/summary`` and the task's own
-   configuration in ``/run/config``; a seed file with the task's kind and source — and every task it
-   depends on is kept too (a re-run source makes what was derived from it stale). A missing,
-   truncated, failed or interrupted output is (re)run. An output that is complete but holds another
-   configuration is an error before anything runs (never overwritten without ``force``).
-2. *Schedule.* A task is submitted once all its dependencies have succeeded; among ready tasks the
-   one with the longest chain of work below it (in iterations) goes first, so the RW runs that Table
-   II's [b, p] rows and all of Table III wait on start at once. At most ``jobs`` tasks are in flight.
-3. *Failures.* A task that fails is reported (one line: the task and the error) and the tasks that
-   do not depend on it go on; its dependents are skipped and reported with the task that failed.
-4. *No completed-looking partial files.* A task writes ``<path>.partial`` and renames it to
-   ``<path>`` only when the run completed (``os.replace`` is atomic), so a crash, a kill or a failed
-   run never leaves a file at the final name; the ``.partial`` file stays for inspection and is
-   overwritten by the next attempt (:func:`kamlog.analysis.tasks.run_task`). On Ray without a
-   shared file system the task records on its own node and this process writes the finished bytes
-   the same way.
-
-Executors: ``local`` (``concurrent.futures.ProcessPoolExecutor`` with the ``forkserver`` start
-method — a fresh interpreter per worker, never a fork of a process holding MuJoCo state), ``ray``
-(the same task function as a ``ray.remote`` task on a Ray cluster, :mod:`kamlog.analysis.ray_backend`;
-``ray`` is imported only then) and ``inline`` (in this process, one at a time: for debugging and for
-measuring overheads). A backend has ``capacity``, ``submit(task) -> handle``, ``wait(handles) ->
-[(handle, outcome)]`` for at least one finished task, and ``close()``.
+:func:`execute` takes a list of :class:`~kamlog.analysis.tasks.Task`\ s (each one recording plus the names of
+the tasks it needs first) and returns a :class:`Report`. It keeps every task whose output is already complete
+(and whose dependencies are kept), runs the rest with at most ``jobs`` in flight, longest chain of work first,
+and skips the dependents of a failed task. Invariant: a file at a task's final name is always complete
+(``<path>.partial`` is renamed only on success). Errors before anything runs (``KamlogError``): a malformed
+grid, an unknown executor, a complete output with another configuration (without ``force``), Ray missing or
+unreachable. Executors: ``local``, ``ray``, ``inline`` (:data:`EXECUTORS`). Details: docs/reproduce.md.
 """
 
 from __future__ import annotations

@@ -1,39 +1,13 @@
 """The paper's protocol (Tables II and III) as a grid of tasks; ``kamlog reproduce`` runs and tabulates it.
 
-Protocol (docs/reproduce.md), for each seed index k:
-
-Table II, per learning object o (pitcher, pan, plate):
-    ``rw``             RW MCMC, 5000 iterations, random start, no burn-in;
-    ``kameleon_b{b}_np``  MCMC Kameleon [b, np], b ∈ {1000, 2000}: a random initial history;
-    ``kameleon_b{b}_p``   MCMC Kameleon [b, p]: the initial history is the chain of o's ``rw`` run.
-Seeds, per learning object o and burn-in b, from o's Kameleon [b, s] run (s = ``transfer_source``,
-default ``p``; ``np`` selectable): a ``chain`` seed (its chain) and a
-``subsample`` seed (its z at the last burn-in iteration).
-Table III, per transfer object t with similar learning object o = ``SIMILAR[t]``:
-    ``kameleon_b{b}_c_from_{s}``     [b, c]: initial history = the chain seed; random start; 5000 iterations;
-    ``kameleon_b0_z_from_b{b}_{s}``  [0, z]: the subsample seed, frozen from the first iteration, start
-                                   at z's last element; 4000 iterations from b = 1000, 3000 from b = 2000.
-
-Every task writes one file with a deterministic name, ``OUT/table2/<object>/<run>_seed<k>.mcap``,
-``OUT/seeds/<object>/<run>_seed<k>.<kind>.mcap``, ``OUT/table3/<object>/<run>_seed<k>.mcap``.
-
-Seeds. ``rng_seeds = K`` repeats the whole protocol for seed indices k = F … F+K−1 (``first_seed = F``,
-default 0; development seeds ≥ 100 never meet the reported 0–9, and file names carry k); a seed index's
-dependencies stay within it (the [b, p] runs of index k use index k's RW chain, the transfer runs of
-index k index k's [b, s] runs). Each run's own ``rng_seed`` is derived from k and the run's name,
-``SeedSequence([k, crc32(name)])``, so no two runs share random streams (with one seed for all,
-[1000, np] and [2000, np] of one object would draw the same initial history and be the very same
-chain for their first 1000 iterations). It is recorded in every recording and in ``reproduce.json``.
-
-Scale. ``iterations_scale = s`` multiplies every iteration count and burn-in, rounded, keeping at
-least 2 iterations, a burn-in ≥ 1 where the paper has one (the [0, z] rows need a z from a burn-in)
-and burn-in < iterations. The initial-history size (5000 random poses) and every other Table I
-setting are not scaled.
-
-The final tables count, like the paper, the proposals whose evaluation was feasible over the whole
-run (``/run/summary.feasible_proposals``), as mean ± sd over the seed indices, beside the paper's
-single-run numbers (:mod:`kamlog.analysis.paper`), and test the paper's claims over the seed indices
-(:mod:`kamlog.analysis.claims`, ``claims.md`` and ``claims.csv``).
+:func:`protocol` returns the tasks of seed indices ``first_seed`` … ``first_seed + rng_seeds − 1``: per index
+the Table II runs, the ``chain`` and ``subsample`` seed extractions from the [b, s] runs (s =
+``transfer_source``) and the Table III runs, each writing one file with a fixed name under ``OUT/table2/``,
+``OUT/seeds/`` or ``OUT/table3/`` and depending only on tasks of its own index. Every run's ``rng_seed`` comes
+from the index and the run's name (:func:`derived_rng_seed`); ``iterations_scale`` scales iteration counts
+and burn-ins (:func:`scaled_iterations`, :func:`scaled_burn_in`). :func:`reproduce` runs the grid and writes
+the tables (mean ± sd over the indices), figures and claims. Bad arguments raise ``KamlogError``. The
+protocol, the file names and the reasons behind them: docs/reproduce.md.
 """
 
 from __future__ import annotations
@@ -125,7 +99,7 @@ def protocol(
     base: RunConfig | None = None,
     first_seed: int = 0,
 ) -> list[Task]:
-    """The protocol as tasks, dependencies first (see the module docstring).
+    """The protocol as tasks, dependencies first (see docs/reproduce.md).
 
     Args:
         which: ``table2``, ``table3`` (with the Table II runs it is derived from) or ``all``.

@@ -1,28 +1,12 @@
 """The distinct feasible grasps of runs: feasible evaluations clustered by pose (``kamlog grasps``).
 
-A run's product is the set of grasps it learned, but its feasible proposals repeat: a chain that
-sits on a good grasp proposes around it again and again, and local moves inflate the count further.
-:func:`cluster` turns feasible poses into distinct grasps, and the same function gives the
-``distinct_feasible`` count of ``kamlog stats`` (:func:`distinct_count`), so the two always agree.
-
-Clustering (leader clustering, deterministic). The poses are ranked by ε (best first, ties by their
-order in the recording). The best pose not yet in a cluster leads a new one; every other unclustered
-pose within the :class:`Tolerance` of the leader joins it: its grasp-frame origin within
-``position`` metres and its orientation within ``angle`` degrees (the angle of the relative rotation,
-2·arccos|q₁·q₂|, so q and −q are the same rotation). Each cluster is represented by its best-ε
-member, and no member is farther than the tolerance from it, so a cluster never chains along a rim
-the way single linkage would. The neighbour search is one cKDTree ball query per leader.
-
-The defaults, 1 cm and 10°: two grasps are the same grasp when every fingertip lands within about
-half a finger's width of where it landed before. The SDH's finger links are 2.6–2.8 cm thick
-(capsule radii 13–14 mm in ``sim/assets/sdh.xml``), so half a width is ~1.3 cm; the fingertips close
-about 6 cm from the grasp-frame origin, where a 10° turn moves them ~1 cm. Both are well below the
-proposal scale of the random walk (position sd 10 cm, vMF κ = 5: ~35°), so distinct proposals of an
-RW chain are rarely merged, while Kameleon's and local moves' millimetre steps around one grasp are.
-
-Which pose. When a run executes a grasp elsewhere than it proposed (an approach stage records
-``executed_pose`` in ``/sim/evaluation``), the executed pose is the grasp and is clustered; otherwise
-the proposed, normalised pose (``/sampler/proposal.proposed_pose``) is.
+:func:`cluster` maps an (n, 7) array of poses and their ε to cluster labels by deterministic leader
+clustering: ranked by ε (ties by order), a leader takes every unclustered pose within the
+:class:`Tolerance` (``position`` metres, ``angle`` degrees; q and −q are one rotation), and no member is
+farther than the tolerance from its best-ε leader. :func:`distinct_count` is the ``distinct_feasible`` count
+of ``kamlog stats``, so the two always agree. :func:`grasps` lists one row per cluster of the recordings'
+feasible evaluations (the executed pose when recorded, else the proposed one) as a polars frame; bad
+arguments or recordings are a ``KamlogError``. The defaults (1 cm, 10°) and the columns: docs/exports.md.
 """
 
 from __future__ import annotations
@@ -55,7 +39,7 @@ TOPICS = (
 
 @dataclass(frozen=True)
 class Tolerance:
-    """When two feasible poses are one grasp (see the module docstring for the defaults).
+    """When two feasible poses are one grasp (docs/exports.md explains the defaults).
 
     Attributes:
         position: the largest distance (m) between the grasp-frame origins.
@@ -85,7 +69,7 @@ def _unit_quaternions(poses: np.ndarray) -> np.ndarray:
 
 
 def cluster(poses: np.ndarray, epsilon: np.ndarray, tolerance: Tolerance = DEFAULT_TOLERANCE) -> np.ndarray:
-    """Leader clustering of poses by position and orientation (see the module docstring).
+    """Leader clustering of poses by position and orientation (see docs/exports.md).
 
     Args:
         poses: (n, 7) grasp poses (x, y, z, qw, qx, qy, qz); the quaternions need not be unit or sign-fixed.

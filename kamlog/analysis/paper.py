@@ -1,17 +1,11 @@
 """The paper's published Tables II and III as data, and our numbers beside them (table and figure).
 
-Zech, Xiong, Piater, "Active and Transfer Learning of Grasps by Kernel Adaptive MCMC": Table II
-(``tab:res_learning``) and Table III (``tab:res_tlearning``) give one number per cell, the "number of
-sampled gripper poses yielding feasible grasps" of a single run. We compare a mean ± sd over seeds.
-
-Table III has two halves, one per transfer object of each kind (its caption: "the arrangement of
-results corresponds to" the figure of the transfer objects, two rows of three). The paper does not
-name its objects; we map the upper half to the first transfer object of each kind in kamlog's
-catalogue (``pitcher_tall``, ``pan_small``, ``soup_plate``) and the lower half to the second
-(``pitcher_tall_wide``, ``pan_large``, ``plate_large``). Within a half the rows are [1000, c], [0, z],
-[2000, c], [0, z]; following the paper's text, the first [0, z] row is the z of the
-burn-in-1000 source run (4000 iterations) and the second that of the burn-in-2000 source (3000
-iterations) — the caption instead assigns 4000 iterations to the upper half and 3000 to the lower.
+:func:`published` gives the paper's single-run count per cell of Table II (``tab:res_learning``) or III
+(``tab:res_tlearning``) as a polars frame, in kamlog's row labels and object names; :func:`compare` joins a
+summary over seeds to it, :func:`wide`, :func:`markdown` and :func:`figure` render the comparison. The paper
+names no transfer objects: the upper half of Table III maps to ``pitcher_tall``, ``pan_small``,
+``soup_plate``, the lower to ``pitcher_tall_wide``, ``pan_large``, ``plate_large``; its first [0, z] row of
+a half is z from burn-in 1000, the second from 2000. Why this reading: docs/reproduce.md.
 """
 
 from __future__ import annotations

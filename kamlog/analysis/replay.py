@@ -1,15 +1,11 @@
 """Replay a recording in Rerun: the object, the hand at every evaluated pose, proposals, chain, contacts, series.
 
-Rerun cannot decode kamlog's JSON channels (its viewer draws its own archetypes, not arbitrary
-JSON), so the recording is mapped: :func:`kamlog.views.scene.scene_from_recording` describes what
-is drawn (the same description
-the live views and the Foxglove export use) and :class:`kamlog.views.rerun_view.RerunAdapter` logs
-it, entities mirroring the MCAP topics on one ``iteration`` timeline (the entity list is in
-``kamlog.views.rerun_view``). The blueprint is sent active, so both the native and the web viewer
-open the file in kamlog's layout.
-
-Analytic recordings (``--target gaussian|banana``) have no object or hand: proposals and chain use
-the first three coordinates of the state.
+:func:`replay` reads a recording (a damaged one only with ``allow_damaged``) and writes a ``.rrd`` file (by
+default next to it, :func:`default_output`), spawns a native viewer or serves it over gRPC;
+:func:`log_recording` logs it into a given ``rerun.RecordingStream``. The scene is
+:func:`kamlog.views.scene.scene_from_recording`'s, logged by :class:`kamlog.views.rerun_view.RerunAdapter`
+with kamlog's blueprint sent active. Analytic recordings draw the first three coordinates of the state.
+Failures are a ``KamlogError`` (``RecordingWriteError`` for an unwritable ``out``). See docs/views.md.
 """
 
 from __future__ import annotations

@@ -1,17 +1,11 @@
 """One self-contained HTML page of a folder of runs or a ``kamlog reproduce`` output (``kamlog report``).
 
-Someone sharing a grid's results wants one file to open, not a folder of Markdown and PNGs. The page
-needs no network: every image is an inline PNG (``data:image/png;base64``, drawn with matplotlib),
-the one script (click a column header to sort the runs table) and the style are inline, and nothing
-links outside the page. It holds, in order:
-
-- the runs table (:func:`kamlog.analysis.stats.stats_table`, its terminal columns), sortable;
-- for a reproduction (``reproduce.json`` and ``runs.csv`` in the folder): Tables II and III beside
-  the paper's (:mod:`kamlog.analysis.paper`) with their figures, and the paper's claims tested over
-  the seeds (:mod:`kamlog.analysis.claims`);
-- why proposals ended as they did and their rim distances, per phase (:mod:`kamlog.analysis.breakdown`);
-- per configuration, the feasible proposals found so far over the iterations, one line per run;
-- the best distinct grasps of each object (:mod:`kamlog.analysis.grasps`).
+:func:`report` reads the folder's recordings (and, for a reproduction, its ``reproduce.json`` and
+``runs.csv``) and writes one HTML file that needs no network: images are inline PNGs drawn with matplotlib,
+script and style are inline. In order: the sortable runs table; Tables II and III beside the paper's with
+their figures and the claims (a reproduction only); the reason and rim-distance breakdowns; the feasible
+proposals over the iterations per configuration; the best distinct grasps of each object. An existing
+``out`` without ``force``, or a folder without runs, is a ``KamlogError``. See docs/exports.md.
 """
 
 from __future__ import annotations
@@ -218,7 +212,7 @@ def _grid_labels(runs: pl.DataFrame, folder: Path) -> pl.DataFrame:
 
 
 def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = False) -> Path:
-    """Write the report page of the runs under ``folder`` to ``out`` (see the module docstring).
+    """Write the report page of the runs under ``folder`` to ``out`` (see docs/exports.md).
 
     Raises:
         KamlogError: ``folder`` is missing or holds no run recordings, or ``out`` is in the way

@@ -1,31 +1,11 @@
 """Run rows: the statistics of one recording, and a table of one row per run.
 
-The quantity the paper reports (Zech, Xiong, Piater, Tables II and III) is the "number of sampled
-gripper poses yielding feasible grasps". kamlog makes it precise (docs/method.md): the number of proposals g*
-whose evaluation was feasible. :func:`run_row` counts it from the ``/sim/evaluation`` messages
-themselves (not from ``/run/summary``), so a truncated recording is counted up to its last complete
-chunk; it is reported for the whole run and for the sampling phase (iterations j ≥ burn-in), with the
-distinct feasible accepted states and the best ε beside it. ``distinct_feasible`` counts the distinct
-feasible grasps: the feasible poses clustered by position and orientation, with the tolerance named in
-``distinct_tolerance`` (:mod:`kamlog.analysis.grasps`, the same clustering as ``kamlog grasps``).
-Analytic targets (``--target gaussian``) evaluate no grasps: their evaluations carry reason
-``"analytic"`` and count 0, as in the run loop. :func:`rule_counts` counts the same proposals under
-each hold rule, :func:`config_columns` shows the run's readings of the paper as columns.
-
-Other columns: acceptance rate per phase (mean of ``/sampler/acceptance.accepted``), the effective
-sample size of the chain's log π in the sampling phase (:func:`kamlog.sampler.diagnostics.
-effective_sample_size`; null when the chain is too short to trust), evaluations per second of wall
-time and the wall time (``/run/summary``, or the span of message log times for a truncated file).
-
-The prior kind is the paper's row label, taken from the ``/run/config.prior`` provenance: a random
-history → ``np`` (``rw`` for an RW run), the chain of a run on the same object → ``p``, the chain of
-a run on another object (directly or through a chain seed file) → ``c``, a subsample seed → ``z``.
-
-Speed. Statistics over a folder of runs read only four channels, in one verified pass over each
-file (:func:`kamlog.recording.reader.scan`, every intact chunk); only the wanted messages' JSON
-bytes are handed to polars' NDJSON parser.
-
-Summaries over seeds and the paper's layouts of these rows: :mod:`kamlog.analysis.stats`.
+:func:`run_row` reads one recording (finished, truncated or damaged: counted from its intact chunks) and
+returns a dict: the paper's count, the proposals whose evaluation was feasible (whole run and sampling
+phase, counted from ``/sim/evaluation``), the distinct feasible grasps, acceptance rates, the ESS of log π
+(null when too short), speed, status, the prior kind and configuration label, and the run's readings as
+columns (:func:`config_columns`, :func:`rule_counts`). :func:`stats_table` stacks the rows of files or
+folders into one polars frame. Unreadable input is a ``KamlogError``. The columns: docs/analysis.md.
 """
 
 from __future__ import annotations
@@ -211,7 +191,7 @@ def _distinct(currents: Iterable[Sequence[float]]) -> int:
 
 
 def run_row(path: str | os.PathLike) -> dict[str, Any]:
-    """The statistics of one run recording (see the module docstring for every column).
+    """The statistics of one run recording (docs/analysis.md describes every column).
 
     Args:
         path: a kamlog run recording (finished or truncated).

@@ -1,14 +1,10 @@
 """Run statistics over seeds, and the paper's Table II/III layouts, from a table of run rows.
 
-The rows, one per recording, are :mod:`kamlog.analysis.run_rows`'s (:func:`stats_table`, :func:`run_row`:
-the feasible-proposal count of the paper's tables and every other column).
-This module groups them: :func:`summarise` gives mean, sd and n over the runs (seeds) of each group,
-in the paper's object and configuration order; :func:`layout` pivots them into the paper's Table II
-(learning: RW MCMC, Kameleon [b, np] and [b, p]) or Table III (transfer: [b, c] and [0, z]) with
-``mean ± sd`` cells; :func:`report` is what ``kamlog stats`` shows, :func:`display_frame` and
-:func:`format_table` how (aligned text, csv, json or parquet).
-
-All functions are pure functions of recordings or polars frames.
+Input: a table of :mod:`kamlog.analysis.run_rows` rows (one per recording). :func:`summarise` gives mean, sd
+and n over the runs (seeds) of each group, in the paper's object and configuration order; :func:`layout`
+pivots them into Table II or Table III with ``mean ± sd`` cells; :func:`report` is what ``kamlog stats``
+shows, :func:`display_frame` and :func:`format_table` how (aligned text, csv, json or parquet). All are pure
+functions of polars frames; an unknown layout, format or column is a ``KamlogError``.
 """
 
 from __future__ import annotations

@@ -373,7 +373,7 @@ class FrozenZ:
 
 @dataclass
 class IterationBatch:
-    """One row per iteration of a run of consecutive iterations (see the module docstring).
+    """One row per iteration of a run of consecutive iterations (see docs/views.md).
 
     Per iteration (n rows): ``iterations``; proposal ``positions`` (n, 3), ``poses`` (n, 7, NaN where
     the proposal was no pose), ``feasible``, ``diverged``, ``epsilon``, ``colours`` (n, 4 RGBA) and

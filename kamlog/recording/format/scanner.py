@@ -120,7 +120,7 @@ def scan(
     profile: str | None = None,
     message_ok: Callable[[bytes], bool] | None = None,
 ) -> Contents:
-    """Read and verify an MCAP file (see the module docstring).
+    """Read and verify an MCAP file (what is checked: docs/recordings.md).
 
     Args:
         path: the file.
