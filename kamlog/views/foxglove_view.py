@@ -1,24 +1,12 @@
 """The scene (``kamlog.views.scene``) in Foxglove's schemas, through foxglove-sdk: the export and the live server.
 
-Foxglove draws 3D only from its own message types (foxglove-sdk's schemas: the app renders SceneUpdate, FrameTransforms and PosesInFrame, not JSON), so the scene is
-written as (frames: ``world`` ⊃ ``object`` ⊃ ``hand``, the palm frame at the evaluated pose):
-
-| topic | type | when | content |
-|---|---|---|---|
-| ``/scene/object`` | SceneUpdate | once | entities ``object`` (the mesh as a triangle list) and ``rim_points`` (spheres) |
-| ``/scene/hand`` | SceneUpdate | every iteration | entity ``hand`` in frame ``hand``: palm cube, fingers as line strips at the final joint angles |
-| ``/scene/proposals`` | SceneUpdate | every iteration | entity ``proposal/<j>``: a sphere by outcome; infeasible ones expire after 200 iterations, feasible ones stay |
-| ``/scene/chain`` | SceneUpdate | every accepted move | entity ``chain/<j>``: the move's segment (expires after 200 iterations) |
-| ``/scene/contacts`` | SceneUpdate | every iteration | entity ``contacts``: a sphere per contact (by finger) and force arrows ending at the contact |
-| ``/tf`` | FrameTransforms | once; every iteration | ``world → object`` (identity); ``object → hand`` (the palm pose) |
-| ``/poses/proposal``, ``/poses/chain`` | PosesInFrame | every iteration | g* and the chain's state (quaternion normalised), frame ``object`` |
-| ``/poses/subsample`` | PosesInFrame | when z freezes | the frozen z |
-| ``/series`` | JSON | every iteration | iteration, T, log π of chain and proposal (null for −inf), acceptance rate, feasible count |
-| ``/run/config``, ``/run/summary`` | JSON | once | the recording's payloads, with kamlog's schemas |
-
-In an export, iteration j is stamped ``start + (j + 1) · 10 ms`` (the recording's own log times are
-wall-clock instants about 0.5 ms apart; at 1× Foxglove then plays 100 iterations per second), and the
-recording's metadata is copied. ``foxglove_layout.json`` beside this module is a layout for these topics.
+:class:`FoxgloveAdapter` logs a :class:`~kamlog.views.scene.RunScene` and its iteration batches as SceneUpdate,
+FrameTransforms and PosesInFrame messages (frames ``world`` ⊃ ``object`` ⊃ ``hand``) plus JSON ``/series``,
+``/run/config`` and ``/run/summary`` to the sinks of one ``foxglove.Context`` (an MCAP file, a WebSocket
+server). :func:`export` is ``kamlog replay --to foxglove``: ``RUN.foxglove.mcap`` (:func:`default_output`),
+iteration j stamped ``start + (j + 1) · ITERATION_NS``, the recording's metadata copied. :data:`LAYOUT_PATH`
+is a layout for these topics. foxglove-sdk missing is a ``KamlogError`` with :data:`INSTALL_HINT`; so are a
+non-run recording and an ``out`` in the way. The topic table: docs/views.md.
 """
 
 from __future__ import annotations

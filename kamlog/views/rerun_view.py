@@ -1,28 +1,11 @@
 """The scene (``kamlog.views.scene``) in Rerun: the adapter that replay and the live view share.
 
-Entity paths mirror the MCAP topics, everything per iteration sits on one
-``iteration`` sequence timeline, static data is logged ``static=True``, per-iteration data goes in
-whole columns through ``send_columns`` (a replay is a few dozen calls; a live batch the same few).
-
-Entities:
-
-- ``/object/model/mesh`` (Mesh3D), ``/object/model/rim_points`` (Points3D), ``/sim/evaluation/hand/palm``
-  (Boxes3D), ``/run/config`` (TextDocument): static;
-- ``/sampler/proposal`` (every proposal g*, coloured and sized by outcome) and
-  ``/sampler/proposal/feasible`` (only the feasible ones, larger, coloured by ε);
-- ``/sampler/acceptance/chain`` (a segment per accepted move) and ``/sampler/acceptance/current``;
-- ``/sim/evaluation/hand`` (Transform3D of the palm at the executed pose) and ``/sim/evaluation/hand/fingers``
-  (LineStrips3D); ``/sim/evaluation/proposed_hand`` (Transform3D of the palm at the proposal, scaled
-  to nothing where the approach did not move the hand) with its static ``palm`` (Boxes3D, translucent),
-  and ``/sim/evaluation/approach`` (a line from the proposed to the executed grasp frame);
-- ``/sim/contacts/points`` and ``/sim/contacts/forces`` (Arrows3D ending at the contact);
-- series ``/sampler/temperature``, ``/sampler/acceptance/log_density``, ``/sim/evaluation/log_density``,
-  ``/sampler/acceptance/rate``, ``/sim/evaluation/feasible_count``;
-- ``/sampler/subsample`` (a text event) and ``/sampler/subsample/z`` when z freezes.
-
-The blueprint's "Grasps" view shows the last :data:`~kamlog.views.scene.RECENT_ITERATIONS`
-iterations of proposals and chain with every feasible grasp of the run so far; its "All proposals" tab
-shows the whole history. Plots span the whole run.
+:class:`RerunAdapter` logs a :class:`~kamlog.views.scene.RunScene` once (:meth:`~RerunAdapter.static`,
+``static=True``) and each :class:`~kamlog.views.scene.IterationBatch` (:meth:`~RerunAdapter.batch`) into one
+``rerun.RecordingStream``, as whole columns through ``send_columns`` on the ``iteration`` sequence timeline;
+entity paths mirror the MCAP topics. :func:`blueprint` is kamlog's layout (a "Grasps" view of the last
+:data:`~kamlog.views.scene.RECENT_ITERATIONS` iterations, an "All proposals" tab, plots over the whole run),
+:func:`new_stream` a stream for it. It never reads the simulator. The entity list: docs/views.md.
 """
 
 from __future__ import annotations

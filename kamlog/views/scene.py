@@ -1,27 +1,12 @@
-"""What a view of a run draws, described once: every viewer adapter (Rerun replay, live Rerun, live
-Foxglove, the Foxglove export) turns these arrays into its own messages and nothing else.
+"""What a view of a run draws, described once as arrays; every viewer adapter turns them into its own messages.
 
-A run's scene has two parts:
-
-- :class:`RunScene`, drawn once: the object mesh (vertices, faces, smooth normals), its rim points,
-  the hand's static geometry (palm box), where a camera should look, and a text describing the run;
-- :class:`IterationBatch`, one row per iteration for a run of consecutive iterations: the proposal
-  g* (position, colour and size by outcome: infeasible small and light, feasible coloured by ε on a
-  fixed scale, diverged red), the accepted chain segments, the chain's state, the hand at the
-  evaluated pose (palm transform from g: the grasp frame sits 0.15 m out along the palm axis; finger
-  polylines by MuJoCo forward kinematics on ``kamlog/sim/assets/sdh.xml`` at the evaluation's final
-  joint angles), the contacts (points coloured by finger, force arrows ending at the contact along the
-  normal, hand into object, 2 mm per newton), and the series T, log π of the chain and of the proposal,
-  the running acceptance rate and the cumulative feasible count. When the run's approach stage moved
-  the hand (``/sim/evaluation`` ``executed_pose`` differs from the proposal), the hand, its fingers and
-  the contacts are at the executed pose, and the proposed hand (its palm) and the approach (a line
-  from the proposed to the executed grasp frame) are drawn too; otherwise both coincide and only
-  the one hand is drawn.
-
-A replay builds one batch of the whole run; a live view builds a batch every few tenths of a second
-from the same messages the run hands its recorder. :class:`SceneBuilder` keeps the running counts
-between batches, so the batches of a live view concatenate to the replay's single batch. All scales
-are fixed (not relative to the run's best ε or largest force), for the same reason.
+:func:`scene_from_recording` maps a :class:`~kamlog.recording.Recording` to a :class:`RunScene` (drawn once:
+object mesh, rim points, palm box, camera, run text) and one :class:`IterationBatch` (one row per iteration:
+proposal by outcome, chain segments and state, the hand and its fingers at the evaluated pose, the proposed
+hand where an approach moved it, contacts and force arrows, the series). :class:`SceneBuilder` builds the same
+batches from the messages a live run hands its recorder, keeping running counts, so a live view's batches
+concatenate to the replay's one. Invariant: all scales are fixed (``kamlog.views.style``), never relative to
+the run. The scene in detail: docs/views.md.
 """
 
 from __future__ import annotations

@@ -1,15 +1,12 @@
 """The base of a live view (``kamlog run --view``) and the tee that hands it the recorder's calls.
 
-The run hands the view exactly what it hands its recorder (:class:`ObservedSink` tees the calls): the
-static messages once and one ``write_many`` per iteration. The run's thread only appends them to a
-list; a worker thread takes the list every :data:`FLUSH_SECONDS`, builds a scene batch with the
-replay's code (``kamlog.views.scene``) and sends it through the viewer's adapter, series as columns.
-So the live scene is the replay's scene, sent in batches.
-
-The MCAP recording stays the source of truth: the view never changes a payload, and a viewer that
-fails or goes away (refused connection, killed viewer, a bug in a view) costs one warning line, after
-which the view drops everything it is handed and the run goes on. Ctrl-C finishes the recording as
-without a view (the view is closed after the recorder, with a bounded wait).
+:class:`ObservedSink` wraps a recording sink and hands an :class:`Observer` the same calls (the static
+messages once, one ``write_many`` per iteration). :class:`LiveView` is such an observer: the run's thread
+only appends, and a worker thread builds the replay's scene batches every :data:`FLUSH_SECONDS` and sends
+them through a subclass's :meth:`~LiveView.start`, :meth:`~LiveView.send` and :meth:`~LiveView.stop`.
+Invariants: the recording is the source of truth (a view never changes a payload); a failing viewer costs
+one warning line, then the view drops everything and the run goes on; :meth:`~LiveView.close` waits at
+most :attr:`~LiveView.close_seconds`. See docs/views.md.
 """
 
 from __future__ import annotations

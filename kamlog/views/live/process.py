@@ -1,25 +1,12 @@
 """A live view in a process of its own: the run's process only pickles what it hands the view.
 
-Why a process: in a thread, the view's work (the scene batches, rerun's and foxglove-sdk's
-serialisation) holds the GIL that the sampler and the MuJoCo bindings need, and competes with the run
-for the CPU at the same priority. In a process the run keeps its interpreter to itself, and the view
-yields the CPU to it (``bench/bench_views.py`` measures both, in one invocation).
-
-The run's thread appends each call to a list; a feeder thread pickles the list every
-:data:`~kamlog.views.live.base.FLUSH_SECONDS` (the payloads of a 5000-iteration run pickle in ~0.03 s) and
-writes it to the child's stdin. The child (:func:`main` in a fresh interpreter that never imports the
-caller's script) unpickles the factory it is given, calls it for the in-process view, and replays the
-calls into it. The child is in a process group of its own, so Ctrl-C reaches only the
-run, which finishes its recording first and then closes the view; it runs at niceness
-:data:`VIEW_NICENESS`, so where it competes with the run for a core the run wins.
-
-Messages from the child are ``("ready", announcement)``, ``("failed", warning line)``,
-``("ending", None)`` (it has the end of the run) and ``("closed", batches)``.
-A child that fails, dies or cannot start costs one warning line printed here, and the run goes on.
-The run's end waits for "closed" (~10 ms after "ending" on an idle machine), up to
-:attr:`ProcessView.close_seconds`, not for the child's exit. A child still drawing then has
-fallen behind (a busy machine: it yields to runs); it finishes on its own, and ends at the latest
-:data:`~kamlog.views.live.base.CLOSE_LIMIT_SECONDS` after the run.
+:class:`ProcessView` is the observer a run calls with its recorder's calls; a feeder thread pickles them
+every :data:`~kamlog.views.live.base.FLUSH_SECONDS` to a child (:func:`main`, a fresh interpreter in its own
+process group at niceness :data:`VIEW_NICENESS`) that makes the view with a picklable :data:`ViewFactory` and
+replays the calls into it. Invariants: the view never changes the recording, and a child that fails, dies
+or cannot start costs one warning line while the run goes on. :meth:`ProcessView.close` waits up to
+:attr:`ProcessView.close_seconds` for the child to show the end, not for its exit; the child ends at the
+latest :data:`~kamlog.views.live.base.CLOSE_LIMIT_SECONDS` after the run. Why, and the protocol: docs/views.md.
 """
 
 from __future__ import annotations
