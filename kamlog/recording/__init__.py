@@ -1,19 +1,14 @@
 """MCAP recording: write every step of a run as JSON messages, read a recording back as polars frames.
 
-A recording is one MCAP file per run: one JSON Schema per channel, JSON messages in zstd chunks, the
-run configuration as MCAP metadata. The package has three layers, each importing only those below it:
-
-- ``format/``, the MCAP format on streams, knowing nothing of kamlog: ``stream_writer`` (the fast
-  chunked writer), ``scanner`` (one verified pass over a file, resynchronising after damage),
-  ``chunks`` (one chunk decompressed, checked, split), ``records`` (the framing they share).
-- ``files``, the file policy: opening, the lock, overwrite, the timed crash-safe flush.
-- kamlog's recordings: ``schemas`` (the channel schemas, ``PROFILE``), ``encoding`` (JSON bytes,
-  ``null`` ↔ −inf), ``frames`` (polars frames, ``Recording``), ``writer`` (``Writer``, joining the
-  layers), ``sinks`` (``Sink``, ``MemorySink``, ``NullSink``), ``reader`` (``read``,
-  ``iter_messages``, ``read_indexed``, ``scan``), ``validation`` (``validate``), ``guard`` (any
-  other failure while using a recording becomes a ``RecordingError`` naming the file).
-
-Everything public is importable from ``kamlog.recording`` itself."""
+A recording is one MCAP file per run: one JSON Schema per channel, JSON messages in zstd chunks, the run
+configuration as MCAP metadata. Three layers, each importing only those below it: ``format/`` (MCAP on
+streams, knowing nothing of kamlog), ``files`` (opening, the lock, overwrite, the timed crash-safe flush)
+and kamlog's own modules (``schemas``, ``encoding``, ``frames``, ``writer``, ``sinks``, ``reader``,
+``validation``, ``guard``). Everything public is importable from ``kamlog.recording`` (``Writer``, the
+sinks, ``read``, ``iter_messages``, ``read_indexed``, ``validate``, ``Recording``, ...). Every failure is a
+``KamlogError`` naming the file (``kamlog.errors.RecordingError``, ``RecordingWriteError``). The map of
+the layers: docs/architecture.md; what reading checks: docs/recordings.md.
+"""
 
 from kamlog.recording.encoding import NEG_INF, encode
 from kamlog.recording.format.records import MAGIC

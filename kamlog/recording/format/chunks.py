@@ -1,15 +1,11 @@
 """One chunk of a recording: decompressed, checked against its CRC, split into its message records.
 
-A Chunk record's body is: message start and end time (u64), uncompressed size (u64), uncompressed
-CRC-32 (u32), compression (u32 length + text), records (u64 length + bytes). Inside are Schema,
-Channel and Message records. The MessageIndex records that follow a chunk give each message's offset
-in the decompressed records; :func:`split` uses them to find the messages without a Python loop
-(numpy gathers every record's opcode, length, channel, sequence and log time), and checks that they
-agree with the data: every indexed offset starts a Message record of its channel, the records tile
-the chunk exactly (no gap, no overlap, no message left out of the index).
-When they do not, the chunk is split record by record instead and the disagreement is reported.
-Anything wrong with the chunk itself (framing, compression, CRC) is a :class:`ChunkError`: the chunk
-is lost, the reader goes on with the next one.
+:func:`chunk_head` parses a Chunk record's fixed fields, :func:`decompress` decompresses its records and
+checks their size and CRC-32, :func:`split` splits them into messages through the chunk's MessageIndex
+records (numpy, no Python loop) when those agree with the data, else record by record
+(:func:`split_linear`) with the disagreement in ``Split.index_problem``; :func:`split_trusted` serves a file
+whose data-section CRC matched. Anything wrong with the chunk itself (framing, compression, CRC) raises
+:class:`ChunkError`: the chunk is lost and the reader goes on. The layout and the checks: docs/recordings.md.
 """
 
 from __future__ import annotations
@@ -80,8 +76,8 @@ def decompress(
 ) -> bytes:
     """The chunk's records, decompressed and (with ``check_crc``) checked against the chunk's CRC-32.
 
-    Pass one ``decompressor`` for all the chunks of a file: making a zstd context per chunk doubles
-    the time decompression takes.
+    Pass one ``decompressor`` for all the chunks of a file: making a zstd context per chunk costs
+    about as much again as the decompression (docs/benchmarks.md).
     """
     raw = memoryview(data)[head.records_start : head.records_end]
     if head.compression == "zstd":

@@ -1,26 +1,13 @@
 """One verified pass over an MCAP file's bytes: every intact chunk's messages, and what was found wrong.
 
-The pass walks the data section's records in file order (a recording has a few dozen top-level
-records: header, metadata, one Chunk plus its MessageIndex records per flush, DataEnd), so a finished
-and a footerless or cut file are read the same way; the summary of a finished file is used to check
-what was read, and to find the chunks again after damage. What is checked:
-
-- the footer's summary CRC (a summary that fails it is ignored, and the file is read as if it had none);
-- the data-section CRC in DataEnd. When it matches, the compressed chunks are as written, so the
-  chunks' own CRCs (over the larger decompressed bytes) are skipped; otherwise every chunk is checked
-  against its CRC-32 and a chunk that fails is lost, not the rest;
-- each chunk's framing, compression and message index (:mod:`kamlog.recording.format.chunks`);
-- the summary against the data: the chunk index names the chunks read, and the statistics' message
-  counts per channel equal the messages read;
-- the order of the messages: on every channel sequence numbers (the iteration) never decrease. An
-  exact copy of an earlier chunk is dropped; chunks found out of order are put back in order;
-- in a file found damaged, that every message decodes (the caller's ``message_ok``): a chunk whose
-  bytes were edited with its CRC fixed is dropped rather than failing the whole read.
-
-A record whose length runs past the end of the file ends a cut file (``truncated``); anywhere else, or
-an opcode kamlog never writes, is damage, after which the pass resynchronises on the next chunk (the
-summary's chunk index when it is intact, else a search for a record that parses as a chunk). Every
-problem becomes one sentence in ``Contents.problems``; a file with problems is ``damaged``.
+:func:`scan` reads a finished, footerless or cut file the same way (the data section in file order) and
+returns :class:`Contents`: the wanted channels' message data from intact chunks in write order, every
+channel's sequence numbers, metadata, and whether the file is ``finished`` or ``truncated``. It checks the
+summary and data-section CRCs, each chunk (:mod:`kamlog.recording.format.chunks`), the summary against the
+data and the order of sequences; damage after the header never raises: the pass resynchronises on the next
+chunk and each problem is one sentence in ``Contents.problems`` (``damaged`` when any). ``RecordingError``:
+the file cannot be opened, is not MCAP, or has no readable header or another profile. The checks in
+detail: docs/recordings.md.
 """
 
 from __future__ import annotations

@@ -1,14 +1,12 @@
-"""A fast MCAP writer on a binary stream: messages into zstd chunks, indexes, summary and footer.
+r"""A fast MCAP writer on a binary stream: messages into zstd chunks, indexes, summary and footer.
 
-The run loop writes ~4.5 messages per iteration, so the per-message cost is the recorder's cost.
-``StreamWriter`` therefore builds message records itself instead of going through mcap's
-pure-Python writer (a dataclass, a ``BytesIO`` and five ``struct`` calls per message): one encoding,
-one precompiled ``struct`` pack of the 31-byte record head appended with the data to a ``bytearray``
-holding the open chunk, and the (log time, offset) pair appended to the channel's ``array('Q')``
-message index. Once per chunk it computes the chunk's times and CRC-32, compresses it and writes the
-Chunk and MessageIndex records. Every record but the message and its index is serialised by mcap's
-own record classes, in the layout and order of mcap's ``Writer``: with the same zstd level the
-stream is that writer's byte for byte (``tests/test_recording_mcap.py``).
+:class:`StreamWriter` writes one MCAP file: :meth:`~StreamWriter.start`, metadata and channels,
+then :meth:`~StreamWriter.write_many` (one encoding and one packed record head per message, into the open
+chunk and its message index), :meth:`~StreamWriter.close_chunk` / :meth:`~StreamWriter.write_chunk` (times,
+CRC-32, zstd, the Chunk and MessageIndex records) and :meth:`~StreamWriter.finish` (summary and footer).
+Invariant: with the same zstd level the bytes equal mcap's own ``Writer``'s (``tests/test_recording_mcap.py``).
+The stream's ``OSError``\ s pass through; the caller decides what a failed write means. Why it is hand-built:
+docs/recordings.md.
 """
 
 from __future__ import annotations
