@@ -1,17 +1,10 @@
-"""kamlog: a logged experiment recorder and offline analysis workbench for grasp learning by
-kernel adaptive MCMC (Zech, Xiong, Piater, "Active and Transfer Learning of Grasps by Kernel
-Adaptive MCMC").
+"""kamlog: a logged experiment recorder and offline analysis workbench for grasp learning by kernel adaptive
+MCMC (Zech, Xiong, Piater, "Active and Transfer Learning of Grasps by Kernel Adaptive MCMC").
 
-Public API (importable from notebooks):
-    kamlog.RunConfig            run configuration (Table I defaults)
-    kamlog.sampler.sample       run RW or Kameleon on any log density on R^d
-    kamlog.read(path)           a recording as one polars DataFrame per channel
-
-What lives where (docs/architecture.md has the map): ``sampler/`` (RW, Kameleon, annealing, the chain),
-``sim/`` (the SDH in MuJoCo, objects, rims, grasp execution, ε), ``recording`` (MCAP: schemas, writer,
-reader, frames), ``analysis/`` (stats, replay, the reproduction grid), ``runner`` (one recorded run),
-``seeds`` (priors and seed files), ``config`` (Table I defaults), ``evaluation`` (the Target protocol),
-``errors`` (``KamlogError``, the one error type at the boundary), ``cli`` (the thin typer layer).
+Public API (importable from notebooks): ``kamlog.RunConfig`` (a run's configuration, Table I defaults),
+``kamlog.sampler.sample`` (RW or Kameleon on any log density on R^d), ``kamlog.read(path)`` (a recording
+as one polars DataFrame per channel). Every failure at the library boundary is a
+:class:`~kamlog.errors.KamlogError`. The packages and modules, and what lives where: docs/architecture.md.
 """
 
 __version__ = "0.1.0"

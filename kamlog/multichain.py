@@ -128,7 +128,8 @@ def run_chains(
     if workers is None:
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     workers = max(1, min(workers, chains))
-    # fork: a chain process starts in milliseconds with kamlog already imported (spawn re-imports ~1 s).
+    # fork: a chain process starts with kamlog already imported; spawn re-imports it in every chain
+    # (the start-up times: docs/benchmarks.md).
     context = multiprocessing.get_context("fork")
     reports = context.Queue()
     pending = list(range(chains))

@@ -1,21 +1,12 @@
 """One recorded run: resolve the inputs, run the chain, write every step to an MCAP file.
 
-``run(config)`` is what ``kamlog run`` calls and what a notebook or an experiment grid calls the same
-way. Order of work, so that bad input leaves nothing behind:
-
-1. resolve everything that can fail on user input — the object, the prior, the output path, the
-   chain's initial state (a history may give no kernel width) — and only then create the recording;
-2. write ``/run/config`` (also as MCAP metadata), ``/object/model`` and ``/chain/initial``;
-3. step the chain (``kamlog.sampler.chain``), writing per iteration one ``/sampler/proposal``,
-   ``/sim/evaluation``, ``/sampler/acceptance`` and ``/sampler/temperature`` message, a
-   ``/sim/contacts`` message for every simulated evaluation, and ``/sampler/subsample`` messages
-   during burn-in (indices) and when z freezes (poses);
-4. in ``finally``, ``/run/summary`` with status ``completed``, ``interrupted`` (SIGINT/SIGTERM) or
-   ``failed``, and the MCAP footer.
-
-Randomness: one ``SeedSequence(rng_seed)`` per run, spawned into the chain's generators (proposal,
-acceptance, subsample), the initial-history draw and the start-point draw. A run without
-``rng_seed`` draws one and records it in the config, so every recording can be reproduced.
+:func:`run` takes a :class:`~kamlog.config.RunConfig` (what ``kamlog run``, a notebook and an experiment grid
+pass alike) and returns a :class:`RunResult`. It resolves everything that can fail on user input before it
+creates the recording (bad input raises ``KamlogError`` and writes nothing), then writes ``/run/config``,
+``/object/model`` and ``/chain/initial``, one set of messages per iteration, and in ``finally``
+``/run/summary`` (``completed``, ``interrupted`` on SIGINT/SIGTERM, or ``failed``) and the footer.
+Determinism: one ``SeedSequence(rng_seed)`` per run, spawned per consumer; a missing seed is drawn and
+recorded. The order of work in detail: docs/architecture.md ("One run, step by step").
 """
 
 from __future__ import annotations
@@ -255,11 +246,10 @@ class _IterationBuffer:
     """Hands the sink a few iterations' messages at a time, each iteration in one ``write_many``.
 
     Encoding 32 iterations back to back keeps the encoder in the CPU caches; encoding each right
-    after its physics step paid for cache misses: the time inside the Writer fell from 68–90 ms
-    (3.0–4.3 % of a default run, seeds 0–4) to 54–63 ms (1.7–3.2 %) in ``bench/bench_run.py``. An
-    iteration waits here at most
-    ``BATCH_SECONDS``, and every iteration is handed over before the run's summary, also after a
-    signal or an error; a SIGKILL loses these as it loses the writer's open chunk. The payloads are
+    after its physics step paid for cache misses (``bench/bench_run.py`` measures the time inside the
+    Writer; the figures are in docs/benchmarks.md). An iteration waits here at most ``BATCH_SECONDS``,
+    and every iteration is handed over before the run's summary, also after a signal or an error; a
+    SIGKILL loses these as it loses the writer's open chunk. The payloads are
     fresh objects per iteration, so holding them changes nothing (a test compares batch sizes 1 and
     32 payload by payload).
     """

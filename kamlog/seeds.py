@@ -1,19 +1,12 @@
 """Initial chain histories: random ones, the chain of an earlier run, and seed files for transfer.
 
-The paper's rows (docs/method.md, docs/reproduce.md):
-
-- ``np``: a random initial history (uniform poses in the reach box, uniform quaternions).
-- ``p``:  the chain of an earlier run on the same object (``--prior RUN.mcap``, e.g. an RW run).
-- ``c``:  transfer: the chain of a Kameleon run on a similar object (a ``chain`` seed file, or
-  ``--prior RUN.mcap`` of another object); the chain starts at a random element of it.
-- ``z``:  transfer: the subsample z of a run's last burn-in iteration (a ``subsample`` seed file);
-  z is frozen from the first iteration (no burn-in) and the chain starts at z's last element.
-
-"The chain" of a run is the state after each of its iterations (``/sampler/acceptance.current``,
-repeats included), i.e. what the run itself sampled, without the initial history it started from.
-
-A seed file is a small MCAP file with one ``/seed/history`` message (``schemas/seed_history.json``)
-holding the states and their provenance (source run, object, burn-in, kernel width).
+:func:`resolve_prior` turns ``config.prior`` (``random``, a run recording or a seed file) into an
+:class:`InitialHistory` for the paper's rows ``np``, ``p``, ``c`` and ``z``, with its provenance.
+:func:`extract_seed` / :func:`seed_from` take a run's ``chain`` (its states after each iteration, repeats
+included) or its ``subsample`` z at the last burn-in iteration as a :class:`Seed`; :func:`write_seed` and
+:func:`read_seed` store it as a small MCAP file with one ``/seed/history`` message. A missing, unusable or
+damaged source (without ``allow_damaged``) is a ``KamlogError``. The rows and the seed file:
+docs/cli.md ("Priors and seed files").
 """
 
 from __future__ import annotations
@@ -362,7 +355,7 @@ def _warn(message: str) -> None:
 def resolve_prior(
     config: RunConfig, *, object_name: str, dim: int, random_history: Callable[[int], np.ndarray]
 ) -> InitialHistory:
-    """Resolve ``config.prior`` into the run's initial history (the kinds: docs/method.md).
+    """Resolve ``config.prior`` into the run's initial history (the kinds: docs/cli.md).
 
     Args:
         config: the run's config.

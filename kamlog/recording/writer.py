@@ -31,7 +31,7 @@ from kamlog.recording.schemas import PROFILE, cached_schemas, kamlog_version, sc
 from kamlog.recording.sinks import SinkBase
 
 ZSTD_LEVEL = 1
-"""zstd level of the chunks: on kamlog's JSON chunks it is 2–3× faster than the library default (3) and no larger."""
+"""zstd level of the chunks: on kamlog's JSON chunks faster than the default, 3, and no larger (docs/benchmarks.md)."""
 
 
 class Writer(SinkBase):
@@ -175,8 +175,8 @@ class Writer(SinkBase):
         All or nothing: when one message fails, none of the call's messages is kept. Arguments and
         errors as in :meth:`write`, ``messages`` being ``(topic, payload)`` pairs in write order.
         """
-        # One call per iteration rather than per message saves a fifth of the recorder's time in a
-        # run (bench/bench_run.py).
+        # One call per iteration rather than per message saves recorder time in a run (bench/bench_run.py;
+        # the figure is in docs/benchmarks.md).
         if self._finished or self._broken is not None:
             self._check_open()
         if log_time_ns is None:
