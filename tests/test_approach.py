@@ -185,3 +185,72 @@ def test_replay_draws_the_hand_where_executed_and_the_proposed_hand_where_propos
     np.testing.assert_allclose(hand[i][0], palm_transforms(executed[None], 0.15)[0][0], atol=1e-6)
     np.testing.assert_allclose(proposed[i][0], palm_transforms(proposal[None], 0.15)[0][0], atol=1e-6)
     assert len(strips[i]) == 1 and all(len(strips[j] or []) == 0 for j in range(150) if j not in moved_rows)
+
+
+# ------------------------------------------------------------------ the bounding-sphere skip
+
+
+def _random_poses(n: int, seed: int) -> np.ndarray:
+    """``n`` poses around the plate (positions within 0.35 m, uniform orientations)."""
+    rng = np.random.default_rng(seed)
+    quats = rng.standard_normal((n, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    return np.hstack([rng.uniform(-0.35, 0.35, (n, 3)), quats])
+
+
+def _sphere_entry_by_scan(ev: GraspEvaluator, palm: np.ndarray, rot: np.ndarray, ds: float) -> float:
+    """The first travel on a grid of ``ds`` where any hand/object bounding-sphere pair overlaps."""
+    bound = ev._contact_bound
+    assert bound is not None
+    hand = palm + bound.hand @ rot.T
+    for s in np.arange(0.0, 0.3 + ds, ds):
+        gaps = np.linalg.norm((hand + s * rot[:, 2])[:, None, :] - bound.obstacles.T[None], axis=2) ** 2
+        if (gaps <= bound.reach_sq).any():
+            return float(s)
+    return math.inf
+
+
+def test_the_contact_bound_is_mujocos_sphere_filter_and_never_skips_a_collision():
+    """Below ``first_contact`` no travel collides (checked by MuJoCo at 12 travels per pose), and the
+    bound is where the spheres first overlap (a 0.1 mm scan), not merely something conservative."""
+    from kamlog.sim.grasp import GRASP_FRAME_OFFSET
+
+    ev = evaluator("forward")
+    bound = ev._contact_bound
+    assert bound is not None
+    finite = 0
+    for x in _random_poses(150, seed=11):
+        rot = quat_to_matrix(x[3:])
+        palm = x[:3] - GRASP_FRAME_OFFSET * rot[:, 2]
+        free_until = bound.first_contact(palm, rot)
+        scanned = _sphere_entry_by_scan(ev, palm, rot, 1e-4)
+        if math.isinf(scanned):
+            assert free_until > 0.3
+        else:
+            assert scanned - 1e-4 <= free_until <= scanned + 1e-12
+        if 0.0 < free_until < 0.3:
+            finite += 1
+        ev.data.qpos[:] = ev._open_qpos
+        ev.data.mocap_quat[ev.scene.mocap] = x[3:]
+        if free_until > 0.0:
+            for s in np.linspace(0.0, min(free_until, 0.3), 12, endpoint=False):
+                assert not ev._open_collides(palm + s * rot[:, 2]), (x.tolist(), s)
+    assert finite >= 15  # the bound is informative on a share of the poses, not 0 or inf throughout
+
+
+def test_the_skip_leaves_every_evaluation_as_it_was():
+    """The forward approach with the skip gives the evaluation the full search gives (all fields), on
+    poses around the designed one short of the plate (±3 cm, quaternion ±0.1) and random ones."""
+    ev = evaluator("forward")
+    bound = ev._contact_bound
+    rng = np.random.default_rng(12)
+    near = SHORT_OF_PLATE + np.hstack([rng.uniform(-0.03, 0.03, (40, 3)), rng.uniform(-0.1, 0.1, (40, 4))])
+    poses = np.vstack([near, _random_poses(20, seed=12)])
+    with_skip = [ev.evaluate(x) for x in poses]
+    ev._contact_bound = None  # the search checks every step
+    try:
+        without = [ev.evaluate(x) for x in poses]
+    finally:
+        ev._contact_bound = bound
+    assert with_skip == without
+    assert sum(e.approach_travel != 0.0 for e in with_skip) >= 10
