@@ -25,6 +25,12 @@ UNSHIPPED = re.compile(r"DESIGN\.md|STYLE\.md|reference/")
 
 MODULES = sorted(PACKAGE.rglob("*.py"))
 DOCS = [*sorted((ROOT / "docs").rglob("*.md")), ROOT / "README.md"]
+CODE = [
+    *MODULES,
+    *(p for folder in ("tests", "bench", "scripts") for p in sorted((ROOT / folder).rglob("*.py"))),
+]
+"""Every Python file of the repository; this file names the notes on purpose and is left out."""
+CODE.remove(Path(__file__).resolve())
 
 
 def _name(path: Path) -> str:
@@ -64,7 +70,7 @@ def test_module_docstring_is_short(path: Path) -> None:
     )
 
 
-@pytest.mark.parametrize("path", MODULES, ids=_name)
+@pytest.mark.parametrize("path", CODE, ids=_name)
 def test_no_citation_of_unshipped_notes_in_code(path: Path) -> None:
     found = prose(path.read_text(encoding="utf-8"))
     cited = [f"line {line}: {text.strip()[:80]}" for line, text in found if UNSHIPPED.search(text)]

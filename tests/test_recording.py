@@ -211,7 +211,7 @@ def recorded(tmp_path):
 def test_schemas_one_per_channel_and_valid():
     schemas = load_schemas()
     files = sorted((Path(__file__).resolve().parents[1] / "schemas").glob("*.json"))  # the repository's
-    # The ten run channels of DESIGN.md plus the seed file's channel.
+    # The ten run channels (kamlog/channels.py) plus the seed file's channel.
     assert len(schemas) == len(files) == 11
     assert set(schemas) == {
         "/run/config",
@@ -337,7 +337,7 @@ def test_validate_names_the_bad_message(tmp_path):
 
 
 def test_memory_twin_equals_mcap(tmp_path):
-    """STYLE.md item 7: one stream through both sinks reads back equal, as messages and as frames."""
+    """One stream through both sinks reads back equal, as messages and as frames."""
     path = tmp_path / "twin.mcap"
     memory = MemorySink(metadata=METADATA)
     with Writer(path, metadata=METADATA) as writer:

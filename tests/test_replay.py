@@ -162,7 +162,8 @@ def test_hand_transform_puts_the_grasp_frame_at_the_pose(grasp_rrd):
 def test_hand_kinematics_matches_the_sdh_numbers():
     hand = HandModel()
     straight = hand.finger_points(np.zeros((1, 8)))[0]
-    # reference/sdh.md: finger bases on a 38.1 mm circle, proximal joints at z = 0.091, open tips at z = 0.246.
+    # The SDH URDF (ipa320 schunk_description): finger bases on a 38.1 mm circle, proximal joints at
+    # z = 0.091, open tips at z = 0.246.
     np.testing.assert_allclose(straight[:, 1, 2], 0.091, atol=1e-6)
     np.testing.assert_allclose(straight[:, 3, 2], 0.246, atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(straight[:, 0, :2], axis=1), 0.0381, atol=5e-4)

@@ -89,7 +89,7 @@ def test_protocol_rows_priors_iterations_and_seeds(tmp_path):
             source = by_name[seed.deps[0]]
             assert seed.seed_kind == "chain" and c.prior == str(seed.path) and c.iterations == 5000
             assert source.labels["object"] == SIMILAR[t.labels["object"]]
-            assert source.labels["configuration"] == row.replace(",c]", ",p]")  # DESIGN.md's default source
+            assert source.labels["configuration"] == row.replace(",c]", ",p]")  # the default source
             assert c.burn_in == source.config.burn_in
         else:  # [0, z from b]
             (seed,) = t.deps

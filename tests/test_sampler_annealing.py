@@ -1,4 +1,4 @@
-"""The annealing schedule and the two acceptance rules (DESIGN.md "Simulated annealing")."""
+"""The annealing schedule and the two acceptance rules (docs/method.md)."""
 
 import itertools
 import math

@@ -1,4 +1,4 @@
-"""The chain loop: determinism (STYLE.md item 9), the init/step API, targets, errors, the history."""
+"""The chain loop: determinism (one seed, one chain), the init/step API, targets, errors, the history."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The MCMC Kameleon proposal and its adaptation (reference/kameleon.md, DESIGN.md "MCMC Kameleon").
+"""The MCMC Kameleon proposal and its adaptation (docs/method.md; Sejdinovic et al. 2014).
 
 The fast O(n d²) covariance and the Cholesky log density are checked against the paper's formula
 built naively (explicit n × n centring matrix H, scipy's multivariate_normal); the chain's records

@@ -1,4 +1,4 @@
-"""Statistical tests that can fail (STYLE.md item 8): both samplers on correlated Gaussians.
+"""Statistical tests that can fail: both samplers on correlated Gaussians.
 
 For each sampler and target (the fixed correlated 2-D and 7-D Gaussians of
 ``kamlog.sampler.targets.default_gaussian``) the post-burn-in chain must pass:
@@ -15,7 +15,7 @@ even when the ESS estimate is 25 % optimistic. Negative controls: the same check
 target (mean shifted by 0.5 sd; variance inflated by 1.5) must fail, and a Kameleon chain with the
 asymmetric correction dropped must fail the variance check on a target where the correction matters.
 
-Kameleon parameters on these unit-scale targets (reference/kameleon.md §1, §4): Table I's γ = 1e-4
+Kameleon parameters on these unit-scale targets (docs/method.md, "The samplers in detail"): Table I's γ = 1e-4
 and ν = 2.38/√6 are scaled for the grasp space and leave a Gaussian-kernel proposal badly scaled, so
 the tests use γ = 0.1 (≈ 0.1–0.2 × the targets' smallest sd, enough to explore where the kernel term
 vanishes), the adaptive-Metropolis ν of ``adaptive_metropolis_nu`` as the start, and ``adapt_nu`` to

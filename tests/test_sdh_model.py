@@ -16,7 +16,7 @@ from kamlog.sim.scene import ACTUATORS, FINGERS, HINGES, SDH_XML, build_scene
 
 HALF_PI = math.pi / 2
 
-# The URDF chain of reference/sdh.md (ipa320 schunk_description sdh.urdf.xacro), computed here in
+# The URDF chain of the SDH (ipa320 schunk_description sdh.urdf.xacro), computed here in
 # numpy independently of the MJCF: (parent, child, origin xyz, rpy yaw, axis or None for fixed).
 URDF_JOINTS = [
     ("palm", "finger_11", (0.01905, 0.033, 0.0745), math.pi, (0, 0, 1), "knuckle"),
@@ -105,7 +105,7 @@ def test_open_fingertips_sit_where_the_urdf_puts_them(hand):
     model, data = hand
     mujoco.mj_resetData(model, data)
     mujoco.mj_kinematics(model, data)
-    # reference/sdh.md: finger bases on a 38.1 mm circle, proximal joints at z = 0.091, open tips at 0.246
+    # The SDH URDF: finger bases on a 38.1 mm circle, proximal joints at z = 0.091, open tips at 0.246
     for site in TIP_SITES:
         assert data.site(site).xpos[2] == pytest.approx(0.246, abs=1e-3)
         assert np.hypot(*data.site(site).xpos[:2]) == pytest.approx(0.0381, abs=1e-3)

@@ -1,6 +1,6 @@
 """`kamlog seed-from` and the transfer rows end to end on the analytic targets (real run loop, real files).
 
-DESIGN.md, "Transfer": [b, c] starts at a random element of the source chain with the whole chain as
+docs/cli.md, "Priors and seed files": [b, c] starts at a random element of the source chain with the whole chain as
 its initial history and burn-in b; [0, z] has no burn-in, z frozen from the first iteration (the
 source's z at its last burn-in iteration) and starts at z's last element.
 """
