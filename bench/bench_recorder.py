@@ -101,6 +101,11 @@ class LibraryWriter:
         if time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
 
+    def write_many(self, messages, *, log_time_ns=None, sequence=0) -> None:
+        """The run loop's batched call, as the former writer took it: one ``write`` per message."""
+        for topic, payload in messages:
+            self.write(topic, payload, log_time_ns=log_time_ns, sequence=sequence)
+
     def flush(self) -> None:
         self._mcap.flush()
         self.flushed_messages = self.messages_written
@@ -216,20 +221,35 @@ def instrumented(sink_class):
 
         def __init__(self, *args, **kwargs) -> None:
             self.cpu_start = time.process_time()
-            start = time.perf_counter()
+            self.worker_cpu = 0.0  # CPU of the chunks compressed and written on the writer's worker thread
+            start, thread = time.perf_counter(), time.thread_time()
             super().__init__(*args, **kwargs)
             self.inside = time.perf_counter() - start
+            self.inside_cpu = time.thread_time() - thread
             Instrumented.made.append(self)
 
         def write(self, topic, payload, **kwargs) -> None:
-            start = time.perf_counter()
+            start, thread = time.perf_counter(), time.thread_time()
             super().write(topic, payload, **kwargs)
             self.inside += time.perf_counter() - start
+            self.inside_cpu += time.thread_time() - thread
+
+        def write_many(self, messages, **kwargs) -> None:
+            start, thread = time.perf_counter(), time.thread_time()
+            super().write_many(messages, **kwargs)
+            self.inside += time.perf_counter() - start
+            self.inside_cpu += time.thread_time() - thread
+
+        def _write_chunk_and_flush(self, *args) -> None:
+            thread = time.thread_time()
+            super()._write_chunk_and_flush(*args)  # type: ignore[misc]
+            self.worker_cpu += time.thread_time() - thread
 
         def finish(self) -> None:
-            start = time.perf_counter()
+            start, thread = time.perf_counter(), time.thread_time()
             super().finish()
             self.inside += time.perf_counter() - start
+            self.inside_cpu += time.thread_time() - thread
             self.cpu_seconds = time.process_time() - self.cpu_start
 
     return Instrumented
@@ -288,6 +308,7 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
     cpu_runs: dict[str, list[float]] = {label: [] for label in sinks}
     wall_runs: dict[str, list[float]] = {label: [] for label in sinks}
     inside_runs: dict[str, list[float]] = {label: [] for label in sinks}
+    own_cpu: dict[str, list[float]] = {label: [] for label in sinks}  # the sink's CPU on both threads / loop CPU
     try:
         for _ in range(repeats):
             for label, (kind, cls) in sinks.items():
@@ -295,7 +316,9 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
                 done = runner.run(config, folder / f"run{next(paths)}.mcap", sink=kind, force=True)
                 cpu_runs[label].append(cls.made[-1].cpu_seconds)
                 wall_runs[label].append(done.wall_seconds)
-                inside_runs[label].append(cls.made[-1].inside / done.wall_seconds)
+                made = cls.made[-1]
+                inside_runs[label].append(made.inside / done.wall_seconds)
+                own_cpu[label].append((made.inside_cpu + made.worker_cpu) / made.cpu_seconds)
     finally:
         runner.NullSink, runner.Writer = null_sink, writer_class
     wrapper = statistics.median(inside_runs["NullSink (discards)"])
@@ -309,6 +332,11 @@ def real_run(iterations: int, repeats: int, folder: Path) -> None:
     for label in list(sinks)[1:]:
         shares = sorted(100 * (v - wrapper) for v in inside_runs[label])
         print(f"    {label:<28} {statistics.median(shares):5.2f} % [{shares[0]:.2f}–{shares[-1]:.2f}]  (goal ≤ 3 %)")
+    print("  the sink's own CPU time on both threads (the run's calls and the worker's chunks), as a share of the")
+    print("  CPU from its construction to its finish (thread CPU clocks: what the recorder itself costs):")
+    for label in sinks:
+        shares = sorted(100 * v for v in own_cpu[label])
+        print(f"    {label:<28} {statistics.median(shares):5.2f} % [{shares[0]:.2f}–{shares[-1]:.2f}]")
     print(
         f"  end to end, {repeats} runs per sink in turn in this process "
         "(CPU from sink construction to finish, wall of the loop;"
