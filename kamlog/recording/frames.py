@@ -14,16 +14,17 @@ import io
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any
-
-import polars as pl
+from typing import TYPE_CHECKING, Any
 
 from kamlog.errors import RecordingError
 from kamlog.recording.encoding import NEG_INF
 from kamlog.recording.schemas import neg_inf_fields
 
+if TYPE_CHECKING:  # polars loads where frames are built (a read), not on import: a run only writes
+    import polars as pl
 
-class Recording(Mapping[str, pl.DataFrame]):
+
+class Recording(Mapping[str, "pl.DataFrame"]):
     """A recording read back: ``{topic: polars.DataFrame}`` plus what the file says about itself.
 
     Attributes:
@@ -142,6 +143,8 @@ def build_recording(
 
 
 def _frame(topic: str, schema: Mapping[str, Any], messages: list[bytes], path: Path | None) -> pl.DataFrame:
+    import polars as pl  # here, not at the top: importing polars costs a run (which only writes) ~0.2 s
+
     where = path or "recording"
     properties = schema.get("properties") if isinstance(schema, Mapping) else None
     if not isinstance(properties, Mapping) or not all(isinstance(p, Mapping) for p in properties.values()):
@@ -185,11 +188,15 @@ def _nullable(node: Mapping[str, Any]) -> bool:
 
 def _dtype(node: Mapping[str, Any]) -> pl.DataType:
     """The polars dtype of one JSON Schema node; String (JSON text) when the schema fixes no single shape."""
+    import polars as pl  # loaded on a read only (see _frame)
+
     found = _fixed_dtype(node)
     return pl.String() if found is None else found
 
 
 def _fixed_dtype(node: Mapping[str, Any]) -> pl.DataType | None:
+    import polars as pl  # loaded on a read only (see _frame)
+
     if not isinstance(node, Mapping):
         return None
     if "enum" in node:

@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from collections.abc import Iterator
-
-import polars as pl
 
 from kamlog.errors import KamlogError, RecordingError
 
@@ -21,6 +20,17 @@ from kamlog.errors import KamlogError, RecordingError
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return f"{type(exc).__name__}: {text.splitlines()[0][:200]}" if text else type(exc).__name__
+
+
+def _polars_panic(exc: BaseException) -> bool:
+    """Whether ``exc`` is a polars panic (a ``BaseException``, so ``except Exception`` misses it).
+
+    Only code that has imported polars can raise one, so polars is looked up, not imported: the
+    guard also wraps code that never reads a frame (seed files, a run's prior), and importing polars
+    there would cost ~0.2 s.
+    """
+    polars = sys.modules.get("polars")
+    return polars is not None and isinstance(exc, polars.exceptions.PanicException)
 
 
 @contextlib.contextmanager
@@ -33,7 +43,9 @@ def guarded(path: str | os.PathLike | None, action: str) -> Iterator[None]:
         yield
     except KamlogError:
         raise
-    except (Exception, pl.exceptions.PanicException) as exc:
+    except BaseException as exc:
+        if not isinstance(exc, Exception) and not _polars_panic(exc):
+            raise  # KeyboardInterrupt, SystemExit, GeneratorExit
         if isinstance(exc, MemoryError):
             raise RecordingError(f"{path}: cannot {action}: it asks for more memory than there is") from exc
         raise RecordingError(
