@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -17,6 +18,11 @@ import typer
 import typer.core
 
 from kamlog.errors import KamlogError
+
+# No command renders with MuJoCo, so the command line tells it to set up no OpenGL: otherwise every
+# `import mujoco` loads GLFW, whose version probe starts a Python subprocess (~40 ms of each command's
+# start-up). Only the `kamlog` process and its children see this; a user's own MUJOCO_GL is kept.
+os.environ.setdefault("MUJOCO_GL", "disable")
 
 INTERNAL_ERROR_HINT = "a bug in kamlog: run again with --debug for the traceback, and please report it"
 

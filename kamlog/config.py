@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -301,6 +300,8 @@ def read_toml(path: Path) -> dict[str, Any]:
     Raises:
         KamlogError: the file is missing or not TOML.
     """
+    import tomllib  # only a run given --config reads TOML: not imported by every command's start-up
+
     try:
         with open(path, "rb") as f:
             values = tomllib.load(f)

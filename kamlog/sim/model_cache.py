@@ -67,7 +67,10 @@ def _write(path: Path, model: Any, key: str) -> None:
         "n_pieces": len(model.pieces),
     }
     arrays = {a: getattr(model, a) for a in _ARRAYS}
-    arrays |= {f"piece{i}": p for i, p in enumerate(model.pieces)}
+    # The pieces as one array and their row counts, not one archive member each: np.load pays ~0.2 ms
+    # per member, and the plate has ~100 pieces (a cache hit is part of every run's start-up).
+    arrays["pieces"] = np.concatenate(model.pieces) if model.pieces else np.zeros((0, 3))
+    arrays["piece_rows"] = np.array([len(p) for p in model.pieces], dtype=np.int64)
     arrays |= {"reach_low": model.reach_box[0], "reach_high": model.reach_box[1]}
     arrays["meta"] = np.frombuffer(orjson.dumps(meta), dtype=np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -86,7 +89,10 @@ def _read(path: Path, key: str, restore: Callable[..., Model]) -> Model | None:
             if meta.get("key") != key:
                 return None
             arrays = {a: stored[a] for a in _ARRAYS}
-            pieces = tuple(stored[f"piece{i}"] for i in range(meta["n_pieces"]))
+            rows, joined = stored["piece_rows"], stored["pieces"]
+            if len(rows) != meta["n_pieces"] or int(rows.sum()) != len(joined):
+                return None
+            pieces = tuple(np.split(joined, np.cumsum(rows)[:-1])) if len(rows) else ()
             reach = (stored["reach_low"], stored["reach_high"])
         return restore(
             name=meta["name"],
