@@ -34,9 +34,8 @@ import numpy as np
 from kamlog.channels import ACCEPTANCE, PROPOSAL, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY, SUBSAMPLE
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
-from kamlog.recording import Writer, read
+from kamlog.recording import Writer
 from kamlog.recording.guard import guarded
-from kamlog.recording.reader import scan
 
 SEED_KINDS = ("chain", "subsample")
 
@@ -156,6 +155,8 @@ def extract_seed(path: str | os.PathLike, kind: str, *, allow_damaged: bool = Fa
 
 
 def _extract_seed(path: Path, kind: str, allow_damaged: bool) -> Seed:
+    from kamlog.recording import read  # the reader (and polars) load where a file is read: a run only writes
+
     recording = read(_where(path))
     recording.check_usable("seed-from", allow_damaged=allow_damaged)
     config, obj = _run_config(recording, path)
@@ -277,6 +278,8 @@ def require_seed_file(path: str | os.PathLike) -> None:
     path = Path(path)
     if not _where(path).is_file():
         raise KamlogError(f"--seed-file {path}: no such file")
+    from kamlog.recording.reader import scan  # see _extract_seed
+
     with guarded(path, "read it as a seed file"):
         found = scan(_where(path), {SEED_HISTORY.topic})
     topics = {channel.topic for channel in found.channels.values()}
@@ -294,6 +297,8 @@ def read_seed(path: str | os.PathLike) -> Seed:
 
 
 def _read_seed(path: str | os.PathLike) -> Seed:
+    from kamlog.recording import read  # see _extract_seed
+
     recording = read(_where(path))
     recording.check_usable("a seed file")
     frame = recording.get(SEED_HISTORY.topic) if SEED_HISTORY.topic in recording else None
@@ -388,6 +393,8 @@ def resolve_prior(
         raise KamlogError(f"--prior {path}: no such file")
     if _where(path).is_dir():
         raise KamlogError(f"--prior {path}: is a folder, not a recording or seed file")
+    from kamlog.recording import read  # see _extract_seed
+
     with guarded(path, "use it as --prior"):
         recording = read(_where(path))  # RecordingError for non-MCAP or foreign files
         recording.check_usable("--prior")

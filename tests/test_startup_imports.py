@@ -1,6 +1,6 @@
 """A plain ``kamlog run`` imports only what a run uses (issue 22): a run writes a recording, so it loads
 no frame library (polars), no viewer (rerun, matplotlib), no cluster (ray), no mesh library for a cached
-catalogue object (trimesh) and no OpenGL (glfw)."""
+catalogue object (trimesh), no OpenGL (glfw) and no recording reader."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import sys
 
 from kamlog.sim import objects
 
-NOT_ON_THE_RUN_PATH = ("polars", "rerun", "matplotlib", "ray", "trimesh", "glfw")
+NOT_ON_THE_RUN_PATH = ("polars", "rerun", "matplotlib", "ray", "trimesh", "glfw", "kamlog.recording.reader")
 
 # The command line called in-process, as `kamlog run` calls it, then the modules it left loaded.
 _PROBE = """

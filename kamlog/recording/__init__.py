@@ -15,14 +15,38 @@ run configuration as MCAP metadata. The package has three layers, each importing
 
 Everything public is importable from ``kamlog.recording`` itself."""
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from kamlog.recording.encoding import NEG_INF, encode
 from kamlog.recording.format.records import MAGIC
 from kamlog.recording.frames import Recording
-from kamlog.recording.reader import Indexed, iter_messages, read, read_indexed
 from kamlog.recording.schemas import PROFILE, load_schemas, schema_dir
 from kamlog.recording.sinks import MemorySink, NullSink, Sink
-from kamlog.recording.validation import validate
 from kamlog.recording.writer import Writer
+
+if TYPE_CHECKING:
+    from kamlog.recording.reader import Indexed, iter_messages, read, read_indexed
+    from kamlog.recording.validation import validate
+
+# The reading half (the scanner and mcap's record types) is imported on first use, not with the package:
+# a run only writes, and every run imports the package.
+_READING = {
+    "Indexed": "reader",
+    "iter_messages": "reader",
+    "read": "reader",
+    "read_indexed": "reader",
+    "validate": "validation",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _READING:
+        value = getattr(importlib.import_module(f"kamlog.recording.{_READING[name]}"), name)
+        globals()[name] = value  # once: later lookups are plain module attributes
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "MAGIC",
