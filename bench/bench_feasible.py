@@ -71,6 +71,7 @@ def main() -> None:
         export(args.before, folder / "before")
         trees = {"before": folder / "before", "after": ROOT}
         env = {**os.environ, "KAMLOG_CACHE": str(folder / "cache")}
+        env.pop("PYTHONDONTWRITEBYTECODE", None)  # both trees keep their .pyc, as a user's install does
         one_run(ROOT, first, env, folder / "warm.mcap")  # fill the model cache once, for both trees
         totals = {name: [0.0, 0.0, 0] for name in trees}
         same = 0

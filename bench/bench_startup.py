@@ -31,6 +31,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 from compare import export  # noqa: E402  (bench/ is not a package)
 
+_ENVIRON = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+"""The children's environment: with PYTHONDONTWRITEBYTECODE a fresh ``git archive`` tree would compile
+every module at each start while a worked-in tree reads its .pyc files, which biases the comparison."""
+
 COMMANDS = {
     "default run": ["run", "-q", "--rng-seed", "0"],
     "10-iteration run": ["run", "-q", "--iterations", "10", "--burn-in", "5", "--rng-seed", "0"],
@@ -66,13 +70,13 @@ def main() -> None:
         export(args.before, trees["before"])
         cache = Path(tmp) / "cache"
         for side, tree in trees.items():  # warm the caches (and any .pyc) of both trees
-            env = dict(os.environ, PYTHONPATH=str(tree), KAMLOG_CACHE=str(cache))
+            env = dict(_ENVIRON, PYTHONPATH=str(tree), KAMLOG_CACHE=str(cache))
             timed(tree, COMMANDS["10-iteration run"], env, Path(tmp) / f"warm-{side}.mcap")
         for i in range(args.pairs):
             for name, command in commands.items():
                 order = ("before", "after") if i % 2 == 0 else ("after", "before")
                 for side in order:
-                    env = dict(os.environ, PYTHONPATH=str(trees[side]), KAMLOG_CACHE=str(cache))
+                    env = dict(_ENVIRON, PYTHONPATH=str(trees[side]), KAMLOG_CACHE=str(cache))
                     results[name][side].append(timed(trees[side], command, env, Path(tmp) / f"{side}.mcap"))
             print(f"  pair {i + 1}/{args.pairs} done", file=sys.stderr, flush=True)
     header = f"{'command':<18} {'wall before':>11} {'wall after':>10} {'CPU before':>10} {'CPU after':>9}"

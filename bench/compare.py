@@ -182,6 +182,7 @@ def child(tree: Path, kind: str, payload: dict) -> dict:
     script = {"sampler": _SAMPLER, "recorder": _RECORDER, "grasp": _GRASP, "run": _RUN}[kind]
     argv = [json.dumps(payload)] if kind == "run" else [str(BENCH), json.dumps(payload)]
     env = dict(os.environ, PYTHONPATH=str(tree))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # both trees keep their .pyc, as a user's install does
     done = subprocess.run([sys.executable, "-c", script, *argv], env=env, cwd=tree, capture_output=True, text=True)
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
