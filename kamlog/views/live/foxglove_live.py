@@ -10,6 +10,7 @@ from kamlog import channels
 from kamlog.errors import KamlogError
 from kamlog.views import scene as sc
 from kamlog.views.live.base import LiveView
+from kamlog.views.live.drain import wait_delivered
 
 
 class FoxgloveLive(LiveView):
@@ -34,14 +35,20 @@ class FoxgloveLive(LiveView):
                 if channel.topic in (channels.SCENE_OBJECT, channels.RUN_CONFIG.topic, channels.TRANSFORMS):
                     view._resend = True
 
+            def on_unsubscribe(self, client, channel) -> None:  # the SDK calls it too (a line per miss otherwise)
+                pass
+
         self._resend = False
+        # Every channel before the server listens: foxglove-sdk (0.30) advertises a channel made while a
+        # client is connected before it can take a subscription to it, so a client quick to subscribe
+        # got "Unknown channel ID" for the last one made (/run/summary) and never received the summary.
+        self.adapter = FoxgloveAdapter(self.context)
         try:
             self.server = fg.start_server(
                 name="kamlog", host=host, port=port, context=self.context, server_listener=Listener()
             )
         except Exception as exc:  # e.g. the port is taken: bad input, before the run starts
             raise KamlogError(f"--view foxglove:{port}: cannot listen on {host}:{port} ({exc})") from None
-        self.adapter = FoxgloveAdapter(self.context)
         self.address = f"ws://{host}:{self.server.port}"
         super().__init__(f"Foxglove server at {self.address}")
 
@@ -63,4 +70,7 @@ class FoxgloveLive(LiveView):
         self.adapter.run_payload(channels.RUN_SUMMARY.topic, summary, time.time_ns())
 
     def stop(self) -> None:
+        # stop() drops what the server has not yet written to a client (the run's last batch and its
+        # summary, just logged): first let every client that reads have it, within the close's bound.
+        wait_delivered(self.server.port, self.close_seconds)
         self.server.stop()

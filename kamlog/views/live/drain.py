@@ -1,0 +1,100 @@
+"""Wait until a WebSocket server in this process has delivered what it queued for its clients.
+
+foxglove-sdk's server (0.30) queues each client's messages and a task of its tokio runtime writes them
+to the client's socket; ``WebSocketServer.stop()`` tells that task to send a Close frame and drops
+what it has not written yet (``rust/foxglove/src/websocket/connected_client/poller.rs``). The SDK has
+no call that waits for the queues, so a view that stops its server right after the run's last
+messages loses them whenever the writer has not caught up, which is often in a view process at
+niceness 10 on a busy machine.
+
+What this process can see instead (Linux): each of the server's connections, by its socket in
+``/proc/self/fd``, with the bytes the client has acknowledged (``TCP_INFO``) and the bytes still in
+the socket (``SIOCOUTQ``), and whether a tokio worker thread is runnable (``/proc/self/task``). A
+client's queue is empty once, between two looks at its socket that find nothing in flight and the
+same acknowledged byte count, no tokio worker was runnable: a writer with messages left is either
+runnable or blocked on a full socket, and anything it wrote between the looks would have changed
+one of the two numbers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import socket
+import struct
+import termios
+import time
+
+_BYTES_ACKED = struct.Struct("<Q")
+_BYTES_ACKED_OFFSET = 120  # tcpi_bytes_acked in struct tcp_info (Linux 4.1 and later)
+_TCP_INFO_SIZE = 256
+_RUNTIME_THREADS = ("tokio-rt-worker", "tokio-runtime-w")  # tokio's worker names (newer, older; 15 characters)
+POLL_SECONDS = 0.01
+
+
+def _connections(port: int) -> dict[int, tuple[int, int]] | None:
+    """``{fd: (bytes acknowledged, bytes in flight)}`` of this process's TCP connections whose local
+    port is ``port`` (a server's accepted connections), or None where this cannot be seen."""
+    try:
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        return None
+    out = {}
+    for name in fds:
+        fd = int(name)
+        try:
+            if not os.readlink(f"/proc/self/fd/{fd}").startswith("socket:"):
+                continue
+            duplicate = os.dup(fd)  # a socket object of our own: closing it leaves the server's fd alone
+        except OSError:
+            continue  # closed meanwhile (listdir's own fd among them)
+        try:
+            with socket.socket(fileno=duplicate) as s:
+                if s.type != socket.SOCK_STREAM or s.family not in (socket.AF_INET, socket.AF_INET6):
+                    continue
+                if s.getsockname()[1] != port:
+                    continue
+                s.getpeername()  # the listening socket has no peer: OSError
+                info = s.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, _TCP_INFO_SIZE)
+                if len(info) < _BYTES_ACKED_OFFSET + _BYTES_ACKED.size:
+                    return None
+                (acked,) = _BYTES_ACKED.unpack_from(info, _BYTES_ACKED_OFFSET)
+                (queued,) = struct.unpack("i", fcntl.ioctl(s.fileno(), termios.TIOCOUTQ, b"\0" * 4))
+                out[fd] = (acked, queued)
+        except OSError:
+            continue  # not connected, or closed meanwhile
+    return out
+
+
+def _runtime_busy() -> bool:
+    """Whether a tokio worker thread of this process is running or runnable."""
+    with contextlib.suppress(OSError):
+        for tid in os.listdir("/proc/self/task"):
+            with contextlib.suppress(OSError):
+                with open(f"/proc/self/task/{tid}/comm") as f:
+                    if not f.read().startswith(_RUNTIME_THREADS):
+                        continue
+                with open(f"/proc/self/task/{tid}/stat") as f:
+                    state = f.read().rsplit(")", 1)[1].split()[0]
+                if state == "R":
+                    return True
+    return False
+
+
+def wait_delivered(port: int, timeout: float) -> bool:
+    """Wait up to ``timeout`` seconds until every client of the server on ``port`` has acknowledged
+    everything the server queued for it; whether it has (True at once without clients; False where
+    the connections cannot be seen, or a client does not read)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        before = _connections(port)
+        if before is None:
+            return False
+        busy = _runtime_busy()
+        after = _connections(port)
+        if not busy and after == before and not any(queued for _, queued in before.values()):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(POLL_SECONDS)
