@@ -14,8 +14,13 @@ that node is lost (every process of it killed at once: its raylet and its worker
 orphaned attempt can finish there) and a new worker node started; the grid completes. Judged: every
 task once, no ``.partial`` file, recordings equal in payloads to the local run's (byte for byte but
 for the timing fields), and each task that was running on the lost node (its scratch folder, looked
-for right after the kill) finished on the new node, whose id the driver reports; the slow task in
-two attempts, one on each node. With Ray's retries off the lost tasks fail, and so does this test.
+for right after the kill) finished on the new node, whose id a monitor driver records from
+``ray.nodes()`` when it registers; the slow task in two attempts, one on each node. With Ray's
+retries off the lost tasks fail, and so does this test.
+
+Nothing waits a fixed time: a node counts as started when ``ray.nodes()`` lists it alive (generous
+deadlines, for a loaded machine), and the first driver's attempts as ended when no Ray worker here
+runs a grid task (a worker's process title is ``ray::<task name>``).
 
 Needs Linux user and network namespaces (``unshare``/``nsenter`` from util-linux); skipped where they
 are not available.
@@ -41,9 +46,8 @@ from mcap.reader import make_reader
 from kamlog.analysis.executors import execute, output_state
 from kamlog.analysis.tasks import PARTIAL_SUFFIX
 
-# Also slow: it starts three Ray nodes and kills two processes on a schedule; on a loaded 2-core
-# machine its timing assertions (which attempts died with the node) failed once in three runs, so the
-# fast suite that gates a landing leaves it to `pytest -m slow`.
+# Also slow: it starts three Ray nodes and a monitor, and takes ~2 min on 2 cores at a load of 5-10;
+# the fast suite that gates a landing leaves it to `pytest -m slow`.
 pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 RESOURCE = "kamlog_test_worker"
@@ -74,6 +78,25 @@ flags = struct.unpack("16sH14s", fcntl.ioctl(s, 0x8913, struct.pack("16sH14s", b
 fcntl.ioctl(s, 0x8914, struct.pack("16sH14s", b"lo", flags | 1, b""))
 print("ready", flush=True)
 sys.stdin.read()
+"""
+
+# A driver that asks Ray for its nodes every 0.2 s (every node the cluster has known: id, alive, the
+# object store socket, which lies in the node's temp folder) and keeps the answer in a file, until its
+# stdin closes: the test sees a node register, and its id, without a Ray connection of its own.
+MONITOR = """
+import json, os, sys, threading
+import ray
+
+ray.init(address=sys.argv[1], log_to_driver=False)
+out = sys.argv[2]
+done = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+while not done.is_set():
+    nodes = [[n["NodeID"], n["Alive"], n["ObjectStoreSocketName"]] for n in ray.nodes()]
+    with open(out + ".new", "w") as f:
+        json.dump(nodes, f)
+    os.replace(out + ".new", out)
+    done.wait(0.2)
 """
 
 DRIVER = (
@@ -126,13 +149,18 @@ class Cluster:
     def __init__(self, root: Path, hidden: Path) -> None:
         self.root, self.hidden = root, hidden
         self.env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
-        # A node is declared dead after 5 missed checks of 1 s (default 30 s of silence).
+        # A node is declared dead after 10 failed checks 1 s apart (default: 30 s of silence). A killed
+        # node refuses each check at once, so it is dead within ~10 s; a node that is alive but slow to
+        # answer on a loaded machine has 3 s for each answer and must miss ten in a row.
         self.env.update(
             RAY_health_check_period_ms="1000",
-            RAY_health_check_timeout_ms="1000",
-            RAY_health_check_failure_threshold="5",
+            RAY_health_check_timeout_ms="3000",
+            RAY_health_check_failure_threshold="10",
             RAY_health_check_initial_delay_ms="1000",
         )
+        self.started: dict[Path, subprocess.Popen] = {}  # temp folder -> its `ray start --block`
+        self.monitor: subprocess.Popen | None = None
+        self.nodes_file = root / "nodes.json"
         self.holder = subprocess.Popen(
             ["unshare", "--user", "--map-root-user", "--net", sys.executable, "-c", HOLDER],
             stdin=subprocess.PIPE,
@@ -170,7 +198,7 @@ class Cluster:
         (folder / "cwd").mkdir(parents=True)
         log = open(folder / "log", "w")  # noqa: SIM115 (the node's log stays open while it runs)
         command = ["ray", "start", "--block", "--temp-dir", str(folder / "t"), "--disable-usage-stats", *args]
-        subprocess.Popen(
+        self.started[folder / "t"] = subprocess.Popen(
             self.inside(*command, mount_hidden=mount_hidden),
             cwd=folder / "cwd",
             env=self.env,
@@ -180,19 +208,57 @@ class Cluster:
         )
         return folder / "t"
 
+    def _running(self, temp_dir: Path) -> None:
+        """Fail at once, with its log, when a node's ``ray start --block`` has ended (it gave up)."""
+        if self.started[temp_dir].poll() is not None:
+            log = (temp_dir.parent / "log").read_text()
+            raise AssertionError(f"ray start of {temp_dir.parent.name} ended: {log[-3000:]}")
+
     def wait_started(self, temp_dir: Path) -> None:
         log = temp_dir.parent / "log"
-        wait_until(  # generous: a node starts in seconds on an idle machine, in minutes on a loaded one
-            lambda: "Ray runtime started" in log.read_text(),
-            f"ray node {temp_dir.parent.name} to start",
-            timeout=400,
-            every=0.2,
+
+        def started() -> bool:
+            self._running(temp_dir)
+            return "Ray runtime started" in log.read_text()
+
+        # generous: a node starts in seconds on an idle machine, in minutes on a loaded one
+        wait_until(started, f"ray node {temp_dir.parent.name} to start", timeout=600, every=0.2)
+
+    def nodes(self) -> dict[str, tuple[bool, str]]:
+        """``{node id: (alive, object store socket)}`` as the monitor last saw them ({} before its first look)."""
+        try:
+            return {node: (alive, socket) for node, alive, socket in json.loads(self.nodes_file.read_text())}
+        except (OSError, ValueError):
+            return {}
+
+    def wait_registered(self, temp_dir: Path) -> str:
+        """Wait until the node of ``temp_dir`` is alive in ``ray.nodes()``; its node id."""
+
+        def registered() -> str | None:
+            self._running(temp_dir)
+            assert self.monitor is not None and self.monitor.poll() is None, "the node monitor ended"
+            alive = [n for n, (up, socket) in self.nodes().items() if up and socket.startswith(str(temp_dir))]
+            return alive[0] if alive else None
+
+        # generous: seconds on an idle machine, minutes at a load of 20 on 2 cores
+        return wait_until(registered, f"ray node {temp_dir.parent.name} to register", timeout=600, every=0.2)
+
+    def head(self, temp_dir: Path) -> tuple[Path, str]:
+        """Wait for the head started in ``temp_dir``, then start the node monitor; the head's temp
+        folder and node id."""
+        self.wait_started(temp_dir)
+        self.monitor = subprocess.Popen(
+            self.inside(sys.executable, "-c", MONITOR, f"127.0.0.1:{self.port}", str(self.nodes_file)),
+            cwd=self.root,
+            env=self.env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=open(self.root / "monitor.log", "w"),  # noqa: SIM115 (open while the monitor runs)
         )
+        return temp_dir, self.wait_registered(temp_dir)
 
-    def head(self) -> Path:
-        return self.start_node("head", "--head", f"--port={self.port}", "--num-cpus=1", "--include-dashboard=false")
-
-    def worker(self, name: str) -> Path:
+    def worker(self, name: str) -> tuple[Path, str]:
+        """Start a worker node and wait until it has registered; its temp folder and node id."""
         temp_dir = self.start_node(
             name,
             f"--address=127.0.0.1:{self.port}",
@@ -200,8 +266,17 @@ class Cluster:
             f"--resources={json.dumps({RESOURCE: 2})}",
             mount_hidden=True,
         )
-        self.wait_started(temp_dir)
-        return temp_dir
+        return temp_dir, self.wait_registered(temp_dir)
+
+    def tasks_running(self) -> list[str]:
+        """The grid tasks some Ray worker here executes now (a worker's title is ``ray::<task name>``)."""
+        running = []
+        for pid in self._members():
+            with contextlib.suppress(OSError):
+                title = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
+                if title.startswith("ray::") and not title.startswith("ray::IDLE"):
+                    running.append(title.removeprefix("ray::"))
+        return running
 
     def driver(self, out: Path, report: Path, cwd: Path) -> subprocess.Popen:
         command = [sys.executable, "-c", DRIVER, str(out), f"127.0.0.1:{self.port}", str(report), RESOURCE]
@@ -251,6 +326,9 @@ class Cluster:
         return pids
 
     def close(self) -> None:
+        if self.monitor is not None and self.monitor.stdin is not None:
+            with contextlib.suppress(OSError):
+                self.monitor.stdin.close()
         for _ in range(50):
             members = self._members()
             if not members:
@@ -291,20 +369,23 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     namespace: dict = {}
     exec(GRID, namespace)
     tasks = namespace["grid"](out)
-    head = cluster.head()  # starts while the reference runs
-    local = execute(tasks, executor="local", jobs=2)
+    head = cluster.start_node("head", "--head", f"--port={cluster.port}", "--num-cpus=1", "--include-dashboard=false")
+    local = execute(tasks, executor="local", jobs=2)  # while the head starts
     assert local.ok
     reference = tmp_path / "local"
     out.rename(reference)  # the cluster writes the same paths: the recordings name their priors by path
 
-    cluster.wait_started(head)
-    w1 = cluster.worker("w1")
+    head, head_id = cluster.head(head)
+    w1, w1_id = cluster.worker("w1")
     driver_cwd = tmp_path / "driver"
+    names = {t.name for t in tasks}
 
     # A driver killed mid-grid: its finished recordings stay, nothing half-written looks complete.
     first = cluster.driver(out, tmp_path / "first.json", driver_cwd)
     wait_until(
-        lambda: sum(output_state(t) == "complete" for t in tasks) >= 3 or first.poll() is not None, "3 recordings"
+        lambda: sum(output_state(t) == "complete" for t in tasks) >= 3 or first.poll() is not None,
+        "3 recordings",
+        timeout=600,  # the driver's ray.init alone takes 15 s at a load of 11
     )
     os.killpg(first.pid, signal.SIGKILL)
     first.wait()
@@ -314,15 +395,16 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
 
     # A second driver resumes; the worker node is lost while the slow task runs there (its scratch
     # folder exists until it returns); a new worker node comes.
-    # The first driver's attempts that were killed with it may have left folders: not this driver's.
-    # (Its workers are killed by the node once the cluster has seen the driver die, within a second or so.)
-    time.sleep(3)
+    # The first driver's attempts are killed by the node once the cluster has seen that driver die:
+    # when none runs any more, the folders they left are not the second driver's.
+    wait_until(lambda: not names & set(cluster.tasks_running()), "the first driver's tasks to end", timeout=300)
     stale = set(glob.glob(str(w1 / "kamlog" / "task-*")))
     second = cluster.driver(out, tmp_path / "second.json", driver_cwd)
     slow = SLOW.replace("/", "_")
     wait_until(
         lambda: set(glob.glob(str(w1 / "kamlog" / f"task-{slow}-*"))) - stale,
         "the slow task running on the worker node",
+        timeout=600,
     )
     cluster.kill_node(w1)
     # Right after the kill: the attempts that died with the node (a finished attempt removes its folder,
@@ -330,25 +412,26 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     died = set(glob.glob(str(w1 / "kamlog" / "task-*"))) - stale
     lost = {Path(p).name.removeprefix("task-").rsplit("-", 1)[0] for p in died}
     assert slow in lost and len(died) == len(lost), died
-    w2 = cluster.worker("w2")
+    w2, w2_id = cluster.worker("w2")  # registered: alive in ray.nodes(), with its id
     # The slow task's second attempt, on the new node (its folder lives while it runs: seconds).
     retry = wait_until(
         lambda: glob.glob(str(w2 / "kamlog" / f"task-{slow}-*")) or second.poll() is not None,
         "the slow task's second attempt on the new node",
         timeout=300,  # without retries there is none: then the driver ends, and the attempts say so below
     )
-    assert second.wait(timeout=180) == 0, (tmp_path / "second.log").read_text()[-3000:]
+    assert second.wait(timeout=600) == 0, (tmp_path / "second.log").read_text()[-3000:]
     report = json.loads((tmp_path / "second.json").read_text())
     attempts = len({p for p in died if Path(p).name.startswith(f"task-{slow}-")}) + (retry is not True)
     assert attempts == 2, (attempts, retry)  # one on the lost node, one on the new one
     nodes = {node: (alive, socket) for node, alive, socket in report["nodes"]}
     (w2_node,) = [node for node, (_, socket) in nodes.items() if socket.startswith(str(w2))]
-    assert nodes[w2_node][0]
+    assert w2_node == w2_id and nodes[w2_node][0]  # the node that registered is the one the driver saw
 
     # The worker saw another working directory and not the driver's folder (an empty tmpfs there).
     # The probe ran first, on the one worker node there was then: w1.
     (driver_dir, head_node), (worker_dir, worker_listing, w1_node) = report["driver"], report["worker"]
     assert worker_dir != driver_dir and worker_listing == []
+    assert (head_node, w1_node) == (head_id, w1_id)
     assert w1_node != w2_node and not nodes.get(w1_node, (False,))[0]  # the lost node is gone
 
     outcomes = report["outcomes"]
@@ -363,7 +446,7 @@ def test_grid_on_two_nodes_without_shared_files_survives_a_lost_node_and_a_kille
     # Every attempt lost with the node was retried and finished on the new node (nothing of the lost
     # node survived to finish it there); never on the head, which offers no worker resource.
     assert len(retried) == len(lost) and {ran_on[name] for name in retried} == {w2_node}, (ran_on, w1_node, w2_node)
-    assert ran_on[SLOW] == w2_node
+    assert ran_on[SLOW] == w2_id
 
     assert not [p for p in out.rglob("*") if p.name.endswith(PARTIAL_SUFFIX)]
     assert sorted(p for p in out.rglob("*") if p.is_file()) == sorted(t.path for t in tasks)
