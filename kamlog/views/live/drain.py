@@ -67,8 +67,9 @@ def _connections(port: int) -> dict[int, tuple[int, int]] | None:
     return out
 
 
-def _runtime_busy() -> bool:
-    """Whether a tokio worker thread of this process is running or runnable."""
+def runtime_threads() -> dict[str, str]:
+    """``{thread id: state}`` of this process's tokio worker threads (``R``: running or runnable)."""
+    out = {}
     with contextlib.suppress(OSError):
         for tid in os.listdir("/proc/self/task"):
             with contextlib.suppress(OSError):
@@ -76,10 +77,8 @@ def _runtime_busy() -> bool:
                     if not f.read().startswith(_RUNTIME_THREADS):
                         continue
                 with open(f"/proc/self/task/{tid}/stat") as f:
-                    state = f.read().rsplit(")", 1)[1].split()[0]
-                if state == "R":
-                    return True
-    return False
+                    out[tid] = f.read().rsplit(")", 1)[1].split()[0]
+    return out
 
 
 def wait_delivered(port: int, timeout: float) -> bool:
@@ -91,7 +90,7 @@ def wait_delivered(port: int, timeout: float) -> bool:
         before = _connections(port)
         if before is None:
             return False
-        busy = _runtime_busy()
+        busy = "R" in runtime_threads().values()
         after = _connections(port)
         if not busy and after == before and not any(queued for _, queued in before.values()):
             return True
