@@ -1,19 +1,11 @@
 """Wait until a WebSocket server in this process has delivered what it queued for its clients.
 
-foxglove-sdk's server (0.30) queues each client's messages and a task of its tokio runtime writes them
-to the client's socket; ``WebSocketServer.stop()`` tells that task to send a Close frame and drops
-what it has not written yet (``rust/foxglove/src/websocket/connected_client/poller.rs``). The SDK has
-no call that waits for the queues, so a view that stops its server right after the run's last
-messages loses them whenever the writer has not caught up, which is often in a view process at
-niceness 10 on a busy machine.
-
-What this process can see instead (Linux): each of the server's connections, by its socket in
-``/proc/self/fd``, with the bytes the client has acknowledged (``TCP_INFO``) and the bytes still in
-the socket (``SIOCOUTQ``), and whether a tokio worker thread is runnable (``/proc/self/task``). A
-client's queue is empty once, between two looks at its socket that find nothing in flight and the
-same acknowledged byte count, no tokio worker was runnable: a writer with messages left is either
-runnable or blocked on a full socket, and anything it wrote between the looks would have changed
-one of the two numbers.
+``WebSocketServer.stop()`` of foxglove-sdk (0.30) drops what a client's queue still holds and the SDK
+has no call that waits for it, so a live view waits here first. Linux only: a client's queue counts as
+empty once two looks at its socket (``/proc/self/fd``, ``TCP_INFO`` acknowledged bytes, ``SIOCOUTQ``)
+find nothing in flight and the same acknowledged count while no tokio worker thread was runnable
+(``/proc/self/task``). Elsewhere it does not wait. Why this is sound: docs/views.md, "Stopping a
+Foxglove server without losing the end".
 """
 
 from __future__ import annotations
