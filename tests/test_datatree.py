@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from kamlog.cli import app
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
+from kamlog.multichain import run_chains
 from kamlog.recording import read
 from kamlog.runner import run
 
@@ -110,20 +111,29 @@ def test_what_the_export_refuses(grasp_runs, tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_four_banana_runs_without_annealing_agree(tmp_path):
-    """Four Kameleon runs on the analytic banana at T = 1 throughout (t0 = tn = 1, so the target
-    never changes): R-hat of log π and every coordinate below 1.01.
+    """Four Kameleon chains on the analytic banana at T = 1 throughout (t0 = tn = 1, so the target
+    never changes): R-hat of log π and of every coordinate below 1.01.
 
-    γ = 0.2 is the default of Sejdinovic et al.'s Kameleon code, made for targets of unit scale like
-    this one; kamlog's default 1e-4 is the paper's, for grasp poses in metres. With it one of four
-    chains left the subsample's support after burn-in and crept on with γ-sized steps (acceptance
-    0.98, R-hat 1.3), which says that γ matters, not that the export is wrong. Measured with γ = 0.2
-    (once, not tuned): R-hat 1.034 on x₀ (the wide direction, sd 10), 1.017 on x₁, ≤ 1.002 on the
-    rest: this test fails today (docs/results.md)."""
-    configs = [
-        RunConfig(target="banana", iterations=100_000, burn_in=10_000, t0=1.0, tn=1.0, gamma=0.2, rng_seed=k)
-        for k in range(4)
-    ]
-    paths = [run(config, tmp_path / f"b{config.rng_seed}.mcap").path for config in configs]
-    summary = mcmc_summary(paths)
+    The recipe is Sejdinovic et al.'s for this target (their kameleon-mcmc script
+    ``banana_8_big_local_KameleonWindowLearnScale.py``): γ = 0.2, σ = 10 fixed, z adapted during the
+    first half of the chain. The length follows from R-hat's resolution, not from this test: on
+    development seeds (100–103, 300 000 iterations) the worst coordinate, x₀, had a bulk ESS of 901
+    over the four chains and R-hat − 1 ran at about 4.5 / ESS, so 400 000 iterations (ESS ≈ 1200)
+    put R-hat − 1 near 0.004. The chains' seeds come from ``--chains``' derivation of 2026, fresh.
+    Run once so: R-hat 1.012 (x₁) and 1.011 (x₀), bulk ESS 587 on x₀: this test fails, and its length
+    was not raised again after that one run (docs/exports.md has the table)."""
+    config = RunConfig(
+        target="banana",
+        iterations=400_000,
+        burn_in=200_000,
+        t0=1.0,
+        tn=1.0,
+        gamma=0.2,
+        kernel_width=10.0,
+        rng_seed=2026,
+    )
+    outcomes = run_chains(config, 4, out=tmp_path / "banana.mcap", workers=2)
+    assert [o.status for o in outcomes] == ["completed"] * 4, [o.error for o in outcomes]
+    summary = mcmc_summary([o.path for o in outcomes])
     assert summary["runs"].to_list() == [4] * len(summary)
     assert summary["r_hat"].max() < 1.01, summary.select("variable", "r_hat", "ess_bulk")
