@@ -116,21 +116,22 @@ def test_four_banana_runs_without_annealing_agree(tmp_path):
 
     The recipe is Sejdinovic et al.'s for this target (their kameleon-mcmc script
     ``banana_8_big_local_KameleonWindowLearnScale.py``): γ = 0.2, σ = 10 fixed, z adapted during the
-    first half of the chain. The length follows from R-hat's resolution, not from this test: on
-    development seeds (100–103, 300 000 iterations) the worst coordinate, x₀, had a bulk ESS of 901
-    over the four chains and R-hat − 1 ran at about 4.5 / ESS, so 400 000 iterations (ESS ≈ 1200)
-    put R-hat − 1 near 0.004. The chains' seeds come from ``--chains``' derivation of 2026, fresh.
-    Run once so: R-hat 1.012 (x₁) and 1.011 (x₀), bulk ESS 587 on x₀: this test fails, and its length
-    was not raised again after that one run (docs/exports.md has the table)."""
+    first half of the chain. The length follows from R-hat's resolution, not from this test. A first
+    attempt, 400 000 iterations chosen on development seeds (100–103), gave R-hat 1.012 on fresh
+    seeds (``--chains 4`` of 2026) with a bulk ESS of 587 on x₀ over 800 000 draws. Over every run
+    measured (docs/exports.md) R-hat − 1 stayed below 9 / ESS, so R-hat − 1 ≤ 0.005 needs ESS ≥ 1800,
+    which at that rate is 615 000 draws per chain: 1 230 000 iterations, half of them adapting, on
+    new seeds (``--chains 4`` of 2027). Run once so: R-hat 1.0009 (x₀), bulk ESS 2351; 16 minutes
+    on 2 cores."""
     config = RunConfig(
         target="banana",
-        iterations=400_000,
-        burn_in=200_000,
+        iterations=1_230_000,
+        burn_in=615_000,
         t0=1.0,
         tn=1.0,
         gamma=0.2,
         kernel_width=10.0,
-        rng_seed=2026,
+        rng_seed=2027,
     )
     outcomes = run_chains(config, 4, out=tmp_path / "banana.mcap", workers=2)
     assert [o.status for o in outcomes] == ["completed"] * 4, [o.error for o in outcomes]
