@@ -168,7 +168,9 @@ def changed_files(rev: str) -> dict[str, int]:
 
 
 def export(rev: str, folder: Path) -> None:
-    """``git archive rev`` of this repository, unpacked into ``folder`` (the repository is not touched)."""
+    """``git archive rev`` of this repository, unpacked into ``folder`` (made if missing; the repository
+    is not touched)."""
+    folder.mkdir(parents=True, exist_ok=True)
     archive = subprocess.Popen(["git", "-C", str(ROOT), "archive", "--format=tar", rev], stdout=subprocess.PIPE)
     unpack = subprocess.run(["tar", "-x", "-C", str(folder)], stdin=archive.stdout)
     assert archive.stdout is not None
