@@ -14,8 +14,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
 from kamlog.errors import KamlogError
 
 APPROACHES = ("none", "forward", "contact")
@@ -90,51 +88,3 @@ def approach_travel(settings: ApproachSettings, collides: Callable[[float], bool
             free = mid
     # contact lies between free and hit, ahead of free along +z in both directions
     return free - settings.standoff
-
-
-@dataclass(frozen=True)
-class ContactBound:
-    """Where along the approach a contact can first occur, from bounding spheres alone.
-
-    Every travel below :meth:`first_contact` is collision-free for certain, so the search need not
-    check it: MuJoCo discards a geom pair whose centres are farther apart than their bounding radii
-    plus the contact margin (the bounding-sphere filter of ``mj_collideGeoms``), so no contact can
-    exist there. The hand moves rigidly (open preshape), the object rests at the identity.
-
-    Attributes:
-        hand: (H, 3) the hand's geom centres in the palm frame.
-        obstacles: (3, O) the object's geom centres, transposed.
-        obstacle_sq: (O,) their squared norms.
-        reach_sq: (H, O) per pair, the squared distance below which it may touch (both bounding radii
-            plus the margin, with a rounding slack larger than the expanded products' error).
-    """
-
-    hand: np.ndarray
-    obstacles: np.ndarray
-    obstacle_sq: np.ndarray
-    reach_sq: np.ndarray
-
-    @classmethod
-    def of(cls, hand: np.ndarray, obstacles: np.ndarray, reach: np.ndarray) -> ContactBound:
-        """From the geom centres ((H, 3) palm frame, (O, 3) object frame) and the pairs' (H, O) reach."""
-        return cls(hand, np.ascontiguousarray(obstacles.T), np.einsum("ij,ij->i", obstacles, obstacles), reach * reach)
-
-    def first_contact(self, palm_pos: np.ndarray, rot: np.ndarray) -> float:
-        """The least travel s ≥ 0 along the approach axis (``rot``'s z) at which a pair may touch;
-        0.0 when one may already at s = 0, ``inf`` when none can on the whole ray."""
-        axis = rot[:, 2]
-        hand = palm_pos + self.hand @ rot.T
-        # pair (i, j) at travel s: |h_i + s·a − o_j|² = s² + 2bs + |h_i − o_j|², in (H, O) products
-        b = (hand @ axis)[:, None] - (axis @ self.obstacles)[None, :]
-        c = hand @ self.obstacles
-        c *= -2.0
-        c += np.einsum("ij,ij->i", hand, hand)[:, None]
-        c += self.obstacle_sq
-        c -= self.reach_sq
-        if (c <= 0.0).any():
-            return 0.0
-        disc = b * b - c
-        ahead = (disc >= 0.0) & (b < 0.0)  # the ray enters the pair's reach at some s > 0
-        if not ahead.any():
-            return math.inf
-        return float((-b[ahead] - np.sqrt(disc[ahead])).min())

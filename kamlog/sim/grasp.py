@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from kamlog.errors import KamlogError
 from kamlog.evaluation import Evaluation
 from kamlog.sim import quality
-from kamlog.sim.approach import ApproachSettings, ContactBound, approach_travel
+from kamlog.sim.approach import ApproachSettings, approach_travel
 from kamlog.sim.contacts import ContactScan
 from kamlog.sim.hold import (
     FEASIBLE_OUTCOMES,
@@ -232,7 +232,6 @@ class GraspEvaluator:
         self._set_knuckle()
         self._set_hand(self._ramp(0.0), qpos=True)
         self._open_qpos, self._open_ctrl = self.data.qpos.copy(), self.data.ctrl.copy()
-        self._contact_bound = self._open_geom_spheres()
         mujoco.mj_resetData(self.model, self.data)
 
     # ------------------------------------------------------------------ hand state
@@ -276,24 +275,6 @@ class GraspEvaluator:
             reach = np.linalg.norm(d.geom_xpos[g] - centre, axis=1) + m.geom_rbound[g]
             radius = max(radius, float(reach.max()))
         return centre, radius
-
-    def _open_geom_spheres(self) -> ContactBound | None:
-        """The approach's contact bound for the open preshape: hand geom centres in the palm frame,
-        the object's geom centres, each pair's reach (bounding radii + the largest contact margin,
-        + 1 nm for rounding); None when a geom has no bounding sphere (a plane), where MuJoCo's
-        sphere filter does not apply. Leaves the data at the open preshape."""
-        m, d, sc = self.model, self.data, self.scene
-        hand, obj = sc.hand_geoms, sc.object_geoms
-        radius = m.geom_rbound
-        if not ((radius[hand] > 0).all() and (radius[obj] > 0).all()):
-            return None
-        d.qpos[:] = self._open_qpos
-        d.mocap_pos[sc.mocap] = 0.0
-        d.mocap_quat[sc.mocap] = (1.0, 0.0, 0.0, 0.0)
-        mujoco.mj_kinematics(m, d)
-        margin = max(float(m.geom_margin.max()), float(m.pair_margin.max(initial=0.0)), float(m.opt.o_margin))
-        reach = radius[hand][:, None] + radius[obj][None, :] + margin + 1e-9
-        return ContactBound.of(d.geom_xpos[hand].copy(), d.geom_xpos[obj].copy(), reach)
 
     # ------------------------------------------------------------------ the rim heuristic
 
@@ -367,20 +348,8 @@ class GraspEvaluator:
         qpos = self._qpos
         qpos[:] = self._open_qpos  # the open preshape, object at the identity (see __init__)
         d.ctrl[:] = self._open_ctrl
-        free_until = 0.0  # travels in [0, free_until) certainly do not collide: skip their checks
-        at_g: list[bool] = []  # the search's check at travel 0 (it always makes one), kept for reuse
         if moving:
-            if self._contact_bound is not None:
-                free_until = self._contact_bound.first_contact(palm_pos, rot)
-            start = palm_pos
-
-            def collides(s: float) -> bool:
-                hit = not 0.0 <= s < free_until and self._open_collides(start + s * axis)
-                if s == 0.0:
-                    at_g.append(hit)
-                return hit
-
-            travel = approach_travel(self.approach, collides)
+            travel = approach_travel(self.approach, lambda s: self._open_collides(palm_pos + s * axis))
             if travel != 0.0:
                 palm_pos = palm_pos + travel * axis
                 executed = tuple(np.concatenate([pos + travel * axis, quat]).tolist())
@@ -388,13 +357,7 @@ class GraspEvaluator:
                     return infeasible("out_of_reach")
             elif reach_gap > 0.0:
                 return infeasible("out_of_reach")
-        if travel == 0.0 and at_g:  # not moved: the search has checked g already
-            d.mocap_pos[sc.mocap] = palm_pos  # the closing sweep's kinematics reads it
-            if at_g[0]:
-                return infeasible("collision")
-        elif 0.0 <= travel < free_until:
-            d.mocap_pos[sc.mocap] = palm_pos  # certainly free, as above
-        elif self._open_collides(palm_pos):
+        if self._open_collides(palm_pos):
             return infeasible("collision")
 
         self._steps = 0
