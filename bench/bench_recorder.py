@@ -130,6 +130,11 @@ class CaptureSink(NullSink):
         if topic not in self.cpu:
             self.cpu[topic] = time.process_time()
         self.captured.append((topic, payload, sequence))
+
+    def write_many(self, messages, *, log_time_ns=None, sequence=0) -> None:
+        """The run loop's batched call: each message kept as if written alone."""
+        for topic, payload in messages:
+            self.write(topic, payload, log_time_ns=log_time_ns, sequence=sequence)
         self.messages_written += 1
 
 
