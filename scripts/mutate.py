@@ -20,6 +20,7 @@ Outside CI, niced, on this tree (the working copy, not git's HEAD)::
     nice -n 5 python scripts/mutate.py                       # every mutant of every module (slow)
     nice -n 5 python scripts/mutate.py --sample 15 --seed 1  # 15 random mutants per module
     python scripts/mutate.py --module claims --list          # the mutants, without running them
+    python scripts/mutate.py --module scanner --line 205     # the mutants of one line (a survivor again)
 
 The kill rates measured are in ``docs/mutation.md``.
 """
@@ -317,12 +318,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of the sample")
     parser.add_argument("--time-limit", type=float, default=TIME_LIMIT, help="seconds per mutant's test run")
     parser.add_argument("--list", action="store_true", help="list the mutants and stop")
+    parser.add_argument(
+        "--line", type=int, action="append", help="only the mutants on these lines (repeat): a survivor again"
+    )
     args = parser.parse_args(argv)
     names = args.module or list(TARGETS)
     rng = random.Random(args.seed)
     plan = {}
     for name in names:
         mutants = find_mutants(name, TARGETS[name])
+        if args.line:
+            mutants = [m for m in mutants if m.line in args.line]
         chosen = (
             sorted(rng.sample(mutants, min(args.sample, len(mutants))), key=lambda m: m.line)
             if args.sample

@@ -35,6 +35,7 @@ import kamlog
 from kamlog import recording
 from kamlog.errors import RecordingError
 from kamlog.recording import PROFILE, Writer, encode, load_schemas, read
+from kamlog.recording.format import scanner
 
 LATE_METADATA = {"note": {"written": "after messages"}}
 
@@ -375,3 +376,142 @@ def test_read_through_the_index_equals_the_record_by_record_read(tmp_path, strea
     assert set(only) == {"/sampler/temperature", "/sim/contacts"} and only["/sim/contacts"].equals(
         slow["/sim/contacts"]
     )
+
+
+# Hand-made files for the scanner's rarer paths, written by mcap's own Writer and read back by mcap's
+# own StreamReader as the reference.
+
+
+def _mcap_file(path: Path, messages, *, chunked: bool, repeat_channels: bool = True, miscount: str | None = None):
+    """``messages`` ``[(topic, data, log_time, sequence)]`` through mcap's Writer; ``miscount``: the summary's
+    statistics count one message too many on that topic (the summary CRC still matches)."""
+    with open(path, "wb") as f:
+        writer = McapWriter(
+            f,
+            chunk_size=256,
+            use_chunking=chunked,
+            repeat_channels=repeat_channels,
+            repeat_schemas=repeat_channels,
+            enable_data_crcs=True,
+        )
+        writer.start(profile=PROFILE, library="mcap's Writer")
+        ids = {}
+        for topic in dict.fromkeys(t for t, *_ in messages):
+            schema_id = writer.register_schema(name=topic, encoding="jsonschema", data=b"{}")
+            ids[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+        for topic, data, log_time, sequence in messages:
+            writer.add_message(ids[topic], log_time=log_time, data=data, publish_time=log_time, sequence=sequence)
+        if miscount is not None:
+            statistics = writer._Writer__statistics  # type: ignore[attr-defined]  # mcap keeps it private
+            statistics.channel_message_counts[ids[miscount]] += 1
+            statistics.message_count += 1
+        writer.finish()
+
+
+def _reference(data: bytes) -> dict[int, list[bytes]]:
+    """``{channel id: [message data]}`` in file order, by mcap's StreamReader (CRCs checked)."""
+    out: dict[int, list[bytes]] = {}
+    for record in StreamReader(BytesIO(data), validate_crcs=True).records:
+        if isinstance(record, Message):
+            out.setdefault(record.channel_id, []).append(record.data)
+    return out
+
+
+def _top_level(data: bytes) -> list[tuple[int, int, int]]:
+    """``(offset, opcode, end)`` of the data section's records, framed by hand."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        out.append((pos, opcode, pos + 9 + length))
+        if opcode == 0x02:  # the footer
+            break
+        pos += 9 + length
+    return out
+
+
+UNCHUNKED = [
+    ("/a", b'{"k": 1}', 10, 1),
+    ("/b", b"", 11, 1),  # a message with no data at all: valid MCAP, never written by kamlog
+    ("/a", b'{"k": 2}', 12, 2),
+    ("/b", b'{"k": 3}', 13, 2),
+]
+
+
+@pytest.mark.parametrize("variant", ["summary without channels", "cut before its DataEnd"])
+def test_top_level_channels_and_messages_outside_chunks_are_read_as_mcaps_reader_reads_them(tmp_path, variant):
+    """mcap's Writer without chunking puts Schema, Channel and Message records straight into the data
+    section. When the summary does not repeat the channels (or the file is cut before it), only those
+    top-level Channel records say which channel a message is on; a message with empty data is kept."""
+    path = tmp_path / "unchunked.mcap"
+    _mcap_file(path, UNCHUNKED, chunked=False, repeat_channels=False)
+    data = path.read_bytes()
+    expected = _reference(data)
+    assert sorted(map(len, expected.values())) == [2, 2] and expected[2][0] == b""
+    if variant == "cut before its DataEnd":
+        (data_end,) = [pos for pos, opcode, _ in _top_level(data) if opcode == 0x0F]
+        path.write_bytes(data[:data_end])
+    contents = scanner.scan(path)
+    assert contents.problems == [] and contents.truncated is (variant != "summary without channels")
+    assert {cid: channel.topic for cid, channel in contents.channels.items()} == {1: "/a", 2: "/b"}
+    assert contents.data == expected
+    assert {cid: s.tolist() for cid, s in contents.sequences.items()} == {1: [1, 2], 2: [1, 2]}
+
+
+def test_a_chunk_that_ends_exactly_where_a_cut_file_ends_is_found_again_after_damage(tmp_path, written):
+    """A file cut right after its last chunk (its message indexes gone), with the chunk before it
+    damaged (an unknown opcode): the pass resynchronises by searching for a chunk, and the last chunk,
+    ending exactly at the end of the file, is read; only the damaged chunk's messages are lost."""
+    data = written.read_bytes()
+    records = _top_level(data)
+    chunk_records = [(pos, end) for pos, opcode, end in records if opcode == 0x06]
+    assert len(chunk_records) >= 3
+    (damaged, _), (last, last_end) = chunk_records[-2], chunk_records[-1]
+    cut = bytearray(data[:last_end])
+    cut[damaged] = 0x7F
+    path = tmp_path / "cut.mcap"
+    path.write_bytes(bytes(cut))
+    # mcap's reader on the intact file, chunk by chunk: what every chunk but the damaged one holds.
+    chunks = [r for r in StreamReader(BytesIO(data), emit_chunks=True).records if isinstance(r, Chunk)]
+    expected: dict[int, list[bytes]] = {}
+    for k, chunk in enumerate(chunks):
+        if k != len(chunk_records) - 2:
+            for record in breakup_chunk(chunk, validate_crc=True):
+                if isinstance(record, Message):
+                    expected.setdefault(record.channel_id, []).append(record.data)
+    contents = scanner.scan(path)
+    assert contents.truncated
+    assert contents.problems == [
+        f"byte {damaged}: an unknown record (opcode 0x7f); resumed at the chunk at byte {last}"
+    ]
+    assert contents.data == expected
+
+
+def test_a_summary_that_miscounts_the_messages_of_intact_chunks_is_a_problem(tmp_path):
+    """Every chunk intact, but the summary's statistics (under a matching CRC) count one message more on
+    one channel than the chunks hold: the messages are all read, and the mismatch is reported."""
+    messages = [("/a" if k % 3 else "/b", orjson.dumps({"k": k}), 100 + k, k) for k in range(60)]
+    path = tmp_path / "miscounted.mcap"
+    _mcap_file(path, messages, chunked=True, miscount="/a")
+    with open(path, "rb") as f:
+        summary = make_reader(f, validate_crcs=True).get_summary()
+    assert summary is not None and summary.statistics is not None and len(summary.chunk_indexes) > 1
+    assert summary.statistics.message_count == len(messages) + 1  # the file is what this test says it is
+    contents = scanner.scan(path)
+    assert contents.data == _reference(path.read_bytes()) and contents.lost_chunks == 0
+    assert contents.problems == [
+        f"the summary counts {len(messages) + 1} messages where the chunks hold {len(messages)}"
+    ]
+
+
+def test_a_top_level_message_too_short_for_its_fields_is_one_problem_not_an_exception(tmp_path):
+    """A Message record outside chunks whose length cannot hold channel id, sequence and times (a damaged
+    or foreign file) is reported and skipped; the messages around it are read."""
+    path = tmp_path / "unchunked.mcap"
+    _mcap_file(path, UNCHUNKED, chunked=False, repeat_channels=False)
+    data = path.read_bytes()
+    (data_end,) = [pos for pos, opcode, _ in _top_level(data) if opcode == 0x0F]
+    short = struct.pack("<BQ", 0x05, 4) + b"\x01\x00\x00\x00"  # 4 bytes where 22 are the least
+    path.write_bytes(data[:data_end] + short)
+    contents = scanner.scan(path)
+    assert contents.problems == [f"byte {data_end}: a malformed message record (ignored)"]
+    assert contents.data == _reference(data)

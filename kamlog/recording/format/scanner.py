@@ -353,7 +353,12 @@ class _Pass:
         found = self.found
         if opcode == Opcode.MESSAGE:
             # kamlog writes messages in chunks only; a foreign file may not: read it as a one-message chunk.
-            self._use_split(pos, chunks.split_linear(self.data[pos:end]))
+            try:
+                split = chunks.split_linear(self.data[pos:end])
+            except ChunkError:  # too short for a message's fields
+                found.problems.append(f"byte {pos}: a malformed message record (ignored)")
+                return
+            self._use_split(pos, split)
             return
         kinds: dict[int, type] = {Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata}
         kind = kinds[opcode]
