@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import socket
@@ -551,3 +552,22 @@ def test_the_default_view_process_of_the_cli_shows_a_client_the_run_to_its_end(t
     # machine the view process's server (niceness 10) can stop before it has sent it (seen in 3 of 8
     # runs, also with a 0.5 s grace before stopping), and foxglove-sdk has no call that waits for a
     # client's queue to empty.
+
+
+def test_the_ended_view_process_is_reaped_without_a_join(tmp_path, monkeypatch):
+    """After ``close`` the child ends on its own; the run's process collects its exit in the background,
+    so the child does not stay a zombie (``Z`` in ``/proc/<pid>/stat``) for the rest of the run. This
+    test never waits for the child itself."""
+    view = _in_child(monkeypatch, "rerun_to_file", str(tmp_path / "live.rrd"))
+    assert view.ready(60) and not view.failed
+    pid = view._process.pid
+    view.close()
+    stat = Path(f"/proc/{pid}/stat")
+    state = None
+    deadline = time.monotonic() + 60
+    while stat.exists() and time.monotonic() < deadline:
+        with contextlib.suppress(FileNotFoundError):
+            state = stat.read_text().rsplit(")", 1)[1].split()[0]
+        time.sleep(0.05)
+    assert not stat.exists(), f"the view process {pid} is still there in state {state} a minute after close"
+    assert not view.failed
