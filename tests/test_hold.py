@@ -17,7 +17,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from kamlog.sim.hold import DISTURBANCE_STEPS, HOLD_STEPS, LIFT_SETTLE_STEPS, HoldStage, lift_ramp, strict_loads
+from kamlog.sim.hold import (
+    DISTURBANCE_STEPS,
+    HOLD_STEPS,
+    LIFT_SETTLE_STEPS,
+    HoldStage,
+    lift_ramp,
+    rotation_angle,
+    strict_loads,
+)
 
 ROBWORK_LIFT_HEIGHT = 0.10  # m
 ROBWORK_LIFT_SPEED = 0.5  # m/s
@@ -25,6 +33,8 @@ ROBWORK_LIFT_ACCELERATION = 1.0  # m/s²
 STRICT_PUSH_WEIGHTS = 0.5  # each push, in units of the object's weight
 G = 9.81  # m/s²
 LOST_SLIP = 0.05  # m: kamlog's slip past which a lift without any contact ends as dropped
+ROBWORK_SETTLE_SECONDS = 5 * 0.005  # RobWork reads the outcome 5 steps of 5 ms after the lift
+REST_SPEED, REST_SPIN = 0.002, 0.02  # m/s, rad/s: kamlog's rest in the hand (a 2 cm slip in 10 s)
 
 
 @pytest.mark.parametrize("dt", [0.004, 0.001])
@@ -115,3 +125,100 @@ def test_a_lift_without_contact_ends_as_dropped_in_the_first_block_past_5_cm_of_
     assert result.outcome == "dropped" and steps[0] < ramp
     assert result.slip == pytest.approx(slips[-1], abs=1e-12)
     assert slips[-1] > LOST_SLIP >= slips[-2], slips
+
+
+def test_the_lift_settles_robworks_25_ms_at_kamlogs_time_step():
+    dt = 0.004
+    assert abs(LIFT_SETTLE_STEPS * dt - ROBWORK_SETTLE_SECONDS) <= dt / 2
+    assert lift_ramp(1.0, dt)[-1][1] == 6  # 25 ms in 4 ms steps, by hand
+
+
+def test_rotation_angle_is_the_angle_between_two_orientations():
+    half = math.radians(15.0)
+    turned = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])  # 30° about z
+    assert rotation_angle(np.array([1.0, 0.0, 0.0, 0.0]), turned) == pytest.approx(math.radians(30.0))
+    assert rotation_angle(turned, -turned) == pytest.approx(0.0, abs=1e-7)  # one orientation
+    # A unit quaternion whose dot product with itself rounds above 1: no rotation, not a domain error.
+    q = np.array([0.1, 0.2, 0.3, 0.4]) / math.sqrt(0.3)
+    assert float(np.dot(q, q)) > 1.0
+    assert rotation_angle(q, q) == 0.0
+
+
+# The box on a frictionless floor, and the grasp site where its centre starts: the strict test's phases
+# with the box resting (it slides away at the first sideways push).
+_BOX_ON_ICE = """
+<mujoco>
+  <option timestep="0.004" gravity="0 0 0"/>
+  <worldbody>
+    <geom type="plane" size="1 1 0.1" condim="1"/>
+    <site name="grasp" pos="0 0 0.02"/>
+    <body name="box" pos="0 0 0.02"><freejoint/><geom type="box" size="0.02 0.02 0.02" mass="0.4" condim="1"/></body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def _box_stage(xml: str):
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    box = model.body("box").id
+    scene = SimpleNamespace(
+        model=model,
+        data=data,
+        object_body=box,
+        object_dof=int(model.jnt_dofadr[model.body_jntadr[box]]),
+        grasp_site=model.site("grasp").id if model.nsite else -1,
+        object_mass=float(model.body_subtreemass[box]),
+    )
+    applied: list[tuple[np.ndarray, int]] = []
+
+    def step(n: int) -> None:
+        applied.append((data.xfrc_applied[box, :3].copy(), n))
+        mujoco.mj_step(model, data, nstep=n)
+
+    no_contact = np.zeros(0, np.int64)
+    stage = HoldStage(scene, step, lambda: (no_contact, no_contact, no_contact))  # type: ignore[arg-type]
+    return stage, scene, applied
+
+
+@pytest.mark.parametrize(
+    ("speed", "spin", "rests"),
+    [
+        (0.0, 0.0, True),
+        (0.5 * REST_SPEED, 0.0, True),
+        (1.5 * REST_SPEED, 0.0, False),
+        (0.0, 0.5 * REST_SPIN, True),
+        (0.0, 1.5 * REST_SPIN, False),
+    ],
+)
+def test_a_strict_phase_ends_early_once_the_object_rests_below_2_mm_per_s_and_0_02_rad_per_s(speed, spin, rests):
+    """Under its weight the box sits on the floor; given a slide along x or a spin about z (neither
+    slowed: the floor has no friction), the weight phase ends after its least steps when both are below
+    the rest speeds, and runs its full length otherwise."""
+    stage, scene, applied = _box_stage(_BOX_ON_ICE)
+    model, data, box, dof = scene.model, scene.data, scene.object_body, scene.object_dof
+    weight = scene.object_mass * G
+    data.xfrc_applied[box, 2] = -weight
+    mujoco.mj_step(model, data, nstep=500)  # settled on the floor
+    assert np.abs(data.qvel[dof : dof + 6]).max() < 1e-9
+    data.qvel[dof], data.qvel[dof + 5] = speed, spin
+    mujoco.mj_forward(model, data)
+    result = stage.strict()
+    assert result is not None and not result.held  # it slides away at the first push (no friction)
+    weight_steps = sum(n for force, n in applied if np.array_equal(force, [0.0, 0.0, -weight]))
+    assert weight_steps == (HOLD_STEPS[0] if rests else HOLD_STEPS[1])
+
+
+def test_a_stop_during_the_second_hold_test_abandons_the_grasp():
+    """``run`` with ``record_both``: the lift (the free box drops), then the strict test from the same
+    state; a ``stop`` that asks to abandon once the strict test runs makes ``run`` return None, and one
+    that never does gives both results."""
+    stage, scene, _ = _box_stage(_FREE_BOX.replace('<body name="hand"', '<site name="grasp"/><body name="hand"'))
+    hand = scene.model.body("hand").id
+    weight = scene.object_mass * G
+    strict_runs = lambda: np.array_equal(scene.data.xfrc_applied[scene.object_body, :3], [0.0, 0.0, -weight])  # noqa: E731
+    holds = stage.run("lift", hand, record_both=True, stop=lambda: False)
+    assert holds is not None and holds.lift is not None and holds.lift.outcome == "dropped"
+    assert holds.strict is not None and not holds.strict.held
+    mujoco.mj_resetData(scene.model, scene.data)  # from the same start again
+    assert stage.run("lift", hand, record_both=True, stop=strict_runs) is None
