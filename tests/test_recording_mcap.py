@@ -24,6 +24,7 @@ import orjson
 import pytest
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
@@ -515,3 +516,50 @@ def test_a_top_level_message_too_short_for_its_fields_is_one_problem_not_an_exce
     contents = scanner.scan(path)
     assert contents.problems == [f"byte {data_end}: a malformed message record (ignored)"]
     assert contents.data == _reference(data)
+
+
+def _chunk_record(name: bytes, records: bytes, *, name_length: int | None = None) -> bytes:
+    """A Chunk record by hand: start and end time, uncompressed size and CRC (0: none), the compression's
+    name (its length field may lie), the records."""
+    body = struct.pack("<QQQI", 0, 0, len(records), 0)
+    body += struct.pack("<I", len(name) if name_length is None else name_length) + name
+    body += struct.pack("<Q", len(records)) + records
+    return struct.pack("<BQ", 0x06, len(body)) + body
+
+
+def _cut_unchunked(path: Path) -> tuple[bytes, int]:
+    """The unchunked file of mcap's Writer, cut before its DataEnd: (its bytes, that cut)."""
+    _mcap_file(path, UNCHUNKED, chunked=False, repeat_channels=False)
+    data = path.read_bytes()
+    (data_end,) = [pos for pos, opcode, _ in _top_level(data) if opcode == 0x0F]
+    return data, data_end
+
+
+def test_an_uncompressed_chunk_without_records_is_no_problem(tmp_path):
+    """A Chunk with no records at all (valid MCAP: mcap's StreamReader reads it) after the messages of
+    a cut file holds nothing and is not damage."""
+    path = tmp_path / "empty_chunk.mcap"
+    data, cut = _cut_unchunked(path)
+    path.write_bytes(data[:cut] + _chunk_record(b"", b""))
+    records = []
+    with pytest.raises(EndOfFile):  # the cut: no footer
+        for record in StreamReader(BytesIO(path.read_bytes()), emit_chunks=True).records:
+            records.append(record)
+    assert isinstance(records[-1], Chunk) and records[-1].data == b"" and records[-1].compression == ""
+    contents = scanner.scan(path)
+    assert contents.problems == [] and contents.lost_chunks == 0 and contents.truncated
+    assert contents.data == _reference(data)
+
+
+def test_a_chunk_whose_compression_name_runs_past_the_end_of_the_file_is_lost_not_an_exception(tmp_path):
+    """The last record of a cut file, a Chunk whose compression name's length field (8, a plausible
+    one) points past its record and the file: one problem, the chunk lost, the messages before it read."""
+    path = tmp_path / "bad_chunk.mcap"
+    data, cut = _cut_unchunked(path)
+    bad = _chunk_record(b"zstd", b"", name_length=8)
+    path.write_bytes(data[:cut] + bad)
+    contents = scanner.scan(path)
+    assert contents.problems == [
+        f"chunk 1 (byte {cut}): a chunk record with a malformed compression field; its messages are lost"
+    ]
+    assert contents.lost_chunks == 1 and contents.data == _reference(data)
