@@ -563,3 +563,29 @@ def test_a_chunk_whose_compression_name_runs_past_the_end_of_the_file_is_lost_no
         f"chunk 1 (byte {cut}): a chunk record with a malformed compression field; its messages are lost"
     ]
     assert contents.lost_chunks == 1 and contents.data == _reference(data)
+
+
+def _header_record(profile: str = PROFILE, library: str = "by hand") -> bytes:
+    body = struct.pack("<I", len(profile)) + profile.encode() + struct.pack("<I", len(library)) + library.encode()
+    return struct.pack("<BQ", 0x01, len(body)) + body
+
+
+@pytest.mark.parametrize(
+    ("start", "message"),
+    [
+        (b"\x89MCAP0\r\n\x01\x10", "cut before the end of its header"),  # not even a record head
+        (b"\x89MCAP0\r\n" + _header_record()[:-3], "cut before the end of its header"),  # the head's length runs past
+        (b"\x89MCAP0\r\n" + struct.pack("<BQI", 0x01, 4, 200), "without a readable header"),  # a 200-byte string in 4
+        (b"\x89MCAP0\r\n" + b"\x0c" + _header_record()[1:], "without a readable header"),  # Metadata first
+    ],
+)
+def test_a_file_without_a_whole_readable_header_is_one_recording_error(tmp_path, start, message):
+    """Before the header there is nothing to report damage in: each of these is one RecordingError
+    saying which (mcap's own reader refuses them all too)."""
+    path = tmp_path / "header.mcap"
+    path.write_bytes(start)
+    with pytest.raises(Exception):  # noqa: B017 - any of mcap's errors
+        list(StreamReader(BytesIO(start)).records)
+    with pytest.raises(RecordingError) as info:
+        scanner.scan(path)
+    assert str(info.value) == f"{path}: an MCAP file {message}"
