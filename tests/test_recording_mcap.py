@@ -589,3 +589,26 @@ def test_a_file_without_a_whole_readable_header_is_one_recording_error(tmp_path,
     with pytest.raises(RecordingError) as info:
         scanner.scan(path)
     assert str(info.value) == f"{path}: an MCAP file {message}"
+
+
+def test_two_chunks_found_swapped_are_put_back_in_iteration_order(tmp_path, written):
+    """Two middle chunks, each with its message indexes, trade places (a cut file: no summary to find
+    them by): the problem is reported and the messages come back in write order, as mcap's reader reads
+    the file as written."""
+    data = written.read_bytes()
+    records = _top_level(data)
+    groups = []  # (start, end) of each chunk with the message indexes after it
+    for pos, opcode, end in records:
+        if opcode == 0x06:
+            groups.append([pos, end])
+        elif opcode == 0x07 and groups and groups[-1][1] == pos:
+            groups[-1][1] = end
+    (a, a_end), (b, b_end) = groups[2], groups[3]
+    assert a_end == b  # adjacent
+    (data_end,) = [pos for pos, opcode, _ in records if opcode == 0x0F]
+    swapped = data[:a] + data[b:b_end] + data[a:a_end] + data[b_end:data_end]
+    path = tmp_path / "swapped.mcap"
+    path.write_bytes(swapped)
+    contents = scanner.scan(path)
+    assert contents.problems == ["chunks out of order (put back in iteration order)"] and contents.truncated
+    assert contents.data == _reference(data)
