@@ -78,6 +78,7 @@ TARGETS = {
         None,
         (
             "tests/test_views_live.py::test_the_ended_view_process_is_reaped_without_a_join",
+            "tests/test_views_live.py::test_a_view_process_that_cannot_start_drew_no_batches",
             "tests/test_views_live.py::test_live_rerun_in_its_own_process_sends_the_replays_rows",
             "tests/test_views_live.py::test_a_view_process_that_dies_or_cannot_start_is_one_warning",
             "tests/test_views_live.py::test_a_view_process_still_drawing_at_the_end_is_one_note_and_left_to_finish",

@@ -571,3 +571,13 @@ def test_the_ended_view_process_is_reaped_without_a_join(tmp_path, monkeypatch):
         time.sleep(0.05)
     assert not stat.exists(), f"the view process {pid} is still there in state {state} a minute after close"
     assert not view.failed
+
+
+def test_a_view_process_that_cannot_start_drew_no_batches(monkeypatch, capsys):
+    """The child's view refused to start: ``ready`` says so, ``close`` waits for nothing, and the view
+    drew 0 batches (the count the child reports when it closes; it never did)."""
+    view = _in_child(monkeypatch, "refuses")
+    assert not view.ready(60) and view.failed
+    view.close()
+    assert view.join(30) is False and view.batches == 0
+    assert capsys.readouterr().err.count("\n") == 1
