@@ -374,3 +374,9 @@ def test_the_subsample_is_read_only():
         indices, z = draw_subsample(history, n, np.random.default_rng(0))
         assert not indices.flags.writeable and not z.flags.writeable
         np.testing.assert_array_equal(z, history[indices])
+
+
+def test_an_empty_subsample_gives_the_isotropic_walk():
+    """n = 0 (no history drawn yet) is allowed: R = γ²I, like one point (whose centred column is 0)."""
+    cov = proposal_covariance(np.array([0.3, -0.2, 1.0]), np.zeros((0, 3)), 1.0, 0.5, 10.0)
+    np.testing.assert_array_equal(cov, 0.25 * np.eye(3))
