@@ -380,3 +380,12 @@ def test_an_empty_subsample_gives_the_isotropic_walk():
     """n = 0 (no history drawn yet) is allowed: R = γ²I, like one point (whose centred column is 0)."""
     cov = proposal_covariance(np.array([0.3, -0.2, 1.0]), np.zeros((0, 3)), 1.0, 0.5, 10.0)
     np.testing.assert_array_equal(cov, 0.25 * np.eye(3))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_covariance_not_finite_only_in_its_last_entry_is_refused(bad):
+    """LAPACK factorises such a matrix without complaint; only its last diagonal entry shows it."""
+    cov = np.eye(3)
+    cov[-1, -1] = bad
+    with pytest.raises(FloatingPointError, match="not finite"):
+        cholesky_with_jitter(cov)
