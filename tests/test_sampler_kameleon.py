@@ -17,6 +17,7 @@ from kamlog.errors import KamlogError
 from kamlog.sampler import sample
 from kamlog.sampler.annealing import log_accept_ratio
 from kamlog.sampler.kameleon import (
+    KameleonMove,
     adaptive_metropolis_nu,
     build_proposal,
     cholesky_with_jitter,
@@ -389,3 +390,32 @@ def test_a_covariance_not_finite_only_in_its_last_entry_is_refused(bad):
     cov[-1, -1] = bad
     with pytest.raises(FloatingPointError, match="not finite"):
         cholesky_with_jitter(cov)
+
+
+def test_the_median_heuristic_of_kameleons_code_uses_at_most_1000_states():
+    """The Kameleon authors' median heuristic subsamples to at most 1000 points: 1001 states give the
+    width of the 1000 the rng draws; 1000 give that of all of them, without a draw."""
+    x = np.random.default_rng(5).standard_normal((1001, 2))
+    chosen = x[np.random.default_rng(6).choice(1001, size=1000, replace=False)]
+    assert median_heuristic(x, np.random.default_rng(6)) == pytest.approx(np.median(pdist(chosen)) / math.sqrt(2))
+    rng = np.random.default_rng(7)
+    assert median_heuristic(x[:1000], rng) == pytest.approx(np.median(pdist(x[:1000])) / math.sqrt(2))
+    assert rng.random() == np.random.default_rng(7).random()
+
+
+def test_a_move_given_a_point_it_did_not_propose_from_or_to_builds_the_proposal_there():
+    """``KameleonMove`` keeps the proposals at x and x* of its last ``propose``; at any other point
+    (another move's state, a new chain) it proposes from a proposal centred on that point."""
+    z = np.random.default_rng(8).standard_normal((30, 3))
+    move = KameleonMove(z, 1.0, 0.5, 1.0)
+    first = np.zeros(3)
+    first.flags.writeable = False
+    move.propose(first, np.random.default_rng(9))
+    other = np.full(3, 2.0)
+    other.flags.writeable = False
+    x_new, log_forward, log_backward = move.propose(other, np.random.default_rng(10))
+    forward = build_proposal(other, z, 1.0, 0.5, 1.0)
+    expected, expected_log_forward = forward.sample(np.random.default_rng(10))
+    np.testing.assert_array_equal(x_new, expected)
+    assert log_forward == pytest.approx(expected_log_forward)
+    assert log_backward == pytest.approx(build_proposal(x_new, z, 1.0, 0.5, 1.0).log_pdf(other))
