@@ -196,3 +196,27 @@ def test_paper_annealing_rule_is_used_when_asked():
     tempered, paper = run("rw", 0, t0=1.0, tn=0.05), run("rw", 0, t0=1.0, tn=0.05, annealing="paper")
     # Same proposals until the first decision that differs; the paper rule accepts more when cold.
     assert paper.accepted[150:].mean() > tempered.accepted[150:].mean()
+
+
+def test_init_and_step_called_directly_check_their_inputs_and_take_plain_callables():
+    """``sample`` checks the history and wraps the target itself; ``init`` and ``step`` (the public
+    step API) must do the same for a caller that uses them directly."""
+    settings = ChainSettings(method="rw", iterations=5)
+    rngs = make_rngs(np.random.SeedSequence(0))
+    for bad in (np.zeros((0, 2)), np.zeros((1, 2, 2)), np.zeros((2, 0))):
+        with pytest.raises(KamlogError, match="initial_history: expected an"):
+            init(default_gaussian(2), bad, settings, rngs)
+    with pytest.raises(KamlogError, match="its dim is 2 but the initial history has 3 columns"):
+        init(default_gaussian(2), np.zeros((1, 3)), settings, rngs)
+
+    def log_density(x):
+        return -0.5 * float(x @ x)
+
+    rngs = make_rngs(np.random.SeedSequence(4))
+    state = init(log_density, np.zeros((1, 2)), settings, rngs)
+    positions = []
+    for _ in range(5):
+        state, info = step(state, log_density, rngs)
+        positions.append(info.position)
+    expected = sample(log_density, np.zeros((1, 2)), method="rw", iterations=5, seed=4)
+    np.testing.assert_array_equal(np.array(positions), expected.states)
