@@ -284,3 +284,25 @@ def test_the_markdown_table_shows_the_figures():
         f"{row['diff']:.1f} [{row['ci_low']:.1f}, {row['ci_high']:.1f}] | {row['ratio']:.2f} | {row['delta']:.2f} |"
     )
     assert expected in text
+
+
+def test_a_comparison_with_runs_on_one_side_only_is_listed_as_untested():
+    """An object with RW runs but none of a Kameleon row still gets that comparison (so that the gap
+    shows as ``untested``), and one with neither side gets none."""
+    rw, kameleon = cl.RW, "MCMC Kameleon [1000,np]"
+    table = runs_table({("plate", rw): [1, 2, 3], ("pan", rw): [2, 3, 4], ("pan", kameleon): [5, 6, 7]})
+    (a,) = [p for p in cl.pairings(table) if p.claim == "a" and p.a == kameleon]
+    assert a.objects == (("plate", "plate"), ("pan", "pan"))
+    result = cl.claims(table, resamples=RESAMPLES)
+    plate = result.filter((pl.col("claim") == "a") & (pl.col("a") == kameleon) & (pl.col("object") == "plate"))
+    assert plate["verdict"].to_list() == ["untested"]
+
+
+def test_p_values_below_one_in_a_thousand_are_shown_in_scientific_notation():
+    assert [cl._p(p) for p in (0.2, 0.0012, 0.001, 0.00099, None)] == ["0.200", "0.001", "0.001", "9.9e-04", "–"]
+
+
+def test_the_markdown_of_a_single_comparison_row():
+    result = cl.claims(runs_table(protocol_cells(effect=True)), resamples=RESAMPLES)
+    one = result.filter((pl.col("claim") == "a") & (pl.col("object") == cl.POOLED)).head(1)
+    assert f"(count: `{one['value'][0]}`" in cl.markdown(one)
