@@ -576,6 +576,7 @@ def _header_record(profile: str = PROFILE, library: str = "by hand") -> bytes:
         (b"\x89MCAP0\r\n\x01\x10", "cut before the end of its header"),  # not even a record head
         (b"\x89MCAP0\r\n" + _header_record()[:-3], "cut before the end of its header"),  # the head's length runs past
         (b"\x89MCAP0\r\n" + struct.pack("<BQI", 0x01, 4, 200), "without a readable header"),  # a 200-byte string in 4
+        (b"\x89MCAP0\r\n" + struct.pack("<BQ", 0x01, 0), "without a readable header"),  # whole, but empty
         (b"\x89MCAP0\r\n" + b"\x0c" + _header_record()[1:], "without a readable header"),  # Metadata first
     ],
 )
