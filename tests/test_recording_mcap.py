@@ -551,12 +551,14 @@ def test_an_uncompressed_chunk_without_records_is_no_problem(tmp_path):
     assert contents.data == _reference(data)
 
 
-def test_a_chunk_whose_compression_name_runs_past_the_end_of_the_file_is_lost_not_an_exception(tmp_path):
+@pytest.mark.parametrize("name", ["past the end", "17 bytes"])
+def test_a_chunk_whose_compression_name_runs_past_the_end_of_the_file_is_lost_not_an_exception(tmp_path, name):
     """The last record of a cut file, a Chunk whose compression name's length field (8, a plausible
-    one) points past its record and the file: one problem, the chunk lost, the messages before it read."""
+    one) points past its record and the file, or whose name is longer than any compression's (17
+    bytes): one problem, the chunk lost, the messages before it read."""
     path = tmp_path / "bad_chunk.mcap"
     data, cut = _cut_unchunked(path)
-    bad = _chunk_record(b"zstd", b"", name_length=8)
+    bad = _chunk_record(b"zstd", b"", name_length=8) if name == "past the end" else _chunk_record(b"z" * 17, b"")
     path.write_bytes(data[:cut] + bad)
     contents = scanner.scan(path)
     assert contents.problems == [
@@ -613,3 +615,19 @@ def test_two_chunks_found_swapped_are_put_back_in_iteration_order(tmp_path, writ
     contents = scanner.scan(path)
     assert contents.problems == ["chunks out of order (put back in iteration order)"] and contents.truncated
     assert contents.data == _reference(data)
+
+
+def test_a_chunk_right_after_one_stray_byte_is_found_again(tmp_path, written):
+    """One byte (an opcode kamlog never writes) inserted before a middle chunk of a cut file: the pass
+    reports it and resumes at the very next byte, where the chunk starts; no message is lost."""
+    data = written.read_bytes()
+    records = _top_level(data)
+    chunk_starts = [pos for pos, opcode, _ in records if opcode == 0x06]
+    (data_end,) = [pos for pos, opcode, _ in records if opcode == 0x0F]
+    at = chunk_starts[2]
+    path = tmp_path / "stray.mcap"
+    path.write_bytes(data[:at] + b"\x7f" + data[at:data_end])
+    contents = scanner.scan(path)
+    (problem,) = contents.problems
+    assert problem.startswith(f"byte {at}: ") and problem.endswith(f"; resumed at the chunk at byte {at + 1}")
+    assert contents.data == _reference(data) and contents.lost_chunks == 0
