@@ -383,7 +383,15 @@ def test_read_through_the_index_equals_the_record_by_record_read(tmp_path, strea
 # own StreamReader as the reference.
 
 
-def _mcap_file(path: Path, messages, *, chunked: bool, repeat_channels: bool = True, miscount: str | None = None):
+def _mcap_file(
+    path: Path,
+    messages,
+    *,
+    chunked: bool,
+    repeat_channels: bool = True,
+    miscount: str | None = None,
+    data_crcs: bool = True,
+):
     """``messages`` ``[(topic, data, log_time, sequence)]`` through mcap's Writer; ``miscount``: the summary's
     statistics count one message too many on that topic (the summary CRC still matches)."""
     with open(path, "wb") as f:
@@ -393,7 +401,7 @@ def _mcap_file(path: Path, messages, *, chunked: bool, repeat_channels: bool = T
             use_chunking=chunked,
             repeat_channels=repeat_channels,
             repeat_schemas=repeat_channels,
-            enable_data_crcs=True,
+            enable_data_crcs=data_crcs,
         )
         writer.start(profile=PROFILE, library="mcap's Writer")
         ids = {}
@@ -631,3 +639,15 @@ def test_a_chunk_right_after_one_stray_byte_is_found_again(tmp_path, written):
     (problem,) = contents.problems
     assert problem.startswith(f"byte {at}: ") and problem.endswith(f"; resumed at the chunk at byte {at + 1}")
     assert contents.data == _reference(data) and contents.lost_chunks == 0
+
+
+@pytest.mark.parametrize("data_crcs", [True, False])
+def test_a_chunk_ending_in_a_message_with_empty_data_is_read_through_its_index(tmp_path, data_crcs):
+    """The chunk's last message has no data, so it ends exactly where its fields do. With the
+    data-section CRC (the index trusted) and without it (the index checked against the records) the
+    index is used, and agrees: no problem."""
+    path = tmp_path / "empty_last.mcap"
+    _mcap_file(path, [("/a", b'{"k": 1}', 10, 1), ("/b", b"", 11, 1)], chunked=True, data_crcs=data_crcs)
+    contents = scanner.scan(path)
+    assert contents.problems == [] and contents.data == _reference(path.read_bytes())
+    assert contents.data[2] == [b""]
