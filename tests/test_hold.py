@@ -222,3 +222,37 @@ def test_a_stop_during_the_second_hold_test_abandons_the_grasp():
     assert holds.strict is not None and not holds.strict.held
     mujoco.mj_resetData(scene.model, scene.data)  # from the same start again
     assert stage.run("lift", hand, record_both=True, stop=strict_runs) is None
+
+
+# A weightless cube drifting free (no contacts, its weight set to 0 in the scene), after a hinged body
+# whose one dof comes first in qvel, as the hand's come before the object's.
+_DRIFTING_CUBE = """
+<mujoco>
+  <option timestep="0.004" gravity="0 0 0"/>
+  <worldbody>
+    <body name="hand"><joint type="hinge"/><geom type="sphere" size="0.01" contype="0" conaffinity="0"/></body>
+    <site name="grasp" pos="0 0 0.3"/>
+    <body name="box" pos="0 0 0.3">
+      <freejoint/><geom type="box" size="0.02 0.02 0.02" mass="0.4" contype="0" conaffinity="0"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.mark.parametrize("axis", range(6))
+@pytest.mark.parametrize("factor", [0.5, 1.5])
+def test_the_rest_check_reads_all_three_speed_and_spin_components(axis, factor):
+    """A drift along x, y or z at 0.5 or 1.5 times the rest speed, or a spin about x, y or z at that
+    much of the rest spin: below, every phase ends after its least steps; above, every phase runs to
+    its most. It never slips 2 cm or turns 15° in the 0.9 s, so it holds."""
+    stage, scene, applied = _box_stage(_DRIFTING_CUBE)
+    scene.object_mass = 0.0
+    stage = HoldStage(scene, stage._step, stage._hand_object_pairs)  # no loads at all
+    assert scene.object_dof == 1
+    scene.data.qvel[scene.object_dof + axis] = factor * (REST_SPEED if axis < 3 else REST_SPIN)
+    mujoco.mj_forward(scene.model, scene.data)
+    result = stage.strict()
+    assert result is not None and result.held
+    at = 1 if factor > 1 else 0
+    assert sum(n for _, n in applied) == HOLD_STEPS[at] + 6 * DISTURBANCE_STEPS[at]
