@@ -256,3 +256,10 @@ def test_the_rest_check_reads_all_three_speed_and_spin_components(axis, factor):
     assert result is not None and result.held
     at = 1 if factor > 1 else 0
     assert sum(n for _, n in applied) == HOLD_STEPS[at] + 6 * DISTURBANCE_STEPS[at]
+
+
+def test_the_strict_phases_last_their_documented_times():
+    """At kamlog's 4 ms step: the weight phase 0.04–0.3 s, each push 0.02–0.1 s."""
+    dt = 0.004
+    assert [n * dt for n in HOLD_STEPS] == pytest.approx([0.04, 0.3])
+    assert [n * dt for n in DISTURBANCE_STEPS] == pytest.approx([0.02, 0.1])
