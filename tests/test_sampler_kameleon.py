@@ -419,3 +419,8 @@ def test_a_move_given_a_point_it_did_not_propose_from_or_to_builds_the_proposal_
     np.testing.assert_array_equal(x_new, expected)
     assert log_forward == pytest.approx(expected_log_forward)
     assert log_backward == pytest.approx(build_proposal(x_new, z, 1.0, 0.5, 1.0).log_pdf(other))
+
+
+def test_the_median_heuristic_of_one_state_says_it_needs_two():
+    with pytest.raises(KamlogError, match=r"at least two states \(got 1\)"):
+        median_heuristic(np.zeros((1, 3)), np.random.default_rng(0))
