@@ -263,3 +263,38 @@ def test_the_strict_phases_last_their_documented_times():
     dt = 0.004
     assert [n * dt for n in HOLD_STEPS] == pytest.approx([0.04, 0.3])
     assert [n * dt for n in DISTURBANCE_STEPS] == pytest.approx([0.02, 0.1])
+
+
+ROBWORK_SUCCESS_SLIP = 0.01  # m: RobWork's (0.02 − slippage)·50 > 0.5
+
+
+# A box on a vertical slide that stops after a given drop (a joint limit): a grasp that slips that far
+# during the lift and then holds.
+_STOPPING_BOX = """
+<mujoco>
+  <option timestep="0.004" gravity="0 0 0"/>
+  <worldbody>
+    <body name="hand" pos="0 0 0.1"/>
+    <body name="box">
+      <joint type="slide" axis="0 0 1" limited="true" range="-{drop} 0"/>
+      <geom type="box" size="0.02 0.02 0.02" mass="0.4" contype="0" conaffinity="0"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.mark.parametrize(
+    ("drop", "outcome"), [(0.5 * ROBWORK_SUCCESS_SLIP, "success"), (1.5 * ROBWORK_SUCCESS_SLIP, "slipped")]
+)
+def test_a_lift_that_slips_less_than_1_cm_is_a_success_and_more_is_slipped(drop, outcome):
+    model = mujoco.MjModel.from_xml_string(_STOPPING_BOX.format(drop=drop))
+    data = mujoco.MjData(model)
+    box = model.body("box").id
+    scene = SimpleNamespace(model=model, data=data, object_body=box, object_mass=float(model.body_subtreemass[box]))
+    touching = np.arange(1)
+    stage = HoldStage(scene, lambda n: mujoco.mj_step(model, data, nstep=n), lambda: (touching, touching, touching))  # type: ignore[arg-type]
+    mujoco.mj_forward(model, data)
+    result = stage.lift(model.body("hand").id)
+    assert result is not None and result.outcome == outcome
+    assert result.slip == pytest.approx(drop, abs=0.002)  # it stopped at the limit (a soft one)
