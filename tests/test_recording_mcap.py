@@ -651,3 +651,29 @@ def test_a_chunk_ending_in_a_message_with_empty_data_is_read_through_its_index(t
     contents = scanner.scan(path)
     assert contents.problems == [] and contents.data == _reference(path.read_bytes())
     assert contents.data[2] == [b""]
+
+
+def test_a_footer_pointing_outside_the_file_is_one_problem_and_the_data_is_read(tmp_path, written):
+    """The footer's summary start edited to lie past the footer: the summary is ignored (one problem)
+    and the data section is read up to its DataEnd."""
+    data = bytearray(written.read_bytes())
+    footer = len(data) - 8 - (1 + 8 + 8 + 8 + 4)
+    assert data[footer] == 0x02
+    struct.pack_into("<Q", data, footer + 9, len(data) * 2)
+    path = tmp_path / "footer.mcap"
+    path.write_bytes(bytes(data))
+    contents = scanner.scan(path)
+    assert contents.problems == ["the footer points outside the file (summary ignored)"]
+    assert contents.data == _reference(written.read_bytes()) and not contents.finished
+
+
+def test_a_file_cut_inside_a_record_head_is_a_cut_not_damage(tmp_path, written):
+    """Cut 5 bytes into the head of the DataEnd record (less than an opcode and a length): truncated,
+    every chunk before it read, no problem."""
+    data = written.read_bytes()
+    (data_end,) = [pos for pos, opcode, _ in _top_level(data) if opcode == 0x0F]
+    path = tmp_path / "cut.mcap"
+    path.write_bytes(data[: data_end + 5])
+    contents = scanner.scan(path)
+    assert contents.truncated and contents.problems == []
+    assert contents.data == _reference(data)
