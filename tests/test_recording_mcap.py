@@ -677,3 +677,23 @@ def test_a_file_cut_inside_a_record_head_is_a_cut_not_damage(tmp_path, written):
     contents = scanner.scan(path)
     assert contents.truncated and contents.problems == []
     assert contents.data == _reference(data)
+
+
+def test_a_chunk_copied_right_after_itself_is_dropped_as_a_copy(tmp_path, written):
+    """A middle chunk and its message indexes duplicated in place (a cut file): the copy is named and
+    dropped, and every message is read once."""
+    data = written.read_bytes()
+    records = _top_level(data)
+    groups = []  # (start, end) of each chunk with the message indexes after it
+    for pos, opcode, end in records:
+        if opcode == 0x06:
+            groups.append([pos, end])
+        elif opcode == 0x07 and groups and groups[-1][1] == pos:
+            groups[-1][1] = end
+    (a, a_end) = groups[2]
+    (data_end,) = [pos for pos, opcode, _ in records if opcode == 0x0F]
+    path = tmp_path / "copied.mcap"
+    path.write_bytes(data[:a_end] + data[a:a_end] + data[a_end:data_end])
+    contents = scanner.scan(path)
+    assert contents.problems == [f"chunk 4 (byte {a_end}) is a copy of chunk 3 (dropped)"] and contents.truncated
+    assert contents.data == _reference(data)
