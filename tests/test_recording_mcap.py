@@ -697,3 +697,16 @@ def test_a_chunk_copied_right_after_itself_is_dropped_as_a_copy(tmp_path, writte
     contents = scanner.scan(path)
     assert contents.problems == [f"chunk 4 (byte {a_end}) is a copy of chunk 3 (dropped)"] and contents.truncated
     assert contents.data == _reference(data)
+
+
+def test_a_chunk_record_too_short_for_its_fields_at_the_end_of_a_cut_file_is_lost_not_an_exception(tmp_path):
+    """A 30-byte Chunk body (its fixed fields alone take 28, the name's length 4 more) as the last
+    record of a cut file: one problem, not a read past the end of the file."""
+    path = tmp_path / "short_chunk.mcap"
+    data, cut = _cut_unchunked(path)
+    path.write_bytes(data[:cut] + struct.pack("<BQ", 0x06, 30) + bytes(30))
+    contents = scanner.scan(path)
+    assert contents.problems == [
+        f"chunk 1 (byte {cut}): a chunk record too short for its fields; its messages are lost"
+    ]
+    assert contents.lost_chunks == 1 and contents.data == _reference(data)
