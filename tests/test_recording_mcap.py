@@ -24,6 +24,7 @@ import orjson
 import pytest
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
@@ -35,6 +36,7 @@ import kamlog
 from kamlog import recording
 from kamlog.errors import RecordingError
 from kamlog.recording import PROFILE, Writer, encode, load_schemas, read
+from kamlog.recording.format import scanner
 
 LATE_METADATA = {"note": {"written": "after messages"}}
 
@@ -375,3 +377,336 @@ def test_read_through_the_index_equals_the_record_by_record_read(tmp_path, strea
     assert set(only) == {"/sampler/temperature", "/sim/contacts"} and only["/sim/contacts"].equals(
         slow["/sim/contacts"]
     )
+
+
+# Hand-made files for the scanner's rarer paths, written by mcap's own Writer and read back by mcap's
+# own StreamReader as the reference.
+
+
+def _mcap_file(
+    path: Path,
+    messages,
+    *,
+    chunked: bool,
+    repeat_channels: bool = True,
+    miscount: str | None = None,
+    data_crcs: bool = True,
+):
+    """``messages`` ``[(topic, data, log_time, sequence)]`` through mcap's Writer; ``miscount``: the summary's
+    statistics count one message too many on that topic (the summary CRC still matches)."""
+    with open(path, "wb") as f:
+        writer = McapWriter(
+            f,
+            chunk_size=256,
+            use_chunking=chunked,
+            repeat_channels=repeat_channels,
+            repeat_schemas=repeat_channels,
+            enable_data_crcs=data_crcs,
+        )
+        writer.start(profile=PROFILE, library="mcap's Writer")
+        ids = {}
+        for topic in dict.fromkeys(t for t, *_ in messages):
+            schema_id = writer.register_schema(name=topic, encoding="jsonschema", data=b"{}")
+            ids[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+        for topic, data, log_time, sequence in messages:
+            writer.add_message(ids[topic], log_time=log_time, data=data, publish_time=log_time, sequence=sequence)
+        if miscount is not None:
+            statistics = writer._Writer__statistics  # type: ignore[attr-defined]  # mcap keeps it private
+            statistics.channel_message_counts[ids[miscount]] += 1
+            statistics.message_count += 1
+        writer.finish()
+
+
+def _reference(data: bytes) -> dict[int, list[bytes]]:
+    """``{channel id: [message data]}`` in file order, by mcap's StreamReader (CRCs checked)."""
+    out: dict[int, list[bytes]] = {}
+    for record in StreamReader(BytesIO(data), validate_crcs=True).records:
+        if isinstance(record, Message):
+            out.setdefault(record.channel_id, []).append(record.data)
+    return out
+
+
+def _top_level(data: bytes) -> list[tuple[int, int, int]]:
+    """``(offset, opcode, end)`` of the data section's records, framed by hand."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        out.append((pos, opcode, pos + 9 + length))
+        if opcode == 0x02:  # the footer
+            break
+        pos += 9 + length
+    return out
+
+
+UNCHUNKED = [
+    ("/a", b'{"k": 1}', 10, 1),
+    ("/b", b"", 11, 1),  # a message with no data at all: valid MCAP, never written by kamlog
+    ("/a", b'{"k": 2}', 12, 2),
+    ("/b", b'{"k": 3}', 13, 2),
+]
+
+
+@pytest.mark.parametrize("variant", ["summary without channels", "cut before its DataEnd"])
+def test_top_level_channels_and_messages_outside_chunks_are_read_as_mcaps_reader_reads_them(tmp_path, variant):
+    """mcap's Writer without chunking puts Schema, Channel and Message records straight into the data
+    section. When the summary does not repeat the channels (or the file is cut before it), only those
+    top-level Channel records say which channel a message is on; a message with empty data is kept."""
+    path = tmp_path / "unchunked.mcap"
+    _mcap_file(path, UNCHUNKED, chunked=False, repeat_channels=False)
+    data = path.read_bytes()
+    expected = _reference(data)
+    assert sorted(map(len, expected.values())) == [2, 2] and expected[2][0] == b""
+    if variant == "cut before its DataEnd":
+        (data_end,) = [pos for pos, opcode, _ in _top_level(data) if opcode == 0x0F]
+        path.write_bytes(data[:data_end])
+    contents = scanner.scan(path)
+    assert contents.problems == [] and contents.truncated is (variant != "summary without channels")
+    assert {cid: channel.topic for cid, channel in contents.channels.items()} == {1: "/a", 2: "/b"}
+    assert contents.data == expected
+    assert {cid: s.tolist() for cid, s in contents.sequences.items()} == {1: [1, 2], 2: [1, 2]}
+
+
+def test_a_chunk_that_ends_exactly_where_a_cut_file_ends_is_found_again_after_damage(tmp_path, written):
+    """A file cut right after its last chunk (its message indexes gone), with the chunk before it
+    damaged (an unknown opcode): the pass resynchronises by searching for a chunk, and the last chunk,
+    ending exactly at the end of the file, is read; only the damaged chunk's messages are lost."""
+    data = written.read_bytes()
+    records = _top_level(data)
+    chunk_records = [(pos, end) for pos, opcode, end in records if opcode == 0x06]
+    assert len(chunk_records) >= 3
+    (damaged, _), (last, last_end) = chunk_records[-2], chunk_records[-1]
+    cut = bytearray(data[:last_end])
+    cut[damaged] = 0x7F
+    path = tmp_path / "cut.mcap"
+    path.write_bytes(bytes(cut))
+    # mcap's reader on the intact file, chunk by chunk: what every chunk but the damaged one holds.
+    chunks = [r for r in StreamReader(BytesIO(data), emit_chunks=True).records if isinstance(r, Chunk)]
+    expected: dict[int, list[bytes]] = {}
+    for k, chunk in enumerate(chunks):
+        if k != len(chunk_records) - 2:
+            for record in breakup_chunk(chunk, validate_crc=True):
+                if isinstance(record, Message):
+                    expected.setdefault(record.channel_id, []).append(record.data)
+    contents = scanner.scan(path)
+    assert contents.truncated
+    assert contents.problems == [
+        f"byte {damaged}: an unknown record (opcode 0x7f); resumed at the chunk at byte {last}"
+    ]
+    assert contents.data == expected
+
+
+def test_a_summary_that_miscounts_the_messages_of_intact_chunks_is_a_problem(tmp_path):
+    """Every chunk intact, but the summary's statistics (under a matching CRC) count one message more on
+    one channel than the chunks hold: the messages are all read, and the mismatch is reported."""
+    messages = [("/a" if k % 3 else "/b", orjson.dumps({"k": k}), 100 + k, k) for k in range(60)]
+    path = tmp_path / "miscounted.mcap"
+    _mcap_file(path, messages, chunked=True, miscount="/a")
+    with open(path, "rb") as f:
+        summary = make_reader(f, validate_crcs=True).get_summary()
+    assert summary is not None and summary.statistics is not None and len(summary.chunk_indexes) > 1
+    assert summary.statistics.message_count == len(messages) + 1  # the file is what this test says it is
+    contents = scanner.scan(path)
+    assert contents.data == _reference(path.read_bytes()) and contents.lost_chunks == 0
+    assert contents.problems == [
+        f"the summary counts {len(messages) + 1} messages where the chunks hold {len(messages)}"
+    ]
+
+
+def test_a_top_level_message_too_short_for_its_fields_is_one_problem_not_an_exception(tmp_path):
+    """A Message record outside chunks whose length cannot hold channel id, sequence and times (a damaged
+    or foreign file) is reported and skipped; the messages around it are read."""
+    path = tmp_path / "unchunked.mcap"
+    _mcap_file(path, UNCHUNKED, chunked=False, repeat_channels=False)
+    data = path.read_bytes()
+    (data_end,) = [pos for pos, opcode, _ in _top_level(data) if opcode == 0x0F]
+    short = struct.pack("<BQ", 0x05, 4) + b"\x01\x00\x00\x00"  # 4 bytes where 22 are the least
+    path.write_bytes(data[:data_end] + short)
+    contents = scanner.scan(path)
+    assert contents.problems == [f"byte {data_end}: a malformed message record (ignored)"]
+    assert contents.data == _reference(data)
+
+
+def _chunk_record(name: bytes, records: bytes, *, name_length: int | None = None) -> bytes:
+    """A Chunk record by hand: start and end time, uncompressed size and CRC (0: none), the compression's
+    name (its length field may lie), the records."""
+    body = struct.pack("<QQQI", 0, 0, len(records), 0)
+    body += struct.pack("<I", len(name) if name_length is None else name_length) + name
+    body += struct.pack("<Q", len(records)) + records
+    return struct.pack("<BQ", 0x06, len(body)) + body
+
+
+def _cut_unchunked(path: Path) -> tuple[bytes, int]:
+    """The unchunked file of mcap's Writer, cut before its DataEnd: (its bytes, that cut)."""
+    _mcap_file(path, UNCHUNKED, chunked=False, repeat_channels=False)
+    data = path.read_bytes()
+    (data_end,) = [pos for pos, opcode, _ in _top_level(data) if opcode == 0x0F]
+    return data, data_end
+
+
+def test_an_uncompressed_chunk_without_records_is_no_problem(tmp_path):
+    """A Chunk with no records at all (valid MCAP: mcap's StreamReader reads it) after the messages of
+    a cut file holds nothing and is not damage."""
+    path = tmp_path / "empty_chunk.mcap"
+    data, cut = _cut_unchunked(path)
+    path.write_bytes(data[:cut] + _chunk_record(b"", b""))
+    records = []
+    with pytest.raises(EndOfFile):  # the cut: no footer
+        for record in StreamReader(BytesIO(path.read_bytes()), emit_chunks=True).records:
+            records.append(record)
+    assert isinstance(records[-1], Chunk) and records[-1].data == b"" and records[-1].compression == ""
+    contents = scanner.scan(path)
+    assert contents.problems == [] and contents.lost_chunks == 0 and contents.truncated
+    assert contents.data == _reference(data)
+
+
+@pytest.mark.parametrize("name", ["past the end", "17 bytes"])
+def test_a_chunk_whose_compression_name_runs_past_the_end_of_the_file_is_lost_not_an_exception(tmp_path, name):
+    """The last record of a cut file, a Chunk whose compression name's length field (8, a plausible
+    one) points past its record and the file, or whose name is longer than any compression's (17
+    bytes): one problem, the chunk lost, the messages before it read."""
+    path = tmp_path / "bad_chunk.mcap"
+    data, cut = _cut_unchunked(path)
+    bad = _chunk_record(b"zstd", b"", name_length=8) if name == "past the end" else _chunk_record(b"z" * 17, b"")
+    path.write_bytes(data[:cut] + bad)
+    contents = scanner.scan(path)
+    assert contents.problems == [
+        f"chunk 1 (byte {cut}): a chunk record with a malformed compression field; its messages are lost"
+    ]
+    assert contents.lost_chunks == 1 and contents.data == _reference(data)
+
+
+def _header_record(profile: str = PROFILE, library: str = "by hand") -> bytes:
+    body = struct.pack("<I", len(profile)) + profile.encode() + struct.pack("<I", len(library)) + library.encode()
+    return struct.pack("<BQ", 0x01, len(body)) + body
+
+
+@pytest.mark.parametrize(
+    ("start", "message"),
+    [
+        (b"\x89MCAP0\r\n\x01\x10", "cut before the end of its header"),  # not even a record head
+        (b"\x89MCAP0\r\n" + _header_record()[:-3], "cut before the end of its header"),  # the head's length runs past
+        (b"\x89MCAP0\r\n" + struct.pack("<BQI", 0x01, 4, 200), "without a readable header"),  # a 200-byte string in 4
+        (b"\x89MCAP0\r\n" + struct.pack("<BQ", 0x01, 0), "without a readable header"),  # whole, but empty
+        (b"\x89MCAP0\r\n" + b"\x0c" + _header_record()[1:], "without a readable header"),  # Metadata first
+    ],
+)
+def test_a_file_without_a_whole_readable_header_is_one_recording_error(tmp_path, start, message):
+    """Before the header there is nothing to report damage in: each of these is one RecordingError
+    saying which (mcap's own reader refuses them all too)."""
+    path = tmp_path / "header.mcap"
+    path.write_bytes(start)
+    with pytest.raises(Exception):  # noqa: B017 - any of mcap's errors
+        list(StreamReader(BytesIO(start)).records)
+    with pytest.raises(RecordingError) as info:
+        scanner.scan(path)
+    assert str(info.value) == f"{path}: an MCAP file {message}"
+
+
+def test_two_chunks_found_swapped_are_put_back_in_iteration_order(tmp_path, written):
+    """Two middle chunks, each with its message indexes, trade places (a cut file: no summary to find
+    them by): the problem is reported and the messages come back in write order, as mcap's reader reads
+    the file as written."""
+    data = written.read_bytes()
+    records = _top_level(data)
+    groups = []  # (start, end) of each chunk with the message indexes after it
+    for pos, opcode, end in records:
+        if opcode == 0x06:
+            groups.append([pos, end])
+        elif opcode == 0x07 and groups and groups[-1][1] == pos:
+            groups[-1][1] = end
+    (a, a_end), (b, b_end) = groups[2], groups[3]
+    assert a_end == b  # adjacent
+    (data_end,) = [pos for pos, opcode, _ in records if opcode == 0x0F]
+    swapped = data[:a] + data[b:b_end] + data[a:a_end] + data[b_end:data_end]
+    path = tmp_path / "swapped.mcap"
+    path.write_bytes(swapped)
+    contents = scanner.scan(path)
+    assert contents.problems == ["chunks out of order (put back in iteration order)"] and contents.truncated
+    assert contents.data == _reference(data)
+
+
+def test_a_chunk_right_after_one_stray_byte_is_found_again(tmp_path, written):
+    """One byte (an opcode kamlog never writes) inserted before a middle chunk of a cut file: the pass
+    reports it and resumes at the very next byte, where the chunk starts; no message is lost."""
+    data = written.read_bytes()
+    records = _top_level(data)
+    chunk_starts = [pos for pos, opcode, _ in records if opcode == 0x06]
+    (data_end,) = [pos for pos, opcode, _ in records if opcode == 0x0F]
+    at = chunk_starts[2]
+    path = tmp_path / "stray.mcap"
+    path.write_bytes(data[:at] + b"\x7f" + data[at:data_end])
+    contents = scanner.scan(path)
+    (problem,) = contents.problems
+    assert problem.startswith(f"byte {at}: ") and problem.endswith(f"; resumed at the chunk at byte {at + 1}")
+    assert contents.data == _reference(data) and contents.lost_chunks == 0
+
+
+@pytest.mark.parametrize("data_crcs", [True, False])
+def test_a_chunk_ending_in_a_message_with_empty_data_is_read_through_its_index(tmp_path, data_crcs):
+    """The chunk's last message has no data, so it ends exactly where its fields do. With the
+    data-section CRC (the index trusted) and without it (the index checked against the records) the
+    index is used, and agrees: no problem."""
+    path = tmp_path / "empty_last.mcap"
+    _mcap_file(path, [("/a", b'{"k": 1}', 10, 1), ("/b", b"", 11, 1)], chunked=True, data_crcs=data_crcs)
+    contents = scanner.scan(path)
+    assert contents.problems == [] and contents.data == _reference(path.read_bytes())
+    assert contents.data[2] == [b""]
+
+
+def test_a_footer_pointing_outside_the_file_is_one_problem_and_the_data_is_read(tmp_path, written):
+    """The footer's summary start edited to lie past the footer: the summary is ignored (one problem)
+    and the data section is read up to its DataEnd."""
+    data = bytearray(written.read_bytes())
+    footer = len(data) - 8 - (1 + 8 + 8 + 8 + 4)
+    assert data[footer] == 0x02
+    struct.pack_into("<Q", data, footer + 9, len(data) * 2)
+    path = tmp_path / "footer.mcap"
+    path.write_bytes(bytes(data))
+    contents = scanner.scan(path)
+    assert contents.problems == ["the footer points outside the file (summary ignored)"]
+    assert contents.data == _reference(written.read_bytes()) and not contents.finished
+
+
+def test_a_file_cut_inside_a_record_head_is_a_cut_not_damage(tmp_path, written):
+    """Cut 5 bytes into the head of the DataEnd record (less than an opcode and a length): truncated,
+    every chunk before it read, no problem."""
+    data = written.read_bytes()
+    (data_end,) = [pos for pos, opcode, _ in _top_level(data) if opcode == 0x0F]
+    path = tmp_path / "cut.mcap"
+    path.write_bytes(data[: data_end + 5])
+    contents = scanner.scan(path)
+    assert contents.truncated and contents.problems == []
+    assert contents.data == _reference(data)
+
+
+def test_a_chunk_copied_right_after_itself_is_dropped_as_a_copy(tmp_path, written):
+    """A middle chunk and its message indexes duplicated in place (a cut file): the copy is named and
+    dropped, and every message is read once."""
+    data = written.read_bytes()
+    records = _top_level(data)
+    groups = []  # (start, end) of each chunk with the message indexes after it
+    for pos, opcode, end in records:
+        if opcode == 0x06:
+            groups.append([pos, end])
+        elif opcode == 0x07 and groups and groups[-1][1] == pos:
+            groups[-1][1] = end
+    (a, a_end) = groups[2]
+    (data_end,) = [pos for pos, opcode, _ in records if opcode == 0x0F]
+    path = tmp_path / "copied.mcap"
+    path.write_bytes(data[:a_end] + data[a:a_end] + data[a_end:data_end])
+    contents = scanner.scan(path)
+    assert contents.problems == [f"chunk 4 (byte {a_end}) is a copy of chunk 3 (dropped)"] and contents.truncated
+    assert contents.data == _reference(data)
+
+
+def test_a_chunk_record_too_short_for_its_fields_at_the_end_of_a_cut_file_is_lost_not_an_exception(tmp_path):
+    """A 30-byte Chunk body (its fixed fields alone take 28, the name's length 4 more) as the last
+    record of a cut file: one problem, not a read past the end of the file."""
+    path = tmp_path / "short_chunk.mcap"
+    data, cut = _cut_unchunked(path)
+    path.write_bytes(data[:cut] + struct.pack("<BQ", 0x06, 30) + bytes(30))
+    contents = scanner.scan(path)
+    assert contents.problems == [
+        f"chunk 1 (byte {cut}): a chunk record too short for its fields; its messages are lost"
+    ]
+    assert contents.lost_chunks == 1 and contents.data == _reference(data)

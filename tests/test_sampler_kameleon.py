@@ -17,6 +17,7 @@ from kamlog.errors import KamlogError
 from kamlog.sampler import sample
 from kamlog.sampler.annealing import log_accept_ratio
 from kamlog.sampler.kameleon import (
+    KameleonMove,
     adaptive_metropolis_nu,
     build_proposal,
     cholesky_with_jitter,
@@ -374,3 +375,52 @@ def test_the_subsample_is_read_only():
         indices, z = draw_subsample(history, n, np.random.default_rng(0))
         assert not indices.flags.writeable and not z.flags.writeable
         np.testing.assert_array_equal(z, history[indices])
+
+
+def test_an_empty_subsample_gives_the_isotropic_walk():
+    """n = 0 (no history drawn yet) is allowed: R = γ²I, like one point (whose centred column is 0)."""
+    cov = proposal_covariance(np.array([0.3, -0.2, 1.0]), np.zeros((0, 3)), 1.0, 0.5, 10.0)
+    np.testing.assert_array_equal(cov, 0.25 * np.eye(3))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_covariance_not_finite_only_in_its_last_entry_is_refused(bad):
+    """LAPACK factorises such a matrix without complaint; only its last diagonal entry shows it."""
+    cov = np.eye(3)
+    cov[-1, -1] = bad
+    with pytest.raises(FloatingPointError, match="not finite"):
+        cholesky_with_jitter(cov)
+
+
+def test_the_median_heuristic_of_kameleons_code_uses_at_most_1000_states():
+    """The Kameleon authors' median heuristic subsamples to at most 1000 points: 1001 states give the
+    width of the 1000 the rng draws; 1000 give that of all of them, without a draw."""
+    x = np.random.default_rng(5).standard_normal((1001, 2))
+    chosen = x[np.random.default_rng(6).choice(1001, size=1000, replace=False)]
+    assert median_heuristic(x, np.random.default_rng(6)) == pytest.approx(np.median(pdist(chosen)) / math.sqrt(2))
+    rng = np.random.default_rng(7)
+    assert median_heuristic(x[:1000], rng) == pytest.approx(np.median(pdist(x[:1000])) / math.sqrt(2))
+    assert rng.random() == np.random.default_rng(7).random()
+
+
+def test_a_move_given_a_point_it_did_not_propose_from_or_to_builds_the_proposal_there():
+    """``KameleonMove`` keeps the proposals at x and x* of its last ``propose``; at any other point
+    (another move's state, a new chain) it proposes from a proposal centred on that point."""
+    z = np.random.default_rng(8).standard_normal((30, 3))
+    move = KameleonMove(z, 1.0, 0.5, 1.0)
+    first = np.zeros(3)
+    first.flags.writeable = False
+    move.propose(first, np.random.default_rng(9))
+    other = np.full(3, 2.0)
+    other.flags.writeable = False
+    x_new, log_forward, log_backward = move.propose(other, np.random.default_rng(10))
+    forward = build_proposal(other, z, 1.0, 0.5, 1.0)
+    expected, expected_log_forward = forward.sample(np.random.default_rng(10))
+    np.testing.assert_array_equal(x_new, expected)
+    assert log_forward == pytest.approx(expected_log_forward)
+    assert log_backward == pytest.approx(build_proposal(x_new, z, 1.0, 0.5, 1.0).log_pdf(other))
+
+
+def test_the_median_heuristic_of_one_state_says_it_needs_two():
+    with pytest.raises(KamlogError, match=r"at least two states \(got 1\)"):
+        median_heuristic(np.zeros((1, 3)), np.random.default_rng(0))
