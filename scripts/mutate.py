@@ -32,6 +32,7 @@ import ast
 import dataclasses
 import os
 import random
+import resource
 import shutil
 import subprocess
 import sys
@@ -294,6 +295,16 @@ def _copy_tree(into: Path) -> None:
             shutil.copy2(src, into / part)
 
 
+MEMORY_LIMIT = 12 << 30
+"""Address space (bytes) of a mutant's test run (virtual: thread stacks and the BLAS arenas count, so it
+is well above what the tests use): one mutant of the chunk reader grew a test run to
+17.7 GB on this 24 GiB machine before its time limit; over the cap it fails (MemoryError), i.e. killed."""
+
+
+def _cap_memory() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
+
+
 def run_tests(tree: Path, tests: tuple[str, ...], limit: float) -> tuple[str, float]:
     """``passed``, ``failed`` or ``timeout`` of the tests in ``tree``, and the seconds taken (the
     output of the last run is in ``tree / "pytest.log"``)."""
@@ -303,7 +314,13 @@ def run_tests(tree: Path, tests: tuple[str, ...], limit: float) -> tuple[str, fl
     try:
         with open(tree / "pytest.log", "w") as log:
             process = subprocess.Popen(
-                command, cwd=tree, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+                command,
+                cwd=tree,
+                env=env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=_cap_memory,
             )
         code = process.wait(timeout=limit)
     except subprocess.TimeoutExpired:
