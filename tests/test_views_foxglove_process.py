@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -19,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_views_live import FoxgloveClient, _children, _free_port
+from test_views_live import FoxgloveClient, _free_port, held_until_subscribed
 
 from kamlog.recording import iter_messages
 
@@ -38,35 +36,6 @@ TOPICS = {
 }
 
 
-def _held_until_subscribed(watched: subprocess.Popen, port: int, deadline: float) -> FoxgloveClient:
-    """Hold the run (SIGSTOP) from when its view process exists until a client has subscribed."""
-    while not _children(watched.pid):  # the view's process
-        assert watched.poll() is None, "the run ended before its view started: " + watched.stderr.read()
-        assert time.monotonic() < deadline, "no view process"
-        time.sleep(0.005)
-    os.kill(watched.pid, signal.SIGSTOP)
-    try:
-        stopped = time.monotonic()
-        while True:  # the view's process listens
-            assert time.monotonic() < deadline, "the view process never listened"
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-                break
-            except OSError:
-                time.sleep(0.05)
-            if time.monotonic() - stopped > 10:  # held before it handed its view the factory: a moment more
-                os.kill(watched.pid, signal.SIGCONT)
-                time.sleep(0.02)
-                os.kill(watched.pid, signal.SIGSTOP)
-                stopped = time.monotonic()
-        # generous: the view's process runs at niceness 10 and yields to every other process here
-        client = FoxgloveClient(port, TOPICS, timeout=180)
-        time.sleep(0.3)  # the subscription reaches the server before the run goes on
-        return client
-    finally:
-        os.kill(watched.pid, signal.SIGCONT)
-
-
 def test_a_client_of_the_clis_view_process_gets_the_summary_before_the_server_closes(tmp_path):
     pytest.importorskip("foxglove")
     port = _free_port()
@@ -78,7 +47,7 @@ def test_a_client_of_the_clis_view_process_gets_the_summary_before_the_server_cl
     watched = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     client = None
     try:
-        client = _held_until_subscribed(watched, port, time.monotonic() + 180)
+        client = held_until_subscribed(watched, port, time.monotonic() + 180, TOPICS)
         _, err = watched.communicate(timeout=300)
         client.thread.join(120)  # the server closes the connection when the view has shown the end
     finally:

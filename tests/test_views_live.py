@@ -14,6 +14,7 @@ import base64
 import contextlib
 import json
 import os
+import signal
 import socket
 import struct
 import subprocess
@@ -409,8 +410,6 @@ def test_a_failing_view_is_one_warning_and_changes_nothing(tmp_path, capsys):
 
 def test_ctrl_c_with_a_live_view_finishes_the_recording(tmp_path):
     pytest.importorskip("foxglove")
-    import signal
-
     from kamlog.recording import read
 
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
@@ -483,14 +482,42 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def held_until_subscribed(watched: subprocess.Popen, port: int, deadline: float, topics: set[str]) -> FoxgloveClient:
+    """Hold the run (SIGSTOP) from when its view process exists until a client has subscribed to
+    ``topics``, so that the run cannot end before; the client (test_views_foxglove_process.py too)."""
+    while not _children(watched.pid):  # the view's process
+        assert watched.poll() is None, "the run ended before its view started: " + watched.stderr.read()
+        assert time.monotonic() < deadline, "no view process"
+        time.sleep(0.005)
+    os.kill(watched.pid, signal.SIGSTOP)
+    try:
+        stopped = time.monotonic()
+        while True:  # the view's process listens
+            assert time.monotonic() < deadline, "the view process never listened"
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+                break
+            except OSError:
+                time.sleep(0.05)
+            if time.monotonic() - stopped > 10:  # held before it handed its view the factory: a moment more
+                os.kill(watched.pid, signal.SIGCONT)
+                time.sleep(0.02)
+                os.kill(watched.pid, signal.SIGSTOP)
+                stopped = time.monotonic()
+        # generous: the view's process runs at niceness 10 and yields to every other process here
+        client = FoxgloveClient(port, topics, timeout=180)
+        time.sleep(0.3)  # the subscription reaches the server before the run goes on
+        return client
+    finally:
+        os.kill(watched.pid, signal.SIGCONT)
+
+
 def test_the_default_view_process_of_the_cli_shows_a_client_the_run_to_its_end(tmp_path):
     """``kamlog run --view foxglove:PORT`` (the view in its own process, as the CLI starts it by default):
     a WebSocket client gets the iterations with the recording's values, up to the last one (the
     child's final flush). The run is held (SIGSTOP) from when its view process
     exists until the client has subscribed, so that it cannot end before."""
     pytest.importorskip("foxglove")
-    import signal
-
     port = _free_port()
     iterations = 3000
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
@@ -500,31 +527,7 @@ def test_the_default_view_process_of_the_cli_shows_a_client_the_run_to_its_end(t
     watched = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     client = None
     try:
-        deadline = time.monotonic() + 180
-        while not _children(watched.pid):  # the view's process
-            assert watched.poll() is None, "the run ended before its view started: " + watched.stderr.read()
-            assert time.monotonic() < deadline, "no view process"
-            time.sleep(0.005)
-        os.kill(watched.pid, signal.SIGSTOP)
-        try:
-            stopped = time.monotonic()
-            while True:  # the view's process listens
-                assert time.monotonic() < deadline, "the view process never listened"
-                try:
-                    socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-                    break
-                except OSError:
-                    time.sleep(0.05)
-                if time.monotonic() - stopped > 10:  # held before it handed its view the factory: a moment more
-                    os.kill(watched.pid, signal.SIGCONT)
-                    time.sleep(0.02)
-                    os.kill(watched.pid, signal.SIGSTOP)
-                    stopped = time.monotonic()
-            # generous: the view's process runs at niceness 10 and yields to every other process here
-            client = FoxgloveClient(port, {"/series", "/run/summary"}, timeout=180)
-            time.sleep(0.3)  # the subscription reaches the server before the run goes on
-        finally:
-            os.kill(watched.pid, signal.SIGCONT)
+        client = held_until_subscribed(watched, port, time.monotonic() + 180, {"/series", "/run/summary"})
         _, err = watched.communicate(timeout=300)
         client.thread.join(120)  # the server closes the connection when the view has shown the end
     finally:
