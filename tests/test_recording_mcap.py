@@ -602,18 +602,24 @@ def test_a_file_without_a_whole_readable_header_is_one_recording_error(tmp_path,
     assert str(info.value) == f"{path}: an MCAP file {message}"
 
 
+def _chunk_groups(records: list[tuple[int, int, int]]) -> list[list[int]]:
+    """[start, end] of each chunk together with the message indexes right after it."""
+    groups: list[list[int]] = []
+    for pos, opcode, end in records:
+        if opcode == 0x06:
+            groups.append([pos, end])
+        elif opcode == 0x07 and groups and groups[-1][1] == pos:
+            groups[-1][1] = end
+    return groups
+
+
 def test_two_chunks_found_swapped_are_put_back_in_iteration_order(tmp_path, written):
     """Two middle chunks, each with its message indexes, trade places (a cut file: no summary to find
     them by): the problem is reported and the messages come back in write order, as mcap's reader reads
     the file as written."""
     data = written.read_bytes()
     records = _top_level(data)
-    groups = []  # (start, end) of each chunk with the message indexes after it
-    for pos, opcode, end in records:
-        if opcode == 0x06:
-            groups.append([pos, end])
-        elif opcode == 0x07 and groups and groups[-1][1] == pos:
-            groups[-1][1] = end
+    groups = _chunk_groups(records)
     (a, a_end), (b, b_end) = groups[2], groups[3]
     assert a_end == b  # adjacent
     (data_end,) = [pos for pos, opcode, _ in records if opcode == 0x0F]
@@ -684,12 +690,7 @@ def test_a_chunk_copied_right_after_itself_is_dropped_as_a_copy(tmp_path, writte
     dropped, and every message is read once."""
     data = written.read_bytes()
     records = _top_level(data)
-    groups = []  # (start, end) of each chunk with the message indexes after it
-    for pos, opcode, end in records:
-        if opcode == 0x06:
-            groups.append([pos, end])
-        elif opcode == 0x07 and groups and groups[-1][1] == pos:
-            groups[-1][1] = end
+    groups = _chunk_groups(records)
     (a, a_end) = groups[2]
     (data_end,) = [pos for pos, opcode, _ in records if opcode == 0x0F]
     path = tmp_path / "copied.mcap"
