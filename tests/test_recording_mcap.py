@@ -23,7 +23,7 @@ import numpy as np
 import orjson
 import pytest
 import zstandard
-from mcap.data_stream import ReadDataStream
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, MessageIndex, Metadata, Schema
@@ -711,3 +711,48 @@ def test_a_chunk_record_too_short_for_its_fields_at_the_end_of_a_cut_file_is_los
         f"chunk 1 (byte {cut}): a chunk record too short for its fields; its messages are lost"
     ]
     assert contents.lost_chunks == 1 and contents.data == _reference(data)
+
+
+def _records(*records) -> bytes:
+    """mcap's own serialisation of ``records`` (Schema, Channel, Message, ...), back to back."""
+    builder = RecordBuilder()
+    for record in records:
+        record.write(builder)
+    return builder.end()
+
+
+@pytest.mark.parametrize(
+    ("name", "records", "problem"),
+    [
+        (b"lz4", b"", "compression 'lz4' (kamlog reads zstd or uncompressed chunks)"),
+        # a message record whose length runs 90 bytes past the end of the chunk's records
+        (b"", struct.pack("<BQ", 0x05, 100) + bytes(10), "its records end mid-record"),
+    ],
+)
+def test_a_chunk_kamlog_cannot_read_is_one_problem_and_lost(tmp_path, name, records, problem):
+    """The last record of a cut file, a Chunk compressed with something other than zstd, or whose
+    records stop inside a record: one problem naming why, the chunk lost, the messages before it read."""
+    path = tmp_path / "unreadable_chunk.mcap"
+    data, cut = _cut_unchunked(path)
+    path.write_bytes(data[:cut] + _chunk_record(name, records))
+    contents = scanner.scan(path)
+    assert contents.problems == [f"chunk 1 (byte {cut}): {problem}; its messages are lost"]
+    assert contents.lost_chunks == 1 and contents.data == _reference(data)
+
+
+def test_a_schema_and_a_channel_inside_a_chunk_are_read_as_such(tmp_path):
+    """A Chunk (uncompressed) holding a Schema, a Channel of it and a Message on it, after the messages
+    of a cut file, as mcap's writer chunks a new topic: read without a problem, the message kept."""
+    path = tmp_path / "chunk_with_channel.mcap"
+    data, cut = _cut_unchunked(path)
+    records = _records(
+        Schema(id=20, name="extra", encoding="jsonschema", data=b"{}"),
+        Channel(id=20, topic="/extra", message_encoding="json", schema_id=20, metadata={}),
+        Message(channel_id=20, sequence=0, log_time=1, publish_time=1, data=b'{"x": 1}'),
+    )
+    path.write_bytes(data[:cut] + _chunk_record(b"", records))
+    contents = scanner.scan(path)
+    assert contents.problems == [] and contents.lost_chunks == 0
+    assert contents.data == {**_reference(data), 20: [b'{"x": 1}']}
+    assert isinstance(contents.schemas[20], Schema) and contents.schemas[20].name == "extra"
+    assert isinstance(contents.channels[20], Channel) and contents.channels[20].topic == "/extra"
