@@ -391,9 +391,11 @@ def _mcap_file(
     repeat_channels: bool = True,
     miscount: str | None = None,
     data_crcs: bool = True,
+    unindexed_chunk: int | None = None,
 ):
     """``messages`` ``[(topic, data, log_time, sequence)]`` through mcap's Writer; ``miscount``: the summary's
-    statistics count one message too many on that topic (the summary CRC still matches)."""
+    statistics count one message too many on that topic; ``unindexed_chunk``: the summary leaves out that
+    chunk's index (the summary CRC still matches either way)."""
     with open(path, "wb") as f:
         writer = McapWriter(
             f,
@@ -414,6 +416,8 @@ def _mcap_file(
             statistics = writer._Writer__statistics  # type: ignore[attr-defined]  # mcap keeps it private
             statistics.channel_message_counts[ids[miscount]] += 1
             statistics.message_count += 1
+        if unindexed_chunk is not None:
+            del writer._Writer__chunk_indices[unindexed_chunk]  # type: ignore[attr-defined]  # private too
         writer.finish()
 
 
@@ -756,3 +760,20 @@ def test_a_schema_and_a_channel_inside_a_chunk_are_read_as_such(tmp_path):
     assert contents.data == {**_reference(data), 20: [b'{"x": 1}']}
     assert isinstance(contents.schemas[20], Schema) and contents.schemas[20].name == "extra"
     assert isinstance(contents.channels[20], Channel) and contents.channels[20].topic == "/extra"
+
+
+def test_a_summary_that_leaves_out_an_intact_chunk_is_a_problem(tmp_path):
+    """Every chunk intact, but the summary (under a matching CRC) indexes one chunk fewer than the file
+    holds: every message is read, from the chunks themselves, and the summary's mismatch is reported."""
+    messages = [("/a", orjson.dumps({"k": k}), 100 + k, k) for k in range(60)]
+    path = tmp_path / "unindexed.mcap"
+    _mcap_file(path, messages, chunked=True, unindexed_chunk=1)
+    with open(path, "rb") as f:
+        summary = make_reader(f, validate_crcs=True).get_summary()
+    chunks = sum(opcode == 0x06 for _, opcode, _ in _top_level(path.read_bytes()))
+    assert summary is not None and len(summary.chunk_indexes) == chunks - 1  # the file is what this test says
+    contents = scanner.scan(path)
+    assert contents.data == _reference(path.read_bytes()) and contents.lost_chunks == 0
+    assert contents.problems == [
+        f"the summary indexes {chunks - 1} chunk(s) where the file holds {chunks} at other places"
+    ]
