@@ -731,6 +731,8 @@ def _records(*records) -> bytes:
         (b"lz4", b"", "compression 'lz4' (kamlog reads zstd or uncompressed chunks)"),
         # a message record whose length runs 90 bytes past the end of the chunk's records
         (b"", struct.pack("<BQ", 0x05, 100) + bytes(10), "its records end mid-record"),
+        # three bytes where a record's 9-byte head would start
+        (b"", b"\x05\x00\x00", "its records end mid-record"),
     ],
 )
 def test_a_chunk_kamlog_cannot_read_is_one_problem_and_lost(tmp_path, name, records, problem):
@@ -777,3 +779,17 @@ def test_a_summary_that_leaves_out_an_intact_chunk_is_a_problem(tmp_path):
     assert contents.problems == [
         f"the summary indexes {chunks - 1} chunk(s) where the file holds {chunks} at other places"
     ]
+
+
+def test_a_footer_without_a_summary_ends_the_data_section(tmp_path):
+    """A file whose Footer says "no summary" (summary start 0, as a writer without summary writes it),
+    after DataEnd: a finished file, every message read, no problem, as mcap's reader reads it."""
+    path = tmp_path / "no_summary.mcap"
+    data, cut = _cut_unchunked(path)
+    data_end = struct.pack("<BQI", 0x0F, 4, 0)  # DataEnd without a data CRC
+    footer = struct.pack("<BQQQI", 0x02, 20, 0, 0, 0)
+    whole = data[:cut] + data_end + footer + b"\x89MCAP0\r\n"
+    path.write_bytes(whole)
+    contents = scanner.scan(path)
+    assert contents.problems == [] and not contents.truncated and contents.lost_chunks == 0
+    assert contents.data == _reference(whole)
