@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
-from test_views_live import FoxgloveClient, _free_port, held_until_subscribed
+from test_views_live import FoxgloveClient, _free_port, watched_to_the_end
 
 from kamlog.recording import iter_messages
 
@@ -44,19 +43,7 @@ def test_a_client_of_the_clis_view_process_gets_the_summary_before_the_server_cl
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     command = [sys.executable, "-m", "kamlog", "run", "--target", "banana", "--iterations", str(iterations)]
     command += ["--burn-in", "200", "--rng-seed", "5", "-q", "-o", str(out), "--view", f"foxglove:{port}"]
-    watched = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    client = None
-    try:
-        client = held_until_subscribed(watched, port, time.monotonic() + 180, TOPICS)
-        _, err = watched.communicate(timeout=300)
-        client.thread.join(120)  # the server closes the connection when the view has shown the end
-    finally:
-        if watched.poll() is None:
-            watched.kill()
-        if client is not None:
-            client.close()
-    assert watched.returncode == 0, err
-    assert not client.thread.is_alive(), "the view's server never closed the connection"
+    client, _ = watched_to_the_end(command, env, port, TOPICS)
     shown = [s["iteration"] for s in client.decode("/series")]
     assert shown and shown[-1] == iterations - 1, shown[-3:]  # the last batch arrived
     # The summary arrived, once, with the recording's payload (JSON both ways).

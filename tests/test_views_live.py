@@ -512,6 +512,25 @@ def held_until_subscribed(watched: subprocess.Popen, port: int, deadline: float,
         os.kill(watched.pid, signal.SIGCONT)
 
 
+def watched_to_the_end(command: list[str], env: dict, port: int, topics: set[str]) -> tuple[FoxgloveClient, str]:
+    """Start ``command`` (a ``kamlog run --view foxglove:PORT``), subscribe a client to ``topics`` while
+    the run is held, let it finish; its client (closed, its messages kept) and the run's stderr."""
+    watched = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    client = None
+    try:
+        client = held_until_subscribed(watched, port, time.monotonic() + 180, topics)
+        _, err = watched.communicate(timeout=300)
+        client.thread.join(120)  # the server closes the connection when the view has shown the end
+    finally:
+        if watched.poll() is None:
+            watched.kill()
+        if client is not None:
+            client.close()
+    assert watched.returncode == 0, err
+    assert not client.thread.is_alive(), "the view's server never closed the connection"
+    return client, err
+
+
 def test_the_default_view_process_of_the_cli_shows_a_client_the_run_to_its_end(tmp_path):
     """``kamlog run --view foxglove:PORT`` (the view in its own process, as the CLI starts it by default):
     a WebSocket client gets the iterations with the recording's values, up to the last one (the
@@ -524,19 +543,7 @@ def test_the_default_view_process_of_the_cli_shows_a_client_the_run_to_its_end(t
     command = [sys.executable, "-m", "kamlog", "run", "--target", "banana", "--iterations", str(iterations)]
     command += ["--burn-in", "200", "--rng-seed", "3", "-q", "-o", str(tmp_path / "w.mcap")]
     command += ["--view", f"foxglove:{port}"]
-    watched = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    client = None
-    try:
-        client = held_until_subscribed(watched, port, time.monotonic() + 180, {"/series", "/run/summary"})
-        _, err = watched.communicate(timeout=300)
-        client.thread.join(120)  # the server closes the connection when the view has shown the end
-    finally:
-        if watched.poll() is None:
-            watched.kill()
-        if client is not None:
-            client.close()
-    assert watched.returncode == 0, err
-    assert not client.thread.is_alive(), "the view's server never closed the connection"
+    client, err = watched_to_the_end(command, env, port, {"/series", "/run/summary"})
     lines = err.strip().splitlines()
     assert lines[0] == (
         f"kamlog: live view: Foxglove WebSocket server at ws://127.0.0.1:{port} "
