@@ -1,6 +1,7 @@
 """Before/after in one invocation: sampler step, recorder throughput, grasp evaluation and default run.
 
     python bench/compare.py [--before REV] [--pairs 6] [--steps 2000] [--recorder-iterations 10000] [--poses 400]
+                            [--only sampler recorder grasp run]
 
 The "before" tree is ``git archive REV`` of this repository (default: the merge base of HEAD and
 ``main``) exported to a temporary folder; the "after" tree is this working tree as it is on disk
@@ -143,6 +144,8 @@ MEASURES = (  # (key in the children's JSON, label, unit)
     ("wall", "default run, whole run()", "s wall"),
     ("cpu", "default run, whole run() (all threads)", "s CPU"),
 )
+KINDS = ("sampler", "recorder", "grasp", "run")
+"""The four children, in the order each pair runs them (``--only`` picks some)."""
 THROUGHPUTS = {"k_msg_per_s"}
 """Measures where more is better; for the others (times) the best of a side is its minimum."""
 AREAS = ("kamlog/sampler", "kamlog/recording", "kamlog/sim")
@@ -200,11 +203,15 @@ def child(tree: Path, kind: str, payload: dict) -> dict:
 
 def measure_tree(tree: Path, args: argparse.Namespace, out: Path) -> dict:
     values = {}
-    values.update(child(tree, "sampler", {"steps": args.steps}))
-    values.update(child(tree, "recorder", {"iterations": args.recorder_iterations}))
-    values.update(child(tree, "grasp", {"poses": args.poses}))
-    run_config = {"config": {"rng_seed": args.rng_seed}, "out": str(out)}
-    values.update(child(tree, "run", run_config))
+    if "sampler" in args.only:
+        values.update(child(tree, "sampler", {"steps": args.steps}))
+    if "recorder" in args.only:
+        values.update(child(tree, "recorder", {"iterations": args.recorder_iterations}))
+    if "grasp" in args.only:
+        values.update(child(tree, "grasp", {"poses": args.poses}))
+    if "run" in args.only:
+        run_config = {"config": {"rng_seed": args.rng_seed}, "out": str(out)}
+        values.update(child(tree, "run", run_config))
     return values
 
 
@@ -225,6 +232,9 @@ def main() -> None:
     parser.add_argument("--recorder-iterations", type=int, default=10_000, help="7-D iterations (4 messages each)")
     parser.add_argument("--poses", type=int, default=400, help="poses in the grasp-evaluation mix")
     parser.add_argument("--rng-seed", type=int, default=0, help="seed of the default run")
+    parser.add_argument(
+        "--only", nargs="+", choices=KINDS, default=list(KINDS), help="measure only these (default: all four)"
+    )
     args = parser.parse_args()
     if min(args.pairs, args.steps, args.recorder_iterations, args.poses) < 2:
         parser.error("--pairs, --steps, --recorder-iterations and --poses must be at least 2")
@@ -259,6 +269,8 @@ def main() -> None:
         "  after/before per pair: median [range], mean ± 2 SE"
     )
     for key, label, unit in MEASURES:
+        if key not in runs["before"][0]:
+            continue
         b = [r[key] for r in runs["before"]]
         a = [r[key] for r in runs["after"]]
         ratios = [x / y for x, y in zip(a, b, strict=True)]
@@ -268,6 +280,9 @@ def main() -> None:
             f"{best(a) / best(b):8.3f}  {ratio_line(ratios)}"
         )
     print("(times: a ratio below 1 is faster after; k msg/s: above 1 is faster after)")
+    if "run" not in args.only:
+        print(f"{time.perf_counter() - start:.0f} s in all; load average {os.getloadavg()[0]:.1f} at the end")
+        return
     outcomes = {side: {(r["feasible"], r["accepted"], r["best_epsilon"]) for r in rows} for side, rows in runs.items()}
     same = outcomes["before"] == outcomes["after"] and len(outcomes["before"]) == 1
     feasible, accepted, best = next(iter(outcomes["after"]))

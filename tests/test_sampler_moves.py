@@ -116,13 +116,13 @@ def test_mixture_chooses_each_move_with_its_weight_and_draws_nothing_without_a_c
     mixture = Mixture(("a", "b", "c"), moves, Constant((0.2, 0.5, 0.3)))
     rng = np.random.default_rng(6)
     n = 20000
-    counts = np.bincount([mixture.propose(np.zeros(1), FEASIBLE, rng).index for _ in range(n)], minlength=3)
+    counts = np.bincount([mixture.propose(np.zeros(1), FEASIBLE, rng).choice for _ in range(n)], minlength=3)
     for count, w in zip(counts, (0.2, 0.5, 0.3), strict=True):
         assert abs(count / n - w) < 4 * math.sqrt(w * (1 - w) / n)
     # at an infeasible state the local mixture has no choice: the generator is left untouched
     local = Mixture(("local", "sampler"), moves[:2], FeasibleLocal(0.5))
     rng, twin = np.random.default_rng(7), np.random.default_rng(7)
-    assert local.propose(np.zeros(1), INFEASIBLE, rng).index == 1
+    assert local.propose(np.zeros(1), INFEASIBLE, rng).choice == 1
     assert rng.random() == twin.random()
     single = Mixture.single("sampler", moves[0])
     assert single.log_q(Draw(0, np.ones(1), -1.5, -2.5), np.zeros(1), FEASIBLE, INFEASIBLE) == (-1.5, -2.5)
@@ -199,7 +199,7 @@ def test_a_state_dependent_mixture_keeps_detailed_balance(moves):
     rng = np.random.default_rng(8)
     x = np.array([1.0])
     n = 20000
-    picks = np.bincount([mixture.propose(x, evaluation(1), rng).index for _ in range(n)], minlength=2)
+    picks = np.bincount([mixture.propose(x, evaluation(1), rng).choice for _ in range(n)], minlength=2)
     assert abs(picks[0] / n - 0.4) < 4 * math.sqrt(0.24 / n)
 
 

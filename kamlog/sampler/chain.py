@@ -466,7 +466,7 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
     log_alpha = log_accept_ratio(log_pi_new, state.log_density, log_q_backward, log_q_forward, t_j, s.annealing)
     u = float(rngs.accept.random())
     accepted = (math.log(u) if u > 0.0 else -math.inf) < log_alpha
-    if moves.moves[draw.index] is own:  # the proposer learns from its own proposals only
+    if moves.moves[draw.choice] is own:  # the proposer learns from its own proposals only
         proposer = proposer.learn(j, log_alpha)
 
     if accepted:
@@ -505,6 +505,6 @@ def step(state: State, target: Any, rngs: Rngs) -> tuple[State, Info]:
         subsample_indices=adapted.subsample_indices,
         subsample_frozen_now=adapted.frozen_now,
         subsample_states=adapted.subsample_states,
-        move=moves.names[draw.index],
+        move=moves.names[draw.choice],
     )
     return new_state, info

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtrs
@@ -169,9 +169,8 @@ def update_nu2(nu2: float, log_alpha: float, j: int) -> float:
     return nu2 * math.exp((alpha - TARGET_ACCEPTANCE) / math.sqrt(j + 1.0))
 
 
-@dataclass(frozen=True)
-class Adaptation:
-    """Kameleon's adaptation state : updated only during burn-in, then frozen.
+class Adaptation(NamedTuple):
+    """Kameleon's adaptation state: updated only during burn-in, then frozen.
 
     Attributes:
         z_indices: the rows of the chain history (initial history first, then one row per
@@ -207,7 +206,6 @@ def draw_subsample(history: np.ndarray, n: int, rng: np.random.Generator) -> tup
     return indices, z
 
 
-@dataclass(frozen=True)
 class KameleonMove:
     """The Kameleon proposal as a move: q_z(· | y) at whatever y, with z, σ, γ and ν² fixed.
 
@@ -215,6 +213,9 @@ class KameleonMove:
     The proposals built in the last ``propose`` are kept (keyed by the identity of the read-only
     point they are centred on): after the freeze the same move serves every step, and the next
     step starts from x (rejected) or x* (accepted), so each step builds one proposal, not two.
+    Like the other per-step objects of a chain (``AdaptiveKameleon``, ``Adaptation``, ``moves.Mixture``)
+    it is a plain class with slots, not a frozen dataclass: burn-in makes one per step, and a frozen
+    dataclass' ``__init__`` costs several times as much. Treat its fields as read-only.
 
     Attributes:
         z: the subsample, shape (n, d).
@@ -223,13 +224,17 @@ class KameleonMove:
         nu2: ν².
     """
 
-    z: np.ndarray
-    kernel_width: float
-    gamma: float
-    nu2: float
-    _built: list[tuple[np.ndarray, GaussianProposal]] = field(
-        default_factory=list, init=False, repr=False, compare=False
-    )
+    __slots__ = ("_built", "gamma", "kernel_width", "nu2", "z")
+
+    def __init__(self, z: np.ndarray, kernel_width: float, gamma: float, nu2: float) -> None:
+        self.z = z
+        self.kernel_width = kernel_width
+        self.gamma = gamma
+        self.nu2 = nu2
+        self._built: tuple[tuple[np.ndarray, GaussianProposal], ...] = ()
+
+    def __repr__(self) -> str:
+        return f"KameleonMove(|z| = {len(self.z)}, σ = {self.kernel_width}, γ = {self.gamma}, ν² = {self.nu2})"
 
     def propose(self, x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
         """Draw x* ~ q_z(· | x) (read-only); returns (x*, log q(x* | x), log q(x | x*))."""
@@ -243,11 +248,26 @@ class KameleonMove:
         x_new, log_q_forward = forward.sample(rng)
         x_new.flags.writeable = False
         backward = build_proposal(x_new, self.z, self.kernel_width, self.gamma, self.nu2)
-        self._built[:] = ((x, forward), (x_new, backward))
+        self._built = ((x, forward), (x_new, backward))
         return x_new, log_q_forward, backward.log_pdf(x)
 
 
-@dataclass(frozen=True)
+class Schedule(NamedTuple):
+    """What an :class:`AdaptiveKameleon` keeps from step to step: γ and the adaptation's settings.
+
+    Attributes:
+        gamma: γ.
+        burn_in: the number of iterations that adapt.
+        n_subsample: n, the size of z.
+        adapt_nu: learn ν² during burn-in.
+    """
+
+    gamma: float
+    burn_in: int
+    n_subsample: int
+    adapt_nu: bool
+
+
 class AdaptiveKameleon:
     """Kameleon's move with its burn-in adaptation as explicit steps (a ``moves.Proposer``).
 
@@ -255,42 +275,44 @@ class AdaptiveKameleon:
     history; at the first j ≥ burn_in freeze z, σ and ν². ``learn`` (after the decision on a
     Kameleon proposal, burn-in only, with ``adapt_nu``): log ν² += (α_j − 0.234)/√(j + 1). A frozen
     proposer never changes again, so its move (and the proposals that move keeps) serves every step.
+    Each step makes new proposers rather than changing one, so a chain's earlier states keep theirs.
 
     Attributes:
         adaptation: z, σ, ν² and whether they are frozen.
-        gamma: γ.
-        burn_in: the number of iterations that adapt.
-        n_subsample: n, the size of z.
-        adapt_nu: learn ν² during burn-in.
+        schedule: γ, burn-in, n and whether ν² is learned.
     """
 
-    adaptation: Adaptation
-    gamma: float
-    burn_in: int
-    n_subsample: int
-    adapt_nu: bool
-    _steady: Adapted = field(default=NOT_ADAPTED, repr=False, compare=False)
-    """What every step after the freeze reports (made once, at the freeze)."""
+    __slots__ = ("_move", "_steady", "adaptation", "schedule")
+
+    def __init__(self, adaptation: Adaptation, schedule: Schedule) -> None:
+        self.adaptation = adaptation
+        self.schedule = schedule
+        self._move: KameleonMove | None = None
+        # what every step after the freeze reports (made once, at the freeze)
+        self._steady = Adapted(adaptation.kernel_width, adaptation.nu2) if adaptation.frozen else NOT_ADAPTED
+
+    def __repr__(self) -> str:
+        ad = self.adaptation
+        return f"AdaptiveKameleon(σ = {ad.kernel_width}, ν² = {ad.nu2}, frozen = {ad.frozen}, {self.schedule})"
 
     @classmethod
     def start(
         cls, adaptation: Adaptation, *, gamma: float, burn_in: int, n_subsample: int, adapt_nu: bool
     ) -> AdaptiveKameleon:
         """The proposer before iteration 0."""
-        return cls(adaptation, gamma, burn_in, n_subsample, adapt_nu)._with(adaptation)
+        return cls(adaptation, Schedule(gamma, burn_in, n_subsample, adapt_nu))
 
-    @cached_property
+    @property
     def move(self) -> KameleonMove | None:
         """The Kameleon move with this adaptation's z, σ and ν² (None before z is first drawn); made
         when first asked for, since a proposer made by ``learn`` in burn-in is never proposed from."""
-        ad = self.adaptation
-        if ad.z is None:
-            return None
-        return KameleonMove(ad.z, ad.kernel_width, self.gamma, ad.nu2)
-
-    def _with(self, adaptation: Adaptation) -> AdaptiveKameleon:
-        steady = Adapted(kernel_width=adaptation.kernel_width, nu2=adaptation.nu2) if adaptation.frozen else NOT_ADAPTED
-        return AdaptiveKameleon(adaptation, self.gamma, self.burn_in, self.n_subsample, self.adapt_nu, steady)
+        move = self._move
+        if move is None:
+            ad = self.adaptation
+            if ad.z is None:
+                return None
+            move = self._move = KameleonMove(ad.z, ad.kernel_width, self.schedule.gamma, ad.nu2)
+        return move
 
     def adapt(
         self, j: int, history: Callable[[], np.ndarray], rng: np.random.Generator
@@ -299,25 +321,20 @@ class AdaptiveKameleon:
         ad = self.adaptation
         if ad.frozen:
             return self, self._steady
+        burn_in = self.schedule.burn_in
         indices = None
-        if j < self.burn_in or ad.z is None:
-            indices, z = draw_subsample(history(), self.n_subsample, rng)
-            ad = Adaptation(indices, z, ad.kernel_width, ad.nu2, False)
-        frozen_now = j >= self.burn_in
-        if frozen_now:
+        frozen_now = j >= burn_in
+        if j < burn_in or ad.z is None:
+            indices, z = draw_subsample(history(), self.schedule.n_subsample, rng)
+            ad = Adaptation(indices, z, ad.kernel_width, ad.nu2, frozen_now)
+        elif frozen_now:
             ad = Adaptation(ad.z_indices, ad.z, ad.kernel_width, ad.nu2, True)
-        adapted = Adapted(
-            kernel_width=ad.kernel_width,
-            nu2=ad.nu2,
-            subsample_indices=indices,
-            frozen_now=frozen_now,
-            subsample_states=ad.z if frozen_now else None,
-        )
-        return (self if ad is self.adaptation else self._with(ad)), adapted
+        adapted = Adapted(ad.kernel_width, ad.nu2, indices, frozen_now, ad.z if frozen_now else None)
+        return (self if ad is self.adaptation else AdaptiveKameleon(ad, self.schedule)), adapted
 
     def learn(self, j: int, log_alpha: float) -> AdaptiveKameleon:
         """ν² towards acceptance 0.234 after a Kameleon proposal, during burn-in with ``adapt_nu``."""
         ad = self.adaptation
-        if not self.adapt_nu or ad.frozen:
+        if not self.schedule.adapt_nu or ad.frozen:
             return self
-        return self._with(Adaptation(ad.z_indices, ad.z, ad.kernel_width, update_nu2(ad.nu2, log_alpha, j), False))
+        return AdaptiveKameleon(ad._replace(nu2=update_nu2(ad.nu2, log_alpha, j)), self.schedule)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -82,24 +82,22 @@ class FeasibleLocal:
         return (math.log(p) if p > 0 else -math.inf), math.log1p(-p)
 
 
-@dataclass(frozen=True, slots=True)
-class Draw:
+class Draw(NamedTuple):
     """One proposal of a :class:`Mixture`, before the target has seen it.
 
     Attributes:
-        index: k, the move that drew it.
+        choice: k, the move that drew it.
         position: x*.
         log_q_forward: log q_k(x* | x), the move's own density.
         log_q_backward: log q_k(x | x*).
     """
 
-    index: int
+    choice: int
     position: np.ndarray
     log_q_forward: float
     log_q_backward: float
 
 
-@dataclass(frozen=True)
 class Mixture:
     """q(· | x): move k with probability w_k(x), the weights depending on the state.
 
@@ -111,19 +109,27 @@ class Mixture:
     the state, and only the chosen move's densities are needed (not log Σ_k w_k(x) q_k(x* | x)). A
     move with w_k(x*) = 0 cannot come back, so its proposal is rejected.
 
+    A plain class with slots rather than a frozen dataclass: a Kameleon chain makes one per burn-in
+    step (``with_move``), and a frozen dataclass' ``__init__`` costs several times as much. Treat it
+    as immutable.
+
     Attributes:
         names: one name per move, recorded as ``Info.move``.
         moves: the moves.
         weights: w_k(x); unused for a single move, which is then the chain's proposal as it is.
     """
 
-    names: tuple[str, ...]
-    moves: tuple[Move, ...]
-    weights: Weights
+    __slots__ = ("moves", "names", "weights")
 
-    def __post_init__(self) -> None:
-        if len(self.names) != len(self.moves) or not self.moves:
-            raise ValueError(f"a mixture needs one name per move (got {self.names} for {len(self.moves)} moves)")
+    def __init__(self, names: tuple[str, ...], moves: tuple[Move, ...], weights: Weights) -> None:
+        if len(names) != len(moves) or not moves:
+            raise ValueError(f"a mixture needs one name per move (got {names} for {len(moves)} moves)")
+        self.names = names
+        self.moves = moves
+        self.weights = weights
+
+    def __repr__(self) -> str:
+        return f"Mixture(names={self.names!r}, moves={self.moves!r}, weights={self.weights!r})"
 
     @classmethod
     def single(cls, name: str, move: Move) -> Mixture:
@@ -166,14 +172,13 @@ class Mixture:
         """(log q(x* | x), log q(x | x*)) of ``draw`` with the choice probabilities at x and at x*."""
         if len(self.moves) == 1:
             return draw.log_q_forward, draw.log_q_backward
-        k = draw.index
+        k = draw.choice
         here = self.weights.log_probabilities(x, evaluation)[k]
         there = self.weights.log_probabilities(draw.position, evaluation_new)[k]
         return draw.log_q_forward + here, draw.log_q_backward + there
 
 
-@dataclass(frozen=True, slots=True)
-class Adapted:
+class Adapted(NamedTuple):
     """What a proposer's adaptation step did at one iteration (what ``Info`` records of it).
 
     Attributes:
