@@ -190,9 +190,12 @@ class ChainSettings:
             raise KamlogError("sampler: " + "; ".join(problems))
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class State:
-    """The chain after some iterations.
+    """The chain after some iterations (read-only by convention).
+
+    Like :class:`Info`, a slotted dataclass that is not frozen: the chain makes one per step, and a
+    frozen dataclass' ``__init__`` (one ``object.__setattr__`` per field) costs several times as much.
 
     Attributes:
         position: the current state x, shape (d,), read-only.
@@ -223,9 +226,10 @@ class State:
         return self.proposer.adaptation
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Info:
-    """Everything the recorder writes about one iteration (``/sampler/*`` and ``/sim/*`` channels).
+    """Everything the recorder writes about one iteration (``/sampler/*`` and ``/sim/*`` channels);
+    read-only by convention (not frozen, for the cost of ``__init__``: see :class:`State`).
 
     Attributes:
         iteration: j.
