@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -28,9 +27,8 @@ TARGET_ACCEPTANCE = 0.234
 """The acceptance rate ν² is learned towards (Roberts, Gelman and Gilks 1997)."""
 
 
-@dataclass(frozen=True, slots=True)
-class GaussianProposal:
-    """N(mean, LLᵀ): the Kameleon proposal at one point.
+class GaussianProposal(NamedTuple):
+    """N(mean, LLᵀ): the Kameleon proposal at one point (one or two built per step).
 
     Attributes:
         mean: the point y the proposal is centred on, shape (d,).
@@ -213,9 +211,10 @@ class KameleonMove:
     The proposals built in the last ``propose`` are kept (keyed by the identity of the read-only
     point they are centred on): after the freeze the same move serves every step, and the next
     step starts from x (rejected) or x* (accepted), so each step builds one proposal, not two.
-    Like the other per-step objects of a chain (``AdaptiveKameleon``, ``Adaptation``, ``moves.Mixture``)
-    it is a plain class with slots, not a frozen dataclass: burn-in makes one per step, and a frozen
-    dataclass' ``__init__`` costs several times as much. Treat its fields as read-only.
+    Like the chain's other per-step objects it is not a frozen dataclass (a plain class with slots, as
+    ``AdaptiveKameleon`` and ``moves.Mixture`` are; ``Adaptation``, ``GaussianProposal`` and the moves'
+    ``Draw`` and ``Adapted`` are NamedTuples): burn-in makes one per step, and a frozen dataclass'
+    ``__init__`` costs several times as much. Treat its fields as read-only.
 
     Attributes:
         z: the subsample, shape (n, d).
