@@ -336,4 +336,5 @@ class AdaptiveKameleon:
         ad = self.adaptation
         if not self.schedule.adapt_nu or ad.frozen:
             return self
-        return AdaptiveKameleon(ad._replace(nu2=update_nu2(ad.nu2, log_alpha, j)), self.schedule)
+        nu2 = update_nu2(ad.nu2, log_alpha, j)
+        return AdaptiveKameleon(Adaptation(ad.z_indices, ad.z, ad.kernel_width, nu2, False), self.schedule)

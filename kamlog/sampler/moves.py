@@ -141,7 +141,9 @@ class Mixture:
         k = self.names.index(name)
         if self.moves[k] is move:
             return self
-        return Mixture(self.names, (*self.moves[:k], move, *self.moves[k + 1 :]), self.weights)
+        moves = list(self.moves)
+        moves[k] = move
+        return Mixture(self.names, tuple(moves), self.weights)
 
     def choose(self, x: np.ndarray, evaluation: Evaluation, rng: np.random.Generator) -> int:
         """k ~ w(x); draws one uniform from ``rng`` only when more than one weight is positive, so a
