@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import dataclasses
 import json
 import os
 import sys
@@ -109,13 +108,7 @@ def _run_config(recording, path) -> tuple[dict, dict]:
             )
         raise RecordingError(f"{path}: a kamlog recording without {RUN_CONFIG.topic} (not a run recording)")
     row = frame.row(0, named=True)
-    # polars (2.2) re-serialises a JSON-text column with more than a few keys in an order of its own, which
-    # differs between processes; a seed file copies the config, so restore the writer's order (RunConfig's).
-    config = _json(row["config"])
-    if isinstance(config, dict):
-        order = [f.name for f in dataclasses.fields(RunConfig) if f.name in config]
-        config = {k: config[k] for k in order} | {k: config[k] for k in sorted(config.keys() - set(order))}
-    return config, _json(row["object"]) or {}
+    return _json(row["config"]), _json(row["object"]) or {}
 
 
 def _run_status(recording) -> str:

@@ -162,6 +162,7 @@ def _frame(topic: str, schema: Mapping[str, Any], messages: list[bytes], path: P
         raise RecordingError(
             f"{where}: {topic}: {len(messages)} messages gave {len(frame)} rows (not one JSON object each)"
         )
+    frame = _restore_json_text(frame, properties, messages)
     neg_inf = neg_inf_fields(schema)
     # A required field that cannot be null but reads as null was absent or of the wrong type (polars
     # reads a mismatched value as null): the payload does not fit its schema. null_count is O(1).
@@ -177,6 +178,48 @@ def _frame(topic: str, schema: Mapping[str, Any], messages: list[bytes], path: P
     if neg_inf:
         frame = frame.with_columns(pl.col(name).fill_null(NEG_INF) for name in neg_inf)
     return frame
+
+
+def _restore_json_text(frame: pl.DataFrame, properties: Mapping[str, Any], messages: list[bytes]) -> pl.DataFrame:
+    """The JSON-text columns (objects or arrays the schema gives no fixed shape) as the writer wrote them.
+
+    polars (2.2) re-serialises such a value with the keys of a larger object in an order of its own, which
+    differs between processes, so a run config read twice could print, export or copy differently. Only
+    the channels that have such columns are decoded again here (the run config, the object model and the
+    seed history: one message each), with orjson, which keeps the order of the keys.
+    """
+    import orjson
+    import polars as pl  # loaded on a read only (see _frame)
+
+    loose = [name for name, node in properties.items() if _fixed_dtype(node) is None and _may_hold_json(node)]
+    if not loose:
+        return frame
+    decoded = []
+    for message in messages:
+        try:
+            decoded.append(orjson.loads(message))
+        except orjson.JSONDecodeError:  # JSON that polars reads but orjson does not (an integer ≥ 2⁶⁴): its text stays
+            decoded.append(None)
+    columns = []
+    for name in loose:
+        values = [row.get(name) if isinstance(row, dict) else None for row in decoded]
+        if not any(isinstance(v, (dict, list)) for v in values):
+            continue
+        texts = [
+            orjson.dumps(v).decode() if isinstance(v, (dict, list)) else t
+            for v, t in zip(values, frame[name], strict=True)
+        ]
+        columns.append(pl.Series(name, texts, dtype=pl.String))
+    return frame.with_columns(columns) if columns else frame
+
+
+def _may_hold_json(node: Mapping[str, Any]) -> bool:
+    """Whether a schema node admits an object or an array (kept as JSON text when it has no fixed shape)."""
+    if not isinstance(node, Mapping) or "enum" in node:
+        return False
+    kinds = node.get("type")
+    kinds = [kinds] if isinstance(kinds, str) else kinds if isinstance(kinds, list) else None
+    return kinds is None or "object" in kinds or "array" in kinds
 
 
 def _nullable(node: Mapping[str, Any]) -> bool:
