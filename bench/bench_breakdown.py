@@ -1,13 +1,14 @@
 """Where a default run's CPU time goes: grasp evaluations by outcome, and the rest (prints, asserts nothing).
 
-    python bench/bench_breakdown.py [--rng-seed 7] [--object plate]
+    python bench/bench_breakdown.py [--rng-seed 7] [--object plate] [--no-approach]
 
 Runs the default run once in this process (MCAP sink, the ε hull on this thread) and notes its CPU
 time, then evaluates every proposal it recorded again with a fresh evaluator of the same
 configuration, one thread, timing each evaluation's thread CPU without a profiler (cProfile's
 per-call cost distorts a loop of many cheap MuJoCo calls). Prints, by the evaluation's outcome, the
 count, the CPU, the share of the run and the physics steps, and the remainder of the run (start-up
-excluded): the sampler, the recorder and the loop.
+excluded): the sampler, the recorder and the loop. ``--no-approach`` runs the readings from before the
+approach stage became the default (``--approach none --rim-angle from_rim``).
 """
 
 from __future__ import annotations
@@ -29,8 +30,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rng-seed", type=int, default=7)
     parser.add_argument("--object", default="plate")
+    parser.add_argument("--no-approach", action="store_true", help="--approach none --rim-angle from_rim")
     args = parser.parse_args()
-    config = RunConfig(object=args.object, rng_seed=args.rng_seed)
+    readings = {"approach": "none", "rim_angle": "from_rim"} if args.no_approach else {}
+    config = RunConfig(object=args.object, rng_seed=args.rng_seed, **readings)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "run.mcap"
         start = time.process_time()

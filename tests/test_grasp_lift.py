@@ -145,3 +145,29 @@ def test_theta_readings_on_hand_computed_poses(reading):
 def test_unknown_readings_are_refused(kwargs):
     with pytest.raises(KamlogError, match=next(iter(kwargs))):
         GraspEvaluator(load_object("plate"), **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("name", "preshape", "pose", "factor", "profile"),
+    [
+        ("plate", "centric", DESIGNED[0][2], 1.0, "lift"),  # both tests hold
+        ("pan", "parallel", PAN_HANDLE, 3.0, "lift"),  # the lift slips, the push test (on the twin) drops it
+        ("pan", "parallel", PAN_HANDLE, 3.0, "strict"),  # the push test decides, the lift runs on the twin
+    ],
+)
+@pytest.mark.parametrize("overlap_quality", [False, True])
+def test_the_second_hold_test_on_a_twin_mjdata_gives_the_sequential_evaluation(
+    name, preshape, pose, factor, profile, overlap_quality
+):
+    """``overlap_holds`` runs the second hold test (``record_both``) on a worker thread's own MjData beside
+    the first: every field of the evaluation (outcomes, slips, rotations, steps) is the sequential one,
+    also for a pose evaluated again after another (the twin starts from a reset MjData each time)."""
+    obj, x = heavier(name, factor), np.array(pose)
+    sequential = GraspEvaluator(obj, preshape=preshape, hold_profile=profile).evaluate(x)
+    twin = GraspEvaluator(
+        obj, preshape=preshape, hold_profile=profile, overlap_holds=True, overlap_quality=overlap_quality
+    )
+    assert twin.evaluate(x) == sequential
+    assert sequential.lift_outcome is not None and sequential.strict_outcome is not None
+    twin.evaluate(np.array(DESIGNED[3][2] if name == "plate" else DESIGNED[0][2]))  # another object pose
+    assert twin.evaluate(x) == sequential
