@@ -18,7 +18,7 @@ from kamlog.runner import run
 
 def written_payload(path, topic):
     with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(topics=[topic]):
+        for _, _, message in make_reader(f).iter_messages(topics=[topic]):
             return json.loads(message.data)
     raise AssertionError(f"{path} has no {topic}")
 
