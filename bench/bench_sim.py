@@ -1,7 +1,7 @@
 """Print the cost of grasp evaluation on the MuJoCo SDH: a realistic mix, raw stepping, one feasible grasp.
 
     /work/venv/bin/python bench/bench_sim.py [--object plate] [--preshape centric] [--n 400] [--seed 0]
-        [--overlap-quality] [--repeats 1]
+        [--overlap-quality] [--repeats 1] [--feasible-only]
 
 * the mix: half the poses uniform in the object's reach box (the random initial history of
   Kameleon [burn-in, np]), half near rims (a rim point, the grasp frame 2–12 cm away in a random
@@ -21,7 +21,8 @@
   with ``overlap_quality`` (the 6-D ε hull on a worker thread during the hold test; same results;
   ``kamlog run`` turns it on when the process may use two cores): for a designed grasp, and for
   the feasible grasps that 5000-iteration runs found (``bench/feasible_poses.json``, taken from
-  the 10-seed reproduction's recordings).
+  the 10-seed reproduction's recordings), these also with ``overlap_holds`` (the second hold test on a
+  twin MjData beside the first, as ``kamlog run`` does on two cores), checked to give the same evaluation.
 
 ``--overlap-quality`` runs the mix with ``overlap_quality=True``; ``--repeats`` repeats the mix and
 the raw-rate measurement and prints the median efficiency.
@@ -187,32 +188,37 @@ def feasible_found_by_runs(obj, preshape: str) -> None:
     poses = json.loads((Path(__file__).with_name("feasible_poses.json")).read_text()).get(obj.name)
     if not poses or preshape != "centric":
         return
-    evaluators = {overlap: GraspEvaluator(obj, preshape=preshape, overlap_quality=overlap) for overlap in (False, True)}
-    times = {False: [], True: []}
+    kinds = {"sequential": {}, "overlap_quality": {"overlap_quality": True}}
+    kinds["+ overlap_holds"] = {"overlap_quality": True, "overlap_holds": True}  # what kamlog run uses on 2 cores
+    evaluators = {kind: GraspEvaluator(obj, preshape=preshape, **options) for kind, options in kinds.items()}
+    times: dict[str, list[float]] = {kind: [] for kind in kinds}
     steps, contacts, feasible = [], [], 0
     for pose in poses:
         x = np.array(pose)
-        result = evaluators[False].evaluate(x)
+        result = evaluators["sequential"].evaluate(x)
         feasible += result.feasible
         steps.append(result.sim_steps)
         contacts.append(len(result.contacts))
-        for overlap, evaluator in evaluators.items():  # interleaved, medians of 5
+        for kind, evaluator in evaluators.items():  # interleaved, medians of 5
             runs = []
             for _ in range(5):
                 t = time.perf_counter()
-                evaluator.evaluate(x)
+                same = evaluator.evaluate(x) == result
                 runs.append(time.perf_counter() - t)
-            times[overlap].append(np.median(runs))
-    seq, ovl = (np.array(times[k]) * 1e3 for k in (False, True))
+                assert same, f"{kind} evaluated {pose} differently"
+            times[kind].append(np.median(runs))
     print(
         f"\nfeasible grasps found by 5000-iteration runs ({len(poses)}, {feasible} still feasible): "
         f"{np.mean(contacts):.1f} contacts, {np.median(steps):.0f} steps (median; max {max(steps)})"
     )
-    print(
-        f"  full evaluation, ms: sequential median {np.median(seq):.1f} (max {seq.max():.1f}), "
-        f"overlap_quality median {np.median(ovl):.1f} (max {ovl.max():.1f}); "
-        f"goal ≤ 15 ms met by {np.mean(seq <= 15):.0%} sequential, {np.mean(ovl <= 15):.0%} overlapped"
-    )
+    seq = np.array(times["sequential"])
+    for kind, measured in times.items():
+        ms = np.array(measured) * 1e3
+        print(
+            f"  full evaluation, {kind}: median {np.median(ms):.1f} ms (max {ms.max():.1f}), "
+            f"per grasp / sequential {np.median(np.array(measured) / seq):.2f}; "
+            f"goal ≤ 15 ms met by {np.mean(ms <= 15):.0%}"
+        )
 
 
 def main() -> None:
@@ -223,9 +229,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overlap-quality", action="store_true", help="ε hull on a worker thread during the hold test")
     parser.add_argument("--repeats", type=int, default=1, help="repeat the mix, print the median efficiency")
+    parser.add_argument("--feasible-only", action="store_true", help="only the feasible grasps that runs found")
     args = parser.parse_args()
 
     obj = load_object(args.object)
+    if args.feasible_only:
+        feasible_found_by_runs(obj, args.preshape)
+        return
     t = time.perf_counter()
     ev = GraspEvaluator(obj, preshape=args.preshape, overlap_quality=args.overlap_quality)
     build = time.perf_counter() - t
