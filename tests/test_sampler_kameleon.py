@@ -117,15 +117,27 @@ def test_cholesky_adds_jitter_only_when_needed():
         cholesky_with_jitter(np.array([[np.nan, 0.0], [0.0, 1.0]]))
 
 
-def test_the_jitter_grows_tenfold_from_1e_12_of_the_mean_diagonal_up_to_10_times_it():
+def test_the_jitter_grows_tenfold_from_1e_12_of_the_mean_diagonal_up_to_the_mean_diagonal():
     # Indefinite: eigenvalues 100 and -20, mean diagonal 40. The jitters tried are 40e-12 · 10^k; the
     # first above 20 is 40 (k = 12, the last of the 13 tries), with which the factor exists.
     indefinite = np.diag([100.0, -20.0])
     chol, jitter = cholesky_with_jitter(indefinite)
     assert jitter == pytest.approx(40.0, rel=1e-9)
     np.testing.assert_allclose(chol @ chol.T, np.diag([140.0, 20.0]))
-    with pytest.raises(FloatingPointError):  # -50 needs more than the largest jitter, 25e-12 · 10^12 = 25
+    # -50 needs more than the largest jitter, 25e-12 · 10^12 = 25, which the message names
+    with pytest.raises(FloatingPointError, match=r"even with jitter 25$"):
         cholesky_with_jitter(np.diag([100.0, -50.0]))
+
+
+def test_a_kameleon_proposal_is_read_only():
+    """The move keeps the proposals it built keyed by the identity of their centre, so a proposed point
+    must never change after the move returns it."""
+    move = KameleonMove(np.random.default_rng(1).standard_normal((20, 3)), 1.0, 0.5, 1.0)
+    x = np.zeros(3)
+    x.flags.writeable = False
+    x_new, _, _ = move.propose(x, np.random.default_rng(2))
+    with pytest.raises(ValueError, match="read-only"):
+        x_new[0] = 1.0
 
 
 def test_tiny_gamma_and_rank_deficient_kernel_term_still_give_a_density():

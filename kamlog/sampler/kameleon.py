@@ -90,13 +90,14 @@ def proposal_covariance(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma
 def cholesky_with_jitter(cov: np.ndarray, *, max_tries: int = 12) -> tuple[np.ndarray, float]:
     """The lower Cholesky factor of ``cov``, adding diagonal jitter when the factorisation fails.
 
-    The jitter starts at 1e-12 × mean diagonal and grows tenfold per retry.
+    The jitter starts at 1e-12 × mean diagonal and grows tenfold per retry (``max_tries`` + 1 tries: up to
+    the mean diagonal itself).
 
     Returns:
         (L, jitter) with LLᵀ = cov + jitter·I.
 
     Raises:
-        FloatingPointError: when ``cov`` is not finite or no jitter up to 10 × mean diagonal helps.
+        FloatingPointError: when ``cov`` is not finite or no jitter up to the mean diagonal helps.
     """
     chol, info = dpotrf(cov, lower=1, clean=1)
     # LAPACK does not flag NaN input; a NaN or inf anywhere in cov reaches the last diagonal entry.
