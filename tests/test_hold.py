@@ -298,3 +298,34 @@ def test_a_lift_that_slips_less_than_1_cm_is_a_success_and_more_is_slipped(drop,
     result = stage.lift(model.body("hand").id)
     assert result is not None and result.outcome == outcome
     assert result.slip == pytest.approx(drop, abs=0.002)  # it stopped at the limit (a soft one)
+
+
+STRICT_MAX_ROTATION = math.radians(15.0)  # kamlog's strict test: an object turned 15° in the hand is lost
+STRICT_MAX_SLIP = 0.02  # m
+
+# A box on a damped hinge through its centre (the grasp point), spun about z: it turns without its
+# grasp point moving, and the damping stops it near ω₀ I / c ≈ 22°: between the limit and twice it.
+_SPINNING_BOX = """
+<mujoco>
+  <option timestep="0.004" gravity="0 0 0"/>
+  <worldbody>
+    <site name="grasp" pos="0 0 0"/>
+    <body name="box">
+      <joint type="hinge" axis="0 0 1" damping="0.001"/>
+      <geom type="box" size="0.02 0.02 0.02" mass="0.4"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_the_strict_test_drops_an_object_that_turns_past_15_degrees_without_slipping():
+    stage, scene, _ = _box_stage(_SPINNING_BOX)
+    model, data = scene.model, scene.data
+    inertia = float(model.body_inertia[scene.object_body][2])
+    data.qvel[0] = math.radians(22.0) * 0.001 / inertia  # ω₀ for a total turn of 22°
+    mujoco.mj_forward(model, data)
+    result = stage.strict()
+    assert result is not None and not result.held
+    assert result.slip < 1e-9 < STRICT_MAX_SLIP  # the grasp point stays where it was
+    assert STRICT_MAX_ROTATION <= result.rotation < STRICT_MAX_ROTATION + math.radians(1.0)
