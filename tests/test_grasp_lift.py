@@ -168,6 +168,18 @@ def test_the_second_hold_test_on_a_twin_mjdata_gives_the_sequential_evaluation(
         obj, preshape=preshape, hold_profile=profile, overlap_holds=True, overlap_quality=overlap_quality
     )
     assert twin.evaluate(x) == sequential
+    assert twin._twin is not None and twin._twin.last_steps > 0  # the second test ran on the twin
     assert sequential.lift_outcome is not None and sequential.strict_outcome is not None
     twin.evaluate(np.array(DESIGNED[3][2] if name == "plate" else DESIGNED[0][2]))  # another object pose
     assert twin.evaluate(x) == sequential
+
+
+def test_a_twin_hold_test_starts_from_a_reset_mjdata():
+    """A warning left in the twin's MjData (as a diverged second test leaves one) must not make the next
+    grasp's second test diverge: each starts from a reset MjData, so both entries are recorded."""
+    x = np.array(DESIGNED[0][2])
+    ev = GraspEvaluator(load_object("plate"), preshape="centric", overlap_holds=True)
+    expected = GraspEvaluator(load_object("plate"), preshape="centric").evaluate(x)
+    assert ev._twin is not None
+    ev._twin._stage.data.warning[0].number = 1  # mjWARN_INERTIA, as a bad state leaves it
+    assert ev.evaluate(x) == expected and expected.strict_outcome is not None

@@ -342,22 +342,23 @@ class TwinHold:
         executor: ThreadPoolExecutor,
     ) -> None:
         twin = dataclasses.replace(scene, data=mujoco.MjData(scene.model))
-        self._ran = 0
+        self.last_steps = 0
+        """The steps of the last test started on the twin."""
         self._commit = commit
         self._stage = HoldStage(twin, step_for(twin.data, self._add), ContactScan(twin).hand_object_pairs)
         self._executor = executor
 
     def _add(self, n: int) -> None:
-        self._ran += n
+        self.last_steps += n
 
     def start(
         self, saved: np.ndarray, profile: str, anchor_body: int, stop: Stop | None
     ) -> Future[LiftResult | StrictResult | None]:
         """Run ``profile``'s test from the saved state on the worker thread, in a freshly reset MjData."""
-        self._ran = 0
+        self.last_steps = 0
         mujoco.mj_resetData(self._stage.model, self._stage.data)  # no warning or leftover of the last test
         return self._executor.submit(self._stage.replay, saved.copy(), profile, anchor_body, stop)
 
     def count(self) -> None:
         """Count the last test's steps, where the sequential order would have run it."""
-        self._commit(self._ran)
+        self._commit(self.last_steps)
