@@ -1,7 +1,7 @@
 """The hold stage of a grasp evaluation: RobWork's lift and kamlog's strict push test.
 
-:class:`HoldStage` runs on the post-closing state of an evaluator's one MjData, either profile and (with
-``record_both``) the other from the same state. ``lift``: the hand rises ``LIFT_HEIGHT`` on RobWork's
+:class:`HoldStage` runs on the post-closing state of an evaluator's MjData, either profile and (with
+``record_both``) the other from the same state, beside it on a :class:`TwinHold` given a spare core. ``lift``: the hand rises ``LIFT_HEIGHT`` on RobWork's
 ramp with the object under gravity; outcome ``success`` (slip < ``LIFT_SUCCESS_SLIP``), ``slipped`` or
 ``dropped``; :data:`FEASIBLE_OUTCOMES` says which are feasible. ``strict``: the weight, then
 ``DISTURBANCE_WEIGHTS`` × the weight along ±x, ±y, ±z; held while the slip stays below
@@ -193,7 +193,7 @@ class HoldStage:
         the second only leaves its entry out (the first decided the evaluation already). With a
         ``twin``, the second test runs at the same time as the first, on the twin's own MjData from the
         same state (the same result: MuJoCo steps a state the same way in any MjData); its steps are
-        counted (``TwinHold.steps``) only where the second test would have run after the first.
+        counted (``TwinHold.count``) only where the second test would have run after the first.
         """
         m, d = self.model, self.data
         if record_both:
