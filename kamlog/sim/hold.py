@@ -1,11 +1,11 @@
 """The hold stage of a grasp evaluation: RobWork's lift and kamlog's strict push test.
 
-:class:`HoldStage` runs on the post-closing state of an evaluator's MjData, either profile and (with
-``record_both``) the other from the same state, beside it on a :class:`TwinHold` given a spare core. ``lift``: the hand rises ``LIFT_HEIGHT`` on RobWork's
-ramp with the object under gravity; outcome ``success`` (slip < ``LIFT_SUCCESS_SLIP``), ``slipped`` or
-``dropped``; :data:`FEASIBLE_OUTCOMES` says which are feasible. ``strict``: the weight, then
-``DISTURBANCE_WEIGHTS`` × the weight along ±x, ±y, ±z; held while the slip stays below
-``HOLD_MAX_DISPLACEMENT`` (m) and the rotation below ``HOLD_MAX_ROTATION`` (rad). A MuJoCo
+:class:`HoldStage` runs on an evaluator's post-closing MjData either profile and (``record_both``) the
+other from the same state, beside it on a :class:`TwinHold` given a spare core. ``lift``: the hand rises
+``LIFT_HEIGHT`` on RobWork's ramp with the object under gravity; outcome ``success`` (slip <
+``LIFT_SUCCESS_SLIP``), ``slipped`` or ``dropped``; :data:`FEASIBLE_OUTCOMES` says which are feasible.
+``strict``: the weight, then ``DISTURBANCE_WEIGHTS`` × the weight along ±x, ±y, ±z; held while the slip
+stays below ``HOLD_MAX_DISPLACEMENT`` (m) and the rotation below ``HOLD_MAX_ROTATION`` (rad). A MuJoCo
 divergence raises :class:`Diverged` (the evaluator turns it into reason ``diverged``). Why: docs/simulation.md.
 """
 
