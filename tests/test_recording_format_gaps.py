@@ -33,6 +33,7 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader, breakup_chunk
 
+from kamlog.errors import RecordingError
 from kamlog.recording.format import scanner
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -237,7 +238,9 @@ def test_the_hand_built_files_are_valid_mcap(tmp_path):
     assert [m.sequence for _, _, m in reader.iter_messages(log_time_order=False)] == [1, 2, 3, 4, 5]
     assert len(reader.get_summary().chunk_indexes) == 2
     list(StreamReader(BytesIO(data), validate_crcs=True).records)
-    contents = scanner.scan(write(tmp_path, data))
+    path = write(tmp_path, data)
+    contents = scanner.scan(str(path))  # a str path is a path too
+    assert contents.path == path and contents.damaged is False and contents.stream is None
     assert contents.problems == [] and contents.finished and not contents.truncated
     assert contents.schemas == {1: SCHEMA, 2: SCHEMA_B} and contents.channels == {1: CHANNEL, 2: CHANNEL_B}
     assert (
@@ -345,6 +348,7 @@ def test_a_chunk_that_cannot_be_used_is_lost_with_one_problem_saying_why(tmp_pat
     (problem,) = contents.problems
     prefix = f"chunk 2 (byte {8 + len(rec(Header(profile='kamlog', library='by hand'))) + len(GOOD)}): "
     assert problem.startswith(prefix + why) and problem.endswith("; its messages are lost"), problem
+    assert contents.damaged is True
     assert contents.lost_chunks == 1 and contents.truncated and not contents.finished
     assert contents.data == reference(data, skip_chunks=(1,)) == {1: [b'{"k": 1}', b'{"k": 3}'], 2: [b'{"k": 2}']}
 
@@ -560,20 +564,25 @@ def _ending_in(tail: bytes) -> bytes:
 
 
 @pytest.mark.parametrize(
-    "head",
-    [struct.pack("<BQ", 0x02, 21), struct.pack("<BQ", 0x0C, 20)],
-    ids=["Footer opcode, length 21", "length 20, Metadata opcode"],
+    ("head", "end"),
+    [
+        (struct.pack("<BQ", 0x02, 21), MAGIC),
+        (struct.pack("<BQ", 0x0C, 20), MAGIC),
+        (struct.pack("<BQ", 0x02, 20), b"\x89MCAP0\r\x00"),
+    ],
+    ids=["Footer opcode, length 21", "length 20, Metadata opcode", "a whole footer head, no magic after it"],
 )
-def test_a_cut_file_ending_in_magic_bytes_without_a_footer_before_them_is_a_cut(tmp_path, head):
-    """A cut file whose last bytes happen to be the MCAP magic (the end of a message's data), with the
-    Footer's opcode but not its length, or its length but not its opcode, where a footer would start:
-    a cut, not a finished file, every message read."""
-    whole = _ending_in(head + bytes(20) + MAGIC)
+def test_a_cut_file_ending_like_a_footer_is_a_cut(tmp_path, head, end):
+    """A cut file whose last bytes happen to look like the end of a finished file (the end of a message's
+    data): the MCAP magic after the Footer's opcode but not its length, or its length but not its
+    opcode, where a footer would start; or a whole footer head not followed by the magic: a cut, not a
+    finished file, every message read."""
+    whole = _ending_in(head + bytes(20) + end)
     footer_at = len(whole) - 8 - 29
-    assert whole[footer_at : footer_at + 9] == head and whole.endswith(MAGIC)
+    assert whole[footer_at : footer_at + 9] == head and whole.endswith(end)
     contents = scanner.scan(write(tmp_path, whole))
     assert contents.truncated and not contents.finished and contents.problems == []
-    assert contents.data == reference(whole) == {**ALL, 1: [*ALL[1], b"x" * 4 + head + bytes(20) + MAGIC]}
+    assert contents.data == reference(whole) == {**ALL, 1: [*ALL[1], b"x" * 4 + head + bytes(20) + end]}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -779,3 +788,48 @@ def test_a_file_whose_data_crc_matches_is_split_through_its_trusted_index_only(t
         if wanted is None or topic in wanted:
             expected.setdefault(channel, []).append(payload)
     assert contents.data == expected
+
+
+def test_a_file_too_large_for_memory_is_one_recording_error(tmp_path, monkeypatch):
+    path = write(tmp_path, mcap_file(TWO_CHUNKS))
+
+    def no_memory(self):
+        raise MemoryError
+
+    monkeypatch.setattr(type(path), "read_bytes", no_memory)
+    with pytest.raises(RecordingError, match="too large to read into memory"):
+        scanner.scan(path)
+
+
+def test_a_footer_whose_summary_start_points_into_the_magic_is_outside_the_file(tmp_path):
+    """The footer's summary start edited to byte 3 (inside the opening magic), its summary offset start
+    left valid: the footer points outside the file (summary ignored), the data section read to DataEnd."""
+    data = bytearray(mcap_file(TWO_CHUNKS))
+    footer_at = len(data) - 8 - 29
+    assert data[footer_at] == 0x02
+    struct.pack_into("<Q", data, footer_at + 9, 3)
+    contents = scanner.scan(write(tmp_path, bytes(data)))
+    assert contents.problems == ["the footer points outside the file (summary ignored)"]
+    assert not contents.finished and contents.data == ALL
+
+
+def test_a_summary_ending_in_an_empty_record_of_an_extension_opcode_is_read(tmp_path):
+    """Opcodes 0x80 and up are left to applications (the MCAP spec): a summary whose last record is one with
+    an empty body (a bare 9-byte head) parses, and the file is finished without a problem."""
+    data = mcap_file(TWO_CHUNKS, summary_records=_summary_with(raw(0x80, b"")))
+    contents = scanner.scan(write(tmp_path, data))
+    assert contents.problems == [] and contents.finished and contents.data == ALL
+
+
+def test_without_dataend_to_vouch_for_the_data_each_chunks_crc_is_checked(tmp_path):
+    """A finished file without DataEnd (so no data-section CRC) whose first chunk fails its own CRC: that
+    chunk is lost, as in a cut file; without a data-section CRC nothing vouches for the chunks."""
+    first = chunk(GOOD_INNER, crc=zlib.crc32(GOOD_INNER) ^ 1) + indexes(GOOD_INNER)
+    data = mcap_file([first, TWO_CHUNKS[1]], data_end=False)
+    contents = scanner.scan(write(tmp_path, data))
+    at = 8 + len(rec(Header(profile="kamlog", library="by hand")))
+    assert contents.problems == [
+        f"chunk 1 (byte {at}): CRC mismatch; its messages are lost",
+        "the data section has no DataEnd record",
+    ]
+    assert contents.lost_chunks == 1 and contents.data == {1: [b'{"k": 4}'], 2: [b'{"k": 5}']}
