@@ -1611,3 +1611,20 @@ def test_without_dataend_to_vouch_for_the_data_each_chunks_crc_is_checked(tmp_pa
         "the data section has no DataEnd record",
     ]
     assert contents.lost_chunks == 1 and contents.data == {1: [b'{"k": 4}'], 2: [b'{"k": 5}']}
+
+
+def test_a_trusted_index_pointing_into_the_last_bytes_of_its_chunk_is_declined_not_read_past(tmp_path):
+    """A finished file whose data-section CRC matches, but whose MessageIndex (written wrong before the CRC
+    was computed) has an entry two bytes before the chunk's end, at a byte that reads as a Message opcode:
+    the trusted split declines it (a message head needs 31 bytes), the checked split reports the index,
+    and every message is read."""
+    inner = FIRST + rec(msg(1), msg(2, channel=2), msg(3, data=b'{"k": 3}\x05\x00'))
+    assert inner[len(inner) - 2] == 0x05
+    data = mcap_file([chunk(inner) + indexes(inner, extra=len(inner) - 2), TWO_CHUNKS[1]])
+    contents = scanner.scan(write(tmp_path, data))
+    at = 8 + len(rec(Header(profile="kamlog", library="by hand")))
+    assert contents.problems == [
+        f"chunk 1 (byte {at}): its message index disagrees with its records (its messages were read from the chunk "
+        "itself)"
+    ]
+    assert contents.data == {1: [b'{"k": 1}', b'{"k": 3}\x05\x00', b'{"k": 4}'], 2: [b'{"k": 2}', b'{"k": 5}']}
