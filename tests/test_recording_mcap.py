@@ -1628,3 +1628,25 @@ def test_a_trusted_index_pointing_into_the_last_bytes_of_its_chunk_is_declined_n
         "itself)"
     ]
     assert contents.data == {1: [b'{"k": 1}', b'{"k": 3}\x05\x00', b'{"k": 4}'], 2: [b'{"k": 2}', b'{"k": 5}']}
+
+
+def test_a_summary_without_a_summary_offset_section_is_read_as_intact(tmp_path):
+    """The spec lets a writer leave out the Summary Offset section (its footer's offset is then 0), as
+    mcap's own ``Writer(use_summary_offsets=False)`` does: the summary runs to the footer, and the file
+    reads as intact, with mcap's reader's messages."""
+    from mcap.writer import Writer as McapWriter
+
+    path = tmp_path / "no_offsets.mcap"
+    with open(path, "wb") as f:
+        writer = McapWriter(f, use_summary_offsets=False)
+        writer.start(profile="", library="test")
+        schema = writer.register_schema("s", "jsonschema", b"{}")
+        channel = writer.register_channel("/a", "json", schema)
+        for k in range(3):
+            writer.add_message(channel, log_time=k, data=f'{{"k": {k}}}'.encode(), publish_time=k, sequence=k)
+        writer.finish()
+    data = path.read_bytes()
+    assert struct.unpack_from("<Q", data, len(data) - 8 - 4 - 8)[0] == 0  # the footer's offset section: none
+    contents = scanner.scan(path)
+    assert contents.problems == [] and not contents.truncated
+    assert contents.data == _reference(data)

@@ -199,6 +199,8 @@ class _Pass:
         summary_start, offsets_start, crc = struct.unpack_from("<QQI", data, footer + _HEAD.size)
         if summary_start == 0:
             return None, footer  # a footer without a summary: the data section runs to the footer
+        if offsets_start == 0:
+            offsets_start = footer  # no Summary Offset section (the spec allows it): the summary runs to the footer
         if not (len(MAGIC) < summary_start <= footer) or not (summary_start <= offsets_start <= footer):
             found.problems.append("the footer points outside the file (summary ignored)")
             return None, footer
