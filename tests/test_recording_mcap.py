@@ -1650,3 +1650,21 @@ def test_a_summary_without_a_summary_offset_section_is_read_as_intact(tmp_path):
     contents = scanner.scan(path)
     assert contents.problems == [] and not contents.truncated
     assert contents.data == _reference(data)
+
+
+def test_a_malformed_message_index_is_reported_and_its_chunk_read_record_by_record(tmp_path, written):
+    """A MessageIndex whose pairs do not fill its record (pairs length 8 short of it, no longer a
+    multiple of 16) cannot be used: the chunk's messages are read from the chunk itself, all of them,
+    and the index is named as a problem, not passed over in silence."""
+    data = bytearray(written.read_bytes())
+    records = _top_level(bytes(data))
+    index = next(pos for pos, opcode, _ in records if opcode == 0x07)  # the first chunk's first MessageIndex
+    (pairs_length,) = struct.unpack_from("<I", data, index + 9 + 2)
+    struct.pack_into("<I", data, index + 9 + 2, pairs_length - 8)
+    path = tmp_path / "bad_index.mcap"
+    path.write_bytes(bytes(data))
+    contents = scanner.scan(path)
+    assert any(
+        "a malformed message index" in problem and problem.startswith("chunk 1 ") for problem in contents.problems
+    )
+    assert contents.data == _reference(written.read_bytes())  # every message still read

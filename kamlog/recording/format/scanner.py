@@ -376,7 +376,12 @@ class _Pass:
                 break
             channel_id, pairs_length = struct.unpack_from("<HI", data, after + _HEAD.size)
             if 6 + pairs_length != length or pairs_length % 16:
-                indexes = None  # a malformed index: split the chunk record by record
+                if indexes is not None:  # a malformed index: split the chunk record by record, and say so
+                    found.problems.append(
+                        f"chunk {number} (byte {pos}): a malformed message index (its messages were read from "
+                        "the chunk itself)"
+                    )
+                indexes = None
             elif indexes is not None:
                 pairs = np.frombuffer(data, "<u8", count=pairs_length // 8, offset=after + _HEAD.size + 6).reshape(
                     -1, 2
