@@ -21,8 +21,7 @@
   with ``overlap_quality`` (the 6-D ε hull on a worker thread during the hold test; same results;
   ``kamlog run`` turns it on when the process may use two cores): for a designed grasp, and for
   the feasible grasps that 5000-iteration runs found (``bench/feasible_poses.json``, taken from
-  the 10-seed reproduction's recordings), these also with ``overlap_holds`` (the second hold test on a
-  twin MjData beside the first, as ``kamlog run`` does on two cores), checked to give the same evaluation.
+  the 10-seed reproduction's recordings), each mode checked to give the sequential evaluation.
 
 ``--overlap-quality`` runs the mix with ``overlap_quality=True``; ``--repeats`` repeats the mix and
 the raw-rate measurement and prints the median efficiency.
@@ -189,7 +188,6 @@ def feasible_found_by_runs(obj, preshape: str) -> None:
     if not poses or preshape != "centric":
         return
     kinds = {"sequential": {}, "overlap_quality": {"overlap_quality": True}}
-    kinds["+ overlap_holds"] = {"overlap_quality": True, "overlap_holds": True}  # what kamlog run uses on 2 cores
     evaluators = {kind: GraspEvaluator(obj, preshape=preshape, **options) for kind, options in kinds.items()}
     times: dict[str, list[float]] = {kind: [] for kind in kinds}
     steps, contacts, feasible = [], [], 0

@@ -160,12 +160,10 @@ def spare_core() -> bool:
 def make_target(config: RunConfig, *, overlap_quality: bool | None = None):
     """The target of a run and the object model (None for analytic targets).
 
-    ``overlap_quality`` (default: :func:`spare_core`) uses a second core for a feasible grasp: its
-    ε hull during its hold test, and its second hold test (``record_both``) beside the first, each on a
-    worker thread: the same evaluations, less wall time per grasp.
+    ``overlap_quality`` (default: :func:`spare_core`) computes a feasible grasp's ε hull on a
+    second thread during its hold test: the same evaluations, less wall time per grasp.
     """
     if config.target == "grasp":
-        spare = spare_core() if overlap_quality is None else overlap_quality
         from kamlog.sim.approach import ApproachSettings
         from kamlog.sim.grasp import GraspEvaluator
         from kamlog.sim.objects import load_object
@@ -185,8 +183,7 @@ def make_target(config: RunConfig, *, overlap_quality: bool | None = None):
             approach=ApproachSettings(
                 config.approach, config.approach_max_travel, config.approach_step, config.approach_standoff
             ),
-            overlap_quality=spare,
-            overlap_holds=spare,
+            overlap_quality=spare_core() if overlap_quality is None else overlap_quality,
         )
         return evaluator, obj
     from kamlog.sampler.targets import analytic_target
@@ -418,9 +415,8 @@ def run(
         force: overwrite an existing recording.
         sink: ``"mcap"`` (a file), ``"memory"`` or ``"null"`` (discard: for overhead benchmarks).
         progress: called after every iteration with (iterations done, running tally, temperature).
-        overlap_quality: use a second core for feasible grasps (ε and the second hold test on worker
-            threads, :func:`make_target`; the same recording, less wall time per feasible grasp);
-            default: when the process may use two cores. Parallel
+        overlap_quality: compute ε on a second thread during the hold test (same recording, less
+            wall time per feasible grasp); default: when the process may use two cores. Parallel
             grid workers pass False: there every core is busy.
         view: a live view (``kamlog.views.live``): a spec such as ``"rerun"`` or ``"foxglove"``, or a
             ``LiveView``; it is handed what the recorder is handed and never stops the run.

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -37,7 +37,6 @@ from kamlog.sim.hold import (
     Diverged,
     Holds,
     HoldStage,
-    TwinHold,
     norm,
 )
 from kamlog.sim.poses import normalise_pose, quat_to_matrix
@@ -126,17 +125,6 @@ def _hull_worker() -> ThreadPoolExecutor:
     return _HULL_WORKERS[pid]
 
 
-_TWIN_WORKERS: dict[int, ThreadPoolExecutor] = {}
-
-
-def _twin_worker() -> ThreadPoolExecutor:
-    """One worker thread per process for the second hold tests of ``overlap_holds`` (a fork gets its own)."""
-    pid = os.getpid()
-    if pid not in _TWIN_WORKERS:
-        _TWIN_WORKERS[pid] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kamlog-hold")
-    return _TWIN_WORKERS[pid]
-
-
 class GraspEvaluator:
     """Scores grasp poses of the SDH on one object (implements :class:`kamlog.evaluation.Target`).
 
@@ -159,9 +147,6 @@ class GraspEvaluator:
             speculatively (see :meth:`_quality_during_hold`): the same evaluations, less wall time
             when a second core is free; off by default, since with every core busy (parallel
             chains) it only adds the abandoned hold steps of low-quality grasps.
-        overlap_holds: with ``record_both``, run the second hold test on a second MjData on a worker
-            thread while the first runs (:class:`~kamlog.sim.hold.TwinHold`): the same evaluations,
-            about one test's wall time per feasible grasp instead of two when a second core is free.
 
     Attributes:
         dim: 7, the dimension of a chain state.
@@ -186,7 +171,6 @@ class GraspEvaluator:
         mu: float = 1.0,
         approach: ApproachSettings | None = None,
         overlap_quality: bool = False,
-        overlap_holds: bool = False,
     ) -> None:
         if preshape not in PRESHAPES:
             raise KamlogError(f"preshape: unknown preshape {preshape!r}; known: {', '.join(PRESHAPES)}")
@@ -240,7 +224,6 @@ class GraspEvaluator:
         self._contacts = ContactScan(sc)
         self._pair_hand = self._contacts.pair_hand  # the open-hand collision check reads it directly
         self._hold = HoldStage(sc, self._step, self._contacts.hand_object_pairs)
-        self._twin = TwinHold(sc, self._stepper, self._count, _twin_worker()) if overlap_holds and record_both else None
         # live views into the one MjData (its arrays never move)
         self._qpos, self._warnings = self.data.qpos, self.data.warning.number
         # qpos and ctrl of the open preshape after a reset, written whole in every evaluation
@@ -412,10 +395,7 @@ class GraspEvaluator:
                     return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
                 if self.hold_test:
                     # None only for a stopped test, and this one has no stop
-                    holds = (
-                        self._hold.run(self.hold_profile, anchor, record_both=self.record_both, twin=self._twin)
-                        or Holds()
-                    )
+                    holds = self._hold.run(self.hold_profile, anchor, record_both=self.record_both) or Holds()
             lift, strict = holds.lift, holds.strict
             if lift is not None:
                 common.update(lift_outcome=lift.outcome, lift_slip=lift.slip, lift_rotation=lift.rotation)
@@ -487,7 +467,6 @@ class GraspEvaluator:
                 anchor,
                 record_both=self.record_both,
                 stop=lambda: future.done() and not future.result() >= MIN_GWS,
-                twin=self._twin,
             )
             diverged = False
         except Diverged:
@@ -513,21 +492,6 @@ class GraspEvaluator:
         # count_nonzero: the cheapest "any warning" test (a third of ndarray.any), run every block
         if np.count_nonzero(self._warnings) or not np.isfinite(self._qpos).all():
             raise Diverged
-
-    def _count(self, n: int) -> None:
-        self._steps += n
-
-    def _stepper(self, data: mujoco.MjData, count: Callable[[int], None]) -> Callable[[int], None]:
-        """:meth:`_step` on another MjData of this model (the twin hold's), reporting steps to ``count``."""
-        model, warnings, qpos = self.model, data.warning.number, data.qpos
-
-        def step(n: int) -> None:
-            mujoco.mj_step(model, data, nstep=n)
-            count(n)
-            if np.count_nonzero(warnings) or not np.isfinite(qpos).all():
-                raise Diverged
-
-        return step
 
     def _free_progress(self) -> float | None:
         """Kinematic sweep of the closing ramp against the resting object.

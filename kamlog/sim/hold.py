@@ -1,27 +1,24 @@
 """The hold stage of a grasp evaluation: RobWork's lift and kamlog's strict push test.
 
-:class:`HoldStage` runs on an evaluator's post-closing MjData either profile and (``record_both``) the
-other from the same state, beside it on a :class:`TwinHold` given a spare core. ``lift``: the hand rises
-``LIFT_HEIGHT`` on RobWork's ramp with the object under gravity; outcome ``success`` (slip <
-``LIFT_SUCCESS_SLIP``), ``slipped`` or ``dropped``; :data:`FEASIBLE_OUTCOMES` says which are feasible.
-``strict``: the weight, then ``DISTURBANCE_WEIGHTS`` × the weight along ±x, ±y, ±z; held while the slip
-stays below ``HOLD_MAX_DISPLACEMENT`` (m) and the rotation below ``HOLD_MAX_ROTATION`` (rad). A MuJoCo
+:class:`HoldStage` runs on the post-closing state of an evaluator's one MjData, either profile and (with
+``record_both``) the other from the same state. ``lift``: the hand rises ``LIFT_HEIGHT`` on RobWork's
+ramp with the object under gravity; outcome ``success`` (slip < ``LIFT_SUCCESS_SLIP``), ``slipped`` or
+``dropped``; :data:`FEASIBLE_OUTCOMES` says which are feasible. ``strict``: the weight, then
+``DISTURBANCE_WEIGHTS`` × the weight along ±x, ±y, ±z; held while the slip stays below
+``HOLD_MAX_DISPLACEMENT`` (m) and the rotation below ``HOLD_MAX_ROTATION`` (rad). A MuJoCo
 divergence raises :class:`Diverged` (the evaluator turns it into reason ``diverged``). Why: docs/simulation.md.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
-from kamlog.sim.contacts import ContactScan
 from kamlog.sim.scene import Scene
 
 HOLD_MAX_DISPLACEMENT = 0.02
@@ -176,62 +173,37 @@ class HoldStage:
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION | mujoco.mjtState.mjSTATE_WARMSTART
         self._saved = np.empty(mujoco.mj_stateSize(self.model, self._state_spec))
 
-    def run(
-        self,
-        profile: str,
-        anchor_body: int,
-        *,
-        record_both: bool,
-        stop: Stop | None = None,
-        twin: TwinHold | None = None,
-    ) -> Holds | None:
+    def run(self, profile: str, anchor_body: int, *, record_both: bool, stop: Stop | None = None) -> Holds | None:
         """The ``profile``'s hold test, then (``record_both``) the other one from the same post-closing
         state.
 
         ``anchor_body`` is the hand body whose slip the lift measures. ``stop`` as in :meth:`strict`;
         None when it abandoned a test. A divergence of the first test raises :class:`Diverged`; one of
-        the second only leaves its entry out (the first decided the evaluation already). With a
-        ``twin``, the second test runs at the same time as the first, on the twin's own MjData from the
-        same state (the same result: MuJoCo steps a state the same way in any MjData); its steps are
-        counted (``TwinHold.count``) only where the second test would have run after the first.
+        the second only leaves its entry out (the first decided the evaluation already).
         """
         m, d = self.model, self.data
         if record_both:
             mujoco.mj_getState(m, d, self._saved, self._state_spec)
+        # Positions (xpos, site_xpos) lag the state by one step after mj_step; both tests start from
+        # positions computed from the state itself, so that either gives the same result run first.
+        mujoco.mj_forward(m, d)
         second = "strict" if profile == "lift" else "lift"
-        pending = twin.start(self._saved, second, anchor_body, stop) if record_both and twin is not None else None
-        try:
-            # Positions (xpos, site_xpos) lag the state by one step after mj_step; both tests start from
-            # positions computed from the state itself, so that either gives the same result run first.
-            mujoco.mj_forward(m, d)
-            result = self._test(profile, anchor_body, stop)
-        finally:
-            other = None if pending is None else pending.result()  # the twin's MjData is free again
+        result = self._test(profile, anchor_body, stop)
         if result is None:
             return None
         results = {profile: result}
         if record_both:
-            if pending is None:
-                other = self.replay(self._saved, second, anchor_body, stop)
-            elif twin is not None:
-                twin.count()
+            mujoco.mj_setState(m, d, self._saved, self._state_spec)
+            mujoco.mj_forward(m, d)
+            try:
+                other = self._test(second, anchor_body, stop)
+            except Diverged:
+                other = None
             if other is None and stop is not None and stop():
                 return None
             if other is not None:
                 results[second] = other
         return Holds(**results)  # type: ignore[arg-type]  # keys are HOLD_PROFILES, values their results
-
-    def replay(
-        self, saved: np.ndarray, profile: str, anchor_body: int, stop: Stop | None
-    ) -> LiftResult | StrictResult | None:
-        """``profile``'s test from the saved post-closing state; None when it diverged or was stopped."""
-        m, d = self.model, self.data
-        mujoco.mj_setState(m, d, saved, self._state_spec)
-        mujoco.mj_forward(m, d)
-        try:
-            return self._test(profile, anchor_body, stop)
-        except Diverged:
-            return None
 
     def _test(self, profile: str, anchor_body: int, stop: Stop | None) -> LiftResult | StrictResult | None:
         return self.lift(anchor_body, stop) if profile == "lift" else self.strict(stop)
@@ -319,46 +291,3 @@ class HoldStage:
                 if done >= least and norm(speed) < REST_SPEED and norm(spin) < REST_SPIN:
                     break
         return StrictResult(True, worst_slip, worst_turn)
-
-
-class TwinHold:
-    """A second MjData of the same scene, on which a worker thread runs the second hold test (``record_both``)
-    while the evaluator's own MjData runs the first: ``mj_step`` releases the GIL, so on a spare core a
-    feasible grasp costs about one test's wall time instead of two.
-
-    Args:
-        scene: the evaluator's scene; the twin gets its own MjData of the same (read-only) model.
-        step_for: ``step_for(data, count)``: the evaluator's step function on ``data`` (raising
-            :class:`Diverged` as its own does), which reports each block's steps to ``count(n)``.
-        commit: adds steps to the evaluation's count; called by :meth:`count` with the last test's steps.
-        executor: the worker thread's executor.
-    """
-
-    def __init__(
-        self,
-        scene: Scene,
-        step_for: Callable[[mujoco.MjData, Callable[[int], None]], Callable[[int], None]],
-        commit: Callable[[int], None],
-        executor: ThreadPoolExecutor,
-    ) -> None:
-        twin = dataclasses.replace(scene, data=mujoco.MjData(scene.model))
-        self.last_steps = 0
-        """The steps of the last test started on the twin."""
-        self._commit = commit
-        self._stage = HoldStage(twin, step_for(twin.data, self._add), ContactScan(twin).hand_object_pairs)
-        self._executor = executor
-
-    def _add(self, n: int) -> None:
-        self.last_steps += n
-
-    def start(
-        self, saved: np.ndarray, profile: str, anchor_body: int, stop: Stop | None
-    ) -> Future[LiftResult | StrictResult | None]:
-        """Run ``profile``'s test from the saved state on the worker thread, in a freshly reset MjData."""
-        self.last_steps = 0
-        mujoco.mj_resetData(self._stage.model, self._stage.data)  # no warning or leftover of the last test
-        return self._executor.submit(self._stage.replay, saved.copy(), profile, anchor_body, stop)
-
-    def count(self) -> None:
-        """Count the last test's steps, where the sequential order would have run it."""
-        self._commit(self.last_steps)
