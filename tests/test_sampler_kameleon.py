@@ -436,3 +436,22 @@ def test_a_move_given_a_point_it_did_not_propose_from_or_to_builds_the_proposal_
 def test_the_median_heuristic_of_one_state_says_it_needs_two():
     with pytest.raises(KamlogError, match=r"at least two states \(got 1\)"):
         median_heuristic(np.zeros((1, 3)), np.random.default_rng(0))
+
+
+def test_the_median_heuristic_takes_any_array_like_and_any_positive_spread():
+    """σ = median pairwise distance / √2 for a list of lists as for the array, and for a history whose
+    distances are all below 1 (a small object's poses): only a median of exactly 0 is refused."""
+    x = np.random.default_rng(12).standard_normal((40, 3)) * 0.01  # pairwise distances about 0.017
+    expected = float(np.median(pdist(x))) / math.sqrt(2)
+    assert expected < 0.1
+    assert median_heuristic(x, np.random.default_rng(0)) == pytest.approx(expected, rel=1e-12)
+    assert median_heuristic(x.tolist(), np.random.default_rng(0)) == pytest.approx(expected, rel=1e-12)
+
+
+def test_a_gaussian_proposal_built_without_jitter_says_zero():
+    """``jitter`` is 0 unless one was added, also for a proposal made directly from its factor."""
+    from kamlog.sampler.kameleon import GaussianProposal
+
+    proposal = GaussianProposal(np.zeros(2), np.eye(2), -math.log(2 * math.pi))
+    assert proposal.jitter == 0.0
+    assert build_proposal(np.zeros(3), np.zeros((0, 3)), 1.0, 0.5, 1.0).jitter == 0.0
