@@ -455,3 +455,8 @@ def test_a_gaussian_proposal_built_without_jitter_says_zero():
     proposal = GaussianProposal(np.zeros(2), np.eye(2), -math.log(2 * math.pi))
     assert proposal.jitter == 0.0
     assert build_proposal(np.zeros(3), np.zeros((0, 3)), 1.0, 0.5, 1.0).jitter == 0.0
+
+
+def test_the_median_heuristic_of_two_states_is_their_distance_over_root_2():
+    two = np.array([[0.0, 0.0, 0.0], [0.3, 0.4, 0.0]])
+    assert median_heuristic(two, np.random.default_rng(0)) == pytest.approx(0.5 / math.sqrt(2), rel=1e-12)
