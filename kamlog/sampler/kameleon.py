@@ -212,10 +212,8 @@ class KameleonMove:
     The proposals built in the last ``propose`` are kept (keyed by the identity of the read-only
     point they are centred on): after the freeze the same move serves every step, and the next
     step starts from x (rejected) or x* (accepted), so each step builds one proposal, not two.
-    Like the chain's other per-step objects it is not a frozen dataclass (a plain class with slots, as
-    ``AdaptiveKameleon`` and ``moves.Mixture`` are; ``Adaptation``, ``GaussianProposal`` and the moves'
-    ``Draw`` and ``Adapted`` are NamedTuples): burn-in makes one per step, and a frozen dataclass'
-    ``__init__`` costs several times as much. Treat its fields as read-only.
+    A plain class with slots, not a frozen dataclass, for the cost of ``__init__`` (see ``moves.Mixture``):
+    burn-in makes one per step. Treat its fields as read-only.
 
     Attributes:
         z: the subsample, shape (n, d).
