@@ -480,15 +480,18 @@ def replay(
     allow_damaged: Annotated[
         bool, typer.Option("--allow-damaged", help="Replay the intact chunks of a damaged recording.")
     ] = False,
+    port: Annotated[int, typer.Option("--port", min=1, max=65535, help="With --serve: the gRPC server's port.")] = 9876,
+    web_port: Annotated[
+        int, typer.Option("--web-port", min=1, max=65535, help="With --serve: the web viewer's port.")
+    ] = 9090,
+    browser: Annotated[bool, typer.Option("--browser/--no-browser", help="With --serve: open a browser.")] = True,
 ) -> None:
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
-    import time
-
     if spawn and to == "rerun":  # first, in a fraction of a second: no display or no viewer is one line
         from kamlog.views.live.spec import native_viewer
 
         native_viewer("replay --spawn", elsewhere="write an .rrd: omit --spawn")
-    from kamlog.analysis.replay import default_output
+    from kamlog.analysis.replay import ReplayServer, default_output
     from kamlog.analysis.replay import replay as do_replay
     from kamlog.arguments import check_not_input, output_path
 
@@ -510,14 +513,13 @@ def replay(
         return
     if to != "rerun":
         raise KamlogError(f"--to {to}: choose rerun or foxglove")
-    result = do_replay(run_path, target, spawn=spawn, serve=serve, force=force, allow_damaged=allow_damaged)
-    if serve:
-        typer.echo(f"serving {run_path} at {result} (web viewer opened); Ctrl-C to stop", err=True)
-        try:
-            while True:
-                time.sleep(1)
-        except KeyboardInterrupt:
-            pass
+    result = do_replay(
+        run_path, target, spawn=spawn, serve=serve, force=force, allow_damaged=allow_damaged, port=port,
+        web_port=web_port, open_browser=browser,
+    )  # fmt: skip
+    if isinstance(result, ReplayServer):
+        typer.echo(f"serving {run_path} at {result.url}, web viewer {result.web_url}; Ctrl-C to stop", err=True)
+        result.wait()
     elif not spawn:
         typer.echo(f"wrote {result}")
 

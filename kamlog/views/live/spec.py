@@ -75,7 +75,7 @@ def parse_view(spec: str) -> ViewSpec:
         from kamlog.views.foxglove_view import require_foxglove
 
         require_foxglove()
-        check_free(spec, port)
+        check_free(f"--view {spec}", port)
         return ViewSpec(spec, "foxglove", f"Foxglove server at ws://127.0.0.1:{port}", port=port)
     if spec == "rerun":
         native = native_viewer(f"--view {spec}", elsewhere="a viewer elsewhere: --view rerun+http://HOST:PORT/proxy")
@@ -94,15 +94,15 @@ def foxglove_port(spec: str) -> int:
         raise KamlogError(f"--view {spec}: the port must be a number (foxglove:PORT)") from None
 
 
-def check_free(spec: str, port: int) -> None:
+def check_free(what: str, port: int) -> None:
     """A port another program listens on is bad input, said before the run (the view's process would
-    only find out after the run has started)."""
+    only find out after the run has started); ``what`` names the option for the error line."""
     with socket.socket() as probe:
         probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as servers bind: TIME_WAIT is no obstacle
         try:
             probe.bind(("127.0.0.1", port))
         except OSError as exc:
-            raise KamlogError(f"--view {spec}: cannot listen on 127.0.0.1:{port} ({exc.strerror or exc})") from None
+            raise KamlogError(f"{what}: cannot listen on 127.0.0.1:{port} ({exc.strerror or exc})") from None
 
 
 def listening(port: int) -> bool:
