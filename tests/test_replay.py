@@ -35,8 +35,10 @@ GRASP_PER_ITERATION = {
     "/sim/evaluation/feasible_count",
     "/sampler/proposal/feasible",
     "/sim/evaluation/hand",
+    "/sim/evaluation/hand/palm",
     "/sim/evaluation/hand/fingers",
     "/sim/evaluation/proposed_hand",
+    "/sim/evaluation/proposed_hand/palm",
     "/sim/evaluation/approach",
     "/sim/contacts/points",
     "/sim/contacts/forces",
@@ -45,8 +47,6 @@ STATIC = {"/", "/run/config"}
 GRASP_STATIC = {
     "/object/model/mesh",
     "/object/model/rim_points",
-    "/sim/evaluation/hand/palm",
-    "/sim/evaluation/proposed_hand/palm",
 }
 
 
@@ -403,3 +403,36 @@ def test_feasible_proposals_stand_out_and_the_rest_are_small_and_light(grasp_rrd
     np.testing.assert_array_equal(
         epsilon_colours(np.array(EPSILON_SCALE)), [[235, 120, 20], [30, 170, 60], [30, 110, 220]]
     )
+
+
+def test_a_hidden_palm_is_an_empty_row_not_a_zero_scale(grasp_rrd, tmp_path):
+    # Rerun rejects a zero-scale transform and then draws the box at the object's origin: a palm that
+    # does not apply is a row without a box (and without fingers).
+    from kamlog.recording import read
+    from kamlog.views.rerun_view import RerunAdapter, new_stream
+    from kamlog.views.scene import scene_from_recording
+
+    scene, batch = scene_from_recording(read(grasp_rrd[0]))
+    assert batch.hand_visible is not None and batch.moved is not None
+    batch.hand_visible[5] = False  # a proposal that was no pose
+    batch.moved[:] = False
+    batch.moved[[3, 7]] = True  # the approach moved the hand at these two only
+    batch.approach_strips = np.zeros((2, 2, 3))
+    stream = new_stream("hidden")
+    sink = stream.binary_stream()
+    adapter = RerunAdapter(stream)
+    adapter.static(scene)
+    adapter.batch(scene, batch)
+    (tmp_path / "hidden.rrd").write_bytes(sink.read(flush=True))
+    rrd = Rrd(tmp_path / "hidden.rrd")
+    for hand in ("/sim/evaluation/hand", "/sim/evaluation/proposed_hand"):
+        assert "Transform3D:scale" not in rrd.temporal(hand).schema.names, hand
+        assert not rrd.static(hand + "/palm"), hand
+
+    def counts(entity: str, column: str) -> list[int]:
+        return [len(v or []) for v in rrd.temporal(entity).column(column).to_pylist()]
+
+    assert counts("/sim/evaluation/hand/palm", "Boxes3D:half_sizes") == [0 if i == 5 else 1 for i in range(300)]
+    assert counts("/sim/evaluation/hand/fingers", "LineStrips3D:strips") == [0 if i == 5 else 3 for i in range(300)]
+    proposed = counts("/sim/evaluation/proposed_hand/palm", "Boxes3D:half_sizes")
+    assert proposed == [1 if i in (3, 7) else 0 for i in range(300)]

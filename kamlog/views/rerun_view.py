@@ -10,13 +10,15 @@ entity paths mirror the MCAP topics. :func:`blueprint` is kamlog's layout (a "Gr
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
 from kamlog import channels
 from kamlog.views import scene as sc
 from kamlog.views import style as st
+from kamlog.views.hand import HandModel
 from kamlog.views.scene import TIMELINE, IterationBatch, RunScene
 
 SERIES = {
@@ -47,7 +49,7 @@ class RerunAdapter:
         self.rows[entity] = self.rows.get(entity, 0) + rows
 
     def static(self, scene: RunScene) -> None:
-        """The object, rims, palm, run text and series styles."""
+        """The object, rims, run text and series styles (the palm boxes are per iteration: :meth:`batch`)."""
         import rerun as rr
 
         log = self.stream.log
@@ -74,21 +76,6 @@ class RerunAdapter:
             )
             self._count(channels.OBJECT_MODEL.path("mesh"), 1)
             self._count(channels.OBJECT_MODEL.path("rim_points"), 1)
-        if scene.hand is not None:
-            # the executed hand's palm solid, the proposed one's a wire box (the approach moves between them)
-            for hand, colour, fill in (
-                ("hand", st.PALM_COLOUR, rr.components.FillMode.Solid),
-                ("proposed_hand", st.PROPOSED_PALM_COLOUR, rr.components.FillMode.MajorWireframe),
-            ):
-                entity = channels.EVALUATION.path(hand, "palm")
-                box = rr.Boxes3D(
-                    half_sizes=[scene.hand.palm_half_sizes],
-                    centers=[scene.hand.palm_centre],
-                    colors=[colour],
-                    fill_mode=fill,
-                )
-                log(entity, box, static=True)
-                self._count(entity, 1)
         for name, (entity, label) in SERIES.items():
             if name != "feasible_count" or scene.grasp:
                 log(entity, rr.SeriesLines(names=label, colors=[st.SERIES_COLOURS[name]]), static=True)
@@ -135,44 +122,8 @@ class RerunAdapter:
         )
         for name, values in b.series.items():
             columns(SERIES[name][0], rr.Scalars.columns(scalars=values))
-        if b.fingers is not None:
-            # _hand sets the visibility and finger colours with the fingers.
-            assert b.hand_visible is not None and b.finger_colours is not None
-            # A proposal that was no pose (a zero quaternion) hides the hand at that iteration.
-            visible = np.where(b.hand_visible, 1.0, 0.0)[:, None].repeat(3, axis=1)
-            columns(
-                channels.EVALUATION.path("hand"),
-                rr.Transform3D.columns(translation=b.palm_translation, quaternion=b.palm_quaternion, scale=visible),
-            )
-            if b.moved is not None and b.approach_strips is not None:
-                shown = np.where(b.moved, 1.0, 0.0)[:, None].repeat(3, axis=1)
-                columns(
-                    channels.EVALUATION.path("proposed_hand"),
-                    rr.Transform3D.columns(
-                        translation=b.proposed_palm_translation, quaternion=b.proposed_palm_quaternion, scale=shown
-                    ),
-                )
-                k = len(b.approach_strips)
-                columns(
-                    channels.EVALUATION.path("approach"),
-                    [
-                        *rr.LineStrips3D.columns(
-                            strips=b.approach_strips,
-                            colors=np.tile(st.APPROACH_COLOUR, (k, 1)),
-                            radii=np.full(k, st.APPROACH_RADIUS),
-                        ).partition(b.moved.astype(np.int32))
-                    ],
-                )
-            columns(
-                channels.EVALUATION.path("hand", "fingers"),
-                [
-                    *rr.LineStrips3D.columns(
-                        strips=b.fingers.reshape(n * 3, 4, 3),
-                        colors=np.repeat(b.finger_colours, 3, axis=0),
-                        radii=np.full(n * 3, st.FINGER_RADIUS),
-                    ).partition(np.full(n, 3))
-                ],
-            )
+        if b.fingers is not None and scene.hand is not None:
+            self._hand(columns, scene.hand, b)
         if b.contact_counts is not None:
             # _contacts sets every contact column with the counts.
             assert b.contact_positions is not None and b.contact_vectors is not None
@@ -204,6 +155,66 @@ class RerunAdapter:
                 )
                 self._count(channels.SUBSAMPLE.path("z"), 1)
             self.stream.reset_time()
+
+    @staticmethod
+    def _hand(columns: Callable[[str, Any], None], hand: HandModel, b: IterationBatch) -> None:
+        """The executed hand (solid palm, fingers) and, where the approach moved it, the palm at the proposal
+        (a wire box) and the approach line.
+
+        Each part is logged on every row, empty where it does not apply: a proposal that was no pose has no
+        hand, an iteration the approach did not move no proposed palm. (Hiding them with a zero scale drew
+        them at the object's origin instead: Rerun rejects such a transform as invalid.)
+        """
+        import rerun as rr
+
+        # _hand sets the visibility and finger colours with the fingers.
+        assert b.fingers is not None and b.hand_visible is not None and b.finger_colours is not None
+        visible = b.hand_visible
+        columns(
+            channels.EVALUATION.path("hand"),
+            rr.Transform3D.columns(translation=b.palm_translation, quaternion=b.palm_quaternion),
+        )
+        columns(channels.EVALUATION.path("hand", "palm"), _palms(hand, visible, st.PALM_COLOUR, solid=True))
+        k = 3 * int(visible.sum())
+        columns(
+            channels.EVALUATION.path("hand", "fingers"),
+            rr.LineStrips3D.columns(
+                strips=b.fingers[visible].reshape(k, 4, 3),
+                colors=np.repeat(b.finger_colours[visible], 3, axis=0),
+                radii=np.full(k, st.FINGER_RADIUS),
+            ).partition(3 * visible.astype(np.int32)),
+        )
+        if b.moved is None or b.approach_strips is None:
+            return
+        columns(
+            channels.EVALUATION.path("proposed_hand"),
+            rr.Transform3D.columns(translation=b.proposed_palm_translation, quaternion=b.proposed_palm_quaternion),
+        )
+        palms = _palms(hand, b.moved, st.PROPOSED_PALM_COLOUR, solid=False)
+        columns(channels.EVALUATION.path("proposed_hand", "palm"), palms)
+        k = len(b.approach_strips)
+        columns(
+            channels.EVALUATION.path("approach"),
+            rr.LineStrips3D.columns(
+                strips=b.approach_strips,
+                colors=np.tile(st.APPROACH_COLOUR, (k, 1)),
+                radii=np.full(k, st.APPROACH_RADIUS),
+            ).partition(b.moved.astype(np.int32)),
+        )
+
+
+def _palms(hand: HandModel, shown: np.ndarray, colour: tuple[int, ...], *, solid: bool):
+    """Palm box columns: one box on each row where ``shown``, none on the others."""
+    import rerun as rr
+
+    m = int(shown.sum())
+    fill = rr.components.FillMode.Solid if solid else rr.components.FillMode.MajorWireframe
+    return rr.Boxes3D.columns(
+        half_sizes=np.tile(hand.palm_half_sizes, (m, 1)),
+        centers=np.tile(hand.palm_centre, (m, 1)),
+        colors=np.tile(colour, (m, 1)),
+        fill_mode=[fill] * m,
+    ).partition(shown.astype(np.int32))
 
 
 def blueprint(scene: RunScene, log_density_range: tuple[float, float] | None = None):
