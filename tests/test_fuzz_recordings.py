@@ -367,7 +367,8 @@ class Tally:
     truncated: int = 0
     intact: int = 0
     equivalent: int = 0
-    cuts_damaged: int = 0
+    cuts: int = 0
+    cuts_truncated: int = 0  # read as truncated and not damaged
 
 
 def _messages(path: Path) -> list[tuple[str, bytes]]:
@@ -448,7 +449,8 @@ def check_variant(source: Source, variant: Variant, path: Path, tally: Tally) ->
             _assert_tables(recording, expected, None, where)
             _assert_lost_iterations(recording, source, variant.chunk, where)
         if variant.expect == "cut":
-            tally.cuts_damaged += recording.damaged
+            tally.cuts += 1
+            tally.cuts_truncated += recording.truncated and not recording.damaged
             cut_off = {k for k, (_, _, end, _) in enumerate(source.chunks) if end > variant.cut}
             expected = _expected_without(source, cut_off)
             assert _messages(path) == expected, f"{where}: complete chunks not kept"
@@ -487,7 +489,7 @@ def test_fuzz_corpus_fast(sources, tmp_path):
     assert tally.variants >= 250
     assert tally.damaged > 50 and tally.truncated > 5  # the generator reaches both flags
     assert tally.equivalent >= 20  # the unflagged-equals-original check ran
-    assert tally.cuts_damaged >= 1  # and the cut check on a cut file flagged damaged
+    assert tally.cuts == tally.cuts_truncated > 5  # a cut is a truncation, never damage (also inside an index)
 
 
 def _corpus_digest(sources, count: int, seed: int) -> str:

@@ -153,3 +153,19 @@ def test_unfinished_writer_file_is_readable(tmp_path):
     assert [(t, p) for t, p, _ in iter_messages(snapshot)] == expected(1200)
     assert read(path).truncated is False
     assert [(t, p) for t, p, _ in iter_messages(path)] == expected(1201)
+
+
+@pytest.mark.parametrize("into", ["between indexes", "second index head", "second index"])
+def test_cut_inside_a_chunks_message_index_is_a_truncation(tmp_path, into):
+    # A run killed while the writer appends a chunk's MessageIndex records: the chunk itself is whole.
+    path = tmp_path / "run.mcap"
+    offset, length = chunked_file(path)[2]
+    data = path.read_bytes()
+    first = offset + length  # one MessageIndex record per channel follows the chunk
+    second = first + 9 + int.from_bytes(data[first + 1 : first + 9], "little")
+    size = {"between indexes": second, "second index head": second + 5, "second index": second + 20}[into]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:size])
+    rec = read(cut)
+    assert (rec.truncated, rec.damaged) == (True, False), rec.describe_damage()
+    assert [(t, p) for t, p, _ in iter_messages(cut)] == expected(1500)

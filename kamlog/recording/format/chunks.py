@@ -159,6 +159,19 @@ def split(records: bytes, indexes: list[tuple[int, np.ndarray]] | None) -> Split
     return found
 
 
+def index_of_some_channels(found: Split, indexes: list[tuple[int, np.ndarray]]) -> bool:
+    """Whether the message indexes hold exactly the messages of some of the chunk's channels and none of the
+    others (``found`` split record by record): an index that a cut ended before its last records."""
+    ids = [channel_id for channel_id, _ in indexes]
+    if len(set(ids)) != len(ids) or not set(ids) < set(found.channel_ids.tolist()):
+        return False
+    offsets = found.starts - MESSAGE_HEAD  # an index points at the message record, not its data
+    return all(
+        np.array_equal(np.sort(pairs[:, 1].astype(np.int64)), offsets[found.channel_ids == channel_id])
+        for channel_id, pairs in indexes
+    )
+
+
 def split_trusted(records: bytes, indexes: list[tuple[int, np.ndarray]], wanted) -> Split | None:
     """The messages of the wanted channels only, through an index known to be as written.
 

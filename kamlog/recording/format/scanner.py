@@ -414,12 +414,24 @@ class _Pass:
             found.problems.append(f"chunk {number} (byte {pos}): {exc}; its messages are lost")
             found.lost_chunks += 1
             return after
-        if split.index_problem is not None:
+        if split.index_problem is not None and not (
+            indexes and self._cut_at(after, limit) and chunks.index_of_some_channels(split, indexes)
+        ):  # the cut took the rest of its index: a truncation, not damage
             found.problems.append(
                 f"chunk {number} (byte {pos}): {split.index_problem} (its messages were read from the chunk itself)"
             )
         self._use_split(pos, split)
         return after
+
+    def _cut_at(self, pos: int, limit: int) -> bool:
+        """Whether the file was cut at ``pos`` or inside the record there: a run killed while the writer
+        appended a chunk's MessageIndex records leaves only some of them, with the chunk whole."""
+        if not self.found.truncated or limit != self.size:
+            return False
+        if limit - pos < _HEAD.size:
+            return True
+        opcode, length = _HEAD.unpack_from(self.data, pos)
+        return opcode == Opcode.MESSAGE_INDEX and pos + _HEAD.size + length > limit
 
     def _wanted_ids(self, channels: list[Channel]) -> set[int] | None:
         if self.topics is None:
