@@ -7,6 +7,7 @@ its PYTHONPATH.
 from __future__ import annotations
 
 import os
+import threading
 import time
 
 from kamlog.views.live import LiveView, RerunLive
@@ -49,3 +50,25 @@ def refuses():
     from kamlog.errors import KamlogError
 
     raise KamlogError("--view test: cannot reach a test viewer (connection refused)")
+
+
+class _Niceness(LiveView):
+    """Writes the niceness of the thread drawing each batch (after a first line: the view's start)."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        super().__init__("niceness probe")
+
+    def _line(self, what: str) -> None:
+        with open(self.path, "a") as f:
+            f.write(f"{what} {os.getpriority(os.PRIO_PROCESS, threading.get_native_id())}\n")
+
+    def start(self, scene) -> None:
+        self._line("start")
+
+    def send(self, scene, batch, log_times) -> None:
+        self._line("send")
+
+
+def niceness(path: str):
+    return _Niceness(path), None

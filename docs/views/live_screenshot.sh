@@ -1,8 +1,8 @@
 #!/bin/sh
 # Regenerates docs/views/live.png: a run watched live in Rerun's web viewer, in headless Chromium.
 # A pitcher run (12 000 iterations, burn-in 2000, --rng-seed 4) sends its view to a `rerun --serve-web`
-# server; the page is photographed 15 s after the run starts (the live state) and once more after the
-# run has ended (docs/views/live_end.png: the final status in the description).
+# server; the page is photographed 15 s after the run starts (the live state) and, reloaded, once more
+# after the run has ended (docs/views/live_end.png: the final status in the description).
 # Needs Debian's chromium and the playwright package (its driver, not its browsers), once:
 #   apt-get install -y chromium && pip install playwright
 # WebGPU on SwiftShader crashes the viewer, so the page asks for WebGL.
@@ -11,9 +11,11 @@ set -e
 work=$(mktemp -d)
 web=${WEB_PORT:-9090}
 grpc=${GRPC_PORT:-9877}
-rerun --serve-web --web-viewer-port "$web" --port "$grpc" > "$work/rerun.log" 2>&1 &
+# The binary itself, not the `rerun` wrapper script: killing the wrapper left the server holding its ports.
+viewer=$(python -c 'import pathlib, rerun_cli; print(pathlib.Path(rerun_cli.__file__).with_name("rerun"))')
+"$viewer" --serve-web --web-viewer-port "$web" --port "$grpc" > "$work/rerun.log" 2>&1 &
 server=$!
-trap 'kill $server 2>/dev/null; rm -rf "$work"' EXIT
+trap 'kill $server 2>/dev/null; wait $server 2>/dev/null; rm -rf "$work"' EXIT
 sleep 3
 python - "$web" "$grpc" "$work" <<'EOF'
 import subprocess, sys, time
@@ -33,7 +35,10 @@ with sync_playwright() as p:
     time.sleep(15)
     page.screenshot(path="docs/views/live.png")
     run.wait()
-    time.sleep(20)  # the view process draws the end of the run
+    # A software-rendered viewer falls far behind a live run (about 50 s on a busy 2-core machine): a page
+    # opened now reads what the server holds at once, up to the final status, instead of catching up.
+    page.reload()
+    time.sleep(30)
     page.screenshot(path="docs/views/live_end.png")
     browser.close()
 print("wrote docs/views/live.png and docs/views/live_end.png")

@@ -2,11 +2,12 @@
 
 :class:`ProcessView` is the observer a run calls with its recorder's calls; a feeder thread pickles them
 every :data:`~kamlog.views.live.base.FLUSH_SECONDS` to a child (:func:`main`, a fresh interpreter in its own
-process group at niceness :data:`VIEW_NICENESS`) that makes the view with a picklable :data:`ViewFactory` and
-replays the calls into it. Invariants: the view never changes the recording, and a child that fails, dies
-or cannot start costs one warning line while the run goes on. :meth:`ProcessView.close` waits up to
-:attr:`ProcessView.close_seconds` for the child to show the end, not for its exit; the child ends at the
-latest :data:`~kamlog.views.live.base.CLOSE_LIMIT_SECONDS` after the run. Why, and the protocol: docs/views.md.
+process group, at the run's priority until it has shown the run's start, then :data:`VIEW_NICENESS` nicer)
+that makes the view with a picklable :data:`ViewFactory` and replays the calls into it. Invariants: the
+view never changes the recording, and a child that fails, dies or cannot start costs one warning line
+while the run goes on. :meth:`ProcessView.close` waits up to :attr:`ProcessView.close_seconds` for the
+child to show the end, not for its exit; the child ends at the latest
+:data:`~kamlog.views.live.base.CLOSE_LIMIT_SECONDS` after the run. Why, and the protocol: docs/views.md.
 """
 
 from __future__ import annotations
@@ -34,8 +35,10 @@ a module-level function, or a ``functools.partial`` of one over picklable argume
 
 _HEADER = struct.Struct("<Q")
 VIEW_NICENESS = 10
-"""The view process's niceness: where it competes with the run for a core, the run wins (a view must
-never slow the run it shows)."""
+"""How much nicer than the run the view process is once it has shown the run's start: where it competes
+with the run for a core, the run wins (a view must never slow the run it shows). Until then it starts at
+the run's priority: at niceness 10 on a busy machine its start (Python, rerun, the scene: about 1.6 s of
+CPU) took 15-40 s, the first picture arriving after most of the run."""
 
 
 def _write_frame(stream: IO[bytes], data: bytes) -> None:
@@ -224,11 +227,24 @@ class ProcessView:
         )
 
 
+def lower_priority(by: int = VIEW_NICENESS) -> None:
+    """Make this process ``by`` nicer, every thread of it: Linux gives each thread a niceness of its own
+    (rerun's and the view's threads are running by now), elsewhere ``os.nice`` is the process's."""
+    try:
+        seen: set[int] = set()
+        while tids := {int(t) for t in os.listdir("/proc/self/task")} - seen:  # again for threads started meanwhile
+            for tid in tids:
+                with contextlib.suppress(OSError):  # a thread that has ended meanwhile
+                    os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + by))
+            seen |= tids
+    except (OSError, AttributeError):  # no /proc: one niceness per process
+        with contextlib.suppress(OSError, AttributeError):  # where the OS has no nice, the view shares the CPU
+            os.nice(by)
+
+
 def main() -> None:
     """The child: make the view, replay the run's calls into it until the end or the view fails."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the run, which then closes the view
-    with contextlib.suppress(OSError, AttributeError):  # where the OS has no nice, the view shares the CPU
-        os.nice(VIEW_NICENESS)  # before any thread starts: rerun's and the view's threads inherit it
     to_parent = os.fdopen(os.dup(1), "wb")  # the protocol's; whatever a library prints goes nowhere
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
@@ -252,6 +268,7 @@ def main() -> None:
     view.report = lambda line: send(("failed", line))
     view.close_seconds = CLOSE_LIMIT_SECONDS  # a view that has fallen behind may take its time ...
     send(("ready", announcement))
+    lowered = False
     while not view.failed and (data := _read_frame(from_parent)) is not None:
         items = pickle.loads(data)
         if items is None:
@@ -263,6 +280,9 @@ def main() -> None:
             else:
                 view.write_many(item[1], log_time_ns=item[2])
         view.nudge()  # the run's process already waited its FLUSH_SECONDS
+        if not lowered and view.batches:  # the viewer shows the run: from now on the run comes first
+            lower_priority()
+            lowered = True
     # ... but not more: from the end of the run (or the run's process gone), this process ends within the limit.
     watchdog = threading.Timer(CLOSE_LIMIT_SECONDS, os._exit, args=(0,))
     watchdog.daemon = True
