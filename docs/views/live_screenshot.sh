@@ -33,13 +33,13 @@ with sync_playwright() as p:
         ["kamlog", "run", "--object", "pitcher", "--iterations", "12000", "--burn-in", "2000", "--rng-seed", "4",
          "-q", "-o", f"{work}/pitcher.mcap", "--view", f"rerun+http://127.0.0.1:{grpc}/proxy"])
     time.sleep(15)
-    page.screenshot(path="docs/views/live.png")
+    page.screenshot(path="docs/views/live.png", timeout=180_000)  # a software renderer on a busy machine is slow
     run.wait()
     # A software-rendered viewer falls far behind a live run (about 50 s on a busy 2-core machine): a page
     # opened now reads what the server holds at once, up to the final status, instead of catching up.
     page.reload()
     time.sleep(30)
-    page.screenshot(path="docs/views/live_end.png")
+    page.screenshot(path="docs/views/live_end.png", timeout=180_000)
     browser.close()
 print("wrote docs/views/live.png and docs/views/live_end.png")
 EOF
