@@ -13,11 +13,9 @@ reasons for each: docs/simulation.md.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -25,8 +23,8 @@ from scipy.spatial import cKDTree
 
 from kamlog.errors import KamlogError
 from kamlog.evaluation import Evaluation
-from kamlog.sim import quality
-from kamlog.sim.approach import ApproachSettings, approach_travel
+from kamlog.sim import stages
+from kamlog.sim.approach import ApproachSettings
 from kamlog.sim.contacts import ContactScan
 from kamlog.sim.hold import (
     FEASIBLE_OUTCOMES,
@@ -35,20 +33,18 @@ from kamlog.sim.hold import (
     REST_SPEED,
     REST_SPIN,
     Diverged,
-    Holds,
     HoldStage,
     norm,
 )
-from kamlog.sim.poses import normalise_pose, quat_to_matrix
-from kamlog.sim.scene import FINGERS, GRASP_FRAME_OFFSET, Scene, build_scene
+from kamlog.sim.scene import FINGERS, Scene, build_scene
+from kamlog.sim.stages import QUAT_NORM_SD as QUAT_NORM_SD  # re-exported: the evaluator's constants
+from kamlog.sim.stages import REACH_MARGIN as REACH_MARGIN
 
 if TYPE_CHECKING:
     from kamlog.sim.objects import ObjectModel
 
 MIN_GWS = 0.01
 """min_GWS of the paper: the lowest tolerable ε, and the scale of the rim heuristic μ'."""
-REACH_MARGIN = 0.01
-"""Slack (m) of the out-of-reach pre-check for the spacing of the object's surface cloud."""
 
 CLOSE_SECONDS = 0.32
 """Duration of a full closing ramp from the open to the closed preshape."""
@@ -75,8 +71,6 @@ CONTACT_MODELS = ("point", "soft")
 """ε's contact model: point contacts, or soft fingers that also resist torsion (``TORSION``)."""
 TORSION = 0.005
 """Torsional friction (m) of a soft-finger contact: the fingertip geoms' own (``assets/sdh.xml``)."""
-QUAT_NORM_SD = 0.1
-"""Scale of the radial factor h(‖q‖) that keeps the chain's quaternion near unit length."""
 
 
 @dataclass(frozen=True)
@@ -112,17 +106,6 @@ PRESHAPES = {
 _ACTUATOR_ROWS = np.array([2, 0, 1])
 """Row of each finger (:data:`FINGERS` order) in the (3, 2) blocks of finger actuators and finger joints,
 which ACTUATORS and HINGES list as finger_1, finger_2, thumb."""
-
-
-_HULL_WORKERS: dict[int, ThreadPoolExecutor] = {}
-
-
-def _hull_worker() -> ThreadPoolExecutor:
-    """One worker thread per process for the ε hulls of ``overlap_quality`` (a fork gets its own)."""
-    pid = os.getpid()
-    if pid not in _HULL_WORKERS:
-        _HULL_WORKERS[pid] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kamlog-epsilon")
-    return _HULL_WORKERS[pid]
 
 
 class GraspEvaluator:
@@ -224,6 +207,7 @@ class GraspEvaluator:
         self._contacts = ContactScan(sc)
         self._pair_hand = self._contacts.pair_hand  # the open-hand collision check reads it directly
         self._hold = HoldStage(sc, self._step, self._contacts.hand_object_pairs)
+        self._stages = stages.stage_list(hold_test=self.hold_test, overlap_quality=self.overlap_quality)
         # live views into the one MjData (its arrays never move)
         self._qpos, self._warnings = self.data.qpos, self.data.warning.number
         # qpos and ctrl of the open preshape after a reset, written whole in every evaluation
@@ -297,144 +281,69 @@ class GraspEvaluator:
     # ------------------------------------------------------------------ evaluation
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
-        """Execute the grasp at pose ``x`` (object frame) and score it (see the module docstring)."""
-        pose = normalise_pose(x)
-        if pose is None:
-            return Evaluation(log_density=-math.inf, feasible=False, reason="invalid_pose")
-        pos, quat = pose
-        pose_tuple = tuple(np.concatenate([pos, quat]).tolist())
-        if (pos < self._box_low).any() or (pos > self._box_high).any():
+        """Execute the grasp at pose ``x`` (object frame) and score it (see the module docstring).
+
+        Runs the evaluator's stages (:mod:`kamlog.sim.stages`) until one gives a reason to stop, then
+        builds the evaluation from what they found: π = 0 for the reasons without a μ'
+        (:data:`~kamlog.sim.stages.UNSUPPORTED`), μ' for the other infeasible ones, ε when no stage
+        stopped.
+        """
+        a = stages.Attempt(x)
+        self._steps = 0
+        reason = None
+        try:
+            for stage in self._stages:
+                reason = stage(self, a)
+                if reason is not None:
+                    break
+        except Diverged:
+            reason = "diverged"
+        if reason in stages.UNSUPPORTED:
             return Evaluation(
                 log_density=-math.inf,
-                feasible=False,
-                reason="outside_reach_box",
-                pose=pose_tuple,
-                executed_pose=pose_tuple,
-            )
-        rot = quat_to_matrix(quat)
-        mu_prime, rim_d, theta = self.rim_heuristic(pos, rot)
-        log_radial = -0.5 * ((math.sqrt(float(np.dot(x[3:], x[3:]))) - 1.0) / QUAT_NORM_SD) ** 2
-
-        # μ' and d stay those of the proposal g (the chain's state), also after an approach: the paper
-        # motivates μ' by where g points, and the approach executes g along exactly that direction.
-        executed, travel = pose_tuple, 0.0
-
-        def infeasible(reason: str, **fields) -> Evaluation:
-            return Evaluation(
-                log_density=math.log(mu_prime) + log_radial,
                 feasible=False,
                 reason=reason,
-                mu_prime=mu_prime,
-                rim_distance=rim_d,
-                rim_angle=theta,
-                pose=pose_tuple,
-                executed_pose=executed,
-                approach_travel=travel,
-                **fields,
-            )
-
-        axis = rot[:, 2]
-        palm_pos = pos - GRASP_FRAME_OFFSET * axis
-        moving = self.approach.kind != "none"
-        # with an approach, a hand that cannot touch the object even after its longest move is out of reach
-        slack = self.approach.max_travel if moving else 0.0
-        reach_gap = self._surface.query(palm_pos + rot @ self._reach_centre)[0] - self.reach_radius - REACH_MARGIN
-        if reach_gap > slack:
-            return infeasible("out_of_reach")
-
-        m, d, sc = self.model, self.data, self.scene
-        mujoco.mj_resetData(m, d)
-        d.mocap_quat[sc.mocap] = quat
-        qpos = self._qpos
-        qpos[:] = self._open_qpos  # the open preshape, object at the identity (see __init__)
-        d.ctrl[:] = self._open_ctrl
-        if moving:
-            travel = approach_travel(self.approach, lambda s: self._open_collides(palm_pos + s * axis))
-            if travel != 0.0:
-                palm_pos = palm_pos + travel * axis
-                executed = tuple(np.concatenate([pos + travel * axis, quat]).tolist())
-                if self._surface.query(palm_pos + rot @ self._reach_centre)[0] > self.reach_radius + REACH_MARGIN:
-                    return infeasible("out_of_reach")
-            elif reach_gap > 0.0:
-                return infeasible("out_of_reach")
-        if self._open_collides(palm_pos):
-            return infeasible("collision")
-
-        self._steps = 0
-        try:
-            if not self._close():
-                # no finger ever touched: the hand closed on air (found by the sweep, without steps)
-                joints = tuple(qpos[sc.hinge_qpos].tolist())
-                return infeasible("no_contact", joint_angles=joints, sim_steps=self._steps, simulated=self._steps > 0)
-            self._settle()
-            joints = tuple(qpos[sc.hinge_qpos].tolist())
-            # fingers with distal contacts; anchor: the hand body the lift measures slip at
-            contacts, fingers, non_tip, anchor = self._contacts.contact_set()
-            common: dict[str, Any] = {"joint_angles": joints, "simulated": True, "contacts": contacts}
-            if not contacts:
-                return infeasible("no_contact", sim_steps=self._steps, **common)
-            if self.fingertips_only and non_tip:
-                return infeasible("non_fingertip_contact", sim_steps=self._steps, **common)
-            if not self.fingertips_only:  # any link counts: the fingers touching anywhere
-                fingers = len({c.finger for c in contacts} - {"palm"})
-            if fingers < 2:
-                return infeasible("too_few_fingers", sim_steps=self._steps, **common)
-            positions = np.array([c.position for c in contacts])
-            normals = np.array([c.normal for c in contacts])
-            holds = Holds()
-            if self.hold_test and self.overlap_quality:
-                epsilon, hold = self._quality_during_hold(positions, normals, anchor)
-                if not epsilon >= MIN_GWS:
-                    return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
-                holds = hold()
-            else:
-                epsilon = float(
-                    quality.epsilon_l1(positions, normals, self._com, self._max_radius, self.mu, torsion=self.torsion)
-                )
-                if not epsilon >= MIN_GWS:
-                    return infeasible("low_quality", epsilon=epsilon, sim_steps=self._steps, **common)
-                if self.hold_test:
-                    # None only for a stopped test, and this one has no stop
-                    holds = self._hold.run(self.hold_profile, anchor, record_both=self.record_both) or Holds()
-            lift, strict = holds.lift, holds.strict
-            if lift is not None:
-                common.update(lift_outcome=lift.outcome, lift_slip=lift.slip, lift_rotation=lift.rotation)
-            if strict is not None:
-                common.update(
-                    strict_outcome="held" if strict.held else "dropped",
-                    hold_displacement=strict.slip,
-                    hold_rotation=strict.rotation,
-                )
-            if self.hold_test:  # the hold profile's own test always runs (HOLD_PROFILES: lift, strict)
-                if self.hold_profile == "lift":
-                    assert lift is not None
-                    if lift.outcome not in self.feasible_outcomes:
-                        return infeasible(lift.outcome, epsilon=epsilon, sim_steps=self._steps, **common)
-                else:
-                    assert strict is not None
-                    if not strict.held:
-                        return infeasible("dropped", epsilon=epsilon, sim_steps=self._steps, **common)
-        except Diverged:
-            return Evaluation(
-                log_density=-math.inf,
-                feasible=False,
-                reason="diverged",
-                pose=pose_tuple,
-                executed_pose=executed,
-                approach_travel=travel,
+                pose=a.pose,
+                executed_pose=a.executed,
+                approach_travel=a.travel,
                 sim_steps=self._steps,
             )
+        feasible = reason is None
+        lift, strict = (a.holds.lift, a.holds.strict) if a.holds is not None else (None, None)
         return Evaluation(
-            log_density=math.log(epsilon) + log_radial,
-            feasible=True,
-            reason="feasible",
-            epsilon=epsilon,
-            pose=pose_tuple,
-            executed_pose=executed,
-            approach_travel=travel,
+            log_density=math.log(a.epsilon if feasible else a.mu_prime) + a.log_radial,
+            feasible=feasible,
+            reason=reason or "feasible",
+            epsilon=a.epsilon,
+            mu_prime=None if feasible else a.mu_prime,
+            rim_distance=None if feasible else a.rim_distance,
+            rim_angle=None if feasible else a.rim_angle,
+            pose=a.pose,
+            executed_pose=a.executed,
+            approach_travel=a.travel,
+            joint_angles=a.joints,
             sim_steps=self._steps,
-            **common,
+            simulated=a.simulated,
+            contacts=a.contacts,
+            hold_displacement=None if strict is None else strict.slip,
+            hold_rotation=None if strict is None else strict.rotation,
+            lift_outcome=None if lift is None else lift.outcome,
+            lift_slip=None if lift is None else lift.slip,
+            lift_rotation=None if lift is None else lift.rotation,
+            strict_outcome=None if strict is None else ("held" if strict.held else "dropped"),
         )
+
+    def _place_open(self, quat: np.ndarray) -> None:
+        """Reset the data to the open preshape (object at the identity, see ``__init__``), the palm
+        turned to ``quat``; the palm's position is set by :meth:`_open_collides`."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.mocap_quat[self.scene.mocap] = quat
+        self._qpos[:] = self._open_qpos
+        self.data.ctrl[:] = self._open_ctrl
+
+    def _joint_angles(self) -> tuple[float, ...]:
+        """The hand's hinge angles now (rad)."""
+        return tuple(self._qpos[self.scene.hinge_qpos].tolist())
 
     def _open_collides(self, palm_pos: np.ndarray) -> bool:
         """Whether the open preshape with its palm at ``palm_pos`` penetrates the object (kinematics
@@ -444,45 +353,6 @@ class GraspEvaluator:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
         return bool(d.ncon and (self._pair_hand[d.contact.geom[:, 0], d.contact.geom[:, 1]] >= 0).any())
-
-    def _quality_during_hold(self, positions: np.ndarray, normals: np.ndarray, anchor: int):
-        """ε, with its 6-D hull on a worker thread while the hold test runs (``overlap_quality``).
-
-        Qhull and ``mj_step`` both release the GIL, so on a second core the hull costs no wall time
-        next to the hold test. The hold test runs speculatively: when ε turns out below min_GWS it
-        is stopped at its next block and forgotten (its steps are not counted), so the evaluation is
-        the sequential one bit for bit. Returns ε and a function that yields the hold test's result
-        or raises :class:`Diverged` as the sequential hold test would have.
-        """
-        wrenches = quality.closure_candidate(
-            positions, normals, self._com, self._max_radius, self.mu, torsion=self.torsion
-        )
-        if wrenches is None:
-            return 0.0, None
-        future = _hull_worker().submit(quality.epsilon_from_wrenches, wrenches)
-        steps = self._steps
-        try:
-            outcome = self._hold.run(
-                self.hold_profile,
-                anchor,
-                record_both=self.record_both,
-                stop=lambda: future.done() and not future.result() >= MIN_GWS,
-            )
-            diverged = False
-        except Diverged:
-            outcome, diverged = None, True
-        epsilon = float(future.result())
-        if not epsilon >= MIN_GWS:
-            self._steps = steps
-            return epsilon, None
-
-        def hold() -> Holds:
-            if diverged:
-                raise Diverged
-            assert outcome is not None  # stopped only once ε < min_GWS, which returned above
-            return outcome
-
-        return epsilon, hold
 
     # ------------------------------------------------------------------ physics phases
 
