@@ -16,9 +16,8 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dtrtrs
-from scipy.spatial.distance import pdist
 
+from kamlog import fixed
 from kamlog.errors import KamlogError
 from kamlog.sampler.moves import NOT_ADAPTED, Adapted
 
@@ -48,14 +47,14 @@ class GaussianProposal(NamedTuple):
         Returns:
             (x, log q(x | mean)); the density uses x − mean = Lε, so no triangular solve is needed.
         """
-        eps = rng.standard_normal(self.mean.shape)
-        x = self.mean + self.chol @ eps
-        return x, self.log_norm - 0.5 * float(eps @ eps)
+        eps = rng.standard_normal(self.mean.shape).tolist()
+        x = self.mean + np.array(fixed.lower_matvec(self.chol.tolist(), eps))
+        return x, self.log_norm - 0.5 * math.fsum(e * e for e in eps)
 
     def log_pdf(self, x: np.ndarray) -> float:
         """log N(x; mean, LLᵀ) via one triangular solve."""
-        w, _ = dtrtrs(self.chol, x - self.mean, lower=1)
-        return self.log_norm - 0.5 * float(w @ w)
+        w = fixed.solve_lower(self.chol.tolist(), (x - self.mean).tolist())
+        return self.log_norm - 0.5 * math.fsum(e * e for e in w)
 
 
 def proposal_covariance(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma: float, nu2: float) -> np.ndarray:
@@ -71,17 +70,18 @@ def proposal_covariance(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma
     d = y.shape[0]
     if z.shape[0] == 0:
         return np.eye(d) * gamma**2
+    # Fixed-order arithmetic throughout (kamlog.sampler.fixed): no BLAS, so one result on every machine.
     inv_s2 = 1.0 / (kernel_width * kernel_width)
     diff = z - y
-    k = np.einsum("ij,ij->i", diff, diff)
+    squares = diff * diff
+    k = squares[:, 0].copy()
+    for j in range(1, d):
+        k += squares[:, j]
     k *= -0.5 * inv_s2
-    np.exp(k, out=k)  # k_i = k(y, z_i)
-    # Column-centre M via its column mean (k @ diff)/n: a BLAS matvec instead of a strided reduction.
-    column_mean = k @ diff
-    column_mean *= 1.0 / z.shape[0]
+    k = fixed.exp(k)  # k_i = k(y, z_i)
     diff *= k[:, None]  # rows k(y, z_i)(z_i − y); M = (2/σ²)·this
-    diff -= column_mean
-    cov = diff.T @ diff
+    diff -= fixed.sum_rows(diff) * (1.0 / z.shape[0])  # column-centred
+    cov = fixed.sum_rows(diff[:, :, None] * diff[:, None, :])  # Σ_i m_i m_iᵀ, symmetric bit for bit
     cov *= nu2 * 4.0 * inv_s2 * inv_s2
     cov.flat[:: d + 1] += gamma * gamma
     return cov
@@ -99,11 +99,10 @@ def cholesky_with_jitter(cov: np.ndarray, *, max_tries: int = 12) -> tuple[np.nd
     Raises:
         FloatingPointError: when ``cov`` is not finite or no jitter up to the mean diagonal helps.
     """
-    chol, info = dpotrf(cov, lower=1, clean=1)
-    # LAPACK does not flag NaN input; a NaN or inf anywhere in cov reaches the last diagonal entry.
-    if info == 0 and math.isfinite(chol[-1, -1]):
+    chol = fixed.cholesky(cov)
+    if chol is not None:
         return chol, 0.0
-    scale = float(np.trace(cov)) / cov.shape[0]
+    scale = math.fsum(cov.diagonal().tolist()) / cov.shape[0]
     if not (math.isfinite(scale) and scale > 0 and np.isfinite(cov).all()):
         raise FloatingPointError("Kameleon proposal covariance is not finite/positive")
     jitter = 1e-12 * scale
@@ -111,8 +110,8 @@ def cholesky_with_jitter(cov: np.ndarray, *, max_tries: int = 12) -> tuple[np.nd
     for _ in range(max_tries + 1):
         jittered = cov.copy()
         jittered.flat[:: d + 1] += jitter
-        chol, info = dpotrf(jittered, lower=1, clean=1)
-        if info == 0 and math.isfinite(chol[-1, -1]):
+        chol = fixed.cholesky(jittered)
+        if chol is not None:
             return chol, jitter
         jitter *= 10.0
     raise FloatingPointError(f"Kameleon proposal covariance not positive definite even with jitter {jitter / 10:g}")
@@ -128,31 +127,48 @@ def build_proposal(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma: flo
     return GaussianProposal(mean=y, chol=chol, log_norm=log_norm, jitter=jitter)
 
 
-def median_heuristic(x: np.ndarray, rng: np.random.Generator, *, max_points: int = 1000) -> float:
+MEDIAN_STATES = ("all", "distinct")
+"""Which states of the initial history the median heuristic takes: every row, or each distinct state once."""
+WAY_OUT = (
+    'set kernel_width = <sigma> or median_states = "distinct" in a --config TOML file '
+    "(kamlog run also takes --kernel-width and --median-states)"
+)
+"""How a run whose median heuristic has no width gets one, on every command that runs chains."""
+
+
+def median_heuristic(x: np.ndarray, rng: np.random.Generator, *, max_points: int = 1000, states: str = "all") -> float:
     """σ = median pairwise Euclidean distance / √2 (so that 2σ² = median²), as the reference code does.
 
     Args:
         x: states, shape (m, d).
-        rng: used only to subsample ``max_points`` rows without replacement when m > max_points.
+        rng: used only to subsample ``max_points`` rows without replacement when there are more.
         max_points: the largest number of points whose pairwise distances are computed.
+        states: ``"all"`` rows of x, or each ``"distinct"`` row once: a chain's history repeats its state
+            at every rejection, and the pairs of repeats add distances of 0 that say nothing of the
+            spread (a chain held at one state for most of its run has median 0).
 
     Raises:
         KamlogError: fewer than two states, or the median distance is 0 (more than half the pairs
-            coincide), so there is no width to infer; pass ``kernel_width`` instead.
+            coincide), so there is no width to infer; the message names the ways out (:data:`WAY_OUT`).
     """
     x = np.asarray(x, dtype=float)
+    if states == "distinct":  # first occurrences, in order: a history without repeats is left as it is
+        x = x[np.sort(np.unique(x, axis=0, return_index=True)[1])]
+    elif states != "all":
+        raise KamlogError(f"median heuristic: states must be one of {', '.join(MEDIAN_STATES)} (got {states!r})")
     if x.shape[0] > max_points:
         x = x[rng.choice(x.shape[0], size=max_points, replace=False)]
+    kind = "distinct states" if states == "distinct" else "states"
     if x.shape[0] < 2:
         raise KamlogError(
-            "kernel_width: the median heuristic needs an initial history of at least two states "
-            f"(got {x.shape[0]}); pass kernel_width (--kernel-width) explicitly"
+            f"kernel_width: the median heuristic needs an initial history of at least two {kind} "
+            f"(got {x.shape[0]}); {WAY_OUT}"
         )
-    median = float(np.median(pdist(x)))
+    median = float(np.median(fixed.pairwise_distances(x)))
     if not median > 0:
         raise KamlogError(
-            "kernel_width: the median pairwise distance of the initial history is 0 (mostly repeated "
-            "states); pass kernel_width (--kernel-width) explicitly"
+            f"kernel_width: the median pairwise distance of the initial history's {kind} is 0 (mostly repeated "
+            f"states); {WAY_OUT}"
         )
     return median / math.sqrt(2.0)
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kamlog import fixed
 from kamlog.errors import KamlogError
 from kamlog.sampler import vmf
 
@@ -43,7 +44,7 @@ class GaussianRandomWalk:
         d: int = x.shape[0]
         eps = rng.standard_normal(d)
         x_new = x + self.scale * eps
-        log_q = -0.5 * float(eps @ eps) - d * math.log(self.scale) - 0.5 * d * _LOG_2PI
+        log_q = -0.5 * fixed.dot(eps, eps) - d * math.log(self.scale) - 0.5 * d * _LOG_2PI
         return x_new, log_q, log_q
 
 
@@ -65,7 +66,7 @@ class DiagonalGaussianWalk:
             raise KamlogError(f"local move scale must be positive numbers (got {self.scale})")
         scale.flags.writeable = False
         object.__setattr__(self, "scale", scale)
-        object.__setattr__(self, "_sum_log_scale", float(np.sum(np.log(scale))))
+        object.__setattr__(self, "_sum_log_scale", math.fsum(map(math.log, scale.tolist())))
         object.__setattr__(self, "_half_d_log_2pi", 0.5 * scale.shape[0] * _LOG_2PI)
 
     def propose(self, x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
@@ -75,7 +76,9 @@ class DiagonalGaussianWalk:
             (x*, log q(x*|x), log q(x|x*)); the two densities are equal.
         """
         x_new = x + self.scale * rng.standard_normal(x.shape[0])
-        log_q = -0.5 * float(np.sum(((x_new - x) / self.scale) ** 2)) - self._sum_log_scale - self._half_d_log_2pi
+        log_q = (
+            -0.5 * math.fsum((((x_new - x) / self.scale) ** 2).tolist()) - self._sum_log_scale - self._half_d_log_2pi
+        )
         return x_new, log_q, log_q
 
 
@@ -108,7 +111,7 @@ class PoseRandomWalk:
         if x.shape != (7,):
             raise KamlogError(f"pose random walk needs 7-D states (x, y, z, qw, qx, qy, qz), got shape {x.shape}")
         q = x[3:]
-        norm = math.sqrt(float(q @ q))
+        norm = fixed.norm(q)
         if not norm > 0:
             raise KamlogError(f"pose random walk: the current quaternion {q.tolist()} has zero length")
         q_hat = q / norm
@@ -119,9 +122,9 @@ class PoseRandomWalk:
         x_new[:3] = x[:3] + std * eps
         x_new[3:] = q_new
         log_q = (
-            -0.5 * float(eps @ eps)
+            -0.5 * fixed.dot(eps, eps)
             - 1.5 * math.log(2.0 * math.pi * self.position_variance)
             + self._log_c
-            + self.kappa * float(q_hat @ q_new)
+            + self.kappa * fixed.dot(q_hat, q_new)
         )
         return x_new, log_q, log_q

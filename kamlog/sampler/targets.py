@@ -14,8 +14,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg.lapack import dtrtrs
 
+from kamlog import fixed
 from kamlog.errors import KamlogError
 from kamlog.evaluation import Evaluation
 
@@ -36,6 +36,7 @@ class GaussianTarget:
     covariance: np.ndarray
     dim: int = field(init=False)
     _chol: np.ndarray = field(init=False, repr=False, compare=False)
+    _rows: list[list[float]] = field(init=False, repr=False, compare=False)
     _log_norm: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -45,21 +46,21 @@ class GaussianTarget:
             raise KamlogError(f"gaussian target: mean {mean.shape} and covariance {cov.shape} shapes do not match")
         if not np.allclose(cov, cov.T):
             raise KamlogError("gaussian target: covariance is not symmetric")
-        try:
-            chol = np.linalg.cholesky(cov)
-        except np.linalg.LinAlgError:
-            raise KamlogError("gaussian target: covariance is not positive definite") from None
+        chol = fixed.cholesky(cov)  # fixed-order arithmetic, as every log density a chain sees
+        if chol is None:
+            raise KamlogError("gaussian target: covariance is not positive definite")
         for name, value in (("mean", mean), ("covariance", cov), ("_chol", chol)):
             value.flags.writeable = False
             object.__setattr__(self, name, value)
         object.__setattr__(self, "dim", mean.shape[0])
-        log_norm = -float(np.log(chol.diagonal()).sum()) - 0.5 * self.dim * _LOG_2PI
+        object.__setattr__(self, "_rows", chol.tolist())
+        log_norm = -math.fsum(map(math.log, chol.diagonal().tolist())) - 0.5 * self.dim * _LOG_2PI
         object.__setattr__(self, "_log_norm", log_norm)
 
     def log_density(self, x: np.ndarray) -> float:
         """log N(x; μ, Σ) including the normalising constant."""
-        w, _ = dtrtrs(self._chol, np.asarray(x, dtype=float) - self.mean, lower=1)
-        return self._log_norm - 0.5 * float(w @ w)
+        w = fixed.solve_lower(self._rows, (np.asarray(x, dtype=float) - self.mean).tolist())
+        return self._log_norm - 0.5 * math.fsum(e * e for e in w)
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
         return Evaluation(log_density=self.log_density(x))
@@ -120,7 +121,7 @@ class BananaTarget:
         u1 = x[0]
         u2 = x[1] - self.bananicity * (u1 * u1 - self.v)
         rest = x[2:]
-        quad = u1 * u1 / self.v + u2 * u2 + float(rest @ rest)
+        quad = u1 * u1 / self.v + u2 * u2 + fixed.dot(rest, rest)
         return -0.5 * quad - 0.5 * math.log(self.v) - 0.5 * self.dim * _LOG_2PI
 
     def evaluate(self, x: np.ndarray) -> Evaluation:

@@ -14,6 +14,8 @@ import math
 import numpy as np
 from scipy.special import ive
 
+from kamlog import fixed
+
 
 def log_normaliser(p: int, kappa: float) -> float:
     """log C_p(κ), computed with the exponentially scaled Bessel function (no overflow for large κ)."""
@@ -56,16 +58,16 @@ def sample(mu: np.ndarray, kappa: float, rng: np.random.Generator) -> np.ndarray
         if kappa * w + pm1 * math.log(1.0 - x0 * w) - c >= math.log(rng.random()):
             break
     v = rng.standard_normal(p - 1)
-    v *= math.sqrt(max(0.0, 1.0 - w * w)) / math.sqrt(float(v @ v))
+    v *= math.sqrt(max(0.0, 1.0 - w * w)) / fixed.norm(v)
     x = np.empty(p)
     x[0] = w
     x[1:] = v
     # Householder reflection H = I − 2uuᵀ/‖u‖² with u = e₁ − μ maps e₁ to μ.
     u = -mu.astype(float, copy=True)
     u[0] += 1.0
-    uu = float(u @ u)
+    uu = fixed.dot(u, u)
     if uu > 1e-24:
-        x -= (2.0 * float(u @ x) / uu) * u
+        x -= (2.0 * fixed.dot(u, x) / uu) * u
     return x
 
 

@@ -12,12 +12,15 @@ Shapes, materials and the construction's tolerances: docs/simulation.md.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from scipy.spatial import ConvexHull
+
+from kamlog import fixed
 
 if TYPE_CHECKING:
     import trimesh
@@ -129,9 +132,9 @@ def _rounded(corners: np.ndarray, fillets: tuple[float, ...], per_fillet: int = 
     out = [corners[0]]
     for k in range(1, len(corners) - 1):
         p, a, b = corners[k], corners[k - 1], corners[k + 1]
-        da, db = (p - a) / np.linalg.norm(p - a), (b - p) / np.linalg.norm(b - p)
-        turn = np.arccos(np.clip(da @ db, -1, 1))
-        t = min(fillets[k - 1] * np.tan(turn / 2), 0.45 * np.linalg.norm(p - a), 0.45 * np.linalg.norm(b - p))
+        da, db = (p - a) / fixed.norm(p - a), (b - p) / fixed.norm(b - p)
+        turn = math.acos(min(1.0, max(-1.0, fixed.dot(da, db))))
+        t = min(fillets[k - 1] * math.tan(turn / 2), 0.45 * fixed.norm(p - a), 0.45 * fixed.norm(b - p))
         p0, p2 = p - da * t, p + db * t
         s = np.linspace(0, 1, per_fillet + 1)[:, None]
         out.extend((1 - s) ** 2 * p0 + 2 * s * (1 - s) * p + s**2 * p2)
@@ -149,7 +152,7 @@ def _offset(centreline: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray
     mid = n[:-1] + n[1:]
     mid /= np.linalg.norm(mid, axis=1, keepdims=True)
     # A miter of length h / cos(half turn) keeps the wall thickness h on both adjacent segments.
-    miter[1:-1] = mid / np.einsum("ij,ij->i", mid, n[1:])[:, None]
+    miter[1:-1] = mid / fixed.rowwise_dot(mid, n[1:])[:, None]
     return centreline + half * miter, centreline - half * miter
 
 
@@ -167,7 +170,7 @@ def _polygon_contains(poly: np.ndarray, q: np.ndarray) -> np.ndarray:
 def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points q (n, d) to the segment ab."""
     ab = b - a
-    s = np.clip((q - a) @ ab / (ab @ ab), 0, 1)
+    s = np.clip(fixed.matmul(q - a, ab) / fixed.dot(ab, ab), 0, 1)
     return np.linalg.norm(q - (a + s[:, None] * ab), axis=1)
 
 
@@ -222,7 +225,7 @@ def _convex_bands(
     def excess(poly: np.ndarray) -> float:
         hull = ConvexHull(poly)
         # Hull facets satisfy n·x + c ≤ 0 inside; a vertex's depth is its distance to the nearest facet.
-        depth = -(poly @ hull.equations[:, :2].T + hull.equations[:, 2])
+        depth = -(fixed.matmul(poly, hull.equations[:, :2].T) + hull.equations[:, 2])
         return float(depth.min(axis=1).max())
 
     bands, start = [], first
@@ -270,7 +273,7 @@ def _handles(design: _Design, parts: _Parts) -> None:
     if design.handle_kind == "pan":
         rho, z0, tilt = 0.011, 0.7 * design.height, np.radians(10)
         start = np.array([_attach(parts, z0, rho), 0.0, z0])
-        direction = np.array([np.cos(tilt), 0.0, np.sin(tilt)])
+        direction = np.array([math.cos(tilt), 0.0, math.sin(tilt)])
         # The handle is `handle_length` long from the wall's outer face to the capsule's tip.
         span = design.handle_length + (_outer_radius(parts, z0) - start[0]) - rho
         parts.capsules.append((start, start + span * direction, rho))
@@ -301,8 +304,8 @@ def _sector_pieces(quads: list[np.ndarray], sectors: int = SECTORS) -> list[np.n
     pieces = []
     for q in quads:
         for k in range(sectors):
-            c = np.array([np.cos(phi[k]), np.cos(phi[k + 1])])
-            s = np.array([np.sin(phi[k]), np.sin(phi[k + 1])])
+            c = np.array([math.cos(phi[k]), math.cos(phi[k + 1])])
+            s = np.array([math.sin(phi[k]), math.sin(phi[k + 1])])
             r, z = q[:, 0], q[:, 1]
             xyz = np.column_stack((np.outer(c, r).ravel(), np.outer(s, r).ravel(), np.tile(z, 2)))
             # Corners on the axis (r = 0) coincide for both angles; keep one.
@@ -314,12 +317,19 @@ def _capsule_mesh(a: np.ndarray, b: np.ndarray, rho: float) -> trimesh.Trimesh:
     import trimesh  # imported where a model is built, not when a cached one is used
 
     axis = b - a
-    length = float(np.linalg.norm(axis))
+    length = fixed.norm(axis)
     mesh = trimesh.creation.capsule(height=length, radius=rho, count=[16, 16])
-    # trimesh's capsule is centred on the origin along z.
-    transform = trimesh.geometry.align_vectors([0, 0, 1], axis / length)
-    transform[:3, 3] = (a + b) / 2
-    mesh.apply_transform(transform)
+    # trimesh's capsule is centred on the origin along z: turn z onto the axis u (Rodrigues, the
+    # rotation about z × u) and move it to the segment's middle, in fixed-order arithmetic.
+    ux, uy, uz = (axis / length).tolist()
+    if uz < -1.0 + 1e-12:
+        rotation = np.diag([1.0, -1.0, -1.0])
+    else:
+        f = 1.0 / (1.0 + uz)
+        rotation = np.array(
+            [[1.0 - ux * ux * f, -ux * uy * f, ux], [-ux * uy * f, 1.0 - uy * uy * f, uy], [-ux, -uy, uz]]
+        )
+    mesh.vertices = fixed.matmul(np.asarray(mesh.vertices), rotation.T) + (a + b) / 2
     return mesh
 
 
@@ -350,15 +360,15 @@ def _handle_mass(parts: _Parts, density: float, step: float = 0.001):
     grid = grid[~_polygon_contains(parts.profile, np.column_stack((np.hypot(grid[:, 0], grid[:, 1]), grid[:, 2])))]
     cell = density * step**3
     mass = cell * len(grid)
-    com = grid.mean(axis=0)
-    second = cell * grid.T @ grid  # ∫ x xᵀ dm about the origin
+    com = fixed.sum_rows(grid) / len(grid)
+    second = cell * fixed.sum_rows(grid[:, :, None] * grid[:, None, :])  # ∫ x xᵀ dm about the origin
     inertia_origin = np.trace(second) * np.eye(3) - second
     return mass, com, inertia_origin
 
 
 def _steiner(mass: float, offset: np.ndarray) -> np.ndarray:
     """Parallel-axis term: I_about_origin = I_about_com + m (|c|² 1 − c cᵀ)."""
-    return mass * (offset @ offset * np.eye(3) - np.outer(offset, offset))
+    return mass * (fixed.dot(offset, offset) * np.eye(3) - np.outer(offset, offset))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from kamlog import fixed
 from kamlog.evaluation import Contact
 from kamlog.sim.scene import FINGERS, LINKS, Scene
 
@@ -106,8 +107,9 @@ class ContactScan:
             return (), 0, False, sc.object_body
         idx, hand_geom, hand_first, force = idx[keep], hand_geom[keep], hand_first[keep], force[keep]
         rot = d.xmat[sc.object_body].reshape(3, 3)
-        pos = (d.contact.pos[idx] - d.xpos[sc.object_body]) @ rot
-        normal = (d.contact.frame[idx, :3] * np.where(hand_first, 1.0, -1.0)[:, None]) @ rot
+        # fixed-order products, not BLAS: the contact set is recorded (kamlog.fixed)
+        pos = fixed.matmul(d.contact.pos[idx] - d.xpos[sc.object_body], rot)
+        normal = fixed.matmul(d.contact.frame[idx, :3] * np.where(hand_first, 1.0, -1.0)[:, None], rot)
         depth = -d.contact.dist[idx]
         normal_force, friction = force[:, 0], np.linalg.norm(force[:, 1:3], axis=1)
         finger, link = sc.geom_finger[hand_geom], sc.geom_link[hand_geom]
@@ -115,14 +117,14 @@ class ContactScan:
         contacts = []
         for group in merge_groups(finger * len(LINKS) + link, pos, normal_force):
             w = normal_force[group] / normal_force[group].sum()
-            n = w @ normal[group]
+            n = fixed.matmul(w, normal[group])
             f = finger[group[0]]
             contacts.append(
                 Contact(
                     finger="palm" if f < 0 else FINGERS[f],
                     link=LINKS[link[group[0]]],
-                    position=tuple((w @ pos[group]).tolist()),
-                    normal=tuple((n / np.linalg.norm(n)).tolist()),
+                    position=tuple(fixed.matmul(w, pos[group]).tolist()),
+                    normal=tuple((n / fixed.norm(n)).tolist()),
                     normal_force=float(normal_force[group].sum()),
                     friction_force=float(friction[group].sum()),
                     depth=float(depth[group].max()),

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
+from kamlog import fixed
 from kamlog.errors import KamlogError
 from kamlog.evaluation import Evaluation
 from kamlog.sim import quality
@@ -291,7 +292,7 @@ class GraspEvaluator:
         if d < 1e-12:
             theta = math.pi  # on the rim point: as good as pointing at it
         else:
-            theta = math.acos(max(-1.0, min(1.0, float(np.dot(rot[:, 2], offset)) / d)))
+            theta = math.acos(max(-1.0, min(1.0, fixed.dot(rot[:, 2], offset) / d)))
         return MIN_GWS / (1.0 + d * (math.pi - theta)), float(d), theta
 
     # ------------------------------------------------------------------ evaluation
@@ -313,7 +314,7 @@ class GraspEvaluator:
             )
         rot = quat_to_matrix(quat)
         mu_prime, rim_d, theta = self.rim_heuristic(pos, rot)
-        log_radial = -0.5 * ((math.sqrt(float(np.dot(x[3:], x[3:]))) - 1.0) / QUAT_NORM_SD) ** 2
+        log_radial = -0.5 * ((fixed.norm(x[3:]) - 1.0) / QUAT_NORM_SD) ** 2
 
         # μ' and d stay those of the proposal g (the chain's state), also after an approach: the paper
         # motivates μ' by where g points, and the approach executes g along exactly that direction.
@@ -338,7 +339,9 @@ class GraspEvaluator:
         moving = self.approach.kind != "none"
         # with an approach, a hand that cannot touch the object even after its longest move is out of reach
         slack = self.approach.max_travel if moving else 0.0
-        reach_gap = self._surface.query(palm_pos + rot @ self._reach_centre)[0] - self.reach_radius - REACH_MARGIN
+        reach_gap = (
+            self._surface.query(palm_pos + fixed.matmul(rot, self._reach_centre))[0] - self.reach_radius - REACH_MARGIN
+        )
         if reach_gap > slack:
             return infeasible("out_of_reach")
 
@@ -353,7 +356,10 @@ class GraspEvaluator:
             if travel != 0.0:
                 palm_pos = palm_pos + travel * axis
                 executed = tuple(np.concatenate([pos + travel * axis, quat]).tolist())
-                if self._surface.query(palm_pos + rot @ self._reach_centre)[0] > self.reach_radius + REACH_MARGIN:
+                if (
+                    self._surface.query(palm_pos + fixed.matmul(rot, self._reach_centre))[0]
+                    > self.reach_radius + REACH_MARGIN
+                ):
                     return infeasible("out_of_reach")
             elif reach_gap > 0.0:
                 return infeasible("out_of_reach")

@@ -19,6 +19,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from kamlog import fixed
 from kamlog.sim.scene import Scene
 
 HOLD_MAX_DISPLACEMENT = 0.02
@@ -103,15 +104,14 @@ class Diverged(Exception):
 
 
 def norm(v: np.ndarray) -> float:
-    """``float(np.linalg.norm(v))`` of a contiguous 1-D float vector without the argument handling:
-    numpy computes exactly ``sqrt(v.dot(v))`` there (``numpy/linalg/_linalg.py``), so the value is
-    the same bit for bit. The hold test and the settling take three norms per block of steps."""
-    return math.sqrt(v.dot(v))
+    """‖v‖ of a 1-D vector in fixed-order arithmetic (``kamlog.fixed``: not BLAS, so the hold test's
+    verdicts are the same on every machine). The hold test and the settling take three per block."""
+    return fixed.norm(v)
 
 
 def rotation_angle(q1: np.ndarray, q2: np.ndarray) -> float:
     """The angle (rad) of the rotation between two unit quaternions."""
-    return 2.0 * math.acos(min(1.0, abs(float(np.dot(q1, q2)))))
+    return 2.0 * math.acos(min(1.0, abs(fixed.dot(q1, q2))))
 
 
 def lift_ramp(weight: float, dt: float) -> list[tuple[float, int]]:
@@ -231,7 +231,7 @@ class HoldStage:
         b = self.scene.object_body
         pos0, quat0, rot0 = self._object_pose()
         link = d.xpos[anchor_body].copy()
-        anchor = rot0.T @ (link - pos0)
+        anchor = fixed.matmul(link - pos0, rot0)  # rot0ᵀ(link − pos0)
         # live views into the one MjData, taken once: each step updates them in place
         pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
         anchor_now = d.xpos[anchor_body]
@@ -244,7 +244,7 @@ class HoldStage:
                 n = min(HOLD_BLOCK_STEPS, steps - done)
                 step(n)
                 done += n
-                slip = norm(rot.T @ (anchor_now - pos) - anchor)
+                slip = norm(fixed.matmul(anchor_now - pos, rot) - anchor)
                 if slip > LIFT_LOST_SLIP and not pairs()[0].size:
                     return LiftResult("dropped", slip, rotation_angle(quat, quat0))
                 if stop is not None and stop():
@@ -269,7 +269,7 @@ class HoldStage:
         # Slip is measured at the object point that sat at the grasp frame origin after closing: a
         # small pivot of a long object moves its base-centre origin far without any slip.
         grasp = d.site_xpos[sc.grasp_site].copy()
-        anchor = rot0.T @ (grasp - pos0)
+        anchor = fixed.matmul(grasp - pos0, rot0)  # rot0ᵀ(grasp − pos0)
         # live views into the one MjData, taken once: each step updates them in place
         pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
         speed, spin = d.qvel[dof : dof + 3], d.qvel[dof + 3 : dof + 6]
@@ -282,7 +282,7 @@ class HoldStage:
                 n = min(HOLD_BLOCK_STEPS, most - done)
                 step(n)
                 done += n
-                worst_slip = max(worst_slip, norm(pos + rot @ anchor - grasp))
+                worst_slip = max(worst_slip, norm(pos + fixed.matmul(rot, anchor) - grasp))
                 worst_turn = max(worst_turn, rotation_angle(quat, quat0))
                 if worst_slip >= HOLD_MAX_DISPLACEMENT or worst_turn >= HOLD_MAX_ROTATION:
                     return StrictResult(False, worst_slip, worst_turn)

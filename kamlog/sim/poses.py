@@ -12,10 +12,11 @@ of RW: positions uniform in the object's reach box, orientations uniform on SO(3
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from kamlog import fixed
 
 if TYPE_CHECKING:
     from kamlog.sim.objects import ObjectModel
@@ -38,9 +39,7 @@ def normalise_pose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     if x.shape != (7,) or not np.isfinite(x).all():
         return None
     quat = x[3:]
-    # what np.linalg.norm computes for a 1-D float vector, without its argument handling: every
-    # evaluation starts here, most of them end a few checks later
-    norm = math.sqrt(quat.dot(quat))
+    norm = fixed.norm(quat)  # not BLAS: the pose is a recorded value (kamlog.fixed)
     if norm < QUAT_EPS:
         return None
     quat = quat / norm

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from kamlog import fixed
+
 try:  # the Qhull run behind ConvexHull, without the volume and area ConvexHull computes on top
     from scipy.spatial._qhull import _Qhull
 except ImportError:  # a SciPy that moved its private Qhull wrapper (tests/test_quality_qhull.py)
@@ -35,7 +37,7 @@ def tangent_basis(normals: np.ndarray, lever: np.ndarray) -> tuple[np.ndarray, n
     Returns:
         (t1, t2), each (N, 3), with t2 = n × t1.
     """
-    t1 = lever - np.einsum("ij,ij->i", lever, normals)[:, None] * normals
+    t1 = lever - fixed.rowwise_dot(lever, normals)[:, None] * normals  # not einsum: SIMD-width sums
     length = np.linalg.norm(t1, axis=1)
     scale = np.maximum(np.linalg.norm(lever, axis=1), 1.0)
     parallel = length <= 1e-9 * scale

@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from kamlog import fixed
+
 DEFAULT_NEIGHBOURS = 120
 DEFAULT_KAPPA = 0.18
 
@@ -53,7 +55,7 @@ def rim_scores(points: np.ndarray, radius: float) -> np.ndarray:
     if len(points) == 0:
         return np.zeros(0)
     sums, _ = _pair_sums(points, float(radius))
-    return np.einsum("ij,ij->i", sums, sums)
+    return fixed.rowwise_dot(sums, sums)  # not einsum, whose sums follow the SIMD width
 
 
 def default_radius(points: np.ndarray, neighbours: int = DEFAULT_NEIGHBOURS) -> float:

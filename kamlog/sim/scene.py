@@ -18,6 +18,8 @@ import mujoco
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from kamlog import fixed
+
 if TYPE_CHECKING:  # objects.py is another module's job; only its ObjectModel fields are used here
     from kamlog.sim.objects import ObjectModel
 
@@ -95,14 +97,10 @@ def _primitive_volume(geom: dict) -> float:
     kind, size = geom["type"], np.asarray(geom.get("size", [0.0]), float)
     if kind == "capsule":
         r = size[0]
-        length = (
-            np.linalg.norm(np.subtract(geom["fromto"][3:], geom["fromto"][:3])) if "fromto" in geom else 2 * size[1]
-        )
+        length = fixed.norm(np.subtract(geom["fromto"][3:], geom["fromto"][:3])) if "fromto" in geom else 2 * size[1]
         return float(np.pi * r**2 * length + 4.0 / 3.0 * np.pi * r**3)
     if kind == "cylinder":
-        length = (
-            np.linalg.norm(np.subtract(geom["fromto"][3:], geom["fromto"][:3])) if "fromto" in geom else 2 * size[1]
-        )
+        length = fixed.norm(np.subtract(geom["fromto"][3:], geom["fromto"][:3])) if "fromto" in geom else 2 * size[1]
         return float(np.pi * size[0] ** 2 * length)
     if kind == "box":
         return float(8.0 * np.prod(size[:3]))
