@@ -105,6 +105,14 @@ class RunConfig:
         range=POSITIVE,
         scope="kameleon",
     )
+    median_states: str = option(
+        "all",
+        help="The median heuristic's states: all rows of the initial history, or each distinct state once "
+        "(a chain's history repeats its state at every rejection) [all].",
+        consumer="chain",
+        choices=("all", "distinct"),
+        scope="kameleon",
+    )
     adapt_nu: bool = option(
         True,
         help="Learn nu^2 towards acceptance 0.234 during burn-in [on]; --no-adapt-nu is the paper's literal fixed nu.",

@@ -14,7 +14,7 @@ from scipy.stats import multivariate_normal
 
 import kamlog.sampler.chain as chain_module
 from kamlog.errors import KamlogError
-from kamlog.sampler import sample
+from kamlog.sampler import ChainSettings, sample
 from kamlog.sampler.annealing import log_accept_ratio
 from kamlog.sampler.kameleon import (
     KameleonMove,
@@ -161,6 +161,38 @@ def test_median_heuristic_matches_its_definition_and_subsamples_with_the_rng():
         median_heuristic(np.zeros((1, 3)), rng)
     with pytest.raises(KamlogError, match="kernel_width"):
         median_heuristic(np.zeros((10, 3)), rng)
+
+
+def test_median_heuristic_over_distinct_states_ignores_the_repeats_of_rejections():
+    rng = np.random.default_rng(5)
+    distinct = rng.standard_normal((40, 3))
+    # A chain's history: each state held for a run of rejections, the first one 400 times (median 0 over all).
+    held = np.repeat(distinct, [400] + [3] * 39, axis=0)
+    expected = np.median(pdist(distinct)) / math.sqrt(2)
+    assert median_heuristic(held, np.random.default_rng(0), states="distinct") == pytest.approx(expected, rel=1e-15)
+    with pytest.raises(KamlogError, match=r"median pairwise distance .* is 0.*median_states"):
+        median_heuristic(held, np.random.default_rng(0), states="all")
+    # Without repeats the reading changes nothing, the rng's draws included: an np history's width stays.
+    big = rng.standard_normal((3000, 3))
+    assert median_heuristic(big, np.random.default_rng(7), states="distinct") == median_heuristic(
+        big, np.random.default_rng(7), states="all"
+    )
+    with pytest.raises(KamlogError, match="at least two distinct states"):
+        median_heuristic(np.repeat(distinct[:1], 50, axis=0), rng, states="distinct")
+    with pytest.raises(KamlogError, match="states must be one of all, distinct"):
+        median_heuristic(big, rng, states="unique")
+
+
+def test_the_chain_uses_the_median_states_setting():
+    target = default_gaussian(2)
+    distinct = target.sample(30, np.random.default_rng(8))
+    initial = np.repeat(distinct, [200] + [2] * 29, axis=0)
+    result = sample(target, initial, method="kameleon", iterations=3, seed=0, median_states="distinct")
+    assert result.kernel_width == pytest.approx(np.median(pdist(distinct)) / math.sqrt(2))
+    with pytest.raises(KamlogError, match="median_states"):
+        sample(target, initial, method="kameleon", iterations=3, seed=0)
+    with pytest.raises(KamlogError, match="median_states must be one of all, distinct"):
+        ChainSettings(median_states="unique")
 
 
 def test_adaptive_metropolis_nu_matches_am_in_the_large_width_limit():

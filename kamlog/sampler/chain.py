@@ -22,7 +22,7 @@ import numpy as np
 from kamlog.errors import KamlogError, TargetDivergence
 from kamlog.evaluation import Evaluation
 from kamlog.sampler.annealing import ANNEALING_RULES, log_accept_ratio, temperature
-from kamlog.sampler.kameleon import Adaptation, AdaptiveKameleon, draw_subsample, median_heuristic
+from kamlog.sampler.kameleon import MEDIAN_STATES, Adaptation, AdaptiveKameleon, draw_subsample, median_heuristic
 from kamlog.sampler.moves import FeasibleLocal, Fixed, Mixture, Proposer
 from kamlog.sampler.rw import DiagonalGaussianWalk, GaussianRandomWalk, PoseRandomWalk
 
@@ -117,6 +117,7 @@ class ChainSettings:
         nu: Kameleon's initial ν (the covariance carries ν² M H Mᵀ).
         n_subsample: n, the size of z.
         kernel_width: σ of the Gaussian kernel; None = median heuristic on the initial history.
+        median_states: the median heuristic's states (:data:`~kamlog.sampler.kameleon.MEDIAN_STATES`).
         adapt_nu: learn ν² towards acceptance 0.234 during burn-in.
         freeze_from_start: transfer row [0, z]: the initial history *is* z, frozen from iteration 0
             (needs burn_in = 0).
@@ -139,6 +140,7 @@ class ChainSettings:
     nu: float = 2.38 / math.sqrt(6)
     n_subsample: int = 200
     kernel_width: float | None = None
+    median_states: str = "all"
     adapt_nu: bool = False
     freeze_from_start: bool = False
     pose: bool = False
@@ -159,6 +161,8 @@ class ChainSettings:
                 problems.append(f"{name} must be a positive number (got {value!r})")
         if self.method not in METHODS:
             problems.append(f"method must be 'kameleon' or 'rw' (got {self.method!r})")
+        if self.median_states not in MEDIAN_STATES:
+            problems.append(f"median_states must be one of {', '.join(MEDIAN_STATES)} (got {self.median_states!r})")
         if self.annealing not in ANNEALING_RULES:
             problems.append(f"annealing must be 'tempered' or 'paper' (got {self.annealing!r})")
         if not (isinstance(self.iterations, (int, np.integer)) and self.iterations > 0):
@@ -386,7 +390,7 @@ def _kameleon(settings: ChainSettings, history: History, rngs: Rngs) -> Proposer
     initial = history.view()
     width = settings.kernel_width
     if width is None:
-        width = median_heuristic(initial, rngs.subsample)
+        width = median_heuristic(initial, rngs.subsample, states=settings.median_states)
     z_indices = z = None
     if settings.freeze_from_start:
         z_indices, z = draw_subsample(initial, initial.shape[0], rngs.subsample)  # all of it
