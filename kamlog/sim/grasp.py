@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
+from kamlog import fixed
 from kamlog.errors import KamlogError
 from kamlog.evaluation import Evaluation
 from kamlog.sim import stages
@@ -275,7 +276,7 @@ class GraspEvaluator:
         if d < 1e-12:
             theta = math.pi  # on the rim point: as good as pointing at it
         else:
-            theta = math.acos(max(-1.0, min(1.0, float(np.dot(rot[:, 2], offset)) / d)))
+            theta = math.acos(max(-1.0, min(1.0, fixed.dot(rot[:, 2], offset) / d)))
         return MIN_GWS / (1.0 + d * (math.pi - theta)), float(d), theta
 
     # ------------------------------------------------------------------ evaluation

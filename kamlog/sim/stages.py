@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from kamlog import fixed
 from kamlog.evaluation import MIN_GWS, Contact
 from kamlog.sim import quality
 from kamlog.sim.approach import approach_travel
@@ -144,12 +145,12 @@ def reach(ev: GraspEvaluator, a: Attempt) -> str | None:
     # μ' and d stay those of the proposal g (the chain's state), also after an approach: the paper
     # motivates μ' by where g points, and the approach executes g along exactly that direction.
     a.mu_prime, a.rim_distance, a.rim_angle = ev.rim_heuristic(a.pos, rot)
-    a.log_radial = -0.5 * ((math.sqrt(float(np.dot(x[3:], x[3:]))) - 1.0) / QUAT_NORM_SD) ** 2
+    a.log_radial = -0.5 * ((fixed.norm(x[3:]) - 1.0) / QUAT_NORM_SD) ** 2
     a.axis = rot[:, 2]
     a.palm_pos = a.pos - GRASP_FRAME_OFFSET * a.axis
     # with an approach, a hand that cannot touch the object even after its longest move is out of reach
     slack = ev.approach.max_travel if ev.approach.kind != "none" else 0.0
-    a.reach_gap = ev._surface.query(a.palm_pos + rot @ ev._reach_centre)[0] - ev.reach_radius - REACH_MARGIN
+    a.reach_gap = ev._surface.query(a.palm_pos + fixed.matmul(rot, ev._reach_centre))[0] - ev.reach_radius - REACH_MARGIN
     if a.reach_gap > slack:
         return "out_of_reach"
     return None
@@ -166,7 +167,7 @@ def approach(ev: GraspEvaluator, a: Attempt) -> str | None:
     if travel != 0.0:
         a.palm_pos = palm_pos = palm_pos + travel * axis
         a.executed = tuple(np.concatenate([a.pos + travel * axis, a.quat]).tolist())
-        if ev._surface.query(palm_pos + a.rot @ ev._reach_centre)[0] > ev.reach_radius + REACH_MARGIN:
+        if ev._surface.query(palm_pos + fixed.matmul(a.rot, ev._reach_centre))[0] > ev.reach_radius + REACH_MARGIN:
             return "out_of_reach"
     elif a.reach_gap > 0.0:
         return "out_of_reach"
