@@ -128,7 +128,7 @@ class GraspEvaluator:
         mu: friction coefficient of hand–object contacts, in the simulation and in ε.
         approach: the approach stage (:mod:`kamlog.sim.approach`); None is ``none``, execution at g.
         overlap_quality: compute the 6-D ε hull on a worker thread while the hold test runs
-            speculatively (see :meth:`_quality_during_hold`): the same evaluations, less wall time
+            speculatively (:func:`kamlog.sim.stages.epsilon_during_hold`): the same evaluations, less wall time
             when a second core is free; off by default, since with every core busy (parallel
             chains) it only adds the abandoned hold steps of low-quality grasps.
 
@@ -282,13 +282,8 @@ class GraspEvaluator:
     # ------------------------------------------------------------------ evaluation
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
-        """Execute the grasp at pose ``x`` (object frame) and score it (see the module docstring).
-
-        Runs the evaluator's stages (:mod:`kamlog.sim.stages`) until one gives a reason to stop, then
-        builds the evaluation from what they found: π = 0 for the reasons without a μ'
-        (:data:`~kamlog.sim.stages.UNSUPPORTED`), μ' for the other infeasible ones, ε when no stage
-        stopped.
-        """
+        """Execute the grasp at pose ``x`` (object frame) and score it (see the module docstring): run
+        the evaluator's stages (:mod:`kamlog.sim.stages`) until one gives a reason to stop."""
         a = stages.Attempt(x)
         self._steps = 0
         reason = None
@@ -299,40 +294,7 @@ class GraspEvaluator:
                     break
         except Diverged:
             reason = "diverged"
-        if reason in stages.UNSUPPORTED:
-            return Evaluation(
-                log_density=-math.inf,
-                feasible=False,
-                reason=reason,
-                pose=a.pose,
-                executed_pose=a.executed,
-                approach_travel=a.travel,
-                sim_steps=self._steps,
-            )
-        feasible = reason is None
-        lift, strict = (a.holds.lift, a.holds.strict) if a.holds is not None else (None, None)
-        return Evaluation(
-            log_density=math.log(a.epsilon if feasible else a.mu_prime) + a.log_radial,
-            feasible=feasible,
-            reason=reason or "feasible",
-            epsilon=a.epsilon,
-            mu_prime=None if feasible else a.mu_prime,
-            rim_distance=None if feasible else a.rim_distance,
-            rim_angle=None if feasible else a.rim_angle,
-            pose=a.pose,
-            executed_pose=a.executed,
-            approach_travel=a.travel,
-            joint_angles=a.joints,
-            sim_steps=self._steps,
-            simulated=a.simulated,
-            contacts=a.contacts,
-            hold_displacement=None if strict is None else strict.slip,
-            hold_rotation=None if strict is None else strict.rotation,
-            lift_outcome=None if lift is None else lift.outcome,
-            lift_slip=None if lift is None else lift.slip,
-            lift_rotation=None if lift is None else lift.rotation,
-            strict_outcome=None if strict is None else ("held" if strict.held else "dropped"),
-        )
+        return stages.evaluation(a, reason, self._steps)
 
     def _place_open(self, quat: np.ndarray) -> None:
         """Reset the data to the open preshape (object at the identity, see ``__init__``), the palm

@@ -1,18 +1,18 @@
 """The stages of one grasp evaluation, in the order :meth:`GraspEvaluator.evaluate` runs them.
 
 A stage is a function ``stage(ev, a) -> str | None`` of the evaluator and the :class:`Attempt` of
-the pose being scored: it reads what earlier stages left in ``a``, adds its own results, and returns
-None to go on or the reason code the evaluation stops with (:data:`kamlog.evaluation.REASONS`).
-:func:`stage_list` assembles the list once per evaluator from its settings; ``evaluate`` runs it and
-builds the :class:`~kamlog.evaluation.Evaluation` from the attempt and the reason in one place, so a
-new check (or another hand's closing) is one function here and one entry in :func:`stage_list`.
-Every stage that can fail runs before the more expensive ones, and an evaluation that cannot
-succeed stops at the first stage that says so. ``Diverged`` (MuJoCo warned) may leave any stage
-that steps the physics; ``evaluate`` catches it.
+the pose being scored: it reads what earlier stages left in ``a``, adds its own results there, and
+returns None to go on or the reason code the evaluation stops with (:data:`kamlog.evaluation.REASONS`).
+:func:`stage_list` gives an evaluator's list once from its settings; ``evaluate`` runs it and
+:func:`evaluation` builds the :class:`~kamlog.evaluation.Evaluation` from the attempt and the reason,
+in one place. A new check, or another hand's closing, is then one function here and one entry in
+:func:`stage_list`. The cheap checks come before the expensive ones, so an evaluation that cannot
+succeed stops at the first stage that says so. :class:`~kamlog.sim.hold.Diverged` (MuJoCo warned)
+may leave any stage that steps the physics; ``evaluate`` turns it into ``diverged``.
 
-The stages are the evaluator's own code split at its checks: they read its private state (the KD
-trees, the hand's phases in :mod:`kamlog.sim.grasp`), as its methods would, and call MuJoCo only
-through those phases. docs/simulation.md gives the reasons for each stage.
+The stages are the evaluator's code split at its checks: they read its private state (the KD trees,
+the reach sphere) and drive the hand through its phases (:mod:`kamlog.sim.grasp`), as its methods
+would. docs/simulation.md gives the reasons for each stage.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from kamlog import fixed
-from kamlog.evaluation import MIN_GWS, Contact
+from kamlog.evaluation import MIN_GWS, Contact, Evaluation
 from kamlog.sim import quality
 from kamlog.sim.approach import approach_travel
 from kamlog.sim.hold import Diverged, Holds
@@ -45,16 +45,16 @@ QUAT_NORM_SD = 0.1
 class Attempt:
     """What the stages know about the pose being scored; each stage adds its own results.
 
-    ``pose``, ``executed``, ``travel`` and the output fields below start at the values an
-    evaluation that stops before setting them records; the working fields (``pos`` … ``normals``)
-    exist once their stage has run.
+    The recorded fields start at what an evaluation that stops before their stage records; the
+    working fields (``pos`` … ``normals``, no defaults) exist once their stage has run.
 
     Attributes:
         x: the chain's state, as given to ``evaluate``.
-        pose: the normalised proposal (x, y, z, qw, qx, qy, qz), from the pose stage.
-        executed: the pose the grasp is executed at (the proposal moved by the approach).
+        pose: the normalised proposal (x, y, z, qw, qx, qy, qz), from ``pose``.
+        executed: the pose the grasp is executed at (the proposal moved by ``approach``).
         travel: the approach's signed move along the approach axis (m).
-        mu_prime, rim_distance, rim_angle: μ', d and θ of the proposal (the reach stage).
+        mu_prime: μ' of the proposal (from ``reach``), None before: the evaluation then has π = 0.
+        rim_distance, rim_angle: d and θ of μ'.
         log_radial: log h(‖q‖) of the state.
         joints: the hand's hinge angles after closing.
         simulated: whether physics ran far enough to produce a contact set.
@@ -93,7 +93,6 @@ class Attempt:
     axis: np.ndarray
     palm_pos: np.ndarray
     reach_gap: float
-    mu_prime: float
     rim_distance: float
     rim_angle: float
     log_radial: float
@@ -106,6 +105,7 @@ class Attempt:
         self.pose: tuple[float, ...] | None = None
         self.executed: tuple[float, ...] | None = None
         self.travel = 0.0
+        self.mu_prime: float | None = None
         self.joints: tuple[float, ...] = ()
         self.simulated = False
         self.contacts: tuple[Contact, ...] = ()
@@ -115,9 +115,6 @@ class Attempt:
 
 Stage = Callable[["GraspEvaluator", Attempt], "str | None"]
 """One stage: None to go on, or the reason the evaluation stops with."""
-
-UNSUPPORTED = frozenset({"invalid_pose", "outside_reach_box", "diverged"})
-"""The reasons with π = 0 (log π = −inf) rather than μ': no direction, outside the support, diverged."""
 
 
 def pose(ev: GraspEvaluator, a: Attempt) -> str | None:
@@ -137,39 +134,41 @@ def reach_box(ev: GraspEvaluator, a: Attempt) -> str | None:
     return None
 
 
+def _surface_distance(ev: GraspEvaluator, palm_pos: np.ndarray, rot: np.ndarray) -> float:
+    """Distance from the centre of the hand's reach sphere, palm at ``palm_pos``, to the object's
+    surface cloud."""
+    return ev._surface.query(palm_pos + fixed.matmul(rot, ev._reach_centre))[0]
+
+
 def reach(ev: GraspEvaluator, a: Attempt) -> str | None:
     """μ' of the proposal, then ``out_of_reach``: the object is beyond the hand's reach sphere, even
     after the approach's longest move."""
-    x = a.x
     a.rot = rot = quat_to_matrix(a.quat)
     # μ' and d stay those of the proposal g (the chain's state), also after an approach: the paper
     # motivates μ' by where g points, and the approach executes g along exactly that direction.
     a.mu_prime, a.rim_distance, a.rim_angle = ev.rim_heuristic(a.pos, rot)
-    a.log_radial = -0.5 * ((fixed.norm(x[3:]) - 1.0) / QUAT_NORM_SD) ** 2
+    a.log_radial = -0.5 * ((fixed.norm(a.x[3:]) - 1.0) / QUAT_NORM_SD) ** 2
     a.axis = rot[:, 2]
     a.palm_pos = a.pos - GRASP_FRAME_OFFSET * a.axis
     # with an approach, a hand that cannot touch the object even after its longest move is out of reach
     slack = ev.approach.max_travel if ev.approach.kind != "none" else 0.0
-    a.reach_gap = ev._surface.query(a.palm_pos + fixed.matmul(rot, ev._reach_centre))[0] - ev.reach_radius - REACH_MARGIN
-    if a.reach_gap > slack:
-        return "out_of_reach"
-    return None
+    a.reach_gap = _surface_distance(ev, a.palm_pos, rot) - ev.reach_radius - REACH_MARGIN
+    return "out_of_reach" if a.reach_gap > slack else None
 
 
 def approach(ev: GraspEvaluator, a: Attempt) -> str | None:
     """The open hand at the proposal, then moved along its approach axis (:mod:`kamlog.sim.approach`);
-    ``out_of_reach`` again at the executed pose."""
+    ``out_of_reach`` again at the executed pose, or at the proposal when the hand did not move."""
     ev._place_open(a.quat)
     if ev.approach.kind == "none":
         return None
     palm_pos, axis = a.palm_pos, a.axis
     a.travel = travel = approach_travel(ev.approach, lambda s: ev._open_collides(palm_pos + s * axis))
-    if travel != 0.0:
-        a.palm_pos = palm_pos = palm_pos + travel * axis
-        a.executed = tuple(np.concatenate([a.pos + travel * axis, a.quat]).tolist())
-        if ev._surface.query(palm_pos + fixed.matmul(a.rot, ev._reach_centre))[0] > ev.reach_radius + REACH_MARGIN:
-            return "out_of_reach"
-    elif a.reach_gap > 0.0:
+    if travel == 0.0:
+        return "out_of_reach" if a.reach_gap > 0.0 else None
+    a.palm_pos = palm_pos + travel * axis
+    a.executed = tuple(np.concatenate([a.pos + travel * axis, a.quat]).tolist())
+    if _surface_distance(ev, a.palm_pos, a.rot) > ev.reach_radius + REACH_MARGIN:
         return "out_of_reach"
     return None
 
@@ -186,11 +185,8 @@ def close(ev: GraspEvaluator, a: Attempt) -> str | None:
     if touched:
         ev._settle()
     a.joints = ev._joint_angles()
-    if not touched:
-        a.simulated = ev._steps > 0
-        return "no_contact"
-    a.simulated = True
-    return None
+    a.simulated = touched or ev._steps > 0
+    return None if touched else "no_contact"
 
 
 def contact_set(ev: GraspEvaluator, a: Attempt) -> str | None:
@@ -260,9 +256,9 @@ def epsilon_during_hold(ev: GraspEvaluator, a: Attempt) -> str | None:
     return None
 
 
-def hold_outcome(ev: GraspEvaluator, a: Attempt) -> str | None:
-    """The hold profile's verdict: an infeasible lift outcome (``slipped``, ``dropped``) or a failed
-    push test (``dropped``); the profile's own test always ran (HOLD_PROFILES: lift, strict)."""
+def outcome(ev: GraspEvaluator, a: Attempt) -> str | None:
+    """The hold profile's verdict (its own test always ran, HOLD_PROFILES): an infeasible lift
+    outcome (``slipped``, ``dropped``) or a failed push test (``dropped``)."""
     assert a.holds is not None
     if ev.hold_profile == "lift":
         lift = a.holds.lift
@@ -273,14 +269,74 @@ def hold_outcome(ev: GraspEvaluator, a: Attempt) -> str | None:
     return None if strict.held else "dropped"
 
 
+STAGES: tuple[Stage, ...] = (
+    pose,
+    reach_box,
+    reach,
+    approach,
+    open_hand_collision,
+    close,
+    contact_set,
+    epsilon,
+    hold,
+    outcome,
+)
+"""Every stage, in order (docs/simulation.md lists them under these names)."""
+
+
 def stage_list(*, hold_test: bool, overlap_quality: bool) -> tuple[Stage, ...]:
-    """The stages of an evaluator with these settings, in order (built once per evaluator)."""
-    stages: tuple[Stage, ...] = (pose, reach_box, reach, approach, open_hand_collision, close, contact_set)
+    """The stages of an evaluator with these settings: :data:`STAGES` without ``hold`` and
+    ``outcome`` when there is no hold test, with ``epsilon`` and ``hold`` run as one
+    (:func:`epsilon_during_hold`) under ``overlap_quality``."""
     if not hold_test:
-        return (*stages, epsilon)
+        return tuple(s for s in STAGES if s not in (hold, outcome))
     if overlap_quality:
-        return (*stages, epsilon_during_hold, hold_outcome)
-    return (*stages, epsilon, hold, hold_outcome)
+        return tuple(epsilon_during_hold if s is epsilon else s for s in STAGES if s is not hold)
+    return STAGES
+
+
+def evaluation(a: Attempt, reason: str | None, sim_steps: int) -> Evaluation:
+    """The evaluation of an attempt that stopped with ``reason`` (None: every stage passed).
+
+    log π = log ε for a feasible grasp, log μ' for an infeasible one, and −inf (π = 0) when the
+    evaluation stopped before μ' was known (``invalid_pose``, ``outside_reach_box``) or diverged.
+    """
+    if reason is not None and (reason == "diverged" or a.mu_prime is None):
+        return Evaluation(
+            log_density=-math.inf,
+            feasible=False,
+            reason=reason,
+            pose=a.pose,
+            executed_pose=a.executed,
+            approach_travel=a.travel,
+            sim_steps=sim_steps,
+        )
+    assert a.mu_prime is not None  # a feasible grasp passed the reach stage
+    feasible = reason is None
+    holds = a.holds if a.holds is not None else Holds()
+    lift, strict = holds.lift, holds.strict
+    return Evaluation(
+        log_density=math.log(a.epsilon if feasible else a.mu_prime) + a.log_radial,
+        feasible=feasible,
+        reason=reason or "feasible",
+        epsilon=a.epsilon,
+        mu_prime=None if feasible else a.mu_prime,
+        rim_distance=None if feasible else a.rim_distance,
+        rim_angle=None if feasible else a.rim_angle,
+        pose=a.pose,
+        executed_pose=a.executed,
+        approach_travel=a.travel,
+        joint_angles=a.joints,
+        sim_steps=sim_steps,
+        simulated=a.simulated,
+        contacts=a.contacts,
+        hold_displacement=None if strict is None else strict.slip,
+        hold_rotation=None if strict is None else strict.rotation,
+        lift_outcome=None if lift is None else lift.outcome,
+        lift_slip=None if lift is None else lift.slip,
+        lift_rotation=None if lift is None else lift.rotation,
+        strict_outcome=None if strict is None else ("held" if strict.held else "dropped"),
+    )
 
 
 _HULL_WORKERS: dict[int, ThreadPoolExecutor] = {}
