@@ -6,8 +6,8 @@ else a reason code with log π = log μ' = log(MIN_GWS / (1 + d·(π − θ))) (
 for ``invalid_pose``, ``outside_reach_box`` and ``diverged``; ``log_density`` adds log h(‖q‖), the
 radial factor (``QUAT_NORM_SD``). A MuJoCo divergence is returned as ``diverged``, never raised; bad
 settings raise :class:`~kamlog.errors.KamlogError` when the evaluator is built. The same pose always
-gives the same evaluation (one compiled model, its one MjData reset). The checks in order and the
-reasons for each: docs/simulation.md.
+gives the same evaluation (one compiled model, its one MjData reset). The checks, in order, are the
+stages of :mod:`kamlog.sim.stages`; the reasons for each: docs/simulation.md.
 """
 
 from __future__ import annotations

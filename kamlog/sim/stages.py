@@ -3,16 +3,10 @@
 A stage is a function ``stage(ev, a) -> str | None`` of the evaluator and the :class:`Attempt` of
 the pose being scored: it reads what earlier stages left in ``a``, adds its own results there, and
 returns None to go on or the reason code the evaluation stops with (:data:`kamlog.evaluation.REASONS`).
-:func:`stage_list` gives an evaluator's list once from its settings; ``evaluate`` runs it and
-:func:`evaluation` builds the :class:`~kamlog.evaluation.Evaluation` from the attempt and the reason,
-in one place. A new check, or another hand's closing, is then one function here and one entry in
-:func:`stage_list`. The cheap checks come before the expensive ones, so an evaluation that cannot
-succeed stops at the first stage that says so. :class:`~kamlog.sim.hold.Diverged` (MuJoCo warned)
-may leave any stage that steps the physics; ``evaluate`` turns it into ``diverged``.
-
-The stages are the evaluator's code split at its checks: they read its private state (the KD trees,
-the reach sphere) and drive the hand through its phases (:mod:`kamlog.sim.grasp`), as its methods
-would. docs/simulation.md gives the reasons for each stage.
+:data:`STAGES` lists them; :func:`stage_list` gives an evaluator's list from its settings, and
+:func:`evaluation` builds the :class:`~kamlog.evaluation.Evaluation` from the attempt and the reason.
+:class:`~kamlog.sim.hold.Diverged` may leave any stage that steps; ``evaluate`` records ``diverged``.
+The stages read the evaluator's private state and drive its hand; their reasons: docs/simulation.md.
 """
 
 from __future__ import annotations
