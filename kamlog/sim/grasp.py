@@ -128,9 +128,9 @@ class GraspEvaluator:
         mu: friction coefficient of hand–object contacts, in the simulation and in ε.
         approach: the approach stage (:mod:`kamlog.sim.approach`); None is ``none``, execution at g.
         overlap_quality: compute the 6-D ε hull on a worker thread while the hold test runs
-            speculatively (:func:`kamlog.sim.stages.epsilon_during_hold`): the same evaluations, less wall time
-            when a second core is free; off by default, since with every core busy (parallel
-            chains) it only adds the abandoned hold steps of low-quality grasps.
+            speculatively (:func:`kamlog.sim.stages.epsilon_during_hold`): the same evaluations,
+            less wall time when a second core is free; off by default, since with every core busy
+            (parallel chains) it only adds the abandoned hold steps of low-quality grasps.
 
     Attributes:
         dim: 7, the dimension of a chain state.
