@@ -98,3 +98,20 @@ def check_folder_output(out: str | os.PathLike | None) -> None:
             if not part.is_dir():
                 raise KamlogError(f"{out}: {part} is a file, not a folder; -o names the output folder")
             return
+
+
+def parse_ray_resources(text: str | None) -> dict[str, float] | None:
+    """``--ray-resources``: JSON mapping custom Ray resource names to positive amounts (None: not given)."""
+    import json
+
+    if text is None:
+        return None
+    try:
+        resources = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise KamlogError(f"--ray-resources {text}: not JSON ({exc.msg})") from None
+    if not isinstance(resources, dict) or not all(isinstance(v, (int, float)) and v > 0 for v in resources.values()):
+        raise KamlogError(
+            f"--ray-resources {text}: must map resource names to positive amounts, e.g. '{{\"kamlog\": 1}}'"
+        )
+    return resources

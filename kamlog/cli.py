@@ -349,19 +349,10 @@ def _stats_arviz(paths, view, fmt, out, force, phase, *, by, layout, figure) -> 
 
 def _damage_notes(runs) -> None:
     """One note line per kind of damage among the runs a table was built from (damage is never silent)."""
-    if (runs["status"] == "damaged").any():
-        typer.echo(
-            f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
-            "intact chunks only (status damaged)",
-            err=True,
-        )
-    if runs["truncated"].any():
-        typer.echo(
-            f"kamlog: note: {int(runs['truncated'].sum())} truncated "
-            "recording(s) counted up to their last complete chunk "
-            "(status truncated; † in layouts)",
-            err=True,
-        )
+    from kamlog.analysis.stats import damage_notes
+
+    for note in damage_notes(runs):
+        typer.echo(note, err=True)
 
 
 @app.command()
@@ -607,7 +598,7 @@ def reproduce(
     """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its
     claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
-    from kamlog.arguments import check_folder_output
+    from kamlog.arguments import check_folder_output, parse_ray_resources
     from kamlog.config import RunConfig, read_toml
     from kamlog.progress import GridProgress
 
@@ -630,7 +621,7 @@ def reproduce(
         force=force,
         first_seed=first_seed,
         ray_shared_fs=ray_shared_fs,
-        ray_resources=_ray_resources(ray_resources),
+        ray_resources=parse_ray_resources(ray_resources),
         progress=GridProgress(quiet=quiet),
     )
     typer.echo(result.text(wide=wide))
@@ -638,20 +629,26 @@ def reproduce(
         raise typer.Exit(1)
 
 
-def _ray_resources(text: str | None) -> dict[str, float] | None:
-    import json
+@app.command()
+@user_errors
+def verify(
+    run_path: Annotated[Path, typer.Argument(metavar="RUN.mcap", help="The run recording to re-execute.")],
+    prior: Annotated[
+        Path | None, typer.Option("--prior", help="The recording's prior (a run), if not at its recorded path.")
+    ] = None,
+    seed_file: Annotated[
+        Path | None, typer.Option("--seed-file", help="The recording's seed file, if not at its recorded path.")
+    ] = None,
+) -> None:
+    """Re-execute a recording's configuration and seed; print identical (exit 0) or the first difference (exit 1)."""
+    from kamlog.verify import verify as check
 
-    if text is None:
-        return None
-    try:
-        resources = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise KamlogError(f"--ray-resources {text}: not JSON ({exc.msg})") from None
-    if not isinstance(resources, dict) or not all(isinstance(v, (int, float)) and v > 0 for v in resources.values()):
-        raise KamlogError(
-            f"--ray-resources {text}: must map resource names to positive amounts, e.g. '{{\"kamlog\": 1}}'"
-        )
-    return resources
+    if prior is not None and seed_file is not None:
+        raise KamlogError("--prior and --seed-file both name the recording's prior; give one")
+    verdict = check(run_path, prior=prior or seed_file)
+    typer.echo(verdict.line())
+    if not verdict.identical:
+        raise typer.Exit(1)
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -4,7 +4,8 @@
 pass alike) and returns a :class:`RunResult`. It resolves everything that can fail on user input before it
 creates the recording (bad input raises ``KamlogError`` and writes nothing), then writes ``/run/config``,
 ``/object/model`` and ``/chain/initial``, one set of messages per iteration, and in ``finally``
-``/run/summary`` (``completed``, ``interrupted`` on SIGINT/SIGTERM, or ``failed``) and the footer.
+``/run/summary`` (``completed``, ``interrupted`` on SIGINT/SIGTERM, or ``failed``) and the footer; the
+metadata records hold the config and where the run ran (:mod:`kamlog.environment`), no payload does.
 Determinism: one ``SeedSequence(rng_seed)`` per run, spawned per consumer; a missing seed is drawn and
 recorded. The order of work in detail: docs/architecture.md ("One run, step by step").
 """
@@ -26,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kamlog import channels
+from kamlog import channels, environment
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 from kamlog.recording import MemorySink, NullSink, Sink, Writer
@@ -353,6 +354,8 @@ def _open_sink(prepared: Prepared, sink: str, *, force: bool, view) -> tuple[Sin
 
         live = open_view(view) if isinstance(view, str) else view
     metadata = channels.run_metadata(prepared.config)
+    if sink != "null":  # where the run ran: metadata, never a payload (payloads compare across machines)
+        metadata[environment.RECORD] = environment.environment()
     recorder: Sink
     if sink == "mcap":
         assert prepared.path is not None  # prepare resolves it for a file sink
@@ -370,10 +373,12 @@ def _loop(
     writer: Sink,
     tally: _Tally,
     progress: Callable[[int, _Tally, float], None] | None,
+    stop_after: int | None = None,
 ) -> str:
-    """The static messages, then the chain's iterations until done or signalled; the run's status."""
+    """The static messages, then the chain's iterations until done, signalled or ``stop_after``; the run's status."""
     p = prepared
     iterations = _IterationBuffer(writer)
+    todo = p.config.iterations if stop_after is None else min(stop_after, p.config.iterations)
     try:
         with _stop_on_signals() as stop:
             writer.write(channels.RUN_CONFIG.topic, channels.RUN_CONFIG.build(p.config, p.obj, p.prior))
@@ -381,7 +386,7 @@ def _loop(
                 writer.write(channels.OBJECT_MODEL.topic, channels.OBJECT_MODEL.build(p.obj))
             writer.write(channels.CHAIN_INITIAL.topic, channels.CHAIN_INITIAL.build(p.prior, p.start_index, p.start))
             state, target, rngs = p.state, p.target, p.rngs
-            for _ in range(p.config.iterations):
+            for _ in range(todo):
                 if stop.raised:
                     break
                 t0 = time.perf_counter()
@@ -406,6 +411,7 @@ def run(
     progress: Callable[[int, _Tally, float], None] | None = None,
     overlap_quality: bool | None = None,
     view=None,
+    stop_after: int | None = None,
 ) -> RunResult:
     """Run one chain and record it.
 
@@ -420,6 +426,8 @@ def run(
             grid workers pass False: there every core is busy.
         view: a live view (``kamlog.views.live``): a spec such as ``"rerun"`` or ``"foxglove"``, or a
             ``LiveView``; it is handed what the recorder is handed and never stops the run.
+        stop_after: stop after this many iterations, as a signal would (status ``interrupted``): how
+            ``kamlog verify`` re-executes an interrupted run to the iteration it reached.
 
     Returns:
         The run's result; ``status`` is ``interrupted`` after SIGINT/SIGTERM (the file is finished).
@@ -433,7 +441,7 @@ def run(
     status, error = "failed", None
     t_start = time.perf_counter()
     try:
-        status = _loop(prepared, writer, tally, progress)
+        status = _loop(prepared, writer, tally, progress, stop_after)
     except (KeyboardInterrupt, _Interrupted):
         status = "interrupted"
     except KamlogError as exc:

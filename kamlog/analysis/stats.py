@@ -434,3 +434,19 @@ __all__ = [
     "summarise",
     "terminal_table",
 ]
+
+
+def damage_notes(runs: pl.DataFrame) -> list[str]:
+    """One note line per kind of damage among the runs a table was built from (``kamlog stats`` prints them)."""
+    notes = []
+    if (runs["status"] == "damaged").any():
+        notes.append(
+            f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
+            "intact chunks only (status damaged)"
+        )
+    if runs["truncated"].any():
+        notes.append(
+            f"kamlog: note: {int(runs['truncated'].sum())} truncated recording(s) counted up to their last complete "
+            "chunk (status truncated; † in layouts)"
+        )
+    return notes
