@@ -27,6 +27,7 @@ RECORD = "kamlog.environment"
 
 BLAS_VARIABLES = (
     "OPENBLAS_CORETYPE",
+    "OPENBLAS_L2_SIZE",
     "OPENBLAS_NUM_THREADS",
     "OPENBLAS_VERBOSE",
     "OMP_NUM_THREADS",
@@ -34,8 +35,10 @@ BLAS_VARIABLES = (
     "MKL_CBWR",
     "MKL_ENABLE_INSTRUCTIONS",
     "NPY_DISABLE_CPU_FEATURES",
+    "NPY_ENABLE_CPU_FEATURES",
 )
-"""Environment variables that change what the numeric libraries compute or with how many threads."""
+"""Environment variables that change what the numeric libraries compute or with how many threads: each one
+set is a key of the record, named as the variable (an unset one is no key)."""
 
 LABELS = {
     "kamlog_version": "kamlog",
@@ -51,13 +54,13 @@ LABELS = {
     "scipy_blas": "scipy blas",
     "scipy_blas_kernel": "scipy blas kernel",
     "scipy_blas_threads": "scipy blas threads",
-    "variables": "environment variables",
     "cpu": "cpu",
     "cpus": "cpus",
     "machine": "machine",
     "os": "os",
 }
-"""The keys of the record in the order :func:`differences` names them, with the words it uses."""
+"""The keys of the record in the order :func:`differences` names them, with the words it uses (then the
+variables of :data:`BLAS_VARIABLES`, by their names)."""
 
 GIT_SECONDS = 2.0
 """How long the git calls may take before the commit is left empty."""
@@ -133,7 +136,8 @@ def blas_pools() -> list[dict]:
 
 def environment() -> dict[str, str]:
     """Where this process runs, as the flat strings of the ``kamlog.environment`` record (keys: :data:`LABELS`,
-    and ``threadpools``, the JSON of every library threadpoolctl lists)."""
+    the variables of :data:`BLAS_VARIABLES` that are set, and ``threadpools``, the JSON of every library
+    threadpoolctl lists)."""
     from kamlog import __version__
 
     commit, dirty = git_state()
@@ -156,8 +160,8 @@ def environment() -> dict[str, str]:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - no sched_getaffinity (macOS)
         cpus = os.cpu_count() or 0
+    found.update({name: os.environ[name] for name in BLAS_VARIABLES if name in os.environ})
     found.update(
-        variables=" ".join(f"{name}={os.environ[name]}" for name in BLAS_VARIABLES if name in os.environ),
         cpu=cpu_model(),
         cpus=str(cpus),
         machine=platform.machine(),
@@ -181,14 +185,15 @@ def read_environment(path: str | os.PathLike) -> dict[str, str] | None:
 def differences(recorded: Mapping[str, str] | None, current: Mapping[str, str]) -> str:
     """What differs between two environments, in one line: ``numpy blas kernel Haswell -> Sandybridge; ...``.
 
-    ``"same environment"`` when nothing listed in :data:`LABELS` differs, and ``"environment not recorded"``
-    for a recording without the record.
+    ``"the same"`` when nothing listed in :data:`LABELS` or :data:`BLAS_VARIABLES` differs (``(none)``
+    stands for a value not recorded or a variable not set); for a recording without the record: ``"not recorded"``.
     """
     if recorded is None:
-        return "environment not recorded"
+        return "not recorded"
+    named = {**LABELS, **{name: name for name in BLAS_VARIABLES}}
     changes = [
         f"{label} {recorded.get(key) or '(none)'} -> {current.get(key) or '(none)'}"
-        for key, label in LABELS.items()
+        for key, label in named.items()
         if (recorded.get(key) or "") != (current.get(key) or "")
     ]
-    return "; ".join(changes) if changes else "same environment"
+    return "; ".join(changes) if changes else "the same"

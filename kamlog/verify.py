@@ -148,10 +148,15 @@ class Verdict:
         return self.difference is None
 
     def line(self) -> str:
-        """``identical``, or the first difference and what differs between the two environments."""
-        if self.difference is None:
-            return "identical"
+        """``identical``, or the first difference; either with what differs between the two environments.
+
+        An identical rerun in the same environment is the bare word ``identical``; in another one the line
+        goes on with the environment's changes (``identical; environment: OPENBLAS_CORETYPE Sandybridge ->
+        Haswell``), which is what the rerun showed does not change the run.
+        """
         changed = environment.differences(self.recorded, self.current)
+        if self.difference is None:
+            return "identical" if changed == "the same" else f"identical; environment: {changed}"
         return f"differs: {self.difference.describe()}; environment: {changed}"
 
 
@@ -173,13 +178,15 @@ def recorded_run(path: str | os.PathLike) -> tuple[RunConfig, int | None]:
         recording = read(path, topics=[RUN_CONFIG.topic, RUN_SUMMARY.topic])
     if recording.damaged:
         raise KamlogError(f"{recording.describe_damage()}; verify needs an undamaged recording")
-    if RUN_CONFIG.topic not in recording or len(recording[RUN_CONFIG.topic]) == 0:
-        raise KamlogError(f"{path}: no {RUN_CONFIG.topic} message: not a run recording (a seed file?)")
-    if recording.truncated or RUN_SUMMARY.topic not in recording or len(recording[RUN_SUMMARY.topic]) == 0:
+    if recording.truncated:
         raise KamlogError(
             f"{path}: truncated (the run was killed before it finished its file): verify needs a finished "
             "recording to know where its run ended"
         )
+    if RUN_CONFIG.topic not in recording or len(recording[RUN_CONFIG.topic]) == 0:
+        raise KamlogError(f"{path}: no {RUN_CONFIG.topic} message: not a run recording (a seed file?)")
+    if RUN_SUMMARY.topic not in recording or len(recording[RUN_SUMMARY.topic]) == 0:
+        raise KamlogError(f"{path}: no {RUN_SUMMARY.topic} message: the run's end is not recorded")
     summary = recording[RUN_SUMMARY.topic].row(-1, named=True)
     if summary["status"] not in ("completed", "interrupted"):
         raise KamlogError(
