@@ -2,13 +2,11 @@
 
 :func:`environment` gathers it as flat strings (what an MCAP metadata record holds); the runner writes
 it into every recording as the metadata record :data:`RECORD` (``kamlog.environment``), never into a
-message, so two runs of one seed on different machines still have the same payloads.
-:func:`read_environment` reads it back and :func:`differences` says what differs between two of them
-(what ``kamlog verify`` prints beside a difference). The keys: docs/recordings.md ("Where a run ran").
-
-The BLAS libraries come from threadpoolctl, which lists the libraries loaded in this process with
-their version, OpenBLAS's kernel (``architecture``, e.g. ``Haswell``; ``OPENBLAS_CORETYPE`` chooses
-another) and thread count. Nothing here fails: what cannot be found is an empty string.
+message, so where a run ran never makes its payloads differ. :func:`read_environment` reads it back and
+:func:`differences` says what differs between two of them (what ``kamlog verify`` prints). The keys:
+docs/recordings.md ("Where a run ran"). The BLAS libraries, their version, OpenBLAS's kernel
+(``architecture``, e.g. ``Haswell``; ``OPENBLAS_CORETYPE`` chooses another) and thread count come from
+threadpoolctl. Nothing here fails: what cannot be found is an empty string.
 """
 
 from __future__ import annotations

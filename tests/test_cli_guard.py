@@ -51,6 +51,7 @@ INJECT = {
     "seed-from": ("kamlog.seeds", "seed_from", ["{tmp}/r.mcap"]),
     "replay": ("kamlog.analysis.replay", "replay", ["{tmp}/r.mcap"]),
     "reproduce": ("kamlog.analysis.experiments", "reproduce", ["--target", "banana", "-o", "{tmp}/grid"]),
+    "verify": ("kamlog.verify", "verify", ["{tmp}/r.mcap"]),
 }
 
 
