@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy
@@ -15,8 +16,10 @@ from conftest import kamlog_cli
 from grasp_like import cut
 from mcap.reader import make_reader
 from mcap.writer import Writer as McapWriter
+from typer.testing import CliRunner
 
 from kamlog import environment
+from kamlog.cli import app
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 from kamlog.multichain import run_chains
@@ -147,6 +150,12 @@ def _gaussian(tmp_path: Path, name: str, **changes) -> Path:
     return run(config, tmp_path / name).path
 
 
+def _in_process(*args: str) -> subprocess.CompletedProcess:
+    """``kamlog *args`` called in this process (no interpreter start-up), as a finished process."""
+    result = CliRunner().invoke(app, list(args))
+    return subprocess.CompletedProcess(args, result.exit_code, result.stdout, result.stderr)
+
+
 def _one_error_line(done, *phrases: str) -> str:
     """The one stderr line of a refused command (exit code 2, nothing on stdout), holding every phrase."""
     lines = done.stderr.splitlines()
@@ -160,26 +169,26 @@ def test_a_moved_prior_run_is_refused_in_one_line_and_found_with_prior(tmp_path)
     source = _gaussian(tmp_path, "source.mcap")
     seeded = _gaussian(tmp_path, "seeded.mcap", prior=str(source))
     moved = shutil.move(source, tmp_path / "elsewhere.mcap")
-    _one_error_line(kamlog_cli("verify", str(seeded)), str(source), "no such file", "--prior PATH")
-    done = kamlog_cli("verify", str(seeded), "--prior", str(moved))
+    _one_error_line(_in_process("verify", str(seeded)), str(source), "no such file", "--prior PATH")
+    done = _in_process("verify", str(seeded), "--prior", str(moved))
     assert (done.returncode, done.stdout) == (0, "identical\n"), done.stderr  # the rerun records the recorded path
-    _one_error_line(kamlog_cli("verify", str(seeded), "--prior", str(tmp_path / "no.mcap")), "no.mcap", "no such file")
+    _one_error_line(_in_process("verify", str(seeded), "--prior", str(tmp_path / "no.mcap")), "no.mcap", "no such file")
 
 
 def test_a_moved_seed_file_is_refused_in_one_line_and_found_with_seed_file(tmp_path):
     _, seed = seed_from(_gaussian(tmp_path, "source.mcap"), "chain", tmp_path / "c.seed.mcap")
     seeded = _gaussian(tmp_path, "seeded.mcap", prior=str(seed))
     moved = shutil.move(seed, tmp_path / "moved.seed.mcap")
-    _one_error_line(kamlog_cli("verify", str(seeded)), str(seed), "--seed-file PATH")
-    done = kamlog_cli("verify", str(seeded), "--seed-file", str(moved))
+    _one_error_line(_in_process("verify", str(seeded)), str(seed), "--seed-file PATH")
+    done = _in_process("verify", str(seeded), "--seed-file", str(moved))
     assert (done.returncode, done.stdout) == (0, "identical\n"), done.stderr
-    both = kamlog_cli("verify", str(seeded), "--seed-file", str(moved), "--prior", str(moved))
+    both = _in_process("verify", str(seeded), "--seed-file", str(moved), "--prior", str(moved))
     _one_error_line(both, "--prior and --seed-file")
 
 
 def test_a_prior_given_for_a_random_initial_history_is_refused(tmp_path):
     plain = _gaussian(tmp_path, "plain.mcap")
-    _one_error_line(kamlog_cli("verify", str(plain), "--prior", str(plain)), "prior is random")
+    _one_error_line(_in_process("verify", str(plain), "--prior", str(plain)), "prior is random")
 
 
 def test_an_interrupted_run_is_re_executed_to_the_iteration_it_reached(tmp_path):
@@ -222,7 +231,7 @@ def test_truncated_damaged_and_other_files_are_refused_in_one_line(grasp_run, tm
     for path, message in cases.items():
         with pytest.raises(KamlogError, match=message):
             verify(path)
-        line = _one_error_line(kamlog_cli("verify", str(path)), str(path))
+        line = _one_error_line(_in_process("verify", str(path)), str(path))
         assert re.search(message, line), line
 
 
