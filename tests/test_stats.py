@@ -189,14 +189,21 @@ def test_layouts_put_configurations_and_objects_in_the_paper_order(tmp_path):
     rows = _grid(tmp_path)
     table = stats_table([tmp_path])
     t2 = layout(table, "table2")
-    assert t2.columns == ["configuration", "pitcher", "pan", "plate"]
+    ranges = [f"{o} median [10–90 %]" for o in ("pitcher", "pan", "plate")]
+    assert t2.columns == ["configuration", "pitcher", ranges[0], "pan", ranges[1], "plate", ranges[2]]
     assert t2["configuration"].to_list() == ["MCMC Kameleon [50,np]", "MCMC Kameleon [50,p]"]
     single = run_row(rows[("pan", "p", 0)])["feasible"]
     assert t2.filter(pl.col("configuration") == "MCMC Kameleon [50,p]")["pan"].item() == str(single)
     seeds = [run_row(rows[("pitcher", "np", s)])["feasible"] for s in range(3)]
     assert t2["pitcher"][0] == f"{np.mean(seeds):.1f} ± {np.std(seeds, ddof=1):.1f}"
+    assert (
+        t2.filter(pl.col("configuration") == "MCMC Kameleon [50,p]")[ranges[1]].item()
+        == f"{single} [{single}–{single}] (one seed)"
+    )
     t3 = layout(table, "table3")
-    assert t3.columns == ["configuration", "pan_small"]
+    assert t3.columns == ["configuration", "pan_small", "pan_small median [10–90 %]", "pan_small paper"]
+    z = run_row(rows[("pan_small", "z", 0)])["feasible"]  # a paper cell: its count, 0, against this one run
+    assert z > 0 and t3["pan_small paper"].item() == "0 outside"  # the paper's 0 takes no factor-of-3 mark
     assert t3["configuration"].to_list() == ["MCMC Kameleon [0,z from 1000]"]
     with pytest.raises(KamlogError, match="table4"):
         layout(table, "table4")
@@ -270,7 +277,9 @@ def test_cli_stats(tmp_path):
     assert "pitcher_np_0" in result.stdout and "MCMC Kameleon [50,p]" in result.stdout
     result = runner.invoke(app, ["stats", str(tmp_path), "--layout", "table2", "--format", "csv"])
     assert result.exit_code == 0
-    assert pl.read_csv(result.stdout.encode()).columns == ["configuration", "pitcher", "pan", "plate"]
+    objects = ("pitcher", "pan", "plate")
+    expected = ["configuration", *(c for o in objects for c in (o, f"{o} median [10–90 %]"))]
+    assert pl.read_csv(result.stdout.encode()).columns == expected
     result = runner.invoke(app, ["stats", str(tmp_path), "--by", "object", "--by", "configuration", "--format", "json"])
     assert result.exit_code == 0 and '"feasible_mean"' in result.stdout
     out = tmp_path / "s.csv"

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from kamlog.analysis import paper
+from kamlog.analysis import paper, spread
 from kamlog.analysis.executors import Report, execute
 from kamlog.analysis.run_rows import RULE_COUNTS
 from kamlog.analysis.tasks import Task, TaskOutcome
@@ -353,6 +353,7 @@ class Reproduction:
         for table, frame in self.tables.items():
             parts.append(paper.TITLES[table] + f" ({paper.OURS}; paper: one run)")
             parts.append(TerminalTable(frame, keep=1, columns_option=False).text(width=width, wide=wide))
+            parts.append(spread.NOTE)
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
         if self.claims is not None:
             verdicts = self.claims.filter(pl.col("object") == "pooled")["verdict"].to_list()
@@ -387,7 +388,8 @@ def reproduce(
     """Run the protocol (resuming), then tabulate and plot ours beside the paper's numbers.
 
     Writes, in ``out`` (default :func:`default_out`): the recordings, ``reproduce.json`` (the parameters
-    and every task with its rng_seed), ``runs.csv``, and per table ``<table>.md`` and ``<table>.png``.
+    and every task with its rng_seed), ``runs.csv``, and per table ``<table>.md`` and ``<table>.png`` (per
+    cell the mean, the seeds' median and 10–90 % range, the paper's count and its marks: :mod:`.spread`).
 
     Args: as :func:`protocol` and :func:`kamlog.analysis.executors.execute` (``execute_options``: its
         other keywords, e.g. ``ray_shared_fs``, ``ray_resources``, ``progress``).
@@ -428,7 +430,7 @@ def reproduce(
         ours = summarise_runs(runs.filter(pl.col("table") == table))
         comparisons[table] = paper.compare(ours, table)
         tables[table] = paper.wide(comparisons[table], table)
-        (out / f"{table}.md").write_text(f"{paper.TITLES[table]} ({paper.OURS})\n\n{paper.markdown(tables[table])}\n")
+        (out / f"{table}.md").write_text(paper.document(table, tables[table]))
         figures[table] = paper.figure(comparisons[table], table, out / f"{table}.png", subtitle=subtitle)
     tested = _write_claims(runs, out)
     return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested)

@@ -2,7 +2,9 @@
 
 :func:`published` gives the paper's single-run count per cell of Table II (``tab:res_learning``) or III
 (``tab:res_tlearning``) as a polars frame, in kamlog's row labels and object names; :func:`compare` joins a
-summary over seeds to it, :func:`wide`, :func:`markdown` and :func:`figure` render the comparison. The paper
+summary over seeds to it (beside the mean: the seeds' median and 10–90 % range, and whether the paper's
+count lies in that range; :mod:`kamlog.analysis.spread`), :func:`wide`, :func:`markdown` and :func:`figure`
+render the comparison. The paper
 names no transfer objects: the upper half of Table III maps to ``pitcher_tall``, ``pan_small``,
 ``soup_plate``, the lower to ``pitcher_tall_wide``, ``pan_large``, ``plate_large``; its first [0, z] row of
 a half is z from burn-in 1000, the second from 2000. Why this reading: docs/reproduce.md.
@@ -12,9 +14,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import polars as pl
 
+from kamlog.analysis import spread
 from kamlog.analysis.grasps import DEFAULT_TOLERANCE
 from kamlog.analysis.stats import TABLE2_ROWS, TABLE3_ROWS  # one source for the row labels
 
@@ -68,7 +72,9 @@ def compare(ours: pl.DataFrame, table: str) -> pl.DataFrame:
         table: ``table2`` or ``table3``.
 
     Returns:
-        configuration, object, mean, sd, n, values, paper (cells we did not run have n = 0).
+        configuration, object, mean, sd, n, values, median, q10, q90 (the seeds' quantiles,
+        :func:`kamlog.analysis.spread.columns`), paper, in_range and within_3
+        (:func:`kamlog.analysis.spread.marks`); cells we did not run have n = 0 and nulls.
     """
     row_rank = {c: i for i, c in enumerate(ROWS[table])}
     col_rank = {o: i for i, o in enumerate(COLUMNS[table])}
@@ -88,9 +94,11 @@ def compare(ours: pl.DataFrame, table: str) -> pl.DataFrame:
             "sd",
             "n",
             "values",
+            *spread.columns("values"),
             *(["distinct"] * ("distinct" in ours.columns)),
             "paper",
         )
+        .with_columns(spread.marks("paper", "mean"))
     )
 
 
@@ -108,7 +116,9 @@ def cell(mean: float | None, sd: float | None, n: int) -> str:
 
 
 def wide(comparison: pl.DataFrame, table: str) -> pl.DataFrame:
-    """Rows configurations; per object two columns: ours (``mean ± sd``) and ``<object> paper``."""
+    """Rows configurations; per object three columns: ours (``mean ± sd``), ``<object> median [10–90 %]``
+    (:func:`kamlog.analysis.spread.range_cell`) and ``<object> paper`` with its marks
+    (:func:`kamlog.analysis.spread.paper_cell`)."""
     rows = []
     for configuration in ROWS[table]:
         part = comparison.filter(pl.col("configuration") == configuration)
@@ -117,9 +127,17 @@ def wide(comparison: pl.DataFrame, table: str) -> pl.DataFrame:
             row[item["object"]] = cell(item["mean"], item["sd"], item["n"])
             if item.get("distinct") is not None and item["n"]:  # the second value: distinct grasps
                 row[item["object"]] += f" [{item['distinct']:.1f}]"
-            row[f"{item['object']} paper"] = str(item["paper"])
+            row[f"{item['object']} {spread.RANGE_HEADER}"] = spread.range_cell(
+                item["median"], item["q10"], item["q90"], item["n"]
+            )
+            row[f"{item['object']} paper"] = spread.paper_cell(item["paper"], item["in_range"], item["within_3"])
         rows.append(row)
     return pl.DataFrame(rows)
+
+
+def document(table: str, frame: pl.DataFrame) -> str:
+    """``<table>.md``: the title, what the cells hold, the :func:`wide` table and what its marks mean."""
+    return f"{TITLES[table]} ({OURS})\n\n{markdown(frame)}\n\n{spread.NOTE}.\n"
 
 
 def markdown(frame: pl.DataFrame) -> str:
@@ -131,24 +149,24 @@ def markdown(frame: pl.DataFrame) -> str:
 
 
 def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: str = "") -> Path:
-    """Per object, per row: our single runs as dots, their mean with a 95 % bootstrap interval, the paper's count.
+    """Per object, per row: the paper's count, our single runs as dots, their mean with a 95 % bootstrap
+    interval, and their median with the 10–90 % range.
 
     Intervals suit counts: a percentile bootstrap of the mean (:func:`kamlog.analysis.claims.mean_ci`,
     seeded by the cell) never leaves [min, max] of the runs, so it never dips below zero as ± sd did.
-    The y axis is symmetric-logarithmic (linear below 1) so that means of 0.2 and the paper's 115
-    are both readable. Uses matplotlib's object API (``Figure`` + Agg canvas): no pyplot, no global
-    backend state.
+    The paper's count is a red bar when it lies inside our 10–90 % range, a red cross when outside it, a grey
+    bar in a cell we did not run. The
+    y axis is symmetric-logarithmic (linear below 1) so that means of 0.2 and the paper's 115 are both
+    readable. Uses matplotlib's object API (``Figure`` + Agg canvas): no pyplot, no global backend state.
     """
     from matplotlib.figure import Figure
     from matplotlib.ticker import FixedLocator, NullFormatter
-
-    from kamlog.analysis.claims import mean_ci
 
     objects = COLUMNS[table]
     rows = ROWS[table]
     ncols = 3
     nrows = math.ceil(len(objects) / ncols)
-    fig = Figure(figsize=(4.4 * ncols, 3.8 * nrows + 0.7), layout="constrained")
+    fig = Figure(figsize=(4.6 * ncols, 3.8 * nrows + 0.9), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
     short = [r.replace("MCMC Kameleon ", "") for r in rows]
     top = max(
@@ -157,49 +175,9 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
         + [float(v) for vs in comparison["values"].to_list() if vs for v in vs if v is not None]
     )
     for ax, obj in zip(axes.flat, objects, strict=False):  # the grid may have spare axes
-        part = comparison.filter(pl.col("object") == obj)
-        by_row = {r["configuration"]: r for r in part.iter_rows(named=True)}
+        by_row = {r["configuration"]: r for r in comparison.filter(pl.col("object") == obj).iter_rows(named=True)}
         for x, r in enumerate(rows):
-            item = by_row[r]
-            values = [v for v in (item["values"] or []) if v is not None]
-            if values:
-                jitter = (
-                    [0.0] if len(values) == 1 else [-0.18 + 0.36 * i / (len(values) - 1) for i in range(len(values))]
-                )
-                ax.scatter(
-                    [x + j for j in jitter],
-                    values,
-                    s=9,
-                    color="black",
-                    alpha=0.55,
-                    zorder=3,
-                    linewidths=0,
-                    label="kamlog: one run per seed" if x == 0 else None,
-                )
-                ci = mean_ci(values, key=f"{table}|{obj}|{r}")
-                assert ci is not None  # values is not empty
-                mean = item["mean"]
-                ax.errorbar(
-                    [x + 0.28],
-                    [mean],
-                    yerr=[[mean - ci[0]], [ci[1] - mean]],
-                    fmt="D",
-                    color="#3a76af",
-                    markersize=5,
-                    capsize=3,
-                    zorder=4,
-                    label="kamlog: mean, 95 % bootstrap CI" if x == 0 else None,
-                )
-            ax.scatter(
-                [x - 0.28],
-                [item["paper"]],
-                marker="_",
-                s=220,
-                linewidths=2.5,
-                color="#d62728",
-                zorder=4,
-                label="paper: one run" if x == 0 else None,
-            )
+            _cell_marks(ax, x, by_row[r], key=f"{table}|{obj}|{r}")
         ax.set_title(obj)
         ax.set_yscale("symlog", linthresh=1.0, linscale=0.6)
         ticks = [t for t in (0, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= 1.5 * top]
@@ -216,9 +194,67 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
     for ax in list(axes.flat)[len(objects) :]:
         ax.set_visible(False)
     fig.suptitle(TITLES[table] + (f" — {subtitle}" if subtitle else ""))
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
+    labels: dict[str, Any] = {}
+    for ax in axes.flat[: len(objects)]:  # a mark may first appear on any object (e.g. "outside")
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            labels.setdefault(label, handle)
+    order = sorted(labels, key=_LEGEND.index)
+    fig.legend([labels[k] for k in order], order, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     return out
+
+
+_LEGEND = (
+    "kamlog: one run per seed",
+    "kamlog: mean, 95 % bootstrap CI",
+    "kamlog: 10–90 % of the seeds (tick: median)",
+    "paper: one run, inside our 10–90 %",
+    "paper: one run, outside it",
+    "paper: one run (a cell we did not run)",
+)
+"""The figure's legend entries, in order (a mark gets a label only where it first appears)."""
+
+
+def _cell_marks(ax, x: int, item: dict, *, key: str) -> None:
+    """One row of one object: the paper at x − 0.32, the runs around x − 0.05, the mean at x + 0.17, the
+    median and range at x + 0.32. Each label is set on every drawing; the legend keeps the first of each."""
+    from kamlog.analysis.claims import mean_ci
+
+    values = [v for v in (item["values"] or []) if v is not None]
+    if values:
+        jitter = [0.0] if len(values) == 1 else [-0.17 + 0.24 * i / (len(values) - 1) for i in range(len(values))]
+        ax.scatter(
+            [x + j for j in jitter], values, s=9, color="black", alpha=0.55, zorder=3, linewidths=0, label=_LEGEND[0]
+        )
+        ci = mean_ci(values, key=key)
+        assert ci is not None  # values is not empty
+        mean = item["mean"]
+        ax.errorbar(
+            [x + 0.17],
+            [mean],
+            yerr=[[mean - ci[0]], [ci[1] - mean]],
+            fmt="D",
+            color="#3a76af",
+            markersize=5,
+            capsize=3,
+            zorder=4,
+            label=_LEGEND[1],
+        )
+        ax.vlines(
+            [x + 0.32], item["q10"], item["q90"], color="#e08a1e", linewidth=4, alpha=0.75, zorder=3, label=_LEGEND[2]
+        )
+        ax.scatter([x + 0.32], [item["median"]], marker="_", s=90, linewidths=2, color="#7a4300", zorder=5)
+    outside = item["in_range"] is False
+    label = _LEGEND[4] if outside else _LEGEND[3] if item["in_range"] else _LEGEND[5]
+    ax.scatter(
+        [x - 0.32],
+        [item["paper"]],
+        marker="X" if outside else "_",
+        s=60 if outside else 220,
+        linewidths=0 if outside else 2.5,
+        color="#d62728" if item["in_range"] is not None else "#999999",
+        zorder=4,
+        label=label,
+    )

@@ -172,7 +172,7 @@ def feasible_figure(runs: pl.DataFrame):
 
 def _reproduction(folder: Path) -> str:
     """Tables II and III beside the paper's, their figures, and the claims (a reproduce output only)."""
-    from kamlog.analysis import claims, paper
+    from kamlog.analysis import claims, paper, spread
     from kamlog.analysis.experiments import summarise_runs
 
     runs = pl.read_csv(folder / "runs.csv", infer_schema_length=None)
@@ -183,7 +183,7 @@ def _reproduction(folder: Path) -> str:
             continue
         comparison = paper.compare(summarise_runs(part), table)
         parts.append(f"<h3>{html.escape(paper.TITLES[table])}</h3>")
-        parts.append(f'<p class="note">{html.escape(paper.OURS)}; paper: one run.</p>')
+        parts.append(f'<p class="note">{html.escape(paper.OURS)}; {html.escape(spread.NOTE)}.</p>')
         parts.append(html_table(paper.wide(comparison, table)))
         parts.append(_file_png(lambda out, c=comparison, t=table: paper.figure(c, t, out), f"{table}.png"))
     tested = claims.claims(runs, "feasible")

@@ -17,6 +17,7 @@ from collections.abc import Iterable, Sequence
 import orjson
 import polars as pl
 
+from kamlog.analysis import spread
 from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.analysis.run_rows import RULE_COUNTS, stats_table
 from kamlog.analysis.terminal import TerminalTable, middle_ellipsis
@@ -174,9 +175,11 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
         value: the numeric column shown (default: feasible proposals over the whole run).
 
     Returns:
-        A frame of strings: ``configuration`` and one column per object. A cell is the plain value
-        for a single run, ``mean ± sd`` over several runs (seeds), ``–`` when empty, and ends with
-        ``†`` when it includes truncated runs.
+        A frame of strings: ``configuration`` and per object its column, ``<object> median [10–90 %]``
+        and, for feasible proposals in the paper's cells, ``<object> paper`` with the marks of
+        :mod:`kamlog.analysis.spread`. An object's cell is the plain value for a single run,
+        ``mean ± sd`` over several runs (seeds), ``–`` when empty, and ends with ``†`` when it includes
+        truncated runs.
 
     Raises:
         KamlogError: unknown layout or value column, or no run of that table in ``table``.
@@ -203,9 +206,11 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
         cells[(g["configuration"], g["object"])] = _cell(
             g[f"{value}_mean"], g[f"{value}_sd"], g["n"], g.get("n_truncated", 0), integer
         )
+    extra = spread.layout_columns(rows, kind, value, configurations, integer)  # median [10–90 %], paper
     data = {"configuration": configurations}
     for obj in objects:
         data[obj] = [cells.get((c, obj), "–") for c in configurations]
+        data.update(extra.get(obj, {}))
     return pl.DataFrame(data, schema=dict.fromkeys(data, pl.String))
 
 
@@ -367,7 +372,9 @@ def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
         shortened = not wide and shown["run"].to_list() != df["run"].to_list()
         note = ("run: names shortened (object, configuration and seed have columns); full names: --wide",) * shortened
         return TerminalTable(shown, keep=keep, priority=RUN_PRIORITY, notes=note + _tolerance_note(shown))
-    return TerminalTable(shown, keep=1)
+    return TerminalTable(
+        shown, keep=1, notes=(spread.NOTE,) * any(c.endswith(spread.RANGE_HEADER) for c in shown.columns)
+    )
 
 
 def format_table(
