@@ -16,7 +16,7 @@ import json
 import math
 import textwrap
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -352,7 +352,8 @@ class Reproduction:
         parts = []
         for table, frame in self.tables.items():
             parts.append(paper.TITLES[table] + f" ({paper.OURS}; paper: one run)")
-            parts.append(TerminalTable(frame, keep=1, columns_option=False).text(width=width, wide=wide))
+            fold = spread.object_groups(frame.columns)
+            parts.append(TerminalTable(frame, keep=1, columns_option=False, groups=fold).text(width=width, wide=wide))
             parts.append(spread.NOTE)
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
         if self.claims is not None:
@@ -422,18 +423,37 @@ def reproduce(
     _write_plan(out, which, rng_seeds, iterations_scale, transfer_source, tasks, report, first_seed)
     runs = run_table(tasks, report)
     runs.write_csv(out / "runs.csv")
-    comparisons, tables, figures = {}, {}, {}
     subtitle = f"{rng_seeds} seed{'s' if rng_seeds > 1 else ''}, iterations × {iterations_scale:g}"
     if first_seed:
         subtitle += f", seed indices {first_seed}–{first_seed + rng_seeds - 1}"
-    for table in tables_of(which):
+    comparisons, tables, figures = write_tables(runs, tables_of(which), out, subtitle=subtitle)
+    tested = _write_claims(runs, out)
+    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested)
+
+
+def write_tables(
+    runs: pl.DataFrame, which: Iterable[str], out: Path, *, subtitle: str = ""
+) -> tuple[dict[str, pl.DataFrame], dict[str, pl.DataFrame], dict[str, Path]]:
+    """Per table of ``which``: ours beside the paper (:func:`paper.compare`), its wide table written to
+    ``out/<table>.md`` and its figure to ``out/<table>.png``.
+
+    Args:
+        runs: one row per run (:func:`run_table`: ``table``, ``object``, ``configuration``, ``feasible``, ...).
+        which: ``table2`` and/or ``table3``.
+        out: an existing folder.
+        subtitle: the figures' subtitle.
+
+    Returns:
+        The comparisons, the wide tables and the figures' paths, per table.
+    """
+    comparisons, tables, figures = {}, {}, {}
+    for table in which:
         ours = summarise_runs(runs.filter(pl.col("table") == table))
         comparisons[table] = paper.compare(ours, table)
         tables[table] = paper.wide(comparisons[table], table)
         (out / f"{table}.md").write_text(paper.document(table, tables[table]))
         figures[table] = paper.figure(comparisons[table], table, out / f"{table}.png", subtitle=subtitle)
-    tested = _write_claims(runs, out)
-    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested)
+    return comparisons, tables, figures
 
 
 def _write_claims(runs: pl.DataFrame, out: Path) -> pl.DataFrame:

@@ -14,13 +14,16 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import polars as pl
 
 from kamlog.analysis import spread
 from kamlog.analysis.grasps import DEFAULT_TOLERANCE
 from kamlog.analysis.stats import TABLE2_ROWS, TABLE3_ROWS  # one source for the row labels
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 TABLES = ("table2", "table3")
 
@@ -149,8 +152,17 @@ def markdown(frame: pl.DataFrame) -> str:
 
 
 def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: str = "") -> Path:
+    """:func:`draw` saved as a PNG at ``out`` (its folder made); returns ``out``."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    draw(comparison, table, subtitle=subtitle).savefig(out, dpi=110)
+    return out
+
+
+def draw(comparison: pl.DataFrame, table: str, *, subtitle: str = "") -> Figure:
     """Per object, per row: the paper's count, our single runs as dots, their mean with a 95 % bootstrap
-    interval, and their median with the 10–90 % range.
+    interval, and their median with the 10–90 % range (artists with ``gid`` ``range``, ``median`` and
+    ``paper``).
 
     Intervals suit counts: a percentile bootstrap of the mean (:func:`kamlog.analysis.claims.mean_ci`,
     seeded by the cell) never leaves [min, max] of the runs, so it never dips below zero as ± sd did.
@@ -200,10 +212,7 @@ def figure(comparison: pl.DataFrame, table: str, out: str | Path, *, subtitle: s
             labels.setdefault(label, handle)
     order = sorted(labels, key=_LEGEND.index)
     fig.legend([labels[k] for k in order], order, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    return out
+    return fig
 
 
 _LEGEND = (
@@ -243,9 +252,19 @@ def _cell_marks(ax, x: int, item: dict, *, key: str) -> None:
             label=_LEGEND[1],
         )
         ax.vlines(
-            [x + 0.32], item["q10"], item["q90"], color="#e08a1e", linewidth=4, alpha=0.75, zorder=3, label=_LEGEND[2]
+            [x + 0.32],
+            item["q10"],
+            item["q90"],
+            color="#e08a1e",
+            linewidth=4,
+            alpha=0.75,
+            zorder=3,
+            label=_LEGEND[2],
+            gid="range",
         )
-        ax.scatter([x + 0.32], [item["median"]], marker="_", s=90, linewidths=2, color="#7a4300", zorder=5)
+        ax.scatter(
+            [x + 0.32], [item["median"]], marker="_", s=90, linewidths=2, color="#7a4300", zorder=5, gid="median"
+        )
     outside = item["in_range"] is False
     label = _LEGEND[4] if outside else _LEGEND[3] if item["in_range"] else _LEGEND[5]
     ax.scatter(
@@ -257,4 +276,5 @@ def _cell_marks(ax, x: int, item: dict, *, key: str) -> None:
         color="#d62728" if item["in_range"] is not None else "#999999",
         zorder=4,
         label=label,
+        gid="paper",
     )

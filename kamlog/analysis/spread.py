@@ -25,8 +25,8 @@ FACTOR = 3.0
 RANGE_HEADER = "median [10–90 %]"
 """The heading of a range column (after the object's name)."""
 NOTE = (
-    f"median [10–90 %]: over the seeds of a cell (polars quantiles, {METHOD!r} interpolation; one seed: "
-    "its value); paper: its one run, 'in range' when inside our 10–90 % range, else 'outside'; "
+    "median [10–90 %]: the median and the 10 % and 90 % quantiles of a cell's seeds (linear interpolation, "
+    "numpy's default; one seed: its value); paper: its one run, 'inside' or 'outside' that range; "
     f"✓{FACTOR:g}× / ✗{FACTOR:g}×: our mean within a factor of {FACTOR:g} of it or not (paper above 0)"
 )
 """What the range column and the marks mean (under every table that shows them)."""
@@ -65,13 +65,25 @@ def range_cell(median: float | None, low: float | None, high: float | None, n: i
 
 
 def paper_cell(paper: int, in_range: bool | None, within: bool | None) -> str:
-    """The paper's count and its marks: ``12 in range, ✓3×``, ``3 outside, ✗3×``, ``0 outside``."""
+    """The paper's count and its marks: ``12 inside, ✓3×``, ``3 outside, ✗3×``, ``0 outside``."""
     if in_range is None:  # nothing ran: nothing to compare
         return str(paper)
-    text = f"{paper} {'in range' if in_range else 'outside'}"
+    text = f"{paper} {'inside' if in_range else 'outside'}"
     if within is not None:
         text += f", {'✓' if within else '✗'}{FACTOR:g}×"
     return text
+
+
+def object_groups(columns: list[str]) -> tuple[tuple[str, ...], ...]:
+    """The columns after the first, grouped by object: an object's column and those named
+    ``<object> ...`` after it (for a terminal to fold whole objects)."""
+    groups: list[list[str]] = []
+    for column in columns[1:]:
+        if groups and column.startswith(groups[-1][0] + " "):
+            groups[-1].append(column)
+        else:
+            groups.append([column])
+    return tuple(tuple(g) for g in groups)
 
 
 def layout_columns(
@@ -136,6 +148,7 @@ __all__ = [
     "columns",
     "layout_columns",
     "marks",
+    "object_groups",
     "paper_cell",
     "range_cell",
 ]

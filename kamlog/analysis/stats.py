@@ -372,9 +372,9 @@ def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
         shortened = not wide and shown["run"].to_list() != df["run"].to_list()
         note = ("run: names shortened (object, configuration and seed have columns); full names: --wide",) * shortened
         return TerminalTable(shown, keep=keep, priority=RUN_PRIORITY, notes=note + _tolerance_note(shown))
-    return TerminalTable(
-        shown, keep=1, notes=(spread.NOTE,) * any(c.endswith(spread.RANGE_HEADER) for c in shown.columns)
-    )
+    if any(c.endswith(spread.RANGE_HEADER) for c in shown.columns):  # a layout: fold whole objects
+        return TerminalTable(shown, keep=1, notes=(spread.NOTE,), groups=spread.object_groups(shown.columns))
+    return TerminalTable(shown, keep=1)
 
 
 def format_table(

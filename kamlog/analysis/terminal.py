@@ -5,7 +5,8 @@ The width is ``shutil.get_terminal_size`` (``COLUMNS`` first, then the terminal;
 table keeps its identifying columns (``keep``), then adds the others in the order given (with a
 ``priority``, those with one value in every row last) until one does not fit; the shown columns keep
 the frame's order. ``--columns`` picks columns by name and ``--wide`` shows every column at any
-width. Only the terminal text is fitted: csv, json and parquet hold every column.
+width; a table of column groups (:func:`fold_table`) is folded into stacked tables of whole groups
+instead. Only the terminal text is fitted: csv, json and parquet hold every column.
 """
 
 from __future__ import annotations
@@ -122,6 +123,50 @@ def fit_table(
     return "\n".join(lines) + "\n"
 
 
+def fold_table(
+    df: pl.DataFrame,
+    groups: Sequence[Sequence[str]],
+    *,
+    width: int | None = None,
+    keep: int = 1,
+    notes: Sequence[str] = (),
+    columns_option: bool = True,
+) -> str:
+    """``df`` as stacked tables no wider than ``width``: the ``keep`` columns, then as many whole ``groups``
+    (e.g. an object's columns) as fit; a group too wide on its own is fitted by :func:`fit_table`. In a
+    stacked table of one group, its columns named ``<its first column> ...`` lose that prefix (``pan
+    paper``: ``paper``), since its first column names them.
+
+    Returns:
+        The tables one after another, then the ``notes`` wrapped to the width, ending in a newline.
+    """
+    width = width or terminal_width()
+    identifying = list(df.columns[:keep])
+    if text_width(render(df)) <= width:
+        blocks = [df.columns]
+    else:
+        blocks = []
+        for group in groups:
+            if blocks and text_width(render(df.select(*blocks[-1], *group))) <= width:
+                blocks[-1] = [*blocks[-1], *group]
+            else:
+                blocks.append([*identifying, *group])
+    texts = []
+    for block in blocks:
+        part = df.select(block)
+        rest = tuple(block[len(identifying) :])
+        renamed = len(blocks) > 1 and rest in {tuple(g) for g in groups}  # one group: its first column names it
+        if renamed:
+            part = part.rename({c: c[len(rest[0]) + 1 :] for c in rest[1:] if c.startswith(rest[0] + " ")})
+        if text_width(render(part)) <= width:
+            texts.append(render(part))
+        else:  # --columns takes the frame's names, not the shortened ones
+            texts.append(fit_table(part, width=width, keep=keep, columns_option=columns_option and not renamed))
+    lines = [text.rstrip("\n") for text in texts]
+    lines += [line for note in notes for line in textwrap.wrap(note, width, break_on_hyphens=False)]
+    return "\n".join(lines) + "\n"
+
+
 @dataclass(frozen=True)
 class TerminalTable:
     """A table's terminal view and how to fit it (see :func:`fit_table`).
@@ -132,6 +177,9 @@ class TerminalTable:
         priority: the other columns, most informative first.
         notes: footer lines (e.g. that run names are shortened).
         columns_option: the command has ``--columns`` (the footer offers it).
+        groups: columns that belong together (an object's mean, range and paper count): when given, a
+            table too wide for the terminal is folded into stacked tables of whole groups
+            (:func:`fold_table`) instead of losing columns.
     """
 
     frame: pl.DataFrame
@@ -139,6 +187,7 @@ class TerminalTable:
     priority: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
     columns_option: bool = True
+    groups: tuple[tuple[str, ...], ...] = ()
 
     def text(self, *, width: int | None = None, wide: bool = False, columns: Sequence[str] | None = None) -> str:
         """The table fitted to ``width``; every column with ``wide``; the named ``columns`` as they are."""
@@ -146,6 +195,15 @@ class TerminalTable:
             return render(pick_columns(self.frame, columns)) + "\n"
         if wide:
             return render(self.frame) + "\n"
+        if self.groups:
+            return fold_table(
+                self.frame,
+                self.groups,
+                width=width,
+                keep=self.keep,
+                notes=self.notes,
+                columns_option=self.columns_option,
+            )
         return fit_table(
             self.frame,
             width=width,
