@@ -223,7 +223,12 @@ def test_summary_and_comparison_cells():
     assert comparison["object"].to_list()[:3] == ["pitcher", "pan", "plate"]
     wide = paper.wide(comparison, "table2")
     first = wide.row(0, named=True)
-    assert (first["pitcher"], first["pan"], first["pan paper"]) == ("–", "4.0 ± 3.0", "3")
+    assert (first["pitcher"], first["pitcher paper"]) == ("–", "12")  # not run: the paper's count alone
+    assert (first["pan"], first["pan median [10–90 %]"], first["pan paper"]) == (
+        "4.0 ± 3.0",
+        "4 [1.6–6.4]",
+        "3 inside, ✓3×",
+    )
     assert wide.filter(pl.col("configuration") == "MCMC Kameleon [2000,p]")["plate"][0] == "9.0"
 
 
