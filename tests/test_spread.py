@@ -161,7 +161,12 @@ def test_the_protocol_s_markdown_and_summary_show_them(tmp_path):
 def _layout_runs() -> pl.DataFrame:
     """The hand-made runs as ``kamlog stats`` reads them (a prior kind and the truncation flag)."""
     kind = pl.col("configuration").str.extract(r",(\w+)\]$").fill_null("rw")  # [1000,p]: p; RW MCMC: rw
-    return _runs().with_columns(kind.alias("prior_kind"), pl.lit(False).alias("truncated"), status=pl.lit("completed"))
+    return _runs().with_columns(
+        kind.alias("prior_kind"),
+        pl.lit(False).alias("truncated"),
+        status=pl.lit("completed"),
+        feasible_sampling=pl.col("feasible") // 2,  # a count the paper does not give
+    )
 
 
 def test_a_stats_layout_shows_them_beside_the_mean():
@@ -189,6 +194,16 @@ def test_kamlog_stats_layouts_print_them(tmp_path, monkeypatch):
     result = runner.invoke(app, ["stats", str(tmp_path), "--layout", "table3"])
     assert result.exit_code == 0, result.output
     assert "│ MCMC Kameleon [1000,c] ┆ 50.0 ± 14.1 ┆ 50 [42–58]                 ┆ 53 inside, ✓3×  │" in result.stdout
+    monkeypatch.setenv("COLUMNS", "70")  # one object's table does not fit: it loses its last column, named
+    narrow = runner.invoke(app, ["stats", str(tmp_path), "--layout", "table2"]).stdout
+    assert all(len(line) <= 70 for line in narrow.splitlines()) and "--columns" not in narrow  # (not a frame column)
+    assert "1 column(s) left out to fit 70 characters: paper; show all with --wide" in narrow.splitlines()
+    monkeypatch.setenv("COLUMNS", "100")
+    other = runner.invoke(app, ["stats", str(tmp_path), "--layout", "table2", "--value", "feasible_sampling"])
+    assert other.exit_code == 0, other.output
+    pan = "│ RW MCMC                ┆ 16.0 ± 19.8 ┆ 10 [2–36]            ┆ –     ┆"  # 15, 0, 50, 5, 10
+    assert pan in other.stdout
+    assert "paper" not in other.stdout and " ".join(other.stdout.split()).endswith(spread.RANGE_NOTE)
     wide = runner.invoke(app, ["stats", str(tmp_path), "--layout", "table2", "--format", "csv"])
     row = pl.read_csv(wide.stdout.encode()).filter(pl.col("configuration") == paper.RW).row(0, named=True)
     assert (row["pan median [10–90 %]"], row["pan paper"]) == ("20 [4–72]", "3 outside, ✗3×")

@@ -3,11 +3,11 @@
 :func:`published` gives the paper's single-run count per cell of Table II (``tab:res_learning``) or III
 (``tab:res_tlearning``) as a polars frame, in kamlog's row labels and object names; :func:`compare` joins a
 summary over seeds to it (beside the mean: the seeds' median and 10–90 % range, and whether the paper's
-count lies in that range; :mod:`kamlog.analysis.spread`), :func:`wide`, :func:`markdown` and :func:`figure`
-render the comparison. The paper
-names no transfer objects: the upper half of Table III maps to ``pitcher_tall``, ``pan_small``,
-``soup_plate``, the lower to ``pitcher_tall_wide``, ``pan_large``, ``plate_large``; its first [0, z] row of
-a half is z from burn-in 1000, the second from 2000. Why this reading: docs/reproduce.md.
+count lies in that range; :mod:`kamlog.analysis.spread`), :func:`wide`, :func:`document`, :func:`draw` and
+:func:`figure` render the comparison. The paper names no transfer objects: the upper half of Table III maps
+to ``pitcher_tall``, ``pan_small``, ``soup_plate``, the lower to ``pitcher_tall_wide``, ``pan_large``,
+``plate_large``; its first [0, z] row of a half is z from burn-in 1000, the second from 2000. Why this
+reading: docs/reproduce.md.
 """
 
 from __future__ import annotations

@@ -24,12 +24,16 @@ FACTOR = 3.0
 """The within-a-factor test of a mean against the paper's count."""
 RANGE_HEADER = "median [10–90 %]"
 """The heading of a range column (after the object's name)."""
-NOTE = (
+RANGE_NOTE = (
     "median [10–90 %]: the median and the 10 % and 90 % quantiles of a cell's seeds (linear interpolation, "
-    "numpy's default; one seed: its value); paper: its one run, 'inside' or 'outside' that range; "
+    "numpy's default; one seed: its value)"
+)
+"""What the range column means (under every table that shows it)."""
+NOTE = (
+    f"{RANGE_NOTE}; paper: its one run, 'inside' or 'outside' that range; "
     f"✓{FACTOR:g}× / ✗{FACTOR:g}×: our mean within a factor of {FACTOR:g} of it or not (paper above 0)"
 )
-"""What the range column and the marks mean (under every table that shows them)."""
+"""What the range column and the paper's marks mean (under every table that shows them)."""
 
 
 def columns(values: str = "values") -> list[pl.Expr]:
@@ -145,6 +149,7 @@ __all__ = [
     "METHOD",
     "NOTE",
     "RANGE_HEADER",
+    "RANGE_NOTE",
     "columns",
     "layout_columns",
     "marks",

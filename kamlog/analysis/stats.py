@@ -373,7 +373,8 @@ def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
         note = ("run: names shortened (object, configuration and seed have columns); full names: --wide",) * shortened
         return TerminalTable(shown, keep=keep, priority=RUN_PRIORITY, notes=note + _tolerance_note(shown))
     if any(c.endswith(spread.RANGE_HEADER) for c in shown.columns):  # a layout: fold whole objects
-        return TerminalTable(shown, keep=1, notes=(spread.NOTE,), groups=spread.object_groups(shown.columns))
+        note = spread.NOTE if any(c.endswith(" paper") for c in shown.columns) else spread.RANGE_NOTE
+        return TerminalTable(shown, keep=1, notes=(note,), groups=spread.object_groups(shown.columns))
     return TerminalTable(shown, keep=1)
 
 
