@@ -51,7 +51,7 @@ def watch(ev: GraspEvaluator, monkeypatch, stop_at: str | None = None, reason: s
 
 
 def test_the_stages_are_the_documented_ones_in_order():
-    assert NAMES == documented_stages()
+    assert documented_stages() == NAMES
     assert NAMES == [
         "pose",
         "reach_box",
