@@ -70,13 +70,10 @@ def proposal_covariance(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma
     d = y.shape[0]
     if z.shape[0] == 0:
         return np.eye(d) * gamma**2
-    # Fixed-order arithmetic throughout (kamlog.sampler.fixed): no BLAS, so one result on every machine.
+    # Fixed-order arithmetic throughout (kamlog.fixed): no BLAS, so one result on every machine.
     inv_s2 = 1.0 / (kernel_width * kernel_width)
     diff = z - y
-    squares = diff * diff
-    k = squares[:, 0].copy()
-    for j in range(1, d):
-        k += squares[:, j]
+    k = fixed.sum_columns(diff * diff)
     k *= -0.5 * inv_s2
     k = fixed.exp(k)  # k_i = k(y, z_i)
     diff *= k[:, None]  # rows k(y, z_i)(z_i − y); M = (2/σ²)·this
