@@ -48,12 +48,14 @@ class RunConfig:
         help="grasp (MuJoCo SDH), or an analytic gaussian / banana target.",
         consumer="run",
         choices=("grasp", "gaussian", "banana"),
+        method=False,
     )
     object: str = option(
         "plate",
         help="Catalogue name (plate, pan, pitcher, ...) or a mesh path (.stl/.obj/.ply).",
         consumer="run",
         scope="grasp",
+        method=False,
     )
     sampler: str = option(
         "kameleon",
@@ -70,12 +72,14 @@ class RunConfig:
         "random",
         help="random, an earlier RUN.mcap (its chain is the initial history), or a seed file.",
         consumer="run",
+        method=False,
     )
     rng_seed: int | None = option(
         None,
         help="Seed of the run's random numbers (default: fresh, recorded).",
         consumer="run",
         range=Range(0, SEED_LIMIT, text="[0, 2**63)"),
+        method=False,
     )
     annealing: str = option(
         "tempered",

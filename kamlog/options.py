@@ -82,6 +82,9 @@ class Option:
         scope: where it has an effect (:data:`Scope`); elsewhere setting it gets one warning line.
         cli: whether ``kamlog run`` has it as an option (False: a ``--config`` key only).
         setting: its name in the consumer's arguments when that differs (``sampler`` is ``ChainSettings.method``).
+        method: whether it is a method option, one that changes how a run samples (False: what is sampled,
+            the target and object; the prior, whose kind is the paper's [b, p] notation; the seed). Runs that
+            differ in a method option are two configurations (:mod:`kamlog.method_options`).
     """
 
     name: str
@@ -95,6 +98,7 @@ class Option:
     scope: Scope = "any"
     cli: bool = True
     setting: str | None = None
+    method: bool = True
 
     @property
     def flag(self) -> str:
@@ -135,6 +139,7 @@ class _Declaration:
     scope: Scope
     cli: bool
     setting: str | None
+    method: bool
 
 
 def option(
@@ -147,9 +152,10 @@ def option(
     scope: Scope = "any",
     cli: bool = True,
     setting: str | None = None,
+    method: bool = True,
 ) -> T:
     """Declare a ``RunConfig`` field as a run option (see :class:`Option` for the arguments)."""
-    declaration = _Declaration(help, consumer, tuple(choices), range, scope, cli, setting)
+    declaration = _Declaration(help, consumer, tuple(choices), range, scope, cli, setting, method)
     # A dataclass field that carries its declaration (type checkers see it as a value of its default's type).
     return dataclasses.field(default=default, metadata={"option": declaration})
 

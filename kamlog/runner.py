@@ -113,13 +113,20 @@ def _stop_on_signals() -> Iterator[_StopFlag]:
 
 
 def default_name(config: RunConfig, prior: InitialHistory) -> str:
-    """A descriptive file name: object, sampler, burn-in, prior kind, iterations and seed."""
+    """A descriptive file name: object, sampler, burn-in, prior kind, iterations, the method options that
+    differ from their defaults (:func:`kamlog.method_options.name_text`) and seed."""
+    from kamlog.method_options import differences, name_text
+
     what = Path(config.object).stem if config.target == "grasp" else config.target
     parts = [what, config.sampler]
+    shown = ["sampler", "iterations"]
     if config.sampler == "kameleon":
         parts += [f"b{config.burn_in}", prior.row_kind]
-    parts += [f"n{config.iterations}", f"seed{config.rng_seed}"]
-    return "_".join(parts) + ".mcap"
+        shown.append("burn_in")
+    parts.append(f"n{config.iterations}")
+    reference = {"burn_in": 0} if config.sampler == "rw" else {}  # an RW run's burn-in is 0 unless set
+    parts += [name_text(differences(config.to_dict(), reference, skip=shown)), f"seed{config.rng_seed}"]
+    return "_".join(p for p in parts if p) + ".mcap"
 
 
 def resolve_output(out: str | os.PathLike | None, config: RunConfig, prior: InitialHistory, *, force: bool) -> Path:

@@ -71,7 +71,7 @@ def test_bc_transfer_run_starts_in_the_source_chain(tmp_path, source):
     row = run_row(result.path)
     assert (row["prior_kind"], row["configuration"], row["source_run"], row["source_object"]) == (
         "c",
-        "MCMC Kameleon [50,c]",
+        "MCMC Kameleon [50,c] iterations=200",  # a row of 5000 iterations in the paper
         source.stem,
         "gaussian",
     )
@@ -108,7 +108,7 @@ def test_z_transfer_run_freezes_the_source_z_from_iteration_0_and_starts_at_its_
     row = run_row(result.path)
     assert (row["prior_kind"], row["configuration"], row["source_burn_in"]) == (
         "z",
-        "MCMC Kameleon [0,z from 100]",
+        "MCMC Kameleon [0,z from 100] iterations=150",  # from a burn-in of 100: no paper row, 5000 by default
         100,
     )
 

@@ -74,11 +74,13 @@ def test_a_real_analytic_run_counts_no_grasps_and_its_acceptance_matches(tmp_pat
     assert row["acceptance_sampling"] == pytest.approx(expected["acceptance_sampling"])
     total = row["acceptance_burn_in"] * 100 + row["acceptance_sampling"] * 200
     assert total == pytest.approx(result.accepted)
-    assert (row["object"], row["prior_kind"], row["configuration"]) == ("gaussian", "np", "MCMC Kameleon [100,np]")
+    label = "MCMC Kameleon [100,np] iterations=300 initial_history_size=300"  # the two settings not Table I's
+    assert (row["object"], row["prior_kind"], row["configuration"]) == ("gaussian", "np", label)
     assert row["wall_seconds"] == pytest.approx(result.wall_seconds)
     rw = run(RunConfig(target="gaussian", sampler="rw", iterations=200, burn_in=0, rng_seed=3), tmp_path / "rw.mcap")
     rw_row = run_row(rw.path)
-    assert (rw_row["prior_kind"], rw_row["configuration"], rw_row["acceptance_burn_in"]) == ("rw", "RW MCMC", None)
+    expected_rw = ("rw", "RW MCMC iterations=200", None)
+    assert (rw_row["prior_kind"], rw_row["configuration"], rw_row["acceptance_burn_in"]) == expected_rw
 
 
 def test_ess_is_reported_for_a_long_enough_chain_and_null_for_a_short_one(tmp_path):
@@ -164,14 +166,18 @@ def _grid(folder):
     return rows
 
 
+GRID = " iterations=200 n_subsample=20 adapt_nu=false initial_history_size=50"
+"""What the labels of :func:`_grid`'s runs add to the paper's rows: write_grasp_like's settings that are not
+Table I's (a 200-iteration run, a history of 50, z of 20, a fixed nu)."""
+
+
 def test_summarise_gives_mean_sd_and_n_over_seeds(tmp_path):
     _grid(tmp_path)
     table = stats_table([tmp_path])
     assert len(table) == 13
     summary = summarise(table)
-    plate = summary.filter((pl.col("object") == "plate") & (pl.col("configuration") == "MCMC Kameleon [50,np]")).row(
-        0, named=True
-    )
+    is_np = pl.col("configuration") == "MCMC Kameleon [50,np]" + GRID
+    plate = summary.filter((pl.col("object") == "plate") & is_np).row(0, named=True)
     values = table.filter((pl.col("object") == "plate") & (pl.col("prior_kind") == "np"))
     for column in ("feasible", "feasible_sampling", "best_epsilon", "acceptance_sampling"):
         v = values[column].to_numpy().astype(float)
@@ -190,14 +196,14 @@ def test_layouts_put_configurations_and_objects_in_the_paper_order(tmp_path):
     table = stats_table([tmp_path])
     t2 = layout(table, "table2")
     assert t2.columns == ["configuration", "pitcher", "pan", "plate"]
-    assert t2["configuration"].to_list() == ["MCMC Kameleon [50,np]", "MCMC Kameleon [50,p]"]
+    assert t2["configuration"].to_list() == ["MCMC Kameleon [50,np]" + GRID, "MCMC Kameleon [50,p]" + GRID]
     single = run_row(rows[("pan", "p", 0)])["feasible"]
-    assert t2.filter(pl.col("configuration") == "MCMC Kameleon [50,p]")["pan"].item() == str(single)
+    assert t2.filter(pl.col("configuration") == "MCMC Kameleon [50,p]" + GRID)["pan"].item() == str(single)
     seeds = [run_row(rows[("pitcher", "np", s)])["feasible"] for s in range(3)]
     assert t2["pitcher"][0] == f"{np.mean(seeds):.1f} ± {np.std(seeds, ddof=1):.1f}"
     t3 = layout(table, "table3")
     assert t3.columns == ["configuration", "pan_small"]
-    assert t3["configuration"].to_list() == ["MCMC Kameleon [0,z from 1000]"]
+    assert t3["configuration"].to_list() == ["MCMC Kameleon [0,z from 1000]" + GRID]
     with pytest.raises(KamlogError, match="table4"):
         layout(table, "table4")
 
@@ -267,7 +273,9 @@ def test_cli_stats(tmp_path):
     runner = CliRunner()
     result = runner.invoke(app, ["stats", str(tmp_path)])
     assert result.exit_code == 0, result.output
-    assert "pitcher_np_0" in result.stdout and "MCMC Kameleon [50,p]" in result.stdout
+    assert "pitcher_np_0" in result.stdout
+    result = runner.invoke(app, ["stats", str(tmp_path), "--wide"])
+    assert result.exit_code == 0 and "MCMC Kameleon [50,p]" + GRID in result.stdout
     result = runner.invoke(app, ["stats", str(tmp_path), "--layout", "table2", "--format", "csv"])
     assert result.exit_code == 0
     assert pl.read_csv(result.stdout.encode()).columns == ["configuration", "pitcher", "pan", "plate"]
@@ -301,7 +309,8 @@ def test_a_real_grasp_run_counts_like_its_raw_messages(tmp_path):
     for key, value in expected.items():
         assert row[key] == pytest.approx(value), key
     assert (row["feasible"], row["feasible_sampling"]) == (result.feasible_proposals, result.feasible_sampling)
-    assert (row["object"], row["target"], row["configuration"]) == ("pan", "grasp", "MCMC Kameleon [30,np]")
+    label = "MCMC Kameleon [30,np] iterations=150 initial_history_size=300"
+    assert (row["object"], row["target"], row["configuration"]) == ("pan", "grasp", label)
 
 
 def test_a_layout_cell_with_one_value_among_several_seeds_shows_that_value(tmp_path):

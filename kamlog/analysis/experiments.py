@@ -26,7 +26,7 @@ import polars as pl
 
 from kamlog.analysis import paper
 from kamlog.analysis.executors import Report, execute
-from kamlog.analysis.run_rows import RULE_COUNTS
+from kamlog.analysis.run_rows import CONFIG_COLUMNS, RULE_COUNTS, Z_ITERATIONS
 from kamlog.analysis.tasks import Task, TaskOutcome
 from kamlog.analysis.terminal import TerminalTable, terminal_width
 from kamlog.config import RunConfig
@@ -38,8 +38,6 @@ DEFAULT_OUT = Path("recordings") / "reproduce"
 """The output folder of the paper's full protocol; see :func:`default_out` for shortened ones."""
 ITERATIONS = 5000
 BURN_INS = (1000, 2000)
-Z_ITERATIONS = {1000: 4000, 2000: 3000}
-"""[0, z] iterations by the burn-in of the run that produced z (the paper's text)."""
 
 
 def default_out(iterations_scale: float = 1.0, target: str = "grasp", first_seed: int = 0) -> Path:
@@ -257,6 +255,7 @@ _FIGURES = {
     "burn_in": pl.Int64,
     "iterations": pl.Int64,
     "rng_seed": pl.Int64,
+    **CONFIG_COLUMNS,
     "status": pl.String,
     "feasible": pl.Int64,
     "feasible_sampling": pl.Int64,

@@ -28,6 +28,7 @@ from kamlog.analysis.grasps import DEFAULT_TOLERANCE, distinct_count
 from kamlog.analysis.inputs import recording_paths
 from kamlog.channels import ACCEPTANCE, EVALUATION, PROPOSAL, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY
 from kamlog.errors import KamlogError, RecordingError
+from kamlog.method_options import METHOD_OPTIONS, differences, label_text, method_values
 from kamlog.recording.frames import describe_lost
 from kamlog.recording.guard import guarded
 from kamlog.recording.reader import lost_iterations, scan
@@ -49,18 +50,14 @@ RULE_COUNTS = (
     "feasible_lift_any_sampling",
 )
 """Feasible proposals counted under each hold rule from one recording (:func:`rule_counts`)."""
-CONFIG_COLUMNS = {
-    "hold_profile": pl.String,
-    "feasible_outcomes": pl.String,
-    "rim_angle": pl.String,
-    "contact_model": pl.String,
-    "grasp_contacts": pl.String,
-    "np_history": pl.String,
-    "local_moves": pl.Float64,
-    "mu": pl.Float64,
-    "mass_scale": pl.Float64,
-}
-"""Settings of ``/run/config`` shown as plain columns (null when a recording predates them)."""
+_KIND_DTYPES = {bool: pl.Boolean, int: pl.Int64, float: pl.Float64, str: pl.String}
+_NOTATION = ("sampler", "burn_in", "iterations")  # method options with columns of their own, first
+CONFIG_COLUMNS = {o.name: _KIND_DTYPES[o.kind] for o in METHOD_OPTIONS if o.name not in _NOTATION}
+"""The method options (:data:`kamlog.method_options.METHOD_OPTIONS`) beside sampler, burn-in and iterations,
+as columns: the run's value, the default when its recording predates the option, null when the option does
+not apply to the run (a Kameleon option of an RW run, a grasp option of an analytic target)."""
+Z_ITERATIONS = {1000: 4000, 2000: 3000}
+"""[0, z] iterations by the burn-in of the run that produced z (the paper's text): the row's own iterations."""
 
 _ROW_SCHEMA = {
     "run": pl.String,
@@ -160,13 +157,36 @@ def _frame(messages: list[Any], schema: dict[str, Any]) -> pl.DataFrame:
 # --------------------------------------------------------------------------------------------------
 
 
-def configuration_label(sampler: str, burn_in: int, prior_kind: str, source_burn_in: int | None = None) -> str:
-    """The paper's row label of a run: ``RW MCMC``, ``MCMC Kameleon [1000,np]``, ``[0,z from 1000]`` ..."""
+def configuration_label(
+    sampler: str,
+    burn_in: int,
+    prior_kind: str,
+    source_burn_in: int | None = None,
+    config: dict[str, Any] | None = None,
+) -> str:
+    """The label of a run's configuration: the paper's row (``RW MCMC``, ``MCMC Kameleon [1000,np]``,
+    ``[0,z from 1000]`` ...), then the method options of ``config`` that differ from the row's
+    (:func:`row_differences`), e.g. ``MCMC Kameleon [1000,np] approach=none``."""
     if sampler == "rw":
-        return "RW MCMC" if prior_kind in ("rw", "np") else f"RW MCMC [{prior_kind}]"
-    if prior_kind == "z":
-        return f"MCMC Kameleon [{burn_in},z" + (f" from {source_burn_in}]" if source_burn_in is not None else "]")
-    return f"MCMC Kameleon [{burn_in},{prior_kind}]"
+        row = "RW MCMC" if prior_kind in ("rw", "np") else f"RW MCMC [{prior_kind}]"
+    elif prior_kind == "z":
+        row = f"MCMC Kameleon [{burn_in},z" + (f" from {source_burn_in}]" if source_burn_in is not None else "]")
+    else:
+        row = f"MCMC Kameleon [{burn_in},{prior_kind}]"
+    found = row_differences(config, prior_kind, source_burn_in) if config is not None else {}
+    return f"{row} {label_text(found)}" if found else row
+
+
+def row_differences(config: dict[str, Any], prior_kind: str, source_burn_in: int | None = None) -> dict[str, Any]:
+    """The method options of a run's ``config`` that its row label does not already say, and that differ
+    from the row's: the sampler and a Kameleon run's burn-in are in the row; a row's iterations are
+    5000, or those of its [0, z] row (:data:`Z_ITERATIONS`); an RW run's burn-in is 0; the rest are the
+    options' defaults."""
+    kameleon = config.get("sampler", "kameleon") == "kameleon"
+    reference: dict[str, Any] = {} if kameleon else {"burn_in": 0}
+    if prior_kind == "z" and source_burn_in in Z_ITERATIONS:
+        reference["iterations"] = Z_ITERATIONS[source_burn_in]
+    return differences(config, reference, skip=("sampler", "burn_in") if kameleon else ("sampler",))
 
 
 def prior_kind(config: dict[str, Any], prior: dict[str, Any], object_name: str) -> str:
@@ -281,7 +301,7 @@ def _run_row(path: Path) -> dict[str, Any]:
         "sampler": sampler,
         "burn_in": burn_in,
         "prior_kind": kind,
-        "configuration": configuration_label(sampler, burn_in, kind, source_burn_in),
+        "configuration": configuration_label(sampler, burn_in, kind, source_burn_in, config),
         "source_run": prior.get("source_run"),
         "source_object": prior.get("source_object"),
         "source_burn_in": source_burn_in,
@@ -376,17 +396,11 @@ def rule_counts(evaluations: list[Any], burn_in: int) -> dict[str, int | None]:
 
 
 def config_columns(config: dict[str, Any]) -> dict[str, Any]:
-    """The :data:`CONFIG_COLUMNS` settings of a run's config (null where the config lacks them)."""
-    out: dict[str, Any] = {}
-    for key, dtype in CONFIG_COLUMNS.items():
-        value = config.get(key)
-        if dtype == pl.Float64:
-            try:
-                value = None if value is None else float(value)
-            except (TypeError, ValueError):
-                value = None
-        out[key] = None if value is None else value if dtype == pl.Float64 else str(value)
-    return out
+    """The :data:`CONFIG_COLUMNS` of a run's config (its default where the config lacks one, null where
+    it does not apply to the run or is not of the option's kind)."""
+    values = method_values(config)
+    kinds = {o.name: o.kind for o in METHOD_OPTIONS}
+    return {key: values[key] if type(values[key]) is kinds[key] else None for key in CONFIG_COLUMNS}
 
 
 def _ess(log_density: np.ndarray) -> float | None:

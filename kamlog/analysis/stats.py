@@ -87,16 +87,21 @@ _PRIOR_ORDER = ("rw", "np", "p", "c", "z")
 
 
 def configuration_key(label: str) -> tuple:
-    """Sort key: the paper's rows first, in order; then other labels by sampler, burn-in and prior."""
+    """Sort key: the paper's rows first, in order; then other labels by sampler, burn-in and prior; a row's
+    labels with method options that differ (``... approach=none``) right after the row's own."""
+    words = label.split(" ")
+    while words and "=" in words[-1]:
+        words.pop()
+    row, differences = " ".join(words), label[len(" ".join(words)) :].strip()
     order = _configuration_order()
-    if label in order:
-        return (0, order.index(label), 0, 0, label)
-    match = re.search(r"\[(\d+),(\w+)", label)
+    if row in order:
+        return (0, order.index(row), 0, 0, row, differences)
+    match = re.search(r"\[(\d+),(\w+)", row)
     if match is None:
-        return (1, 0, 0, 0, label)
+        return (1, 0, 0, 0, row, differences)
     prior = match.group(2)
     rank = _PRIOR_ORDER.index(prior) if prior in _PRIOR_ORDER else len(_PRIOR_ORDER)
-    return (1, 1 if label.startswith("MCMC Kameleon") else 0, int(match.group(1)), rank, label)
+    return (1, 1 if row.startswith("MCMC Kameleon") else 0, int(match.group(1)), rank, row, differences)
 
 
 def summarise(table: pl.DataFrame, by: Sequence[str] = ("object", "configuration")) -> pl.DataFrame:
@@ -349,7 +354,10 @@ def short_run_labels(runs: pl.DataFrame) -> list[str]:
         kept = [
             token
             for token in rest.split("_")
-            if token.lower() not in shown and token.lower() not in words and token.lower().lstrip("b") not in words
+            if token.lower() not in shown
+            and token.lower() not in words
+            and token.lower().lstrip("b") not in words
+            and not set(re.split(r"[^0-9a-z]+", token.lower())) - {""} <= words  # approach-none: approach=none
         ]
         labels.append(middle_ellipsis("_".join(kept) or name, SHORT_LABEL))
     return labels
