@@ -7,7 +7,8 @@ runs of one configuration differ in). :data:`METHOD_OPTIONS` is that set, read f
 option is a method option unless its declaration says otherwise.
 
 An option applies to a run when its scope does (Kameleon options to Kameleon runs, grasp options to
-grasp-target runs); one that does not apply changes nothing and tells no runs apart.
+grasp-target runs; the random initial history's size and kind to Kameleon runs that draw one); one that
+does not apply changes nothing and tells no runs apart.
 :func:`method_values` reads a recorded ``/run/config`` (a key it lacks, from a recording made before the
 option existed, reads as the option's default), :func:`differences` names the applicable options that
 differ from a reference (by default the table's defaults), :func:`label_text` writes them for a label
@@ -33,11 +34,20 @@ NAME_DIFFERENCES = 2
 NAME_LENGTH = 40
 """The longest spelt-out differences in a file name (longer: a hash of them)."""
 
+RANDOM_HISTORY = ("initial_history_size", "np_history")
+"""Options that shape the random initial history only: a run with a prior (a recording or seed file) starts
+from the prior's states instead, and an RW run draws just its start state from it."""
+
 _DEFAULTS = {o.name: o.default for o in OPTIONS}
 
 
 def applies(option: Option, config: Mapping[str, Any]) -> bool:
-    """Whether ``option`` has an effect on the run of ``config`` (its scope: any, Kameleon or grasp runs)."""
+    """Whether ``option`` has an effect on the run of ``config``: its scope (any, Kameleon or grasp runs), and
+    for the options of the random initial history (:data:`RANDOM_HISTORY`) a Kameleon run without a prior."""
+    if option.name in RANDOM_HISTORY and (
+        config.get("sampler", _DEFAULTS["sampler"]) != "kameleon" or config.get("prior", "random") != "random"
+    ):
+        return False
     if option.scope == "kameleon":
         return config.get("sampler", _DEFAULTS["sampler"]) == "kameleon"
     if option.scope == "grasp":

@@ -166,9 +166,10 @@ def _grid(folder):
     return rows
 
 
-GRID = " iterations=200 n_subsample=20 adapt_nu=false initial_history_size=50"
+GRID = " iterations=200 n_subsample=20 adapt_nu=false"
 """What the labels of :func:`_grid`'s runs add to the paper's rows: write_grasp_like's settings that are not
-Table I's (a 200-iteration run, a history of 50, z of 20, a fixed nu)."""
+Table I's (a 200-iteration run, z of 20, a fixed nu); the np rows' random history of 50 too (:data:`NP`)."""
+NP = GRID + " initial_history_size=50"
 
 
 def test_summarise_gives_mean_sd_and_n_over_seeds(tmp_path):
@@ -176,7 +177,7 @@ def test_summarise_gives_mean_sd_and_n_over_seeds(tmp_path):
     table = stats_table([tmp_path])
     assert len(table) == 13
     summary = summarise(table)
-    is_np = pl.col("configuration") == "MCMC Kameleon [50,np]" + GRID
+    is_np = pl.col("configuration") == "MCMC Kameleon [50,np]" + NP
     plate = summary.filter((pl.col("object") == "plate") & is_np).row(0, named=True)
     values = table.filter((pl.col("object") == "plate") & (pl.col("prior_kind") == "np"))
     for column in ("feasible", "feasible_sampling", "best_epsilon", "acceptance_sampling"):
@@ -196,7 +197,7 @@ def test_layouts_put_configurations_and_objects_in_the_paper_order(tmp_path):
     table = stats_table([tmp_path])
     t2 = layout(table, "table2")
     assert t2.columns == ["configuration", "pitcher", "pan", "plate"]
-    assert t2["configuration"].to_list() == ["MCMC Kameleon [50,np]" + GRID, "MCMC Kameleon [50,p]" + GRID]
+    assert t2["configuration"].to_list() == ["MCMC Kameleon [50,np]" + NP, "MCMC Kameleon [50,p]" + GRID]
     single = run_row(rows[("pan", "p", 0)])["feasible"]
     assert t2.filter(pl.col("configuration") == "MCMC Kameleon [50,p]" + GRID)["pan"].item() == str(single)
     seeds = [run_row(rows[("pitcher", "np", s)])["feasible"] for s in range(3)]
