@@ -29,7 +29,7 @@ from kamlog.options import Option
 
 METHOD_OPTIONS: tuple[Option, ...] = tuple(o for o in OPTIONS if o.method)
 """The method options, in the options table's order."""
-NAME_DIFFERENCES = 2
+NAME_DIFFERENCES = 3
 """At most this many differences are spelt out in a file name (more: a hash of them)."""
 NAME_LENGTH = 40
 """The longest spelt-out differences in a file name (longer: a hash of them)."""

@@ -64,8 +64,10 @@ def write_grasp_like(
     history: int = 50,
     n_subsample: int = 20,
     flush_interval: float = 1.0,
+    options: dict | None = None,
 ) -> Path:
-    """Write one grasp-like run recording and return its path (see the module docstring)."""
+    """Write one grasp-like run recording and return its path (see the module docstring); ``options``
+    overrides or adds keys of its ``/run/config``."""
     rng = np.random.default_rng(seed)
     path = Path(path)
     config = {
@@ -90,6 +92,7 @@ def write_grasp_like(
         "hold_test": True,
         "preshape": "centric",
         "start": "auto",
+        **(options or {}),
     }
     states = np.concatenate([rng.uniform(-0.3, 0.3, (history, 3)), rng.normal(size=(history, 4))], axis=1)
     start_index = int(rng.integers(history))

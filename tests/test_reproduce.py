@@ -32,6 +32,7 @@ from kamlog.analysis.experiments import (
 from kamlog.analysis.tasks import PARTIAL_SUFFIX, Task, run_task
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
+from kamlog.method_options import METHOD_OPTIONS
 from kamlog.recording import read
 from kamlog.seeds import read_seed
 from kamlog.sim.catalogue import LEARNING_OBJECTS, SIMILAR, TRANSFER_OBJECTS
@@ -267,6 +268,8 @@ def check_grid_outputs(result, out: Path, seeds: int) -> None:
             initial = read(t.path, topics=["/chain/initial"])["/chain/initial"].row(0, named=True)
             assert initial["kind"] == "subsample" and initial["start_index"] == len(initial["states"]) - 1
     assert result.runs.height == seeds * RUNS_PER_SEED
+    csv_columns = set(pl.read_csv(out / "runs.csv", n_rows=1).columns)
+    assert {o.name for o in METHOD_OPTIONS} <= csv_columns  # every method option is a runs.csv column
     assert result.runs["iterations"].to_list() == [t.config.iterations for t in tasks if t.config is not None]
     for table in paper.TABLES:
         comparison = result.comparisons[table]

@@ -160,9 +160,13 @@ def feasible_evaluations(recording, path: Path) -> tuple[pl.DataFrame, dict[str,
             )
         raise RecordingError(f"{path}: a kamlog recording without {channels.RUN_CONFIG.topic} (not a run recording)")
     row = head.row(0, named=True)
+    from kamlog.analysis.run_rows import run_configuration  # run_rows counts distinct grasps with this module
+
     config = _json(row["config"]) or {}
     obj = _json(row.get("object")) or {}
-    config["_object_name"] = str(obj.get("name") if obj else config.get("target", "grasp"))
+    object_name = str(obj.get("name") if obj else config.get("target", "grasp"))
+    configuration = run_configuration(config, _json(row.get("prior")) or {}, object_name)
+    config["_object_name"], config["_configuration"] = object_name, configuration
     empty = pl.DataFrame(
         schema={
             "iteration": pl.Int64,
@@ -247,6 +251,7 @@ SCHEMA: dict[str, Any] = {
     "run": pl.String,
     "path": pl.String,
     "object": pl.String,
+    "configuration": pl.String,
     "cluster": pl.Int64,
     "first_iteration": pl.Int64,
     "iteration": pl.Int64,
@@ -295,6 +300,7 @@ def _run_grasps(path: Path, frame: pl.DataFrame, config: dict[str, Any], toleran
             "run": path.stem,
             "path": str(path),
             "object": config["_object_name"],
+            "configuration": config["_configuration"],
             "cluster": label,
             "first_iteration": int(iterations[members].min()),
             "iteration": int(iterations[best]),

@@ -46,7 +46,7 @@ RUN_COLUMNS = (
     "wall_seconds",
 )
 CLAIM_COLUMNS = ("claim", "statement", "object", "a", "b", "n_a", "n_b", "mean_a", "mean_b", "ratio", "p", "verdict")
-GRASP_COLUMNS = ("run", "cluster", "first_iteration", "size", "epsilon", "lift_outcome", "lift_slip",
+GRASP_COLUMNS = ("run", "configuration", "cluster", "first_iteration", "size", "epsilon", "lift_outcome", "lift_slip",
                  "x", "y", "z", "qw", "qx", "qy", "qz", "fingers")  # fmt: skip
 
 _STYLE = """

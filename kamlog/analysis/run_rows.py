@@ -189,6 +189,13 @@ def row_differences(config: dict[str, Any], prior_kind: str, source_burn_in: int
     return differences(config, reference, skip=("sampler", "burn_in") if kameleon else ("sampler",))
 
 
+def run_configuration(config: dict[str, Any], prior: dict[str, Any], object_name: str) -> str:
+    """The :func:`configuration_label` of a run from its recorded ``/run/config`` config and prior."""
+    sampler, burn_in = str(config.get("sampler")), int(config.get("burn_in") or 0)
+    source_burn_in = _as_int(prior.get("source_burn_in"))
+    return configuration_label(sampler, burn_in, prior_kind(config, prior, object_name), source_burn_in, config)
+
+
 def prior_kind(config: dict[str, Any], prior: dict[str, Any], object_name: str) -> str:
     """The paper's prior label (np, p, c, z; rw for an RW run from a random start) of a run."""
     kind = prior.get("kind", "random")
