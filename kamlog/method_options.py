@@ -34,6 +34,9 @@ NAME_DIFFERENCES = 3
 NAME_LENGTH = 40
 """The longest spelt-out differences in a file name (longer: a hash of them)."""
 
+ROW_OPTIONS = ("sampler", "burn_in", "iterations")
+"""The method options that a label's paper row shows (``MCMC Kameleon [1000,np]``) and that ``kamlog reproduce``
+sets for each row itself."""
 RANDOM_HISTORY = ("initial_history_size", "np_history")
 """Options that shape the random initial history only: a run with a prior (a recording or seed file) starts
 from the prior's states instead, and an RW run draws just its start state from it."""
@@ -123,3 +126,11 @@ def name_text(found: Mapping[str, Any]) -> str:
         return text
     canonical_json = json.dumps(dict(found), sort_keys=True, separators=(",", ":"))
     return "opts-" + hashlib.sha256(canonical_json.encode()).hexdigest()[:8]
+
+
+def protocol_text(config: Mapping[str, Any]) -> str:
+    """The method options of ``config`` other than :data:`ROW_OPTIONS` that differ from their defaults, as a
+    label writes them: what a ``kamlog reproduce --config`` file changed for every run (empty for Table I's).
+    ``config`` may be a stats-table row, whose nulls (options that do not apply) count as unset."""
+    present = {key: value for key, value in config.items() if value is not None}
+    return label_text(differences(present, skip=ROW_OPTIONS))

@@ -7,8 +7,9 @@ import polars as pl
 import pytest
 from grasp_like import write_grasp_like
 
+from kamlog.analysis.experiments import reproduce
 from kamlog.analysis.grasps import grasps
-from kamlog.analysis.report import feasible_figure
+from kamlog.analysis.report import feasible_figure, report
 from kamlog.analysis.run_rows import configuration_label, stats_table
 from kamlog.analysis.stats import configuration_key, layout, summarise
 from kamlog.config import OPTIONS, RunConfig
@@ -119,3 +120,15 @@ def test_grasps_and_the_report_tell_the_configurations_apart(tmp_path):
     plt.close(figure)
     assert len(titles) == 2 and titles[1] == titles[0] + " approach=none"
     assert listed.filter(pl.col("run") == "run")["configuration"].n_unique() == 2
+
+
+def test_a_reproduction_with_method_options_names_them_beside_the_paper_s_rows(tmp_path):
+    out = tmp_path / "grid"
+    base = RunConfig(target="gaussian", kernel_width=1.0)
+    result = reproduce("table2", out=out, base=base, iterations_scale=0.01, executor="inline")
+    assert result.report.ok and result.options == "kernel_width=1.0"
+    assert "kernel_width=1.0" in (out / "table2.md").read_text().splitlines()[0]
+    assert "kernel_width=1.0; paper: one run" in result.text(wide=True)
+    assert set(result.runs["kernel_width"].to_list()) == {1.0, None}  # null: an RW run, where it does not apply
+    page = report(out, tmp_path / "report.html").read_text()
+    assert "MCMC Kameleon [1000,np] kernel_width=1.0" in page and "RW MCMC<" in page  # RW has no kernel width

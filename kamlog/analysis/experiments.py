@@ -31,6 +31,7 @@ from kamlog.analysis.tasks import Task, TaskOutcome
 from kamlog.analysis.terminal import TerminalTable, terminal_width
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
+from kamlog.method_options import protocol_text
 
 WHICH = ("table2", "table3", "all")
 SOURCES = ("p", "np")
@@ -343,6 +344,8 @@ class Reproduction:
     figures: dict[str, Path]
     out: Path
     claims: pl.DataFrame | None = None
+    options: str = ""
+    """The method options the protocol's base changed from Table I (``local_moves=0.5``; empty for none)."""
 
     def text(self, *, width: int | None = None, wide: bool = False) -> str:
         """The tables (fitted to ``width``, default the terminal's; every column with ``wide``) and where
@@ -350,7 +353,9 @@ class Reproduction:
         width = width or terminal_width()
         parts = []
         for table, frame in self.tables.items():
-            parts.append(paper.TITLES[table] + f" ({paper.OURS}; paper: one run)")
+            parts.append(
+                paper.TITLES[table] + f" ({paper.OURS}; {self.options + '; ' if self.options else ''}paper: one run)"
+            )
             parts.append(TerminalTable(frame, keep=1, columns_option=False).text(width=width, wide=wide))
         parts += [f"figures: {', '.join(str(p) for p in self.figures.values())}", f"runs: {self.out / 'runs.csv'}"]
         if self.claims is not None:
@@ -423,14 +428,18 @@ def reproduce(
     subtitle = f"{rng_seeds} seed{'s' if rng_seeds > 1 else ''}, iterations × {iterations_scale:g}"
     if first_seed:
         subtitle += f", seed indices {first_seed}–{first_seed + rng_seeds - 1}"
+    options = protocol_text((base or RunConfig()).to_dict())
+    if options:
+        subtitle += f", {options}"
     for table in tables_of(which):
         ours = summarise_runs(runs.filter(pl.col("table") == table))
         comparisons[table] = paper.compare(ours, table)
         tables[table] = paper.wide(comparisons[table], table)
-        (out / f"{table}.md").write_text(f"{paper.TITLES[table]} ({paper.OURS})\n\n{paper.markdown(tables[table])}\n")
+        title = f"{paper.TITLES[table]} ({paper.OURS}{'; ' + options if options else ''})"
+        (out / f"{table}.md").write_text(f"{title}\n\n{paper.markdown(tables[table])}\n")
         figures[table] = paper.figure(comparisons[table], table, out / f"{table}.png", subtitle=subtitle)
     tested = _write_claims(runs, out)
-    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested)
+    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested, options)
 
 
 def _write_claims(runs: pl.DataFrame, out: Path) -> pl.DataFrame:

@@ -200,11 +200,16 @@ def _reproduction(folder: Path) -> str:
 
 def _grid_labels(runs: pl.DataFrame, folder: Path) -> pl.DataFrame:
     """A reproduction's runs under the grid's labels (the paper's rows: ``[1000,np]`` also in a grid
-    whose iterations are scaled), from its ``runs.csv``."""
+    whose iterations are scaled), from its ``runs.csv``, and the method options its ``--config`` changed."""
+    from kamlog.method_options import protocol_text
+
     grid = pl.read_csv(folder / "runs.csv", infer_schema_length=None, columns=["path", "object", "configuration"])
     labels = {str(Path(p).resolve()): (o, c) for p, o, c in grid.iter_rows()}
-    keys = [str(Path(p).resolve()) for p in runs["path"].to_list()]
-    found = [labels.get(k, (o, c)) for k, o, c in zip(keys, runs["object"], runs["configuration"], strict=True)]
+    found = []
+    for row in runs.iter_rows(named=True):
+        object_name, label = labels.get(str(Path(row["path"]).resolve()), (row["object"], None))
+        options = protocol_text(row) if label is not None else ""
+        found.append((object_name, row["configuration"] if label is None else f"{label} {options}".strip()))
     return runs.with_columns(
         pl.Series("object", [f[0] for f in found], dtype=pl.String),
         pl.Series("configuration", [f[1] for f in found], dtype=pl.String),

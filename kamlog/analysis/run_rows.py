@@ -28,7 +28,7 @@ from kamlog.analysis.grasps import DEFAULT_TOLERANCE, distinct_count
 from kamlog.analysis.inputs import recording_paths
 from kamlog.channels import ACCEPTANCE, EVALUATION, PROPOSAL, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY
 from kamlog.errors import KamlogError, RecordingError
-from kamlog.method_options import METHOD_OPTIONS, differences, label_text, method_values
+from kamlog.method_options import METHOD_OPTIONS, ROW_OPTIONS, differences, label_text, method_values
 from kamlog.recording.frames import describe_lost
 from kamlog.recording.guard import guarded
 from kamlog.recording.reader import lost_iterations, scan
@@ -51,8 +51,7 @@ RULE_COUNTS = (
 )
 """Feasible proposals counted under each hold rule from one recording (:func:`rule_counts`)."""
 _KIND_DTYPES = {bool: pl.Boolean, int: pl.Int64, float: pl.Float64, str: pl.String}
-_NOTATION = ("sampler", "burn_in", "iterations")  # method options with columns of their own, first
-CONFIG_COLUMNS = {o.name: _KIND_DTYPES[o.kind] for o in METHOD_OPTIONS if o.name not in _NOTATION}
+CONFIG_COLUMNS = {o.name: _KIND_DTYPES[o.kind] for o in METHOD_OPTIONS if o.name not in ROW_OPTIONS}
 """The method options (:data:`kamlog.method_options.METHOD_OPTIONS`) beside sampler, burn-in and iterations,
 as columns: the run's value, the default when its recording predates the option, null when the option does
 not apply to the run (a Kameleon option of an RW run, a grasp option of an analytic target)."""
