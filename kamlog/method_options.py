@@ -1,19 +1,11 @@
 """The method options of a run: what tells two configurations apart in labels, groups and file names.
 
-A method option is an option of the options table (:data:`kamlog.config.OPTIONS`) that changes how a
-run samples: every option except those declared ``method=False`` (the target and the object, which have
-columns of their own; the prior, whose kind is the paper's [b, p] notation; the seed, which is what the
-runs of one configuration differ in). :data:`METHOD_OPTIONS` is that set, read from the table, so a new
-option is a method option unless its declaration says otherwise.
-
-An option applies to a run when its scope does (Kameleon options to Kameleon runs, grasp options to
-grasp-target runs; the random initial history's size and kind to Kameleon runs that draw one); one that
-does not apply changes nothing and tells no runs apart.
-:func:`method_values` reads a recorded ``/run/config`` (a key it lacks, from a recording made before the
-option existed, reads as the option's default), :func:`differences` names the applicable options that
-differ from a reference (by default the table's defaults), :func:`label_text` writes them for a label
-(``approach=none``) and :func:`name_text` for a file name (``approach-none``, or a short stable hash
-``opts-1a2b3c4d`` of them when they are many or long).
+A method option is an option of the options table (:data:`kamlog.config.OPTIONS`) not declared
+``method=False`` (target, object, prior and seed are not), so a new option is one. It applies to a run
+when its scope does (:func:`applies`); one that does not apply tells no runs apart. :func:`method_values`
+reads a recorded ``/run/config`` (a missing key reads as the default), :func:`differences` names the
+options that differ from a reference, :func:`label_text` writes them for a label (``approach=none``) and
+:func:`name_text` for a file name (``approach-none``, or a stable hash ``opts-1a2b3c4d`` when many).
 """
 
 from __future__ import annotations
