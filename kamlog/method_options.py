@@ -103,6 +103,15 @@ def label_text(found: Mapping[str, Any]) -> str:
     return " ".join(f"{name}={_text(value)}" for name, value in found.items())
 
 
+def row_label(label: str) -> str:
+    """A configuration label without the method options it names (``MCMC Kameleon [1000,np] approach=none``
+    is ``MCMC Kameleon [1000,np]``): the paper's row that the configuration is a variant of."""
+    words = label.split(" ")
+    while words and "=" in words[-1]:
+        words.pop()
+    return " ".join(words)
+
+
 def name_text(found: Mapping[str, Any]) -> str:
     """Differences as a file name writes them: ``approach-none``, ``approach-none_mu-0.5``; more than
     :data:`NAME_DIFFERENCES` of them, or longer than :data:`NAME_LENGTH` characters, are ``opts-`` and 8 hex
