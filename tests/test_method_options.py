@@ -71,7 +71,9 @@ def test_two_runs_differing_only_in_approach_get_two_files_and_two_configuration
     folder = tmp_path / "recordings"
     names = sorted(p.name for p in folder.iterdir())
     assert names == ["plate_kameleon_b10_np_n30_approach-none_seed4.mcap", "plate_kameleon_b10_np_n30_seed4.mcap"]
-    groups = summarise(stats_table([folder]), by=["configuration"])
+    proc = cli("stats", "recordings", "--by", "configuration", "--format", "csv", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    groups = pl.read_csv(proc.stdout.encode())
     row = "MCMC Kameleon [10,np] iterations=30"
     assert groups["configuration"].to_list() == [row, row + " approach=none"]
     assert groups["n"].to_list() == [1, 1]
