@@ -114,10 +114,15 @@ def layout_columns(
         .agg(pl.col(value).cast(pl.Float64).mean().alias("mean"), pl.col(value).drop_nulls().alias("values"))
         .with_columns(pl.col("values").list.len().alias("n"), *columns("values"))
     )
+    from kamlog.method_options import row_label
+
     published = paper.PUBLISHED[kind] if value == "feasible" else {}
-    if published:
-        groups = groups.join(paper.published(kind), on=["configuration", "object"], how="left").with_columns(
-            marks("paper", "mean")
+    if published:  # a variant of a paper row (``... approach=none``) stands beside that row's count
+        rows_of = pl.col("configuration").map_elements(row_label, return_dtype=pl.String)
+        groups = (
+            groups.with_columns(rows_of.alias("_row"))
+            .join(paper.published(kind).rename({"configuration": "_row"}), on=["_row", "object"], how="left")
+            .with_columns(marks("paper", "mean"))
         )
     cells = {(g["object"], g["configuration"]): g for g in groups.iter_rows(named=True)}
     out: dict[str, dict[str, list[str]]] = {}
@@ -128,7 +133,7 @@ def layout_columns(
                 "–" if g is None else range_cell(g["median"], g["q10"], g["q90"], g["n"], integer) for g in mine
             ]
         }
-        papers = [published.get(c, {}).get(obj) for c in configurations]
+        papers = [published.get(row_label(c), {}).get(obj) for c in configurations]
         if any(v is not None for v in papers):
             extra[f"{obj} paper"] = [
                 "–"
