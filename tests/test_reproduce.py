@@ -32,6 +32,7 @@ from kamlog.analysis.experiments import (
 from kamlog.analysis.tasks import PARTIAL_SUFFIX, Task, run_task
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
+from kamlog.method_options import METHOD_OPTIONS
 from kamlog.recording import read
 from kamlog.seeds import read_seed
 from kamlog.sim.catalogue import LEARNING_OBJECTS, SIMILAR, TRANSFER_OBJECTS
@@ -223,7 +224,12 @@ def test_summary_and_comparison_cells():
     assert comparison["object"].to_list()[:3] == ["pitcher", "pan", "plate"]
     wide = paper.wide(comparison, "table2")
     first = wide.row(0, named=True)
-    assert (first["pitcher"], first["pan"], first["pan paper"]) == ("–", "4.0 ± 3.0", "3")
+    assert (first["pitcher"], first["pitcher paper"]) == ("–", "12")  # not run: the paper's count alone
+    assert (first["pan"], first["pan median [10–90 %]"], first["pan paper"]) == (
+        "4.0 ± 3.0",
+        "4 [1.6–6.4]",
+        "3 inside, ✓3×",
+    )
     assert wide.filter(pl.col("configuration") == "MCMC Kameleon [2000,p]")["plate"][0] == "9.0"
 
 
@@ -267,6 +273,8 @@ def check_grid_outputs(result, out: Path, seeds: int) -> None:
             initial = read(t.path, topics=["/chain/initial"])["/chain/initial"].row(0, named=True)
             assert initial["kind"] == "subsample" and initial["start_index"] == len(initial["states"]) - 1
     assert result.runs.height == seeds * RUNS_PER_SEED
+    csv_columns = set(pl.read_csv(out / "runs.csv", n_rows=1).columns)
+    assert {o.name for o in METHOD_OPTIONS} <= csv_columns  # every method option is a runs.csv column
     assert result.runs["iterations"].to_list() == [t.config.iterations for t in tasks if t.config is not None]
     for table in paper.TABLES:
         comparison = result.comparisons[table]

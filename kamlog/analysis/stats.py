@@ -17,10 +17,12 @@ from collections.abc import Iterable, Sequence
 import orjson
 import polars as pl
 
+from kamlog.analysis import spread
 from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.analysis.run_rows import RULE_COUNTS, stats_table
 from kamlog.analysis.terminal import TerminalTable, middle_ellipsis
 from kamlog.errors import KamlogError
+from kamlog.method_options import row_label
 
 TABLE2_ROWS = (
     "RW MCMC",
@@ -87,16 +89,19 @@ _PRIOR_ORDER = ("rw", "np", "p", "c", "z")
 
 
 def configuration_key(label: str) -> tuple:
-    """Sort key: the paper's rows first, in order; then other labels by sampler, burn-in and prior."""
+    """Sort key: the paper's rows first, in order; then other labels by sampler, burn-in and prior; a row's
+    labels with method options that differ (``... approach=none``) right after the row's own."""
+    row = row_label(label)
+    differences = label[len(row) :].strip()
     order = _configuration_order()
-    if label in order:
-        return (0, order.index(label), 0, 0, label)
-    match = re.search(r"\[(\d+),(\w+)", label)
+    if row in order:
+        return (0, order.index(row), 0, 0, row, differences)
+    match = re.search(r"\[(\d+),(\w+)", row)
     if match is None:
-        return (1, 0, 0, 0, label)
+        return (1, 0, 0, 0, row, differences)
     prior = match.group(2)
     rank = _PRIOR_ORDER.index(prior) if prior in _PRIOR_ORDER else len(_PRIOR_ORDER)
-    return (1, 1 if label.startswith("MCMC Kameleon") else 0, int(match.group(1)), rank, label)
+    return (1, 1 if row.startswith("MCMC Kameleon") else 0, int(match.group(1)), rank, row, differences)
 
 
 def summarise(table: pl.DataFrame, by: Sequence[str] = ("object", "configuration")) -> pl.DataFrame:
@@ -174,9 +179,11 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
         value: the numeric column shown (default: feasible proposals over the whole run).
 
     Returns:
-        A frame of strings: ``configuration`` and one column per object. A cell is the plain value
-        for a single run, ``mean ± sd`` over several runs (seeds), ``–`` when empty, and ends with
-        ``†`` when it includes truncated runs.
+        A frame of strings: ``configuration`` and per object its column, ``<object> median [10–90 %]``
+        and, for feasible proposals in the paper's cells, ``<object> paper`` with the marks of
+        :mod:`kamlog.analysis.spread`. An object's cell is the plain value for a single run,
+        ``mean ± sd`` over several runs (seeds), ``–`` when empty, and ends with ``†`` when it includes
+        truncated runs.
 
     Raises:
         KamlogError: unknown layout or value column, or no run of that table in ``table``.
@@ -203,9 +210,11 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
         cells[(g["configuration"], g["object"])] = _cell(
             g[f"{value}_mean"], g[f"{value}_sd"], g["n"], g.get("n_truncated", 0), integer
         )
+    extra = spread.layout_columns(rows, kind, value, configurations, integer)  # median [10–90 %], paper
     data = {"configuration": configurations}
     for obj in objects:
         data[obj] = [cells.get((c, obj), "–") for c in configurations]
+        data.update(extra.get(obj, {}))
     return pl.DataFrame(data, schema=dict.fromkeys(data, pl.String))
 
 
@@ -349,7 +358,10 @@ def short_run_labels(runs: pl.DataFrame) -> list[str]:
         kept = [
             token
             for token in rest.split("_")
-            if token.lower() not in shown and token.lower() not in words and token.lower().lstrip("b") not in words
+            if token.lower() not in shown
+            and token.lower() not in words
+            and token.lower().lstrip("b") not in words
+            and not set(re.split(r"[^0-9a-z]+", token.lower())) - {""} <= words  # approach-none: approach=none
         ]
         labels.append(middle_ellipsis("_".join(kept) or name, SHORT_LABEL))
     return labels
@@ -367,6 +379,9 @@ def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
         shortened = not wide and shown["run"].to_list() != df["run"].to_list()
         note = ("run: names shortened (object, configuration and seed have columns); full names: --wide",) * shortened
         return TerminalTable(shown, keep=keep, priority=RUN_PRIORITY, notes=note + _tolerance_note(shown))
+    if any(c.endswith(spread.RANGE_HEADER) for c in shown.columns):  # a layout: fold whole objects
+        note = spread.NOTE if any(c.endswith(" paper") for c in shown.columns) else spread.RANGE_NOTE
+        return TerminalTable(shown, keep=1, notes=(note,), groups=spread.object_groups(shown.columns))
     return TerminalTable(shown, keep=1)
 
 
@@ -434,3 +449,19 @@ __all__ = [
     "summarise",
     "terminal_table",
 ]
+
+
+def damage_notes(runs: pl.DataFrame) -> list[str]:
+    """One note line per kind of damage among the runs a table was built from (``kamlog stats`` prints them)."""
+    notes = []
+    if (runs["status"] == "damaged").any():
+        notes.append(
+            f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
+            "intact chunks only (status damaged)"
+        )
+    if runs["truncated"].any():
+        notes.append(
+            f"kamlog: note: {int(runs['truncated'].sum())} truncated recording(s) counted up to their last complete "
+            "chunk (status truncated; † in layouts)"
+        )
+    return notes
