@@ -15,7 +15,7 @@ grpc=${GRPC_PORT:-9877}
 viewer=$(python -c 'import pathlib, rerun_cli; print(pathlib.Path(rerun_cli.__file__).with_name("rerun"))')
 "$viewer" --serve-web --web-viewer-port "$web" --port "$grpc" > "$work/rerun.log" 2>&1 &
 server=$!
-trap 'kill $server 2>/dev/null; wait $server 2>/dev/null; rm -rf "$work"' EXIT
+trap 'kill $server 2>/dev/null; wait $server 2>/dev/null || true; rm -rf "$work"' EXIT
 sleep 3
 python - "$web" "$grpc" "$work" <<'EOF'
 import subprocess, sys, time
