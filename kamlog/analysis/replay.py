@@ -72,7 +72,7 @@ class ReplayServer:
     """A replay served over gRPC, with Rerun's web viewer pointed at it.
 
     It serves while it is kept: Rerun shuts a gRPC server down with its ``RecordingStream``, which this
-    holds (a replay that returned only the URL served for a moment and then nothing).
+    holds.
 
     Attributes:
         url: the gRPC server (``rerun+http://127.0.0.1:PORT/proxy``), for ``rerun URL`` or a web viewer.
