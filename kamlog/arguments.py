@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,31 @@ def run_option_problems(given: Mapping[str, Any], config: RunConfig) -> tuple[li
                 f"--burn-in {given['burn_in']}: RW does not adapt; the burn-in only splits its counts into phases"
             )
     return refusals, warnings
+
+
+def check_run_options(given: Mapping[str, Any], config: RunConfig, out: str | None, *, seed_file: bool) -> None:
+    """``kamlog run``'s checks before anything loads: options that do not apply (refused, or one warning line
+    each), a missing mesh file, a run recording given as ``--seed-file``, an output that is the prior.
+
+    Raises:
+        KamlogError: naming the option and the problem.
+    """
+    refusals, notes = run_option_problems(given, config)
+    if refusals:
+        raise KamlogError("; ".join(refusals))
+    for note in notes:
+        warnings.warn(note, stacklevel=3)
+    mesh = Path(config.object)
+    if config.target == "grasp" and mesh.suffix.lower() in (".stl", ".obj", ".ply") and not mesh.is_file():
+        # before the simulator and the mesh libraries load: a mistyped path answers at once
+        raise KamlogError(f"object mesh {config.object}: no such file")
+    if given.get("prior") not in (None, "random"):
+        if seed_file:
+            from kamlog.seeds import require_seed_file
+
+            require_seed_file(given["prior"])
+        if out is not None:
+            check_not_input(Path(out), [given["prior"]], "initial history")
 
 
 def output_path(out: str | os.PathLike | None, default_name: str | None) -> Path | None:

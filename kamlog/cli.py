@@ -133,28 +133,6 @@ def user_errors(func):
     return wrapper
 
 
-def _check_run_options(given: dict, config, out: str | None, *, seed_file: bool) -> None:
-    """Refuse options that do not apply (or warn in one line), a run recording as --seed-file, -o = an input."""
-    from kamlog.arguments import check_not_input, run_option_problems
-
-    refusals, notes = run_option_problems(given, config)
-    if refusals:
-        raise KamlogError("; ".join(refusals))
-    for note in notes:
-        warnings.warn(note, stacklevel=2)
-    mesh = Path(config.object)
-    if config.target == "grasp" and mesh.suffix.lower() in (".stl", ".obj", ".ply") and not mesh.is_file():
-        # before the simulator and the mesh libraries load: a mistyped path answers at once
-        raise KamlogError(f"object mesh {config.object}: no such file")
-    if given.get("prior") not in (None, "random"):
-        if seed_file:
-            from kamlog.seeds import require_seed_file
-
-            require_seed_file(given["prior"])
-        if out is not None:
-            check_not_input(Path(out), [given["prior"]], "initial history")
-
-
 def _with_run_options(func):
     """Give ``func`` (taking ``**options``) one ``--option`` per CLI option of the run options' table.
 
@@ -224,7 +202,9 @@ def run(
             raise KamlogError("--seed-file and --prior both name an initial history; give one")
         given["prior"] = str(seed_file)
     run_config, set_by_user = resolve(given, config)
-    _check_run_options(set_by_user, run_config, out, seed_file=seed_file is not None)
+    from kamlog.arguments import check_run_options
+
+    check_run_options(set_by_user, run_config, out, seed_file=seed_file is not None)
     if not 1 <= chains <= 1024:
         raise KamlogError(f"--chains must be an integer in [1, 1024] (got {chains})")
     if chains > 1:
@@ -289,79 +269,32 @@ def stats(
 ) -> None:
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
-    from kamlog.analysis import stats as st
-    from kamlog.analysis.inputs import recording_paths
-    from kamlog.analysis.outputs import check_output
-    from kamlog.arguments import check_not_input, output_path
+    from kamlog.analysis.commands import stats_command
 
-    out = output_path(out_arg, None)
-    check_output(out, force=force)
-    picked = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
-    if (wide or picked) and fmt != "table":
-        raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
-    check_not_input(out, list(paths or []) + recording_paths(paths or [Path("recordings")]), "input")
-    if fmt == "netcdf" or view == "mcmc":
-        _stats_arviz(paths or [Path("recordings")], view, fmt, out, force, phase, by=by, layout=layout, figure=figure)
-        return
-    if view != "runs" or figure is not None:
-        from kamlog.analysis import breakdown
-
-        if view == "runs" or layout:
-            raise KamlogError(
-                "--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one"
-            )
-        table, runs = breakdown.view_report(paths or [Path("recordings")], view, by=by, figure=figure, force=force)
-        shown = breakdown.terminal_table(view, table, wide=wide or bool(picked)) if fmt == "table" else table
-        text = st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked)
-        if text is not None:
-            typer.echo(text, nl=False)
-        if figure is not None:
-            typer.echo(f"wrote {figure}", err=True)
-        _damage_notes(runs)
-        return
-    frame, runs = st.report(paths or [Path("recordings")], by=by, layout_kind=layout, value=value)
-    shown = st.terminal_table(frame, wide=wide or bool(picked)) if fmt == "table" else frame
-    text = st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked)
-    if text is not None:
-        typer.echo(text, nl=False)
-    _damage_notes(runs)
-
-
-def _stats_arviz(paths, view, fmt, out, force, phase, *, by, layout, figure) -> None:
-    """``kamlog stats --format netcdf`` (the runs as an ArviZ DataTree) and ``--view mcmc`` (its summary)."""
-    from kamlog.analysis import datatree
-    from kamlog.analysis import stats as st
-
-    if by or layout or figure is not None:
-        raise KamlogError("--format netcdf and --view mcmc take no --by, --layout or --figure")
-    if fmt == "netcdf":
-        if view not in ("runs", "mcmc"):
-            raise KamlogError(f"--format netcdf writes the runs themselves; --view {view} is a table")
-        if out is None:
-            raise KamlogError("--format netcdf: writes a binary file; give -o FILE")
-        typer.echo(f"wrote {datatree.write_netcdf(datatree.to_datatree(paths, phase=phase), out)}")
-        return
-    summary = datatree.mcmc_summary(paths, phase=phase)
-    text = st.format_table(summary, fmt, out, force=force)
-    if text is not None:
-        typer.echo(text, nl=False)
-
-
-def _damage_notes(runs) -> None:
-    """One note line per kind of damage among the runs a table was built from (damage is never silent)."""
-    if (runs["status"] == "damaged").any():
-        typer.echo(
-            f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
-            "intact chunks only (status damaged)",
-            err=True,
+    _echo(
+        stats_command(
+            paths,
+            by=by,
+            layout=layout,
+            value=value,
+            view=view,
+            figure=figure,
+            fmt=fmt,
+            out_arg=out_arg,
+            force=force,
+            wide=wide,
+            columns=columns,
+            phase=phase,
         )
-    if runs["truncated"].any():
-        typer.echo(
-            f"kamlog: note: {int(runs['truncated'].sum())} truncated "
-            "recording(s) counted up to their last complete chunk "
-            "(status truncated; † in layouts)",
-            err=True,
-        )
+    )
+
+
+def _echo(printed) -> None:
+    """Print a command's :class:`kamlog.analysis.commands.Printed`: its text on stdout, its notes on stderr."""
+    for text in printed.out:
+        typer.echo(text, nl=False)
+    for line in printed.err:
+        typer.echo(line, err=True)
 
 
 @app.command()
@@ -388,30 +321,21 @@ def grasps(
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
 ) -> None:
     """The distinct feasible grasps of runs: feasible evaluations clustered by pose, each cluster's best ε."""
-    from kamlog.analysis import grasps as gr
-    from kamlog.analysis import stats as st
-    from kamlog.analysis.inputs import recording_paths
-    from kamlog.analysis.outputs import check_output
-    from kamlog.arguments import check_not_input, output_path
+    from kamlog.analysis.commands import grasps_command
 
-    inputs = paths or [Path("recordings")]
-    tolerance = gr.Tolerance(position_tolerance, angle_tolerance)
-    out = output_path(out_arg, None)
-    check_output(out, force=force)
-    check_output(seed_out, force=force)
-    for target in (out, seed_out):
-        check_not_input(target, list(paths or []) + recording_paths(inputs), "input")
-    table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon)
-    seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output
-    if fmt == "table":
-        typer.echo(f"{len(table)} distinct feasible grasp(s), clustered at {tolerance.describe()}")
-    text = st.format_table(gr.display_frame(table) if fmt == "table" else table, fmt, out, force=force)
-    if text is not None:
-        typer.echo(text, nl=False)
-    if seed is not None and seed_out is not None:
-        from kamlog.seeds import write_seed
-
-        typer.echo(f"wrote {write_seed(seed, seed_out, force=force)}: {len(table)} grasp(s) as a chain seed", err=True)
+    _echo(
+        grasps_command(
+            paths,
+            top=top,
+            min_epsilon=min_epsilon,
+            position_tolerance=position_tolerance,
+            angle_tolerance=angle_tolerance,
+            fmt=fmt,
+            out_arg=out_arg,
+            seed_out=seed_out,
+            force=force,
+        )
+    )
 
 
 @app.command()

@@ -1,0 +1,154 @@
+"""The bodies of ``kamlog stats`` and ``kamlog grasps``: their options checked, the work, and what they print.
+
+:func:`stats_command` and :func:`grasps_command` take the commands' options as the command line gives them
+and return a :class:`Printed`: the text for stdout and the lines for stderr (notes, ``wrote …``), which
+``kamlog.cli`` echoes. Bad options are a ``KamlogError``, raised before any recording is read or file written.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from kamlog.errors import KamlogError
+
+DEFAULT_INPUT = Path("recordings")
+
+
+@dataclass
+class Printed:
+    """What a command prints: ``out`` on stdout (each item as it is), then the ``err`` lines on stderr."""
+
+    out: list[str] = field(default_factory=list)
+    err: list[str] = field(default_factory=list)
+
+    def text(self, text: str | None) -> None:
+        if text is not None:
+            self.out.append(text)
+
+
+def damage_notes(runs) -> list[str]:
+    """One note line per kind of damage among the runs a table was built from (damage is never silent)."""
+    notes = []
+    if (runs["status"] == "damaged").any():
+        notes.append(
+            f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
+            "intact chunks only (status damaged)"
+        )
+    if runs["truncated"].any():
+        notes.append(
+            f"kamlog: note: {int(runs['truncated'].sum())} truncated recording(s) counted up to their last complete "
+            "chunk (status truncated; † in layouts)"
+        )
+    return notes
+
+
+def stats_command(
+    paths: Sequence[Path] | None,
+    *,
+    by: Sequence[str] | None,
+    layout: str | None,
+    value: str,
+    view: str,
+    figure: Path | None,
+    fmt: str,
+    out_arg: str | None,
+    force: bool,
+    wide: bool,
+    columns: str | None,
+    phase: str,
+) -> Printed:
+    """``kamlog stats``: the run table, a grouping or layout of it, a ``--view``, or the ArviZ export."""
+    from kamlog.analysis import stats as st
+    from kamlog.analysis.inputs import recording_paths
+    from kamlog.analysis.outputs import check_output
+    from kamlog.arguments import check_not_input, output_path
+
+    inputs = list(paths or [DEFAULT_INPUT])
+    printed = Printed()
+    out = output_path(out_arg, None)
+    check_output(out, force=force)
+    picked = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
+    if (wide or picked) and fmt != "table":
+        raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
+    check_not_input(out, list(paths or []) + recording_paths(inputs), "input")
+    if fmt == "netcdf" or view == "mcmc":
+        _stats_arviz(printed, inputs, view, fmt, out, force, phase, by=by, layout=layout, figure=figure)
+        return printed
+    if view != "runs" or figure is not None:
+        from kamlog.analysis import breakdown
+
+        if view == "runs" or layout:
+            raise KamlogError(
+                "--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one"
+            )
+        table, runs = breakdown.view_report(inputs, view, by=by, figure=figure, force=force)
+        shown = breakdown.terminal_table(view, table, wide=wide or bool(picked)) if fmt == "table" else table
+        printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked))
+        if figure is not None:
+            printed.err.append(f"wrote {figure}")
+        printed.err += damage_notes(runs)
+        return printed
+    frame, runs = st.report(inputs, by=by, layout_kind=layout, value=value)
+    shown = st.terminal_table(frame, wide=wide or bool(picked)) if fmt == "table" else frame
+    printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked))
+    printed.err += damage_notes(runs)
+    return printed
+
+
+def _stats_arviz(printed: Printed, paths, view, fmt, out, force, phase, *, by, layout, figure) -> None:
+    """``kamlog stats --format netcdf`` (the runs as an ArviZ DataTree) and ``--view mcmc`` (its summary)."""
+    from kamlog.analysis import datatree
+    from kamlog.analysis import stats as st
+
+    if by or layout or figure is not None:
+        raise KamlogError("--format netcdf and --view mcmc take no --by, --layout or --figure")
+    if fmt == "netcdf":
+        if view not in ("runs", "mcmc"):
+            raise KamlogError(f"--format netcdf writes the runs themselves; --view {view} is a table")
+        if out is None:
+            raise KamlogError("--format netcdf: writes a binary file; give -o FILE")
+        printed.out.append(f"wrote {datatree.write_netcdf(datatree.to_datatree(paths, phase=phase), out)}\n")
+        return
+    summary = datatree.mcmc_summary(paths, phase=phase)
+    printed.text(st.format_table(summary, fmt, out, force=force))
+
+
+def grasps_command(
+    paths: Sequence[Path] | None,
+    *,
+    top: int | None,
+    min_epsilon: float | None,
+    position_tolerance: float,
+    angle_tolerance: float,
+    fmt: str,
+    out_arg: str | None,
+    seed_out: Path | None,
+    force: bool,
+) -> Printed:
+    """``kamlog grasps``: the distinct feasible grasps of runs as a table or file, and as a seed file."""
+    from kamlog.analysis import grasps as gr
+    from kamlog.analysis import stats as st
+    from kamlog.analysis.inputs import recording_paths
+    from kamlog.analysis.outputs import check_output
+    from kamlog.arguments import check_not_input, output_path
+
+    inputs = list(paths or [DEFAULT_INPUT])
+    printed = Printed()
+    tolerance = gr.Tolerance(position_tolerance, angle_tolerance)
+    out = output_path(out_arg, None)
+    check_output(out, force=force)
+    check_output(seed_out, force=force)
+    for target in (out, seed_out):
+        check_not_input(target, list(paths or []) + recording_paths(inputs), "input")
+    table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon)
+    seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output
+    if fmt == "table":
+        printed.out.append(f"{len(table)} distinct feasible grasp(s), clustered at {tolerance.describe()}\n")
+    printed.text(st.format_table(gr.display_frame(table) if fmt == "table" else table, fmt, out, force=force))
+    if seed is not None and seed_out is not None:
+        from kamlog.seeds import write_seed
+
+        printed.err.append(f"wrote {write_seed(seed, seed_out, force=force)}: {len(table)} grasp(s) as a chain seed")
+    return printed
