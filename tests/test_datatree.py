@@ -85,11 +85,27 @@ def test_netcdf_round_trips_and_the_summary_runs(grasp_runs, tmp_path):
     assert "log_pi" in result.stdout
 
 
+def test_a_configuration_of_one_run_is_shown_with_a_note_never_refused(grasp_runs, tmp_path):
+    """A folder with a one-seed configuration beside others (issue 32): its rows have no R-hat, and a note says why."""
+    lone = run(RunConfig(target="banana", iterations=40, burn_in=10, rng_seed=5), tmp_path / "banana.mcap").path
+    result = CliRunner().invoke(app, ["stats", *map(str, grasp_runs), str(lone), "--view", "mcmc", "--format", "csv"])
+    assert result.exit_code == 0, result.output
+    import polars as pl
+
+    table = pl.read_csv(result.stdout.encode())
+    banana, plate = table.filter(pl.col("object") == "banana"), table.filter(pl.col("object") == "plate")
+    assert set(banana["runs"]) == {1} and banana["r_hat"].null_count() == len(banana) > 0
+    assert banana["ess_bulk"].null_count() == 0  # one chain's ESS stands
+    assert set(plate["runs"]) == {2} and plate["r_hat"].null_count() == 0
+    notes = [line for line in result.stderr.splitlines() if line.startswith("kamlog: note:")]
+    assert len(notes) == 1 and "r_hat is null for 1 configuration(s) of one run" in notes[0] and "banana" in notes[0]
+    alone = CliRunner().invoke(app, ["stats", str(grasp_runs[0]), "--view", "mcmc"])
+    assert alone.exit_code == 0 and "r_hat is null" in alone.stderr, alone.output
+
+
 def test_what_the_export_refuses(grasp_runs, tmp_path, monkeypatch):
     with pytest.raises(KamlogError, match="--phase"):
         to_datatree(grasp_runs, phase="warmup")
-    one = CliRunner().invoke(app, ["stats", str(grasp_runs[0]), "--view", "mcmc"])
-    assert one.exit_code == 2 and "R-hat compares at least two runs" in one.stderr
     nofile = CliRunner().invoke(app, ["stats", str(grasp_runs[0]), "--format", "netcdf"])
     assert nofile.exit_code == 2 and "give -o FILE" in nofile.stderr
     short = run(

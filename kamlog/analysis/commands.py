@@ -11,6 +11,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import polars as pl
+
 from kamlog.errors import KamlogError
 
 DEFAULT_INPUT = Path("recordings")
@@ -113,6 +115,13 @@ def _stats_arviz(printed: Printed, paths, view, fmt, out, force, phase, *, by, l
         return
     summary = datatree.mcmc_summary(paths, phase=phase)
     printed.text(st.format_table(summary, fmt, out, force=force))
+    alone = summary.filter(pl.col("runs") == 1).select("object", "configuration").unique(maintain_order=True)
+    if len(alone):
+        groups = "; ".join(f"{o}, {c}" for o, c in alone.iter_rows())
+        printed.err.append(
+            f"kamlog: note: r_hat is null for {len(alone)} configuration(s) of one run (R-hat compares at least "
+            f"two runs of a configuration): {groups}"
+        )
 
 
 def grasps_command(

@@ -217,10 +217,11 @@ def mcmc_summary(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: 
 
     Returns:
         One row per (object, configuration, variable): ``runs``, ``draws``, ``mean``, ``sd``,
-        ``ess_bulk``, ``ess_tail``, ``r_hat``, ``mcse_mean``, ``mcse_sd``.
+        ``ess_bulk``, ``ess_tail``, ``r_hat`` (null for a group of one run: R-hat needs two chains),
+        ``mcse_mean``, ``mcse_sd``.
 
     Raises:
-        KamlogError: as :func:`to_datatree`, or a group of a single run (R-hat needs two chains).
+        KamlogError: as :func:`to_datatree`.
     """
     from kamlog.analysis.run_rows import stats_table
 
@@ -237,8 +238,6 @@ def mcmc_summary(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: 
             warnings.simplefilter("ignore")  # the folder's warnings were given by stats_table already
             tree = to_datatree(group_paths, phase=phase)
         chains = tree["posterior"].sizes["chain"]
-        if chains < 2:
-            raise KamlogError(f"{object_name}, {configuration}: one run; R-hat compares at least two runs of it")
         names = [v for v in SUMMARY_VARIABLES if v in tree["posterior"]] or [
             str(v) for v in tree["posterior"].data_vars
         ]
@@ -251,10 +250,11 @@ def mcmc_summary(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: 
                     "variable": str(variable),
                     "runs": chains,
                     "draws": tree["posterior"].sizes["draw"],
+                    # R-hat compares runs: one run has none (the ESS and MCSE of one chain stand)
                     **{
-                        k: float(values[k])
+                        k: float(values[k]) if k != "r_hat" or chains > 1 else None
                         for k in ("mean", "sd", "ess_bulk", "ess_tail", "r_hat", "mcse_mean", "mcse_sd")
                     },
                 }
             )
-    return pl.DataFrame(rows)
+    return pl.DataFrame(rows, schema_overrides={"r_hat": pl.Float64})
