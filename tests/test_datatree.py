@@ -81,7 +81,7 @@ def test_netcdf_round_trips_and_the_summary_runs(grasp_runs, tmp_path):
     assert set(POSE) | {"log_pi"} <= set(summary.index)
     result = CliRunner().invoke(app, ["stats", *map(str, grasp_runs), "--view", "mcmc", "--format", "csv"])
     assert result.exit_code == 0, result.output
-    assert result.stdout.splitlines()[0].startswith("object,configuration,variable,runs,draws,mean,sd,ess_bulk")
+    assert result.stdout.splitlines()[0].startswith("object,configuration,variable,r_hat,ess_bulk,ess_tail")
     assert "log_pi" in result.stdout
 
 
@@ -101,6 +101,23 @@ def test_a_configuration_of_one_run_is_shown_with_a_note_never_refused(grasp_run
     assert len(notes) == 1 and "r_hat is null for 1 configuration(s) of one run" in notes[0] and "banana" in notes[0]
     alone = CliRunner().invoke(app, ["stats", str(grasp_runs[0]), "--view", "mcmc"])
     assert alone.exit_code == 0 and "r_hat is null" in alone.stderr, alone.output
+
+
+def test_the_mcmc_view_shows_r_hat_first_and_takes_columns_and_wide(grasp_runs):
+    """At 100 columns R-hat and the ESS are shown (issue 32); --columns and --wide shape the table as elsewhere."""
+
+    def header(*options: str) -> list[str]:
+        result = CliRunner(env={"COLUMNS": "100"}).invoke(
+            app, ["stats", *map(str, grasp_runs), "--view", "mcmc", *options]
+        )
+        assert result.exit_code == 0, result.output
+        line = next(line for line in result.stdout.splitlines() if "variable" in line)
+        return [cell.strip() for cell in line.strip("│ ").split("┆")]
+
+    shown = header()
+    assert shown[:6] == ["object", "configuration", "variable", "r_hat", "ess_bulk", "ess_tail"]
+    assert header("--columns", "variable,r_hat") == ["variable", "r_hat"]
+    assert set(header("--wide")) >= {"r_hat", "ess_tail", "mcse_mean", "mcse_sd", "mean", "sd", "runs", "draws"}
 
 
 def test_what_the_export_refuses(grasp_runs, tmp_path, monkeypatch):

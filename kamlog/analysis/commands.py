@@ -76,7 +76,20 @@ def stats_command(
         raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
     check_not_input(out, list(paths or []) + recording_paths(inputs), "input")
     if fmt == "netcdf" or view == "mcmc":
-        _stats_arviz(printed, inputs, view, fmt, out, force, phase, by=by, layout=layout, figure=figure)
+        _stats_arviz(
+            printed,
+            inputs,
+            view,
+            fmt,
+            out,
+            force,
+            phase,
+            by=by,
+            layout=layout,
+            figure=figure,
+            wide=wide,
+            columns=picked,
+        )
         return printed
     if view != "runs" or figure is not None:
         from kamlog.analysis import breakdown
@@ -99,10 +112,11 @@ def stats_command(
     return printed
 
 
-def _stats_arviz(printed: Printed, paths, view, fmt, out, force, phase, *, by, layout, figure) -> None:
+def _stats_arviz(printed: Printed, paths, view, fmt, out, force, phase, *, by, layout, figure, wide, columns) -> None:
     """``kamlog stats --format netcdf`` (the runs as an ArviZ DataTree) and ``--view mcmc`` (its summary)."""
     from kamlog.analysis import datatree
     from kamlog.analysis import stats as st
+    from kamlog.analysis.terminal import TerminalTable
 
     if by or layout or figure is not None:
         raise KamlogError("--format netcdf and --view mcmc take no --by, --layout or --figure")
@@ -114,7 +128,9 @@ def _stats_arviz(printed: Printed, paths, view, fmt, out, force, phase, *, by, l
         printed.out.append(f"wrote {datatree.write_netcdf(datatree.to_datatree(paths, phase=phase), out)}\n")
         return
     summary = datatree.mcmc_summary(paths, phase=phase)
-    printed.text(st.format_table(summary, fmt, out, force=force))
+    # the view's point is R-hat: the frame's order (R-hat, the ESS, ...) is the order a narrow terminal keeps
+    shown = TerminalTable(summary, keep=3) if fmt == "table" else summary
+    printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=columns))
     alone = summary.filter(pl.col("runs") == 1).select("object", "configuration").unique(maintain_order=True)
     if len(alone):
         groups = "; ".join(f"{o}, {c}" for o, c in alone.iter_rows())

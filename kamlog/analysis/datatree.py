@@ -216,9 +216,9 @@ def mcmc_summary(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: 
     the annealing schedule.
 
     Returns:
-        One row per (object, configuration, variable): ``runs``, ``draws``, ``mean``, ``sd``,
-        ``ess_bulk``, ``ess_tail``, ``r_hat`` (null for a group of one run: R-hat needs two chains),
-        ``mcse_mean``, ``mcse_sd``.
+        One row per (object, configuration, variable), the diagnostics first: ``r_hat`` (null for a
+        group of one run: R-hat needs two chains), ``ess_bulk``, ``ess_tail``, ``mcse_mean``,
+        ``mcse_sd``, then ``mean``, ``sd``, ``runs`` and ``draws``.
 
     Raises:
         KamlogError: as :func:`to_datatree`.
@@ -241,20 +241,21 @@ def mcmc_summary(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: 
         names = [v for v in SUMMARY_VARIABLES if v in tree["posterior"]] or [
             str(v) for v in tree["posterior"].data_vars
         ]
-        summary = arviz_stats.summary(tree, var_names=names, kind="all", round_to="none")
+        with np.errstate(divide="ignore", invalid="ignore"):  # a short or stuck chain: inf and NaN say it
+            summary = arviz_stats.summary(tree, var_names=names, kind="all", round_to="none")
         for variable, values in summary.iterrows():
             rows.append(
                 {
                     "object": object_name,
                     "configuration": configuration,
                     "variable": str(variable),
-                    "runs": chains,
-                    "draws": tree["posterior"].sizes["draw"],
                     # R-hat compares runs: one run has none (the ESS and MCSE of one chain stand)
                     **{
                         k: float(values[k]) if k != "r_hat" or chains > 1 else None
-                        for k in ("mean", "sd", "ess_bulk", "ess_tail", "r_hat", "mcse_mean", "mcse_sd")
+                        for k in ("r_hat", "ess_bulk", "ess_tail", "mcse_mean", "mcse_sd", "mean", "sd")
                     },
+                    "runs": chains,
+                    "draws": tree["posterior"].sizes["draw"],
                 }
             )
     return pl.DataFrame(rows, schema_overrides={"r_hat": pl.Float64})
