@@ -319,6 +319,9 @@ def grasps(
         typer.Option("--seed-out", help="Also write the grasps as a seed file for 'kamlog run --seed-file'."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    object_name: Annotated[str | None, typer.Option("--object", help="List the runs of this object only.")] = None,
+    wide: Annotated[bool, typer.Option("--wide", help="A table with every column, at any width.")] = False,
+    columns: Annotated[str | None, typer.Option("--columns", help="A table of these columns only.")] = None,
 ) -> None:
     """The distinct feasible grasps of runs: feasible evaluations clustered by pose, each cluster's best ε."""
     from kamlog.analysis.commands import grasps_command
@@ -334,6 +337,9 @@ def grasps(
             out_arg=out_arg,
             seed_out=seed_out,
             force=force,
+            object_name=object_name,
+            wide=wide,
+            columns=columns,
         )
     )
 

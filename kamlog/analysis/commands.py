@@ -109,6 +109,12 @@ def stats_command(
     shown = st.terminal_table(frame, wide=wide or bool(picked)) if fmt == "table" else frame
     printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked))
     printed.err += damage_notes(runs)
+    analytic = runs.filter(pl.col("target") != "grasp")
+    if layout and len(analytic) < len(runs) and len(analytic):
+        printed.err.append(
+            f"kamlog: note: {len(analytic)} run(s) of analytic targets left out of the layout (they have no "
+            f"grasps): {', '.join(analytic['object'].unique(maintain_order=True))}"
+        )
     return printed
 
 
@@ -151,6 +157,9 @@ def grasps_command(
     out_arg: str | None,
     seed_out: Path | None,
     force: bool,
+    object_name: str | None = None,
+    wide: bool = False,
+    columns: str | None = None,
 ) -> Printed:
     """``kamlog grasps``: the distinct feasible grasps of runs as a table or file, and as a seed file."""
     from kamlog.analysis import grasps as gr
@@ -167,11 +176,16 @@ def grasps_command(
     check_output(seed_out, force=force)
     for target in (out, seed_out):
         check_not_input(target, list(paths or []) + recording_paths(inputs), "input")
-    table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon)
+    picked = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
+    if (wide or picked) and fmt != "table":
+        raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
+    table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon, object_name=object_name)
     seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output
     if fmt == "table":
         printed.out.append(f"{len(table)} distinct feasible grasp(s), clustered at {tolerance.describe()}\n")
-    printed.text(st.format_table(gr.display_frame(table) if fmt == "table" else table, fmt, out, force=force))
+    if fmt != "table" or len(table):  # an empty listing is its headline alone
+        shown = gr.terminal_table(table, wide=wide) if fmt == "table" else table
+        printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked))
     if seed is not None and seed_out is not None:
         from kamlog.seeds import write_seed
 

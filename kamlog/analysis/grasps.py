@@ -334,6 +334,7 @@ def grasps(
     tolerance: Tolerance = DEFAULT_TOLERANCE,
     top: int | None = None,
     min_epsilon: float | None = None,
+    object_name: str | None = None,
 ) -> pl.DataFrame:
     """The distinct feasible grasps of runs, one row per grasp (``kamlog grasps``).
 
@@ -345,6 +346,7 @@ def grasps(
         tolerance: the clustering tolerance (recorded in the ``*_tolerance`` columns).
         top: keep the ``top`` best grasps (by ε) over all runs.
         min_epsilon: keep grasps with ε ≥ this.
+        object_name: list the runs of this object only.
 
     Returns:
         A polars DataFrame with the :data:`SCHEMA` columns, best ε first: run, path, object;
@@ -358,8 +360,10 @@ def grasps(
 
     Raises:
         KamlogError: as :func:`kamlog.analysis.stats_table`: a missing path, a named file that is not
-            a usable run recording, or no run recording at all. A damaged recording is listed from
-            its intact chunks with a warning; an unusable file found in a folder is skipped with one.
+            a usable run recording, or no run recording at all; only runs of analytic targets (they
+            have no grasps); no run of ``object_name``. A damaged recording is listed from its intact
+            chunks with a warning; an unusable file found in a folder is skipped with one, a run of an
+            analytic target silently (with a warning when named).
     """
     from kamlog.analysis.inputs import recording_paths
 
@@ -369,6 +373,8 @@ def grasps(
     named = {Path(p).resolve() for p in paths if Path(p).is_file()}
     rows: list[dict] = []
     found = 0
+    analytic: list[tuple[Path, str]] = []  # the analytic runs met, and their targets
+    others: set[str] = set()  # the objects of runs left out by object_name
     for path in recording_paths(paths):
         try:
             recording, frame, config = _read_run(path)
@@ -381,12 +387,27 @@ def grasps(
                 raise
             warnings.warn(f"{exc}; skipped", stacklevel=2)
             continue
+        if config.get("target", "grasp") != "grasp":
+            analytic.append((path, config["_object_name"]))
+            continue
+        if object_name is not None and config["_object_name"] != object_name:
+            others.add(config["_object_name"])
+            continue
         found += 1
         if recording.damaged:
             warnings.warn(f"{recording.describe_damage()}; listed from its intact chunks only", stacklevel=2)
         rows.extend(_run_grasps(path, frame, config, tolerance))
+    where = ", ".join(map(str, paths)) or "(no paths)"
+    if not found and others:
+        raise KamlogError(f"--object {object_name}: no run of it in {where} (runs of {', '.join(sorted(others))})")
+    if not found and analytic:
+        targets = ", ".join(sorted({target for _, target in analytic}))
+        raise KamlogError(f"{where}: an analytic target has no grasps (runs of {targets})")
     if not found:
-        raise KamlogError(f"{', '.join(map(str, paths)) or '(no paths)'}: no run recordings (*.mcap) found")
+        raise KamlogError(f"{where}: no run recordings (*.mcap) found")
+    for path, target in analytic:
+        if path.resolve() in named:
+            warnings.warn(f"{path}: an analytic target ({target}) has no grasps; skipped", stacklevel=2)
     table = pl.DataFrame(rows, schema=SCHEMA, orient="row")
     table = table.sort(["epsilon", "run", "cluster"], descending=[True, False, False], maintain_order=True)
     if min_epsilon is not None:
@@ -400,10 +421,10 @@ DISPLAY = (
     "run",
     "object",
     "cluster",
-    "first_iteration",
-    "size",
     "epsilon",
     "lift_outcome",
+    "size",
+    "first_iteration",
     "lift_slip",
     "x",
     "y",
@@ -414,12 +435,21 @@ DISPLAY = (
     "qz",
     "fingers",
 )
-"""The columns ``kamlog grasps`` shows on a terminal (the csv/json/parquet outputs hold all of them)."""
+"""The columns ``kamlog grasps`` shows on a terminal (the csv/json/parquet outputs hold all of them), in the
+order a narrow terminal keeps them after the run: ε first."""
 
 
 def display_frame(table: pl.DataFrame) -> pl.DataFrame:
     """The terminal view of a grasp listing."""
     return table.select([c for c in DISPLAY if c in table.columns])
+
+
+def terminal_table(table: pl.DataFrame, *, wide: bool = False) -> Any:
+    """What ``kamlog grasps`` prints for a listing: every column with ``wide``, else :data:`DISPLAY` fitted
+    to the terminal in that order (a :class:`kamlog.analysis.terminal.TerminalTable`)."""
+    from kamlog.analysis.terminal import TerminalTable
+
+    return TerminalTable(table if wide else display_frame(table), keep=1)
 
 
 def seed_of(table: pl.DataFrame, source: str) -> Any:
@@ -437,7 +467,10 @@ def seed_of(table: pl.DataFrame, source: str) -> Any:
         raise KamlogError("--seed-out: no feasible grasp to write (the seed file needs at least one state)")
     objects = table["object"].unique(maintain_order=True).to_list()
     if len(objects) > 1:
-        raise KamlogError(f"--seed-out: the grasps are of {len(objects)} objects ({', '.join(objects)}); list one")
+        raise KamlogError(
+            f"--seed-out: the {len(table)} grasps listed are of {len(objects)} objects ({', '.join(objects)}) and a "
+            f"seed holds one object's; pick one with --object (e.g. --object {objects[0]})"
+        )
     runs = table["run"].unique(maintain_order=True).to_list()
     states = table.select("x", "y", "z", "qw", "qx", "qy", "qz").to_numpy().astype(float)
     return Seed(

@@ -166,8 +166,9 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
     """The paper's layout: rows = configurations (paper order), columns = objects (paper order).
 
     Table II holds the learning rows (RW MCMC, Kameleon [b, np] and [b, p]); Table III the transfer
-    rows (Kameleon [b, c] and [0, z]). Objects the catalogue does not know (a user mesh, an analytic
-    target) follow the catalogue's, alphabetically; only objects and rows present in ``table`` appear.
+    rows (Kameleon [b, c] and [0, z]). Objects the catalogue does not know (a user mesh) follow the
+    catalogue's, alphabetically; only objects and rows present in ``table`` appear. Runs of analytic
+    targets appear only in a table without grasp runs (they have no grasps to count).
 
     Args:
         table: a :func:`stats_table`.
@@ -193,6 +194,8 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
         )
     kinds = ("rw", "np", "p") if kind == "table2" else ("c", "z")
     rows = table.filter(pl.col("prior_kind").is_in(kinds))
+    if "target" in rows.columns and (rows["target"] == "grasp").any():  # the tables count grasps: not a target's
+        rows = rows.filter(pl.col("target") == "grasp")
     if rows.is_empty():
         label = "RW MCMC / Kameleon [b,np] / [b,p]" if kind == "table2" else "Kameleon [b,c] / [0,z]"
         raise KamlogError(f"--layout {kind}: none of the {len(table)} run(s) is a {label} run")

@@ -1,0 +1,89 @@
+"""What a new user trips on (issue 32): the README's tour commands on a folder like the tour's, and the lines
+they print.
+
+The folder holds grasp-like runs of two objects with default-style names (``grasp_like``), a real banana run
+beside them, and whatever a test adds to its own copy. Every command runs through typer's CliRunner at a
+100-column width, as a piped terminal has.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from grasp_like import write_grasp_like
+from typer.testing import CliRunner
+
+from kamlog.cli import app
+from kamlog.config import RunConfig
+from kamlog.runner import run
+
+PLATE = ("plate_kameleon_b1000_np_n5000_seed123456789", "plate_kameleon_b1000_np_n5000_seed987654321")
+
+
+@pytest.fixture(scope="module")
+def tour(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("tour") / "recordings"
+    folder.mkdir()
+    for seed, name in enumerate(PLATE):
+        write_grasp_like(folder / f"{name}.mcap", iterations=200, burn_in=50, seed=seed)
+    write_grasp_like(folder / "pan_rw_n5000_seed1.mcap", iterations=200, burn_in=0, object_name="pan", sampler="rw")
+    run(RunConfig(target="banana", iterations=40, burn_in=10, rng_seed=5), folder / "banana_kameleon_b10_np_n40.mcap")
+    return folder
+
+
+def kamlog(*args: str | Path):
+    return CliRunner(env={"COLUMNS": "100"}).invoke(app, [str(a) for a in args])
+
+
+def header(text: str) -> list[str]:
+    """The column names of the first table in ``text``."""
+    line = next(line for line in text.splitlines() if line.startswith("│"))
+    return [cell.strip() for cell in line.strip("│ ").split("┆")]
+
+
+# --------------------------------------------------------------------------------------------------
+# kamlog grasps (item 4)
+# --------------------------------------------------------------------------------------------------
+
+
+def test_grasps_shows_epsilon_and_its_footer_offers_only_options_it_has(tour):
+    result = kamlog("grasps", tour)
+    assert result.exit_code == 0, result.output
+    assert "epsilon" in header(result.stdout)
+    footer = result.stdout.strip().splitlines()[-2:]
+    assert "--columns" in " ".join(footer) and "--wide" in " ".join(footer)
+    helped = kamlog("grasps", "--help").stdout
+    assert "--columns" in helped and "--wide" in helped
+    picked = kamlog("grasps", tour, "--columns", "run,epsilon,fingers")
+    assert picked.exit_code == 0 and header(picked.stdout) == ["run", "epsilon", "fingers"], picked.output
+    wide = kamlog("grasps", tour, "--wide")
+    assert wide.exit_code == 0 and {"path", "palm_x", "joint_knuckle"} <= set(header(wide.stdout)), wide.output
+
+
+def test_an_empty_listing_is_its_headline_alone(tour):
+    result = kamlog("grasps", tour, "--min-epsilon", "1")
+    assert result.exit_code == 0, result.output
+    assert result.stdout == "0 distinct feasible grasp(s), clustered at 1 cm, 10°\n"
+
+
+def test_an_analytic_target_has_no_grasps(tour):
+    banana = next(tour.glob("banana*.mcap"))
+    result = kamlog("grasps", banana)
+    assert result.exit_code == 2 and "an analytic target has no grasps" in result.stderr, result.output
+    assert len(result.stderr.strip().splitlines()) == 1
+    layout = kamlog("stats", tour, "--layout", "table2")
+    assert layout.exit_code == 0, layout.output
+    assert "banana" not in layout.stdout and "pan" in layout.stdout and "plate" in layout.stdout
+    assert "1 run(s) of analytic targets left out of the layout" in layout.stderr
+
+
+def test_a_seed_of_grasps_of_several_objects_is_refused_naming_the_way_out(tour, tmp_path):
+    seed = tmp_path / "grasps.seed.mcap"
+    result = kamlog("grasps", tour, "--top", "10", "--seed-out", seed)
+    assert result.exit_code == 2 and not seed.exists(), result.output
+    errors = result.stderr.strip().splitlines()
+    assert len(errors) == 1 and "--object" in errors[0] and "plate" in errors[0] and "pan" in errors[0]
+    one = kamlog("grasps", tour, "--top", "10", "--seed-out", seed, "--object", "plate")
+    assert one.exit_code == 0 and seed.is_file(), one.output
+    assert set(header(one.stdout)) >= {"object"} and " pan " not in one.stdout
