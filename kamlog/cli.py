@@ -12,7 +12,7 @@ import os
 import sys
 import warnings
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 import typer.core
@@ -50,7 +50,7 @@ class _OneLineUsageErrors(typer.core.TyperGroup):
         except typer.TyperException as exc:  # click's usage errors and the like: they say what was wrong
             context = getattr(exc, "ctx", None)
             where = context.command_path if context is not None else "kamlog"
-            message = " ".join(exc.format_message().split())
+            message = " ".join(exc.format_message().replace("Value error, ", "").split())  # typer's Literal check
             usage = f" (see {where} --help)" if exc.exit_code == 2 else ""
             typer.echo(f"kamlog: error: {where}: {message}{usage}", err=True)
             sys.exit(exc.exit_code)
@@ -237,12 +237,12 @@ def stats(
         typer.Option("--by", help="Group runs by this column (repeatable); shows mean ± sd over the rest (seeds)."),
     ] = None,
     layout: Annotated[
-        str | None,
-        typer.Option("--layout", help="table2 or table3: the paper's layout, rows configurations, columns objects."),
+        Literal["table2", "table3"] | None,
+        typer.Option("--layout", help="The paper's Table II or III layout: rows configurations, columns objects."),
     ] = None,
     value: Annotated[str, typer.Option("--value", help="The column a --layout shows.")] = "feasible",
     view: Annotated[
-        str,
+        Literal["runs", "reasons", "rim", "mcmc"],
         typer.Option(
             "--view",
             help="runs (counts), reasons (why proposals failed, per phase), rim (rim-distance quantiles, per phase) "
@@ -253,9 +253,12 @@ def stats(
         Path | None, typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")
     ] = None,
     fmt: Annotated[
-        str, typer.Option("--format", help="table, csv, json, parquet, or netcdf (the runs as ArviZ data, -o FILE).")
+        Literal["table", "csv", "json", "parquet", "netcdf"],
+        typer.Option("--format", help="The output's format; netcdf: the runs as ArviZ data (-o FILE)."),
     ] = "table",
-    out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    out_arg: Annotated[
+        str | None, typer.Option("--out", "-o", help="Write to this file or folder (DIR/) instead of stdout.")
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
     wide: Annotated[
         bool, typer.Option("--wide", help="A table with every column and full run names, at any width.")
@@ -264,29 +267,16 @@ def stats(
         str | None, typer.Option("--columns", help="A table of these columns only, e.g. run,feasible,status.")
     ] = None,
     phase: Annotated[
-        str, typer.Option("--phase", help="With --format netcdf or --view mcmc: sampling, burn_in or all.")
+        Literal["sampling", "burn_in", "all"],
+        typer.Option("--phase", help="With --format netcdf or --view mcmc: the iterations exported."),
     ] = "sampling",
 ) -> None:
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
+    options = dict(locals())  # the command's options, by the names stats_command takes
     from kamlog.analysis.commands import stats_command
 
-    _echo(
-        stats_command(
-            paths,
-            by=by,
-            layout=layout,
-            value=value,
-            view=view,
-            figure=figure,
-            fmt=fmt,
-            out_arg=out_arg,
-            force=force,
-            wide=wide,
-            columns=columns,
-            phase=phase,
-        )
-    )
+    _echo(stats_command(**options))
 
 
 def _echo(printed) -> None:
@@ -312,8 +302,10 @@ def grasps(
     angle_tolerance: Annotated[
         float, typer.Option("--angle-tolerance", help="One grasp: orientations within this (degrees).")
     ] = 10.0,
-    fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
-    out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    fmt: Annotated[Literal["table", "csv", "json", "parquet"], typer.Option("--format", help="The format.")] = "table",
+    out_arg: Annotated[
+        str | None, typer.Option("--out", "-o", help="Write to this file or folder (DIR/) instead of stdout.")
+    ] = None,
     seed_out: Annotated[
         Path | None,
         typer.Option("--seed-out", help="Also write the grasps as a seed file for 'kamlog run --seed-file'."),
@@ -324,37 +316,24 @@ def grasps(
     columns: Annotated[str | None, typer.Option("--columns", help="A table of these columns only.")] = None,
 ) -> None:
     """The distinct feasible grasps of runs: feasible evaluations clustered by pose, each cluster's best ε."""
+    options = dict(locals())  # the command's options, by the names grasps_command takes
     from kamlog.analysis.commands import grasps_command
 
-    _echo(
-        grasps_command(
-            paths,
-            top=top,
-            min_epsilon=min_epsilon,
-            position_tolerance=position_tolerance,
-            angle_tolerance=angle_tolerance,
-            fmt=fmt,
-            out_arg=out_arg,
-            seed_out=seed_out,
-            force=force,
-            object_name=object_name,
-            wide=wide,
-            columns=columns,
-        )
-    )
+    _echo(grasps_command(**options))
 
 
 @app.command()
 @user_errors
 def report(
     folder: Annotated[Path, typer.Argument(metavar="DIR", help="A folder of runs, or a 'kamlog reproduce' output.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="The HTML file to write.")] = Path("report.html"),
+    out: Annotated[str, typer.Option("--out", "-o", help="The HTML file or folder (DIR/) to write.")] = "report.html",
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing report.")] = False,
 ) -> None:
     """One self-contained HTML page of a folder of runs: runs table, Tables II/III, figures, best grasps."""
     from kamlog.analysis.report import report as write_report
+    from kamlog.arguments import output_path
 
-    typer.echo(f"wrote {write_report(folder, out, force=force)}")
+    typer.echo(f"wrote {write_report(folder, output_path(out, 'report.html') or out, force=force)}")
 
 
 @app.command("seed-from")

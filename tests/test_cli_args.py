@@ -79,7 +79,7 @@ BAD = [
     ("missing argument", ["replay"], ["RUN.mcap"]),
     ("stats output is its input", ["stats", "{run}", "-o", "{run}", "--force", "--format", "csv"], ["input"]),
     ("stats output in the input folder", ["stats", "{folder}", "-o", "{run}", "--force", "--format", "csv"], ["input"]),
-    ("stats output a folder", ["stats", "{run}", "-o", "{folder}/", "--format", "csv"], ["folder"]),
+    ("stats output in /proc", ["stats", "{run}", "-o", "/proc/kamlog/t.csv", "--format", "csv"], ["not writable"]),
     ("stats unknown format", ["stats", "{run}", "--format", "xls"], ["--format"]),
     ("stats of a text file", ["stats", "{csv}"], ["{csv}"]),
     ("stats of a missing path", ["stats", "{out}"], ["no such"]),

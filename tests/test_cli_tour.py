@@ -32,7 +32,7 @@ def tour(tmp_path_factory) -> Path:
     return folder
 
 
-def kamlog(*args: str | Path):
+def invoke(*args: str | Path):
     return CliRunner(env={"COLUMNS": "100"}).invoke(app, [str(a) for a in args])
 
 
@@ -48,31 +48,31 @@ def header(text: str) -> list[str]:
 
 
 def test_grasps_shows_epsilon_and_its_footer_offers_only_options_it_has(tour):
-    result = kamlog("grasps", tour)
+    result = invoke("grasps", tour)
     assert result.exit_code == 0, result.output
     assert "epsilon" in header(result.stdout)
     footer = result.stdout.strip().splitlines()[-2:]
     assert "--columns" in " ".join(footer) and "--wide" in " ".join(footer)
-    helped = kamlog("grasps", "--help").stdout
+    helped = invoke("grasps", "--help").stdout
     assert "--columns" in helped and "--wide" in helped
-    picked = kamlog("grasps", tour, "--columns", "run,epsilon,fingers")
+    picked = invoke("grasps", tour, "--columns", "run,epsilon,fingers")
     assert picked.exit_code == 0 and header(picked.stdout) == ["run", "epsilon", "fingers"], picked.output
-    wide = kamlog("grasps", tour, "--wide")
+    wide = invoke("grasps", tour, "--wide")
     assert wide.exit_code == 0 and {"path", "palm_x", "joint_knuckle"} <= set(header(wide.stdout)), wide.output
 
 
 def test_an_empty_listing_is_its_headline_alone(tour):
-    result = kamlog("grasps", tour, "--min-epsilon", "1")
+    result = invoke("grasps", tour, "--min-epsilon", "1")
     assert result.exit_code == 0, result.output
     assert result.stdout == "0 distinct feasible grasp(s), clustered at 1 cm, 10°\n"
 
 
 def test_an_analytic_target_has_no_grasps(tour):
     banana = next(tour.glob("banana*.mcap"))
-    result = kamlog("grasps", banana)
+    result = invoke("grasps", banana)
     assert result.exit_code == 2 and "an analytic target has no grasps" in result.stderr, result.output
     assert len(result.stderr.strip().splitlines()) == 1
-    layout = kamlog("stats", tour, "--layout", "table2")
+    layout = invoke("stats", tour, "--layout", "table2")
     assert layout.exit_code == 0, layout.output
     assert "banana" not in layout.stdout and "pan" in layout.stdout and "plate" in layout.stdout
     assert "1 run(s) of analytic targets left out of the layout" in layout.stderr
@@ -80,10 +80,73 @@ def test_an_analytic_target_has_no_grasps(tour):
 
 def test_a_seed_of_grasps_of_several_objects_is_refused_naming_the_way_out(tour, tmp_path):
     seed = tmp_path / "grasps.seed.mcap"
-    result = kamlog("grasps", tour, "--top", "10", "--seed-out", seed)
+    result = invoke("grasps", tour, "--top", "10", "--seed-out", seed)
     assert result.exit_code == 2 and not seed.exists(), result.output
     errors = result.stderr.strip().splitlines()
     assert len(errors) == 1 and "--object" in errors[0] and "plate" in errors[0] and "pan" in errors[0]
-    one = kamlog("grasps", tour, "--top", "10", "--seed-out", seed, "--object", "plate")
+    one = invoke("grasps", tour, "--top", "10", "--seed-out", seed, "--object", "plate")
     assert one.exit_code == 0 and seed.is_file(), one.output
     assert set(header(one.stdout)) >= {"object"} and " pan " not in one.stdout
+
+
+# --------------------------------------------------------------------------------------------------
+# Arguments checked before any work (item 5)
+# --------------------------------------------------------------------------------------------------
+
+LATE = [
+    (["stats", "{tour}", "--format", "xlsx"], ["--format", "xlsx"]),
+    (["stats", "{tour}", "--view", "mcmcs"], ["--view", "mcmcs"]),
+    (["stats", "{tour}", "--format", "parquet"], ["give -o FILE"]),
+    (["grasps", "{tour}", "--format", "xml"], ["--format", "xml"]),
+    (["grasps", "{tour}", "--format", "parquet"], ["give -o FILE"]),
+    (["stats", "{tour}", "--format", "csv", "-o", "/proc/x/stats.csv"], ["/proc", "not writable"]),
+    (["grasps", "{tour}", "--format", "csv", "-o", "/proc/grasps.csv"], ["/proc", "not writable"]),
+    (["report", "{tour}", "-o", "/proc/report.html"], ["/proc", "not writable"]),
+]
+
+
+@pytest.mark.parametrize("args, words", LATE, ids=[" ".join(a[:1] + a[2:4]) for a, _ in LATE])
+def test_bad_arguments_are_refused_before_any_recording_is_read(tour, monkeypatch, args, words):
+    import kamlog.analysis.grasps
+    import kamlog.analysis.run_rows
+    import kamlog.analysis.stats
+
+    def read(*_, **__):
+        raise AssertionError("a recording was read before the arguments were checked")
+
+    monkeypatch.setattr(kamlog.analysis.run_rows, "stats_table", read)
+    monkeypatch.setattr(kamlog.analysis.stats, "stats_table", read)
+    monkeypatch.setattr(kamlog.analysis.grasps, "grasps", read)
+    result = invoke(*[a.format(tour=tour) for a in args])
+    assert (result.exit_code == 2 and result.exception is None) or isinstance(result.exception, SystemExit), result
+    errors = result.stderr.strip().splitlines()
+    assert len(errors) == 1 and errors[0].startswith("kamlog: error:"), result.output
+    assert all(word in errors[0] for word in words), errors[0]
+
+
+@pytest.mark.parametrize(
+    "command, option, bad",
+    [("stats", "--format", "xls"), ("stats", "--view", "x"), ("stats", "--phase", "x"), ("grasps", "--format", "x")],
+)
+def test_the_choices_an_error_lists_are_those_of_the_help(tour, command, option, bad):
+    import re
+
+    error = invoke(command, tour, option, bad).stderr
+    listed = re.findall(r"'([^']+)'", error.split("is not one of", 1)[1])
+    helped = re.search(rf"{option} <([^>]+)>", invoke(command, "--help").stdout)
+    assert helped is not None and listed == helped.group(1).split("|"), (error, helped)
+
+
+def test_an_output_folder_takes_the_commands_default_name_and_every_write_is_said(tour, tmp_path):
+    cases = [
+        (["stats", tour, "--format", "csv", "-o", f"{tmp_path}/a/"], tmp_path / "a" / "stats.csv"),
+        (["stats", tour, "--view", "reasons", "-o", f"{tmp_path}/b/"], tmp_path / "b" / "reasons.txt"),
+        (["grasps", tour, "--format", "json", "-o", f"{tmp_path}/c/"], tmp_path / "c" / "grasps.json"),
+        (["grasps", tour, "-o", tmp_path / "d.txt"], tmp_path / "d.txt"),
+        (["stats", tour, "-o", tmp_path / "e.txt"], tmp_path / "e.txt"),
+        (["report", tour, "-o", f"{tmp_path}/f/"], tmp_path / "f" / "report.html"),
+    ]
+    for args, made in cases:
+        result = invoke(*args)
+        assert result.exit_code == 0, (args, result.output)
+        assert made.is_file() and f"wrote {made}" in result.stdout, (args, result.stdout)

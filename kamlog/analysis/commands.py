@@ -16,6 +16,8 @@ import polars as pl
 from kamlog.errors import KamlogError
 
 DEFAULT_INPUT = Path("recordings")
+EXTENSIONS = {"table": "txt", "csv": "csv", "json": "json", "parquet": "parquet", "netcdf": "nc"}
+"""The file name extension of each ``--format``, for an output named by its folder (``-o DIR/``)."""
 
 
 @dataclass
@@ -25,9 +27,19 @@ class Printed:
     out: list[str] = field(default_factory=list)
     err: list[str] = field(default_factory=list)
 
-    def text(self, text: str | None) -> None:
-        if text is not None:
-            self.out.append(text)
+    def written(self, text: str | None, out: Path | None) -> None:
+        """A table's text on stdout, or ``wrote OUT`` when it went to the file ``out``."""
+        self.out.append(text if text is not None else f"wrote {out}\n")
+
+
+def _table_options(fmt: str, out: Path | None, wide: bool, columns: str | None) -> list[str] | None:
+    """``--columns`` as a list; refuses ``--wide`` or ``--columns`` without a table, a binary format without a file."""
+    picked = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
+    if (wide or picked) and fmt != "table":
+        raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
+    if fmt in ("parquet", "netcdf") and out is None:
+        raise KamlogError(f"--format {fmt}: writes a binary file; give -o FILE")
+    return picked
 
 
 def damage_notes(runs) -> list[str]:
@@ -69,11 +81,10 @@ def stats_command(
 
     inputs = list(paths or [DEFAULT_INPUT])
     printed = Printed()
-    out = output_path(out_arg, None)
+    name = "runs" if fmt == "netcdf" else "stats" if view == "runs" else view
+    out = output_path(out_arg, f"{name}.{EXTENSIONS.get(fmt, fmt)}")
     check_output(out, force=force)
-    picked = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
-    if (wide or picked) and fmt != "table":
-        raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
+    picked = _table_options(fmt, out, wide, columns)
     check_not_input(out, list(paths or []) + recording_paths(inputs), "input")
     if fmt == "netcdf" or view == "mcmc":
         _stats_arviz(
@@ -100,14 +111,14 @@ def stats_command(
             )
         table, runs = breakdown.view_report(inputs, view, by=by, figure=figure, force=force)
         shown = breakdown.terminal_table(view, table, wide=wide or bool(picked)) if fmt == "table" else table
-        printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked))
+        printed.written(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked), out)
         if figure is not None:
             printed.err.append(f"wrote {figure}")
         printed.err += damage_notes(runs)
         return printed
     frame, runs = st.report(inputs, by=by, layout_kind=layout, value=value)
     shown = st.terminal_table(frame, wide=wide or bool(picked)) if fmt == "table" else frame
-    printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked))
+    printed.written(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked), out)
     printed.err += damage_notes(runs)
     analytic = runs.filter(pl.col("target") != "grasp")
     if layout and len(analytic) < len(runs) and len(analytic):
@@ -129,14 +140,12 @@ def _stats_arviz(printed: Printed, paths, view, fmt, out, force, phase, *, by, l
     if fmt == "netcdf":
         if view not in ("runs", "mcmc"):
             raise KamlogError(f"--format netcdf writes the runs themselves; --view {view} is a table")
-        if out is None:
-            raise KamlogError("--format netcdf: writes a binary file; give -o FILE")
         printed.out.append(f"wrote {datatree.write_netcdf(datatree.to_datatree(paths, phase=phase), out)}\n")
         return
     summary = datatree.mcmc_summary(paths, phase=phase)
     # the view's point is R-hat: the frame's order (R-hat, the ESS, ...) is the order a narrow terminal keeps
     shown = TerminalTable(summary, keep=3) if fmt == "table" else summary
-    printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=columns))
+    printed.written(st.format_table(shown, fmt, out, force=force, wide=wide, columns=columns), out)
     alone = summary.filter(pl.col("runs") == 1).select("object", "configuration").unique(maintain_order=True)
     if len(alone):
         groups = "; ".join(f"{o}, {c}" for o, c in alone.iter_rows())
@@ -171,21 +180,19 @@ def grasps_command(
     inputs = list(paths or [DEFAULT_INPUT])
     printed = Printed()
     tolerance = gr.Tolerance(position_tolerance, angle_tolerance)
-    out = output_path(out_arg, None)
+    out = output_path(out_arg, f"grasps.{EXTENSIONS[fmt]}")
     check_output(out, force=force)
     check_output(seed_out, force=force)
     for target in (out, seed_out):
         check_not_input(target, list(paths or []) + recording_paths(inputs), "input")
-    picked = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
-    if (wide or picked) and fmt != "table":
-        raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
+    picked = _table_options(fmt, out, wide, columns)
     table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon, object_name=object_name)
     seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output
     if fmt == "table":
         printed.out.append(f"{len(table)} distinct feasible grasp(s), clustered at {tolerance.describe()}\n")
-    if fmt != "table" or len(table):  # an empty listing is its headline alone
+    if fmt != "table" or len(table) or out is not None:  # an empty listing on a terminal is its headline alone
         shown = gr.terminal_table(table, wide=wide) if fmt == "table" else table
-        printed.text(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked))
+        printed.written(st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked), out)
     if seed is not None and seed_out is not None:
         from kamlog.seeds import write_seed
 

@@ -10,6 +10,7 @@ partial file and a failed write (a full disk) leaves nothing behind.
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -17,7 +18,8 @@ from kamlog.errors import KamlogError, RecordingWriteError
 
 
 def check_output(out: str | os.PathLike | None, *, force: bool = False) -> Path | None:
-    """Refuse an output file that exists (without ``force``), is not a regular file, or lies under a file.
+    """Refuse an output file that exists (without ``force``), is not a regular file, lies under a file, or in a
+    folder where no file can be made (tried with a nameless temporary file, which leaves nothing).
 
     Raises:
         KamlogError: naming the file and the problem.
@@ -37,6 +39,10 @@ def check_output(out: str | os.PathLike | None, *, force: bool = False) -> Path 
                 raise KamlogError(f"{out}: {folder} is not a folder")
             if not os.access(folder, os.W_OK | os.X_OK):
                 raise KamlogError(f"{out}: folder {folder} is not writable")
+            try:  # access() says yes to root everywhere; /proc or a read-only mount only answers a real try
+                tempfile.TemporaryFile(dir=folder).close()
+            except OSError as exc:
+                raise KamlogError(f"{out}: folder {folder} is not writable ({exc.strerror or exc})") from None
             break
     return out
 
