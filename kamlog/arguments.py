@@ -67,7 +67,7 @@ def check_run_options(given: Mapping[str, Any], config: RunConfig, out: str | No
         if seed_file:
             from kamlog.seeds import require_seed_file
 
-            require_seed_file(given["prior"])
+            require_seed_file(given["prior"], config)
         if out is not None:
             check_not_input(Path(out), [given["prior"]], "initial history")
 

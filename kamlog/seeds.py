@@ -262,11 +262,13 @@ def describe_seed(seed: Seed, path: str | os.PathLike) -> str:
     return "\n".join(lines)
 
 
-def require_seed_file(path: str | os.PathLike) -> None:
-    """Refuse a ``--seed-file`` that is not a seed file (a run recording goes to ``--prior``).
+def require_seed_file(path: str | os.PathLike, config: RunConfig | None = None) -> None:
+    """Refuse a ``--seed-file`` that is not a seed file (a run recording goes to ``--prior``), or a subsample
+    seed that ``config`` cannot run (a frozen z needs Kameleon and no burn-in).
 
     Raises:
-        KamlogError: the file is missing, not a kamlog recording, or a run recording.
+        KamlogError: the file is missing, not a kamlog recording, a run recording, or a subsample seed for a
+            run with burn-in or RW.
     """
     path = Path(path)
     if not _where(path).is_file():
@@ -281,6 +283,18 @@ def require_seed_file(path: str | os.PathLike) -> None:
             f"--seed-file {path}: a run recording, not a seed file (use --prior {path} for its chain, "
             f"or make a seed file with 'kamlog seed-from')"
         )
+    if config is not None and (config.burn_in != 0 or config.sampler != "kameleon"):
+        _check_subsample(read_seed(path).kind, config, f"--seed-file {path}")
+
+
+def _check_subsample(kind: str, config: RunConfig, given: str) -> None:
+    """Refuse a subsample seed (a frozen z, row [0, z]) for a run with burn-in or another sampler than Kameleon."""
+    if kind == "subsample" and config.burn_in != 0:
+        raise KamlogError(
+            f"{given}: a subsample seed is a frozen z (row [0, z]); run it with --burn-in 0 (got {config.burn_in})"
+        )
+    if kind == "subsample" and config.sampler != "kameleon":
+        raise KamlogError(f"{given}: a subsample seed needs --sampler kameleon")
 
 
 def read_seed(path: str | os.PathLike) -> Seed:
@@ -427,14 +441,8 @@ def resolve_prior(
                 warnings.append(f"{path} is truncated; using its {len(states)} recorded iterations")
     if states.ndim != 2 or states.shape[1] != dim or len(states) == 0:
         raise KamlogError(f"--prior {path}: its states have shape {states.shape}, this run needs (m, {dim})")
-    if kind == "subsample" and config.burn_in != 0:
-        raise KamlogError(
-            f"--prior {path}: a subsample seed is a frozen z (row [0, z]); "
-            f"run it with --burn-in 0 (got {config.burn_in})"
-        )
-    if kind == "subsample" and config.sampler != "kameleon":
-        raise KamlogError(f"--prior {path}: a subsample seed needs --sampler kameleon")
-    if source_object != object_name:
+    _check_subsample(kind, config, f"--prior {path}")
+    if source_object != object_name and provenance["kind"] == "chain":  # a seed file is made to move objects
         warnings.append(f"prior {path} was recorded on {source_object!r}, this run samples {object_name!r}")
     for w in warnings:
         _warn(w)

@@ -8,8 +8,10 @@ beside them, and whatever a test adds to its own copy. Every command runs throug
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from grasp_like import write_grasp_like
 from typer.testing import CliRunner
@@ -150,3 +152,71 @@ def test_an_output_folder_takes_the_commands_default_name_and_every_write_is_sai
         result = invoke(*args)
         assert result.exit_code == 0, (args, result.output)
         assert made.is_file() and f"wrote {made}" in result.stdout, (args, result.stdout)
+
+
+# --------------------------------------------------------------------------------------------------
+# The tour trips itself (item 6)
+# --------------------------------------------------------------------------------------------------
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_a_foxglove_export_beside_the_runs_is_passed_over_silently(tour, tmp_path):
+    pytest.importorskip("foxglove")
+    folder = tmp_path / "recordings"
+    shutil.copytree(tour, folder)
+    export = invoke("replay", folder / "pan_rw_n5000_seed1.mcap", "--to", "foxglove")
+    assert export.exit_code == 0 and (folder / "pan_rw_n5000_seed1.foxglove.mcap").is_file(), export.output
+    for command in (["stats", folder], ["grasps", folder], ["stats", folder, "--view", "reasons"]):
+        result = invoke(*command)
+        assert result.exit_code == 0 and "foxglove" not in result.stderr, (command, result.output)
+        assert "warning" not in result.stderr, (command, result.stderr)
+
+
+def test_netcdf_of_a_folder_with_a_banana_beside_grasp_runs_leaves_the_banana_out(tour, tmp_path):
+    xarray = pytest.importorskip("xarray")
+    pytest.importorskip("arviz_base")
+    out = tmp_path / "runs.nc"
+    result = invoke("stats", tour, "--format", "netcdf", "-o", out)
+    assert result.exit_code == 0, result.output
+    warned = [line for line in result.stderr.splitlines() if "analytic" in line]
+    assert len(warned) == 1 and "banana_kameleon_b10_np_n40" in warned[0], result.stderr
+    chains = list(xarray.open_datatree(out, engine="h5netcdf")["posterior"]["chain"].values)
+    assert sorted(chains) == sorted([*PLATE, "pan_rw_n5000_seed1"])
+
+
+def test_the_notebook_reads_a_recording_the_tour_makes():
+    import re
+
+    from kamlog.runner import default_name
+    from kamlog.seeds import InitialHistory
+
+    readme = (REPO / "README.md").read_text()
+    tour_block = readme.split("## A tour", 1)[1].split("```", 2)[1]
+    notebook = readme.split("## In a notebook", 1)[1].split("```", 2)[1]
+    read = re.search(r'read\("([^"]+)"\)', notebook)
+    assert read is not None
+    line = next(line for line in tour_block.splitlines() if "--sampler rw" in line)
+    assert line.split("#")[0].split() == [
+        "kamlog", "run", "--object", "pan", "--sampler", "rw", "--burn-in", "0", "--rng-seed", "1"
+    ]  # fmt: skip
+    config = RunConfig(object="pan", sampler="rw", burn_in=0, rng_seed=1)
+    made = "recordings/" + default_name(config, InitialHistory("random", "rw", "random", states=np.zeros((1, 7))))
+    assert read.group(1) == made
+
+
+def test_the_transfer_example_warns_of_nothing_and_its_errors_name_the_seed_file(tmp_path):
+    source = run(RunConfig(target="banana", iterations=60, burn_in=20, rng_seed=7), tmp_path / "b.mcap").path
+    seed = tmp_path / "z.seed.mcap"
+    assert invoke("seed-from", source, "--kind", "subsample", "-o", seed).exit_code == 0
+    quick = ["--target", "gaussian", "--iterations", "20", "-q"]
+    transfer = invoke("run", *quick, "--seed-file", seed, "--burn-in", "0", "-o", tmp_path / "t.mcap")
+    assert transfer.exit_code == 0 and "warning" not in transfer.stderr, transfer.output
+    burned = invoke("run", *quick, "--seed-file", seed, "--burn-in", "5", "-o", tmp_path / "u.mcap")
+    assert burned.exit_code == 2 and not (tmp_path / "u.mcap").exists(), burned.output
+    assert (
+        burned.stderr.startswith(f"kamlog: error: --seed-file {seed}: a subsample seed")
+        and "--prior" not in burned.stderr
+    )
+    rw = invoke("run", *quick, "--seed-file", seed, "--burn-in", "0", "--sampler", "rw", "-o", tmp_path / "v.mcap")
+    assert rw.exit_code == 2 and f"--seed-file {seed}: a subsample seed needs --sampler kameleon" in rw.stderr

@@ -133,7 +133,8 @@ def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: s
 
     Raises:
         KamlogError: the arviz extra is missing, an unknown phase, no run recordings, a damaged
-            recording, runs of both grasp and analytic targets, or a phase with no iterations.
+            recording, or a phase with no iterations. Runs of analytic targets beside grasp runs are
+            left out with a warning.
     """
     from kamlog.analysis.inputs import recording_paths
 
@@ -153,9 +154,15 @@ def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: s
                 warnings.warn(f"{exc}; skipped", stacklevel=2)
     if not runs:
         raise KamlogError(f"{', '.join(map(str, paths)) or '(no paths)'}: no run recordings (*.mcap) found")
+    analytic = [r for r in runs if r["target"] != "grasp"]
+    if analytic and len(analytic) < len(runs):  # one tree holds one kind of chain: the grasp runs, beside a banana
+        runs = [r for r in runs if r["target"] == "grasp"]
+        warnings.warn(
+            f"{len(analytic)} run(s) of analytic targets left out (a tree holds grasp runs or analytic ones; "
+            f"name them alone to export them): {', '.join(r['run'] for r in analytic)}",
+            stacklevel=2,
+        )
     kinds = {"grasp" if r["target"] == "grasp" else "analytic" for r in runs}
-    if len(kinds) > 1:
-        raise KamlogError("the runs mix grasp and analytic targets; export them separately")
     draws = min(len(r["iteration"]) for r in runs)
     if draws == 0:
         raise KamlogError(

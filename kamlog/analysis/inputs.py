@@ -1,4 +1,8 @@
-"""The inputs of the analysis commands: the recordings a list of files and folders names."""
+"""The inputs of the analysis commands: the recordings a list of files and folders names.
+
+A folder's ``*.foxglove.mcap`` files are kamlog's own Foxglove exports (``kamlog replay --to foxglove``), not
+runs: a folder's listing passes over them (a file named on its own is read as given).
+"""
 
 from __future__ import annotations
 
@@ -8,9 +12,13 @@ from pathlib import Path
 
 from kamlog.errors import KamlogError
 
+EXPORT_SUFFIX = ".foxglove.mcap"
+"""The file name ending of a Foxglove export, which a folder's listing leaves out."""
+
 
 def recording_paths(paths: Iterable[str | os.PathLike]) -> list[Path]:
-    """The ``*.mcap`` files named by ``paths`` (files, or folders searched recursively), sorted per folder.
+    """The ``*.mcap`` files named by ``paths`` (files, or folders searched recursively, without Foxglove exports),
+    sorted per folder.
 
     Raises:
         KamlogError: a path does not exist.
@@ -19,7 +27,7 @@ def recording_paths(paths: Iterable[str | os.PathLike]) -> list[Path]:
     for given in paths:
         path = Path(given)
         if path.is_dir():
-            found.extend(sorted(p for p in path.rglob("*.mcap") if p.is_file()))
+            found.extend(sorted(p for p in path.rglob("*.mcap") if p.is_file() and not p.name.endswith(EXPORT_SUFFIX)))
         elif path.is_file():
             found.append(path)
         else:
