@@ -23,6 +23,11 @@ if TYPE_CHECKING:
     from kamlog.analysis.tasks import Task, TaskOutcome
 
 
+def best_epsilon(feasible: int, best: float) -> str:
+    """The best ε as a summary prints it: ``none`` without a feasible grasp (``kamlog stats`` has null there)."""
+    return f"{best:.4f}" if feasible else "none"
+
+
 def _summary(result: RunResult) -> str:
     where = result.path if result.path is not None else "(no file)"
     rate = result.iterations_completed / result.wall_seconds if result.wall_seconds > 0 else 0.0
@@ -34,12 +39,10 @@ def _summary(result: RunResult) -> str:
     if result.config.target == "grasp":
         lines.append(
             f"  feasible grasps {result.feasible_proposals} (sampling phase {result.feasible_sampling}), "
-            f"best epsilon {result.best_epsilon:.4f}"
+            f"best epsilon {best_epsilon(result.feasible_proposals, result.best_epsilon)}"
         )
         if result.feasible_proposals == 0 and result.status == "completed":
-            # Measured (README): 19 of 20 default plate runs on fresh seeds found one.
-            lines.append("  no feasible grasp this time (1 of 20 default plate runs on fresh seeds found none);")
-            lines.append("  try another --rng-seed, or more --iterations (see the README)")
+            lines.append("  no feasible grasp this time: try another --rng-seed, or more --iterations")
     lines.append(f"  acceptance rate {result.acceptance_rate:.3f}")
     return "\n".join(lines)
 
@@ -276,7 +279,9 @@ def _chains_summary(outcomes, config, wall: float) -> str:
             lines.append(f"{head}\n  failed: {o.error}")
         else:
             grasp = (
-                f"feasible grasps {o.feasible}, best epsilon {o.best_epsilon:.4f}, " if config.target == "grasp" else ""
+                f"feasible grasps {o.feasible}, best epsilon {best_epsilon(o.feasible, o.best_epsilon)}, "
+                if config.target == "grasp"
+                else ""
             )
             rate = o.accepted / o.iterations if o.iterations else 0.0
             lines.append(
@@ -290,7 +295,8 @@ def _chains_summary(outcomes, config, wall: float) -> str:
         f"{iterations} iterations in {wall:.1f} s ({iterations / wall if wall > 0 else 0:.0f} it/s)"
     )
     if config.target == "grasp":
-        best = max((o.best_epsilon for o in finished), default=0.0)
-        line += f", feasible grasps {sum(o.feasible for o in finished)}, best epsilon {best:.4f}"
+        best = max((o.best_epsilon for o in finished if o.feasible), default=0.0)
+        feasible = sum(o.feasible for o in finished)
+        line += f", feasible grasps {feasible}, best epsilon {best_epsilon(feasible, best)}"
     lines.append(line)
     return "\n".join(lines)

@@ -27,8 +27,8 @@ PLATE = ("plate_kameleon_b1000_np_n5000_seed123456789", "plate_kameleon_b1000_np
 def tour(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("tour") / "recordings"
     folder.mkdir()
-    for seed, name in enumerate(PLATE):
-        write_grasp_like(folder / f"{name}.mcap", iterations=200, burn_in=50, seed=seed)
+    for name in PLATE:
+        write_grasp_like(folder / f"{name}.mcap", iterations=200, burn_in=50, seed=int(name.rsplit("seed", 1)[1]))
     write_grasp_like(folder / "pan_rw_n5000_seed1.mcap", iterations=200, burn_in=0, object_name="pan", sampler="rw")
     run(RunConfig(target="banana", iterations=40, burn_in=10, rng_seed=5), folder / "banana_kameleon_b10_np_n40.mcap")
     return folder
@@ -220,3 +220,34 @@ def test_the_transfer_example_warns_of_nothing_and_its_errors_name_the_seed_file
     )
     rw = invoke("run", *quick, "--seed-file", seed, "--burn-in", "0", "--sampler", "rw", "-o", tmp_path / "v.mcap")
     assert rw.exit_code == 2 and f"--seed-file {seed}: a subsample seed needs --sampler kameleon" in rw.stderr
+
+
+# --------------------------------------------------------------------------------------------------
+# Messages (item 7)
+# --------------------------------------------------------------------------------------------------
+
+
+def test_a_run_without_a_feasible_grasp_says_none_and_quotes_no_old_figure(monkeypatch, capsys):
+    import kamlog.progress
+    from kamlog.runner import RunResult
+
+    config = RunConfig(object="pan", sampler="rw", iterations=50, burn_in=0, rng_seed=3)
+    found = RunResult(None, config, "completed", 50, 0, 0, 7, 0.0, 0.4)
+    monkeypatch.setattr(kamlog.progress, "run", lambda *args, **kwargs: found)
+    kamlog.progress.run_with_progress(config, quiet=True)
+    printed = capsys.readouterr().out
+    assert "best epsilon none" in printed and "0.0000" not in printed, printed
+    assert "of 20" not in printed and "no feasible grasp this time: try another --rng-seed" in printed
+    best = RunResult(None, config, "completed", 50, 2, 2, 7, 0.0421, 0.4)
+    monkeypatch.setattr(kamlog.progress, "run", lambda *args, **kwargs: best)
+    kamlog.progress.run_with_progress(config, quiet=True)
+    assert "best epsilon 0.0421" in capsys.readouterr().out
+
+
+def test_shortened_run_names_tell_the_runs_apart(tour):
+    result = invoke("stats", tour)
+    assert result.exit_code == 0, result.output
+    rows = [line for line in result.stdout.splitlines() if line.startswith("│") and "plate" in line]
+    names = [row.strip("│ ").split("┆")[0].strip() for row in rows]
+    assert len(names) == 2 and len(set(names)) == 2, names
+    assert all(len(name) <= 16 for name in names) and any("456789" in name for name in names), names

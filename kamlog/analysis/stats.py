@@ -360,7 +360,21 @@ def short_run_labels(runs: pl.DataFrame) -> list[str]:
             if token.lower() not in shown and token.lower() not in words and token.lower().lstrip("b") not in words
         ]
         labels.append(middle_ellipsis("_".join(kept) or name, SHORT_LABEL))
-    return labels
+    return _unambiguous(labels, runs)
+
+
+def _unambiguous(labels: list[str], runs: pl.DataFrame) -> list[str]:
+    """Short labels that tell the runs apart: a label two runs share keeps the run's seed, then its full name."""
+    if len(set(labels)) == len(labels):
+        return labels
+    counts = {label: labels.count(label) for label in labels}
+    rows = list(runs.iter_rows(named=True))
+    labels = [
+        middle_ellipsis(f"{label}_seed{row.get('rng_seed')}", SHORT_LABEL) if counts[label] > 1 else label
+        for label, row in zip(labels, rows, strict=True)
+    ]
+    counts = {label: labels.count(label) for label in labels}
+    return [str(row["run"]) if counts[label] > 1 else label for label, row in zip(labels, rows, strict=True)]
 
 
 def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
