@@ -115,7 +115,8 @@ def test_the_mcmc_view_shows_r_hat_first_and_takes_columns_and_wide(grasp_runs):
         return [cell.strip() for cell in line.strip("│ ").split("┆")]
 
     shown = header()
-    assert shown[:6] == ["object", "configuration", "variable", "r_hat", "ess_bulk", "ess_tail"]
+    order = ["r_hat", "ess_bulk", "ess_tail", "mcse_mean", "mcse_sd", "mean", "sd", "runs", "draws"]
+    assert shown[:4] == ["object", "configuration", "variable", "r_hat"] and shown[3:] == order[: len(shown) - 3]
     assert header("--columns", "variable,r_hat") == ["variable", "r_hat"]
     assert set(header("--wide")) >= {"r_hat", "ess_tail", "mcse_mean", "mcse_sd", "mean", "sd", "runs", "draws"}
 

@@ -42,22 +42,6 @@ def _table_options(fmt: str, out: Path | None, wide: bool, columns: str | None) 
     return picked
 
 
-def damage_notes(runs) -> list[str]:
-    """One note line per kind of damage among the runs a table was built from (damage is never silent)."""
-    notes = []
-    if (runs["status"] == "damaged").any():
-        notes.append(
-            f"kamlog: note: {int((runs['status'] == 'damaged').sum())} damaged recording(s) counted from their "
-            "intact chunks only (status damaged)"
-        )
-    if runs["truncated"].any():
-        notes.append(
-            f"kamlog: note: {int(runs['truncated'].sum())} truncated recording(s) counted up to their last complete "
-            "chunk (status truncated; † in layouts)"
-        )
-    return notes
-
-
 def stats_command(
     paths: Sequence[Path] | None,
     *,
@@ -77,6 +61,7 @@ def stats_command(
     from kamlog.analysis import stats as st
     from kamlog.analysis.inputs import recording_paths
     from kamlog.analysis.outputs import check_output
+    from kamlog.analysis.stats import damage_notes
     from kamlog.arguments import check_not_input, output_path
 
     inputs = list(paths or [DEFAULT_INPUT])

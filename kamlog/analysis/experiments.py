@@ -26,11 +26,12 @@ import polars as pl
 
 from kamlog.analysis import paper, spread
 from kamlog.analysis.executors import Report, execute
-from kamlog.analysis.run_rows import RULE_COUNTS
+from kamlog.analysis.run_rows import CONFIG_COLUMNS, RULE_COUNTS, Z_ITERATIONS
 from kamlog.analysis.tasks import Task, TaskOutcome
 from kamlog.analysis.terminal import TerminalTable, terminal_width
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
+from kamlog.method_options import protocol_text
 
 WHICH = ("table2", "table3", "all")
 SOURCES = ("p", "np")
@@ -38,8 +39,6 @@ DEFAULT_OUT = Path("recordings") / "reproduce"
 """The output folder of the paper's full protocol; see :func:`default_out` for shortened ones."""
 ITERATIONS = 5000
 BURN_INS = (1000, 2000)
-Z_ITERATIONS = {1000: 4000, 2000: 3000}
-"""[0, z] iterations by the burn-in of the run that produced z (the paper's text)."""
 
 
 def default_out(iterations_scale: float = 1.0, target: str = "grasp", first_seed: int = 0) -> Path:
@@ -257,6 +256,7 @@ _FIGURES = {
     "burn_in": pl.Int64,
     "iterations": pl.Int64,
     "rng_seed": pl.Int64,
+    **CONFIG_COLUMNS,
     "status": pl.String,
     "feasible": pl.Int64,
     "feasible_sampling": pl.Int64,
@@ -344,6 +344,8 @@ class Reproduction:
     figures: dict[str, Path]
     out: Path
     claims: pl.DataFrame | None = None
+    options: str = ""
+    """The method options the protocol's base changed from Table I (``local_moves=0.5``; empty for none)."""
 
     def text(self, *, width: int | None = None, wide: bool = False) -> str:
         """The tables (fitted to ``width``, default the terminal's; every column with ``wide``) and where
@@ -351,7 +353,8 @@ class Reproduction:
         width = width or terminal_width()
         parts = []
         for table, frame in self.tables.items():
-            parts.append(paper.TITLES[table] + f" ({paper.OURS}; paper: one run)")
+            shown = f"{self.options}; " if self.options else ""  # a --config file's method options
+            parts.append(paper.TITLES[table] + f" ({paper.OURS}; {shown}paper: one run)")
             fold = spread.object_groups(frame.columns)
             parts.append(TerminalTable(frame, keep=1, columns_option=False, groups=fold).text(width=width, wide=wide))
             parts.append(spread.NOTE)
@@ -426,13 +429,16 @@ def reproduce(
     subtitle = f"{rng_seeds} seed{'s' if rng_seeds > 1 else ''}, iterations × {iterations_scale:g}"
     if first_seed:
         subtitle += f", seed indices {first_seed}–{first_seed + rng_seeds - 1}"
-    comparisons, tables, figures = write_tables(runs, tables_of(which), out, subtitle=subtitle)
+    options = protocol_text((base or RunConfig()).to_dict())
+    if options:
+        subtitle += f", {options}"
+    comparisons, tables, figures = write_tables(runs, tables_of(which), out, subtitle=subtitle, options=options)
     tested = _write_claims(runs, out)
-    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested)
+    return Reproduction(tuple(tasks), report, runs, comparisons, tables, figures, out, tested, options)
 
 
 def write_tables(
-    runs: pl.DataFrame, which: Iterable[str], out: Path, *, subtitle: str = ""
+    runs: pl.DataFrame, which: Iterable[str], out: Path, *, subtitle: str = "", options: str = ""
 ) -> tuple[dict[str, pl.DataFrame], dict[str, pl.DataFrame], dict[str, Path]]:
     """Per table of ``which``: ours beside the paper (:func:`paper.compare`), its wide table written to
     ``out/<table>.md`` and its figure to ``out/<table>.png``.
@@ -442,6 +448,7 @@ def write_tables(
         which: ``table2`` and/or ``table3``.
         out: an existing folder.
         subtitle: the figures' subtitle.
+        options: the method options every run changed from Table I, for the ``.md`` titles (:func:`paper.document`).
 
     Returns:
         The comparisons, the wide tables and the figures' paths, per table.
@@ -451,7 +458,7 @@ def write_tables(
         ours = summarise_runs(runs.filter(pl.col("table") == table))
         comparisons[table] = paper.compare(ours, table)
         tables[table] = paper.wide(comparisons[table], table)
-        (out / f"{table}.md").write_text(paper.document(table, tables[table]))
+        (out / f"{table}.md").write_text(paper.document(table, tables[table], options=options))
         figures[table] = paper.figure(comparisons[table], table, out / f"{table}.png", subtitle=subtitle)
     return comparisons, tables, figures
 

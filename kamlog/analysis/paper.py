@@ -138,9 +138,11 @@ def wide(comparison: pl.DataFrame, table: str) -> pl.DataFrame:
     return pl.DataFrame(rows)
 
 
-def document(table: str, frame: pl.DataFrame) -> str:
-    """``<table>.md``: the title, what the cells hold, the :func:`wide` table and what its marks mean."""
-    return f"{TITLES[table]} ({OURS})\n\n{markdown(frame)}\n\n{spread.NOTE}.\n"
+def document(table: str, frame: pl.DataFrame, *, options: str = "") -> str:
+    """``<table>.md``: the title (with the method options every run changed from Table I, if any), what the
+    cells hold, the :func:`wide` table and what its marks mean."""
+    shown = f"; {options}" if options else ""
+    return f"{TITLES[table]} ({OURS}{shown})\n\n{markdown(frame)}\n\n{spread.NOTE}.\n"
 
 
 def markdown(frame: pl.DataFrame) -> str:
