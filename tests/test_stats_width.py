@@ -98,8 +98,9 @@ def test_run_labels_are_short_and_the_full_names_are_in_wide_and_csv(runs):
     assert all(len(label) <= st.SHORT_LABEL for label in labels)
     assert len(set(labels)) == len(labels)  # two runs never share a label (issue 32)
     seeded = [f"seed{seed}" in label for label, seed in zip(labels, table["rng_seed"], strict=True)]
-    # the seed has a column: a label keeps it only where the runs' names differ in nothing else
-    assert seeded == ["_n300_seed" in name for name in table["run"]], labels  # the three n300_…_mu1 runs
+    # the seed has a column: a label keeps it only where the runs' names, objects and configurations differ in
+    # nothing else (the two Kameleon banana runs; the RW one's configuration tells it apart)
+    assert seeded == [name.startswith("banana_kameleon_b50_np_n300_seed") for name in table["run"]], labels
     wide = _stats(runs, "--wide", width=100)
     assert all(name in wide for name in names)
     header = {c.strip() for c in wide.splitlines()[1].strip("│").split("┆")}

@@ -371,17 +371,19 @@ def short_run_labels(runs: pl.DataFrame) -> list[str]:
 
 
 def _unambiguous(labels: list[str], runs: pl.DataFrame) -> list[str]:
-    """Short labels that tell the runs apart: a label two runs share keeps the run's seed, then its full name."""
-    if len(set(labels)) == len(labels):
-        return labels
-    counts = {label: labels.count(label) for label in labels}
+    """Short labels that tell the runs apart beside their object and configuration columns: a label two such
+    runs share keeps the run's seed, then the full name where even that is not enough."""
     rows = list(runs.iter_rows(named=True))
+
+    def shared(labels: list[str]) -> list[bool]:
+        keys = [(label, row.get("object"), row.get("configuration")) for label, row in zip(labels, rows, strict=True)]
+        return [keys.count(key) > 1 for key in keys]
+
     labels = [
-        middle_ellipsis(f"{label}_seed{row.get('rng_seed')}", SHORT_LABEL) if counts[label] > 1 else label
-        for label, row in zip(labels, rows, strict=True)
+        middle_ellipsis(f"{label}_seed{row.get('rng_seed')}", SHORT_LABEL) if twin else label
+        for label, row, twin in zip(labels, rows, shared(labels), strict=True)
     ]
-    counts = {label: labels.count(label) for label in labels}
-    return [str(row["run"]) if counts[label] > 1 else label for label, row in zip(labels, rows, strict=True)]
+    return [str(row["run"]) if twin else label for label, row, twin in zip(labels, rows, shared(labels), strict=True)]
 
 
 def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
