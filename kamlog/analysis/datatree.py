@@ -133,7 +133,8 @@ def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: s
 
     Raises:
         KamlogError: the arviz extra is missing, an unknown phase, no run recordings, a damaged
-            recording, runs of both grasp and analytic targets, or a phase with no iterations.
+            recording, or a phase with no iterations. Runs of analytic targets beside grasp runs are
+            left out with a warning.
     """
     from kamlog.analysis.inputs import recording_paths
 
@@ -153,9 +154,15 @@ def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: s
                 warnings.warn(f"{exc}; skipped", stacklevel=2)
     if not runs:
         raise KamlogError(f"{', '.join(map(str, paths)) or '(no paths)'}: no run recordings (*.mcap) found")
+    analytic = [r for r in runs if r["target"] != "grasp"]
+    if analytic and len(analytic) < len(runs):  # one tree holds one kind of chain: the grasp runs, beside a banana
+        runs = [r for r in runs if r["target"] == "grasp"]
+        warnings.warn(
+            f"{len(analytic)} run(s) of analytic targets left out (a tree holds grasp runs or analytic ones; "
+            f"name them alone to export them): {', '.join(r['run'] for r in analytic)}",
+            stacklevel=2,
+        )
     kinds = {"grasp" if r["target"] == "grasp" else "analytic" for r in runs}
-    if len(kinds) > 1:
-        raise KamlogError("the runs mix grasp and analytic targets; export them separately")
     draws = min(len(r["iteration"]) for r in runs)
     if draws == 0:
         raise KamlogError(
@@ -216,11 +223,12 @@ def mcmc_summary(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: 
     the annealing schedule.
 
     Returns:
-        One row per (object, configuration, variable): ``runs``, ``draws``, ``mean``, ``sd``,
-        ``ess_bulk``, ``ess_tail``, ``r_hat``, ``mcse_mean``, ``mcse_sd``.
+        One row per (object, configuration, variable), the diagnostics first: ``r_hat`` (null for a
+        group of one run: R-hat needs two chains), ``ess_bulk``, ``ess_tail``, ``mcse_mean``,
+        ``mcse_sd``, then ``mean``, ``sd``, ``runs`` and ``draws``.
 
     Raises:
-        KamlogError: as :func:`to_datatree`, or a group of a single run (R-hat needs two chains).
+        KamlogError: as :func:`to_datatree`.
     """
     from kamlog.analysis.run_rows import stats_table
 
@@ -237,24 +245,24 @@ def mcmc_summary(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: 
             warnings.simplefilter("ignore")  # the folder's warnings were given by stats_table already
             tree = to_datatree(group_paths, phase=phase)
         chains = tree["posterior"].sizes["chain"]
-        if chains < 2:
-            raise KamlogError(f"{object_name}, {configuration}: one run; R-hat compares at least two runs of it")
         names = [v for v in SUMMARY_VARIABLES if v in tree["posterior"]] or [
             str(v) for v in tree["posterior"].data_vars
         ]
-        summary = arviz_stats.summary(tree, var_names=names, kind="all", round_to="none")
+        with np.errstate(divide="ignore", invalid="ignore"):  # a short or stuck chain: inf and NaN say it
+            summary = arviz_stats.summary(tree, var_names=names, kind="all", round_to="none")
         for variable, values in summary.iterrows():
             rows.append(
                 {
                     "object": object_name,
                     "configuration": configuration,
                     "variable": str(variable),
+                    # R-hat compares runs: one run has none (the ESS and MCSE of one chain stand)
+                    **{
+                        k: float(values[k]) if k != "r_hat" or chains > 1 else None
+                        for k in ("r_hat", "ess_bulk", "ess_tail", "mcse_mean", "mcse_sd", "mean", "sd")
+                    },
                     "runs": chains,
                     "draws": tree["posterior"].sizes["draw"],
-                    **{
-                        k: float(values[k])
-                        for k in ("mean", "sd", "ess_bulk", "ess_tail", "r_hat", "mcse_mean", "mcse_sd")
-                    },
                 }
             )
-    return pl.DataFrame(rows)
+    return pl.DataFrame(rows, schema_overrides={"r_hat": pl.Float64})
