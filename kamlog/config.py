@@ -110,11 +110,11 @@ class RunConfig:
         scope="kameleon",
     )
     median_states: str = option(
-        "all",
-        help="The median heuristic's states: all rows of the initial history, or each distinct state once "
-        "(a chain's history repeats its state at every rejection) [all].",
+        "distinct",
+        help="The median heuristic's states: each distinct state of the initial history once (a chain's "
+        "history repeats its state at every rejection), or all rows [distinct].",
         consumer="chain",
-        choices=("all", "distinct"),
+        choices=("distinct", "all"),
         scope="kameleon",
     )
     adapt_nu: bool = option(

@@ -34,6 +34,9 @@ RANDOM_HISTORY = ("initial_history_size", "np_history")
 from the prior's states instead, and an RW run draws just its start state from it."""
 
 _DEFAULTS = {o.name: o.default for o in OPTIONS}
+BEFORE_THE_OPTION = {"median_states": "all"}
+"""What a run recorded before an option existed did, where that is not the option's default: such runs are
+labelled and grouped by what they did."""
 
 
 def applies(option: Option, config: Mapping[str, Any]) -> bool:
@@ -62,9 +65,14 @@ def canonical(option: Option, value: Any) -> Any:
 
 
 def method_values(config: Mapping[str, Any]) -> dict[str, Any]:
-    """Every method option's value in a recorded ``/run/config``: the default where the config lacks it,
-    None where the option does not apply to the run."""
-    return {o.name: canonical(o, config.get(o.name, o.default)) if applies(o, config) else None for o in METHOD_OPTIONS}
+    """Every method option's value in a recorded ``/run/config``: where the config lacks it, what runs did
+    before the option existed (:data:`BEFORE_THE_OPTION`, else its default); None where it does not apply."""
+    return {
+        o.name: canonical(o, config.get(o.name, BEFORE_THE_OPTION.get(o.name, o.default)))
+        if applies(o, config)
+        else None
+        for o in METHOD_OPTIONS
+    }
 
 
 def differences(

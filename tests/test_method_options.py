@@ -13,7 +13,7 @@ from kamlog.analysis.report import feasible_figure, report
 from kamlog.analysis.run_rows import configuration_label, stats_table
 from kamlog.analysis.stats import configuration_key, layout, summarise
 from kamlog.config import OPTIONS, RunConfig
-from kamlog.method_options import METHOD_OPTIONS, name_text
+from kamlog.method_options import METHOD_OPTIONS, method_values, name_text
 from kamlog.runner import default_name
 
 NOT_METHOD = {"target", "object", "prior", "rng_seed"}
@@ -134,3 +134,12 @@ def test_a_reproduction_with_method_options_names_them_beside_the_paper_s_rows(t
     assert set(result.runs["kernel_width"].to_list()) == {1.0, None}  # null: an RW run, where it does not apply
     page = report(out, tmp_path / "report.html").read_text()
     assert "MCMC Kameleon [1000,np] kernel_width=1.0" in page and "RW MCMC<" in page  # RW has no kernel width
+
+
+def test_a_recording_from_before_an_option_is_labelled_by_what_it_did():
+    """median_states came with default distinct; runs recorded before it took the median over all states."""
+    old = RunConfig().to_dict()
+    del old["median_states"]
+    assert method_values(old)["median_states"] == "all"
+    assert configuration_label("kameleon", 1000, "np", config=old) == "MCMC Kameleon [1000,np] median_states=all"
+    assert configuration_label("kameleon", 1000, "np", config=RunConfig().to_dict()) == "MCMC Kameleon [1000,np]"

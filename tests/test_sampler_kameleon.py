@@ -13,6 +13,7 @@ from scipy.spatial.distance import pdist
 from scipy.stats import multivariate_normal
 
 import kamlog.sampler.chain as chain_module
+from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
 from kamlog.sampler import ChainSettings, sample
 from kamlog.sampler.annealing import log_accept_ratio
@@ -179,7 +180,7 @@ def test_median_heuristic_over_distinct_states_ignores_the_repeats_of_rejections
     )
     with pytest.raises(KamlogError, match="at least two distinct states"):
         median_heuristic(np.repeat(distinct[:1], 50, axis=0), rng, states="distinct")
-    with pytest.raises(KamlogError, match="states must be one of all, distinct"):
+    with pytest.raises(KamlogError, match="states must be one of distinct, all"):
         median_heuristic(big, rng, states="unique")
 
 
@@ -187,11 +188,12 @@ def test_the_chain_uses_the_median_states_setting():
     target = default_gaussian(2)
     distinct = target.sample(30, np.random.default_rng(8))
     initial = np.repeat(distinct, [200] + [2] * 29, axis=0)
-    result = sample(target, initial, method="kameleon", iterations=3, seed=0, median_states="distinct")
+    result = sample(target, initial, method="kameleon", iterations=3, seed=0)  # distinct: the default
     assert result.kernel_width == pytest.approx(np.median(pdist(distinct)) / math.sqrt(2))
+    assert ChainSettings().median_states == RunConfig().median_states == "distinct"
     with pytest.raises(KamlogError, match="median_states"):
-        sample(target, initial, method="kameleon", iterations=3, seed=0)
-    with pytest.raises(KamlogError, match="median_states must be one of all, distinct"):
+        sample(target, initial, method="kameleon", iterations=3, seed=0, median_states="all")
+    with pytest.raises(KamlogError, match="median_states must be one of distinct, all"):
         ChainSettings(median_states="unique")
 
 
@@ -466,7 +468,7 @@ def test_a_move_given_a_point_it_did_not_propose_from_or_to_builds_the_proposal_
 
 
 def test_the_median_heuristic_of_one_state_says_it_needs_two():
-    with pytest.raises(KamlogError, match=r"at least two states \(got 1\)"):
+    with pytest.raises(KamlogError, match=r"at least two distinct states \(got 1\)"):
         median_heuristic(np.zeros((1, 3)), np.random.default_rng(0))
 
 

@@ -140,7 +140,7 @@ class ChainSettings:
     nu: float = 2.38 / math.sqrt(6)
     n_subsample: int = 200
     kernel_width: float | None = None
-    median_states: str = "all"
+    median_states: str = "distinct"
     adapt_nu: bool = False
     freeze_from_start: bool = False
     pose: bool = False

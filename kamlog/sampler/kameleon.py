@@ -124,7 +124,7 @@ def build_proposal(y: np.ndarray, z: np.ndarray, kernel_width: float, gamma: flo
     return GaussianProposal(mean=y, chol=chol, log_norm=log_norm, jitter=jitter)
 
 
-MEDIAN_STATES = ("all", "distinct")
+MEDIAN_STATES = ("distinct", "all")
 """Which states of the initial history the median heuristic takes: every row, or each distinct state once."""
 WAY_OUT = (
     'set kernel_width = <sigma> or median_states = "distinct" in a --config TOML file '
@@ -133,14 +133,16 @@ WAY_OUT = (
 """How a run whose median heuristic has no width gets one, on every command that runs chains."""
 
 
-def median_heuristic(x: np.ndarray, rng: np.random.Generator, *, max_points: int = 1000, states: str = "all") -> float:
+def median_heuristic(
+    x: np.ndarray, rng: np.random.Generator, *, max_points: int = 1000, states: str = "distinct"
+) -> float:
     """σ = median pairwise Euclidean distance / √2 (so that 2σ² = median²), as the reference code does.
 
     Args:
         x: states, shape (m, d).
         rng: used only to subsample ``max_points`` rows without replacement when there are more.
         max_points: the largest number of points whose pairwise distances are computed.
-        states: ``"all"`` rows of x, or each ``"distinct"`` row once: a chain's history repeats its state
+        states: each ``"distinct"`` row of x once, or ``"all"`` rows: a chain's history repeats its state
             at every rejection, and the pairs of repeats add distances of 0 that say nothing of the
             spread (a chain held at one state for most of its run has median 0).
 
