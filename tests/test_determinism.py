@@ -3,7 +3,8 @@
 Each variant runs in its own process, which, like a notebook, has loaded numpy and used BLAS before it
 imports kamlog: a short Kameleon grasp run from Python (pitcher, whose handle capsule exercises the
 object model's own arithmetic) and a two-chain banana run from the CLI. Every recording must equal the
-plain process's, timing fields aside. The kernels are those this CPU can run (``/proc/cpuinfo``).
+plain process's, timing fields aside (:func:`kamlog.verify.first_difference`). The kernels are those
+this CPU can run (``/proc/cpuinfo``).
 """
 
 from __future__ import annotations
@@ -16,10 +17,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
 
-TIMING = ("wall_seconds", "eval_seconds", "started_at")
-"""Payload fields that record when and how long, not what: left out of the comparison."""
+from kamlog.verify import first_difference
 
 SCRIPT = r"""
 import json, sys
@@ -66,25 +65,6 @@ def _variants() -> dict[str, dict[str, str]]:
     return variants
 
 
-def _payloads(path: Path) -> list[tuple[str, object]]:
-    out = []
-    with path.open("rb") as stream:
-        for _, channel, message in make_reader(stream).iter_messages(log_time_order=False):
-            payload = json.loads(message.data)
-            for key in TIMING:
-                payload.pop(key, None) if isinstance(payload, dict) else None
-            out.append((channel.topic, payload))
-    return out
-
-
-def _first_difference(a: Path, b: Path) -> str | None:
-    pa, pb = _payloads(a), _payloads(b)
-    for index, (x, y) in enumerate(zip(pa, pb, strict=False)):
-        if x != y:
-            return f"{a.name}: message {index} on {x[0]} differs"
-    return None if len(pa) == len(pb) else f"{a.name}: {len(pa)} messages against {len(pb)}"
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the guarantee is stated for x86-64 Linux")
 def test_one_seed_gives_one_recording_under_every_blas_kernel_thread_count_and_simd_level(tmp_path):
     variants = _variants()
@@ -110,7 +90,7 @@ def test_one_seed_gives_one_recording_under_every_blas_kernel_thread_count_and_s
     problems = []
     for name, folder, _ in results[1:]:
         for file in files:
-            difference = _first_difference(folder / file, reference / file)
+            difference = first_difference(folder / file, reference / file)
             if difference is not None:
-                problems.append(f"{name}: {difference}")
+                problems.append(f"{name}: {file}: {difference.describe(name, 'default')}")
     assert not problems, problems
