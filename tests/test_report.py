@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import html
 import io
 import re
 from html.parser import HTMLParser
@@ -89,3 +90,51 @@ def test_a_reproduction_gets_its_tables_and_claims(tmp_path):
     assert "MCMC Kameleon [1000,np]" in page  # the grid's labels, not the scaled burn-in
     missing = CliRunner().invoke(app, ["report", str(tmp_path / "nothing"), "-o", str(tmp_path / "x.html")])
     assert missing.exit_code == 2 and "not a folder" in missing.stderr
+
+
+def _section(page: str, key: str) -> str:
+    """The HTML of one ``<section id=key>`` of a page ('' when it has none)."""
+    found = re.search(rf'<section id="{key}">(.*?)</section>', page, re.S)
+    return found.group(1) if found else ""
+
+
+def test_failed_and_skipped_tasks_head_the_page_with_their_errors(tmp_path, monkeypatch):
+    from kamlog.analysis import experiments
+    from kamlog.analysis.tasks import Task
+
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(b"\x89MCAP0\r\n" + bytes(200))  # MCAP magic, then nothing readable
+    bad = "table2/plate/rw/seed0"  # the prior of two [.,p] rows: they are skipped
+    protocol = experiments.protocol
+
+    def broken(*args, **kwargs):
+        return [
+            Task(t.name, t.path, t.config.replace(prior=str(corrupt)), deps=t.deps, labels=t.labels)
+            if t.name == bad
+            else t
+            for t in protocol(*args, **kwargs)
+        ]
+
+    monkeypatch.setattr(experiments, "protocol", broken)
+    grid = tmp_path / "grid"
+    done = reproduce("table2", out=grid, base=RunConfig(target="gaussian", kernel_width=1.0), iterations_scale=0.01,
+                     executor="inline")  # fmt: skip
+    failed, skipped = done.report.failed, done.report.skipped
+    assert [o.name for o in failed] == [bad] and len(skipped) == 2
+    page = report(grid, tmp_path / "r.html").read_text()
+    unfinished = _section(page, "unfinished")
+    assert page.index('<section id="unfinished">') < page.index('<section id="runs">')  # at the top
+    assert "Failed and skipped tasks" in unfinished and "1 failed, 2 skipped" in unfinished
+    assert html.escape(failed[0].error) in unfinished
+    for outcome in skipped:
+        assert outcome.name in unfinished and html.escape(outcome.error) in unfinished
+    assert unfinished.index(bad) < unfinished.index(skipped[0].name)  # the cause before what it stopped
+
+    monkeypatch.undo()
+    clean = tmp_path / "clean"
+    reproduce("table2", out=clean, base=RunConfig(target="gaussian", kernel_width=1.0), iterations_scale=0.01,
+              executor="inline")  # fmt: skip
+    assert 'id="unfinished"' not in report(clean, tmp_path / "clean.html").read_text()
+    (clean / "reproduce.json").write_text("{not json")
+    with pytest.raises(KamlogError, match=r"reproduce\.json: not readable"):
+        report(clean, tmp_path / "clean.html", force=True)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import json
 import math
 import os
 import tempfile
@@ -58,6 +59,8 @@ th, td { border: 1px solid #ddd; padding: .25em .5em; text-align: right; white-s
 th { background: #f3f3f3; } td.text, th.text { text-align: left; }
 table.sortable th { cursor: pointer; user-select: none; }
 table.sortable th[data-dir="asc"]::after { content: " ▲"; } table.sortable th[data-dir="desc"]::after { content: " ▼"; }
+.problem { background: #fff3f0; border-left: 4px solid #c0392b; padding: .5em .8em; }
+#unfinished td.text { white-space: normal; min-width: 12em; }
 .scroll { overflow-x: auto; } img { max-width: 100%; } .note { color: #555; font-size: .9em; }
 """
 
@@ -198,6 +201,41 @@ def _reproduction(folder: Path) -> str:
     return "\n".join(parts)
 
 
+def unfinished_tasks(folder: Path) -> tuple[str, pl.DataFrame] | None:
+    """A reproduction's summary line and its failed and skipped tasks (task, status, error, path), from
+    ``reproduce.json``; None when the folder has none.
+
+    Raises:
+        KamlogError: ``reproduce.json`` is not valid JSON or has no task list.
+    """
+    manifest = folder / "reproduce.json"
+    if not manifest.is_file():
+        return None
+    try:
+        plan = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise KamlogError(f"{manifest}: not readable as reproduce.json ({exc})") from None
+    if not isinstance(plan, dict) or not isinstance(plan.get("tasks"), list):
+        raise KamlogError(f"{manifest}: not a reproduce.json (no task list)")
+    rank = {"failed": 0, "skipped": 1}
+    tasks = [t for t in plan["tasks"] if isinstance(t, dict) and t.get("status") in rank]
+    tasks.sort(key=lambda t: rank[t["status"]])  # the failures first: the skipped tasks name them
+    frame = pl.DataFrame(
+        [{"task": t.get("name"), "status": t["status"], "error": t.get("error"), "path": t.get("path")} for t in tasks],
+        schema={"task": pl.String, "status": pl.String, "error": pl.String, "path": pl.String},
+    )
+    return str(plan.get("report") or f"{len(plan['tasks'])} tasks"), frame
+
+
+def _unfinished_section(summary: str, tasks: pl.DataFrame) -> str:
+    """The failed and skipped tasks with their errors, and what their absence does to the tables below."""
+    return (
+        f'<p class="problem">{html.escape(summary)}. A failed or skipped task has no recording: its cells in '
+        "the tables below show – (or count fewer seeds), and a claim that needs it reads untested. Fix the cause "
+        "and run the same <code>kamlog reproduce</code> again: it runs only what is missing.</p>" + html_table(tasks)
+    )
+
+
 def _grid_labels(runs: pl.DataFrame, folder: Path) -> pl.DataFrame:
     """A reproduction's runs under the grid's labels (the paper's rows: ``[1000,np]`` also in a grid
     whose iterations are scaled), from its ``runs.csv``, and the method options its ``--config`` changed."""
@@ -239,11 +277,15 @@ def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = F
         warnings.simplefilter("always")
         runs = stats_table([folder])
         reproduction = (folder / "reproduce.json").is_file() and (folder / "runs.csv").is_file()
+        unfinished = unfinished_tasks(folder)
         if reproduction:
             runs = _grid_labels(runs, folder)
-        sections = [
+        sections = []
+        if unfinished is not None and len(unfinished[1]):
+            sections.append(("unfinished", "Failed and skipped tasks", _unfinished_section(*unfinished)))
+        sections.append(
             ("runs", "Runs", html_table(runs.select([c for c in RUN_COLUMNS if c in runs.columns]), sortable=True))
-        ]
+        )
         if reproduction:
             sections.append(("tables", "Tables II and III beside the paper", _reproduction(folder)))
         grasping = runs.filter(pl.col("target") == "grasp")
