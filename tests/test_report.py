@@ -14,7 +14,8 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from kamlog.analysis.experiments import reproduce
-from kamlog.analysis.report import report
+from kamlog.analysis.report import ESS_NOTE, RUN_COLUMNS, feasible_figure, report
+from kamlog.analysis.run_rows import stats_table
 from kamlog.cli import app
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
@@ -85,7 +86,8 @@ def test_a_reproduction_gets_its_tables_and_claims(tmp_path):
     assert result.exit_code == 0, result.output
     page = (tmp_path / "r.html").read_text()
     images = _check_self_contained(page)
-    assert len(images) == 2  # Table II beside the paper, feasible over the iterations
+    assert len(images) == 1  # Table II beside the paper; an analytic target has no grasps to plot
+    assert "analytic targets: they have no grasps" in page
     assert "Table II: feasible grasps during grasp learning" in page and "claims" in page
     assert "MCMC Kameleon [1000,np]" in page  # the grid's labels, not the scaled burn-in
     missing = CliRunner().invoke(app, ["report", str(tmp_path / "nothing"), "-o", str(tmp_path / "x.html")])
@@ -138,3 +140,104 @@ def test_failed_and_skipped_tasks_head_the_page_with_their_errors(tmp_path, monk
     (clean / "reproduce.json").write_text("{not json")
     with pytest.raises(KamlogError, match=r"reproduce\.json: not readable"):
         report(clean, tmp_path / "clean.html", force=True)
+
+
+def _css_rules(page: str) -> dict[str, str]:
+    """The page's CSS as {selector: declarations} (each selector of a rule list on its own)."""
+    style = re.search(r"<style>(.*?)</style>", page, re.S)
+    assert style is not None
+    css = re.sub(r"@media[^{]*\{(.*?\})\s*\}", r"\1", style.group(1), flags=re.S)  # no media rules are expected
+    rules: dict[str, str] = {}
+    for selectors, body in re.findall(r"([^{}]+)\{([^}]*)\}", css):
+        for selector in selectors.split(","):
+            rules[selector.strip()] = rules.get(selector.strip(), "") + body
+    return rules
+
+
+def _declaration(rules: dict[str, str], selector: str, name: str) -> str | None:
+    """The value of ``name`` for ``selector`` as the cascade leaves it (the last one written)."""
+    found = re.findall(rf"(?:^|;)\s*{re.escape(name)}\s*:\s*([^;]+)", rules.get(selector, ""))
+    return found[-1].strip() if found else None
+
+
+class _Images(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.images: list[dict[str, str | None]] = []
+        self.inside: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "img":
+            self.images.append({**dict(attrs), "parent": self.inside[-1] if self.inside else None})
+        else:
+            self.inside.append(tag)
+
+    def handle_endtag(self, tag):
+        if self.inside and self.inside[-1] == tag:
+            self.inside.pop()
+
+
+def test_the_layout_uses_wide_windows_keeps_margins_and_readable_figures(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for seed in (1, 2):
+        write_grasp_like(runs / f"plate_k{seed}.mcap", iterations=300, burn_in=100, seed=seed)
+    write_grasp_like(runs / "pan_rw.mcap", iterations=300, burn_in=0, sampler="rw", seed=3, object_name="pan")
+    page = report(runs, tmp_path / "report.html").read_text()
+    rules = _css_rules(page)
+
+    # A wide table may use a wide window: nothing caps the page near 1150 px; it scrolls in its own box.
+    width = _declaration(rules, "body", "max-width")
+    assert width is None or (width.endswith("px") and float(width[:-2]) >= 1600), width
+    assert _declaration(rules, ".scroll", "overflow-x") == "auto"
+    assert _declaration(rules, "th", "white-space") == "normal" and "_<wbr>" in page  # headers wrap
+    # The text keeps a margin from the window's edge at every width: padding, not an auto margin alone.
+    padding = _declaration(rules, "body", "padding")
+    assert padding is not None and re.fullmatch(r"0 clamp\(\d.*\)", padding), padding
+    assert _declaration(rules, "body", "box-sizing") == "border-box"
+
+    # Every figure has alt text and shrinks to at most 3/4 of its drawn width, then scrolls sideways.
+    assert _declaration(rules, "figure", "overflow-x") == "auto"
+    assert _declaration(rules, "figure img", "max-width") == "100%"
+    parser = _Images()
+    parser.feed(page)
+    assert len(parser.images) == 3
+    for image in parser.images:
+        assert image["parent"] == "figure"
+        alt = image["alt"] or ""
+        assert len(alt) > 30 and not alt.endswith(".png"), alt
+        data = base64.b64decode((image["src"] or "").split(",", 1)[1])
+        drawn = Image.open(io.BytesIO(data)).width
+        assert image["width"] == str(drawn)
+        smallest = re.fullmatch(r"min-width: (\d+)px", image["style"] or "")
+        assert smallest is not None and int(smallest.group(1)) >= 0.75 * drawn
+
+    # A column blank in every run is left out and named; ess_log_density, when shown, is explained.
+    head = re.search(r'<section id="runs">.*?<thead>(.*?)</thead>', page, re.S)
+    assert head is not None
+    headers = [h.replace("<wbr>", "") for h in re.findall(r"<th[^>]*>(.*?)</th>", head.group(1))]
+    table = stats_table([runs])
+    for column in RUN_COLUMNS:
+        blank = table[column].null_count() == len(table)
+        assert (column in headers) != blank, column
+    assert ("ess_log_density" in headers) == (html.escape(ESS_NOTE) in page)
+    blank = [c for c in RUN_COLUMNS if table[c].null_count() == len(table)]
+    assert blank and f"Left out, blank in every run: {', '.join(blank)}." in page
+
+
+def test_the_feasible_figure_keeps_its_legend_off_the_curves(tmp_path):
+    from kamlog.analysis.breakdown import runs_evaluations
+
+    for seed, name in ((1, "plate"), (2, "pan"), (3, "pitcher")):
+        write_grasp_like(tmp_path / f"{name}.mcap", iterations=200, burn_in=50, seed=seed, object_name=name)
+    runs = stats_table([tmp_path])
+    fig = feasible_figure(runs_evaluations(runs, by="object"), runs)
+    fig.canvas.draw()  # the layout places the legend
+    assert all(ax.get_legend() is None for ax in fig.axes)
+    (legend,) = fig.legends
+    box = legend.get_window_extent()
+    assert [t.get_text() for t in legend.get_texts()] == sorted(set(runs["configuration"]))
+    for ax in fig.axes:
+        if ax.get_visible():
+            assert not box.overlaps(ax.get_window_extent()), ax.get_title()
+    assert [ax.get_title() for ax in fig.axes if ax.get_visible()] == ["pitcher", "pan", "plate"]  # the paper's order

@@ -135,6 +135,15 @@ def _evaluations(paths, by: Sequence[str] | None) -> tuple[pl.DataFrame, pl.Data
     from kamlog.analysis.run_rows import stats_table
 
     runs = stats_table([paths] if isinstance(paths, (str, os.PathLike)) else paths)  # one path is not its characters
+    return runs_evaluations(runs, by), runs
+
+
+def runs_evaluations(runs: pl.DataFrame, by: Sequence[str] | None = None) -> pl.DataFrame:
+    """:func:`evaluation_frame` of the runs of a stats table already made (each recording read once more).
+
+    Raises:
+        KamlogError: an unknown ``by`` column.
+    """
     by = _group(by)
     unknown = [c for c in by if c not in runs.columns]
     if unknown:
@@ -142,7 +151,7 @@ def _evaluations(paths, by: Sequence[str] | None) -> tuple[pl.DataFrame, pl.Data
     labels = runs.select(list(dict.fromkeys([*RUN_GROUP, *by])))
     frames = [_run_evaluations(row["path"], row["burn_in"] or 0) for row in runs.iter_rows(named=True)]
     rows = pl.concat(frames) if frames else pl.DataFrame(schema=_EVALUATION_FRAME)
-    return labels.join(rows, on="path", how="inner", maintain_order="left"), runs
+    return labels.join(rows, on="path", how="inner", maintain_order="left")
 
 
 def _group(by: Sequence[str] | str | None) -> list[str]:

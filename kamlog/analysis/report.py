@@ -16,15 +16,14 @@ import io
 import json
 import math
 import os
+import struct
 import tempfile
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
-import numpy as np
 import polars as pl
 
-from kamlog import channels
 from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError
 
@@ -50,18 +49,27 @@ CLAIM_COLUMNS = ("claim", "statement", "object", "a", "b", "n_a", "n_b", "mean_a
 GRASP_COLUMNS = ("run", "configuration", "cluster", "first_iteration", "size", "epsilon", "lift_outcome", "lift_slip",
                  "x", "y", "z", "qw", "qx", "qy", "qz", "fingers")  # fmt: skip
 
+# Layout: prose keeps a readable measure, tables and figures may use the whole window (a wide table
+# scrolls inside its own box), and the page keeps a margin from the window's edge at any width.
+# A figure never shrinks below 3/4 of its drawn size (its <img> says how wide: min-width), so its
+# labels stay readable on a narrow window; it scrolls sideways instead.
 _STYLE = """
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1150px; color: #222; }
+body { font-family: system-ui, sans-serif; color: #222; margin: 1.5em auto; max-width: 2000px;
+       padding: 0 clamp(1em, 3vw, 2.5em); box-sizing: border-box; }
+p, ul, details > summary { max-width: 80em; }
 h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; margin-top: 2em; }
-nav a { margin-right: 1em; }
+nav a { margin-right: 1em; display: inline-block; }
 table { border-collapse: collapse; font-size: .82em; margin: .8em 0; }
 th, td { border: 1px solid #ddd; padding: .25em .5em; text-align: right; white-space: nowrap; }
-th { background: #f3f3f3; } td.text, th.text { text-align: left; }
+th { background: #f3f3f3; white-space: normal; vertical-align: bottom; } td.text, th.text { text-align: left; }
 table.sortable th { cursor: pointer; user-select: none; }
 table.sortable th[data-dir="asc"]::after { content: " ▲"; } table.sortable th[data-dir="desc"]::after { content: " ▼"; }
 .problem { background: #fff3f0; border-left: 4px solid #c0392b; padding: .5em .8em; }
 #unfinished td.text { white-space: normal; min-width: 12em; }
-.scroll { overflow-x: auto; } img { max-width: 100%; } .note { color: #555; font-size: .9em; }
+.scroll { overflow-x: auto; max-width: 100%; }
+figure { margin: .8em 0; overflow-x: auto; max-width: 100%; }
+figure img { display: block; max-width: 100%; height: auto; }
+.note { color: #555; font-size: .9em; }
 """
 
 # Sort a table by the clicked header: numbers as numbers, the rest as text; a second click reverses.
@@ -104,7 +112,8 @@ def html_table(frame: pl.DataFrame, *, sortable: bool = False) -> str:
     """A polars frame as an HTML table (escaped; numbers right-aligned, text left-aligned)."""
     numeric = {c for c, t in frame.schema.items() if t.is_numeric()}
     css = lambda c: "" if c in numeric else ' class="text"'  # noqa: E731
-    head = "".join(f"<th{css(c)}>{html.escape(c)}</th>" for c in frame.columns)
+    # A long header may break after an underscore, so that it is no wider than its column's values.
+    head = "".join(f"<th{css(c)}>{html.escape(c).replace('_', '_<wbr>')}</th>" for c in frame.columns)
     body = "".join(
         "<tr>" + "".join(f"<td{css(c)}>{html.escape(_cell(v))}</td>" for c, v in zip(frame.columns, row, strict=True))
         + "</tr>"
@@ -114,62 +123,80 @@ def html_table(frame: pl.DataFrame, *, sortable: bool = False) -> str:
     return f'<div class="scroll"><table{kind}><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>'
 
 
-def _png(fig) -> str:
-    """A matplotlib figure as an inline ``<img>`` (PNG, base64), closed afterwards."""
-    import matplotlib.pyplot as plt
+SMALLEST = 0.75
+"""The smallest scale a figure is shown at (``min-width``): its labels stay readable on a narrow window."""
 
+
+def _png(fig, alt: str) -> str:
+    """A matplotlib figure as an inline figure (PNG, base64; :func:`figure_html`)."""
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=90, metadata={"Software": None})
-    plt.close(fig)
-    return _img(buffer.getvalue())
+    return figure_html(buffer.getvalue(), alt)
 
 
-def _img(data: bytes, alt: str = "") -> str:
-    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
+def figure_html(data: bytes, alt: str) -> str:
+    """A PNG as ``<figure><img></figure>``: with its alt text, its drawn size, and a ``min-width`` of
+    :data:`SMALLEST` of its width (below that its figure box scrolls sideways)."""
+    width, height = struct.unpack(">II", data[16:24])  # the IHDR chunk, right after the 8-byte signature
+    return (
+        f'<figure><img alt="{html.escape(alt)}" width="{width}" height="{height}" '
+        f'style="min-width: {math.ceil(SMALLEST * width)}px" '
+        f'src="data:image/png;base64,{base64.b64encode(data).decode()}"></figure>'
+    )
 
 
-def _file_png(draw, name: str) -> str:
+def _file_png(draw, alt: str) -> str:
     """An image drawn by a function that writes a PNG file (the breakdown and paper figures), inline."""
     with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / name
+        path = Path(folder) / "figure.png"
         draw(path)
-        return _img(path.read_bytes(), name)
+        return figure_html(path.read_bytes(), alt)
 
 
-def feasible_figure(runs: pl.DataFrame):
-    """Per configuration, the feasible proposals found up to each iteration, one line per run."""
-    import matplotlib
+def feasible_figure(evaluations: pl.DataFrame, runs: pl.DataFrame):
+    """Per object, the feasible proposals found up to each iteration: one line per run, one colour per
+    configuration (the same colour on every object), the legend below the panels, off the curves.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Args:
+        evaluations: ``path``, ``iteration`` and ``reason`` of every evaluation of grasp runs
+            (:func:`kamlog.analysis.breakdown.evaluation_frame`); a feasible proposal's reason is ``feasible``.
+        runs: ``path``, ``object`` and ``configuration`` of those runs (the labels the page shows).
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
     from matplotlib.ticker import MaxNLocator
 
-    from kamlog.recording import read
+    from kamlog.analysis.stats import configuration_key, table_objects
 
-    groups = runs.group_by("object", "configuration", maintain_order=True).agg("path", "run")
-    n = len(groups)
-    cols = min(3, n)
-    rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.8 * rows), squeeze=False)
-    for ax, (object_name, configuration, paths, names) in zip(axes.flat, groups.iter_rows(), strict=False):
-        for path, name in zip(paths, names, strict=True):
-            ev = read(path, topics=[channels.EVALUATION.topic]).get(channels.EVALUATION.topic)
-            if ev is None or len(ev) == 0:
-                continue
-            ev = ev.sort("iteration")
-            found = np.cumsum(ev["feasible"].fill_null(False).to_numpy() & (ev["reason"] != "analytic").to_numpy())
-            ax.plot(ev["iteration"].to_numpy(), found, lw=1.2, label=name)
-        ax.set_title(f"{object_name}: {configuration}", fontsize=9)
+    curves = (
+        evaluations.sort("path", "iteration")
+        .group_by("path", maintain_order=True)
+        .agg("iteration", (pl.col("reason") == "feasible").cum_sum().alias("found"))
+        .join(runs.select("path", "object", "configuration"), on="path", how="inner", maintain_order="left")
+    )
+    rank = {name: i for i, name in enumerate(table_objects("table2") + table_objects("table3"))}
+    objects = sorted(dict.fromkeys(curves["object"].to_list()), key=lambda o: rank.get(o, len(rank)))  # paper's first
+    configurations = sorted(set(curves["configuration"].to_list()), key=configuration_key)
+    colours = {c: f"C{i % 10}" for i, c in enumerate(configurations)}
+    styles = {c: ("-", "--", ":")[i // 10 % 3] for i, c in enumerate(configurations)}
+    cols = min(3, len(objects))
+    rows = math.ceil(len(objects) / cols)
+    legend_rows = math.ceil(len(configurations) / 3)
+    fig = Figure(figsize=(4.6 * cols, 2.9 * rows + 0.4 + 0.25 * legend_rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, object_name in zip(axes.flat, objects, strict=False):
+        for _, iterations, found, _, configuration in curves.filter(pl.col("object") == object_name).iter_rows():
+            ax.plot(iterations, found, lw=1.3, color=colours[configuration], ls=styles[configuration], alpha=0.85)
+        ax.set_title(str(object_name), fontsize=11)
         ax.set_ylim(bottom=0, top=max(1.0, ax.get_ylim()[1]))
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_xlabel("iteration", fontsize=8)
-        ax.set_ylabel("feasible so far", fontsize=8)
-        ax.tick_params(labelsize=7)
-        if len(paths) <= 6:
-            ax.legend(fontsize=6, loc="upper left")
-    for ax in list(axes.flat)[n:]:
+        ax.set_xlabel("iteration", fontsize=10)
+        ax.set_ylabel("feasible so far", fontsize=10)
+        ax.tick_params(labelsize=9)
+    for ax in list(axes.flat)[len(objects) :]:
         ax.set_visible(False)
-    fig.tight_layout()
+    handles = [Line2D([], [], color=colours[c], ls=styles[c], lw=2) for c in configurations]
+    fig.legend(handles, configurations, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
     return fig
 
 
@@ -188,7 +215,8 @@ def _reproduction(folder: Path) -> str:
         parts.append(f"<h3>{html.escape(paper.TITLES[table])}</h3>")
         parts.append(f'<p class="note">{html.escape(paper.OURS)}; {html.escape(spread.NOTE)}.</p>')
         parts.append(html_table(paper.wide(comparison, table)))
-        parts.append(_file_png(lambda out, c=comparison, t=table: paper.figure(c, t, out), f"{table}.png"))
+        alt = f"{paper.TITLES[table]}: per object and row, our runs, their mean and range, and the paper's count"
+        parts.append(_file_png(lambda out, c=comparison, t=table: paper.figure(c, t, out), alt))
     tested = claims.claims(runs, "feasible")
     shown = [c for c in CLAIM_COLUMNS if c in tested.columns]
     pooled = tested.filter(pl.col("object") == "pooled")
@@ -254,15 +282,23 @@ def _grid_labels(runs: pl.DataFrame, folder: Path) -> pl.DataFrame:
     )
 
 
-def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = False) -> Path:
+def report(
+    folder: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> Path:
     """Write the report page of the runs under ``folder`` to ``out`` (see docs/exports.md).
+
+    Args:
+        progress: called with what the report does next (reading the runs, drawing a figure, ...).
 
     Raises:
         KamlogError: ``folder`` is missing or holds no run recordings, or ``out`` is in the way
             (exists without ``force``, or is a folder).
     """
     from kamlog.analysis import breakdown
-    from kamlog.analysis.grasps import DEFAULT_TOLERANCE, grasps
     from kamlog.analysis.run_rows import stats_table
 
     folder = Path(folder)
@@ -270,11 +306,10 @@ def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = F
         raise KamlogError(f"{folder}: not a folder (kamlog report takes a folder of runs)")
     target = check_output(out, force=force)
     assert target is not None
-    import matplotlib
-
-    matplotlib.use("Agg")
+    step = progress or (lambda _what: None)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        step("reading the runs")
         runs = stats_table([folder])
         reproduction = (folder / "reproduce.json").is_file() and (folder / "runs.csv").is_file()
         unfinished = unfinished_tasks(folder)
@@ -283,39 +318,77 @@ def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = F
         sections = []
         if unfinished is not None and len(unfinished[1]):
             sections.append(("unfinished", "Failed and skipped tasks", _unfinished_section(*unfinished)))
-        sections.append(
-            ("runs", "Runs", html_table(runs.select([c for c in RUN_COLUMNS if c in runs.columns]), sortable=True))
-        )
+        sections.append(("runs", "Runs", _runs_section(runs)))
         if reproduction:
+            step("Tables II and III")
             sections.append(("tables", "Tables II and III beside the paper", _reproduction(folder)))
         grasping = runs.filter(pl.col("target") == "grasp")
         if len(grasping):
-            paths = grasping["path"].to_list()
-            reasons = breakdown.reasons_table(paths, by="object")
-            rims = breakdown.rim_table(paths, by="object")
-            sections.append(
-                (
-                    "failures",
-                    "Why proposals ended as they did",
-                    _file_png(lambda o: breakdown.reasons_figure(reasons, o, title="Reasons per phase"), "reasons.png")
-                    + _file_png(lambda o: breakdown.rim_figure(rims, o, title="Rim distance d per phase"), "rim.png"),
-                )
-            )
-        sections.append(("feasible", "Feasible proposals over the iterations", _png(feasible_figure(runs))))
-        if len(grasping):
-            listed = grasps(grasping["path"].to_list())
-            parts = [f'<p class="note">Distinct feasible grasps, clustered at {DEFAULT_TOLERANCE.describe()}; '
-                     f"the {BEST_GRASPS} best of each object by ε (poses in the object frame).</p>"]  # fmt: skip
-            for (object_name,), part in listed.group_by("object", maintain_order=True):
-                parts.append(f"<h3>{html.escape(str(object_name))}</h3>")
-                parts.append(html_table(part.head(BEST_GRASPS).select(GRASP_COLUMNS)))
-            if len(listed) == 0:
-                parts.append("<p>No run found a feasible grasp.</p>")
-            sections.append(("grasps", "Best grasps", "\n".join(parts)))
+            step("reading the evaluations")
+            evaluations = breakdown.runs_evaluations(grasping, by="object")
+            step("drawing the figures")
+            sections.append(("failures", "Why proposals ended as they did", _breakdowns(evaluations)))
+            alt = ("Feasible proposals found up to each iteration, one panel per object, one line per run, "
+                   "coloured by configuration")  # fmt: skip
+            figure = _png(feasible_figure(evaluations, grasping), alt)
+            sections.append(("feasible", "Feasible proposals over the iterations", figure))
+            step("clustering the grasps")
+            sections.append(("grasps", "Best grasps", _best_grasps(grasping["path"].to_list())))
     notes = sorted({str(w.message) for w in caught})
+    if not len(grasping):
+        notes.append("The runs sample analytic targets: they have no grasps, so no grasp figures or grasps.")
+    step("writing the page")
     page = _page(folder, runs, sections, notes)
     write_whole(target, lambda tmp: tmp.write_text(page, encoding="utf-8"))
     return target
+
+
+ESS_NOTE = (
+    "ess_log_density: the effective sample size of log π over the sampling phase; blank where the chain is "
+    "too short for it or log π is −∞ at some state (an infeasible grasp without a rim score)."
+)
+
+
+def _runs_section(runs: pl.DataFrame) -> str:
+    """The runs table: the :data:`RUN_COLUMNS` the runs have, less those blank in every run (named below it)."""
+    present = [c for c in RUN_COLUMNS if c in runs.columns]
+    blank = [c for c in present if runs[c].null_count() == len(runs)]
+    shown = [c for c in present if c not in blank]
+    notes = ["Click a column header to sort."]
+    if "ess_log_density" in shown:
+        notes.append(ESS_NOTE)
+    if blank:
+        notes.append(f"Left out, blank in every run: {', '.join(blank)}.")
+    return f'<p class="note">{html.escape(" ".join(notes))}</p>' + html_table(runs.select(shown), sortable=True)
+
+
+def _breakdowns(evaluations: pl.DataFrame) -> str:
+    """The reasons and rim-distance figures per object (the views of ``kamlog stats --view``)."""
+    from kamlog.analysis import breakdown
+
+    reasons = breakdown.reasons_table(evaluations, by="object")
+    rims = breakdown.rim_table(evaluations, by="object")
+    return _file_png(
+        lambda o: breakdown.reasons_figure(reasons, o, title="Reasons per phase"),
+        "Why proposals ended as they did: per object and phase, a bar of the shares of each reason",
+    ) + _file_png(
+        lambda o: breakdown.rim_figure(rims, o, title="Rim distance d per phase"),
+        "Rim distance of proposals, accepted proposals and chain states per object and phase (log scale)",
+    )
+
+
+def _best_grasps(paths: list[str]) -> str:
+    from kamlog.analysis.grasps import DEFAULT_TOLERANCE, grasps
+
+    listed = grasps(paths)
+    parts = [f'<p class="note">Distinct feasible grasps, clustered at {DEFAULT_TOLERANCE.describe()}; '
+             f"the {BEST_GRASPS} best of each object by ε (poses in the object frame).</p>"]  # fmt: skip
+    for (object_name,), part in listed.group_by("object", maintain_order=True):
+        parts.append(f"<h3>{html.escape(str(object_name))}</h3>")
+        parts.append(html_table(part.head(BEST_GRASPS).select(GRASP_COLUMNS)))
+    if len(listed) == 0:
+        parts.append("<p>No run found a feasible grasp.</p>")
+    return "\n".join(parts)
 
 
 def _page(folder: Path, runs: pl.DataFrame, sections: Iterable[tuple[str, str, str]], notes: list[str]) -> str:
@@ -332,8 +405,7 @@ def _page(folder: Path, runs: pl.DataFrame, sections: Iterable[tuple[str, str, s
 <style>{_STYLE}</style></head>
 <body>
 <h1>kamlog report: {html.escape(folder.name)}</h1>
-<p class="note">{len(runs)} run(s) under {html.escape(str(folder))}; kamlog {html.escape(__version__)}.
-Click a column header of the runs table to sort it.</p>
+<p class="note">{len(runs)} run(s) under {html.escape(str(folder))}; kamlog {html.escape(__version__)}.</p>
 {f'<ul class="note">{warned}</ul>' if notes else ""}
 <nav>{nav}</nav>
 {body}
