@@ -331,9 +331,15 @@ def report(
 ) -> None:
     """One self-contained HTML page of a folder of runs: runs table, Tables II/III, figures, best grasps."""
     from kamlog.analysis.report import report as write_report
+    from kamlog.analysis.steps import Steps
     from kamlog.arguments import output_path
 
-    typer.echo(f"wrote {write_report(folder, output_path(out, 'report.html') or out, force=force)}")
+    steps = Steps("report")
+    try:
+        written = write_report(folder, output_path(out, "report.html") or out, force=force, progress=steps)
+    finally:
+        steps.close()
+    typer.echo(f"wrote {written}")
 
 
 @app.command("seed-from")

@@ -241,3 +241,35 @@ def test_the_feasible_figure_keeps_its_legend_off_the_curves(tmp_path):
         if ax.get_visible():
             assert not box.overlaps(ax.get_window_extent()), ax.get_title()
     assert [ax.get_title() for ax in fig.axes if ax.get_visible()] == ["pitcher", "pan", "plate"]  # the paper's order
+
+
+def test_the_report_says_what_it_does_once_it_takes_longer_than_a_second(tmp_path):
+    from kamlog.analysis.steps import Steps
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for seed in (1, 2):
+        write_grasp_like(runs / f"plate_k{seed}.mcap", iterations=200, burn_in=50, seed=seed)
+    said: list[str] = []
+    report(runs, tmp_path / "report.html", progress=said.append)
+    assert said[0] == "reading the runs (0 of 2 files)" and "reading the runs (2 of 2 files)" in said
+    assert said.index("drawing the figures") < said.index("writing the page") == len(said) - 1
+
+    now = [0.0]
+    out = io.StringIO()
+    steps = Steps("report", stream=out, clock=lambda: now[0])
+    for t, what in ((0.2, "reading the runs (1 of 3 files)"), (1.5, "reading the runs (2 of 3 files)"),
+                    (1.6, "reading the runs (3 of 3 files)"), (2.0, "drawing the figures")):  # fmt: skip
+        now[0] = t
+        steps(what)
+    steps.close()
+    # Nothing in the first second; then one line per kind of step, not one per file.
+    assert out.getvalue().splitlines() == [
+        "report: reading the runs (2 of 3 files) [1.5 s]",
+        "report: drawing the figures [2.0 s]",
+    ]
+    quick = io.StringIO()
+    fast = Steps("report", stream=quick, clock=lambda: 0.5)
+    fast("reading the runs (1 of 1 files)")
+    fast.close()
+    assert quick.getvalue() == ""

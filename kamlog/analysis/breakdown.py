@@ -64,21 +64,54 @@ def _rim_distances(rim_points: np.ndarray | None, poses: Sequence | pl.Series) -
     return out
 
 
-def _run_evaluations(path: str, burn_in: int) -> pl.DataFrame:
-    """The per-evaluation rows of one recording (see :func:`evaluation_frame`)."""
+EVALUATION_TOPICS = (OBJECT_MODEL.topic, EVALUATION.topic, PROPOSAL.topic, ACCEPTANCE.topic)
+"""The channels :func:`evaluation_frame` reads."""
+
+
+def run_evaluations(path: str, burn_in: int, rec=None) -> pl.DataFrame:
+    """The per-evaluation rows of one recording (see :func:`evaluation_frame`), without the run's labels;
+    ``rec``: the recording already read (with at least :data:`EVALUATION_TOPICS`), else it is read here."""
     from kamlog.recording import read
 
-    rec = read(path, topics=[OBJECT_MODEL.topic, EVALUATION.topic, PROPOSAL.topic, ACCEPTANCE.topic])
+    rec = rec if rec is not None else read(path, topics=list(EVALUATION_TOPICS))
     model = rec.get(OBJECT_MODEL.topic)
     rims = None
     if model is not None and model.height and "rim_points" in model.columns and model["rim_points"][0] is not None:
         rims = np.array(model["rim_points"][0].to_list(), dtype=float).reshape(-1, 3)
-    ev = rec.get(EVALUATION.topic)
+    return _rows(path, burn_in, rims, rec.get(EVALUATION.topic), rec.get(PROPOSAL.topic), rec.get(ACCEPTANCE.topic))
+
+
+def evaluation_frame_schema() -> dict:
+    """The columns of :func:`run_evaluations` (an empty frame's schema)."""
+    return dict(_EVALUATION_FRAME)
+
+
+def messages_evaluations(path: str, burn_in: int, messages: dict[str, list]) -> pl.DataFrame:
+    """:func:`run_evaluations` from a run's raw messages (JSON bytes by topic, with at least
+    :data:`EVALUATION_TOPICS`), as :func:`kamlog.analysis.run_rows.stats_table` passes them to ``each``:
+    only the fields used are parsed, and the file is not read again."""
+    import orjson
+
+    from kamlog.analysis.run_rows import messages_frame
+
+    model = messages.get(OBJECT_MODEL.topic) or []
+    head = orjson.loads(model[0]) if model and isinstance(model[0], (bytes, bytearray)) else (model or [None])[0]
+    rims = None
+    if isinstance(head, dict) and head.get("rim_points"):
+        rims = np.array(head["rim_points"], dtype=float).reshape(-1, 3)
+    floats = pl.List(pl.Float64)
+    ev = messages_frame(messages.get(EVALUATION.topic, []), {"iteration": pl.Int64, "reason": pl.String})
+    proposals = messages_frame(messages.get(PROPOSAL.topic, []), {"iteration": pl.Int64, "proposed": floats})
+    acceptance = messages_frame(
+        messages.get(ACCEPTANCE.topic, []), {"iteration": pl.Int64, "accepted": pl.Boolean, "current": floats}
+    )
+    return _rows(path, burn_in, rims, ev, proposals, acceptance)
+
+
+def _rows(path, burn_in: int, rims, ev, proposals, acceptance) -> pl.DataFrame:
     if ev is None or ev.is_empty():
         return pl.DataFrame(schema=_EVALUATION_FRAME)
     ev = ev.select("iteration", "reason")
-    proposals = rec.get(PROPOSAL.topic)
-    acceptance = rec.get(ACCEPTANCE.topic)
     proposal = pl.DataFrame(schema={"iteration": pl.Int64, "proposal_rim_distance": pl.Float64})
     if proposals is not None and proposals.height:
         proposal = pl.DataFrame(
@@ -149,7 +182,7 @@ def runs_evaluations(runs: pl.DataFrame, by: Sequence[str] | None = None) -> pl.
     if unknown:
         raise KamlogError(f"--by: unknown column(s) {', '.join(unknown)}; known: {', '.join(runs.columns)}")
     labels = runs.select(list(dict.fromkeys([*RUN_GROUP, *by])))
-    frames = [_run_evaluations(row["path"], row["burn_in"] or 0) for row in runs.iter_rows(named=True)]
+    frames = [run_evaluations(row["path"], row["burn_in"] or 0) for row in runs.iter_rows(named=True)]
     rows = pl.concat(frames) if frames else pl.DataFrame(schema=_EVALUATION_FRAME)
     return labels.join(rows, on="path", how="inner", maintain_order="left")
 

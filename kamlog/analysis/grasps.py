@@ -414,13 +414,33 @@ def grasps(
     for path, target in analytic:
         if path.resolve() in named:
             warnings.warn(f"{path}: an analytic target ({target}) has no grasps; skipped", stacklevel=2)
-    table = pl.DataFrame(rows, schema=SCHEMA, orient="row")
-    table = table.sort(["epsilon", "run", "cluster"], descending=[True, False, False], maintain_order=True)
+    table = listing(rows)
     if min_epsilon is not None:
         table = table.filter(pl.col("epsilon") >= min_epsilon)
     if top is not None:
         table = table.head(top)
     return table
+
+
+def listing(rows: list[dict]) -> pl.DataFrame:
+    """Grasp rows (:func:`recording_grasps`) as the :func:`grasps` table: :data:`SCHEMA`, best ε first."""
+    table = pl.DataFrame(rows, schema=SCHEMA, orient="row")
+    return table.sort(["epsilon", "run", "cluster"], descending=[True, False, False], maintain_order=True)
+
+
+def recording_grasps(path: str | os.PathLike, recording, tolerance: Tolerance = DEFAULT_TOLERANCE) -> list[dict]:
+    """The distinct feasible grasps of one grasp run already read (with at least :data:`TOPICS`), as rows
+    of :func:`listing`; for a caller that reads each recording once for several uses (``kamlog report``).
+
+    Raises:
+        RecordingError: not a run recording.
+    """
+    from kamlog.recording.guard import guarded
+
+    path = Path(path)
+    with guarded(path, "list its grasps"):
+        frame, config = feasible_evaluations(recording, path)
+    return _run_grasps(path, frame, config, tolerance)
 
 
 DISPLAY = (

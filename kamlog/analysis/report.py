@@ -181,8 +181,20 @@ def feasible_figure(evaluations: pl.DataFrame, runs: pl.DataFrame):
     styles = {c: ("-", "--", ":")[i // 10 % 3] for i, c in enumerate(configurations)}
     cols = min(3, len(objects))
     rows = math.ceil(len(objects) / cols)
-    legend_rows = math.ceil(len(configurations) / 3)
-    fig = Figure(figsize=(4.6 * cols, 2.9 * rows + 0.4 + 0.25 * legend_rows), layout="constrained")
+    # A fixed layout, in inches: matplotlib's constrained layout would triple the time to draw it.
+    panel_w, panel_h, gap_w, gap_h, left, right, top, bottom = 3.8, 2.1, 0.8, 0.8, 0.75, 0.15, 0.35, 0.55
+    legend = 0.15 + 0.22 * math.ceil(len(configurations) / 3)
+    width = left + cols * panel_w + (cols - 1) * gap_w + right
+    height = top + rows * panel_h + (rows - 1) * gap_h + bottom + legend
+    fig = Figure(figsize=(width, height))
+    fig.subplots_adjust(
+        left=left / width,
+        right=1 - right / width,
+        top=1 - top / height,
+        bottom=(bottom + legend) / height,
+        wspace=gap_w / panel_w,
+        hspace=gap_h / panel_h,
+    )
     axes = fig.subplots(rows, cols, squeeze=False)
     for ax, object_name in zip(axes.flat, objects, strict=False):
         for _, iterations, found, _, configuration in curves.filter(pl.col("object") == object_name).iter_rows():
@@ -196,12 +208,28 @@ def feasible_figure(evaluations: pl.DataFrame, runs: pl.DataFrame):
     for ax in list(axes.flat)[len(objects) :]:
         ax.set_visible(False)
     handles = [Line2D([], [], color=colours[c], ls=styles[c], lw=2) for c in configurations]
-    fig.legend(handles, configurations, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
+    fig.legend(
+        handles, configurations, loc="lower center", ncol=3, fontsize=9, frameon=False, bbox_to_anchor=(0.5, 0.01)
+    )
     return fig
 
 
+def _written_with(folder: Path, name: str) -> Path | None:
+    """``folder/name`` if ``kamlog reproduce`` wrote it with the folder's ``runs.csv`` (not before it), else None.
+
+    reproduce writes runs.csv, then from it the figures and claims.csv: those are the same numbers the
+    report would compute again from runs.csv, and drawing them is most of a report's time.
+    """
+    path = folder / name
+    try:
+        return path if path.stat().st_mtime_ns >= (folder / "runs.csv").stat().st_mtime_ns else None
+    except OSError:
+        return None
+
+
 def _reproduction(folder: Path) -> str:
-    """Tables II and III beside the paper's, their figures, and the claims (a reproduce output only)."""
+    """Tables II and III beside the paper's, their figures (reproduce's own, when it wrote them with
+    runs.csv), and the claims (likewise claims.csv); a reproduce output only."""
     from kamlog.analysis import claims, paper, spread
     from kamlog.analysis.experiments import summarise_runs
 
@@ -216,8 +244,13 @@ def _reproduction(folder: Path) -> str:
         parts.append(f'<p class="note">{html.escape(paper.OURS)}; {html.escape(spread.NOTE)}.</p>')
         parts.append(html_table(paper.wide(comparison, table)))
         alt = f"{paper.TITLES[table]}: per object and row, our runs, their mean and range, and the paper's count"
-        parts.append(_file_png(lambda out, c=comparison, t=table: paper.figure(c, t, out), alt))
-    tested = claims.claims(runs, "feasible")
+        drawn = _written_with(folder, f"{table}.png")
+        if drawn is not None:
+            parts.append(figure_html(drawn.read_bytes(), alt))
+        else:
+            parts.append(_file_png(lambda out, c=comparison, t=table: paper.figure(c, t, out), alt))
+    written = _written_with(folder, "claims.csv")
+    tested = pl.read_csv(written, infer_schema_length=None) if written else claims.claims(runs, "feasible")
     shown = [c for c in CLAIM_COLUMNS if c in tested.columns]
     pooled = tested.filter(pl.col("object") == "pooled")
     parts.append("<h3>The paper's claims, tested over the seeds</h3>")
@@ -298,8 +331,6 @@ def report(
         KamlogError: ``folder`` is missing or holds no run recordings, or ``out`` is in the way
             (exists without ``force``, or is a folder).
     """
-    from kamlog.analysis import breakdown
-    from kamlog.analysis.run_rows import stats_table
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -309,8 +340,7 @@ def report(
     step = progress or (lambda _what: None)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        step("reading the runs")
-        runs = stats_table([folder])
+        runs, evaluations = _read_runs(folder, step)
         reproduction = (folder / "reproduce.json").is_file() and (folder / "runs.csv").is_file()
         unfinished = unfinished_tasks(folder)
         if reproduction:
@@ -324,16 +354,16 @@ def report(
             sections.append(("tables", "Tables II and III beside the paper", _reproduction(folder)))
         grasping = runs.filter(pl.col("target") == "grasp")
         if len(grasping):
-            step("reading the evaluations")
-            evaluations = breakdown.runs_evaluations(grasping, by="object")
+            labels = grasping.select("run", "path", "object", "configuration")
+            evaluations = labels.join(evaluations, on="path", how="inner", maintain_order="left")
+            listed = _grasp_listing(grasping, step)
             step("drawing the figures")
             sections.append(("failures", "Why proposals ended as they did", _breakdowns(evaluations)))
             alt = ("Feasible proposals found up to each iteration, one panel per object, one line per run, "
                    "coloured by configuration")  # fmt: skip
             figure = _png(feasible_figure(evaluations, grasping), alt)
             sections.append(("feasible", "Feasible proposals over the iterations", figure))
-            step("clustering the grasps")
-            sections.append(("grasps", "Best grasps", _best_grasps(grasping["path"].to_list())))
+            sections.append(("grasps", "Best grasps", _best_grasps(listed)))
     notes = sorted({str(w.message) for w in caught})
     if not len(grasping):
         notes.append("The runs sample analytic targets: they have no grasps, so no grasp figures or grasps.")
@@ -377,10 +407,47 @@ def _breakdowns(evaluations: pl.DataFrame) -> str:
     )
 
 
-def _best_grasps(paths: list[str]) -> str:
-    from kamlog.analysis.grasps import DEFAULT_TOLERANCE, grasps
+def _read_runs(folder: Path, step: Callable[[str], None]) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """The stats table of the runs under ``folder`` and every evaluation of its grasp runs
+    (:func:`kamlog.analysis.breakdown.messages_evaluations`), from one pass over each recording."""
+    from kamlog.analysis import breakdown
+    from kamlog.analysis.inputs import recording_paths
+    from kamlog.analysis.run_rows import stats_table
 
-    listed = grasps(paths)
+    total = len(recording_paths([folder]))
+    frames: list[pl.DataFrame] = []
+
+    def keep(row: dict, messages: dict) -> None:
+        step(f"reading the runs ({len(frames) + 1} of {total} files)")
+        if row["target"] == "grasp":
+            frames.append(breakdown.messages_evaluations(row["path"], row["burn_in"] or 0, messages))
+
+    step(f"reading the runs (0 of {total} files)")
+    runs = stats_table([folder], each=keep, extra=breakdown.EVALUATION_TOPICS)
+    schema = breakdown.evaluation_frame_schema()
+    return runs, pl.concat(frames) if frames else pl.DataFrame(schema=schema)
+
+
+def _grasp_listing(grasping: pl.DataFrame, step: Callable[[str], None]) -> pl.DataFrame:
+    """The distinct feasible grasps of the grasp runs that found any (the others have none to read), under
+    the page's labels."""
+    from kamlog.analysis import grasps
+    from kamlog.recording import read
+
+    found = grasping.filter(pl.col("feasible") > 0)
+    rows = []
+    for i, path in enumerate(found["path"]):
+        step(f"clustering the grasps ({i + 1} of {len(found)} runs)")
+        rows.extend(grasps.recording_grasps(path, read(path, topics=grasps.TOPICS)))
+    labels = grasping.select("path", "object", "configuration")
+    return (
+        grasps.listing(rows).drop("object", "configuration").join(labels, on="path", how="left", maintain_order="left")
+    )
+
+
+def _best_grasps(listed: pl.DataFrame) -> str:
+    from kamlog.analysis.grasps import DEFAULT_TOLERANCE
+
     parts = [f'<p class="note">Distinct feasible grasps, clustered at {DEFAULT_TOLERANCE.describe()}; '
              f"the {BEST_GRASPS} best of each object by ε (poses in the object frame).</p>"]  # fmt: skip
     for (object_name,), part in listed.group_by("object", maintain_order=True):

@@ -14,7 +14,7 @@ import io
 import math
 import os
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -108,13 +108,14 @@ class _RunMessages:
     seed_file: bool
 
 
-def _load(path: Path) -> _RunMessages:
-    """The wanted channels' messages from every intact chunk (one verified pass over the file).
+def _load(path: Path, extra: Sequence[str] = ()) -> _RunMessages:
+    """The wanted channels' messages (and those of ``extra``) from every intact chunk (one verified pass
+    over the file).
 
     Raises:
         RecordingError: not an MCAP file, or not written by kamlog.
     """
-    topics = (*TOPICS, SEED_HISTORY.topic)
+    topics = tuple(dict.fromkeys((*TOPICS, SEED_HISTORY.topic, *extra)))
     found = scan(path, set(topics))
     by_topic: dict[str, list[Any]] = {topic: [] for topic in topics}
     for channel_id, channel in sorted(found.channels.items()):
@@ -142,7 +143,8 @@ def _payload(message: Any) -> dict[str, Any]:
     return orjson.loads(message) if isinstance(message, (bytes, bytearray, memoryview)) else message
 
 
-def _frame(messages: list[Any], schema: dict[str, Any]) -> pl.DataFrame:
+def messages_frame(messages: list[Any], schema: dict[str, Any]) -> pl.DataFrame:
+    """The ``schema`` fields (a subset of the channel's) of raw messages (JSON bytes, or dicts) as a frame."""
     if not messages:
         return pl.DataFrame(schema=schema)
     if isinstance(messages[0], (bytes, bytearray)):
@@ -230,11 +232,10 @@ def run_row(path: str | os.PathLike) -> dict[str, Any]:
     """
     path = Path(path)
     with guarded(path, "count it"):
-        return _run_row(path)
+        return _run_row(path, _load(path))
 
 
-def _run_row(path: Path) -> dict[str, Any]:
-    loaded = _load(path)
+def _run_row(path: Path, loaded: _RunMessages) -> dict[str, Any]:
     if loaded.seed_file:
         raise _SeedFile(f"{path}: a kamlog seed file, not a run recording")
     configs = loaded.messages[RUN_CONFIG.topic]
@@ -262,9 +263,9 @@ def _run_row(path: Path) -> dict[str, Any]:
     kind = prior_kind(config, prior, object_name)
     source_burn_in = _as_int(prior.get("source_burn_in"))
 
-    ev = _frame(loaded.messages[EVALUATION.topic], _EVALUATION)
+    ev = messages_frame(loaded.messages[EVALUATION.topic], _EVALUATION)
     acc_messages = loaded.messages[ACCEPTANCE.topic]
-    acc = _frame(acc_messages, _ACCEPTANCE).with_columns(pl.col("log_density").fill_null(-math.inf))
+    acc = messages_frame(acc_messages, _ACCEPTANCE).with_columns(pl.col("log_density").fill_null(-math.inf))
     summaries = loaded.messages[RUN_SUMMARY.topic]
     summary = _payload(summaries[-1]) if summaries else None
 
@@ -338,10 +339,12 @@ def distinct_grasps(messages: dict[str, list[Any]], feasible_iterations: set[int
     if not feasible_iterations:
         return 0
     evaluations = messages[channels.EVALUATION.topic]
-    poses = _frame(messages[channels.PROPOSAL.topic], {"iteration": pl.Int64, "proposed_pose": pl.List(pl.Float64)})
+    poses = messages_frame(
+        messages[channels.PROPOSAL.topic], {"iteration": pl.Int64, "proposed_pose": pl.List(pl.Float64)}
+    )
     poses = poses.rename({"proposed_pose": "pose"})
     if _has_field(evaluations, "executed_pose"):  # the executed pose where the evaluation records one
-        executed = _frame(evaluations, {"iteration": pl.Int64, "executed_pose": pl.List(pl.Float64)})
+        executed = messages_frame(evaluations, {"iteration": pl.Int64, "executed_pose": pl.List(pl.Float64)})
         executed = executed.filter(pl.col("executed_pose").list.len() == 7)
         poses = poses.join(executed, on="iteration", how="left", maintain_order="left").select(
             "iteration", pl.coalesce("executed_pose", "pose").alias("pose")
@@ -388,7 +391,7 @@ def rule_counts(evaluations: list[Any], burn_in: int) -> dict[str, int | None]:
         The :data:`RULE_COUNTS` columns; a rule's two columns are null (not 0) when the recording's
         evaluations lack its field (recordings made before the field existed).
     """
-    frame = _frame(evaluations, _OUTCOMES)
+    frame = messages_frame(evaluations, _OUTCOMES)
     sampling = frame["iteration"] >= burn_in
     counts: dict[str, int | None] = {}
     for column, (field, outcomes) in _RULES.items():
@@ -419,11 +422,20 @@ def _ess(log_density: np.ndarray) -> float | None:
         return None
 
 
-def stats_table(paths: Iterable[str | os.PathLike]) -> pl.DataFrame:
+def stats_table(
+    paths: Iterable[str | os.PathLike],
+    *,
+    each: Callable[[dict[str, Any], dict[str, list[Any]]], None] | None = None,
+    extra: Sequence[str] = (),
+) -> pl.DataFrame:
     """One row per run recording under ``paths`` (files or folders; seed files are skipped).
 
     Args:
         paths: recordings and/or folders (searched recursively for ``*.mcap``).
+        each: called with each run's row and its raw messages by topic (:data:`TOPICS` and ``extra``;
+            JSON bytes): a caller that needs more of every run than its row gets it from the same
+            pass over the file (``kamlog report``).
+        extra: more channels to keep for ``each``.
 
     Returns:
         A polars DataFrame with the columns of :func:`run_row`, in path order.
@@ -437,11 +449,13 @@ def stats_table(paths: Iterable[str | os.PathLike]) -> pl.DataFrame:
     rows = []
     for path in recording_paths(paths):
         try:
-            rows.append(row := run_row(path))
+            with guarded(path, "count it"):
+                loaded = _load(path, extra)
+                rows.append(row := _run_row(path, loaded))
+            if each is not None:
+                each(row, loaded.messages)
             if row["status"] == "damaged":
-                warnings.warn(
-                    f"{path}: damaged; counted from its intact chunks only ({_load(path).damaged})", stacklevel=2
-                )
+                warnings.warn(f"{path}: damaged; counted from its intact chunks only ({loaded.damaged})", stacklevel=2)
         except _SeedFile:
             if path.resolve() in named:
                 raise
