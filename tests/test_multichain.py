@@ -1,5 +1,6 @@
 """K chains of one configuration: each recording is the single run of its seed; failures and signals."""
 
+import os
 import signal
 import subprocess
 import sys
@@ -129,3 +130,39 @@ def test_the_cli_refuses_a_view_of_several_chains(tmp_path, cli):
         and done.stderr.strip() == "kamlog: error: --view watches one chain: give it without --chains"
     )
     assert not list(tmp_path.iterdir())
+
+
+def test_sigterm_with_more_chains_than_workers_starts_no_more_chains(tmp_path):
+    """3 chains on 1 worker, SIGTERM while chain 0 runs: "interrupted, not started, not started".
+
+    Guards against a stop that leaves the waiting chains pending (``run_chains`` then loops forever:
+    the child is killed at the time limit and the test fails rather than hangs) or starts them after
+    the signal (they would run their million iterations past the limit)."""
+    script = textwrap.dedent(
+        f"""
+        from kamlog.config import RunConfig
+        from kamlog.multichain import run_chains
+        def progress(done, feasible):
+            if done[0] > 0:
+                print("running", flush=True)
+        outcomes = run_chains(RunConfig(target="banana", iterations=10**6, burn_in=10, rng_seed=2), 3,
+                              out={str(tmp_path / "run.mcap")!r}, workers=1, on_progress=progress)
+        print(",".join(o.status for o in outcomes), flush=True)
+        """
+    )
+    # a session of its own: at the time limit the chain processes are killed with their parent
+    child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, start_new_session=True)
+    assert child.stdout is not None
+    try:
+        deadline = time.monotonic() + 60
+        while child.stdout.readline().strip() != "running":
+            assert time.monotonic() < deadline and child.poll() is None
+        child.send_signal(signal.SIGTERM)
+        rest, _ = child.communicate(timeout=30)
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.communicate()
+    assert rest.strip().splitlines()[-1] == "interrupted,not started,not started"
+    assert kamlog.read(tmp_path / "run_chain0.mcap")["/run/summary"]["status"].to_list() == ["interrupted"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run_chain0.mcap"]
