@@ -1,0 +1,174 @@
+"""Option values of the wrong kind in a ``--config`` file, for every option, and every default pinned: the
+declared one, the ``[…]`` of its help (``kamlog run --help``) and what docs/cli.md says of the default run."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+import typer.main
+from typer.testing import CliRunner
+
+from kamlog.analysis.grasps import DEFAULT_TOLERANCE
+from kamlog.cli import app
+from kamlog.config import OPTIONS, resolve
+from kamlog.errors import KamlogError
+from kamlog.options import Option
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+
+WRONG_KIND: dict[type, list[tuple[str, Any]]] = {
+    bool: [("1", 1), ("0", 0), ('"true"', "true"), ("1.0", 1.0)],
+    int: [("true", True), ("false", False), ("1.5", 1.5), ('"5"', "5")],
+    float: [("true", True), ("false", False), ('"0.5"', "0.5")],
+    str: [("true", True), ("1", 1), ("0.5", 0.5)],
+}
+"""TOML values of another kind than each option kind's, with the value TOML reads them as."""
+
+KIND_TEXT = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+
+
+@pytest.mark.parametrize("o", OPTIONS, ids=lambda o: o.name)
+def test_a_config_value_of_another_kind_is_refused(o: Option, tmp_path):
+    """``mu = true``, ``n_subsample = true``, ``hold_test = 1``, ``approach = 0.5`` and the like are
+    refused in one line naming the file, the key and the value, for every option.
+
+    Guards against a type check that takes a bool for an int (Python's ``True == 1``, so ``mu = true``
+    would run with μ = 1.0) or an int for a bool, and against a key the check skips."""
+    path = tmp_path / "run.toml"
+    for text, value in WRONG_KIND[o.kind]:
+        path.write_text(f"{o.name} = {text}\n")
+        with pytest.raises(KamlogError) as refused:
+            resolve({}, path)
+        assert str(refused.value) == f"{path}: {o.name} must be {KIND_TEXT[o.kind]} (got {value!r})", text
+
+
+def test_the_cli_refuses_mu_true_and_n_subsample_true_in_a_config_file(tmp_path):
+    for key, kind in (("mu", "a number"), ("n_subsample", "an integer")):
+        (tmp_path / "run.toml").write_text(f"{key} = true\n")
+        result = CliRunner().invoke(app, ["run", "--config", str(tmp_path / "run.toml"), "-o", f"{tmp_path}/"])
+        assert result.exit_code == 2
+        assert result.stderr == f"kamlog: error: {tmp_path / 'run.toml'}: {key} must be {kind} (got True)\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.toml"]
+
+
+DEFAULTS = {
+    "target": "grasp",
+    "object": "plate",
+    "sampler": "kameleon",
+    "iterations": 5000,
+    "burn_in": 1000,
+    "prior": "random",
+    "rng_seed": None,
+    "annealing": "tempered",
+    "t0": 1.0,
+    "tn": 0.05,
+    "gamma": 1e-4,
+    "nu": 2.38 / math.sqrt(6),
+    "n_subsample": 200,
+    "kernel_width": None,
+    "median_states": "all",
+    "adapt_nu": True,
+    "rw_position_variance": 0.01,
+    "rw_kappa": 5.0,
+    "initial_history_size": 5000,
+    "hold_test": True,
+    "hold_profile": "lift",
+    "feasible_outcomes": "success+slipped",
+    "rim_angle": "to_rim",
+    "contact_model": "point",
+    "grasp_contacts": "any",
+    "approach": "forward",
+    "approach_max_travel": 0.3,
+    "approach_step": 0.005,
+    "approach_standoff": 0.002,
+    "np_history": "uniform",
+    "local_moves": 0.0,
+    "mu": 1.0,
+    "mass_scale": 1.0,
+    "preshape": "centric",
+    "start": "auto",
+}
+"""Every option's default, as a literal: a changed default must change this test too."""
+
+DOCUMENTED = {
+    "iterations": "5000",
+    "burn_in": "1000",
+    "t0": "1.0",
+    "tn": "0.05",
+    "gamma": "1e-4",
+    "nu": "2.38/sqrt(6)",
+    "n_subsample": "200",
+    "kernel_width": "median heuristic",
+    "median_states": "all",
+    "adapt_nu": "on",
+    "hold_profile": "lift",
+    "feasible_outcomes": "success+slipped",
+    "rim_angle": "to_rim",
+    "contact_model": "point",
+    "grasp_contacts": "any",
+    "approach": "forward",
+    "approach_max_travel": "0.3",
+    "approach_step": "0.005",
+    "approach_standoff": "0.002",
+    "np_history": "uniform",
+    "local_moves": "0",
+    "mu": "1.0",
+    "mass_scale": "1.0",
+}
+"""The ``[…]`` that each option's help ends with, where it has one."""
+
+
+def _meaning(text: str, kind: type) -> Any:
+    """The value a help's ``[…]`` text says."""
+    if text == "median heuristic":
+        return None
+    if kind is bool:
+        return {"on": True, "off": False}[text]
+    if kind is str:
+        return text
+    if text == "2.38/sqrt(6)":
+        return 2.38 / math.sqrt(6)
+    return kind(float(text)) if kind is int and float(text).is_integer() else float(text)
+
+
+def test_every_default_is_pinned_and_each_help_says_the_declared_one():
+    """The declared defaults are the literals above, each help's ``[…]`` is the literal above, and it
+    means the declared default.
+
+    Guards against a default changed in the declaration and not in its help (``--tn`` saying [0.05]
+    while running 0.1), a help whose bracket names another value, and a default changed silently."""
+    assert {o.name: o.default for o in OPTIONS} == DEFAULTS
+    shown = {}
+    for o in OPTIONS:
+        brackets = re.findall(r"\[([^\[\]]*)\]", o.help)
+        assert len(brackets) <= 1, o.name
+        if brackets:
+            shown[o.name] = brackets[0]
+            assert _meaning(brackets[0], o.kind) == o.default, o.name
+    assert shown == DOCUMENTED
+    command = typer.main.get_command(app).commands["run"]
+    helps = {p.name: getattr(p, "help", None) for p in command.params}
+    for name, text in DOCUMENTED.items():
+        assert helps[name].endswith((f"[{text}].", f"[{text}]")) or f"[{text}];" in helps[name], name
+
+
+def test_the_documented_default_run_is_the_declared_one():
+    """docs/cli.md's default job (``plate``, burn-in 1000, 5000 iterations, its file name) and the grasp
+    tolerance's CLI defaults (1 cm, 10°, as docs/exports.md says) are the declared defaults.
+
+    Guards against the CLI declaring its own tolerance default apart from the library's, and docs that
+    describe a default run other than the one that runs."""
+    cli_md = " ".join(DOCS.joinpath("cli.md").read_text().split())
+    d = DEFAULTS
+    assert f"{d['sampler'].capitalize()} on the catalogue object `{d['object']}`" in cli_md
+    assert f"(burn-in {d['burn_in']}, a random initial history, {d['iterations']} iterations" in cli_md
+    assert f"`recordings/plate_kameleon_b{d['burn_in']}_np_n{d['iterations']}_seed<seed>.mcap`" in cli_md
+    command = typer.main.get_command(app).commands["grasps"]
+    params = {p.name: p.default for p in command.params}
+    assert (params["position_tolerance"], params["angle_tolerance"]) == (0.01, 10.0)
+    assert (DEFAULT_TOLERANCE.position, DEFAULT_TOLERANCE.angle) == (0.01, 10.0)
+    assert "**The defaults, 1 cm and 10°.**" in DOCS.joinpath("exports.md").read_text()
