@@ -1,5 +1,7 @@
 """The disk cache of catalogue models: a hit is the built model, bit for bit; damage is a rebuild."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -88,3 +90,44 @@ def test_an_unwritable_cache_only_costs_the_build(built, tmp_path, monkeypatch):
     blocker.write_text("not a folder")
     monkeypatch.setenv("KAMLOG_CACHE", str(blocker))
     assert model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model) is built
+
+
+def test_the_key_changes_with_every_part_it_names(tmp_path, monkeypatch):
+    """The key names the object, its rim and point parameters, the kamlog, numpy and trimesh versions and
+    the source of each module that builds models: changing any one of them alone gives a new key.
+
+    Guards against a key that leaves one out (a model built by older code, or by another numpy, read
+    back as if current)."""
+    import shutil
+
+    import kamlog
+
+    base = model_cache.cache_key("pan", None, None, None)
+    keys = {
+        "name": model_cache.cache_key("pot", None, None, None),
+        "rim_radius": model_cache.cache_key("pan", 0.03, None, None),
+        "rim_zeta": model_cache.cache_key("pan", None, 1e-3, None),
+        "n_points": model_cache.cache_key("pan", None, None, 500),
+    }
+
+    def changed(name, target, attribute, value):
+        with monkeypatch.context() as m:
+            m.setattr(target, attribute, value)
+            keys[name] = model_cache.cache_key("pan", None, None, None)
+
+    changed("kamlog", kamlog, "__version__", kamlog.__version__ + ".post1")
+    changed("numpy", model_cache.np, "__version__", np.__version__ + ".post1")
+    real = model_cache._version
+    changed("trimesh", model_cache, "_version", lambda p: real(p) + ".post1" if p == "trimesh" else real(p))
+    here = Path(model_cache.__file__).parent
+    sources = ("catalogue.py", "objects.py", "rims.py", "model_cache.py")
+    for source in sources:
+        copy = tmp_path / source.removesuffix(".py")
+        copy.mkdir()
+        for f in sources:
+            shutil.copy(here / f, copy / f)
+        with open(copy / source, "a") as f:
+            f.write("\n# changed\n")
+        changed(source, model_cache, "__file__", str(copy / "model_cache.py"))
+    assert model_cache.cache_key("pan", None, None, None) == base  # and nothing else moves it
+    assert base not in keys.values() and len(set(keys.values())) == len(keys), keys

@@ -166,3 +166,15 @@ def test_sigterm_with_more_chains_than_workers_starts_no_more_chains(tmp_path):
     assert rest.strip().splitlines()[-1] == "interrupted,not started,not started"
     assert kamlog.read(tmp_path / "run_chain0.mcap")["/run/summary"]["status"].to_list() == ["interrupted"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run_chain0.mcap"]
+
+
+def test_the_chain_seeds_are_pinned():
+    """``--chains K --rng-seed S`` gives chain k the k-th child of ``SeedSequence(S)``, its 64-bit state
+    shifted right by one: these literals are what every past ``--chains`` recording used.
+
+    Guards against another derivation (``S + k``, a 32-bit state, the top bit masked off instead of
+    shifted out, the children of ``SeedSequence(S, spawn_key=...)``): the documented reruns of chains
+    would silently give other runs."""
+    assert chain_seeds(9, 3) == [2970696102250620006, 4812274140072301014, 7128686231692472407]
+    assert chain_seeds(0, 2) == [4334430513956379144, 2440950710608614359]
+    assert chain_seeds(2**63 - 1, 2) == [4469158401452630045, 453824526341104212]
