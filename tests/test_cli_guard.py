@@ -200,3 +200,51 @@ def test_help_and_a_bad_argument_of_every_command_in_a_bare_environment(tmp_path
                 f"kamlog: error: kamlog {command}: No such option: --no-such-option (see kamlog {command} --help)"
             ], err
     assert not list(tmp_path.iterdir())  # nothing written (no config or cache folder without HOME either)
+
+
+class PanicException(BaseException):
+    """As a Rust binding's panic reaches Python (pyo3's ``PanicException``): not an ``Exception``."""
+
+
+def _panic(*args, **kwargs):
+    raise PanicException("called `Option::unwrap()` on a `None` value")
+
+
+def test_a_base_exception_from_a_binding_is_one_line_and_exit_1(tmp_path, monkeypatch):
+    """A ``BaseException`` that is not an ``Exception`` (a Rust panic) is a bug: one line and exit 1; with
+    ``--debug`` the panic itself.
+
+    Guards against an outer guard that catches ``Exception`` only, which lets a panic out as a traceback."""
+    import kamlog.analysis.grasps
+
+    monkeypatch.setattr(kamlog.analysis.grasps, "grasps", _panic)
+    result = CliRunner().invoke(app, ["grasps", str(tmp_path)])
+    assert result.exit_code == 1
+    assert result.stderr.splitlines() == [
+        "kamlog: internal error: PanicException: called `Option::unwrap()` on a `None` value (a bug in kamlog: "
+        "run again with --debug for the traceback, and please report it)"
+    ]
+    with pytest.raises(PanicException):  # the test runner catches Exception only: the panic gets through
+        CliRunner().invoke(app, ["--debug", "grasps", str(tmp_path)])
+
+
+def test_debug_with_a_user_error_raises_it_with_its_traceback(tmp_path):
+    """A user error is one line and exit 2; with ``--debug`` it is raised where the library raised it.
+
+    Guards against a ``--debug`` that the command's guard or the outer guard ignores (the user then gets
+    the one line again, with no way to see where it came from)."""
+    from kamlog.errors import KamlogError
+
+    missing = tmp_path / "missing"
+    result = CliRunner().invoke(app, ["grasps", str(missing)])
+    assert result.exit_code == 2
+    assert result.stderr == f"kamlog: error: {missing}: no such file or folder\n"
+    result = CliRunner().invoke(app, ["--debug", "grasps", str(missing)])
+    assert type(result.exception) is KamlogError and str(result.exception) == f"{missing}: no such file or folder"
+    assert "kamlog: error:" not in result.stderr
+    tb = result.exception.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    assert tb is not None and tb.tb_frame.f_code.co_filename.endswith("inputs.py")
+    # the next command without --debug is one line again (the flag does not stay set)
+    assert CliRunner().invoke(app, ["grasps", str(missing)]).stderr.count("\n") == 1
