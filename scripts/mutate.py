@@ -102,6 +102,28 @@ TARGETS = {
         None,
         ("tests/test_sampler_kameleon.py", "tests/test_sampler_chain.py", "tests/test_sampler_statistics.py"),
     ),
+    "datatree": Target(
+        "kamlog/analysis/datatree.py", None, ("tests/test_datatree_recorded.py", "tests/test_datatree.py")
+    ),
+    "grasps": Target(
+        "kamlog/analysis/grasps.py",
+        None,
+        ("tests/test_grasps_picks.py", "tests/test_grasps.py", "tests/test_stats.py"),
+    ),
+    "terminal": Target(
+        "kamlog/analysis/terminal.py",
+        None,
+        ("tests/test_terminal_header.py", "tests/test_stats_width.py", "tests/test_reproduce.py"),
+    ),
+    "multichain": Target("kamlog/multichain.py", None, ("tests/test_multichain.py",)),
+    "options": Target("kamlog/options.py", None, ("tests/test_option_values.py", "tests/test_options.py")),
+    "config": Target("kamlog/config.py", None, ("tests/test_option_values.py", "tests/test_options.py")),
+    "model_cache": Target("kamlog/sim/model_cache.py", None, ("tests/test_model_cache.py",)),
+    "report": Target("kamlog/analysis/report.py", None, ("tests/test_report.py",)),
+    # the outer guard and the command guard (``main`` is also the console entry point's, which only calls app())
+    "cli_guard": Target(
+        "kamlog/cli.py", ("parse_args", "main", "_one_line", "user_errors", "_main"), ("tests/test_cli_guard.py",)
+    ),
 }
 
 # The fuzz corpus and the live views take minutes a run: only their fast parts, with the mutants.
@@ -287,7 +309,7 @@ def _copy_tree(into: Path) -> None:
     ignore = shutil.ignore_patterns(
         ".git", "__pycache__", ".mypy_cache", ".ruff_cache", ".pytest_cache", "*.mcap", "*.rrd"
     )
-    for part in ("kamlog", "tests", "schemas", "pyproject.toml", "recordings"):
+    for part in ("kamlog", "tests", "schemas", "docs", "pyproject.toml", "recordings"):  # tests read docs/
         src = ROOT / part
         if src.is_dir():
             shutil.copytree(src, into / part, ignore=ignore)
