@@ -89,3 +89,49 @@ def test_a_reproduction_gets_its_tables_and_claims(tmp_path):
     assert "MCMC Kameleon [1000,np]" in page  # the grid's labels, not the scaled burn-in
     missing = CliRunner().invoke(app, ["report", str(tmp_path / "nothing"), "-o", str(tmp_path / "x.html")])
     assert missing.exit_code == 2 and "not a folder" in missing.stderr
+
+
+def test_a_table_cell_is_escaped_and_formatted():
+    """Header and cells are HTML-escaped, numbers right-aligned (no class) and text left-aligned, floats
+    to 4 significant digits, null and NaN empty.
+
+    Guards against an unescaped cell or header (a run named ``<script>`` would run in the page) and the
+    alignment classes swapped."""
+    import polars as pl
+
+    from kamlog.analysis.report import html_table
+
+    frame = pl.DataFrame({"run <a&b>": ['x"<y>', None], "epsilon": [0.123456, float("nan")], "n": [3, None]})
+    assert html_table(frame) == (
+        '<div class="scroll"><table><thead><tr><th class="text">run &lt;a&amp;b&gt;</th><th>epsilon</th><th>n</th>'
+        '</tr></thead><tbody><tr><td class="text">x&quot;&lt;y&gt;</td><td>0.1235</td><td>3</td></tr>'
+        '<tr><td class="text"></td><td></td><td></td></tr></tbody></table></div>'
+    )
+
+
+def test_the_best_grasps_are_five_per_object_and_the_warnings_are_listed_once(tmp_path):
+    """The Best grasps section has one table per object with its 5 best grasps by ε (of more); a file
+    in the folder that is not a recording is one escaped warning at the top of the page, and the page
+    is still written.
+
+    Guards against the grasp limit lost or taken over all objects together, warnings not caught (they
+    would go to stderr and the page would not say a file was skipped) or listed unescaped."""
+    from kamlog.analysis.grasps import grasps
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for name in ("plate", "pan"):
+        write_grasp_like(runs / f"{name}.mcap", iterations=200, burn_in=50, seed=len(name), object_name=name)
+    (runs / "<notes>.mcap").write_text("not a recording")
+    page = report(runs, tmp_path / "report.html").read_text()
+    warnings = re.findall(r'<ul class="note">(.*?)</ul>', page)
+    assert len(warnings) == 1 and warnings[0].count("<li>") == 1
+    assert "&lt;notes&gt;.mcap: not an MCAP file" in warnings[0] and "skipped" in warnings[0]
+    best = page.split("<h2>Best grasps</h2>", 1)[1].split("</section>", 1)[0]
+    for name in ("plate", "pan"):
+        listed = grasps(runs / f"{name}.mcap")
+        assert len(listed) > 5
+        table = best.split(f"<h3>{name}</h3>", 1)[1].split("</table>", 1)[0]
+        rows = re.findall(r"<tr>(.*?)</tr>", table.split("<tbody>", 1)[1])
+        cells = [re.findall(r"<td[^>]*>(.*?)</td>", row) for row in rows]
+        assert [row[5] for row in cells] == [f"{e:.4g}" for e in listed["epsilon"].head(5)], name
