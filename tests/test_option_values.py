@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from kamlog.analysis.grasps import DEFAULT_TOLERANCE
 from kamlog.cli import app
-from kamlog.config import OPTIONS, resolve
+from kamlog.config import OPTIONS, RunConfig, resolve
 from kamlog.errors import KamlogError
 from kamlog.options import Option
 
@@ -172,3 +172,56 @@ def test_the_documented_default_run_is_the_declared_one():
     assert (params["position_tolerance"], params["angle_tolerance"]) == (0.01, 10.0)
     assert (DEFAULT_TOLERANCE.position, DEFAULT_TOLERANCE.angle) == (0.01, 10.0)
     assert "**The defaults, 1 cm and 10°.**" in DOCS.joinpath("exports.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"gamma": 0}, "gamma must be a positive number (got 0)"),
+        ({"gamma": math.inf}, "gamma must be a positive number (got inf)"),
+        ({"gamma": 1e200}, "gamma must be a number whose square is finite (got 1e+200)"),
+        ({"iterations": 0, "burn_in": 0}, "iterations must be positive (got 0)"),
+        ({"iterations": 10**30}, f"iterations must be at most 1e+08 (got {10**30})"),
+        ({"burn_in": -1}, "burn_in must be ≥ 0 (got -1)"),
+        ({"local_moves": 1.5}, "local_moves must be a number in [0, 1) (got 1.5)"),
+        ({"rng_seed": -1}, "rng_seed must be an integer in [0, 2**63) (got -1)"),
+    ],
+)
+def test_each_kind_of_range_says_what_the_value_must_be(values, message):
+    """The exact line for a value outside each kind of range: open, unbounded (an infinite float
+    refused there, a huge int compared as an int), bounded with its interval written out, and a float
+    whose square overflows.
+
+    Guards against a range text lost (``must be None``), an unbounded range that takes inf or converts
+    a huge int to a float (OverflowError), and the square check dropped."""
+    with pytest.raises(KamlogError) as refused:
+        RunConfig.from_dict(values)
+    assert str(refused.value) == f"config: {message}"
+
+
+def test_a_history_larger_than_half_the_memory_is_refused(monkeypatch):
+    """With 1 GiB of memory, 10^7 iterations' history (1.0 GiB) is refused in one line with both figures.
+
+    Guards against the memory figure lost (the check then never refuses) or misprinted."""
+    pages = {"SC_PHYS_PAGES": 2**18, "SC_PAGE_SIZE": 2**12}
+    monkeypatch.setattr("os.sysconf", pages.__getitem__)
+    with pytest.raises(KamlogError) as refused:
+        RunConfig(iterations=10**7)
+    assert str(refused.value) == (
+        "config: iterations 10000000: the chain history alone needs 1.0 GiB, more than half of this machine's 1.0 GiB"
+    )
+    assert RunConfig(iterations=10**6).iterations == 10**6  # 0.1 GiB fits
+
+
+def test_the_options_that_are_not_method_options_and_replace():
+    """What is sampled (target, object), the prior and the seed are not method options: every other
+    option, set apart from its default, makes runs two configurations. ``replace`` is checked like a
+    new config.
+
+    Guards against an option's ``method`` flag flipped (the target named in every analytic run's label,
+    or a method option grouped with its default) and ``replace`` losing its result or its checks."""
+    assert [o.name for o in OPTIONS if not o.method] == ["target", "object", "prior", "rng_seed"]
+    changed = RunConfig().replace(iterations=10, burn_in=2)
+    assert (changed.iterations, changed.burn_in) == (10, 2)
+    with pytest.raises(KamlogError, match="burn_in \\(20\\) must be smaller than iterations \\(10\\)"):
+        changed.replace(burn_in=20)
