@@ -131,3 +131,15 @@ def test_the_key_changes_with_every_part_it_names(tmp_path, monkeypatch):
         changed(source, model_cache, "__file__", str(copy / "model_cache.py"))
     assert model_cache.cache_key("pan", None, None, None) == base  # and nothing else moves it
     assert base not in keys.values() and len(set(keys.values())) == len(keys), keys
+
+
+def test_a_cache_folder_whose_parents_are_missing_is_made(built, tmp_path, monkeypatch):
+    """``$KAMLOG_CACHE`` may name folders that do not exist yet (the default ``~/.cache/kamlog`` on a new
+    account): the entry is written there and is a hit next time.
+
+    Guards against creating only the last folder (every write then fails quietly and every run builds)."""
+    monkeypatch.setenv("KAMLOG_CACHE", str(tmp_path / "a" / "b"))
+    model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model)
+    assert len(list((tmp_path / "a" / "b" / "objects").glob("pan-*.npz"))) == 1
+    hit = model_cache.cached_model("pan", None, None, None, lambda: pytest.fail("a miss"), objects.restore_model)
+    assert_same_model(built, hit)
