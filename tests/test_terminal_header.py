@@ -64,3 +64,44 @@ def test_without_a_priority_the_frame_s_order_fills_and_a_constant_column_keeps_
     priority, such as a runs table, would lose its middle columns first)."""
     assert fit_table(TABLE, width=43).splitlines()[1] == "│ run ┆ alpha ┆ bravo_wide_column ┆ const │"
     assert fit_table(TABLE, width=42).splitlines()[1] == "│ run ┆ alpha ┆ bravo_wide_column │"
+
+
+def test_columns_the_priority_does_not_name_follow_in_the_frame_s_order():
+    """A priority naming only delta: delta first, then the others in the frame's order (alpha, then
+    bravo_wide_column, which does not fit at 30), the constant one last.
+
+    Guards against the unnamed columns dropped (only ``run delta`` at any width)."""
+    assert fit_table(TABLE, width=30, priority=("delta",)).splitlines()[1] == "│ run ┆ alpha ┆ delta  │"
+    assert fit_table(TABLE, width=52, priority=("delta",)).splitlines()[1] == (
+        "│ run ┆ alpha ┆ bravo_wide_column ┆ const ┆ delta  │"
+    )
+
+
+def test_a_long_string_is_cut_at_200_characters_or_to_the_width():
+    """A 250-character run name shows its first 200 characters and ``…`` on a wide terminal; at 100
+    characters it is cut by thirds until the table fits (88 characters).
+
+    Guards against another cut on a wide terminal and a first column that overflows a narrow one."""
+    name = "r" * 120 + "x" * 130
+    frame = pl.DataFrame({"run": [name, "b"], "n": [1, 2]})
+    assert fit_table(frame, width=1000).splitlines()[3] == f"│ {name[:200]}… ┆ 1 │"
+    assert fit_table(frame, width=100).splitlines()[3] == f"│ {name[:88]}… ┆ 1 │"
+
+
+def test_the_width_of_a_pipe_and_of_a_narrow_terminal(monkeypatch):
+    """Piped (no terminal, no ``COLUMNS``) a table is 100 characters wide; ``COLUMNS`` is taken, but never
+    below 40.
+
+    Guards against another piped width (every piped table's columns would change) and a lost minimum."""
+    from kamlog.analysis import terminal
+
+    def no_terminal(*args):
+        raise OSError("not a terminal")
+
+    monkeypatch.delenv("COLUMNS", raising=False)
+    monkeypatch.setattr("os.get_terminal_size", no_terminal)
+    assert terminal.terminal_width() == 100
+    monkeypatch.setenv("COLUMNS", "30")
+    assert terminal.terminal_width() == 40
+    monkeypatch.setenv("COLUMNS", "132")
+    assert terminal.terminal_width() == 132
