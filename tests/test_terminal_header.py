@@ -105,3 +105,16 @@ def test_the_width_of_a_pipe_and_of_a_narrow_terminal(monkeypatch):
     assert terminal.terminal_width() == 40
     monkeypatch.setenv("COLUMNS", "132")
     assert terminal.terminal_width() == 132
+
+
+def test_notes_are_wrapped_at_spaces_never_inside_a_hyphenated_name():
+    """A footer note is wrapped to the width at spaces: a name such as ``approach-none`` or an option
+    such as ``--columns`` stays whole, in a fitted and in a folded table alike.
+
+    Guards against textwrap's default, which breaks after a hyphen (``approach-`` / ``none``)."""
+    from kamlog.analysis.terminal import fold_table
+
+    small = TABLE.select("run", "delta")  # 16 characters wide: the table fits, the note does not
+    note = "x" * 30 + " approach-none"
+    for text in (fit_table(small, width=40, notes=(note,)), fold_table(small, [("delta",)], width=40, notes=(note,))):
+        assert text.splitlines()[-2:] == ["x" * 30, "approach-none"], text
