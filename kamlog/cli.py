@@ -12,7 +12,7 @@ import os
 import sys
 import warnings
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 import typer.core
@@ -50,7 +50,7 @@ class _OneLineUsageErrors(typer.core.TyperGroup):
         except typer.TyperException as exc:  # click's usage errors and the like: they say what was wrong
             context = getattr(exc, "ctx", None)
             where = context.command_path if context is not None else "kamlog"
-            message = " ".join(exc.format_message().split())
+            message = " ".join(exc.format_message().replace("Value error, ", "").split())  # typer's Literal check
             usage = f" (see {where} --help)" if exc.exit_code == 2 else ""
             typer.echo(f"kamlog: error: {where}: {message}{usage}", err=True)
             sys.exit(exc.exit_code)
@@ -133,28 +133,6 @@ def user_errors(func):
     return wrapper
 
 
-def _check_run_options(given: dict, config, out: str | None, *, seed_file: bool) -> None:
-    """Refuse options that do not apply (or warn in one line), a run recording as --seed-file, -o = an input."""
-    from kamlog.arguments import check_not_input, run_option_problems
-
-    refusals, notes = run_option_problems(given, config)
-    if refusals:
-        raise KamlogError("; ".join(refusals))
-    for note in notes:
-        warnings.warn(note, stacklevel=2)
-    mesh = Path(config.object)
-    if config.target == "grasp" and mesh.suffix.lower() in (".stl", ".obj", ".ply") and not mesh.is_file():
-        # before the simulator and the mesh libraries load: a mistyped path answers at once
-        raise KamlogError(f"object mesh {config.object}: no such file")
-    if given.get("prior") not in (None, "random"):
-        if seed_file:
-            from kamlog.seeds import require_seed_file
-
-            require_seed_file(given["prior"])
-        if out is not None:
-            check_not_input(Path(out), [given["prior"]], "initial history")
-
-
 def _with_run_options(func):
     """Give ``func`` (taking ``**options``) one ``--option`` per CLI option of the run options' table.
 
@@ -224,7 +202,9 @@ def run(
             raise KamlogError("--seed-file and --prior both name an initial history; give one")
         given["prior"] = str(seed_file)
     run_config, set_by_user = resolve(given, config)
-    _check_run_options(set_by_user, run_config, out, seed_file=seed_file is not None)
+    from kamlog.arguments import check_run_options
+
+    check_run_options(set_by_user, run_config, out, seed_file=seed_file is not None)
     if not 1 <= chains <= 1024:
         raise KamlogError(f"--chains must be an integer in [1, 1024] (got {chains})")
     if chains > 1:
@@ -257,12 +237,12 @@ def stats(
         typer.Option("--by", help="Group runs by this column (repeatable); shows mean ± sd over the rest (seeds)."),
     ] = None,
     layout: Annotated[
-        str | None,
-        typer.Option("--layout", help="table2 or table3: the paper's layout, rows configurations, columns objects."),
+        Literal["table2", "table3"] | None,
+        typer.Option("--layout", help="The paper's Table II or III layout: rows configurations, columns objects."),
     ] = None,
     value: Annotated[str, typer.Option("--value", help="The column a --layout shows.")] = "feasible",
     view: Annotated[
-        str,
+        Literal["runs", "reasons", "rim", "mcmc"],
         typer.Option(
             "--view",
             help="runs (counts), reasons (why proposals failed, per phase), rim (rim-distance quantiles, per phase) "
@@ -273,9 +253,12 @@ def stats(
         Path | None, typer.Option("--figure", help="With --view reasons|rim: also draw the view into this PNG.")
     ] = None,
     fmt: Annotated[
-        str, typer.Option("--format", help="table, csv, json, parquet, or netcdf (the runs as ArviZ data, -o FILE).")
+        Literal["table", "csv", "json", "parquet", "netcdf"],
+        typer.Option("--format", help="The output's format; netcdf: the runs as ArviZ data (-o FILE)."),
     ] = "table",
-    out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    out_arg: Annotated[
+        str | None, typer.Option("--out", "-o", help="Write to this file or folder (DIR/) instead of stdout.")
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output file.")] = False,
     wide: Annotated[
         bool, typer.Option("--wide", help="A table with every column and full run names, at any width.")
@@ -284,75 +267,24 @@ def stats(
         str | None, typer.Option("--columns", help="A table of these columns only, e.g. run,feasible,status.")
     ] = None,
     phase: Annotated[
-        str, typer.Option("--phase", help="With --format netcdf or --view mcmc: sampling, burn_in or all.")
+        Literal["sampling", "burn_in", "all"],
+        typer.Option("--phase", help="With --format netcdf or --view mcmc: the iterations exported."),
     ] = "sampling",
 ) -> None:
     """Feasible-grasp counts and diagnostics of recorded runs: one row per run, grouped, as Table II/III, or where
     proposals fail (--view)."""
-    from kamlog.analysis import stats as st
-    from kamlog.analysis.inputs import recording_paths
-    from kamlog.analysis.outputs import check_output
-    from kamlog.arguments import check_not_input, output_path
+    options = dict(locals())  # the command's options, by the names stats_command takes
+    from kamlog.analysis.commands import stats_command
 
-    out = output_path(out_arg, None)
-    check_output(out, force=force)
-    picked = [c.strip() for c in columns.split(",") if c.strip()] if columns else None
-    if (wide or picked) and fmt != "table":
-        raise KamlogError(f"--wide and --columns shape the terminal table; --format {fmt} holds every column")
-    check_not_input(out, list(paths or []) + recording_paths(paths or [Path("recordings")]), "input")
-    if fmt == "netcdf" or view == "mcmc":
-        _stats_arviz(paths or [Path("recordings")], view, fmt, out, force, phase, by=by, layout=layout, figure=figure)
-        return
-    if view != "runs" or figure is not None:
-        from kamlog.analysis import breakdown
+    _echo(stats_command(**options))
 
-        if view == "runs" or layout:
-            raise KamlogError(
-                "--figure needs --view reasons or rim" if view == "runs" else "--view and --layout: give one"
-            )
-        table, runs = breakdown.view_report(paths or [Path("recordings")], view, by=by, figure=figure, force=force)
-        shown = breakdown.terminal_table(view, table, wide=wide or bool(picked)) if fmt == "table" else table
-        text = st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked)
-        if text is not None:
-            typer.echo(text, nl=False)
-        if figure is not None:
-            typer.echo(f"wrote {figure}", err=True)
-        _damage_notes(runs)
-        return
-    frame, runs = st.report(paths or [Path("recordings")], by=by, layout_kind=layout, value=value)
-    shown = st.terminal_table(frame, wide=wide or bool(picked)) if fmt == "table" else frame
-    text = st.format_table(shown, fmt, out, force=force, wide=wide, columns=picked)
-    if text is not None:
+
+def _echo(printed) -> None:
+    """Print a command's :class:`kamlog.analysis.commands.Printed`: its text on stdout, its notes on stderr."""
+    for text in printed.out:
         typer.echo(text, nl=False)
-    _damage_notes(runs)
-
-
-def _stats_arviz(paths, view, fmt, out, force, phase, *, by, layout, figure) -> None:
-    """``kamlog stats --format netcdf`` (the runs as an ArviZ DataTree) and ``--view mcmc`` (its summary)."""
-    from kamlog.analysis import datatree
-    from kamlog.analysis import stats as st
-
-    if by or layout or figure is not None:
-        raise KamlogError("--format netcdf and --view mcmc take no --by, --layout or --figure")
-    if fmt == "netcdf":
-        if view not in ("runs", "mcmc"):
-            raise KamlogError(f"--format netcdf writes the runs themselves; --view {view} is a table")
-        if out is None:
-            raise KamlogError("--format netcdf: writes a binary file; give -o FILE")
-        typer.echo(f"wrote {datatree.write_netcdf(datatree.to_datatree(paths, phase=phase), out)}")
-        return
-    summary = datatree.mcmc_summary(paths, phase=phase)
-    text = st.format_table(summary, fmt, out, force=force)
-    if text is not None:
-        typer.echo(text, nl=False)
-
-
-def _damage_notes(runs) -> None:
-    """One note line per kind of damage among the runs a table was built from (damage is never silent)."""
-    from kamlog.analysis.stats import damage_notes
-
-    for note in damage_notes(runs):
-        typer.echo(note, err=True)
+    for line in printed.err:
+        typer.echo(line, err=True)
 
 
 @app.command()
@@ -370,52 +302,38 @@ def grasps(
     angle_tolerance: Annotated[
         float, typer.Option("--angle-tolerance", help="One grasp: orientations within this (degrees).")
     ] = 10.0,
-    fmt: Annotated[str, typer.Option("--format", help="table, csv, json or parquet.")] = "table",
-    out_arg: Annotated[str | None, typer.Option("--out", "-o", help="Write to this file instead of stdout.")] = None,
+    fmt: Annotated[Literal["table", "csv", "json", "parquet"], typer.Option("--format", help="The format.")] = "table",
+    out_arg: Annotated[
+        str | None, typer.Option("--out", "-o", help="Write to this file or folder (DIR/) instead of stdout.")
+    ] = None,
     seed_out: Annotated[
         Path | None,
         typer.Option("--seed-out", help="Also write the grasps as a seed file for 'kamlog run --seed-file'."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    object_name: Annotated[str | None, typer.Option("--object", help="List the runs of this object only.")] = None,
+    wide: Annotated[bool, typer.Option("--wide", help="A table with every column, at any width.")] = False,
+    columns: Annotated[str | None, typer.Option("--columns", help="A table of these columns only.")] = None,
 ) -> None:
     """The distinct feasible grasps of runs: feasible evaluations clustered by pose, each cluster's best ε."""
-    from kamlog.analysis import grasps as gr
-    from kamlog.analysis import stats as st
-    from kamlog.analysis.inputs import recording_paths
-    from kamlog.analysis.outputs import check_output
-    from kamlog.arguments import check_not_input, output_path
+    options = dict(locals())  # the command's options, by the names grasps_command takes
+    from kamlog.analysis.commands import grasps_command
 
-    inputs = paths or [Path("recordings")]
-    tolerance = gr.Tolerance(position_tolerance, angle_tolerance)
-    out = output_path(out_arg, None)
-    check_output(out, force=force)
-    check_output(seed_out, force=force)
-    for target in (out, seed_out):
-        check_not_input(target, list(paths or []) + recording_paths(inputs), "input")
-    table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon)
-    seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output
-    if fmt == "table":
-        typer.echo(f"{len(table)} distinct feasible grasp(s), clustered at {tolerance.describe()}")
-    text = st.format_table(gr.display_frame(table) if fmt == "table" else table, fmt, out, force=force)
-    if text is not None:
-        typer.echo(text, nl=False)
-    if seed is not None and seed_out is not None:
-        from kamlog.seeds import write_seed
-
-        typer.echo(f"wrote {write_seed(seed, seed_out, force=force)}: {len(table)} grasp(s) as a chain seed", err=True)
+    _echo(grasps_command(**options))
 
 
 @app.command()
 @user_errors
 def report(
     folder: Annotated[Path, typer.Argument(metavar="DIR", help="A folder of runs, or a 'kamlog reproduce' output.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="The HTML file to write.")] = Path("report.html"),
+    out: Annotated[str, typer.Option("--out", "-o", help="The HTML file or folder (DIR/) to write.")] = "report.html",
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing report.")] = False,
 ) -> None:
     """One self-contained HTML page of a folder of runs: runs table, Tables II/III, figures, best grasps."""
     from kamlog.analysis.report import report as write_report
+    from kamlog.arguments import output_path
 
-    typer.echo(f"wrote {write_report(folder, out, force=force)}")
+    typer.echo(f"wrote {write_report(folder, output_path(out, 'report.html') or out, force=force)}")
 
 
 @app.command("seed-from")
@@ -471,15 +389,18 @@ def replay(
     allow_damaged: Annotated[
         bool, typer.Option("--allow-damaged", help="Replay the intact chunks of a damaged recording.")
     ] = False,
+    port: Annotated[int, typer.Option("--port", min=1, max=65535, help="With --serve: the gRPC server's port.")] = 9876,
+    web_port: Annotated[
+        int, typer.Option("--web-port", min=1, max=65535, help="With --serve: the web viewer's port.")
+    ] = 9090,
+    browser: Annotated[bool, typer.Option("--browser/--no-browser", help="With --serve: open a browser.")] = True,
 ) -> None:
     """Replay a run in Rerun: object, rims, hand, proposals, chain, contacts and time series."""
-    import time
-
     if spawn and to == "rerun":  # first, in a fraction of a second: no display or no viewer is one line
         from kamlog.views.live.spec import native_viewer
 
         native_viewer("replay --spawn", elsewhere="write an .rrd: omit --spawn")
-    from kamlog.analysis.replay import default_output
+    from kamlog.analysis.replay import ReplayServer, default_output
     from kamlog.analysis.replay import replay as do_replay
     from kamlog.arguments import check_not_input, output_path
 
@@ -501,14 +422,13 @@ def replay(
         return
     if to != "rerun":
         raise KamlogError(f"--to {to}: choose rerun or foxglove")
-    result = do_replay(run_path, target, spawn=spawn, serve=serve, force=force, allow_damaged=allow_damaged)
-    if serve:
-        typer.echo(f"serving {run_path} at {result} (web viewer opened); Ctrl-C to stop", err=True)
-        try:
-            while True:
-                time.sleep(1)
-        except KeyboardInterrupt:
-            pass
+    result = do_replay(
+        run_path, target, spawn=spawn, serve=serve, force=force, allow_damaged=allow_damaged, port=port,
+        web_port=web_port, open_browser=browser,
+    )  # fmt: skip
+    if isinstance(result, ReplayServer):
+        typer.echo(f"serving {run_path} at {result.url}, web viewer {result.web_url}; Ctrl-C to stop", err=True)
+        result.wait()
     elif not spawn:
         typer.echo(f"wrote {result}")
 

@@ -170,8 +170,9 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
     """The paper's layout: rows = configurations (paper order), columns = objects (paper order).
 
     Table II holds the learning rows (RW MCMC, Kameleon [b, np] and [b, p]); Table III the transfer
-    rows (Kameleon [b, c] and [0, z]). Objects the catalogue does not know (a user mesh, an analytic
-    target) follow the catalogue's, alphabetically; only objects and rows present in ``table`` appear.
+    rows (Kameleon [b, c] and [0, z]). Objects the catalogue does not know (a user mesh) follow the
+    catalogue's, alphabetically; only objects and rows present in ``table`` appear. Runs of analytic
+    targets appear only in a table without grasp runs (they have no grasps to count).
 
     Args:
         table: a :func:`stats_table`.
@@ -197,6 +198,8 @@ def layout(table: pl.DataFrame, kind: str = "table2", *, value: str = "feasible"
         )
     kinds = ("rw", "np", "p") if kind == "table2" else ("c", "z")
     rows = table.filter(pl.col("prior_kind").is_in(kinds))
+    if "target" in rows.columns and (rows["target"] == "grasp").any():  # the tables count grasps: not a target's
+        rows = rows.filter(pl.col("target") == "grasp")
     if rows.is_empty():
         label = "RW MCMC / Kameleon [b,np] / [b,p]" if kind == "table2" else "Kameleon [b,c] / [0,z]"
         raise KamlogError(f"--layout {kind}: none of the {len(table)} run(s) is a {label} run")
@@ -364,7 +367,23 @@ def short_run_labels(runs: pl.DataFrame) -> list[str]:
             and not set(re.split(r"[^0-9a-z]+", token.lower())) - {""} <= words  # approach-none: approach=none
         ]
         labels.append(middle_ellipsis("_".join(kept) or name, SHORT_LABEL))
-    return labels
+    return _unambiguous(labels, runs)
+
+
+def _unambiguous(labels: list[str], runs: pl.DataFrame) -> list[str]:
+    """Short labels that tell the runs apart beside their object and configuration columns: a label two such
+    runs share keeps the run's seed, then the full name where even that is not enough."""
+    rows = list(runs.iter_rows(named=True))
+
+    def shared(labels: list[str]) -> list[bool]:
+        keys = [(label, row.get("object"), row.get("configuration")) for label, row in zip(labels, rows, strict=True)]
+        return [keys.count(key) > 1 for key in keys]
+
+    labels = [
+        middle_ellipsis(f"{label}_seed{row.get('rng_seed')}", SHORT_LABEL) if twin else label
+        for label, row, twin in zip(labels, rows, shared(labels), strict=True)
+    ]
+    return [str(row["run"]) if twin else label for label, row, twin in zip(labels, rows, shared(labels), strict=True)]
 
 
 def terminal_table(df: pl.DataFrame, *, wide: bool = False) -> TerminalTable:
