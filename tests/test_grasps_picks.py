@@ -105,18 +105,25 @@ def test_top_and_min_epsilon_pick_over_all_runs(runs):
 
 def test_a_seed_file_of_several_objects_is_refused(runs, tmp_path):
     """A seed holds the grasps of one object: runs of plate and pan are refused in one line, and no file
-    is written; ``--top 1`` keeps one object's grasp, which is written.
+    is written; ``--top 1`` or ``--object pan`` keeps one object's grasps, which are written.
 
     Guards against a seed of the first object's name holding another object's poses."""
     seed = tmp_path / "grasps.seed.mcap"
     result = CliRunner().invoke(app, ["grasps", *map(str, runs), "--seed-out", str(seed)])
     assert result.exit_code == 2
-    assert result.stderr.strip() == "kamlog: error: --seed-out: the grasps are of 2 objects (plate, pan); list one"
+    assert result.stderr.strip() == (
+        "kamlog: error: --seed-out: the 4 grasps listed are of 2 objects (plate, pan) and a seed holds one "
+        "object's; pick one with --object (e.g. --object plate)"
+    )
     assert not seed.exists()
-    result = CliRunner().invoke(app, ["grasps", *map(str, runs), "--top", "1", "--seed-out", str(seed)])
-    assert result.exit_code == 0, result.output
     from kamlog.seeds import read_seed
 
-    written = read_seed(seed)
-    assert written.object == "plate"
-    np.testing.assert_allclose(written.states, [[0.104, 0.0, 0.05, *IDENTITY]])
+    for options, states in (
+        (["--top", "1"], [[0.104, 0.0, 0.05, *IDENTITY]]),
+        (["--object", "pan"], [[0.0, 0.1, 0.02, *IDENTITY], [0.0, -0.1, 0.05, *IDENTITY]]),
+    ):
+        result = CliRunner().invoke(app, ["grasps", *map(str, runs), *options, "--seed-out", str(seed), "--force"])
+        assert result.exit_code == 0, result.output
+        written = read_seed(seed)
+        assert written.object == ("plate" if options[0] == "--top" else "pan")
+        np.testing.assert_allclose(written.states, states)
