@@ -248,3 +248,31 @@ def test_debug_with_a_user_error_raises_it_with_its_traceback(tmp_path):
     assert tb is not None and tb.tb_frame.f_code.co_filename.endswith("inputs.py")
     # the next command without --debug is one line again (the flag does not stay set)
     assert CliRunner().invoke(app, ["grasps", str(missing)]).stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("raised", "line", "code"),
+    [
+        (OSError(28, "No space left on device", "out/g.csv"), "kamlog: error: out/g.csv: No space left on device", 1),
+        (KeyboardInterrupt(), "kamlog: interrupted", 130),
+        (typer.Abort(), "kamlog: interrupted", 130),  # what typer makes of EOF at a prompt
+    ],
+    ids=["OSError", "KeyboardInterrupt", "Abort"],
+)
+def test_an_io_failure_and_an_interrupt_are_one_line_on_stderr(raised, line, code, tmp_path, monkeypatch):
+    """An unworded I/O failure is one line naming the file, exit 1; Ctrl-C and an aborted prompt are
+    ``kamlog: interrupted``, exit 130; each on stderr, stdout empty. With ``--debug`` the OSError itself.
+
+    Guards against these lines sent to stdout (a ``--format csv`` pipe would get them), an interrupt
+    handler that prints and falls through (a traceback of its own), and ``--debug`` ignored for an
+    OSError."""
+    import kamlog.analysis.grasps
+
+    def fail(*args, **kwargs):
+        raise raised
+
+    monkeypatch.setattr(kamlog.analysis.grasps, "grasps", fail)
+    result = CliRunner().invoke(app, ["grasps", str(tmp_path)])
+    assert (result.exit_code, result.stderr, result.stdout) == (code, line + "\n", "")
+    if isinstance(raised, OSError):
+        assert CliRunner().invoke(app, ["--debug", "grasps", str(tmp_path)]).exception is raised
