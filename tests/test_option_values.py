@@ -225,3 +225,15 @@ def test_the_options_that_are_not_method_options_and_replace():
     assert (changed.iterations, changed.burn_in) == (10, 2)
     with pytest.raises(KamlogError, match="burn_in \\(20\\) must be smaller than iterations \\(10\\)"):
         changed.replace(burn_in=20)
+
+
+def test_a_range_closed_at_its_upper_bound_holds_it():
+    """``Range(0, 1, high_open=False)`` holds 1 and reads ``[0, 1]``; the default is open there.
+
+    Guards against ``<`` for ``<=`` at a closed upper bound (no option has one yet: the table alone
+    would not notice)."""
+    from kamlog.options import Range
+
+    closed, half_open = Range(0, 1, high_open=False), Range(0, 1)
+    assert 1 in closed and 1.0001 not in closed and 1 not in half_open and 0.9999 in half_open
+    assert (closed.describe(float), half_open.describe(int)) == ("a number in [0, 1]", "an integer in [0, 1)")
