@@ -143,3 +143,46 @@ def test_a_cache_folder_whose_parents_are_missing_is_made(built, tmp_path, monke
     assert len(list((tmp_path / "a" / "b" / "objects").glob("pan-*.npz"))) == 1
     hit = model_cache.cached_model("pan", None, None, None, lambda: pytest.fail("a miss"), objects.restore_model)
     assert_same_model(built, hit)
+
+
+def test_no_home_folder_is_no_cache(built, monkeypatch):
+    """Without ``$KAMLOG_CACHE`` and without a home folder the model is built, not cached.
+
+    Guards against that path returning nothing instead of the built model."""
+    monkeypatch.delenv("KAMLOG_CACHE", raising=False)
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+
+    monkeypatch.setattr(Path, "home", no_home)
+    assert model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model) is built
+
+
+def test_a_write_that_fails_leaves_no_file_and_an_entry_that_disagrees_is_a_miss(built, cache, monkeypatch):
+    """A write that fails half-way (a full disk) leaves neither its temporary file nor an entry; an entry
+    whose piece count disagrees with its rows is rebuilt.
+
+    Guards against a temporary file left in the cache at every failed write, and against a consistency
+    check that needs both counts wrong to call an entry bad."""
+    real_savez = np.savez
+
+    def full_disk(path, **arrays):
+        Path(path).write_bytes(b"PK\x03\x04 half an archive")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(model_cache.np, "savez", full_disk)
+    assert model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model) is built
+    assert list(cache.iterdir()) == []
+    monkeypatch.setattr(model_cache.np, "savez", real_savez)
+    model_cache.cached_model("pan", None, None, None, lambda: built, objects.restore_model)
+    (path,) = cache.glob("pan-*.npz")
+    with np.load(path) as stored:
+        arrays = dict(stored)
+    meta = bytes(arrays["meta"])
+    n = len(built.pieces)
+    assert f'"n_pieces":{n}'.encode() in meta
+    arrays["meta"] = np.frombuffer(meta.replace(f'"n_pieces":{n}'.encode(), f'"n_pieces":{n + 1}'.encode()), np.uint8)
+    np.savez(path, **arrays)
+    calls = []
+    model_cache.cached_model("pan", None, None, None, lambda: calls.append(1) or built, objects.restore_model)
+    assert calls == [1]

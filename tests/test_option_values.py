@@ -237,3 +237,18 @@ def test_a_range_closed_at_its_upper_bound_holds_it():
     closed, half_open = Range(0, 1, high_open=False), Range(0, 1)
     assert 1 in closed and 1.0001 not in closed and 1 not in half_open and 0.9999 in half_open
     assert (closed.describe(float), half_open.describe(int)) == ("a number in [0, 1]", "an integer in [0, 1)")
+
+
+def test_a_rising_schedule_and_a_missing_config_file_are_refused(tmp_path):
+    """``tn`` above ``t0`` and a ``--config`` file that does not exist are one line each.
+
+    Guards against the schedule check dropped (the temperature would rise over the run) and a missing
+    file falling through to an UnboundLocalError."""
+    with pytest.raises(KamlogError) as refused:
+        RunConfig(t0=0.5, tn=1.0)
+    assert str(refused.value) == (
+        "config: tn (1.0) must not exceed t0 (0.5): annealing lowers the temperature from t0 to tn"
+    )
+    with pytest.raises(KamlogError) as refused:
+        resolve({}, tmp_path / "missing.toml")
+    assert str(refused.value) == f"--config {tmp_path / 'missing.toml'}: no such file"
