@@ -85,6 +85,7 @@ def write_grasp_like(
         "nu": 2.38 / math.sqrt(6),
         "n_subsample": n_subsample,
         "kernel_width": None,
+        "median_states": "distinct",
         "adapt_nu": False,
         "rw_position_variance": 0.01,
         "rw_kappa": 5.0,

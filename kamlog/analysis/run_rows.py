@@ -28,7 +28,7 @@ from kamlog.analysis.grasps import DEFAULT_TOLERANCE, distinct_count
 from kamlog.analysis.inputs import recording_paths
 from kamlog.channels import ACCEPTANCE, EVALUATION, PROPOSAL, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY
 from kamlog.errors import KamlogError, RecordingError
-from kamlog.method_options import METHOD_OPTIONS, ROW_OPTIONS, differences, label_text, method_values
+from kamlog.method_options import BEFORE_THE_OPTION, METHOD_OPTIONS, ROW_OPTIONS, differences, label_text, method_values
 from kamlog.recording.frames import describe_lost
 from kamlog.recording.guard import guarded
 from kamlog.recording.reader import lost_iterations, scan
@@ -402,11 +402,13 @@ def rule_counts(evaluations: list[Any], burn_in: int) -> dict[str, int | None]:
 
 
 def config_columns(config: dict[str, Any]) -> dict[str, Any]:
-    """The :data:`CONFIG_COLUMNS` of a run's config (its default where the config lacks one, null where
-    it does not apply to the run or is not of the option's kind)."""
+    """The :data:`CONFIG_COLUMNS` of a run's config: null where the config lacks one (a recording older than
+    the option, whose value then is unknown unless :data:`~kamlog.method_options.BEFORE_THE_OPTION` knows it),
+    where it does not apply to the run, or where it is not of the option's kind."""
     values = method_values(config)
     kinds = {o.name: o.kind for o in METHOD_OPTIONS}
-    return {key: values[key] if type(values[key]) is kinds[key] else None for key in CONFIG_COLUMNS}
+    known = config.keys() | BEFORE_THE_OPTION.keys()
+    return {key: values[key] if key in known and type(values[key]) is kinds[key] else None for key in CONFIG_COLUMNS}
 
 
 def _ess(log_density: np.ndarray) -> float | None:
