@@ -3,16 +3,13 @@
 - Values of run options are checked by :class:`kamlog.config.RunConfig` (types, allowed values, ranges).
 - Options that do not apply to the run are refused (``--object`` with an analytic target) or named
   in one warning line (Kameleon options with ``--sampler rw``, grasp options with an analytic target).
-- Outputs: ``-o DIR/`` (a trailing slash) means a folder, also when it does not exist yet; missing
-  output folders are created by every command, right before the output is written; no output is
-  ever one of the command's inputs.
+- Outputs are checked by :mod:`kamlog.outputs` (one policy for every command).
 """
 
 from __future__ import annotations
 
-import os
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -69,61 +66,9 @@ def check_run_options(given: Mapping[str, Any], config: RunConfig, out: str | No
 
             require_seed_file(given["prior"], config)
         if out is not None:
-            check_not_input(Path(out), [given["prior"]], "initial history")
+            from kamlog.outputs import check_not_input
 
-
-def output_path(out: str | os.PathLike | None, default_name: str | None) -> Path | None:
-    """The output file that ``-o out`` names: ``out/default_name`` for a folder (existing, or a trailing slash).
-
-    Raises:
-        KamlogError: ``out`` names a folder and the command has no default file name.
-    """
-    if out is None:
-        return None
-    text = os.fspath(out)
-    path = Path(text)
-    if path.is_dir() or text.endswith(("/", os.sep)):
-        if default_name is None:
-            raise KamlogError(f"{text}: is a folder; give a file name")
-        return path / default_name
-    return path
-
-
-def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
-    """Whether two paths name one file (also through links; False when either is missing)."""
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False
-
-
-def check_not_input(out: Path | None, inputs: Iterable[str | os.PathLike], what: str = "input") -> None:
-    """Refuse an output that is one of the command's inputs.
-
-    Raises:
-        KamlogError: naming the file.
-    """
-    if out is None:
-        return
-    for given in inputs:
-        if same_file(out, given):
-            raise KamlogError(f"{out}: is the command's {what} {given}; choose another output")
-
-
-def check_folder_output(out: str | os.PathLike | None) -> None:
-    """Refuse an output folder (``reproduce -o``) that exists as something other than a folder.
-
-    Raises:
-        KamlogError: naming the path.
-    """
-    if out is None:
-        return
-    path = Path(out)
-    for part in (path, *path.parents):
-        if part.exists():
-            if not part.is_dir():
-                raise KamlogError(f"{out}: {part} is a file, not a folder; -o names the output folder")
-            return
+            check_not_input(out, [given["prior"]], "initial history")
 
 
 def parse_ray_resources(text: str | None) -> dict[str, float] | None:

@@ -331,7 +331,7 @@ def report(
 ) -> None:
     """One self-contained HTML page of a folder of runs: runs table, Tables II/III, figures, best grasps."""
     from kamlog.analysis.report import report as write_report
-    from kamlog.arguments import output_path
+    from kamlog.outputs import output_path
 
     typer.echo(f"wrote {write_report(folder, output_path(out, 'report.html') or out, force=force)}")
 
@@ -356,7 +356,7 @@ def seed_from(
     ] = False,
 ) -> None:
     """Extract a chain history or the final subsample z of a run into a seed file for 'kamlog run --seed-file'."""
-    from kamlog.arguments import output_path
+    from kamlog.outputs import output_path
     from kamlog.seeds import default_seed_path, describe_seed
     from kamlog.seeds import seed_from as make_seed
 
@@ -402,7 +402,7 @@ def replay(
         native_viewer("replay --spawn", elsewhere="write an .rrd: omit --spawn")
     from kamlog.analysis.replay import ReplayServer, default_output
     from kamlog.analysis.replay import replay as do_replay
-    from kamlog.arguments import check_not_input, output_path
+    from kamlog.outputs import check_not_input, output_path
 
     default = run_path.with_suffix(".foxglove.mcap") if to == "foxglove" else default_output(run_path)
     target = output_path(out, default.name)
@@ -518,11 +518,12 @@ def reproduce(
     """Run the paper's Tables II and III protocol (resuming), print ours beside the paper, plot both, test its
     claims."""
     from kamlog.analysis.experiments import reproduce as run_protocol
-    from kamlog.arguments import check_folder_output, parse_ray_resources
+    from kamlog.arguments import parse_ray_resources
     from kamlog.config import RunConfig, read_toml
+    from kamlog.outputs import check_output_folder
     from kamlog.progress import GridProgress
 
-    check_folder_output(out)
+    check_output_folder(out)
     values = read_toml(config) if config is not None else {}
     fixed = sorted(set(values) & {"object", "sampler", "iterations", "burn_in", "prior", "rng_seed", "start", "target"})
     if fixed:

@@ -30,6 +30,7 @@ import numpy as np
 from kamlog import channels, environment
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError
+from kamlog.outputs import check_not_input, check_output, output_path
 from kamlog.recording import MemorySink, NullSink, Sink, Writer
 from kamlog.sampler import chain
 from kamlog.seeds import InitialHistory, resolve_prior
@@ -134,27 +135,14 @@ def resolve_output(out: str | os.PathLike | None, config: RunConfig, prior: Init
     """The recording's path: ``out`` (a file, or a folder to put the default name in) or ``recordings/``.
 
     Raises:
-        KamlogError: the file exists without ``force``, or the folder cannot be used.
+        KamlogError: the path breaks the output policy (:func:`kamlog.outputs.check_output`; the prior and
+            the object's mesh are the run's inputs).
     """
-    if out is None:
-        path = DEFAULT_FOLDER / default_name(config, prior)
-    else:
-        path = Path(out)
-        if path.is_dir() or str(out).endswith(os.sep):
-            path = path / default_name(config, prior)
-    if path.exists() and not force:
-        raise KamlogError(f"{path}: already exists; refusing to overwrite it (use --force)")
-    if path.exists() and path.is_dir():
-        raise KamlogError(f"{path}: is a folder, not a recording file")
-    folder = path.parent
-    existing = folder
-    while not existing.exists():
-        existing = existing.parent
-    if not existing.is_dir():
-        raise KamlogError(f"{path}: {existing} is not a folder")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise KamlogError(f"{path}: folder {existing} is not writable")
-    return path
+    path = output_path(out, default_name(config, prior)) or DEFAULT_FOLDER / default_name(config, prior)
+    if config.prior != "random":
+        check_not_input(path, [config.prior], "initial history")
+    mesh = [config.object] if config.target == "grasp" and Path(config.object).suffix else []
+    return check_output(path, force=force, inputs=mesh, what="object mesh") or path
 
 
 def spare_core() -> bool:

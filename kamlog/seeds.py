@@ -27,6 +27,7 @@ import numpy as np
 from kamlog.channels import ACCEPTANCE, PROPOSAL, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY, SUBSAMPLE
 from kamlog.config import RunConfig
 from kamlog.errors import KamlogError, RecordingError
+from kamlog.outputs import check_output
 from kamlog.recording import Writer
 from kamlog.recording.guard import guarded
 
@@ -228,15 +229,13 @@ def seed_from(
         ``(seed, path written)``.
 
     Raises:
-        KamlogError: ``out`` exists (without ``force``) or is the source itself, or :func:`extract_seed` refuses.
+        KamlogError: ``out`` breaks :func:`kamlog.outputs.check_output` (the source is an input), or
+            :func:`extract_seed` refuses.
     """
     if kind not in SEED_KINDS:
         raise KamlogError(f"--kind: must be chain or subsample (got {kind!r})")
     out = Path(out) if out is not None else default_seed_path(run, kind)
-    if out.exists() and Path(run).exists() and out.resolve() == Path(run).resolve():
-        raise KamlogError(f"{out}: is the source recording itself; choose another output")
-    if out.exists() and not force:  # before the (slow) extraction, and nothing is overwritten
-        raise KamlogError(f"{out}: already exists; refusing to overwrite it (use --force)")
+    check_output(out, force=force, inputs=[run], what="source recording")  # before the (slow) extraction
     seed = extract_seed(run, kind, allow_damaged=allow_damaged)
     return seed, write_seed(seed, out, force=force)
 

@@ -15,7 +15,7 @@ import pytest
 ANALYSIS_MODULES = [
     "kamlog.analysis.executors",
     "kamlog.analysis.experiments",
-    "kamlog.analysis.outputs",
+    "kamlog.outputs",
     "kamlog.analysis.paper",
     "kamlog.analysis.ray_backend",
     "kamlog.analysis.replay",

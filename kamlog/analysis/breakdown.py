@@ -19,11 +19,11 @@ from typing import Any, cast
 import numpy as np
 import polars as pl
 
-from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.analysis.terminal import TerminalTable, middle_ellipsis
 from kamlog.channels import ACCEPTANCE, EVALUATION, OBJECT_MODEL, PROPOSAL
 from kamlog.errors import KamlogError
 from kamlog.evaluation import REASONS
+from kamlog.outputs import check_output, write_whole
 
 PHASES = ("burn_in", "sampling")
 KINDS = ("proposal", "accepted", "state")

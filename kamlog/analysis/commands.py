@@ -60,17 +60,17 @@ def stats_command(
     """``kamlog stats``: the run table, a grouping or layout of it, a ``--view``, or the ArviZ export."""
     from kamlog.analysis import stats as st
     from kamlog.analysis.inputs import recording_paths
-    from kamlog.analysis.outputs import check_output
     from kamlog.analysis.stats import damage_notes
-    from kamlog.arguments import check_not_input, output_path
+    from kamlog.outputs import check_output, output_path
 
     inputs = list(paths or [DEFAULT_INPUT])
     printed = Printed()
     name = "runs" if fmt == "netcdf" else "stats" if view == "runs" else view
     out = output_path(out_arg, f"{name}.{EXTENSIONS.get(fmt, fmt)}")
-    check_output(out, force=force)
+    read = list(paths or []) + recording_paths(inputs)
+    for target in (out, figure):
+        check_output(target, force=force, inputs=read)
     picked = _table_options(fmt, out, wide, columns)
-    check_not_input(out, list(paths or []) + recording_paths(inputs), "input")
     if fmt == "netcdf" or view == "mcmc":
         _stats_arviz(
             printed,
@@ -159,17 +159,15 @@ def grasps_command(
     from kamlog.analysis import grasps as gr
     from kamlog.analysis import stats as st
     from kamlog.analysis.inputs import recording_paths
-    from kamlog.analysis.outputs import check_output
-    from kamlog.arguments import check_not_input, output_path
+    from kamlog.outputs import check_output, output_path
 
     inputs = list(paths or [DEFAULT_INPUT])
     printed = Printed()
     tolerance = gr.Tolerance(position_tolerance, angle_tolerance)
     out = output_path(out_arg, f"grasps.{EXTENSIONS[fmt]}")
-    check_output(out, force=force)
-    check_output(seed_out, force=force)
+    read = list(paths or []) + recording_paths(inputs)
     for target in (out, seed_out):
-        check_not_input(target, list(paths or []) + recording_paths(inputs), "input")
+        check_output(target, force=force, inputs=read)
     picked = _table_options(fmt, out, wide, columns)
     table = gr.grasps(inputs, tolerance=tolerance, top=top, min_epsilon=min_epsilon, object_name=object_name)
     seed = gr.seed_of(table, ", ".join(map(str, inputs))) if seed_out is not None else None  # refused before output

@@ -205,7 +205,7 @@ def to_datatree(paths: str | os.PathLike | Iterable[str | os.PathLike], phase: s
 
 def write_netcdf(tree: xarray.DataTree, out: str | os.PathLike) -> Path:
     """Write a DataTree to a netCDF-4 file (h5netcdf engine), whole or not at all."""
-    from kamlog.analysis.outputs import write_whole
+    from kamlog.outputs import write_whole
 
     out = Path(out)
     write_whole(out, lambda tmp: tree.to_netcdf(tmp, engine="h5netcdf"))

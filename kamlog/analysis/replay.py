@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.errors import KamlogError
+from kamlog.outputs import check_output, write_whole
 from kamlog.recording import Recording, read
 from kamlog.recording.guard import guarded
 from kamlog.views.live.rerun_live import connect_native
@@ -148,9 +148,7 @@ def replay(
     to_file = not (spawn or serve)
     target = Path(out) if out is not None else default_output(path)
     if to_file:
-        if target.resolve() == path.resolve():
-            raise KamlogError(f"{target}: is the recording itself; choose another output")
-        check_output(target, force=force)
+        check_output(target, force=force, inputs=[path], what="recording")
     with guarded(path, "replay it"):
         recording = read(path)
         recording.check_usable("replay", allow_damaged=allow_damaged)

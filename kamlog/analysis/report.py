@@ -24,8 +24,9 @@ import numpy as np
 import polars as pl
 
 from kamlog import channels
-from kamlog.analysis.outputs import check_output, write_whole
+from kamlog.analysis.inputs import recording_paths
 from kamlog.errors import KamlogError
+from kamlog.outputs import check_output, write_whole
 
 BEST_GRASPS = 5
 """Grasps shown per object."""
@@ -220,8 +221,8 @@ def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = F
     """Write the report page of the runs under ``folder`` to ``out`` (see docs/exports.md).
 
     Raises:
-        KamlogError: ``folder`` is missing or holds no run recordings, or ``out`` is in the way
-            (exists without ``force``, or is a folder).
+        KamlogError: ``folder`` is missing or holds no run recordings, or ``out`` breaks
+            :func:`kamlog.outputs.check_output` (it may be none of the runs).
     """
     from kamlog.analysis import breakdown
     from kamlog.analysis.grasps import DEFAULT_TOLERANCE, grasps
@@ -230,7 +231,7 @@ def report(folder: str | os.PathLike, out: str | os.PathLike, *, force: bool = F
     folder = Path(folder)
     if not folder.is_dir():
         raise KamlogError(f"{folder}: not a folder (kamlog report takes a folder of runs)")
-    target = check_output(out, force=force)
+    target = check_output(out, force=force, inputs=recording_paths([folder]), what="run")
     assert target is not None
     import matplotlib
 

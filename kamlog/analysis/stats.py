@@ -18,11 +18,11 @@ import orjson
 import polars as pl
 
 from kamlog.analysis import spread
-from kamlog.analysis.outputs import check_output, write_whole
 from kamlog.analysis.run_rows import RULE_COUNTS, stats_table
 from kamlog.analysis.terminal import TerminalTable, middle_ellipsis
 from kamlog.errors import KamlogError
 from kamlog.method_options import row_label
+from kamlog.outputs import check_output, write_whole
 
 TABLE2_ROWS = (
     "RW MCMC",

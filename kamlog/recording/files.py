@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from kamlog.errors import KamlogError
+from kamlog.outputs import exists_refusal
 
 try:
     import fcntl
@@ -57,7 +58,7 @@ def open_for_writing(path: Path, *, overwrite: bool, parents: bool) -> BinaryIO:
         else:
             file = open(path, "xb")  # noqa: SIM115 (the caller owns the file until it closes it)
     except FileExistsError:
-        raise KamlogError(f"{path}: already exists; not overwriting it without --force (overwrite=True)") from None
+        raise exists_refusal(path) from None
     except OSError as exc:
         raise KamlogError(f"{path}: cannot write ({exc.strerror})") from None
     # One writer per file: an exclusive lock, held until the file is closed. A second run on the

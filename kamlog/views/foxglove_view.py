@@ -427,15 +427,13 @@ def export(
     fg = require_foxglove()
     from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
-    from kamlog.analysis.outputs import check_output
+    from kamlog.outputs import check_output
     from kamlog.recording import iter_messages, read
     from kamlog.views.scene import scene_from_recording
 
     path = Path(path)
     target = Path(out) if out is not None else default_output(path)
-    if target.resolve() == path.resolve():
-        raise KamlogError(f"{target}: is the recording itself; choose another output")
-    check_output(target, force=force)
+    check_output(target, force=force, inputs=[path], what="recording")
     recording = read(path)
     scene, batch = scene_from_recording(recording)
     raw = {
