@@ -2,10 +2,10 @@
 
 :func:`check_output` refuses an output file that is one of the command's inputs (:func:`same_file`: one
 file, also through links or another spelling, and also before it exists), a folder, a file that exists
-(without ``force``), anything but a regular file (``/dev/null``), or one that lies under a file or in a
-folder where no file can be made (``/proc``, read-only). :func:`check_output_folder` refuses an output
-folder that is a file or cannot be written. :func:`output_path` reads ``-o DIR/`` as a folder.
-:func:`write_whole` writes a file beside its name and renames it into place (no partial file). Every
+(without ``force``), a device such as ``/dev/null`` that the command would replace, or a path under a
+file or in a folder where no file can be made (``/proc``, read-only). :func:`check_output_folder`
+refuses an output folder that is a file or cannot be written; :func:`output_path` reads ``-o DIR/`` as
+a folder. :func:`write_whole` writes beside the name and renames into place (no partial file). Every
 refusal is a ``KamlogError`` naming the path and the problem; nothing here writes what it checks.
 """
 
@@ -86,6 +86,7 @@ def check_output(
     force: bool = False,
     inputs: Iterable[str | os.PathLike] = (),
     what: str = "input",
+    in_place: bool = False,
 ) -> Path | None:
     """Refuse an output file before any work (None passes: the command writes to stdout).
 
@@ -94,6 +95,8 @@ def check_output(
         force: an existing regular file may be replaced.
         inputs: the command's input files; ``out`` may be none of them, even with ``force``.
         what: what the inputs are to the command, for the message (``recording``, ``initial history``).
+        in_place: the command writes into the file itself (a recording), so with ``force`` a device such as
+            ``/dev/full`` is written to; otherwise it renames a new file into place and refuses a device.
 
     Raises:
         KamlogError: naming ``out`` and the first rule it breaks, in the order of the module docstring.
@@ -106,7 +109,7 @@ def check_output(
         raise KamlogError(f"{out}: is a folder, not a file")
     if out.exists() and not force:
         raise exists_refusal(out)
-    if out.exists() and not out.is_file():
+    if out.exists() and not out.is_file() and not in_place:
         raise KamlogError(f"{out}: is not a regular file; kamlog only replaces files")
     _check_writable(out, Path(os.path.abspath(out)).parent)
     return out

@@ -142,7 +142,7 @@ def resolve_output(out: str | os.PathLike | None, config: RunConfig, prior: Init
     if config.prior != "random":
         check_not_input(path, [config.prior], "initial history")
     mesh = [config.object] if config.target == "grasp" and Path(config.object).suffix else []
-    return check_output(path, force=force, inputs=mesh, what="object mesh") or path
+    return check_output(path, force=force, inputs=mesh, what="object mesh", in_place=True) or path
 
 
 def spare_core() -> bool:

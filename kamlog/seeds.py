@@ -235,7 +235,7 @@ def seed_from(
     if kind not in SEED_KINDS:
         raise KamlogError(f"--kind: must be chain or subsample (got {kind!r})")
     out = Path(out) if out is not None else default_seed_path(run, kind)
-    check_output(out, force=force, inputs=[run], what="source recording")  # before the (slow) extraction
+    check_output(out, force=force, inputs=[run], what="source recording", in_place=True)  # before the (slow) extraction
     seed = extract_seed(run, kind, allow_damaged=allow_damaged)
     return seed, write_seed(seed, out, force=force)
 

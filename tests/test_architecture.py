@@ -122,3 +122,16 @@ def test_the_mcap_format_layer_knows_nothing_of_kamlogs_recordings():
             if not target.startswith(allowed):
                 found.append(f"{module}:{line} imports {target}")
     assert not found, found
+
+
+def test_the_output_policy_is_on_the_ground_floor():
+    """``kamlog.outputs`` imports only ``kamlog.errors``, so every command can use it; the views import nothing
+    of ``kamlog.analysis`` (the reading room stands above them)."""
+    found = []
+    for path, module, is_package in _sources():
+        for line, target, _name in _kamlog_imports(path.read_text(), module, is_package):
+            if module == "kamlog.outputs" and target != "kamlog.errors":
+                found.append(f"{module}:{line} imports {target}")
+            if module.startswith("kamlog.views") and target.startswith("kamlog.analysis"):
+                found.append(f"{module}:{line} imports {target}")
+    assert not found, found

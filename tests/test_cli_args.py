@@ -85,7 +85,7 @@ BAD = [
     ("stats of a missing path", ["stats", "{out}"], ["no such"]),
     ("replay onto the recording", ["replay", "{run}", "-o", "{run}", "--force"], ["choose another output"]),
     ("replay of a seed file", ["replay", "{seed}", "-o", "{out}.rrd"], ["seed file"]),
-    ("seed-from onto the recording", ["seed-from", "{run}", "-o", "{run}", "--force"], ["source recording itself"]),
+    ("seed-from onto the recording", ["seed-from", "{run}", "-o", "{run}", "--force"], ["source recording"]),
     ("seed-from unknown kind", ["seed-from", "{run}", "--kind", "everything", "-o", "{out}"], ["--kind"]),
     ("seed-from of a text file", ["seed-from", "{csv}", "-o", "{out}"], ["{csv}"]),
     ("reproduce into a file", ["reproduce", "table2", "-o", "{csv}", "--target", "gaussian"], ["not a folder"]),

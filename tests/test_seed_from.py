@@ -161,7 +161,7 @@ def test_bad_input_writes_nothing(tmp_path, source):
     assert out.read_bytes() == before
     with pytest.raises(KamlogError, match="seed file, not a run"):
         seed_from(out, "chain", tmp_path / "other.seed.mcap")
-    with pytest.raises(KamlogError, match="source recording itself"):
+    with pytest.raises(KamlogError, match="is the command's source recording"):
         seed_from(source, "chain", source, force=True)
     assert read(source)["/run/summary"]["status"].to_list() == ["completed"]
     seed_from(source, "subsample", out, force=True)
