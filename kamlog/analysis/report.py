@@ -24,8 +24,9 @@ from pathlib import Path
 
 import polars as pl
 
-from kamlog.analysis.outputs import check_output, write_whole
+from kamlog.analysis.inputs import recording_paths
 from kamlog.errors import KamlogError
+from kamlog.outputs import check_output, write_whole
 
 BEST_GRASPS = 5
 """Grasps shown per object."""
@@ -328,14 +329,14 @@ def report(
         progress: called with what the report does next (reading the runs, drawing a figure, ...).
 
     Raises:
-        KamlogError: ``folder`` is missing or holds no run recordings, or ``out`` is in the way
-            (exists without ``force``, or is a folder).
+        KamlogError: ``folder`` is missing or holds no run recordings, or ``out`` breaks
+            :func:`kamlog.outputs.check_output` (it may be none of the runs).
     """
 
     folder = Path(folder)
     if not folder.is_dir():
         raise KamlogError(f"{folder}: not a folder (kamlog report takes a folder of runs)")
-    target = check_output(out, force=force)
+    target = check_output(out, force=force, inputs=recording_paths([folder]), what="run")
     assert target is not None
     step = progress or (lambda _what: None)
     with warnings.catch_warnings(record=True) as caught:
@@ -411,7 +412,6 @@ def _read_runs(folder: Path, step: Callable[[str], None]) -> tuple[pl.DataFrame,
     """The stats table of the runs under ``folder`` and every evaluation of its grasp runs
     (:func:`kamlog.analysis.breakdown.messages_evaluations`), from one pass over each recording."""
     from kamlog.analysis import breakdown
-    from kamlog.analysis.inputs import recording_paths
     from kamlog.analysis.run_rows import stats_table
 
     total = len(recording_paths([folder]))
