@@ -11,16 +11,16 @@ its last complete chunk). Pure functions over recordings or frames; the details:
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import cast
 
-import numpy as np
 import polars as pl
 
+from kamlog.analysis.evaluations import EVALUATION_FRAME, run_evaluations
 from kamlog.analysis.terminal import TerminalTable, middle_ellipsis
-from kamlog.channels import ACCEPTANCE, EVALUATION, OBJECT_MODEL, PROPOSAL
 from kamlog.errors import KamlogError
 from kamlog.evaluation import REASONS
 from kamlog.outputs import check_output, write_whole
@@ -34,113 +34,9 @@ REASON_ORDER = REASONS
 RUN_GROUP = ("run", "path")
 """The grouping of a per-run view: the run's name, and its path (two folders may hold equal names)."""
 
-_EVALUATION_FRAME: dict[Any, Any] = {  # Any keys: polars wants a Mapping over its selector types
-    "path": pl.String,
-    "iteration": pl.Int64,
-    "phase": pl.String,
-    "reason": pl.String,
-    "accepted": pl.Boolean,
-    "proposal_rim_distance": pl.Float64,
-    "state_rim_distance": pl.Float64,
-}
-
-
 # --------------------------------------------------------------------------------------------------
-# One row per evaluation
+# One row per evaluation (read by kamlog.analysis.evaluations)
 # --------------------------------------------------------------------------------------------------
-
-
-def _rim_distances(rim_points: np.ndarray | None, poses: Sequence | pl.Series) -> np.ndarray:
-    """d for each pose (its first three entries, a position), NaN when there are no rims or no pose."""
-    out = np.full(len(poses), np.nan)
-    if rim_points is None or len(rim_points) == 0 or len(poses) == 0:
-        return out
-    from scipy.spatial import cKDTree
-
-    valid = np.array([p is not None and len(p) >= 3 for p in poses])
-    if valid.any():
-        positions = np.array([p[:3] for p, ok in zip(poses, valid, strict=True) if ok], dtype=float)
-        out[valid] = cKDTree(np.asarray(rim_points, dtype=float)).query(positions)[0]
-    return out
-
-
-EVALUATION_TOPICS = (OBJECT_MODEL.topic, EVALUATION.topic, PROPOSAL.topic, ACCEPTANCE.topic)
-"""The channels :func:`evaluation_frame` reads."""
-
-
-def run_evaluations(path: str, burn_in: int, rec=None) -> pl.DataFrame:
-    """The per-evaluation rows of one recording (see :func:`evaluation_frame`), without the run's labels;
-    ``rec``: the recording already read (with at least :data:`EVALUATION_TOPICS`), else it is read here."""
-    from kamlog.recording import read
-
-    rec = rec if rec is not None else read(path, topics=list(EVALUATION_TOPICS))
-    model = rec.get(OBJECT_MODEL.topic)
-    rims = None
-    if model is not None and model.height and "rim_points" in model.columns and model["rim_points"][0] is not None:
-        rims = np.array(model["rim_points"][0].to_list(), dtype=float).reshape(-1, 3)
-    return _rows(path, burn_in, rims, rec.get(EVALUATION.topic), rec.get(PROPOSAL.topic), rec.get(ACCEPTANCE.topic))
-
-
-def evaluation_frame_schema() -> dict:
-    """The columns of :func:`run_evaluations` (an empty frame's schema)."""
-    return dict(_EVALUATION_FRAME)
-
-
-def messages_evaluations(path: str, burn_in: int, messages: dict[str, list]) -> pl.DataFrame:
-    """:func:`run_evaluations` from a run's raw messages (JSON bytes by topic, with at least
-    :data:`EVALUATION_TOPICS`), as :func:`kamlog.analysis.run_rows.stats_table` passes them to ``each``:
-    only the fields used are parsed, and the file is not read again."""
-    import orjson
-
-    from kamlog.analysis.run_rows import messages_frame
-
-    model = messages.get(OBJECT_MODEL.topic) or []
-    head = orjson.loads(model[0]) if model and isinstance(model[0], (bytes, bytearray)) else (model or [None])[0]
-    rims = None
-    if isinstance(head, dict) and head.get("rim_points"):
-        rims = np.array(head["rim_points"], dtype=float).reshape(-1, 3)
-    floats = pl.List(pl.Float64)
-    ev = messages_frame(messages.get(EVALUATION.topic, []), {"iteration": pl.Int64, "reason": pl.String})
-    proposals = messages_frame(messages.get(PROPOSAL.topic, []), {"iteration": pl.Int64, "proposed": floats})
-    acceptance = messages_frame(
-        messages.get(ACCEPTANCE.topic, []), {"iteration": pl.Int64, "accepted": pl.Boolean, "current": floats}
-    )
-    return _rows(path, burn_in, rims, ev, proposals, acceptance)
-
-
-def _rows(path, burn_in: int, rims, ev, proposals, acceptance) -> pl.DataFrame:
-    if ev is None or ev.is_empty():
-        return pl.DataFrame(schema=_EVALUATION_FRAME)
-    ev = ev.select("iteration", "reason")
-    proposal = pl.DataFrame(schema={"iteration": pl.Int64, "proposal_rim_distance": pl.Float64})
-    if proposals is not None and proposals.height:
-        proposal = pl.DataFrame(
-            {
-                "iteration": proposals["iteration"],
-                "proposal_rim_distance": _rim_distances(rims, proposals["proposed"].to_list()),
-            }
-        )
-    state = pl.DataFrame(schema={"iteration": pl.Int64, "accepted": pl.Boolean, "state_rim_distance": pl.Float64})
-    if acceptance is not None and acceptance.height:
-        state = pl.DataFrame(
-            {
-                "iteration": acceptance["iteration"],
-                "accepted": acceptance["accepted"],
-                "state_rim_distance": _rim_distances(rims, acceptance["current"].to_list()),
-            }
-        )
-    return (
-        ev.join(proposal, on="iteration", how="left")
-        .join(state, on="iteration", how="left")
-        .with_columns(
-            pl.lit(str(path)).alias("path"),
-            pl.when(pl.col("iteration") < burn_in).then(pl.lit("burn_in")).otherwise(pl.lit("sampling")).alias("phase"),
-            pl.col("proposal_rim_distance").fill_nan(None),
-            pl.col("state_rim_distance").fill_nan(None),
-        )
-        .select(list(_EVALUATION_FRAME))
-        .cast(_EVALUATION_FRAME)
-    )
 
 
 def evaluation_frame(
@@ -183,7 +79,7 @@ def runs_evaluations(runs: pl.DataFrame, by: Sequence[str] | None = None) -> pl.
         raise KamlogError(f"--by: unknown column(s) {', '.join(unknown)}; known: {', '.join(runs.columns)}")
     labels = runs.select(list(dict.fromkeys([*RUN_GROUP, *by])))
     frames = [run_evaluations(row["path"], row["burn_in"] or 0) for row in runs.iter_rows(named=True)]
-    rows = pl.concat(frames) if frames else pl.DataFrame(schema=_EVALUATION_FRAME)
+    rows = pl.concat(frames) if frames else pl.DataFrame(schema=EVALUATION_FRAME)
     return labels.join(rows, on="path", how="inner", maintain_order="left")
 
 
@@ -444,7 +340,10 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
         for phase in PHASES
         if table.filter(_match(shown, key) & (pl.col("phase") == phase)).height
     ]
-    fig = Figure(figsize=(11, 1.2 + 0.36 * len(bars)), layout="constrained")
+    names = [f"{name}  [{phase.replace('_', '-')}]" for _, name, phase in bars]
+    top = 0.2 + 0.2 * math.ceil(len(reasons) / 7) + (0.35 if title else 0)
+    fig = Figure(figsize=(11, top + 0.65 + 0.36 * len(bars) + 0.15))
+    _fixed_layout(fig, names, top=top, bottom=0.65)
     ax = fig.subplots()
     for y, (key, _name, phase) in enumerate(bars):
         part = table.filter(_match(shown, key) & (pl.col("phase") == phase))
@@ -470,7 +369,7 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
             left += share
         feasible = cells.get("feasible", (0, 0.0))[0]
         ax.text(1.01, y, f"{int(part['count'].sum())} proposals, {feasible} feasible", va="center", fontsize=7)
-    ax.set_yticks(range(len(bars)), [f"{name}  [{phase.replace('_', '-')}]" for _, name, phase in bars], fontsize=8)
+    ax.set_yticks(range(len(bars)), names, fontsize=8)
     ax.invert_yaxis()
     ax.set_xlim(0, 1.28)
     ax.set_xticks([0, 0.25, 0.5, 0.75, 1.0], ["0", "25", "50", "75", "100 %"])
@@ -489,6 +388,14 @@ def reasons_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool =
     if title:
         fig.suptitle(title)
     return _save(fig, out, force)
+
+
+def _fixed_layout(fig, labels: list[str], *, top: float, bottom: float, right: float = 0.3) -> None:
+    """Margins in inches: the left one fits the longest y label (8 pt); the top one, the legend and title.
+    matplotlib's constrained layout would double the time to draw the figure (``kamlog report`` draws two)."""
+    width, height = fig.get_size_inches()
+    left = 0.3 + 0.6 * 8 / 72 * max((len(label) for label in labels), default=0)
+    fig.subplots_adjust(left=left / width, right=1 - right / width, top=1 - top / height, bottom=bottom / height)
 
 
 def _match(columns: list[str], key: tuple) -> pl.Expr:
@@ -512,7 +419,10 @@ def rim_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool = Fal
 
     shown = _label_columns(table)
     groups = _group_names(table, shown)
-    fig = Figure(figsize=(10, 1.4 + 0.75 * len(groups) * len(PHASES)), layout="constrained")
+    names = [f"{name}  [{phase.replace('_', '-')}]" for _, name in groups for phase in PHASES]
+    top = 0.45 + (0.35 if title else 0)
+    fig = Figure(figsize=(10, top + 0.85 + 0.75 * len(groups) * len(PHASES)))
+    _fixed_layout(fig, names, top=top, bottom=0.85)
     ax = fig.subplots()
     y = 0.0
     ticks, labels = [], []
@@ -558,7 +468,7 @@ def rim_figure(table: pl.DataFrame, out: str | os.PathLike, *, force: bool = Fal
     ax.set_xlim(left, right)
     ax.minorticks_off()
     ax.set_xlabel(
-        "distance from the grasp frame to the nearest rim point (cm, log scale): "
+        "distance from the grasp frame to the nearest rim point (cm, log scale)\n"
         "box 25–75 %, whiskers 10–90 %, tick median"
     )
     ax.grid(axis="x", color="#dddddd", linewidth=0.5)

@@ -410,8 +410,8 @@ def _breakdowns(evaluations: pl.DataFrame) -> str:
 
 def _read_runs(folder: Path, step: Callable[[str], None]) -> tuple[pl.DataFrame, pl.DataFrame]:
     """The stats table of the runs under ``folder`` and every evaluation of its grasp runs
-    (:func:`kamlog.analysis.breakdown.messages_evaluations`), from one pass over each recording."""
-    from kamlog.analysis import breakdown
+    (:func:`kamlog.analysis.evaluations.messages_evaluations`), from one pass over each recording."""
+    from kamlog.analysis.evaluations import EVALUATION_FRAME, EVALUATION_TOPICS, messages_evaluations
     from kamlog.analysis.run_rows import stats_table
 
     total = len(recording_paths([folder]))
@@ -420,12 +420,11 @@ def _read_runs(folder: Path, step: Callable[[str], None]) -> tuple[pl.DataFrame,
     def keep(row: dict, messages: dict) -> None:
         step(f"reading the runs ({len(frames) + 1} of {total} files)")
         if row["target"] == "grasp":
-            frames.append(breakdown.messages_evaluations(row["path"], row["burn_in"] or 0, messages))
+            frames.append(messages_evaluations(row["path"], row["burn_in"] or 0, messages))
 
     step(f"reading the runs (0 of {total} files)")
-    runs = stats_table([folder], each=keep, extra=breakdown.EVALUATION_TOPICS)
-    schema = breakdown.evaluation_frame_schema()
-    return runs, pl.concat(frames) if frames else pl.DataFrame(schema=schema)
+    runs = stats_table([folder], each=keep, extra=EVALUATION_TOPICS)
+    return runs, pl.concat(frames) if frames else pl.DataFrame(schema=EVALUATION_FRAME)
 
 
 def _grasp_listing(grasping: pl.DataFrame, step: Callable[[str], None]) -> pl.DataFrame:
