@@ -319,3 +319,25 @@ def test_the_best_grasps_are_five_per_object_and_the_warnings_are_listed_once(tm
         rows = re.findall(r"<tr>(.*?)</tr>", table.split("<tbody>", 1)[1])
         cells = [re.findall(r"<td[^>]*>(.*?)</td>", row) for row in rows]
         assert [row[5] for row in cells] == [f"{e:.4g}" for e in listed["epsilon"].head(5)], name
+
+
+def test_one_pass_gives_the_same_evaluations_and_grasps_as_reading_each_file_again(tmp_path):
+    """The report's single pass (stats_table's each=) against the readers it replaces."""
+    from kamlog.analysis import grasps
+    from kamlog.analysis.evaluations import EVALUATION_TOPICS, messages_evaluations, run_evaluations
+    from kamlog.recording import read
+
+    for seed, name in ((1, "plate"), (2, "pan")):
+        write_grasp_like(tmp_path / f"{name}.mcap", iterations=300, burn_in=100, seed=seed, object_name=name)
+    seen: dict[str, tuple] = {}
+
+    def keep(row, messages):
+        seen[row["path"]] = (row, messages_evaluations(row["path"], row["burn_in"], messages),
+                             grasps.messages_grasps(row["path"], messages))  # fmt: skip
+
+    stats_table([tmp_path], each=keep, extra=(*EVALUATION_TOPICS, *grasps.TOPICS))
+    assert len(seen) == 2
+    for path, (row, evaluations, listed) in seen.items():
+        assert evaluations.equals(run_evaluations(path, row["burn_in"]), null_equal=True)
+        again = grasps.listing(grasps.recording_grasps(path, read(path, topics=grasps.TOPICS)))
+        assert len(again) and grasps.listing(listed).equals(again, null_equal=True)

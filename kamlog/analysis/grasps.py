@@ -443,6 +443,52 @@ def recording_grasps(path: str | os.PathLike, recording, tolerance: Tolerance = 
     return _run_grasps(path, frame, config, tolerance)
 
 
+def messages_grasps(
+    path: str | os.PathLike, messages: dict[str, list], tolerance: Tolerance = DEFAULT_TOLERANCE
+) -> list[dict]:
+    """:func:`recording_grasps` from a run's raw messages (JSON bytes by topic, with :data:`TOPICS`), as
+    :func:`kamlog.analysis.run_rows.stats_table` hands them to ``each=``: only the feasible evaluations and
+    their proposals and contacts are parsed, and the file is not read again (``kamlog report``)."""
+    from kamlog.analysis.run_rows import messages_frame
+
+    floats = pl.List(pl.Float64)
+    evaluations = messages.get(channels.EVALUATION.topic, [])
+    flags = messages_frame(evaluations, {"feasible": pl.Boolean, "reason": pl.String})
+    rows = np.flatnonzero((flags["feasible"].fill_null(False) & (flags["reason"] != "analytic")).to_numpy())
+    schema = {"iteration": pl.Int64, "feasible": pl.Boolean, "reason": pl.String, "epsilon": pl.Float64,
+              "lift_outcome": pl.String, "lift_slip": pl.Float64, "joint_angles": floats,
+              "executed_pose": floats}  # fmt: skip
+    ev = messages_frame([evaluations[r] for r in rows], schema)
+    wanted = set(ev["iteration"].to_list())
+
+    def feasible_only(topic: str, fields: dict) -> pl.DataFrame:
+        raw = messages.get(topic, [])
+        iterations = messages_frame(raw, {"iteration": pl.Int64})["iteration"].to_list()
+        return messages_frame([m for m, i in zip(raw, iterations, strict=True) if i in wanted], fields)
+
+    head = orjson.loads(messages[channels.RUN_CONFIG.topic][0]) if messages.get(channels.RUN_CONFIG.topic) else {}
+    text = {k: v if isinstance(v, str) or v is None else orjson.dumps(v).decode() for k, v in head.items()}
+    found = {
+        channels.RUN_CONFIG.topic: pl.DataFrame([text]) if text else pl.DataFrame(),
+        channels.EVALUATION.topic: ev,
+        channels.PROPOSAL.topic: feasible_only(
+            channels.PROPOSAL.topic, {"iteration": pl.Int64, "proposed_pose": floats}
+        ),
+        channels.CONTACTS.topic: feasible_only(
+            channels.CONTACTS.topic,
+            {"iteration": pl.Int64, "contacts": pl.List(pl.Struct({"finger": pl.String, "link": pl.String}))},
+        ),
+    }
+    return recording_grasps(path, _Frames(found), tolerance)
+
+
+class _Frames(dict):
+    """Frames by topic, read as a :class:`kamlog.recording.Recording` of an intact file."""
+
+    damaged = False
+    truncated = False
+
+
 DISPLAY = (
     "run",
     "object",

@@ -341,7 +341,7 @@ def report(
     step = progress or (lambda _what: None)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        runs, evaluations = _read_runs(folder, step)
+        runs, evaluations, listed = _read_runs(folder, step)
         reproduction = (folder / "reproduce.json").is_file() and (folder / "runs.csv").is_file()
         unfinished = unfinished_tasks(folder)
         if reproduction:
@@ -355,9 +355,11 @@ def report(
             sections.append(("tables", "Tables II and III beside the paper", _reproduction(folder)))
         grasping = runs.filter(pl.col("target") == "grasp")
         if len(grasping):
-            labels = grasping.select("run", "path", "object", "configuration")
+            labels = grasping.select("run", "path", "object", "configuration")  # the page's labels
             evaluations = labels.join(evaluations, on="path", how="inner", maintain_order="left")
-            listed = _grasp_listing(grasping, step)
+            listed = listed.drop("object", "configuration").join(
+                labels.drop("run"), on="path", how="left", maintain_order="left"
+            )
             step("drawing the figures")
             sections.append(("failures", "Why proposals ended as they did", _breakdowns(evaluations)))
             alt = ("Feasible proposals found up to each iteration, one panel per object, one line per run, "
@@ -408,40 +410,35 @@ def _breakdowns(evaluations: pl.DataFrame) -> str:
     )
 
 
-def _read_runs(folder: Path, step: Callable[[str], None]) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """The stats table of the runs under ``folder`` and every evaluation of its grasp runs
-    (:func:`kamlog.analysis.evaluations.messages_evaluations`), from one pass over each recording."""
+def _read_runs(folder: Path, step: Callable[[str], None]) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
+    """The stats table of the runs under ``folder``, every evaluation of its grasp runs
+    (:func:`kamlog.analysis.evaluations.messages_evaluations`) and their distinct feasible grasps
+    (:func:`kamlog.analysis.grasps.messages_grasps`), from one pass over each recording."""
+    from kamlog.analysis import grasps
     from kamlog.analysis.evaluations import EVALUATION_FRAME, EVALUATION_TOPICS, messages_evaluations
     from kamlog.analysis.run_rows import stats_table
+    from kamlog.recording import read
 
     total = len(recording_paths([folder]))
     frames: list[pl.DataFrame] = []
+    rows: list[dict] = []
 
     def keep(row: dict, messages: dict) -> None:
-        step(f"reading the runs ({len(frames) + 1} of {total} files)")
-        if row["target"] == "grasp":
-            frames.append(messages_evaluations(row["path"], row["burn_in"] or 0, messages))
+        done[0] += 1
+        step(f"reading the runs ({done[0]} of {total} files)")
+        if row["target"] != "grasp":
+            return
+        frames.append(messages_evaluations(row["path"], row["burn_in"] or 0, messages))
+        if row["feasible"] and row["status"] != "damaged":  # a damaged file is read again, with its warning
+            rows.extend(grasps.messages_grasps(row["path"], messages))
+        elif row["feasible"]:
+            rows.extend(grasps.recording_grasps(row["path"], read(row["path"], topics=grasps.TOPICS)))
 
+    done = [0]
     step(f"reading the runs (0 of {total} files)")
-    runs = stats_table([folder], each=keep, extra=EVALUATION_TOPICS)
-    return runs, pl.concat(frames) if frames else pl.DataFrame(schema=EVALUATION_FRAME)
-
-
-def _grasp_listing(grasping: pl.DataFrame, step: Callable[[str], None]) -> pl.DataFrame:
-    """The distinct feasible grasps of the grasp runs that found any (the others have none to read), under
-    the page's labels."""
-    from kamlog.analysis import grasps
-    from kamlog.recording import read
-
-    found = grasping.filter(pl.col("feasible") > 0)
-    rows = []
-    for i, path in enumerate(found["path"]):
-        step(f"clustering the grasps ({i + 1} of {len(found)} runs)")
-        rows.extend(grasps.recording_grasps(path, read(path, topics=grasps.TOPICS)))
-    labels = grasping.select("path", "object", "configuration")
-    return (
-        grasps.listing(rows).drop("object", "configuration").join(labels, on="path", how="left", maintain_order="left")
-    )
+    runs = stats_table([folder], each=keep, extra=(*EVALUATION_TOPICS, *grasps.TOPICS))
+    evaluations = pl.concat(frames) if frames else pl.DataFrame(schema=EVALUATION_FRAME)
+    return runs, evaluations, grasps.listing(rows)
 
 
 def _best_grasps(listed: pl.DataFrame) -> str:
