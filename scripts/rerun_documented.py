@@ -1,6 +1,6 @@
 """Rerun a few rows of a documented ``runs.csv`` and compare every figure exactly.
 
-    python scripts/rerun_documented.py docs/reproduce/approach [--rows 4] [--pick RUN ...] [-j 2]
+    python scripts/rerun_documented.py docs/reproduce [--rows 4] [--pick RUN ...] [-j 2]
 
 Each row of ``runs.csv`` is one task of ``kamlog reproduce``'s grid: its name (``table2/plate/kameleon_b1000_p/
 seed0``) and seed index rebuild the task's configuration and rng_seed (derived from the name and the index),
@@ -52,7 +52,7 @@ def _closure(tasks: list, names: set[str]) -> list:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folder", type=Path, help="a folder with runs.csv (e.g. docs/reproduce/approach)")
+    parser.add_argument("folder", type=Path, help="a folder with runs.csv (e.g. docs/reproduce)")
     parser.add_argument("--rows", type=int, default=4)
     parser.add_argument("--pick", nargs="*", default=[])
     parser.add_argument("-j", "--jobs", type=int, default=None)

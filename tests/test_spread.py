@@ -159,11 +159,12 @@ def test_the_protocol_s_markdown_and_summary_show_them(tmp_path):
 
 
 def _layout_runs() -> pl.DataFrame:
-    """The hand-made runs as ``kamlog stats`` reads them (a prior kind and the truncation flag)."""
+    """The hand-made runs as ``kamlog stats`` reads them (the target, a prior kind and the truncation flag)."""
     kind = pl.col("configuration").str.extract(r",(\w+)\]$").fill_null("rw")  # [1000,p]: p; RW MCMC: rw
     return _runs().with_columns(
         kind.alias("prior_kind"),
         pl.lit(False).alias("truncated"),
+        target=pl.lit("grasp"),
         status=pl.lit("completed"),
         feasible_sampling=pl.col("feasible") // 2,  # a count the paper does not give
     )
