@@ -25,7 +25,7 @@ from kamlog.analysis.experiments import protocol, run_table
 
 IGNORED = ("path", "wall_seconds", "status", "run", "table", "object", "configuration", "seed_index", "source")
 """Columns that say where and how long, or that name the row: not compared."""
-KINDS = ("rw", "np", "_p/", "_c/", "z_from")
+KINDS = ("/rw/", "_np/", "0_p/", "_c_from", "_z_from")
 """Substrings of task names, one per row kind, in the order ``--rows`` picks them."""
 
 
