@@ -1,6 +1,6 @@
 """Rerun a few rows of a documented ``runs.csv`` and compare every figure exactly.
 
-    python scripts/rerun_documented.py docs/reproduce/approach [--rows 4] [--pick RUN ...] [-j 2]
+    python scripts/rerun_documented.py docs/reproduce [--rows 4] [--pick RUN ...] [-j 2]
 
 Each row of ``runs.csv`` is one task of ``kamlog reproduce``'s grid: its name (``table2/plate/kameleon_b1000_p/
 seed0``) and seed index rebuild the task's configuration and rng_seed (derived from the name and the index),
@@ -25,7 +25,7 @@ from kamlog.analysis.experiments import protocol, run_table
 
 IGNORED = ("path", "wall_seconds", "status", "run", "table", "object", "configuration", "seed_index", "source")
 """Columns that say where and how long, or that name the row: not compared."""
-KINDS = ("rw", "np", "_p/", "_c/", "z_from")
+KINDS = ("/rw/", "_np/", "0_p/", "_c_from", "_z_from")
 """Substrings of task names, one per row kind, in the order ``--rows`` picks them."""
 
 
@@ -52,7 +52,7 @@ def _closure(tasks: list, names: set[str]) -> list:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folder", type=Path, help="a folder with runs.csv (e.g. docs/reproduce/approach)")
+    parser.add_argument("folder", type=Path, help="a folder with runs.csv (e.g. docs/reproduce)")
     parser.add_argument("--rows", type=int, default=4)
     parser.add_argument("--pick", nargs="*", default=[])
     parser.add_argument("-j", "--jobs", type=int, default=None)
