@@ -268,7 +268,7 @@ def unfinished_tasks(folder: Path) -> tuple[str, pl.DataFrame] | None:
     ``reproduce.json``; None when the folder has none.
 
     Raises:
-        KamlogError: ``reproduce.json`` is not valid JSON or has no task list.
+        KamlogError: ``reproduce.json`` is not valid JSON, or not a JSON object.
     """
     manifest = folder / "reproduce.json"
     if not manifest.is_file():
@@ -277,16 +277,17 @@ def unfinished_tasks(folder: Path) -> tuple[str, pl.DataFrame] | None:
         plan = json.loads(manifest.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise KamlogError(f"{manifest}: not readable as reproduce.json ({exc})") from None
-    if not isinstance(plan, dict) or not isinstance(plan.get("tasks"), list):
-        raise KamlogError(f"{manifest}: not a reproduce.json (no task list)")
+    if not isinstance(plan, dict):
+        raise KamlogError(f"{manifest}: not a reproduce.json (not a JSON object)")
+    listed = plan.get("tasks") if isinstance(plan.get("tasks"), list) else []  # none listed: nothing failed
     rank = {"failed": 0, "skipped": 1}
-    tasks = [t for t in plan["tasks"] if isinstance(t, dict) and t.get("status") in rank]
+    tasks = [t for t in listed if isinstance(t, dict) and t.get("status") in rank]
     tasks.sort(key=lambda t: rank[t["status"]])  # the failures first: the skipped tasks name them
     frame = pl.DataFrame(
         [{"task": t.get("name"), "status": t["status"], "error": t.get("error"), "path": t.get("path")} for t in tasks],
         schema={"task": pl.String, "status": pl.String, "error": pl.String, "path": pl.String},
     )
-    return str(plan.get("report") or f"{len(plan['tasks'])} tasks"), frame
+    return str(plan.get("report") or f"{len(listed)} tasks"), frame
 
 
 def _unfinished_section(summary: str, tasks: pl.DataFrame) -> str:
