@@ -279,7 +279,8 @@ def unfinished_tasks(folder: Path) -> tuple[str, pl.DataFrame] | None:
         raise KamlogError(f"{manifest}: not readable as reproduce.json ({exc})") from None
     if not isinstance(plan, dict):
         raise KamlogError(f"{manifest}: not a reproduce.json (not a JSON object)")
-    listed = plan.get("tasks") if isinstance(plan.get("tasks"), list) else []  # none listed: nothing failed
+    found = plan.get("tasks")
+    listed: list = found if isinstance(found, list) else []  # none listed: nothing failed
     rank = {"failed": 0, "skipped": 1}
     tasks = [t for t in listed if isinstance(t, dict) and t.get("status") in rank]
     tasks.sort(key=lambda t: rank[t["status"]])  # the failures first: the skipped tasks name them
