@@ -7,6 +7,7 @@ import polars as pl
 import pytest
 from grasp_like import write_grasp_like
 
+from kamlog.analysis.breakdown import runs_evaluations
 from kamlog.analysis.experiments import reproduce
 from kamlog.analysis.grasps import grasps
 from kamlog.analysis.report import feasible_figure, report
@@ -117,10 +118,12 @@ def test_grasps_and_the_report_tell_the_configurations_apart(tmp_path):
     listed = grasps(runs)
     by_path = dict(zip(listed["path"].to_list(), listed["configuration"].to_list(), strict=True))
     assert by_path[str(runs[0])] + " approach=none" == by_path[str(runs[1])]
-    figure = feasible_figure(stats_table(runs))
-    titles = [ax.get_title() for ax in figure.axes if ax.get_visible()]
+    table = stats_table(runs)
+    figure = feasible_figure(runs_evaluations(table, by="object"), table)
+    (legend,) = figure.legends  # one colour per configuration
+    labels = [t.get_text() for t in legend.get_texts()]
     plt.close(figure)
-    assert len(titles) == 2 and titles[1] == titles[0] + " approach=none"
+    assert len(labels) == 2 and labels[1] == labels[0] + " approach=none"
     assert listed.filter(pl.col("run") == "run")["configuration"].n_unique() == 2
 
 
