@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
+from grasp_like import write_grasp_like
 
 from kamlog.config import RunConfig
 from kamlog.recording import read
 from kamlog.runner import run
-from tests.grasp_like import write_grasp_like
 
 pytest.importorskip("arviz_base")
 pytest.importorskip("xarray")
