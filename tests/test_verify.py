@@ -18,6 +18,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer as McapWriter
 from typer.testing import CliRunner
 
+import kamlog
 from kamlog import environment
 from kamlog.cli import app
 from kamlog.config import RunConfig
@@ -55,7 +56,10 @@ def grasp_run(tmp_path_factory) -> Path:
 
 
 def test_a_short_grasp_run_verifies_identical(grasp_run):
-    done = kamlog_cli("verify", str(grasp_run))
+    # The command must import the kamlog that made the recording in this process (an installed one has no
+    # git commit, a checkout's has): its folder first on the path, and not a checkout's root as the cwd.
+    here = {**os.environ, "PYTHONPATH": str(Path(kamlog.__file__).resolve().parent.parent)}
+    done = kamlog_cli("verify", str(grasp_run), cwd=grasp_run.parent, env=here)
     assert (done.returncode, done.stdout, done.stderr) == (0, "identical\n", "")
     assert first_difference(grasp_run, grasp_run) is None
 
