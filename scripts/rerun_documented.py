@@ -21,7 +21,7 @@ from pathlib import Path
 import polars as pl
 
 from kamlog.analysis.executors import execute
-from kamlog.analysis.experiments import protocol, run_table
+from kamlog.analysis.experiments import needed_by, protocol, run_table
 
 IGNORED = ("path", "wall_seconds", "status", "run", "table", "object", "configuration", "seed_index", "source")
 """Columns that say where and how long, or that name the row: not compared."""
@@ -36,18 +36,6 @@ def _picked(runs: pl.DataFrame, rows: int, names: list[str]) -> list[str]:
     ordered = [next(n for n in first if kind in n) for kind in KINDS if any(kind in n for n in first)]
     ordered += [n for n in first if n not in ordered]
     return ordered[:rows]
-
-
-def _closure(tasks: list, names: set[str]) -> list:
-    by_name = {t.name: t for t in tasks}
-    keep: set[str] = set()
-    stack = list(names)
-    while stack:
-        name = stack.pop()
-        if name not in keep:
-            keep.add(name)
-            stack.extend(by_name[name].deps)
-    return [t for t in tasks if t.name in keep]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="kamlog-rerun-") as scratch:
         first, count = int(indices.min()), int(indices.max() - indices.min() + 1)
         tasks = protocol("all", out=scratch, rng_seeds=count, first_seed=first)
-        wanted = _closure(tasks, set(names))
+        wanted = needed_by(tasks, [t for t in tasks if t.name in names])
         report = execute(wanted, jobs=args.jobs)
         rerun = run_table(wanted, report)
     differing = 0

@@ -221,11 +221,11 @@ def protocol(
                     source=z_seed.labels["source"],
                 )
     if "table2" not in tables_of(which):
-        tasks = _needed_by(tasks, [t for t in tasks if t.labels.get("table") == "table3"])
+        tasks = needed_by(tasks, [t for t in tasks if t.labels.get("table") == "table3"])
     return tasks
 
 
-def _needed_by(tasks: list[Task], wanted: list[Task]) -> list[Task]:
+def needed_by(tasks: list[Task], wanted: list[Task]) -> list[Task]:
     """``wanted`` and everything they depend on, in grid order."""
     by_name = {t.name: t for t in tasks}
     keep: set[str] = set()
