@@ -11,7 +11,8 @@ from kamlog.analysis.breakdown import runs_evaluations
 from kamlog.analysis.experiments import reproduce
 from kamlog.analysis.grasps import grasps
 from kamlog.analysis.report import feasible_figure, report
-from kamlog.analysis.run_rows import configuration_label, stats_table
+from kamlog.analysis.run_labels import configuration_label
+from kamlog.analysis.run_rows import stats_table
 from kamlog.analysis.stats import configuration_key, layout, summarise
 from kamlog.config import OPTIONS, RunConfig
 from kamlog.method_options import METHOD_OPTIONS, method_values, name_text

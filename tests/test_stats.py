@@ -217,7 +217,7 @@ def test_layouts_put_configurations_and_objects_in_the_paper_order(tmp_path):
 
 
 def test_the_paper_row_labels():
-    from kamlog.analysis.run_rows import configuration_label
+    from kamlog.analysis.run_labels import configuration_label
 
     assert [configuration_label("rw", 0, "rw")] + [
         configuration_label("kameleon", b, k) for b in (1000, 2000) for k in ("np", "p")

@@ -66,7 +66,7 @@ def messages_evaluations(path: str, burn_in: int, messages: dict[str, list]) -> 
     only the fields used are parsed, and the file is not read again."""
     import orjson
 
-    from kamlog.analysis.run_rows import messages_frame
+    from kamlog.analysis.inputs import messages_frame
 
     model = messages.get(OBJECT_MODEL.topic) or []
     head = orjson.loads(model[0]) if model and isinstance(model[0], (bytes, bytearray)) else (model or [None])[0]

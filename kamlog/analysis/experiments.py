@@ -26,7 +26,8 @@ import polars as pl
 
 from kamlog.analysis import paper, spread
 from kamlog.analysis.executors import Report, execute
-from kamlog.analysis.run_rows import CONFIG_COLUMNS, RULE_COUNTS, Z_ITERATIONS
+from kamlog.analysis.run_labels import Z_ITERATIONS
+from kamlog.analysis.run_rows import CONFIG_COLUMNS, RULE_COUNTS
 from kamlog.analysis.tasks import Task, TaskOutcome
 from kamlog.analysis.terminal import TerminalTable, terminal_width
 from kamlog.config import RunConfig

@@ -160,7 +160,7 @@ def feasible_evaluations(recording, path: Path) -> tuple[pl.DataFrame, dict[str,
             )
         raise RecordingError(f"{path}: a kamlog recording without {channels.RUN_CONFIG.topic} (not a run recording)")
     row = head.row(0, named=True)
-    from kamlog.analysis.run_rows import run_configuration  # run_rows counts distinct grasps with this module
+    from kamlog.analysis.run_labels import run_configuration
 
     config = _json(row["config"]) or {}
     obj = _json(row.get("object")) or {}
@@ -449,7 +449,7 @@ def messages_grasps(
     """:func:`recording_grasps` from a run's raw messages (JSON bytes by topic, with :data:`TOPICS`), as
     :func:`kamlog.analysis.run_rows.stats_table` hands them to ``each=``: only the feasible evaluations and
     their proposals and contacts are parsed, and the file is not read again (``kamlog report``)."""
-    from kamlog.analysis.run_rows import messages_frame
+    from kamlog.analysis.inputs import messages_frame
 
     floats = pl.List(pl.Float64)
     evaluations = messages.get(channels.EVALUATION.topic, [])

@@ -6,9 +6,13 @@ runs: a folder's listing passes over them (a file named on its own is read as gi
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
+
+import polars as pl
 
 from kamlog.errors import KamlogError
 
@@ -36,3 +40,13 @@ def recording_paths(paths: Iterable[str | os.PathLike]) -> list[Path]:
     for p in found:
         unique.setdefault(p.resolve(), p)  # a file named twice (directly and by its folder) counts once
     return list(unique.values())
+
+
+def messages_frame(messages: list[Any], schema: dict[str, Any]) -> pl.DataFrame:
+    """The ``schema`` fields (a subset of the channel's) of raw messages (JSON bytes, or dicts) as a frame."""
+    if not messages:
+        return pl.DataFrame(schema=schema)
+    if isinstance(messages[0], (bytes, bytearray)):
+        # The NDJSON reader parses in Rust and keeps only the schema's fields.
+        return pl.read_ndjson(io.BytesIO(b"\n".join(messages)), schema=schema)
+    return pl.DataFrame([{k: m.get(k) for k in schema} for m in messages], schema=schema, orient="row")

@@ -18,8 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 import polars as pl
 
-from kamlog.analysis import spread
+import kamlog.analysis.spread as spread
 from kamlog.analysis.grasps import DEFAULT_TOLERANCE
+from kamlog.analysis.published import COLUMNS, TITLES, published
+from kamlog.analysis.published import PUBLISHED as PUBLISHED  # the paper's numbers, also as paper.PUBLISHED
 from kamlog.analysis.stats import TABLE2_ROWS, TABLE3_ROWS  # one source for the row labels
 
 if TYPE_CHECKING:
@@ -29,41 +31,6 @@ TABLES = ("table2", "table3")
 
 RW = TABLE2_ROWS[0]
 ROWS = {"table2": TABLE2_ROWS, "table3": TABLE3_ROWS}
-COLUMNS = {
-    "table2": ("pitcher", "pan", "plate"),
-    "table3": ("pitcher_tall", "pan_small", "soup_plate", "pitcher_tall_wide", "pan_large", "plate_large"),
-}
-TITLES = {
-    "table2": "Table II: feasible grasps during grasp learning",
-    "table3": "Table III: feasible grasps during transfer learning",
-}
-
-_T2 = {  # Pitcher, Pan, Plate
-    RW: (12, 3, 20),
-    "MCMC Kameleon [1000,np]": (12, 10, 35),
-    "MCMC Kameleon [1000,p]": (2, 34, 20),
-    "MCMC Kameleon [2000,np]": (16, 54, 95),
-    "MCMC Kameleon [2000,p]": (14, 115, 81),
-}
-_T3 = {  # upper half (Pitcher, Pan, Plate), then lower half
-    "MCMC Kameleon [1000,c]": (3, 53, 117, 3, 29, 45),
-    "MCMC Kameleon [0,z from 1000]": (0, 0, 0, 0, 0, 0),
-    "MCMC Kameleon [2000,c]": (2, 19, 7, 1, 6, 62),
-    "MCMC Kameleon [0,z from 2000]": (4, 68, 0, 0, 41, 0),
-}
-PUBLISHED: dict[str, dict[str, dict[str, int]]] = {
-    "table2": {row: dict(zip(COLUMNS["table2"], values, strict=True)) for row, values in _T2.items()},
-    "table3": {row: dict(zip(COLUMNS["table3"], values, strict=True)) for row, values in _T3.items()},
-}
-"""``PUBLISHED[table][configuration][object]``: the paper's feasible-grasp count of that cell."""
-
-
-def published(table: str) -> pl.DataFrame:
-    """The paper's table in long form: configuration, object, paper."""
-    rows = [
-        {"configuration": c, "object": o, "paper": v} for c, cells in PUBLISHED[table].items() for o, v in cells.items()
-    ]
-    return pl.DataFrame(rows, schema={"configuration": pl.String, "object": pl.String, "paper": pl.Int64})
 
 
 def compare(ours: pl.DataFrame, table: str) -> pl.DataFrame:

@@ -10,7 +10,6 @@ folders into one polars frame. Unreadable input is a ``KamlogError``. The column
 
 from __future__ import annotations
 
-import io
 import math
 import os
 import warnings
@@ -25,10 +24,15 @@ import polars as pl
 
 from kamlog import channels
 from kamlog.analysis.grasps import DEFAULT_TOLERANCE, distinct_count
-from kamlog.analysis.inputs import recording_paths
+from kamlog.analysis.inputs import messages_frame, recording_paths
+from kamlog.analysis.run_labels import (
+    as_int,
+    configuration_label,
+    prior_kind,
+)
 from kamlog.channels import ACCEPTANCE, EVALUATION, PROPOSAL, RUN_CONFIG, RUN_SUMMARY, SEED_HISTORY
 from kamlog.errors import KamlogError, RecordingError
-from kamlog.method_options import BEFORE_THE_OPTION, METHOD_OPTIONS, ROW_OPTIONS, differences, label_text, method_values
+from kamlog.method_options import BEFORE_THE_OPTION, METHOD_OPTIONS, ROW_OPTIONS, method_values
 from kamlog.recording.frames import describe_lost
 from kamlog.recording.guard import guarded
 from kamlog.recording.reader import lost_iterations, scan
@@ -55,8 +59,6 @@ CONFIG_COLUMNS = {o.name: _KIND_DTYPES[o.kind] for o in METHOD_OPTIONS if o.name
 """The method options (:data:`kamlog.method_options.METHOD_OPTIONS`) beside sampler, burn-in and iterations,
 as columns: the run's value, the default when its recording predates the option, null when the option does
 not apply to the run (a Kameleon option of an RW run, a grasp option of an analytic target)."""
-Z_ITERATIONS = {1000: 4000, 2000: 3000}
-"""[0, z] iterations by the burn-in of the run that produced z (the paper's text): the row's own iterations."""
 
 _ROW_SCHEMA = {
     "run": pl.String,
@@ -143,75 +145,9 @@ def _payload(message: Any) -> dict[str, Any]:
     return orjson.loads(message) if isinstance(message, (bytes, bytearray, memoryview)) else message
 
 
-def messages_frame(messages: list[Any], schema: dict[str, Any]) -> pl.DataFrame:
-    """The ``schema`` fields (a subset of the channel's) of raw messages (JSON bytes, or dicts) as a frame."""
-    if not messages:
-        return pl.DataFrame(schema=schema)
-    if isinstance(messages[0], (bytes, bytearray)):
-        # The NDJSON reader parses in Rust and keeps only the schema's fields.
-        return pl.read_ndjson(io.BytesIO(b"\n".join(messages)), schema=schema)
-    return pl.DataFrame([{k: m.get(k) for k in schema} for m in messages], schema=schema, orient="row")
-
-
 # --------------------------------------------------------------------------------------------------
 # One row per run
 # --------------------------------------------------------------------------------------------------
-
-
-def configuration_label(
-    sampler: str,
-    burn_in: int,
-    prior_kind: str,
-    source_burn_in: int | None = None,
-    config: dict[str, Any] | None = None,
-) -> str:
-    """The label of a run's configuration: the paper's row (``RW MCMC``, ``MCMC Kameleon [1000,np]``,
-    ``[0,z from 1000]`` ...), then the method options of ``config`` that differ from the row's
-    (:func:`row_differences`), e.g. ``MCMC Kameleon [1000,np] approach=none``."""
-    if sampler == "rw":
-        row = "RW MCMC" if prior_kind in ("rw", "np") else f"RW MCMC [{prior_kind}]"
-    elif prior_kind == "z":
-        row = f"MCMC Kameleon [{burn_in},z" + (f" from {source_burn_in}]" if source_burn_in is not None else "]")
-    else:
-        row = f"MCMC Kameleon [{burn_in},{prior_kind}]"
-    found = row_differences(config, prior_kind, source_burn_in) if config is not None else {}
-    return f"{row} {label_text(found)}" if found else row
-
-
-def row_differences(config: dict[str, Any], prior_kind: str, source_burn_in: int | None = None) -> dict[str, Any]:
-    """The method options of a run's ``config`` that its row label does not already say, and that differ
-    from the row's: the sampler and a Kameleon run's burn-in are in the row; a row's iterations are
-    5000, or those of its [0, z] row (:data:`Z_ITERATIONS`); an RW run's burn-in is 0; the rest are the
-    options' defaults."""
-    kameleon = config.get("sampler", "kameleon") == "kameleon"
-    reference: dict[str, Any] = {} if kameleon else {"burn_in": 0}
-    if prior_kind == "z" and source_burn_in in Z_ITERATIONS:
-        reference["iterations"] = Z_ITERATIONS[source_burn_in]
-    return differences(config, reference, skip=("sampler", "burn_in") if kameleon else ("sampler",))
-
-
-def run_configuration(config: dict[str, Any], prior: dict[str, Any], object_name: str) -> str:
-    """The :func:`configuration_label` of a run from its recorded ``/run/config`` config and prior."""
-    sampler, burn_in = str(config.get("sampler")), int(config.get("burn_in") or 0)
-    source_burn_in = _as_int(prior.get("source_burn_in"))
-    return configuration_label(sampler, burn_in, prior_kind(config, prior, object_name), source_burn_in, config)
-
-
-def prior_kind(config: dict[str, Any], prior: dict[str, Any], object_name: str) -> str:
-    """The paper's prior label (np, p, c, z; rw for an RW run from a random start) of a run."""
-    kind = prior.get("kind", "random")
-    if kind == "random":
-        return "rw" if config.get("sampler") == "rw" else "np"
-    if kind == "seed-subsample":
-        return "z"
-    return "c" if prior.get("source_object") not in (None, object_name) else "p"
-
-
-def _as_int(value: Any) -> int | None:
-    try:
-        return None if value is None else int(value)
-    except (TypeError, ValueError):
-        return None
 
 
 def _distinct(currents: Iterable[Sequence[float]]) -> int:
@@ -261,7 +197,7 @@ def _run_row(path: Path, loaded: _RunMessages) -> dict[str, Any]:
     sampler = str(config.get("sampler"))
     burn_in = int(config.get("burn_in") or 0)
     kind = prior_kind(config, prior, object_name)
-    source_burn_in = _as_int(prior.get("source_burn_in"))
+    source_burn_in = as_int(prior.get("source_burn_in"))
 
     ev = messages_frame(loaded.messages[EVALUATION.topic], _EVALUATION)
     acc_messages = loaded.messages[ACCEPTANCE.topic]
@@ -312,9 +248,9 @@ def _run_row(path: Path, loaded: _RunMessages) -> dict[str, Any]:
         "source_run": prior.get("source_run"),
         "source_object": prior.get("source_object"),
         "source_burn_in": source_burn_in,
-        "iterations": _as_int(config.get("iterations")),
+        "iterations": as_int(config.get("iterations")),
         "iterations_completed": completed,
-        "rng_seed": _as_int(config.get("rng_seed")),
+        "rng_seed": as_int(config.get("rng_seed")),
         "status": status,  # completed, interrupted, failed (as the run wrote it), truncated or damaged
         "truncated": loaded.truncated,
         **config_columns(config),

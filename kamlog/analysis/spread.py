@@ -16,6 +16,8 @@ from typing import Literal
 
 import polars as pl
 
+import kamlog.analysis.published as paper_counts
+
 LOW, HIGH = 0.1, 0.9
 """The quantiles that bound a cell's range."""
 METHOD: Literal["linear"] = "linear"
@@ -107,8 +109,6 @@ def layout_columns(
     Returns:
         ``{object: {column: one cell per configuration}}``.
     """
-    from kamlog.analysis import paper
-
     groups = (
         rows.group_by("object", "configuration")
         .agg(pl.col(value).cast(pl.Float64).mean().alias("mean"), pl.col(value).drop_nulls().alias("values"))
@@ -116,12 +116,12 @@ def layout_columns(
     )
     from kamlog.method_options import row_label
 
-    published = paper.PUBLISHED[kind] if value == "feasible" else {}
+    published = paper_counts.PUBLISHED[kind] if value == "feasible" else {}
     if published:  # a variant of a paper row (``... approach=none``) stands beside that row's count
         rows_of = pl.col("configuration").map_elements(row_label, return_dtype=pl.String)
         groups = (
             groups.with_columns(rows_of.alias("_row"))
-            .join(paper.published(kind).rename({"configuration": "_row"}), on=["_row", "object"], how="left")
+            .join(paper_counts.published(kind).rename({"configuration": "_row"}), on=["_row", "object"], how="left")
             .with_columns(marks("paper", "mean"))
         )
     cells = {(g["object"], g["configuration"]): g for g in groups.iter_rows(named=True)}

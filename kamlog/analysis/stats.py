@@ -17,7 +17,7 @@ from collections.abc import Iterable, Sequence
 import orjson
 import polars as pl
 
-from kamlog.analysis import spread
+import kamlog.analysis.spread as spread
 from kamlog.analysis.run_rows import RULE_COUNTS, stats_table
 from kamlog.analysis.terminal import TerminalTable, middle_ellipsis
 from kamlog.errors import KamlogError

@@ -15,7 +15,7 @@ import math
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
@@ -27,8 +27,9 @@ from kamlog.sim.hold import Diverged, Holds
 from kamlog.sim.poses import normalise_pose, quat_to_matrix
 from kamlog.sim.scene import GRASP_FRAME_OFFSET
 
-if TYPE_CHECKING:
-    from kamlog.sim.grasp import GraspEvaluator
+GraspEvaluator = Any
+"""The evaluator a stage reads (a :class:`kamlog.sim.grasp.GraspEvaluator`), named without importing it:
+grasp imports this module, and the import goes one way."""
 
 REACH_MARGIN = 0.01
 """Slack (m) of the out-of-reach pre-check for the spacing of the object's surface cloud."""
@@ -107,7 +108,7 @@ class Attempt:
         self.holds: Holds | None = None
 
 
-Stage = Callable[["GraspEvaluator", Attempt], "str | None"]
+Stage = Callable[[GraspEvaluator, Attempt], "str | None"]
 """One stage: None to go on, or the reason the evaluation stops with."""
 
 
